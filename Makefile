@@ -1,0 +1,31 @@
+# formca — the two commands: `make demo` and `make test`. Both build .venv from
+# requirements.lock (pinned) on first use, then run.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.formca-installed
+OUT    ?= out/demo
+
+.PHONY: venv demo test bench clean
+
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m formca.demo --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider
+
+bench: $(STAMP)
+	$(PY) bench/plan_bench.py
+	$(PY) bench/controller_bench.py
+	$(PY) bench/exec_bench.py
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

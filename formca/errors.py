@@ -1,0 +1,48 @@
+"""Typed exceptions shared by every formca layer, and the exit code each maps to.
+
+Library code raises these; only the CLI turns them into one stderr line and an exit code.
+"""
+
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_FAILED = 1  # run finished, but a safety or mission requirement failed / no path
+EXIT_BAD_INPUT = 2
+
+
+class FormcaError(Exception):
+    """Base class; ``exit_code`` is what the CLI returns for it."""
+
+    exit_code = EXIT_FAILED
+
+
+class InputError(FormcaError, ValueError):
+    """Bad user input: names the file, the key path inside it, and what is wrong.
+
+    ``str(err)`` is the single line the CLI prints, e.g.
+    ``maps/x.yaml: obstacles[2].circle.radius: must be > 0, got -1``.
+    """
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, file: str, key_path: str, message: str) -> None:
+        self.file = str(file)
+        self.key_path = key_path
+        self.message = message
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = f"{self.file}: {self.key_path}" if self.key_path else self.file
+        return f"{where}: {self.message}"
+
+
+class PlanningError(FormcaError):
+    """No feasible route or schedule exists (exit code 1)."""
+
+    exit_code = EXIT_FAILED
+
+
+class SafetyError(FormcaError):
+    """A run finished with a safety or mission requirement violated (exit code 1)."""
+
+    exit_code = EXIT_FAILED

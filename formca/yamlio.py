@@ -1,0 +1,214 @@
+"""Reading user YAML files with errors that name the file and the key path.
+
+Only parses and type-checks; the meaning of each file lives in planner/maps.py,
+planner/mission.py and planner/schedule.py.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from formca.errors import InputError
+
+MAX_FILE_BYTES = 16 * 1024 * 1024
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file safely; raise :class:`InputError` for anything unreadable.
+
+    Rejects missing or unreadable files, empty files, binary content (NUL bytes or
+    invalid UTF-8), files over 16 MiB, and YAML syntax errors (with line and column).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(str(path), "", "file not found") from None
+    except IsADirectoryError:
+        raise InputError(str(path), "", "is a directory, not a file") from None
+    except OSError as exc:
+        raise InputError(str(path), "", f"cannot read file ({exc.strerror})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise InputError(str(path), "", f"file too large ({len(raw)} bytes)")
+    if b"\x00" in raw:
+        raise InputError(str(path), "", "binary file (contains NUL bytes), expected YAML text")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(str(path), "", f"not UTF-8 text (byte {exc.start})") from None
+    if not text.strip():
+        raise InputError(str(path), "", "file is empty")
+    import yaml  # local: keeps `formca --help` light
+
+    try:
+        data = yaml.load(text, Loader=_SafeLoaderNoDup)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        what = (exc.problem or exc.context or "syntax error").strip()
+        raise InputError(str(path), where, f"YAML syntax error: {what}") from None
+    except yaml.YAMLError as exc:  # pragma: no cover - other yaml failures
+        raise InputError(str(path), "", f"YAML error: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise InputError(str(path), "", "YAML nesting too deep") from None
+    if data is None:
+        raise InputError(str(path), "", "file is empty")
+    return data
+
+
+def _make_loader():
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    def construct_mapping(loader, node, deep=False):
+        loader.flatten_mapping(node)
+        seen = set()
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            try:
+                hash(key)
+            except TypeError:
+                raise yaml.constructor.ConstructorError(
+                    None, None, "unhashable mapping key", key_node.start_mark
+                ) from None
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
+            seen.add(key)
+        return loader.construct_mapping(node, deep=deep)
+
+    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, construct_mapping)
+    return Loader
+
+
+class _LazyLoader:
+    _cls = None
+
+    def __call__(self, stream):
+        if _LazyLoader._cls is None:
+            _LazyLoader._cls = _make_loader()
+        return _LazyLoader._cls(stream)
+
+
+_SafeLoaderNoDup = _LazyLoader()
+
+
+class Node:
+    """A value inside a parsed file, with the file name and key path for errors."""
+
+    __slots__ = ("value", "file", "path")
+
+    def __init__(self, value: Any, file: str, path: str = "") -> None:
+        self.value = value
+        self.file = file
+        self.path = path
+
+    # -- navigation -------------------------------------------------------------------
+    def fail(self, message: str) -> InputError:
+        return InputError(self.file, self.path or "<top level>", message)
+
+    def child(self, key: Any, value: Any) -> "Node":
+        if isinstance(key, int) and not isinstance(self.value, Mapping):
+            sub = f"{self.path}[{key}]"
+        else:
+            sub = f"{self.path}.{key}" if self.path else str(key)
+        return Node(value, self.file, sub)
+
+    def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, "Node"]:
+        """Check this is a mapping with exactly the allowed keys; return child nodes."""
+        if not isinstance(self.value, Mapping):
+            raise self.fail(f"expected a mapping, got {_kind(self.value)}")
+        required = list(required)
+        allowed = set(required) | set(optional)
+        for key in self.value:
+            if not isinstance(key, str) or key not in allowed:
+                hint = f" (allowed: {', '.join(sorted(allowed))})" if allowed else ""
+                raise self.child(key, None).fail(f"unknown key{hint}")
+        for key in required:
+            if key not in self.value:
+                raise self.child(key, None).fail("missing required key")
+        return {k: self.child(k, v) for k, v in self.value.items()}
+
+    def items(self) -> list[tuple[Any, "Node"]]:
+        if not isinstance(self.value, Mapping):
+            raise self.fail(f"expected a mapping, got {_kind(self.value)}")
+        return [(k, self.child(k, v)) for k, v in self.value.items()]
+
+    def seq(self, min_len: int = 0, max_len: int | None = None) -> list["Node"]:
+        if not isinstance(self.value, (list, tuple)):
+            raise self.fail(f"expected a list, got {_kind(self.value)}")
+        n = len(self.value)
+        if n < min_len:
+            raise self.fail(f"expected at least {min_len} items, got {n}")
+        if max_len is not None and n > max_len:
+            raise self.fail(f"expected at most {max_len} items, got {n}")
+        return [self.child(i, v) for i, v in enumerate(self.value)]
+
+    # -- scalars ----------------------------------------------------------------------
+    def number(self, *, positive: bool = False, nonneg: bool = False,
+               lo: float | None = None, hi: float | None = None) -> float:
+        v = self.value
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(f"expected a number, got {_kind(v)}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.fail(f"must be finite, got {v}")
+        if positive and v <= 0:
+            raise self.fail(f"must be > 0, got {_fmt(v)}")
+        if nonneg and v < 0:
+            raise self.fail(f"must be >= 0, got {_fmt(v)}")
+        if lo is not None and v < lo:
+            raise self.fail(f"must be >= {_fmt(lo)}, got {_fmt(v)}")
+        if hi is not None and v > hi:
+            raise self.fail(f"must be <= {_fmt(hi)}, got {_fmt(v)}")
+        return v
+
+    def integer(self, *, nonneg: bool = False) -> int:
+        v = self.value
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(f"expected an integer, got {_kind(v)}")
+        if nonneg and v < 0:
+            raise self.fail(f"must be >= 0, got {v}")
+        return int(v)
+
+    def string(self, choices: Iterable[str] | None = None) -> str:
+        v = self.value
+        if not isinstance(v, str) or not v.strip():
+            raise self.fail(f"expected a non-empty string, got {_kind(v)}")
+        if choices is not None:
+            choices = list(choices)
+            if v not in choices:
+                raise self.fail(f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def point(self, dim: int = 2) -> tuple[float, ...]:
+        items = self.seq()
+        if len(items) != dim:
+            raise self.fail(f"expected a point [x, y]{'' if dim == 2 else ' of ' + str(dim)}, got {len(items)} values")
+        return tuple(item.number() for item in items)
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "nothing (null)"
+    if isinstance(v, bool):
+        return f"boolean {v}"
+    if isinstance(v, (int, float)):
+        return f"number {_fmt(float(v))}"
+    if isinstance(v, str):
+        s = v if len(v) <= 30 else v[:27] + "..."
+        return f"string {s!r}"
+    if isinstance(v, Mapping):
+        return "a mapping"
+    if isinstance(v, (list, tuple)):
+        return "a list"
+    return type(v).__name__
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"

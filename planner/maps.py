@@ -1,0 +1,275 @@
+"""Map files (SPEC Sec. 4): typed, immutable obstacles and the loader that validates them.
+
+Parses once at the edge; everything downstream gets frozen dataclasses. No planning here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from formca.errors import InputError
+from formca.yamlio import Node, read_yaml
+
+Point = tuple[float, float]
+
+#: Danger radius used to check start/goal/via when no mission is given [m].
+DEFAULT_DANGER_RADIUS_M = 0.8
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A disc obstacle. ``center`` [m], ``radius`` [m] > 0."""
+
+    center: Point
+    radius: float
+
+    kind = "circle"
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance [m] from points ``p`` (..., 2) to the disc (< 0 inside)."""
+        p = np.asarray(p, dtype=float)
+        return np.hypot(p[..., 0] - self.center[0], p[..., 1] - self.center[1]) - self.radius
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """A simple polygon obstacle; ``points`` in order (either orientation), >= 3, not closed."""
+
+    points: tuple[Point, ...]
+
+    kind = "polygon"
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(K, 2) float array [m], counter-clockwise."""
+        v = np.asarray(self.points, dtype=float)
+        x, y = v[:, 0], v[:, 1]
+        area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+        return v if area2 > 0 else v[::-1].copy()
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance [m] from points ``p`` (..., 2) to the polygon (< 0 inside)."""
+        return _polygon_signed_distance(self.vertices, np.asarray(p, dtype=float))
+
+
+@dataclass(frozen=True)
+class Box:
+    """A rectangle: ``center`` [m], ``size`` = (width along its x, height along its y) [m],
+    rotated by ``yaw_deg`` counter-clockwise."""
+
+    center: Point
+    size: tuple[float, float]
+    yaw_deg: float = 0.0
+
+    kind = "box"
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(4, 2) float array of corners [m], counter-clockwise."""
+        hw, hh = self.size[0] / 2.0, self.size[1] / 2.0
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        local = np.array([[-hw, -hh], [hw, -hh], [hw, hh], [-hw, hh]])
+        rot = np.array([[c, -s], [s, c]])
+        return local @ rot.T + np.asarray(self.center)
+
+    def as_polygon(self) -> Polygon:
+        return Polygon(tuple((float(x), float(y)) for x, y in self.vertices))
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance [m] from points ``p`` (..., 2) to the box (< 0 inside)."""
+        return _polygon_signed_distance(self.vertices, np.asarray(p, dtype=float))
+
+
+Obstacle = Circle | Polygon | Box
+
+
+@dataclass(frozen=True)
+class Map:
+    """A validated map. Coordinates in metres; ``bounds`` = (xmin, ymin, xmax, ymax)."""
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    start: Point
+    goal: Point
+    via: tuple[Point, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
+    source: str = "<memory>"
+    sha256: str = field(default="", compare=False)
+
+    @property
+    def waypoints(self) -> tuple[Point, ...]:
+        """start, via..., goal: the points the route must visit in order."""
+        return (self.start, *self.via, self.goal)
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance [m] from points ``p`` (..., 2) to the nearest obstacle (inf if none)."""
+        p = np.asarray(p, dtype=float)
+        out = np.full(p.shape[:-1], np.inf)
+        for ob in self.obstacles:
+            out = np.minimum(out, ob.distance(p))
+        return out
+
+
+def _polygon_signed_distance(v: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Exact signed distance from points (..., 2) to the polygon with vertices (K, 2)."""
+    shape = p.shape[:-1]
+    q = p.reshape(-1, 2)
+    a = v
+    b = np.roll(v, -1, axis=0)
+    ab = b - a  # (K, 2)
+    ap = q[:, None, :] - a[None, :, :]  # (M, K, 2)
+    denom = np.maximum((ab * ab).sum(-1), 1e-300)
+    t = np.clip((ap * ab[None]).sum(-1) / denom, 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    d = np.sqrt(((q[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+    # even-odd rule for inside
+    ay, by = a[:, 1][None], b[:, 1][None]
+    ax, bx = a[:, 0][None], b[:, 0][None]
+    py, px = q[:, 1][:, None], q[:, 0][:, None]
+    cond = (ay > py) != (by > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = ax + (py - ay) * (bx - ax) / (by - ay)
+    crossings = (cond & (px < xint)).sum(axis=1)
+    inside = (crossings % 2) == 1
+    return np.where(inside, -d, d).reshape(shape)
+
+
+# --------------------------------------------------------------------------- loading
+
+def load_map(path: str | Path, danger_radius_m: float = DEFAULT_DANGER_RADIUS_M) -> Map:
+    """Load and validate a map file.
+
+    Parameters
+    ----------
+    path : map YAML file (SPEC Sec. 4).
+    danger_radius_m : start, goal and via must be at least this far from every
+        obstacle [m] (the vehicle's danger radius).
+
+    Raises
+    ------
+    InputError
+        For anything wrong, naming the file and the key path.
+    """
+    path = Path(path)
+    data = read_yaml(path)
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    return parse_map(Node(data, str(path)), sha256=sha, danger_radius_m=danger_radius_m)
+
+
+def parse_map(root: Node, sha256: str = "", danger_radius_m: float = DEFAULT_DANGER_RADIUS_M) -> Map:
+    """Validate an already-parsed map document (see :func:`load_map`)."""
+    keys = root.mapping(required=("name", "bounds", "start", "goal"), optional=("via", "obstacles"))
+    name = keys["name"].string()
+    bnode = keys["bounds"]
+    b = [n.number() for n in bnode.seq(4, 4)]
+    if not (b[0] < b[2]):
+        raise bnode.fail(f"xmin must be < xmax, got {b[0]:g} >= {b[2]:g}")
+    if not (b[1] < b[3]):
+        raise bnode.fail(f"ymin must be < ymax, got {b[1]:g} >= {b[3]:g}")
+    bounds = (b[0], b[1], b[2], b[3])
+
+    obstacles: list[Obstacle] = []
+    if "obstacles" in keys and keys["obstacles"].value is not None:
+        for node in keys["obstacles"].seq():
+            obstacles.append(_parse_obstacle(node))
+
+    m = Map(name=name, bounds=bounds, start=_point(keys["start"]), goal=_point(keys["goal"]),
+            via=tuple(_point(n) for n in keys["via"].seq()) if "via" in keys and keys["via"].value is not None else (),
+            obstacles=tuple(obstacles), source=root.file, sha256=sha256)
+
+    # placement of start / via / goal
+    named: list[tuple[Node, Point]] = [(keys["start"], m.start)]
+    if m.via:
+        named += list(zip(keys["via"].seq(), m.via))
+    named.append((keys["goal"], m.goal))
+    for node, p in named:
+        x, y = p
+        if not (bounds[0] <= x <= bounds[2] and bounds[1] <= y <= bounds[3]):
+            raise node.fail(f"point ({x:g}, {y:g}) is outside the bounds {list(bounds)}")
+        for k, ob in enumerate(obstacles):
+            d = float(ob.distance(np.array(p)))
+            if d < danger_radius_m:
+                where = "inside" if d < 0 else f"{d:.2f} m from"
+                raise node.fail(
+                    f"point ({x:g}, {y:g}) is {where} obstacles[{k}] ({ob.kind}); it must be at "
+                    f"least the danger radius {danger_radius_m:g} m away")
+    return m
+
+
+def _point(node: Node) -> Point:
+    x, y = node.point(2)
+    return (x, y)
+
+
+def _parse_obstacle(node: Node) -> Obstacle:
+    kinds = ("circle", "polygon", "box")
+    if not isinstance(node.value, dict) or len(node.value) != 1:
+        raise node.fail(f"an obstacle is a mapping with exactly one key: {', '.join(kinds)}")
+    (kind,) = node.value.keys()
+    if kind not in kinds:
+        raise node.child(kind, None).fail(f"unknown obstacle kind (allowed: {', '.join(kinds)})")
+    body = node.child(kind, node.value[kind])
+    if kind == "circle":
+        k = body.mapping(required=("center", "radius"))
+        return Circle(center=_point(k["center"]), radius=k["radius"].number(positive=True))
+    if kind == "box":
+        k = body.mapping(required=("center", "size"), optional=("yaw_deg",))
+        size_nodes = k["size"].seq(2, 2)
+        size = (size_nodes[0].number(positive=True), size_nodes[1].number(positive=True))
+        yaw = k["yaw_deg"].number() if "yaw_deg" in k else 0.0
+        return Box(center=_point(k["center"]), size=size, yaw_deg=yaw)
+    k = body.mapping(required=("points",))
+    pts_node = k["points"]
+    pts = tuple(_point(n) for n in pts_node.seq())
+    if len(pts) < 3:
+        raise pts_node.fail(f"a polygon needs at least 3 points, got {len(pts)}")
+    _check_simple_polygon(pts_node, pts)
+    return Polygon(points=pts)
+
+
+def _check_simple_polygon(node: Node, pts: tuple[Point, ...]) -> None:
+    v = np.asarray(pts, dtype=float)
+    n = len(v)
+    for i in range(n):
+        if np.allclose(v[i], v[(i + 1) % n]):
+            raise node.fail(f"points {i} and {(i + 1) % n} coincide (do not repeat the first point)")
+    x, y = v[:, 0], v[:, 1]
+    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    if abs(area2) < 1e-9:
+        raise node.fail("polygon has zero area (points are collinear)")
+    for i in range(n):
+        a, b = v[i], v[(i + 1) % n]
+        for j in range(i + 1, n):
+            if j == i or (j + 1) % n == i or j == (i + 1) % n:
+                continue
+            c, d = v[j], v[(j + 1) % n]
+            if _segments_intersect(a, b, c, d):
+                raise node.fail(f"polygon is self-intersecting (edge {i} crosses edge {j})")
+
+
+def _segments_intersect(a, b, c, d) -> bool:
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    def on_seg(p, q, r):
+        return min(p[0], r[0]) - 1e-12 <= q[0] <= max(p[0], r[0]) + 1e-12 and \
+            min(p[1], r[1]) - 1e-12 <= q[1] <= max(p[1], r[1]) + 1e-12
+
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    if (o1 > 0) != (o2 > 0) and (o3 > 0) != (o4 > 0) and o1 != 0 and o2 != 0 and o3 != 0 and o4 != 0:
+        return True
+    eps = 1e-12
+    if abs(o1) < eps and on_seg(a, c, b):
+        return True
+    if abs(o2) < eps and on_seg(a, d, b):
+        return True
+    if abs(o3) < eps and on_seg(c, a, d):
+        return True
+    if abs(o4) < eps and on_seg(c, b, d):
+        return True
+    return False
