@@ -1,0 +1,370 @@
+"""Mission files (SPEC Sec. 4): fleet, formation, UOs, faults — typed, frozen, validated.
+
+Parses once at the edge and resolves the map relative to the mission file. No simulation here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Mapping
+
+from formca.errors import InputError
+from formca.yamlio import Node, read_yaml
+from planner.maps import Map, load_map
+
+Point = tuple[float, float]
+
+#: SPEC Sec. 4 defaults for every vehicle key.
+VEHICLE_DEFAULTS: dict[str, float] = {
+    "radius": 0.3,
+    "alert_radius": 1.5,
+    "danger_radius": 0.8,
+    "max_speed": 4.0,
+    "max_accel": 3.0,
+    "comm_range": 60.0,
+    "sensing_range": 30.0,
+}
+
+CONTROLLERS = ("paper", "synthesized")
+AVOIDANCE_MODES = ("predictive", "paper")
+FAULT_KINDS = ("breakdown", "runaway", "link_down")
+
+_EDGE_RE = re.compile(r"^\s*(\d+)\s*(<->|->|<-)\s*(\d+)\s*$")
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle. Radii [m]; ``max_speed`` [m/s]; ``max_accel`` [m/s^2]; ranges [m].
+    ``start`` None means: its reference slot around the map's start, facing the first leg."""
+
+    id: int
+    radius: float = VEHICLE_DEFAULTS["radius"]
+    alert_radius: float = VEHICLE_DEFAULTS["alert_radius"]
+    danger_radius: float = VEHICLE_DEFAULTS["danger_radius"]
+    max_speed: float = VEHICLE_DEFAULTS["max_speed"]
+    max_accel: float = VEHICLE_DEFAULTS["max_accel"]
+    comm_range: float = VEHICLE_DEFAULTS["comm_range"]
+    sensing_range: float = VEHICLE_DEFAULTS["sensing_range"]
+    start: Point | None = None
+
+
+@dataclass(frozen=True)
+class Formation:
+    """Reference formation: ``reference`` maps vehicle id -> (x forward, y left) [m] in the
+    formation frame; ``edges`` are (src, dst) pairs meaning dst reacts to src ("a->b");
+    ``reference_vehicle`` is an id or "auto" (roles rules, executor/topology.py)."""
+
+    reference: Mapping[int, Point]
+    edges: tuple[tuple[int, int], ...]
+    reference_vehicle: int | str
+    topology_text: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class UOSpec:
+    """An unidentified object: constant ``velocity`` from ``position``, or ``waypoints``
+    followed at ``speed``; appears at ``t_spawn`` [s]."""
+
+    id: int
+    t_spawn: float
+    radius: float
+    position: Point | None = None
+    velocity: Point | None = None
+    waypoints: tuple[Point, ...] = ()
+    speed: float | None = None
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """``breakdown`` / ``runaway`` (``velocity``, ``duration_s``) of ``vehicle``, or
+    ``link_down`` of ``link`` = (a, b), at time ``t`` [s]."""
+
+    t: float
+    kind: str
+    vehicle: int | None = None
+    velocity: Point | None = None
+    duration_s: float | None = None
+    link: tuple[int, int] | None = None
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission; ``map`` is already loaded (with the fleet's danger radius)."""
+
+    name: str
+    map: Map
+    vehicles: tuple[VehicleSpec, ...]
+    formation: Formation
+    duration_s: float = 120.0
+    seed: int = 0
+    reference_speed: float = 2.058
+    uos: tuple[UOSpec, ...] = ()
+    faults: tuple[FaultSpec, ...] = ()
+    controller: str = "paper"
+    avoidance: str = "predictive"
+    sensor_noise_m: float = 0.0
+    source: str = "<memory>"
+    map_path: str = ""
+    sha256: str = field(default="", compare=False)
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        """Vehicle ids in array order (the order of ``vehicles``)."""
+        return tuple(v.id for v in self.vehicles)
+
+    def vehicle(self, vid: int) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == vid:
+                return v
+        raise KeyError(vid)
+
+    @property
+    def max_danger_radius(self) -> float:
+        return max(v.danger_radius for v in self.vehicles)
+
+
+def parse_edges(texts: list[str] | tuple[str, ...], node: Node | None = None) -> tuple[tuple[int, int], ...]:
+    """``["1<->2", "2->3"]`` -> ``((1, 2), (2, 1), (2, 3))``; "a->b": b reacts to a."""
+    edges: list[tuple[int, int]] = []
+    for k, text in enumerate(texts):
+        sub = node.child(k, text) if node is not None else None
+        m = _EDGE_RE.match(text) if isinstance(text, str) else None
+        if not m:
+            msg = f"expected an edge like \"1<->2\" or \"1->2\", got {text!r}"
+            if sub is not None:
+                raise sub.fail(msg)
+            raise ValueError(msg)
+        a, op, b = int(m.group(1)), m.group(2), int(m.group(3))
+        if a == b:
+            msg = f"an edge needs two different vehicles, got {text!r}"
+            if sub is not None:
+                raise sub.fail(msg)
+            raise ValueError(msg)
+        pairs = {"->": [(a, b)], "<-": [(b, a)], "<->": [(a, b), (b, a)]}[op]
+        for e in pairs:
+            if e not in edges:
+                edges.append(e)
+    return tuple(edges)
+
+
+# --------------------------------------------------------------------------- loading
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission file and the map it names (relative to the mission file).
+
+    Raises
+    ------
+    InputError
+        For anything wrong in the mission or its map, naming the file and key path.
+    """
+    path = Path(path)
+    data = read_yaml(path)
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    return parse_mission(Node(data, str(path)), base_dir=path.parent, sha256=sha)
+
+
+def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
+                  map_override: Map | None = None) -> Mission:
+    """Validate a parsed mission document. ``map_override`` skips loading ``map:``."""
+    keys = root.mapping(
+        required=("name", "map", "vehicles", "formation"),
+        optional=("duration_s", "seed", "reference_speed", "vehicle_defaults", "uos",
+                  "controller", "avoidance", "sensor_noise_m", "faults"))
+    name = keys["name"].string()
+    map_rel = keys["map"].string()
+
+    defaults = dict(VEHICLE_DEFAULTS)
+    if "vehicle_defaults" in keys:
+        defaults.update(_vehicle_numbers(keys["vehicle_defaults"], allow_id=False))
+    vnodes = keys["vehicles"].seq(min_len=1)
+    vehicles: list[VehicleSpec] = []
+    seen: set[int] = set()
+    for vn in vnodes:
+        vals = _vehicle_numbers(vn, allow_id=True)
+        vid = vals.pop("id")
+        if vid in seen:
+            raise vn.child("id", vid).fail(f"duplicate vehicle id {vid}")
+        seen.add(vid)
+        start = vals.pop("start", None)
+        merged = {**defaults, **vals}
+        vehicles.append(VehicleSpec(id=vid, start=start, **merged))
+    for v, vn in zip(vehicles, vnodes):
+        if v.danger_radius >= v.alert_radius:
+            raise vn.fail(f"vehicle {v.id}: danger_radius {v.danger_radius:g} must be < "
+                          f"alert_radius {v.alert_radius:g}")
+        if v.radius > v.danger_radius:
+            raise vn.fail(f"vehicle {v.id}: radius {v.radius:g} must be <= danger_radius "
+                          f"{v.danger_radius:g}")
+
+    formation = _parse_formation(keys["formation"], [v.id for v in vehicles])
+
+    if map_override is not None:
+        mp = map_override
+        map_path = map_override.source
+    else:
+        map_file = (base_dir / map_rel)
+        danger = max(v.danger_radius for v in vehicles)
+        try:
+            mp = load_map(map_file, danger_radius_m=danger)
+        except InputError as exc:
+            if exc.message == "file not found" and exc.file == str(map_file):
+                raise keys["map"].fail(f"map file not found: {map_file}") from None
+            raise
+        map_path = str(map_file)
+
+    uos = tuple(_parse_uo(n) for n in keys["uos"].seq()) if "uos" in keys and keys["uos"].value is not None else ()
+    uo_ids = [u.id for u in uos]
+    for k, u in enumerate(uos):
+        if u.id in seen or uo_ids.count(u.id) > 1:
+            raise keys["uos"].child(k, None).child("id", u.id).fail(f"id {u.id} is already used")
+    faults = tuple(_parse_fault(n, set(seen)) for n in keys["faults"].seq()) \
+        if "faults" in keys and keys["faults"].value is not None else ()
+
+    return Mission(
+        name=name, map=mp, vehicles=tuple(vehicles), formation=formation,
+        duration_s=keys["duration_s"].number(positive=True) if "duration_s" in keys else 120.0,
+        seed=keys["seed"].integer(nonneg=True) if "seed" in keys else 0,
+        reference_speed=keys["reference_speed"].number(positive=True) if "reference_speed" in keys else 2.058,
+        uos=uos, faults=faults,
+        controller=keys["controller"].string(CONTROLLERS) if "controller" in keys else "paper",
+        avoidance=keys["avoidance"].string(AVOIDANCE_MODES) if "avoidance" in keys else "predictive",
+        sensor_noise_m=keys["sensor_noise_m"].number(nonneg=True) if "sensor_noise_m" in keys else 0.0,
+        source=root.file, map_path=map_path, sha256=sha256,
+    )
+
+
+def _vehicle_numbers(node: Node, allow_id: bool) -> dict:
+    optional = list(VEHICLE_DEFAULTS) + (["start"] if allow_id else [])
+    keys = node.mapping(required=("id",) if allow_id else (), optional=optional)
+    out: dict = {}
+    if allow_id:
+        out["id"] = keys["id"].integer(nonneg=True)
+    for k in VEHICLE_DEFAULTS:
+        if k in keys:
+            out[k] = keys[k].number(positive=True)
+    if "start" in keys:
+        x, y = keys["start"].point(2)
+        out["start"] = (x, y)
+    return out
+
+
+def _parse_formation(node: Node, ids: list[int]) -> Formation:
+    keys = node.mapping(required=("reference", "topology"), optional=("reference_vehicle",))
+    ref: dict[int, Point] = {}
+    for vid, pn in keys["reference"].items():
+        if isinstance(vid, bool) or not isinstance(vid, int):
+            raise pn.fail(f"expected a vehicle id (integer) as key, got {vid!r}")
+        if vid not in ids:
+            raise pn.fail(f"vehicle {vid} is not in vehicles")
+        x, y = pn.point(2)
+        ref[vid] = (x, y)
+    missing = [i for i in ids if i not in ref]
+    if missing:
+        raise keys["reference"].fail(f"no slot for vehicle(s) {', '.join(map(str, missing))}")
+    pts = list(ref.items())
+    for a in range(len(pts)):
+        for b in range(a + 1, len(pts)):
+            (ia, pa), (ib, pb) = pts[a], pts[b]
+            if abs(pa[0] - pb[0]) < 1e-9 and abs(pa[1] - pb[1]) < 1e-9:
+                raise keys["reference"].fail(f"vehicles {ia} and {ib} share the same slot")
+    tnode = keys["topology"]
+    texts = [n.string() for n in tnode.seq(min_len=1 if len(ids) > 1 else 0)]
+    edges = parse_edges(texts, tnode)
+    for k, (a, b) in enumerate(edges):
+        for v in (a, b):
+            if v not in ids:
+                raise tnode.fail(f"edge {a}->{b} names vehicle {v}, which is not in vehicles")
+    rv: int | str = "auto"
+    if "reference_vehicle" in keys:
+        rn = keys["reference_vehicle"]
+        if rn.value == "auto":
+            rv = "auto"
+        else:
+            rv = rn.integer()
+            if rv not in ids:
+                raise rn.fail(f"vehicle {rv} is not in vehicles")
+    return Formation(reference=dict(sorted(ref.items(), key=lambda kv: ids.index(kv[0]))),
+                     edges=edges, reference_vehicle=rv, topology_text=tuple(texts))
+
+
+def _parse_uo(node: Node) -> UOSpec:
+    keys = node.mapping(required=("id", "t_spawn"),
+                        optional=("position", "velocity", "waypoints", "speed", "radius"))
+    uid = keys["id"].integer(nonneg=True)
+    t_spawn = keys["t_spawn"].number(nonneg=True)
+    radius = keys["radius"].number(positive=True) if "radius" in keys else 0.5
+    if "waypoints" in keys:
+        for k in ("position", "velocity"):
+            if k in keys:
+                raise keys[k].fail("give either waypoints + speed or position + velocity, not both")
+        if "speed" not in keys:
+            raise node.child("speed", None).fail("missing required key (waypoints need a speed)")
+        wps = tuple(tuple(n.point(2)) for n in keys["waypoints"].seq(min_len=1))
+        return UOSpec(id=uid, t_spawn=t_spawn, radius=radius, waypoints=wps,  # type: ignore[arg-type]
+                      speed=keys["speed"].number(nonneg=True))
+    if "position" not in keys:
+        raise node.child("position", None).fail("missing required key (or give waypoints + speed)")
+    if "speed" in keys:
+        raise keys["speed"].fail("speed goes with waypoints; with position give a velocity")
+    pos = tuple(keys["position"].point(2))
+    vel = tuple(keys["velocity"].point(2)) if "velocity" in keys else (0.0, 0.0)
+    return UOSpec(id=uid, t_spawn=t_spawn, radius=radius, position=pos, velocity=vel)  # type: ignore[arg-type]
+
+
+def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
+    if not isinstance(node.value, dict):
+        raise node.fail("expected a mapping")
+    kind_node = node.child("kind", node.value.get("kind"))
+    if "kind" not in node.value:
+        raise kind_node.fail("missing required key")
+    kind = kind_node.string(FAULT_KINDS)
+    if kind == "link_down":
+        keys = node.mapping(required=("t", "kind", "link"))
+        ln = keys["link"]
+        edges = parse_edges([ln.string()], Node([ln.value], ln.file, ln.path)) if isinstance(ln.value, str) else None
+        if not edges:
+            raise ln.fail("expected a link like \"1<->3\"")
+        a, b = edges[0]
+        for v in (a, b):
+            if v not in ids:
+                raise ln.fail(f"vehicle {v} is not in vehicles")
+        return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, link=(min(a, b), max(a, b)))
+    if kind == "runaway":
+        keys = node.mapping(required=("t", "kind", "vehicle", "velocity", "duration_s"))
+    else:
+        keys = node.mapping(required=("t", "kind", "vehicle"))
+    vid = keys["vehicle"].integer()
+    if vid not in ids:
+        raise keys["vehicle"].fail(f"vehicle {vid} is not in vehicles")
+    if kind == "runaway":
+        vel = tuple(keys["velocity"].point(2))
+        return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, vehicle=vid,
+                         velocity=vel, duration_s=keys["duration_s"].number(positive=True))  # type: ignore[arg-type]
+    return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, vehicle=vid)
+
+
+# --------------------------------------------------------------------------- the paper fleet
+
+#: The paper's fleet (Sec. IV-B, Fig. 7 A): robot 2 is the RV, 1 and 3 its neighbours.
+PAPER_REFERENCE: dict[int, Point] = {1: (-3.0, 3.0), 2: (0.0, 0.0), 3: (-3.0, -3.0)}
+PAPER_TOPOLOGY: tuple[str, ...] = ("1<->2", "2<->3", "1<->3")
+
+
+def paper_mission(mp: Map) -> Mission:
+    """The paper's 3-vehicle fleet and formation on map ``mp`` (used by ``formca plan`` when
+    no ``--mission`` is given). Must equal ``missions/paper.yaml`` (a test checks it)."""
+    return Mission(
+        name="paper", map=mp,
+        vehicles=tuple(VehicleSpec(id=i) for i in (1, 2, 3)),
+        formation=Formation(reference=dict(PAPER_REFERENCE), edges=parse_edges(list(PAPER_TOPOLOGY)),
+                            reference_vehicle=2, topology_text=PAPER_TOPOLOGY),
+        duration_s=120.0, seed=0, reference_speed=2.058, source="<paper defaults>",
+        map_path=mp.source)
+
+
+def with_map(m: Mission, mp: Map) -> Mission:
+    """A copy of ``m`` on another map."""
+    return replace(m, map=mp, map_path=mp.source)

@@ -1,0 +1,186 @@
+"""The geometry schedule (SPEC Sec. 4): data model, YAML read/write, and shape-at-s lookup.
+
+Only the format and its semantics; building a schedule is planner/api.py's job.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from formca.errors import InputError
+from formca.yamlio import Node, read_yaml
+from planner.path import DEFAULT_CORNER_RADIUS_M, RoutePath
+
+Point = tuple[float, float]
+
+#: Default distance over which the formation blends from one shape to the next [m].
+DEFAULT_TRANSITION_M = 6.0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Hold ``formation`` (name) with ``offsets`` (id -> (x fwd, y left) [m]) for polyline
+    arc length ``s`` in [s_start, s_end) [m]; the shape is blended in over the first
+    ``transition_m`` of the segment. ``reason`` explains every non-reference segment."""
+
+    s_start: float
+    s_end: float
+    formation: str
+    offsets: Mapping[int, Point]
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class Validation:
+    collision_free: bool
+    min_clearance_m: float
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A geometry schedule. ``route`` (K, 2) planned waypoints [m]; ``length_m`` polyline
+    length [m]; ``segments`` cover [0, length_m] without gaps, in order."""
+
+    map_name: str
+    map_sha256: str
+    route: tuple[Point, ...]
+    length_m: float
+    segments: tuple[Segment, ...]
+    validation: Validation
+    transition_m: float = DEFAULT_TRANSITION_M
+    corner_radius_m: float = DEFAULT_CORNER_RADIUS_M
+    source: str = field(default="<memory>", compare=False)
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(self.segments[0].offsets.keys())
+
+    def path(self) -> RoutePath:
+        """The smooth reference path both planner and executor follow."""
+        return RoutePath.build(np.asarray(self.route), self.corner_radius_m)
+
+    def segment_index(self, s) -> np.ndarray:
+        """Index of the segment holding polyline arc length ``s`` [m] (vectorised)."""
+        starts = np.array([g.s_start for g in self.segments])
+        return np.clip(np.searchsorted(starts, np.asarray(s, dtype=float), side="right") - 1,
+                       0, len(self.segments) - 1)
+
+    def offsets_array(self) -> np.ndarray:
+        """(G, N, 2) offsets of every segment, vehicles in :attr:`ids` order [m]."""
+        ids = self.ids
+        return np.array([[g.offsets[i] for i in ids] for g in self.segments], dtype=float)
+
+    def offsets_at(self, s) -> np.ndarray:
+        """Formation offsets (..., N, 2) [m] at polyline arc length ``s`` [m], blended with a
+        smoothstep from the previous segment's shape over ``transition_m`` after a switch."""
+        s = np.asarray(s, dtype=float)
+        g = self.segment_index(s)
+        offs = self.offsets_array()
+        starts = np.array([seg.s_start for seg in self.segments])
+        cur = offs[g]
+        prev = offs[np.maximum(g - 1, 0)]
+        if self.transition_m <= 0:
+            return cur
+        u = np.clip((s - starts[g]) / self.transition_m, 0.0, 1.0)
+        u = np.where(g == 0, 1.0, u)
+        w = u * u * (3.0 - 2.0 * u)
+        return prev + (cur - prev) * w[..., None, None]
+
+
+# ------------------------------------------------------------------------ YAML I/O
+
+def schedule_to_dict(sch: Schedule) -> dict:
+    def num(x: float) -> float:
+        return float(round(float(x), 4))
+
+    segs = []
+    for g in sch.segments:
+        d = {"s_start": num(g.s_start), "s_end": num(g.s_end), "formation": g.formation,
+             "offsets": {int(i): [num(p[0]), num(p[1])] for i, p in g.offsets.items()}}
+        if g.reason:
+            d["reason"] = g.reason
+        segs.append(d)
+    return {
+        "map": sch.map_name,
+        "map_sha256": sch.map_sha256,
+        "route": [[num(x), num(y)] for x, y in sch.route],
+        "length_m": num(sch.length_m),
+        "transition_m": num(sch.transition_m),
+        "corner_radius_m": num(sch.corner_radius_m),
+        "segments": segs,
+        "validation": {"collision_free": bool(sch.validation.collision_free),
+                       "min_clearance_m": num(sch.validation.min_clearance_m)},
+    }
+
+
+def dump_schedule(sch: Schedule, path: str | Path | None = None) -> str:
+    """Serialise to YAML text (deterministic bytes); write atomically to ``path`` if given."""
+    import yaml
+
+    text = yaml.safe_dump(schedule_to_dict(sch), sort_keys=False, default_flow_style=None, width=100)
+    if path is not None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return text
+
+
+def load_schedule(path: str | Path) -> Schedule:
+    """Load and validate a schedule file written by ``formca plan``."""
+    path = Path(path)
+    return parse_schedule(Node(read_yaml(path), str(path)))
+
+
+def parse_schedule(root: Node) -> Schedule:
+    keys = root.mapping(required=("map", "route", "length_m", "segments", "validation"),
+                        optional=("map_sha256", "transition_m", "corner_radius_m"))
+    route = tuple(tuple(n.point(2)) for n in keys["route"].seq(min_len=2))
+    length = keys["length_m"].number(positive=True)
+    poly = float(np.sum(np.linalg.norm(np.diff(np.asarray(route), axis=0), axis=1)))
+    if abs(poly - length) > max(0.01, 1e-4 * length):
+        raise keys["length_m"].fail(f"is {length:g} but the route is {poly:.3f} m long")
+    segs: list[Segment] = []
+    ids: list[int] | None = None
+    for k, sn in enumerate(keys["segments"].seq(min_len=1)):
+        sk = sn.mapping(required=("s_start", "s_end", "formation", "offsets"), optional=("reason",))
+        s0, s1 = sk["s_start"].number(), sk["s_end"].number()
+        if s1 <= s0:
+            raise sk["s_end"].fail(f"must be > s_start ({s0:g}), got {s1:g}")
+        expected = 0.0 if k == 0 else segs[-1].s_end
+        if not math.isclose(s0, expected, abs_tol=1e-6):
+            raise sk["s_start"].fail(f"segments must follow without gaps: expected {expected:g}, got {s0:g}")
+        offs: dict[int, Point] = {}
+        for vid, pn in sk["offsets"].items():
+            if isinstance(vid, bool) or not isinstance(vid, int):
+                raise pn.fail(f"expected a vehicle id (integer) as key, got {vid!r}")
+            x, y = pn.point(2)
+            offs[vid] = (x, y)
+        if ids is None:
+            ids = list(offs)
+        elif sorted(offs) != sorted(ids):
+            raise sk["offsets"].fail(f"vehicles {sorted(offs)} differ from the first segment's {sorted(ids)}")
+        offs = {i: offs[i] for i in ids}
+        formation = sk["formation"].string()
+        reason = sk["reason"].string() if "reason" in sk else None
+        segs.append(Segment(s0, s1, formation, offs, reason))
+    if not math.isclose(segs[-1].s_end, length, abs_tol=max(0.01, 1e-4 * length)):
+        raise keys["segments"].fail(f"last segment ends at {segs[-1].s_end:g}, route length is {length:g}")
+    vk = keys["validation"].mapping(required=("collision_free", "min_clearance_m"))
+    cf = vk["collision_free"].value
+    if not isinstance(cf, bool):
+        raise vk["collision_free"].fail("expected true or false")
+    val = Validation(cf, vk["min_clearance_m"].number())
+    return Schedule(
+        map_name=keys["map"].string(),
+        map_sha256=keys["map_sha256"].string() if "map_sha256" in keys else "",
+        route=route, length_m=length, segments=tuple(segs), validation=val,  # type: ignore[arg-type]
+        transition_m=keys["transition_m"].number(nonneg=True) if "transition_m" in keys else DEFAULT_TRANSITION_M,
+        corner_radius_m=keys["corner_radius_m"].number(nonneg=True) if "corner_radius_m" in keys else DEFAULT_CORNER_RADIUS_M,
+        source=root.file)
