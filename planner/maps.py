@@ -238,10 +238,6 @@ def _check_simple_polygon(node: Node, pts: tuple[Point, ...]) -> None:
     for i in range(n):
         if np.allclose(v[i], v[(i + 1) % n]):
             raise node.fail(f"points {i} and {(i + 1) % n} coincide (do not repeat the first point)")
-    x, y = v[:, 0], v[:, 1]
-    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-    if abs(area2) < 1e-9:
-        raise node.fail("polygon has zero area (points are collinear)")
     for i in range(n):
         a, b = v[i], v[(i + 1) % n]
         for j in range(i + 1, n):
@@ -250,6 +246,10 @@ def _check_simple_polygon(node: Node, pts: tuple[Point, ...]) -> None:
             c, d = v[j], v[(j + 1) % n]
             if _segments_intersect(a, b, c, d):
                 raise node.fail(f"polygon is self-intersecting (edge {i} crosses edge {j})")
+    x, y = v[:, 0], v[:, 1]
+    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    if abs(area2) < 1e-9:
+        raise node.fail("polygon has zero area (points are collinear)")
 
 
 def _segments_intersect(a, b, c, d) -> bool:

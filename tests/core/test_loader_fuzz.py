@@ -1,0 +1,149 @@
+"""Fuzzing the loaders: whatever the bytes, load_map / load_mission / load_schedule return a
+valid object or raise InputError (one line, exit code 2) — never another exception."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import yaml
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from formca.errors import InputError
+from planner.maps import Map, load_map
+from planner.mission import Mission, load_mission
+from planner.schedule import Schedule, load_schedule
+
+SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+MAP = {
+    "name": "fz", "bounds": [0, 0, 100, 50], "start": [5, 5], "goal": [95, 45], "via": [[50, 25]],
+    "obstacles": [{"circle": {"center": [30, 30], "radius": 3}},
+                  {"polygon": {"points": [[60, 5], [70, 5], [65, 15]]}},
+                  {"box": {"center": [80, 30], "size": [4, 10], "yaw_deg": 30}}],
+}
+MISSION = {
+    "name": "fz", "map": "map.yaml", "duration_s": 60, "seed": 1, "reference_speed": 2.0,
+    "vehicle_defaults": {"radius": 0.3, "alert_radius": 1.5, "danger_radius": 0.8},
+    "vehicles": [{"id": 1}, {"id": 2, "start": [5, 8]}, {"id": 3}],
+    "formation": {"reference": {1: [-3, 3], 2: [0, 0], 3: [-3, -3]},
+                  "topology": ["1<->2", "2<->3", "1<->3"], "reference_vehicle": 2},
+    "uos": [{"id": 101, "t_spawn": 3, "position": [50, 20], "velocity": [1, 0]}],
+    "faults": [{"t": 4, "kind": "runaway", "vehicle": 3, "velocity": [1, 0], "duration_s": 2}],
+}
+SCHEDULE = {
+    "map": "fz", "map_sha256": "0" * 64, "route": [[0, 0], [10, 0], [10, 10]], "length_m": 20.0,
+    "segments": [{"s_start": 0.0, "s_end": 8.0, "formation": "reference", "offsets": {1: [0, 0], 2: [-3, 3]}},
+                 {"s_start": 8.0, "s_end": 20.0, "formation": "single-file", "offsets": {1: [0, 0], 2: [-2, 0]},
+                  "reason": "narrow"}],
+    "validation": {"collision_free": True, "min_clearance_m": 0.4},
+}
+
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+values = st.recursive(scalars, lambda ch: st.one_of(st.lists(ch, max_size=4),
+                                                    st.dictionaries(st.one_of(st.text(max_size=6), st.integers(-3, 5)), ch, max_size=4)),
+                      max_leaves=8)
+
+
+def _paths(doc, prefix=()):
+    yield prefix
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _paths(v, prefix + (i,))
+
+
+def mutate(doc, data):
+    doc = copy.deepcopy(doc)
+    for _ in range(data.draw(st.integers(1, 3))):
+        paths = list(_paths(doc))
+        path = data.draw(st.sampled_from(paths))
+        action = data.draw(st.sampled_from(["replace", "delete", "add"]))
+        if not path:
+            if action == "replace":
+                doc = data.draw(values)
+            continue
+        parent = doc
+        for k in path[:-1]:
+            parent = parent[k]
+        if not isinstance(parent, (dict, list)):
+            continue
+        key = path[-1]
+        if action == "replace":
+            parent[key] = data.draw(values)
+        elif action == "delete":
+            del parent[key]
+        elif isinstance(parent, dict):
+            parent[data.draw(st.text(max_size=6))] = data.draw(values)
+        else:
+            parent.append(data.draw(values))
+    return doc
+
+
+def _check(fn, path: Path, ok_type):
+    try:
+        out = fn(path)
+    except InputError as exc:
+        line = str(exc)
+        assert "\n" not in line and exc.file and line.startswith(exc.file + ": ")
+        assert Path(exc.file).parent == path.parent  # names the file at fault (mission or its map)
+        assert exc.exit_code == 2
+        return
+    assert isinstance(out, ok_type)
+
+
+@SETTINGS
+@given(raw=st.binary(max_size=300))
+def test_random_bytes(tmp_path, raw):
+    p = tmp_path / "x.yaml"
+    p.write_bytes(raw)
+    _check(load_map, p, Map)
+    _check(load_schedule, p, Schedule)
+
+
+@SETTINGS
+@given(text=st.text(alphabet=st.sampled_from(list("{}[]:,-'\"\n #&*!|>%@`abc019.")), max_size=200))
+def test_yaml_punctuation_soup(tmp_path, text):
+    p = tmp_path / "x.yaml"
+    p.write_text(text)
+    _check(load_map, p, Map)
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
+    _check(load_mission, p, Mission)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_mutated_map(tmp_path, data):
+    p = tmp_path / "map.yaml"
+    p.write_text(yaml.safe_dump(mutate(MAP, data)))
+    _check(load_map, p, Map)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_mutated_mission(tmp_path, data):
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
+    p = tmp_path / "mission.yaml"
+    p.write_text(yaml.safe_dump(mutate(MISSION, data)))
+    _check(load_mission, p, Mission)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_mutated_schedule(tmp_path, data):
+    p = tmp_path / "schedule.yaml"
+    p.write_text(yaml.safe_dump(mutate(SCHEDULE, data)))
+    _check(load_schedule, p, Schedule)
+
+
+def test_unmutated_documents_load(tmp_path):
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
+    assert isinstance(load_map(tmp_path / "map.yaml"), Map)
+    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(MISSION))
+    assert isinstance(load_mission(tmp_path / "mission.yaml"), Mission)
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(SCHEDULE))
+    assert isinstance(load_schedule(tmp_path / "s.yaml"), Schedule)
