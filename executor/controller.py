@@ -1,0 +1,336 @@
+"""EDA formation controller (Yang et al. 2017, Sec. IV-A): IAS model, H-infinity eq. (7), PI.
+
+Pure numpy over (N, dim) arrays, discretised once by exact ZOH; it must not import
+pybullet, ompl or control, nor know anything about topology (see executor/formation.py).
+
+Reading implemented (the paper is silent; SPEC Sec. 2 offers it and tests/controller checks
+it): per vehicle and per axis the IAS state is x = [p, p', th, th'] where p is the vehicle's
+local formation error e = p_i - p_i^d, and th is a controller-internal state integrated from
+th'' = k1 th + k2 u + k3 w with w = -e.  The command is
+u = Ck xk + Dk x + Kp (th + Ki * integral(th)),  xk' = Ak xk + Bk x.
+So each axis carries 7 controller states ``xc = [th, th', xk (nk), z]`` with z' = th.
+
+Large errors (a 3 m step asks for ~57 m/s^2) are handled by a reference governor: the
+controller regulates e_c = e - r, where the governor offset r (per vehicle, vector) absorbs
+whatever part of the error lies outside the linear range and is then brought back to zero
+along a smooth, acceleration-limited path whose acceleration is fed forward. When r = 0
+and the error is within range, the loop is exactly the linear loop certified by
+executor/stability.py. The IAS states are always driven with the feedback part of the
+command actually applied (after saturation), which is the anti-windup.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = [
+    "ControllerGains",
+    "PAPER_GAINS",
+    "gains_for",
+    "ias_matrices",
+    "controller_state_space",
+    "loop_matrix",
+    "discretize_zoh",
+    "GovernorParams",
+    "FleetController",
+]
+
+
+def _ro(a: Any) -> np.ndarray:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """The linear controller, identical on every axis of every vehicle.
+
+    Ak : (nk, nk), Bk : (nk, 4), Ck : (1, nk), Dk : (1, 4) float arrays — eq. (7) shapes
+    (nk = 4 for the paper; a reduced synthesised controller may have another order).
+    k1, k2, k3 : IAS parameters of eq. (3)-(6).  kp, ki : PI compensator Kp (1 + Ki / s).
+    name, gamma : label and H-infinity bound (nan when unknown), for reports only.
+    """
+
+    Ak: np.ndarray
+    Bk: np.ndarray
+    Ck: np.ndarray
+    Dk: np.ndarray
+    k1: float = 24.5
+    k2: float = -2.5
+    k3: float = 8.3
+    kp: float = 10.0
+    ki: float = 15.0
+    name: str = field(default="paper", compare=False)
+    gamma: float = field(default=float("nan"), compare=False)
+
+    def __post_init__(self) -> None:
+        for key in ("Ak", "Bk", "Ck", "Dk"):
+            object.__setattr__(self, key, _ro(getattr(self, key)))
+        nk = self.Ak.shape[0]
+        if (self.Ak.shape != (nk, nk) or self.Bk.shape != (nk, 4)
+                or self.Ck.shape != (1, nk) or self.Dk.shape != (1, 4)):
+            raise ValueError(
+                f"controller shapes must be Ak (nk,nk), Bk (nk,4), Ck (1,nk), Dk (1,4); got "
+                f"{self.Ak.shape} {self.Bk.shape} {self.Ck.shape} {self.Dk.shape}")
+
+    @property
+    def nk(self) -> int:
+        """Order of the H-infinity controller."""
+        return int(self.Ak.shape[0])
+
+
+PAPER_GAINS = ControllerGains(
+    # Yang et al. 2017, eq. (7)
+    Ak=[[-4.8716, -0.0372, -0.0311, 0.0],
+        [0.0634, -4.8907, -0.0142, 0.0],
+        [-0.3507, 1.1765, -4.7396, 0.0001],
+        [-0.0020, 0.0055, 0.0013, -5.0000]],
+    Bk=[[9.4332, 8.2024, 29.9302, 6.0602],
+        [4.0572, 4.6614, 15.2525, 3.0928],
+        [-55.6087, -35.5943, -95.5597, -19.3688],
+        [-0.2921, -0.1942, -0.5328, -0.1080]],
+    Ck=[[0.1730, -0.1674, -0.0484, 0.0]],
+    Dk=[[19.1812, 16.6582, 70.1396, 14.1985]],
+    k1=24.5, k2=-2.5, k3=8.3, kp=10.0, ki=15.0, name="paper", gamma=float("nan"),
+)
+
+
+def gains_for(mission: Any) -> ControllerGains:
+    """Controller for ``mission.controller``: 'paper' -> PAPER_GAINS, 'synthesized' ->
+    executor.synthesis (imported lazily; it imports python-control)."""
+    kind = getattr(mission, "controller", "paper") or "paper"
+    if kind == "paper":
+        return PAPER_GAINS
+    if kind == "synthesized":
+        from executor.synthesis import synthesized_gains
+
+        return synthesized_gains()
+    from formca.errors import InputError
+
+    raise InputError(str(getattr(mission, "source", "mission")), "controller",
+                     f"must be 'paper' or 'synthesized', got {kind!r}")
+
+
+def ias_matrices(g: ControllerGains = PAPER_GAINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """IAS of eq. (4): returns A (4, 4), B1 (4, 1) (input w), B2 (4, 1) (input u)."""
+    A = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, g.k1, 0]], dtype=float)
+    B1 = np.array([[0], [0], [0], [g.k3]], dtype=float)
+    B2 = np.array([[0], [1], [0], [g.k2]], dtype=float)
+    return A, B1, B2
+
+
+def controller_state_space(g: ControllerGains = PAPER_GAINS
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous controller per axis, states xc = [th, th', xk (nk), z], inputs [e, e', u].
+
+    Returns Ac (nc, nc), Bc (nc, 3), Cc (1, nc), Dc (1, 2) with nc = nk + 3, such that
+    xc' = Ac xc + Bc [e, e', u]  and  u_fb = Cc xc + Dc [e, e'].
+    ``u`` is the feedback command actually applied (anti-windup input); w = -e.
+    """
+    nk = g.nk
+    nc = nk + 3
+    Ac = np.zeros((nc, nc))
+    Bc = np.zeros((nc, 3))
+    Ac[0, 1] = 1.0
+    Ac[1, 0] = g.k1
+    Bc[1, 0] = -g.k3          # k3 * w with w = -e
+    Bc[1, 2] = g.k2
+    # xk' = Ak xk + Bk [e, e', th, th']
+    Ac[2:2 + nk, 2:2 + nk] = g.Ak
+    Ac[2:2 + nk, 0:2] = g.Bk[:, 2:4]
+    Bc[2:2 + nk, 0:2] = g.Bk[:, 0:2]
+    Ac[nc - 1, 0] = 1.0       # z' = th
+    Cc = np.zeros((1, nc))
+    Cc[0, 0] = g.Dk[0, 2] + g.kp
+    Cc[0, 1] = g.Dk[0, 3]
+    Cc[0, 2:2 + nk] = g.Ck[0]
+    Cc[0, nc - 1] = g.kp * g.ki
+    Dc = g.Dk[:, 0:2].copy()
+    return Ac, Bc, Cc, Dc
+
+
+def loop_matrix(g: ControllerGains = PAPER_GAINS, lam: complex = 1.0) -> np.ndarray:
+    """Continuous closed loop of one axis, states [p, p', xc]: (nk + 5, nk + 5).
+
+    The controller reads e = lam * p (lam = 1: a single vehicle regulating its own error;
+    lam = an eigenvalue of the coupling matrix: one mode of a coupled formation).
+    Complex lam gives a complex matrix.
+    """
+    Ac, Bc, Cc, Dc = controller_state_space(g)
+    nc = Ac.shape[0]
+    dtype = complex if np.iscomplexobj(lam) and np.imag(lam) != 0 else float
+    lam = lam if dtype is complex else float(np.real(lam))
+    n = nc + 2
+    M = np.zeros((n, n), dtype=dtype)
+    # u = Cc xc + Dc [lam p, lam p']
+    U = np.zeros(n, dtype=dtype)
+    U[0] = Dc[0, 0] * lam
+    U[1] = Dc[0, 1] * lam
+    U[2:] = Cc[0]
+    M[0, 1] = 1.0
+    M[1, :] = U
+    M[2:, 2:] = Ac
+    M[2:, 0] += Bc[:, 0] * lam
+    M[2:, 1] += Bc[:, 1] * lam
+    M[2:, :] += np.outer(Bc[:, 2], U)
+    return M
+
+
+def discretize_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: x+ = Ad x + Bd u with u held over dt [s]."""
+    n, m = B.shape
+    blk = np.zeros((n + m, n + m))
+    blk[:n, :n] = A
+    blk[:n, n:] = B
+    E = expm(blk * dt)
+    return E[:n, :n].copy(), E[:n, n:].copy()
+
+
+@dataclass(frozen=True)
+class GovernorParams:
+    """Reference governor (our addition; the paper is silent on actuator limits).
+
+    lin_frac : fraction of max_accel the feedback may ask for from the error alone; sets
+        the linear range |e_c| <= lin_frac a_max / |Dk_p|, |e_c'| <= lin_frac a_max / |Dk_v|.
+    accel_frac : fraction of max_accel the governor's own path may use [-].
+    wn : natural frequency of the governor's path back to zero [rad/s] (critically damped).
+    speed_frac : cap on the governor's rate |r'| as a fraction of max_speed [-].
+    """
+
+    lin_frac: float = 0.25
+    accel_frac: float = 0.5
+    wn: float = 1.2
+    speed_frac: float = 0.5
+
+
+class FleetController:
+    """The controller of every vehicle and axis, one array step per control period.
+
+    Parameters
+    ----------
+    n : number of vehicles N.
+    dim : number of axes (2 or 3).
+    dt : control period [s]; the controller is discretised once, here.
+    gains : linear controller (PAPER_GAINS or a synthesised one).
+    max_accel, max_speed : float or (N,) float array [m/s^2], [m/s].
+    governor : GovernorParams, or None to disable the reference governor (plain
+        saturation + anti-windup only).
+    """
+
+    def __init__(self, n: int, dim: int = 2, dt: float = 1 / 60,
+                 gains: ControllerGains = PAPER_GAINS,
+                 max_accel: float | np.ndarray = 3.0, max_speed: float | np.ndarray = 4.0,
+                 governor: GovernorParams | None = GovernorParams()) -> None:
+        if n < 0 or dim < 1 or not dt > 0:
+            raise ValueError(f"need n >= 0, dim >= 1, dt > 0; got {n}, {dim}, {dt}")
+        self.n, self.dim, self.dt, self.gains = int(n), int(dim), float(dt), gains
+        Ac, Bc, Cc, Dc = controller_state_space(gains)
+        Ad, Bd = discretize_zoh(Ac, Bc, self.dt)
+        self.nc = Ac.shape[0]
+        # row-vector forms so that X (N, dim, nc) @ AdT is one matmul
+        self._AdT = Ad.T.copy()
+        self._bd_e, self._bd_v, self._bd_u = Bd[:, 0].copy(), Bd[:, 1].copy(), Bd[:, 2].copy()
+        self._cc = Cc[0].copy()
+        self._dp, self._dv = float(Dc[0, 0]), float(Dc[0, 1])
+        self.max_accel = np.broadcast_to(np.asarray(max_accel, float), (self.n,)).copy()
+        self.max_speed = np.broadcast_to(np.asarray(max_speed, float), (self.n,)).copy()
+        if np.any(self.max_accel <= 0) or np.any(self.max_speed <= 0):
+            raise ValueError("max_accel and max_speed must be > 0")
+        self.governor = governor
+        if governor is not None:
+            self._e_lin = governor.lin_frac * self.max_accel / max(abs(self._dp), 1e-9)
+            self._v_lin = governor.lin_frac * self.max_accel / max(abs(self._dv), 1e-9)
+            self._a_gov = governor.accel_frac * self.max_accel
+            self._v_gov = governor.speed_frac * self.max_speed
+        self.X = np.zeros((self.n, self.dim, self.nc))
+        self.r = np.zeros((self.n, self.dim))
+        self.rd = np.zeros((self.n, self.dim))
+        self.saturated = np.zeros(self.n, dtype=bool)
+
+    def reset(self, index: int | np.ndarray | None = None) -> None:
+        """Zero the internal states of vehicle rows ``index`` (all when None)."""
+        sel = slice(None) if index is None else index
+        self.X[sel] = 0.0
+        self.r[sel] = 0.0
+        self.rd[sel] = 0.0
+        self.saturated[sel] = False
+
+    @staticmethod
+    def _clip_norm(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
+        """Scale rows of x (N, dim) so that |x_i| <= limit_i."""
+        nrm = np.linalg.norm(x, axis=-1)
+        scale = np.minimum(1.0, limit / np.maximum(nrm, 1e-300))
+        return x * scale[:, None]
+
+    def step(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
+             a_ff: np.ndarray | None = None, active: np.ndarray | None = None) -> np.ndarray:
+        """One control step for the whole fleet.
+
+        Parameters
+        ----------
+        e, e_dot : (N, dim) float arrays [m], [m/s] — formation error and its rate.
+        v : (N, dim) float array [m/s] — vehicle velocity.
+        a_ff : (N, dim) float array [m/s^2] or None — feed-forward acceleration of the
+            desired position, added to the feedback command before saturation.
+        active : (N,) bool array or None — inactive rows return 0 and keep their states.
+
+        Returns
+        -------
+        (N, dim) float array [m/s^2], the applied acceleration: |u_i| <= max_accel_i and
+        |v_i + u_i dt| <= max_speed_i. Internal states are updated with it (anti-windup).
+        """
+        e = np.asarray(e, float)
+        e_dot = np.asarray(e_dot, float)
+        v = np.asarray(v, float)
+        dt = self.dt
+        a_gov = np.zeros_like(e)
+        if self.governor is not None:
+            # 1. project the error into the linear range by moving the governor offset r
+            ec = e - self.r
+            ecd = e_dot - self.rd
+            r = self.r + (ec - self._clip_norm(ec, self._e_lin))
+            rd = self.rd + (ecd - self._clip_norm(ecd, self._v_lin))
+            # 2. governor path back to zero: saturated critically damped PD
+            wn = self.governor.wn
+            a_gov = self._clip_norm(-wn * wn * r - 2.0 * wn * rd, self._a_gov)
+            ec = e - r
+            ecd = e_dot - rd
+        else:
+            ec, ecd = e, e_dot
+        X = self.X
+        u_fb = X @ self._cc + self._dp * ec + self._dv * ecd
+        u = u_fb + a_gov
+        if a_ff is not None:
+            u = u + a_ff
+        u_app = self._clip_norm(u, self.max_accel)
+        v_next = self._clip_norm(v + u_app * dt, self.max_speed)
+        u_app = (v_next - v) / dt
+        u_app = self._clip_norm(u_app, self.max_accel)
+        sat = np.any(np.abs(u_app - u) > 1e-9 * (1.0 + np.abs(u)), axis=-1)
+        # feedback part actually applied, per axis: the IAS anti-windup input
+        u_fb_app = u_app - a_gov - (a_ff if a_ff is not None else 0.0)
+        Xn = X @ self._AdT + (ec[..., None] * self._bd_e + ecd[..., None] * self._bd_v
+                              + u_fb_app[..., None] * self._bd_u)
+        if self.governor is not None:
+            # the governor offset moves along its path (exact for constant a_gov)
+            rn = r + rd * dt + 0.5 * a_gov * dt * dt
+            rdn = rd + a_gov * dt
+            rdn = self._clip_norm(rdn, self._v_gov)
+        if active is None:
+            self.X = Xn
+            if self.governor is not None:
+                self.r, self.rd = rn, rdn
+            self.saturated = sat
+            return u_app
+        act = np.asarray(active, bool)
+        self.X = np.where(act[:, None, None], Xn, X)
+        if self.governor is not None:
+            self.r = np.where(act[:, None], rn, self.r)
+            self.rd = np.where(act[:, None], rdn, self.rd)
+        self.saturated = sat & act
+        return np.where(act[:, None], u_app, 0.0)

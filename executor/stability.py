@@ -1,0 +1,260 @@
+"""Formation-stability certificates: the coupled linear closed loop of N vehicles.
+
+Builds and analyses matrices only; it must not simulate, plan or print (the CLI prints).
+
+Model (per axis; the axes decouple): vehicle i is p_i'' = u_i, its controller reads
+e = M p (executor/formation.coupling_matrix; reference point, slots and external nodes are
+exogenous and set to zero), u_i from executor/controller.controller_state_space. With a
+Schur form M = Q T Q^H the loop is block-triangular, so its spectrum is the union over the
+eigenvalues lam of M of the single-vehicle loop with plant gain lam (controller.loop_matrix);
+``closed_loop_matrix`` builds the full (nc + 2) N matrix for cross-checks and small N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from executor.controller import ControllerGains, controller_state_space, loop_matrix
+from executor.formation import Coupling, coupling_matrix
+
+__all__ = ["Certificate", "STABLE_TOL", "closed_loop_matrix", "slowest_eigenvalue",
+           "certify", "topology_text", "mission_coupling", "certificate_table",
+           "auto_reference_vehicle", "paper_hinf_loop", "hinf_norm"]
+
+#: a loop is certified stable when every eigenvalue has real part < -STABLE_TOL [1/s]
+STABLE_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """One row of the certificate table.
+
+    name : formation representation (e.g. "reference", "lateral-2.0", "reference + UO->3").
+    topology : the reaction topology, e.g. "1<->2, 2<->3, 1<->3; RV 2".
+    slowest : eigenvalue of the coupled loop with the largest real part [1/s].
+    stable : slowest.real < -STABLE_TOL.
+    """
+
+    name: str
+    topology: str
+    slowest: complex
+    stable: bool
+
+
+def _external_vector(c: Coupling, external_edges: Iterable[tuple[int, float]]) -> np.ndarray:
+    ext = np.zeros(c.n)
+    for idx, w in external_edges:
+        if not 0 <= int(idx) < c.n:
+            raise ValueError(f"external edge names row {idx}, not in 0..{c.n - 1}")
+        if not float(w) > 0:
+            raise ValueError(f"external edge weight must be > 0, got {w}")
+        ext[int(idx)] += float(w)
+    return ext
+
+
+def closed_loop_matrix(c: Coupling, gains: ControllerGains, *,
+                       external_edges: Iterable[tuple[int, float]] = ()) -> np.ndarray:
+    """Continuous closed loop of the whole formation, one axis.
+
+    Parameters
+    ----------
+    c : coupling (topology, weights, reference vehicle).
+    gains : the controller used by every vehicle.
+    external_edges : (vehicle row, weight) pairs — the vehicle gains a reaction edge to an
+        external non-reaction node (a UO, whose motion is exogenous), as Level 2 creates.
+
+    Returns
+    -------
+    (N (nc + 2), N (nc + 2)) float array; vehicle-major state [p_i, p_i', xc_i].
+    """
+    M = coupling_matrix(c, _external_vector(c, external_edges))
+    Ac, Bc, Cc, Dc = controller_state_space(gains)
+    nc = Ac.shape[0]
+    n1 = nc + 2
+    F = np.zeros((n1, n1))
+    F[0, 1] = 1.0
+    F[1, 2:] = Cc[0]
+    F[2:, 2:] = Ac + np.outer(Bc[:, 2], Cc[0])
+    G = np.zeros((n1, 2))            # input [e, e']
+    G[1, :] = Dc[0]
+    G[2:, :] = Bc[:, :2] + np.outer(Bc[:, 2], Dc[0])
+    Ke = np.zeros((n1, n1))
+    Ke[:, 0] = G[:, 0]               # e_i = sum_j M_ij p_j
+    Ke[:, 1] = G[:, 1]               # e_i' = sum_j M_ij p_j'
+    return np.kron(np.eye(c.n), F) + np.kron(M, Ke)
+
+
+def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
+                       external_edges: Iterable[tuple[int, float]] = ()) -> complex:
+    """Eigenvalue with the largest real part of the coupled loop [1/s] (modal method).
+
+    Cost: one N x N eigenproblem plus N small (nc + 2)^2 ones, so N = 1000 is fine.
+    """
+    M = coupling_matrix(c, _external_vector(c, external_edges))
+    if c.n == 0:
+        return complex(-np.inf)
+    lams = np.linalg.eigvals(M)
+    # conjugate pairs give conjugate spectra: keep one of each
+    lams = np.unique(np.round(lams.real, 12) + 1j * np.round(np.abs(lams.imag), 12))
+    best = None
+    for lam in lams:
+        ev = np.linalg.eigvals(loop_matrix(gains, complex(lam) if lam.imag else float(lam.real)))
+        cand = ev[np.argmax(ev.real)]
+        if best is None or cand.real > best.real:
+            best = cand
+    best = complex(best)
+    return complex(best.real, abs(best.imag))
+
+
+def topology_text(c: Coupling, external_edges: Iterable[tuple[int, float]] = ()) -> str:
+    """Human-readable topology: "1<->2, 2<->3, 1<->3; RV 2" (+ "; UO->3" per external edge)."""
+    parts: list[str] = []
+    n = c.n
+    for a in range(n):
+        for b in range(n):
+            fwd = c.W[b, a] > 0      # b reacts to a: a->b
+            back = c.W[a, b] > 0
+            if fwd and back and a < b:
+                parts.append(f"{c.ids[a]}<->{c.ids[b]}")
+            elif fwd and not back:
+                parts.append(f"{c.ids[a]}->{c.ids[b]}")
+    text = ", ".join(parts) if parts else "(no edges)"
+    text += f"; RV {c.ids[c.rv]}" if n else ""
+    for idx, _w in external_edges:
+        text += f"; UO->{c.ids[int(idx)]}"
+    return text
+
+
+def certify(c: Coupling, gains: ControllerGains, name: str = "",
+            external_edges: Iterable[tuple[int, float]] = ()) -> Certificate:
+    """Certificate (slowest eigenvalue, verdict) for one topology and controller."""
+    ext = tuple((int(i), float(w)) for i, w in external_edges)
+    lam = slowest_eigenvalue(c, gains, external_edges=ext)
+    return Certificate(name=name, topology=topology_text(c, ext), slowest=lam,
+                       stable=bool(lam.real < -STABLE_TOL))
+
+
+def auto_reference_vehicle(ids: Sequence[int], edges: Iterable[tuple[int, int]]) -> int:
+    """SPEC Sec. 1 rule for ``reference_vehicle: auto``: the relay (reacts and is reacted
+    to) with the most interconnections; ties -> lowest id; no relay -> a non-reaction
+    vehicle (leader-following), else the first id. Sinks are never chosen."""
+    edges = list(edges)
+    outs = {i: 0 for i in ids}
+    ins = {i: 0 for i in ids}
+    for s, d in edges:
+        outs[s] += 1
+        ins[d] += 1
+    relays = [i for i in ids if outs[i] > 0 and ins[i] > 0]
+    if relays:
+        return min(relays, key=lambda i: (-(outs[i] + ins[i]), i))
+    leaders = [i for i in ids if outs[i] > 0 and ins[i] == 0]
+    if leaders:
+        return min(leaders, key=lambda i: (-outs[i], i))
+    return min(ids)
+
+
+def mission_coupling(mission: Any) -> Coupling:
+    """Coupling of the mission's reference formation (all edges weight 1, RV weight 1)."""
+    ids = tuple(mission.ids)
+    edges = tuple(mission.formation.edges)
+    rv = mission.formation.reference_vehicle
+    if rv == "auto":
+        try:  # prefer the runtime's own rule when it exists
+            from executor.topology import choose_reference_vehicle  # type: ignore
+
+            rv = int(choose_reference_vehicle(ids, edges))
+        except (ImportError, AttributeError, TypeError):
+            rv = auto_reference_vehicle(ids, edges)
+    return Coupling.from_topology(ids, edges, int(rv))
+
+
+def certificate_table(mission: Any, schedule: Any = None,
+                      gains: ControllerGains | None = None) -> list[Certificate]:
+    """Certificates for every representation of the schedule and Level 2's augmentations.
+
+    Rows: one per schedule segment (name "formation [s0-s1 m]"; the reference formation
+    alone when ``schedule`` is None) — offsets do not change the linear loop, only the
+    topology does; then, for the reference topology, each vehicle gaining one reaction edge
+    to an external non-reaction node (Algorithm 2, "+ UO->i"), and each missing intra-group
+    edge j->i that Algorithm 1 can add ("+ T(j->i)").
+    """
+    if gains is None:
+        from executor.controller import gains_for
+
+        gains = gains_for(mission)
+    c = mission_coupling(mission)
+    rows: list[Certificate] = []
+    base = certify(c, gains, name="reference")
+    if schedule is None or not getattr(schedule, "segments", ()):
+        rows.append(base)
+    else:
+        for seg in schedule.segments:
+            name = f"{seg.formation} [{seg.s_start:.1f}-{seg.s_end:.1f} m]"
+            rows.append(Certificate(name, base.topology, base.slowest, base.stable))
+    for i, vid in enumerate(c.ids):
+        rows.append(certify(c, gains, name=f"reference + UO->{vid}", external_edges=[(i, 1.0)]))
+    for i, vi in enumerate(c.ids):
+        for j, vj in enumerate(c.ids):
+            if i != j and c.W[i, j] == 0:
+                W = np.array(c.W)
+                W[i, j] = 1.0
+                aug = Coupling(c.ids, W, c.w_ref, c.rv)
+                rows.append(certify(aug, gains, name=f"reference + T({vj}->{vi})"))
+    return rows
+
+
+def paper_hinf_loop(gains: ControllerGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """IAS + H-infinity controller, y = x, no PI: (A (4+nk)^2, B_w (4+nk, 1), C_x (4, 4+nk)).
+
+    This is the loop the paper's eq. (7) was synthesised for; its w -> x norm is 2.82.
+    """
+    from executor.controller import ias_matrices
+
+    A, B1, B2 = ias_matrices(gains)
+    nk = gains.nk
+    Acl = np.block([[A + B2 @ gains.Dk, B2 @ gains.Ck], [gains.Bk, gains.Ak]])
+    Bw = np.vstack([B1, np.zeros((nk, 1))])
+    Cx = np.hstack([np.eye(4), np.zeros((4, nk))])
+    return Acl, Bw, Cx
+
+
+def hinf_norm(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, rtol: float = 1e-9
+              ) -> tuple[float, float]:
+    """H-infinity norm of C (sI - A)^-1 B (A Hurwitz) and the peak frequency [rad/s].
+
+    Frequency sweep for a lower bound, then Hamiltonian bisection (gamma > norm iff
+    [[A, B B^T / gamma^2], [-C^T C, -A^T]] has no imaginary-axis eigenvalue).
+    """
+    A = np.asarray(A, float)
+    n = A.shape[0]
+    if np.max(np.linalg.eigvals(A).real) >= 0:
+        return float("inf"), float("nan")
+    ws = np.logspace(-3, 4, 1401)
+    I = np.eye(n)
+    sig = np.array([np.linalg.svd(C @ np.linalg.solve(1j * w * I - A, B), compute_uv=False)[0]
+                    for w in ws])
+    k = int(np.argmax(sig))
+    lo = float(sig[k])
+    w_peak = float(ws[k])
+    hi = 2.0 * lo + 1.0
+    BB, CC = B @ B.T, C.T @ C
+
+    def has_imag(g: float) -> np.ndarray:
+        H = np.block([[A, BB / (g * g)], [-CC, -A.T]])
+        ev = np.linalg.eigvals(H)
+        return ev[np.abs(ev.real) < 1e-8 * max(1.0, np.abs(ev).max())]
+
+    while has_imag(hi).size:
+        hi *= 2.0
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        imag = has_imag(mid)
+        if imag.size:
+            lo = mid
+            w_peak = float(np.abs(imag.imag).min())
+        else:
+            hi = mid
+    return 0.5 * (lo + hi), w_peak

@@ -1,0 +1,93 @@
+"""Formation-stability certificates (executor/stability.py) against SPEC Sec. 2's numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from executor.controller import PAPER_GAINS, loop_matrix
+from executor.formation import Coupling
+from executor.stability import (auto_reference_vehicle, certify, closed_loop_matrix,
+                                slowest_eigenvalue)
+
+TRI = [(1, 2), (2, 1), (2, 3), (3, 2), (1, 3), (3, 1)]
+RING5 = [(i, i % 5 + 1) for i in range(1, 6)]
+RING5 = RING5 + [(b, a) for a, b in RING5]
+
+
+def _full_slowest(c, **kw):
+    ev = np.linalg.eigvals(closed_loop_matrix(c, PAPER_GAINS, **kw))
+    return ev[np.argmax(ev.real)]
+
+
+def test_triangle_is_stable():
+    # SPEC Sec. 2: the all-bidirectional triangle with RV 2 is stable, slowest real part -0.10
+    c = Coupling.from_topology([1, 2, 3], TRI, 2)
+    cert = certify(c, PAPER_GAINS, "reference")
+    assert cert.stable
+    assert cert.slowest.real == pytest.approx(-0.10, abs=0.01)
+    assert cert.topology == "1<->2, 1<->3, 2<->3; RV 2"
+
+
+def test_leader_follower_tree_is_stable():
+    # SPEC Sec. 2: leader-follower trees are stable, slowest real part -0.66 (= one vehicle)
+    c = Coupling.from_topology([1, 2, 3, 4], [(1, 2), (1, 3), (3, 4)], 1)
+    cert = certify(c, PAPER_GAINS)
+    assert cert.stable
+    assert cert.slowest.real == pytest.approx(-0.66, abs=0.01)
+
+
+def test_five_ring_is_unstable():
+    # SPEC Sec. 2: the bidirectional 5-vehicle ring with one reference-tracking vehicle is
+    # unstable, slowest real part +1.70 (coupling eigenvalue 1.809 > the loop's gain margin)
+    c = Coupling.from_topology([1, 2, 3, 4, 5], RING5, 1)
+    cert = certify(c, PAPER_GAINS)
+    assert not cert.stable
+    assert cert.slowest.real == pytest.approx(1.70, abs=0.01)
+
+
+def test_gain_margin_of_single_loop():
+    # why the ring fails: the loop with plant gain lam is stable for lam in (0, ~1.8]
+    # and unstable at lam = 2 (measured: lam = 1.5 -> -0.58, lam = 2 -> +3.19)
+    assert np.linalg.eigvals(loop_matrix(PAPER_GAINS, 1.5)).real.max() == pytest.approx(-0.575, abs=0.01)
+    assert np.linalg.eigvals(loop_matrix(PAPER_GAINS, 2.0)).real.max() == pytest.approx(3.186, abs=0.01)
+
+
+@pytest.mark.parametrize("edges,n", [(TRI, 3), (RING5, 5), ([(i, i % 5 + 1) for i in range(1, 6)], 5)])
+def test_modal_equals_full_matrix(edges, n):
+    # Schur argument: spectrum of the 9N loop == union over eig(M) of the 9-state loop
+    c = Coupling.from_topology(range(1, n + 1), edges, 1)
+    full = _full_slowest(c)
+    modal = slowest_eigenvalue(c, PAPER_GAINS)
+    assert modal.real == pytest.approx(full.real, abs=1e-8)
+    assert abs(modal.imag) == pytest.approx(abs(full.imag), abs=1e-8)
+    assert closed_loop_matrix(c, PAPER_GAINS).shape == (9 * n, 9 * n)
+
+
+def test_augmented_triangle_with_uo_edges():
+    # Level 2 (Algorithm 2): one vehicle gains a reaction edge to a UO; the UO's motion is
+    # exogenous, so it only adds weight to the mean. Triangle stays stable (measured
+    # -0.190 for a non-RV, -0.155 for the RV, both faster than the bare -0.096).
+    c = Coupling.from_topology([1, 2, 3], TRI, 2)
+    got = [certify(c, PAPER_GAINS, external_edges=[(i, 1.0)]) for i in range(3)]
+    assert all(g.stable for g in got)
+    assert got[0].slowest.real == pytest.approx(-0.190, abs=0.005)
+    assert got[1].slowest.real == pytest.approx(-0.155, abs=0.005)
+    assert got[0].topology.endswith("; UO->1")
+    full = _full_slowest(c, external_edges=[(0, 1.0)])
+    assert full.real == pytest.approx(got[0].slowest.real, abs=1e-8)
+
+
+def test_large_fleet_is_cheap():
+    # modal method: 1000-vehicle leader-follower chain certified in well under a second
+    n = 1000
+    c = Coupling.from_topology(range(n), [(i, i + 1) for i in range(n - 1)], 0)
+    cert = certify(c, PAPER_GAINS)
+    assert cert.stable and cert.slowest.real == pytest.approx(-0.663, abs=0.01)
+
+
+def test_auto_reference_vehicle_rules():
+    # SPEC Sec. 1: the relay with most interconnections; a sink is never RV
+    assert auto_reference_vehicle([1, 2, 3], TRI) == 1
+    assert auto_reference_vehicle([1, 2, 3], [(1, 2), (2, 3), (3, 2)]) == 2
+    assert auto_reference_vehicle([1, 2, 3], [(1, 2), (1, 3)]) == 1   # leader-following
