@@ -30,7 +30,7 @@ VEHICLE_DEFAULTS: dict[str, float] = {
 
 CONTROLLERS = ("paper", "synthesized")
 AVOIDANCE_MODES = ("predictive", "paper")
-FAULT_KINDS = ("breakdown", "runaway", "link_down")
+FAULT_KINDS = ("breakdown", "runaway", "link_down", "leave", "join")
 
 _EDGE_RE = re.compile(r"^\s*(\d+)\s*(<->|->|<-)\s*(\d+)\s*$")
 
@@ -79,8 +79,17 @@ class UOSpec:
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """``breakdown`` / ``runaway`` (``velocity``, ``duration_s``) of ``vehicle``, or
-    ``link_down`` of ``link`` = (a, b), at time ``t`` [s]."""
+    """A topology event at time ``t`` [s] (SPEC Sec. 4, extended):
+
+    * ``breakdown`` of ``vehicle``: loses power and comms, coasts to rest, stays as an obstacle;
+    * ``runaway`` of ``vehicle``: ignores its controller, moves at ``velocity`` for
+      ``duration_s``, then is controlled again and rejoins;
+    * ``link_down`` of ``link`` = (a, b): the link carries no messages from ``t`` on;
+    * ``leave`` of ``vehicle`` (positive accept): it asks to leave, is removed from the
+      topology and departs at ``velocity`` (default: it stops where it is);
+    * ``join`` of ``vehicle`` (positive accept): the vehicle waits uncontrolled at its
+      ``start`` until ``t``, then asks to join and is given its reference slot.
+    """
 
     t: float
     kind: str
@@ -334,6 +343,8 @@ def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
         return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, link=(min(a, b), max(a, b)))
     if kind == "runaway":
         keys = node.mapping(required=("t", "kind", "vehicle", "velocity", "duration_s"))
+    elif kind == "leave":
+        keys = node.mapping(required=("t", "kind", "vehicle"), optional=("velocity",))
     else:
         keys = node.mapping(required=("t", "kind", "vehicle"))
     vid = keys["vehicle"].integer()
@@ -343,6 +354,9 @@ def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
         vel = tuple(keys["velocity"].point(2))
         return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, vehicle=vid,
                          velocity=vel, duration_s=keys["duration_s"].number(positive=True))  # type: ignore[arg-type]
+    if kind == "leave" and "velocity" in keys:
+        return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, vehicle=vid,
+                         velocity=tuple(keys["velocity"].point(2)))  # type: ignore[arg-type]
     return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, vehicle=vid)
 
 

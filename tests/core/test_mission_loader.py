@@ -127,3 +127,18 @@ def test_error_in_referenced_map_names_the_map(tmp_path):
     with pytest.raises(InputError) as ei:
         load_mission(path)
     assert ei.value.file.endswith("map.yaml") and ei.value.key_path == "start"
+
+
+def test_join_and_leave_faults(tmp_path):
+    text = BASE + """\
+faults:
+  - {t: 5, kind: leave, vehicle: 3, velocity: [0, -2]}
+  - {t: 6, kind: leave, vehicle: 2}
+  - {t: 9, kind: join, vehicle: 1}
+"""
+    m = load_mission(mission(tmp_path, text))
+    assert [(f.kind, f.vehicle, f.velocity) for f in m.faults] == [
+        ("leave", 3, (0, -2)), ("leave", 2, None), ("join", 1, None)]
+    bad = BASE + "faults: [{t: 9, kind: join, vehicle: 1, velocity: [1, 1]}]\n"
+    with pytest.raises(InputError, match=r"faults\[0\].velocity: unknown key"):
+        load_mission(mission(tmp_path, bad))
