@@ -1,0 +1,672 @@
+"""Level 2 reactive avoidance: Algorithms 1 and 2 (paper Sec. III-B/C), fleet reactions,
+the predictive extension, reaction events and the augmented-stability fallback.
+
+Pure functions over numpy arrays and frozen dataclasses; must not import PyBullet or hold
+simulation state (the two small classes keep only step-to-step memory).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from executor.zones import pairs_within
+
+Edge = tuple[int, int]  # (src, dst): T^F_{src->dst}, dst reacts to src (SPEC "a->b")
+
+# ============================================================ local formation representations
+
+
+@dataclass(frozen=True)
+class FR:
+    """A formation representation: geometry + topology (global FR or local LFR_i).
+
+    Attributes
+    ----------
+    geometry : tuple of (node id, position tuple [m]) sorted by id: the LFG / FG.
+    topology : frozenset of (src, dst) edges, T^F_{src->dst}: the LFT / FT.
+    desired : frozenset of node ids whose position is a desired p^d set by Algorithm 1/2
+        (the paper's ``p^d_Lj``), empty in an original reference representation.
+    """
+
+    geometry: tuple[tuple[int, tuple[float, ...]], ...]
+    topology: frozenset[Edge]
+    desired: frozenset[int] = field(default_factory=frozenset)
+
+    @classmethod
+    def build(cls, geometry: Mapping[int, Sequence[float]], topology: Iterable[Edge],
+              desired: Iterable[int] = ()) -> "FR":
+        """Build from a mapping id -> position and (src, dst) edges."""
+        geo = tuple(sorted((int(k), tuple(float(x) for x in v)) for k, v in geometry.items()))
+        return cls(geo, frozenset((int(a), int(b)) for a, b in topology), frozenset(desired))
+
+    @property
+    def nodes(self) -> frozenset[int]:
+        """Ids present in the geometry."""
+        return frozenset(k for k, _ in self.geometry)
+
+    def positions(self) -> dict[int, np.ndarray]:
+        """id -> (D,) float array [m]."""
+        return {k: np.asarray(v, dtype=float) for k, v in self.geometry}
+
+    def pos(self, node: int) -> np.ndarray:
+        """(D,) float array [m] of one node; KeyError if absent."""
+        for k, v in self.geometry:
+            if k == node:
+                return np.asarray(v, dtype=float)
+        raise KeyError(node)
+
+    def with_position(self, node: int, p: np.ndarray, *, desired: bool = True) -> "FR":
+        """Copy with ``node`` placed at ``p`` (added if absent), marked desired."""
+        geo = dict(self.geometry)
+        geo[int(node)] = tuple(float(x) for x in np.asarray(p, dtype=float))
+        des = self.desired | {int(node)} if desired else self.desired - {int(node)}
+        return FR(tuple(sorted(geo.items())), self.topology, frozenset(des))
+
+    def with_edge(self, edge: Edge) -> "FR":
+        """Copy with one more (src, dst) edge."""
+        return FR(self.geometry, self.topology | {(int(edge[0]), int(edge[1]))}, self.desired)
+
+
+def local_representation(fr: FR, i: int) -> FR:
+    """LFR_i of vehicle i: the edges incident to i and the positions of i and its neighbours.
+
+    Paper Table IV: LFT_1 = {T_1<->2, T_1<->3} for the triangle, LFG_1 = {p_L1, p_L2, p_L3}.
+    """
+    lft = frozenset(e for e in fr.topology if i in e)
+    members = {i} | {a for e in lft for a in e}
+    geo = tuple((k, v) for k, v in fr.geometry if k in members)
+    return FR(geo, lft, fr.desired & members)
+
+
+# ============================================================ Algorithm 1 / 2 building blocks
+
+
+def crossing_point(p_i: np.ndarray, p_j: np.ndarray, r_i: float,
+                   fallback_dir: np.ndarray | None = None) -> np.ndarray:
+    """p_cross: where the ray p_i -> p_j crosses i's alert circle (Algorithm 1 line 6).
+
+    Parameters
+    ----------
+    p_i, p_j : (D,) float arrays [m], vehicle i and intruder j (real positions).
+    r_i : float [m], alert radius r_Vi.
+    fallback_dir : (D,) direction used when p_j == p_i (the ray is undefined); default +x.
+
+    Returns
+    -------
+    (D,) float array [m], p_i + r_i * (p_j - p_i) / |p_j - p_i|.
+    """
+    p_i = np.asarray(p_i, dtype=float)
+    d = np.asarray(p_j, dtype=float) - p_i
+    n = float(np.linalg.norm(d))
+    if n < 1e-12:
+        d = np.zeros_like(p_i) if fallback_dir is None else np.asarray(fallback_dir, float)
+        if fallback_dir is None:
+            d[0] = 1.0
+        n = float(np.linalg.norm(d))
+    return p_i + r_i * d / n
+
+
+def has_direct_reaction(topology: Iterable[Edge], i: int, j: int) -> bool:
+    """True when i already reacts to j, i.e. T_{j->i} is in the topology (line 7)."""
+    return (j, i) in set(topology)
+
+
+def algorithm1(i: int, j: int, r_i: float, lfr_ref: FR, lfr_real: FR) -> FR:
+    """Intra-group collision avoidance for vehicle i against formation member j (Alg. 1).
+
+    Parameters
+    ----------
+    i, j : vehicle ids (i runs the algorithm, j is the possible intruder).
+    r_i : float [m], alert radius of i.
+    lfr_ref : FR, i's current reference LFR (geometry of desired positions, topology).
+    lfr_real : FR, i's current real LFR (sensed positions; topology as it is).
+
+    Returns
+    -------
+    The next reference LFR_i: with p^d_Lj = p_cross (and T_{j->i} added when i had no
+    direct reaction to j) if |p_Li p^r_Lj| <= r_Vi, otherwise ``lfr_ref`` unchanged.
+    """
+    p_i = lfr_real.pos(i)                                   # line 1
+    p_j = lfr_real.pos(j)                                   # line 2
+    dist = float(np.linalg.norm(p_j - p_i))                 # line 4
+    if dist > r_i:                                          # line 5 / 20-21
+        return lfr_ref
+    p_cross = crossing_point(p_i, p_j, r_i)                 # line 6
+    out = lfr_ref
+    if not has_direct_reaction(lfr_real.topology, i, j):    # lines 7-8, 12-14
+        out = out.with_edge((j, i))
+    return out.with_position(j, p_cross)                    # lines 9-11 / 15-17
+
+
+def algorithm2(i: int, j: int, r_i: float, lfr_ref: FR, lfr_real: FR) -> FR:
+    """External collision avoidance for vehicle i against UO j (Alg. 2).
+
+    Same inputs and output as ``algorithm1``; a UO never has an edge, so T_{j->i} is always
+    added while j is inside i's alert area (line 8) and the UO becomes a non-reaction node.
+    """
+    p_i = lfr_real.pos(i)
+    p_j = lfr_real.pos(j)
+    dist = float(np.linalg.norm(p_j - p_i))
+    if dist > r_i:
+        return lfr_ref
+    p_cross = crossing_point(p_i, p_j, r_i)
+    return lfr_ref.with_edge((j, i)).with_position(j, p_cross)
+
+
+def react_local(i: int, r_i: float, lfr_original: FR, lfr_real: FR, *,
+                uo_ids: Iterable[int] = ()) -> FR:
+    """One control step of vehicle i against everything it senses (Alg. 1 and 2 per object).
+
+    Every step starts again from the ORIGINAL reference LFR_i, so an intruder that has left
+    the alert area is dropped: that is the restoration (Alg. 1 line 21). Objects in
+    ``uo_ids`` use Algorithm 2, the others Algorithm 1.
+
+    Parameters
+    ----------
+    lfr_original : FR, i's reference LFR without any intruder.
+    lfr_real : FR, i's sensed geometry (all objects i senses) and current topology.
+    """
+    uos = set(uo_ids)
+    out = lfr_original
+    for j in sorted(lfr_real.nodes - {i}):
+        out = (algorithm2 if j in uos else algorithm1)(i, j, r_i, out, lfr_real)
+    return out
+
+
+def merge_local(fr_original: FR, locals_: Mapping[int, FR]) -> FR:
+    """Global FR from the vehicles' local ones (Tables I-III view).
+
+    A node moved by several vehicles (N-fold overlap) takes the arithmetic mean of their
+    candidates p^d1, p^d2, ... (paper Sec. III-B, Fig. 5 C); edges are the union.
+    """
+    geo = fr_original.positions()
+    desired: set[int] = set()
+    topo = set(fr_original.topology)
+    cands: dict[int, list[np.ndarray]] = {}
+    for lfr in locals_.values():
+        topo |= lfr.topology
+        for n in lfr.desired:
+            cands.setdefault(n, []).append(lfr.pos(n))
+    for n, ps in cands.items():
+        geo[n] = np.mean(ps, axis=0)
+        desired.add(n)
+    return FR.build(geo, topo, desired)
+
+
+def react_global(fr_original: FR, fr_real: FR, alert_radius: Mapping[int, float], *,
+                 uo_ids: Iterable[int] = ()) -> FR:
+    """Every vehicle in ``alert_radius`` runs ``react_local``; the results are merged.
+
+    Reproduces the global sequences of Tables I-III (the reacting vehicles are those whose
+    alert areas are drawn in Fig. 5; the intruder's own Algorithm 1 run is in its LFR).
+    """
+    uos = frozenset(uo_ids)
+    locals_ = {}
+    for i, r in alert_radius.items():
+        lfr_o = local_representation(fr_original, i)
+        real = FR(fr_real.geometry, lfr_o.topology)
+        locals_[i] = react_local(i, r, lfr_o, real, uo_ids=uos)
+    return merge_local(fr_original, locals_)
+
+
+# ============================================================ fleet-level (runtime) function
+
+
+@dataclass(frozen=True)
+class Reactions:
+    """Per-step reactions of the whole fleet, K entries (one per reacting pair).
+
+    Attributes
+    ----------
+    i : (K,) int, index of the reacting vehicle.
+    j : (K,) int, index of the intruder in the object arrays.
+    target : (K, D) float [m], intruder position p_j used.
+    disp : (K, D) float [m], where i wants to be relative to target: desired position of i
+        is target + disp (paper mode: r_Vi * unit(p_i - p_j), i.e. i holds j at p_cross).
+    w : (K,) float, weight of the reaction term (formation edges weigh 1).
+    added : (K,) bool, True where T_{j->i} did not exist (a new edge); False where i
+        already reacted to j: then the reaction REPLACES i's normal formation term for j
+        (Alg. 1 lines 8-11, the desired position of j is moved, no new edge).
+    target_v : (K, D) float [m/s], velocity to feed as the target's rate (paper mode: 0,
+        the UO velocity is unknown; predictive: i's own velocity, the gap point moves with i).
+    dist : (K,) float [m], current distance |p_j - p_i|.
+    inside : (K,) bool, j is inside i's alert area now (|p_j - p_i| <= r_Vi).
+    t_ca : (K,) float [s], predicted time to closest approach (0 in paper mode).
+    miss : (K,) float [m], predicted closest-approach distance (= dist in paper mode).
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    target: np.ndarray
+    disp: np.ndarray
+    w: np.ndarray
+    added: np.ndarray
+    target_v: np.ndarray
+    dist: np.ndarray
+    inside: np.ndarray
+    t_ca: np.ndarray
+    miss: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.i.shape[0])
+
+    @classmethod
+    def empty(cls, dim: int = 2) -> "Reactions":
+        z = np.zeros(0)
+        zi = np.zeros(0, dtype=np.intp)
+        zd = np.zeros((0, dim))
+        return cls(zi, zi.copy(), zd, zd.copy(), z, np.zeros(0, bool), zd.copy(), z.copy(),
+                   np.zeros(0, bool), z.copy(), z.copy())
+
+    def select(self, mask: np.ndarray) -> "Reactions":
+        """Subset of the entries where ``mask`` (K,) is True."""
+        m = np.asarray(mask)
+        return Reactions(*(getattr(self, f)[m] for f in _FIELDS))
+
+    def desired(self) -> np.ndarray:
+        """(K, D) float [m], target + disp: where each reaction wants vehicle i."""
+        return self.target + self.disp
+
+    def replaced_pairs(self, object_vehicle_index: np.ndarray) -> np.ndarray:
+        """(R, 2) int (i, vehicle index of j) whose normal formation term is replaced."""
+        ov = np.asarray(object_vehicle_index)
+        m = ~self.added & (ov[self.j] >= 0)
+        return np.stack([self.i[m], ov[self.j[m]]], axis=1)
+
+
+_FIELDS = ("i", "j", "target", "disp", "w", "added", "target_v", "dist", "inside", "t_ca",
+           "miss")
+
+
+@dataclass(frozen=True)
+class PredictiveParams:
+    """Tuning of the predictive extension (mode="predictive"); defaults documented in README.
+
+    horizon_s : look-ahead for the closest approach [s].
+    margin : the gap aimed at is r_Vi * (1 + margin).
+    w_min, w_max : weight of a reaction whose closest approach is ``horizon_s`` away / now.
+    w_paper : weight of a paper-rule reaction (and of a receding intruder inside the alert).
+    """
+
+    horizon_s: float = 3.0
+    margin: float = 0.15
+    w_min: float = 4.0
+    w_max: float = 30.0
+    w_paper: float = 1.0
+
+
+DEFAULT_PREDICTIVE = PredictiveParams()
+
+
+def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
+                   j: np.ndarray) -> np.ndarray:
+    """(K,) bool: does vehicle i[k] already react to object j[k] (a vehicle)?"""
+    jv = ov[j]
+    out = np.zeros(i.shape[0], dtype=bool)
+    if existing_edges is None or i.size == 0:
+        return out
+    e = np.asarray(existing_edges)
+    isv = jv >= 0
+    if e.ndim == 2 and e.shape == (n, n) and e.dtype.kind in "bf":
+        out[isv] = e[i[isv], jv[isv]] > 0          # W[i, j] > 0: i reacts to j
+        return out
+    if e.size == 0:
+        return out
+    e = e.reshape(-1, 2).astype(np.int64)           # (src, dst) in vehicle indices
+    keys = e[:, 0] * (n + 1) + e[:, 1]
+    q = jv.astype(np.int64) * (n + 1) + i
+    out[isv] = np.isin(q[isv], keys)
+    return out
+
+
+def _unit(v: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = np.linalg.norm(v, axis=-1)
+    small = n < 1e-12
+    u = np.where(small[:, None], fallback, v / np.where(small, 1.0, n)[:, None])
+    return u, n
+
+
+def _left_normal(v: np.ndarray) -> np.ndarray:
+    """(K, D) a unit vector perpendicular to each row of v: its left normal in the plane."""
+    out = np.zeros_like(v)
+    out[:, 0] = -v[:, 1]
+    out[:, 1] = v[:, 0]
+    n = np.linalg.norm(out, axis=1)
+    bad = n < 1e-12
+    out[bad, 0] = 0.0
+    out[bad, 1] = 1.0
+    n[bad] = 1.0
+    return out / n[:, None]
+
+
+def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
+                    p_objects: np.ndarray, object_is_vehicle: np.ndarray,
+                    existing_edges: Any = None, *, active: np.ndarray | None = None,
+                    mode: str = "paper", v_objects_est: np.ndarray | None = None,
+                    dt: float | None = None, horizon_s: float | None = None,
+                    object_vehicle_index: np.ndarray | None = None,
+                    v_vehicles: np.ndarray | None = None,
+                    sensing_range: float | np.ndarray | None = None,
+                    params: PredictiveParams = DEFAULT_PREDICTIVE) -> Reactions:
+    """Algorithms 1/2 (mode="paper") or the predictive extension for the whole fleet.
+
+    Parameters
+    ----------
+    p_vehicles : (N, D) float array [m], vehicle positions.
+    alert_radius : float or (N,) float array [m], r_Vi.
+    p_objects : (M, D) float array [m], every object a vehicle can sense (sensed positions):
+        the vehicles first (row k = vehicle k), then the UOs.
+    object_is_vehicle : (M,) bool array.
+    existing_edges : formation edges, either (E, 2) int pairs (src, dst) of VEHICLE
+        indices (dst reacts to src) or an (N, N) float/bool matrix W with W[i, j] > 0 when i
+        reacts to j (``Coupling.W``). None: no edges.
+    active : (N,) bool, vehicles that react (controlled: not discarded, not runaway).
+    mode : "paper" (Algorithms 1/2 exactly) or "predictive" (extension, README).
+    v_objects_est : (M, D) float [m/s], estimated object velocities (predictive mode).
+    dt : float [s], control period; the predicted closest approach is at least one step
+        ahead of a reaction (unused in paper mode).
+    horizon_s : float [s], look-ahead; default ``params.horizon_s``.
+    object_vehicle_index : (M,) int, vehicle index of each object or -1 for a UO; default:
+        object k is vehicle k where ``object_is_vehicle``.
+    v_vehicles : (N, D) float [m/s], vehicle velocities (relative motion); default 0.
+    sensing_range : float or (N,) [m]; objects farther away are not considered.
+    params : PredictiveParams.
+
+    Returns
+    -------
+    Reactions (K entries, sorted by (i, j)). A vehicle never reacts to itself.
+    """
+    pv = np.asarray(p_vehicles, dtype=float)
+    po = np.asarray(p_objects, dtype=float)
+    n, dim = pv.shape
+    m = po.shape[0]
+    isveh = np.asarray(object_is_vehicle, dtype=bool)
+    if object_vehicle_index is None:
+        ov = np.where(isveh, np.arange(m), -1)
+    else:
+        ov = np.asarray(object_vehicle_index, dtype=np.intp)
+    ra = np.broadcast_to(np.asarray(alert_radius, dtype=float), (n,))
+    act = np.ones(n, bool) if active is None else np.asarray(active, dtype=bool)
+    if mode not in ("paper", "predictive"):
+        raise ValueError(f"mode must be 'paper' or 'predictive', got {mode!r}")
+    if m == 0 or n == 0:
+        return Reactions.empty(dim)
+
+    if mode == "paper":
+        pr = pairs_within(pv, ra, po)                              # line 5: dist <= r_Vi
+        keep = (ov[pr.b] != pr.a) & act[pr.a]
+        i, j, dist = pr.a[keep], pr.b[keep], pr.dist[keep]
+        if sensing_range is not None:
+            sr = np.broadcast_to(np.asarray(sensing_range, float), (n,))
+            ok = dist <= sr[i]
+            i, j, dist = i[ok], j[ok], dist[ok]
+        fb = np.zeros(dim)
+        fb[0] = 1.0
+        u, _ = _unit(pv[i] - po[j], -fb)          # from the intruder towards i
+        disp = ra[i][:, None] * u                  # p_j + disp = p_i + (p_i - p_cross)...
+        added = ~_existing_mask(existing_edges, n, ov, i, j)
+        k = i.shape[0]
+        return Reactions(i, j, po[j].copy(), disp, np.full(k, params.w_paper), added,
+                         np.zeros((k, dim)), dist, np.ones(k, bool), np.zeros(k), dist.copy())
+
+    # ---------------------------------------------------------------- predictive
+    H = float(params.horizon_s if horizon_s is None else horizon_s)
+    vo = np.zeros_like(po) if v_objects_est is None else np.asarray(v_objects_est, float)
+    vv = np.zeros_like(pv) if v_vehicles is None else np.asarray(v_vehicles, float)
+    # candidate pairs: anything that can reach the gap circle within the horizon
+    speed = np.linalg.norm(vo, axis=1)
+    reach = ra * (1.0 + params.margin) + H * (float(speed.max()) + np.linalg.norm(vv, axis=1))
+    if sensing_range is not None:
+        reach = np.minimum(reach, np.broadcast_to(np.asarray(sensing_range, float), (n,)))
+    pr = pairs_within(pv, reach, po)
+    keep = (ov[pr.b] != pr.a) & act[pr.a]
+    i, j, dist = pr.a[keep], pr.b[keep], pr.dist[keep]
+    r0 = po[j] - pv[i]                                            # (K, D) i -> j
+    vrel = vo[j] - vv[i]
+    v2 = np.einsum("kd,kd->k", vrel, vrel)
+    tstar = np.where(v2 > 1e-12, -np.einsum("kd,kd->k", r0, vrel) / np.where(v2 > 1e-12, v2, 1), 0.0)
+    tstar = np.clip(tstar, 0.0, H)
+    mvec = r0 + vrel * tstar[:, None]                               # predicted i -> j at CA
+    miss = np.linalg.norm(mvec, axis=1)
+    gap = ra[i] * (1.0 + params.margin)
+    react = (miss < gap) | (dist <= ra[i])
+    i, j, dist, r0, vrel, tstar, mvec, miss, gap = (
+        x[react] for x in (i, j, dist, r0, vrel, tstar, mvec, miss, gap))
+    # direction in which i opens the gap: away from the predicted closest-approach point;
+    # an exactly head-on approach (miss ~ 0) dodges to the left of the relative motion
+    lateral = _left_normal(-vrel) if dim == 2 else np.eye(dim)[np.zeros(len(i), int) + 1]
+    nvec, _ = _unit(-mvec, lateral)
+    shift = np.maximum(gap - miss, 0.0)
+    desired = pv[i] + shift[:, None] * nvec
+    approaching = tstar > 0.0
+    # a receding intruder inside the alert area: the paper rule (hold it at the circle)
+    paper_like = ~approaching
+    fb = np.zeros(dim)
+    fb[0] = 1.0
+    u_away, _ = _unit(pv[i] - po[j], -fb)
+    desired = np.where(paper_like[:, None], po[j] + ra[i][:, None] * u_away, desired)
+    urgency = np.clip(1.0 - tstar / max(H, 1e-9), 0.0, 1.0)
+    w = np.where(paper_like, params.w_paper,
+                 params.w_min + (params.w_max - params.w_min) * urgency)
+    added = ~_existing_mask(existing_edges, n, ov, i, j)
+    tv = np.where(paper_like[:, None], 0.0, vv[i])
+    k = i.shape[0]
+    return Reactions(i, j, po[j].copy(), desired - po[j], w, added, tv, dist,
+                     dist <= ra[i], tstar, miss)
+
+
+# ============================================================ velocity estimation
+
+
+class AlphaBetaEstimator:
+    """Per-object alpha-beta filter: sensed positions -> position and velocity estimates.
+
+    The paper's vehicles know UO positions only; this turns successive (noisy) sensed
+    positions into a velocity estimate for the predictive mode. The first sample gives
+    v = 0, the second a finite difference, later ones the alpha-beta update.
+
+    Parameters
+    ----------
+    alpha, beta : filter gains (0 < alpha <= 1, 0 < beta <= 2); defaults suit noise-free or
+        lightly noisy sensing at 50-100 Hz (``for_noise`` picks gains from a noise level).
+    """
+
+    def __init__(self, alpha: float = 0.6, beta: float = 0.25) -> None:
+        self.alpha = float(alpha)
+        self.beta = float(beta)
+        self._x: dict[Any, np.ndarray] = {}
+        self._v: dict[Any, np.ndarray] = {}
+        self._t: dict[Any, float] = {}
+        self._n: dict[Any, int] = {}
+
+    @classmethod
+    def for_noise(cls, sensor_noise_m: float, dt: float) -> "AlphaBetaEstimator":
+        """Gains from Kalata's tracking index for noise std ``sensor_noise_m`` [m] at ``dt`` [s].
+
+        The manoeuvre (process) std assumed is 1 m/s^2; with no noise it returns fast gains.
+        """
+        if sensor_noise_m <= 1e-9:
+            return cls(0.9, 0.8)
+        lam = 1.0 * dt * dt / sensor_noise_m
+        r = (4 + lam - np.sqrt(8 * lam + lam * lam)) / 4
+        alpha = 1 - r * r
+        beta = 2 * (2 - alpha) - 4 * np.sqrt(1 - alpha)
+        return cls(float(alpha), float(beta))
+
+    def update(self, t: float, ids: Sequence[Any], positions: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Feed sensed positions at time t [s]; return (M, D) position and velocity estimates.
+
+        ids : M object identifiers; objects not seen any more are forgotten.
+        positions : (M, D) float array [m].
+        """
+        pos = np.asarray(positions, dtype=float)
+        xs = np.empty_like(pos)
+        vs = np.zeros_like(pos)
+        seen = set()
+        for k, oid in enumerate(ids):
+            z = pos[k]
+            seen.add(oid)
+            if oid not in self._x:
+                self._x[oid], self._v[oid], self._t[oid], self._n[oid] = z.copy(), np.zeros_like(z), t, 1
+            else:
+                dt = t - self._t[oid]
+                if dt > 0:
+                    if self._n[oid] == 1:
+                        self._v[oid] = (z - self._x[oid]) / dt
+                        self._x[oid] = z.copy()
+                    else:
+                        xp = self._x[oid] + dt * self._v[oid]
+                        r = z - xp
+                        self._x[oid] = xp + self.alpha * r
+                        self._v[oid] = self._v[oid] + (self.beta / dt) * r
+                    self._t[oid] = t
+                    self._n[oid] += 1
+            xs[k] = self._x[oid]
+            vs[k] = self._v[oid]
+        for oid in list(self._x):
+            if oid not in seen:
+                del self._x[oid], self._v[oid], self._t[oid], self._n[oid]
+        return xs, vs
+
+
+# ============================================================ events
+
+
+class ReactionTracker:
+    """Turns step-to-step changes of ``Reactions`` into events (events.jsonl records).
+
+    alert_enter / alert_exit: object j enters / leaves vehicle i's alert area
+    (``{"t", "type", "vehicle", "object"}``). topology_add / topology_remove: a new reaction
+    edge T_{j->i} appears / ends (``{"t", "type", "edge": "j->i", "vehicle", "object"}``,
+    plus ``"predicted": true`` when the edge was added before j entered the alert area).
+    Reactions through an existing formation edge change geometry only (paper Table I) and
+    emit no topology event.
+    """
+
+    def __init__(self) -> None:
+        self._inside: set[tuple[Any, Any]] = set()
+        self._edges: set[tuple[Any, Any]] = set()
+
+    def update(self, t: float, reactions: Reactions, ids: Sequence[Any],
+               object_ids: Sequence[Any] | None = None) -> list[dict]:
+        """Events for this step.
+
+        ids : N vehicle ids (row i of the vehicle arrays); object_ids : M object ids (row j
+        of the object arrays), default ``ids`` (objects = vehicles, then nothing).
+        """
+        oids = ids if object_ids is None else object_ids
+        pairs = [(ids[a], oids[b]) for a, b in zip(reactions.i.tolist(), reactions.j.tolist())]
+        inside = {p for p, f in zip(pairs, reactions.inside.tolist()) if f}
+        edges = {p for p, f in zip(pairs, reactions.added.tolist()) if f}
+        ev: list[dict] = []
+        tt = float(t)
+        for v, o in sorted(inside - self._inside, key=repr):
+            ev.append({"t": tt, "type": "alert_enter", "vehicle": v, "object": o})
+        for v, o in sorted(edges - self._edges, key=repr):
+            e = {"t": tt, "type": "topology_add", "edge": f"{o}->{v}", "vehicle": v, "object": o}
+            if (v, o) not in inside:
+                e["predicted"] = True
+            ev.append(e)
+        for v, o in sorted(self._edges - edges, key=repr):
+            ev.append({"t": tt, "type": "topology_remove", "edge": f"{o}->{v}", "vehicle": v,
+                       "object": o})
+        for v, o in sorted(self._inside - inside, key=repr):
+            ev.append({"t": tt, "type": "alert_exit", "vehicle": v, "object": o})
+        self._inside, self._edges = inside, edges
+        return ev
+
+    def active_edges(self) -> frozenset:
+        """(vehicle id, object id) pairs whose reaction edge currently exists."""
+        return frozenset(self._edges)
+
+
+# ============================================================ augmented-formation stability
+
+
+def stabilise_reactions(reactions: Reactions, certify: Callable[..., Any], coupling: Any,
+                        gains: Any, *, object_vehicle_index: np.ndarray | None = None,
+                        t: float = 0.0, ids: Sequence[Any] | None = None,
+                        factors: Sequence[float] = (0.5, 0.25, 0.1)
+                        ) -> tuple[Reactions, list[dict]]:
+    """Check the augmented topology and fall back to a stable one (issue 5 item 6).
+
+    The augmented coupling gets, per reaction k: an internal edge W[i, jv] (+)= w[k] when
+    the intruder is vehicle jv (replacing the formation weight where ``added`` is False), or
+    an external edge (i, w[k]) when it is a UO (exogenous non-reaction node). ``certify``
+    is ``executor.stability.certify(coupling, gains, external_edges=[(i, w)])`` or any
+    callable with that signature returning an object with ``.stable`` (and ``.slowest``).
+
+    Fallback order (first stable wins, each logged as an ``augmented_stability`` event):
+    1. as requested; 2. weights of intra-group reactions scaled by each of ``factors``;
+    3. mutual intra-group reactions (i reacts to j and j to i) kept only on the side with
+    the larger weight (ties: lower index keeps it), UO reactions kept; 4. UO reactions only.
+    If none is certified stable, option 4 is returned with ``"stable": false`` in the event
+    (the caller must keep the safety counters running: safety over formation quality).
+
+    Returns
+    -------
+    (reactions to apply, list of events; empty when the request was stable).
+    """
+    if len(reactions) == 0:
+        return reactions, []
+    m_obj = int(reactions.j.max()) + 1
+    ov = (np.full(m_obj, -1) if object_vehicle_index is None
+          else np.asarray(object_vehicle_index))
+    jv = np.where(reactions.j < ov.shape[0], ov[np.minimum(reactions.j, ov.shape[0] - 1)], -1)
+    intra = jv >= 0
+
+    def check(r: Reactions, jvr: np.ndarray) -> Any:
+        W = np.array(coupling.W, dtype=float, copy=True)
+        ext = []
+        for k in range(len(r)):
+            a = int(r.i[k])
+            if jvr[k] >= 0:
+                b = int(jvr[k])
+                W[a, b] = (W[a, b] + r.w[k]) if r.added[k] else r.w[k]
+            else:
+                ext.append((a, float(r.w[k])))
+        c2 = replace(coupling, W=W)
+        return certify(c2, gains, external_edges=ext)
+
+    def event(action: str, cert: Any, r: Reactions) -> dict:
+        e = {"t": float(t), "type": "augmented_stability", "action": action,
+             "stable": bool(cert.stable), "reactions": int(len(r))}
+        sl = getattr(cert, "slowest", None)
+        if sl is not None:
+            e["slowest_real"] = float(np.real(sl))
+        if ids is not None:
+            e["vehicles"] = sorted({ids[int(a)] for a in r.i.tolist()}, key=repr)
+        return e
+
+    cert = check(reactions, jv)
+    if cert.stable:
+        return reactions, []
+    events = [event("requested_unstable", cert, reactions)]
+    for f in factors:
+        w = np.where(intra, reactions.w * f, reactions.w)
+        r = replace(reactions, w=w)
+        c = check(r, jv)
+        if c.stable:
+            events.append(event(f"scale_intra_weights_{f:g}", c, r))
+            return r, events
+    keep = np.ones(len(reactions), bool)
+    pair_w = {(int(a), int(b)): (float(w), k) for k, (a, b, w) in
+              enumerate(zip(reactions.i, jv, reactions.w)) if b >= 0}
+    for (a, b), (w_ab, k) in pair_w.items():
+        if (b, a) in pair_w:
+            w_ba = pair_w[(b, a)][0]
+            if w_ab < w_ba or (w_ab == w_ba and a > b):
+                keep[k] = False
+    r = reactions.select(keep)
+    c = check(r, jv[keep])
+    if c.stable:
+        events.append(event("break_mutual_reactions", c, r))
+        return r, events
+    r = reactions.select(~intra)
+    c = check(r, jv[~intra])
+    events.append(event("uo_reactions_only", c, r))
+    return r, events

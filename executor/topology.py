@@ -1,0 +1,351 @@
+"""Formation topology: roles (sink / relay / non-reaction / isolated), reference-vehicle
+selection, join / leave, active discard and the connectivity-keeping rebuild (Sec. II-A).
+
+Pure functions over frozen dataclasses; returns event dicts, must not write files or touch
+PyBullet. Edges are (src, dst) pairs: T^F_{src->dst}, dst reacts to src (SPEC "a->b").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from formca.errors import InputError
+
+Edge = tuple[int, int]
+
+SINK = "sink"                  # only receives (reacts), never transmits
+RELAY = "relay"                # both receives and transmits
+NON_REACTION = "non_reaction"  # only transmits (a leader, a UO)
+ISOLATED = "isolated"          # no edges at all
+
+
+def edge_text(edges: Iterable[Edge]) -> list[str]:
+    """Readable edge list, "a<->b" for both directions, sorted: ["1<->2", "2->3"]."""
+    es = set(edges)
+    out = []
+    for a, b in sorted(es):
+        if (b, a) in es:
+            if a < b:
+                out.append(f"{a}<->{b}")
+        else:
+            out.append(f"{a}->{b}")
+    return out
+
+
+def roles(vehicles: Iterable[int], edges: Iterable[Edge]) -> dict[int, str]:
+    """Topological role of every vehicle (paper Fig. 1).
+
+    sink: in-edges only (only reacts); relay: in and out; non_reaction: out only;
+    isolated: none. Edges touching ids not in ``vehicles`` are ignored.
+    """
+    vs = set(vehicles)
+    out_deg = {v: 0 for v in vs}
+    in_deg = {v: 0 for v in vs}
+    for a, b in edges:
+        if a in vs and b in vs:
+            out_deg[a] += 1
+            in_deg[b] += 1
+    res = {}
+    for v in sorted(vs):
+        i, o = in_deg[v] > 0, out_deg[v] > 0
+        res[v] = RELAY if i and o else SINK if i else NON_REACTION if o else ISOLATED
+    return res
+
+
+def reachable(edges: Iterable[Edge], root: int, vehicles: Iterable[int]) -> set[int]:
+    """Vehicles reachable from ``root`` along reaction edges (information flows src->dst)."""
+    vs = set(vehicles)
+    adj: dict[int, list[int]] = {}
+    for a, b in edges:
+        if a in vs and b in vs:
+            adj.setdefault(a, []).append(b)
+    seen = {root} if root in vs else set()
+    stack = list(seen)
+    while stack:
+        a = stack.pop()
+        for b in adj.get(a, ()):
+            if b not in seen:
+                seen.add(b)
+                stack.append(b)
+    return seen
+
+
+def select_reference_vehicle(vehicles: Iterable[int], edges: Iterable[Edge]) -> int:
+    """The paper's RV rules (Sec. II-A) with our documented tie-break.
+
+    A sink is never RV. Candidates are ranked by, in order: (1) every other vehicle is
+    reachable from it along reaction edges (the formation can follow it); (2) role relay
+    before non-reaction before isolated; (3) most interconnections = distinct neighbours
+    (either direction); (4) most directed edges (in + out); (5) lowest id.
+
+    Raises
+    ------
+    ValueError if there is no vehicle, or only sinks (impossible for a graph with edges).
+    """
+    vs = sorted(set(vehicles))
+    es = [(a, b) for a, b in edges if a in vs and b in vs]
+    if not vs:
+        raise ValueError("no vehicle left to be the reference vehicle")
+    rl = roles(vs, es)
+    nbrs = {v: set() for v in vs}
+    ndir = {v: 0 for v in vs}
+    for a, b in es:
+        nbrs[a].add(b)
+        nbrs[b].add(a)
+        ndir[a] += 1
+        ndir[b] += 1
+    rank = {RELAY: 2, NON_REACTION: 1, ISOLATED: 0}
+    cands = [v for v in vs if rl[v] != SINK]
+    if not cands:
+        raise ValueError("only sink vehicles remain; a sink cannot be the reference vehicle")
+    nall = len(vs)
+
+    def key(v: int) -> tuple:
+        return (len(reachable(es, v, vs)) == nall, rank[rl[v]], len(nbrs[v]), ndir[v], -v)
+
+    return max(cands, key=key)
+
+
+@dataclass(frozen=True)
+class TopologyState:
+    """The formation's current topology, membership and reference vehicle.
+
+    Attributes
+    ----------
+    vehicles : frozenset of member ids (controlled, in the topology).
+    edges : frozenset of (src, dst) reaction edges among members.
+    rv : id of the reference vehicle.
+    discarded : frozenset of ids removed (breakdown, out of range, left).
+    down_links : frozenset of (src, dst) links that carry no messages (never re-added).
+    """
+
+    vehicles: frozenset[int]
+    edges: frozenset[Edge]
+    rv: int
+    discarded: frozenset[int] = field(default_factory=frozenset)
+    down_links: frozenset[Edge] = field(default_factory=frozenset)
+
+    @classmethod
+    def create(cls, vehicles: Iterable[int], edges: Iterable[Edge],
+               reference_vehicle: int | str = "auto", *, file: str = "",
+               key_path: str = "formation.reference_vehicle") -> "TopologyState":
+        """Initial state; ``reference_vehicle`` an id or "auto" (``select_reference_vehicle``).
+
+        Raises InputError when a given RV is not a member or is a sink.
+        """
+        vs = frozenset(int(v) for v in vehicles)
+        es = frozenset((int(a), int(b)) for a, b in edges)
+        if reference_vehicle == "auto":
+            rv = select_reference_vehicle(vs, es)
+        else:
+            rv = int(reference_vehicle)
+            if rv not in vs:
+                raise InputError(file, key_path, f"reference vehicle {rv} is not a vehicle")
+            if roles(vs, es)[rv] == SINK and len(vs) > 1:
+                raise InputError(file, key_path,
+                                 f"vehicle {rv} is a sink (only reacts); a sink cannot be RV")
+        return cls(vs, es, rv)
+
+    def roles(self) -> dict[int, str]:
+        """Topological role of each member."""
+        return roles(self.vehicles, self.edges)
+
+    def connected(self) -> bool:
+        """Every member reachable from the RV along reaction edges."""
+        return reachable(self.edges, self.rv, self.vehicles) == set(self.vehicles)
+
+
+def _role_events(t: float, before: TopologyState, after: TopologyState) -> list[dict]:
+    ev = []
+    rb, ra = before.roles(), after.roles()
+    for v in sorted(after.vehicles):
+        old = (rb.get(v), "rv" if v == before.rv else "nrv")
+        new = (ra[v], "rv" if v == after.rv else "nrv")
+        if v in before.vehicles and old != new:
+            ev.append({"t": t, "type": "role_change", "vehicle": v, "from": old[1],
+                       "to": new[1], "topology_role_from": old[0], "topology_role_to": new[0]})
+    return ev
+
+
+def _edge_events(t: float, before: frozenset[Edge], after: frozenset[Edge],
+                 reason: str) -> list[dict]:
+    ev = []
+    for a, b in sorted(before - after):
+        ev.append({"t": t, "type": "topology_remove", "edge": f"{a}->{b}", "vehicle": b,
+                   "object": a, "reason": reason})
+    for a, b in sorted(after - before):
+        ev.append({"t": t, "type": "topology_add", "edge": f"{a}->{b}", "vehicle": b,
+                   "object": a, "reason": reason})
+    return ev
+
+
+def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float]] | None = None,
+            *, comm_range: float | None = None) -> TopologyState:
+    """Reconnect every member to the RV (our self-construction protocol; the paper leaves it open).
+
+    While some member is not reachable from the RV: among all (reached a, unreached b)
+    pairs whose link is not down (and not longer than ``comm_range`` when positions are
+    given) take the closest one (without positions: lowest (a, b) ids) and add the
+    bidirectional edge a<->b. Each addition joins a whole orphaned component, because the
+    edges inside it are kept. Members that cannot be reconnected this way stay unreached;
+    the caller discards them (``discard(..., reason="comm_range")``).
+    """
+    edges = set(state.edges)
+    vs = set(state.vehicles)
+    pos = None if positions is None else {k: np.asarray(v, float) for k, v in positions.items()}
+    while True:
+        reached = reachable(edges, state.rv, vs)
+        unreached = vs - reached
+        if not unreached:
+            break
+        best = None
+        for a in sorted(reached):
+            for b in sorted(unreached):
+                if (a, b) in state.down_links or (b, a) in state.down_links:
+                    continue
+                d = 0.0
+                if pos is not None and a in pos and b in pos:
+                    d = float(np.linalg.norm(pos[a] - pos[b]))
+                    if comm_range is not None and d > comm_range:
+                        continue
+                k = (d, a, b)
+                if best is None or k < best:
+                    best = k
+        if best is None:
+            break
+        _, a, b = best
+        edges |= {(a, b), (b, a)}
+    return replace(state, edges=frozenset(edges))
+
+
+def discard(state: TopologyState, vehicle: int, t: float, reason: str,
+            positions: Mapping[int, Sequence[float]] | None = None, *,
+            comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
+    """Active discard (breakdown, beyond comm_range, failed comms) or a granted leave.
+
+    Removes the node and its edges; if it was the RV a new RV is selected among the rest
+    (``select_reference_vehicle``: an NRV takes over and the mission continues); then
+    ``rebuild`` keeps every remaining vehicle connected to the RV.
+
+    Returns
+    -------
+    (new state, events: vehicle_discarded, topology_remove/add, role_change).
+    """
+    if vehicle not in state.vehicles:
+        return state, []
+    vs = state.vehicles - {vehicle}
+    es = frozenset(e for e in state.edges if vehicle not in e)
+    ev: list[dict] = [{"t": float(t), "type": "vehicle_discarded", "vehicle": vehicle,
+                       "reason": reason}]
+    if not vs:
+        new = replace(state, vehicles=vs, edges=es, discarded=state.discarded | {vehicle})
+        ev += _edge_events(float(t), state.edges, es, reason)
+        return new, ev
+    rv = state.rv if state.rv in vs else select_reference_vehicle(vs, es)
+    new = TopologyState(vs, es, rv, state.discarded | {vehicle}, state.down_links)
+    new = rebuild(new, positions, comm_range=comm_range)
+    if state.rv not in vs:
+        # re-select on the rebuilt graph (the takeover may prefer a better-connected relay)
+        rv2 = select_reference_vehicle(new.vehicles, new.edges)
+        if rv2 != rv and reachable(new.edges, rv2, new.vehicles) == set(new.vehicles):
+            new = replace(new, rv=rv2)
+    ev += _edge_events(float(t), state.edges, new.edges, reason)
+    if state.rv != new.rv:
+        ev.append({"t": float(t), "type": "role_change", "vehicle": state.rv, "from": "rv",
+                   "to": "discarded"})
+    ev += _role_events(float(t), state, new)
+    # a rebuild that cannot reach everyone (everything beyond comm_range): discard the rest
+    unreached = set(new.vehicles) - reachable(new.edges, new.rv, new.vehicles)
+    for v in sorted(unreached):
+        new, more = discard(new, v, t, "unreachable", positions, comm_range=comm_range)
+        ev += more
+    return new, ev
+
+
+def link_down(state: TopologyState, link: Iterable[Edge], t: float,
+              positions: Mapping[int, Sequence[float]] | None = None, *,
+              comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
+    """A link stops carrying messages: drop its edges (both directions of "a<->b" if given),
+    remember it as down (never re-added) and rebuild so every member still follows the RV."""
+    down = frozenset((int(a), int(b)) for a, b in link)
+    down = down | frozenset((b, a) for a, b in down)
+    es = state.edges - down
+    new = rebuild(replace(state, edges=es, down_links=state.down_links | down), positions,
+                  comm_range=comm_range)
+    ev = _edge_events(float(t), state.edges, new.edges, "link_down")
+    ev += _role_events(float(t), state, new)
+    unreached = set(new.vehicles) - reachable(new.edges, new.rv, new.vehicles)
+    for v in sorted(unreached):
+        new, more = discard(new, v, t, "unreachable", positions, comm_range=comm_range)
+        ev += more
+    return new, ev
+
+
+def join(state: TopologyState, vehicle: int, t: float,
+         positions: Mapping[int, Sequence[float]] | None = None, *, links: int = 2,
+         comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
+    """Positive accept of a join request: the newcomer gets bidirectional edges to its
+    ``links`` nearest members (without positions: the lowest ids), so it is a relay and
+    reachable from the RV. Raises ValueError if no member is within ``comm_range``."""
+    if vehicle in state.vehicles:
+        return state, []
+    members = sorted(state.vehicles)
+    pos = None if positions is None else {k: np.asarray(v, float) for k, v in positions.items()}
+    if pos is not None and vehicle in pos:
+        d = {m: float(np.linalg.norm(pos[m] - pos[vehicle])) for m in members if m in pos}
+        order = sorted(d, key=lambda m: (d[m], m))
+        if comm_range is not None:
+            order = [m for m in order if d[m] <= comm_range]
+    else:
+        order = members
+    if members and not order:
+        raise ValueError(f"vehicle {vehicle}: no member within comm_range {comm_range}")
+    es = set(state.edges)
+    for m in order[:max(1, links)]:
+        es |= {(m, vehicle), (vehicle, m)}
+    vs = state.vehicles | {vehicle}
+    rv = state.rv if members else vehicle
+    new = TopologyState(vs, frozenset(es), rv, state.discarded - {vehicle}, state.down_links)
+    ev = [{"t": float(t), "type": "vehicle_joined", "vehicle": vehicle}]
+    ev += _edge_events(float(t), state.edges, new.edges, "join")
+    ev += _role_events(float(t), state, new)
+    return new, ev
+
+
+def leave(state: TopologyState, vehicle: int, t: float,
+          positions: Mapping[int, Sequence[float]] | None = None, *,
+          comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
+    """Positive accept of a leave request: the same removal and rebuild as ``discard``."""
+    return discard(state, vehicle, t, "leave", positions, comm_range=comm_range)
+
+
+def out_of_range(state: TopologyState, positions: Mapping[int, Sequence[float]],
+                 comm_range: float | Mapping[int, float]) -> tuple[frozenset[Edge], list[int]]:
+    """Links longer than the radio range, and members with no member in range at all.
+
+    Parameters
+    ----------
+    positions : id -> (D,) position [m]; comm_range : float [m] or id -> range (a link
+    works when its length is within both ends' ranges).
+
+    Returns
+    -------
+    (edges that cannot carry messages, ids beyond range of every other member) — the
+    caller passes the first to ``link_down`` and the second to ``discard(reason="comm_range")``.
+    """
+    pos = {k: np.asarray(v, float) for k, v in positions.items()}
+
+    def rng(v: int) -> float:
+        return float(comm_range[v]) if isinstance(comm_range, Mapping) else float(comm_range)
+
+    def ok(a: int, b: int) -> bool:
+        return float(np.linalg.norm(pos[a] - pos[b])) <= min(rng(a), rng(b))
+
+    bad = frozenset(e for e in state.edges if e[0] in pos and e[1] in pos and not ok(*e))
+    alone = [v for v in sorted(state.vehicles)
+             if v in pos and len(state.vehicles) > 1
+             and not any(ok(v, u) for u in state.vehicles if u != v and u in pos)]
+    return bad, alone

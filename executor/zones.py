@@ -1,0 +1,196 @@
+"""Danger / alert / safe zones around vehicles, pairs within a radius, N-fold overlap counts.
+
+Pure geometry over numpy arrays (paper Sec. II-B); must not import PyBullet or keep state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SAFE = 0
+ALERT = 1
+DANGER = 2
+
+# Below this many (centres x points) candidate pairs numpy broadcasting beats a KD-tree.
+# Measured on the 2-core box (N = M, density 1 object / 9 m^2, r = 1.5 m): numpy 10 us at
+# 10, 107 us at 60, 278 us at 100; cKDTree 36 us at 10, 74 us at 60, 104 us at 100:
+# crossover near N = 45 (N*M ~ 2000), inside SPEC Sec. 5's 10-100.
+KDTREE_MIN_PAIRS = 2000
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Index pairs (centre a, point b) closer than a per-centre radius.
+
+    Attributes
+    ----------
+    a : (K,) int array, index into the centres.
+    b : (K,) int array, index into the points.
+    dist : (K,) float array [m], |points[b] - centres[a]|.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    dist: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.a.shape[0])
+
+
+def _as_radii(radius: float | np.ndarray, n: int) -> np.ndarray:
+    r = np.asarray(radius, dtype=float)
+    if r.ndim == 0:
+        return np.full(n, float(r))
+    if r.shape != (n,):
+        raise ValueError(f"radius must be a scalar or shape ({n},), got {r.shape}")
+    return r
+
+
+def _pairs_bruteforce(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
+                      inclusive: bool) -> Pairs:
+    d = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=-1)   # (N, M)
+    mask = d <= radii[:, None] if inclusive else d < radii[:, None]
+    a, b = np.nonzero(mask)
+    return Pairs(a.astype(np.intp), b.astype(np.intp), d[a, b])
+
+
+def _pairs_kdtree(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
+                  inclusive: bool, same: bool) -> Pairs:
+    from scipy.spatial import cKDTree
+
+    tc = cKDTree(centres)
+    tp = tc if same else cKDTree(points)
+    rmax = float(radii.max()) if radii.size else 0.0
+    # one sparse query at the largest radius, then filter by each centre's own radius
+    sd = tc.sparse_distance_matrix(tp, rmax * (1 + 1e-12) + 1e-12, output_type="ndarray")
+    a = sd["i"].astype(np.intp)
+    b = sd["j"].astype(np.intp)
+    d = np.linalg.norm(points[b] - centres[a], axis=-1)   # exact, as the numpy path
+    keep = d <= radii[a] if inclusive else d < radii[a]
+    a, b, d = a[keep], b[keep], d[keep]
+    order = np.lexsort((b, a))
+    return Pairs(a[order], b[order], d[order])
+
+
+def pairs_within(centres: np.ndarray, radius: float | np.ndarray, points: np.ndarray, *,
+                 inclusive: bool = True, method: str = "auto") -> Pairs:
+    """All (centre, point) pairs with |point - centre| <= radius of that centre.
+
+    Parameters
+    ----------
+    centres : (N, D) float array [m]
+    radius : float or (N,) float array [m], one radius per centre (radii may differ).
+    points : (M, D) float array [m]
+    inclusive : bool, ``<=`` (Algorithm 1 line 5: "if dist <= r_Vi") when True, ``<`` when
+        False (a danger-area *entry* is strictly inside).
+    method : "auto" | "numpy" | "kdtree"; auto uses broadcasting below
+        ``KDTREE_MIN_PAIRS`` candidate pairs and ``scipy.spatial.cKDTree`` above.
+
+    Returns
+    -------
+    Pairs sorted by (a, b). Self-pairs are not removed: callers that pass the same set as
+    centres and points drop them (see ``drop_self``).
+    """
+    same = centres is points
+    centres = np.asarray(centres, dtype=float)
+    points = centres if same else np.asarray(points, dtype=float)
+    n, m = centres.shape[0], points.shape[0]
+    radii = _as_radii(radius, n)
+    if n == 0 or m == 0:
+        e = np.zeros(0, dtype=np.intp)
+        return Pairs(e, e.copy(), np.zeros(0))
+    if method == "auto":
+        method = "kdtree" if n * m >= KDTREE_MIN_PAIRS else "numpy"
+    if method == "numpy":
+        return _pairs_bruteforce(centres, radii, points, inclusive)
+    if method == "kdtree":
+        return _pairs_kdtree(centres, radii, points, inclusive, same)
+    raise ValueError(f"method must be auto, numpy or kdtree, got {method!r}")
+
+
+def drop_self(p: Pairs, point_owner: np.ndarray) -> Pairs:
+    """Remove pairs where point b belongs to centre a (a vehicle never senses itself).
+
+    point_owner : (M,) int array, the centre index each point belongs to, -1 for none.
+    """
+    owner = np.asarray(point_owner)
+    keep = owner[p.b] != p.a
+    return Pairs(p.a[keep], p.b[keep], p.dist[keep])
+
+
+def classify(centres: np.ndarray, alert_radius: float | np.ndarray,
+             danger_radius: float | np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Zone of every point with respect to every centre (paper Fig. 2).
+
+    Parameters
+    ----------
+    centres : (N, D) float array [m], vehicle positions.
+    alert_radius, danger_radius : float or (N,) float arrays [m], r_Vi and r^d_Vi.
+    points : (M, D) float array [m].
+
+    Returns
+    -------
+    (N, M) int8 array: DANGER (2) if |p - c| < r^d, ALERT (1) if r^d <= |p - c| <= r_V,
+    SAFE (0) otherwise.
+    """
+    centres = np.asarray(centres, dtype=float)
+    points = np.asarray(points, dtype=float)
+    n = centres.shape[0]
+    ra = _as_radii(alert_radius, n)[:, None]
+    rd = _as_radii(danger_radius, n)[:, None]
+    d = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=-1)
+    z = np.full(d.shape, SAFE, dtype=np.int8)
+    z[d <= ra] = ALERT
+    z[d < rd] = DANGER
+    return z
+
+
+def overlap_counts(points: np.ndarray, centres: np.ndarray,
+                   alert_radius: float | np.ndarray) -> np.ndarray:
+    """N-fold overlap: how many vehicles' alert areas contain each point (paper Fig. 3).
+
+    An alert area here is the closed disc |p - c| <= r_Vi (the annulus plus the danger disc
+    inside it: a point in a danger area is also alerting that vehicle).
+
+    Parameters
+    ----------
+    points : (M, D) float array [m]
+    centres : (N, D) float array [m]
+    alert_radius : float or (N,) float array [m]
+
+    Returns
+    -------
+    (M,) int array, 0 = safe for everyone, 1 = 1-fold, 2 = 2-fold, ...
+    """
+    pts = np.asarray(points, dtype=float)
+    p = pairs_within(centres, alert_radius, pts)
+    return np.bincount(p.b, minlength=pts.shape[0]).astype(int)
+
+
+def danger_entries(p_vehicles: np.ndarray, danger_radius: float | np.ndarray,
+                   p_objects: np.ndarray, *, object_owner: np.ndarray | None = None,
+                   active: np.ndarray | None = None) -> Pairs:
+    """Objects strictly inside a controlled vehicle's danger area (must never happen).
+
+    Parameters
+    ----------
+    p_vehicles : (N, D) float array [m]
+    danger_radius : float or (N,) float array [m]
+    p_objects : (M, D) float array [m], every other object (vehicles and UOs).
+    object_owner : (M,) int array, vehicle index that object is (to skip itself), -1 = UO.
+    active : (N,) bool array, only these vehicles' danger areas count (e.g. not discarded).
+
+    Returns
+    -------
+    Pairs (vehicle a, object b, distance) of violations.
+    """
+    p = pairs_within(p_vehicles, danger_radius, p_objects, inclusive=False)
+    if object_owner is not None:
+        p = drop_self(p, object_owner)
+    if active is not None:
+        act = np.asarray(active, dtype=bool)
+        keep = act[p.a]
+        p = Pairs(p.a[keep], p.b[keep], p.dist[keep])
+    return p

@@ -1,0 +1,54 @@
+"""Zones (paper Fig. 2), N-fold overlap counts (Fig. 3), pairs, danger entries."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from executor.zones import (ALERT, DANGER, SAFE, classify, danger_entries, drop_self,
+                            overlap_counts, pairs_within)
+
+# Fig. 3: alert areas of vehicles i, j, k (radii may differ, Sec. II-B) and points A..F
+CENTRES = np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 1.7]])
+RADII = np.array([1.5, 1.3, 1.4])
+POINTS = {"A": (1.0, -0.5), "B": (0.2, 1.0), "C": (1.8, 1.0), "D": (1.0, 0.567),
+          "E": (-1.0, 0.0), "F": (5.0, 5.0)}
+FOLD = {"A": 2, "B": 2, "C": 2, "D": 3, "E": 1, "F": 0}    # paper text under Fig. 3
+
+
+def test_fig3_overlap_counts() -> None:
+    pts = np.array(list(POINTS.values()))
+    got = overlap_counts(pts, CENTRES, RADII)
+    assert dict(zip(POINTS, got.tolist())) == FOLD
+
+
+@pytest.mark.parametrize("method", ["numpy", "kdtree"])
+def test_pairs_methods_agree_on_random_cloud(method: str) -> None:
+    rng = np.random.default_rng(3)
+    c = rng.uniform(0, 30, (120, 2))
+    r = rng.uniform(0.8, 2.0, 120)
+    ref = pairs_within(c, r, c, method="numpy")
+    got = pairs_within(c, r, c, method=method)
+    np.testing.assert_array_equal(got.a, ref.a)
+    np.testing.assert_array_equal(got.b, ref.b)
+    np.testing.assert_allclose(got.dist, ref.dist, atol=1e-12)
+    no_self = drop_self(got, np.arange(120))
+    assert len(no_self) == len(got) - 120          # exactly the 120 self-pairs dropped
+
+
+def test_classify_boundaries() -> None:
+    c = np.zeros((1, 2))
+    pts = np.array([[0.5, 0.0], [0.8, 0.0], [1.5, 0.0], [1.6, 0.0]])
+    # danger strictly inside r^d = 0.8; alert up to and including r_V = 1.5 (Alg. 1 line 5)
+    np.testing.assert_array_equal(classify(c, 1.5, 0.8, pts)[0], [DANGER, ALERT, ALERT, SAFE])
+
+
+def test_danger_entries_skip_self_and_inactive() -> None:
+    pv = np.array([[0.0, 0.0], [0.5, 0.0], [10.0, 0.0]])
+    po = np.vstack([pv, [[10.3, 0.0]]])               # vehicles then one UO
+    owner = np.array([0, 1, 2, -1])
+    p = danger_entries(pv, 0.8, po, object_owner=owner)
+    assert sorted(zip(p.a.tolist(), p.b.tolist())) == [(0, 1), (1, 0), (2, 3)]
+    p2 = danger_entries(pv, 0.8, po, object_owner=owner, active=np.array([True, True, False]))
+    assert sorted(zip(p2.a.tolist(), p2.b.tolist())) == [(0, 1), (1, 0)]
+    assert p.dist.max() == pytest.approx(0.5, abs=1e-12)
