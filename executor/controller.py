@@ -37,6 +37,8 @@ __all__ = [
     "discretize_zoh",
     "GovernorParams",
     "FleetController",
+    "sampled_loop_matrix",
+    "command_peaks",
 ]
 
 
@@ -191,12 +193,46 @@ def discretize_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray,
     return E[:n, :n].copy(), E[:n, n:].copy()
 
 
+def sampled_loop_matrix(g: ControllerGains, dt: float, lam: float = 1.0) -> np.ndarray:
+    """Single-axis loop as FleetController runs it at period dt [s]: exact ZOH plant
+    e'' = lam u and the ZOH-discretised controller. States [e, e', xc]; (nc+2, nc+2)."""
+    Ac, Bc, Cc, Dc = controller_state_space(g)
+    Ad, Bd = discretize_zoh(Ac, Bc, dt)
+    n = Ac.shape[0] + 2
+    K = np.concatenate([lam * Dc[0], Cc[0]])
+    Phi = np.zeros((n, n))
+    Phi[0, 0], Phi[0, 1], Phi[1, 1] = 1.0, dt, 1.0
+    Phi[0] += 0.5 * dt * dt * K
+    Phi[1] += dt * K
+    Phi[2:, 2:] = Ad
+    Phi[2:, 0] += lam * Bd[:, 0]
+    Phi[2:, 1] += lam * Bd[:, 1]
+    Phi[2:] += np.outer(Bd[:, 2], K)
+    return Phi
+
+
+def command_peaks(g: ControllerGains, dt: float, horizon_s: float = 10.0) -> tuple[float, float]:
+    """Peak |u| of the sampled linear loop per unit initial error [m/s^2 per m] and per
+    unit initial error rate [m/s^2 per m/s] (sets the governor's linear range)."""
+    Phi = sampled_loop_matrix(g, dt)
+    Ac, Bc, Cc, Dc = controller_state_space(g)
+    K = np.concatenate([Dc[0], Cc[0]])
+    X = np.zeros((Phi.shape[0], 2))
+    X[0, 0] = X[1, 1] = 1.0
+    peak = np.zeros(2)
+    for _ in range(int(np.ceil(horizon_s / dt))):
+        peak = np.maximum(peak, np.abs(K @ X))
+        X = Phi @ X
+    return float(peak[0]), float(peak[1])
+
+
 @dataclass(frozen=True)
 class GovernorParams:
     """Reference governor (our addition; the paper is silent on actuator limits).
 
     lin_frac : fraction of max_accel the feedback may ask for from the error alone; sets
-        the linear range |e_c| <= lin_frac a_max / |Dk_p|, |e_c'| <= lin_frac a_max / |Dk_v|.
+        the linear range |e_c| <= lin_frac a_max / peak_p, |e_c'| <= lin_frac a_max / peak_v
+        (peak_p, peak_v: ``command_peaks``, 19.2 and 16.7 for the paper's controller).
     accel_frac : fraction of max_accel the governor's own path may use [-].
     wn : natural frequency of the governor's path back to zero [rad/s] (critically damped).
     speed_frac : cap on the governor's rate |r'| as a fraction of max_speed [-].
@@ -243,8 +279,9 @@ class FleetController:
             raise ValueError("max_accel and max_speed must be > 0")
         self.governor = governor
         if governor is not None:
-            self._e_lin = governor.lin_frac * self.max_accel / max(abs(self._dp), 1e-9)
-            self._v_lin = governor.lin_frac * self.max_accel / max(abs(self._dv), 1e-9)
+            peak_p, peak_v = command_peaks(gains, self.dt)
+            self._e_lin = governor.lin_frac * self.max_accel / max(peak_p, 1e-9)
+            self._v_lin = governor.lin_frac * self.max_accel / max(peak_v, 1e-9)
             self._a_gov = governor.accel_frac * self.max_accel
             self._v_gov = governor.speed_frac * self.max_speed
         self.X = np.zeros((self.n, self.dim, self.nc))
