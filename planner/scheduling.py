@@ -1,0 +1,459 @@
+"""Level 1 schedule builder: narrow intervals (w_F vs w_C), shape choice, switch placement, and
+the swept validation of every vehicle's scheduled position that fixes or rejects the schedule.
+
+Works on a given route, a clearance function and the mission; no route planning, no file I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from formca.errors import PlanningError
+from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
+from planner.maps import Map
+from planner.mission import Mission
+from planner.path import DEFAULT_CORNER_RADIUS_M, RoutePath
+from planner.schedule import DEFAULT_TRANSITION_M, Schedule, Segment, Validation
+from planner.shapes import LATERAL_STEP_M, SPACING_MARGIN_M, Shape, candidate_shapes, min_spacing_m
+
+#: Margin added to every side-wise fit and to the danger radius before/after a narrow part,
+#: covering small tracking errors of the executor [m].
+TRACKING_MARGIN_M = 0.25
+
+#: Clearance function: (K, 2) points [m] -> (K,) distance to the nearest obstacle [m], 0 inside.
+ClearanceFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class ScheduleParams:
+    """Knobs of the schedule builder (defaults are the documented choices)."""
+
+    transition_m: float = DEFAULT_TRANSITION_M
+    corner_radius_m: float = DEFAULT_CORNER_RADIUS_M
+    tracking_margin_m: float = TRACKING_MARGIN_M
+    spacing_margin_m: float = SPACING_MARGIN_M
+    lateral_step_m: float = LATERAL_STEP_M
+    profile_step_m: float = DEFAULT_PROFILE_STEP_M
+    sweep_step_m: float = 0.1
+    fix_step_m: float = 1.0
+    max_fixes: int = 80
+
+
+@dataclass(frozen=True)
+class Window:
+    """A stretch of route where a non-reference shape is scheduled.
+
+    ``a``..``b`` [m] is the narrow interval (polyline s) the shape must be held through;
+    ``shape`` indexes the candidate list; ``early`` / ``late`` [m] are extra distances the
+    FCL sweep added before the switch and after the restore; ``notes`` explain sweep fixes.
+    """
+
+    a: float
+    b: float
+    shape: int
+    early: float = 0.0
+    late: float = 0.0
+    s_worst: float = math.nan
+    notes: tuple[str, ...] = ()
+    from_sweep: bool = False
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """Every vehicle's scheduled position along the smooth path and its clearance.
+
+    Attributes
+    ----------
+    sigma : (K,) smooth arc length of the reference point [m], <= ``sweep_step_m`` apart.
+    s : (K,) polyline arc length [m] at each sample.
+    positions : (K, N, 2) scheduled vehicle positions [m] (ids in mission order).
+    clearance : (K, N) obstacle/bound clearance minus each vehicle's danger radius [m].
+    pair_margin : (K,) smallest (distance - larger danger radius) over vehicle pairs [m].
+    """
+
+    sigma: np.ndarray
+    s: np.ndarray
+    positions: np.ndarray
+    clearance: np.ndarray
+    pair_margin: np.ndarray
+
+    @property
+    def min_clearance_m(self) -> float:
+        return float(self.clearance.min())
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.clearance.min() >= 0.0 and self.pair_margin.min() >= 0.0)
+
+
+@dataclass(frozen=True)
+class ScheduleResult:
+    """The validated schedule plus what the report and the plot need."""
+
+    schedule: Schedule
+    path: RoutePath
+    profile: ClearanceProfile
+    shapes: tuple[Shape, ...]
+    windows: tuple[Window, ...]
+    sweep: Sweep
+    reference_vehicle: int
+    iterations: int
+    fixes: tuple[str, ...]
+
+
+def resolve_reference_vehicle(mission: Mission) -> int:
+    """The RV id: the mission's ``reference_vehicle``, or the paper's rules when "auto"."""
+    rv = mission.formation.reference_vehicle
+    if isinstance(rv, int):
+        return rv
+    from executor.topology import select_reference_vehicle
+
+    return int(select_reference_vehicle(mission.ids, mission.formation.edges))
+
+
+def analytic_clearance(mp: Map) -> ClearanceFn:
+    """Exact clearance from the analytic obstacle shapes (``Map.distance``, 0 inside)."""
+    def fn(points: np.ndarray) -> np.ndarray:
+        if not mp.obstacles:
+            return np.full(len(points), np.inf)
+        return np.maximum(mp.distance(points), 0.0)
+    return fn
+
+
+def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: ClearanceFn,
+                   params: ScheduleParams = ScheduleParams(), *,
+                   prescreen_fn: ClearanceFn | None = None) -> ScheduleResult:
+    """Build the geometry schedule along ``route`` and validate it by a dense sweep.
+
+    Parameters
+    ----------
+    mp : the map.
+    mission : fleet (danger/alert radii) and reference formation.
+    route : (K, 2) float array [m], start to goal.
+    clearance_fn : the validating clearance (FCL in production); its sweep decides
+        ``validation``.
+    params : builder settings.
+    prescreen_fn : optional cheaper exact clearance used for the fix iterations before the
+        final ``clearance_fn`` sweep (the schedule is still accepted only by ``clearance_fn``).
+
+    Returns
+    -------
+    ScheduleResult whose schedule has ``validation.collision_free`` True.
+
+    Raises
+    ------
+    PlanningError
+        When no shape passes a narrow part, vehicles would come within each other's danger
+        radius, or the fixes do not converge.
+    """
+    ids = list(mission.ids)
+    rv = resolve_reference_vehicle(mission)
+    rv_idx = ids.index(rv)
+    rd = np.array([mission.vehicle(i).danger_radius for i in ids], dtype=float)
+    alert = [mission.vehicle(i).alert_radius for i in ids]
+    reference = {i: tuple(map(float, mission.formation.reference[i])) for i in ids}
+    shapes = tuple(candidate_shapes(reference, rv, min_spacing_m(alert, params.spacing_margin_m),
+                                    params.lateral_step_m))
+    route = np.asarray(route, dtype=float)
+    path = RoutePath.build(route, params.corner_radius_m)
+    length = path.route_length
+    prof = clearance_profile(mp, path, params.profile_step_m)
+    ctx = _Ctx(mp, mission, ids, rv, rv_idx, rd, shapes, path, prof, params, length)
+
+    windows = ctx.initial_windows()
+    fixes: list[str] = []
+    fn = prescreen_fn if prescreen_fn is not None else clearance_fn
+    final = prescreen_fn is None
+    for it in range(params.max_fixes + 1):
+        sch = ctx.schedule(windows, route, Validation(True, 0.0))
+        sw = sweep_schedule(sch, path, fn, rd, rv_idx, mp.bounds, params.sweep_step_m)
+        if sw.pair_margin.min() < 0:
+            k = int(np.argmin(sw.pair_margin))
+            raise PlanningError(
+                f"vehicles would come within each other's danger radius at s = {sw.s[k]:.1f} m "
+                f"(transition too short for the shapes; increase transition_m)")
+        if sw.ok:
+            if final:
+                sch = replace(sch, validation=Validation(True, float(round(sw.min_clearance_m, 4))))
+                return ScheduleResult(sch, path, prof, shapes, tuple(windows), sw, rv, it, tuple(fixes))
+            fn, final = clearance_fn, True
+            continue
+        windows, note = ctx.fix(windows, sw)
+        fixes.append(note)
+    raise PlanningError(f"schedule validation did not converge after {params.max_fixes} fixes "
+                        f"(last: {fixes[-1] if fixes else 'none'})")
+
+
+def sweep_schedule(sch: Schedule, path: RoutePath, clearance_fn: ClearanceFn, danger_radii: np.ndarray,
+                   rv_index: int, bounds: Sequence[float] | None = None, step_m: float = 0.1) -> Sweep:
+    """Sweep every vehicle's scheduled position (route point plus rotated offsets relative to
+    the RV, blended through transitions — exactly what the executor follows) at most
+    ``step_m`` apart in smooth arc length, and measure clearances.
+
+    Parameters
+    ----------
+    sch : the schedule; path : ``sch.path()`` (passed to avoid rebuilding it).
+    clearance_fn : (P, 2) -> (P,) obstacle distance [m], 0 inside.
+    danger_radii : (N,) [m] in ``sch.ids`` order.
+    rv_index : row of the RV.
+    bounds : optional (xmin, ymin, xmax, ymax); the distance to them also counts.
+    """
+    k = max(2, int(math.ceil(path.length / step_m - 1e-9)) + 1)
+    sigma = np.linspace(0.0, path.length, k)
+    pos = scheduled_positions(sch, path, sigma, rv_index)
+    n = pos.shape[1]
+    flat = pos.reshape(-1, 2)
+    clr = np.asarray(clearance_fn(flat), dtype=float).reshape(k, n)
+    if bounds is not None:
+        xmin, ymin, xmax, ymax = bounds
+        db = np.minimum.reduce([flat[:, 0] - xmin, xmax - flat[:, 0], flat[:, 1] - ymin, ymax - flat[:, 1]])
+        clr = np.minimum(clr, np.maximum(db, 0.0).reshape(k, n))
+    rd = np.asarray(danger_radii, dtype=float)
+    margin = clr - rd[None, :]
+    if n > 1:
+        d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+        req = np.maximum(rd[:, None], rd[None, :])
+        iu = np.triu_indices(n, 1)
+        pair = (d - req[None])[:, iu[0], iu[1]].min(axis=1)
+    else:
+        pair = np.full(k, np.inf)
+    return Sweep(sigma=sigma, s=path.route_s(sigma), positions=pos, clearance=margin, pair_margin=pair)
+
+
+def scheduled_positions(sch: Schedule, path: RoutePath, sigma: np.ndarray, rv_index: int) -> np.ndarray:
+    """(K, N, 2) scheduled positions [m] at smooth arc lengths ``sigma`` (K,):
+    ``position(sigma) + R(heading(sigma)) @ (offset_i - offset_rv)`` with the blended
+    offsets at ``route_s(sigma)``."""
+    sigma = np.asarray(sigma, dtype=float)
+    offs = sch.offsets_at(path.route_s(sigma))  # (K, N, 2)
+    rel = offs - offs[:, rv_index:rv_index + 1, :]
+    p, rot = path.frame(sigma)
+    return p[:, None, :] + np.einsum("kab,knb->kna", rot, rel)
+
+
+# --------------------------------------------------------------------------- internals
+
+@dataclass
+class _Ctx:
+    mp: Map
+    mission: Mission
+    ids: list[int]
+    rv: int
+    rv_idx: int
+    rd: np.ndarray
+    shapes: tuple[Shape, ...]
+    path: RoutePath
+    prof: ClearanceProfile
+    params: ScheduleParams
+    length: float
+
+    def __post_init__(self) -> None:
+        self.ext = [s.extents(self.ids, self.rd, self.rv) for s in self.shapes]
+        self.widths = [s.width(self.ids, self.rd) for s in self.shapes]
+        m = self.params.tracking_margin_m
+        self.fit = np.array([self.prof.fits(e[0], e[1], m) for e in self.ext])  # (S, M)
+        self.long_margin = float(self.rd.max()) + m
+        self.reach = max(e[2] for e in self.ext) + max(e[3] for e in self.ext) \
+            + self.params.transition_m + 2 * self.long_margin
+
+    # ---------------------------------------------------------------- windows
+    def span(self, w: Window, k: int | None = None) -> tuple[float, float]:
+        """(s_on, s_off) [m] for window ``w`` with shape ``k`` (default ``w.shape``)."""
+        k = w.shape if k is None else k
+        front = max(self.ext[k][2], self.ext[0][2])
+        rear = max(self.ext[k][3], self.ext[0][3])
+        s_on = w.a - front - self.params.transition_m - self.long_margin - w.early
+        s_off = w.b + rear + self.long_margin + w.late
+        return _r3(max(0.0, s_on)), _r3(min(self.length, s_off))
+
+    def choose(self, w: Window, min_index: int) -> Window:
+        """The widest shape (index >= min_index) fitting every profile sample it is scheduled on."""
+        s = self.prof.s
+        for k in range(max(1, min_index), len(self.shapes)):
+            s_on, s_off = self.span(w, k)
+            mask = (s >= min(s_on, w.a) - 1e-9) & (s <= max(s_off, w.b) + 1e-9)
+            if self.fit[k][mask].all():
+                return replace(w, shape=k)
+        j = self._worst_sample(w.a, w.b, len(self.shapes) - 1)
+        last = self.shapes[-1]
+        raise PlanningError(
+            f"no formation shape fits the passage at s = {s[j]:.1f} m: even {last.name} needs "
+            f"w_F {self.widths[-1]:.1f} m + 2 x {self.params.tracking_margin_m:g} m margin, "
+            f"w_C is {self.prof.w_c[j]:.2f} m (left {self.prof.left_m[j]:.2f}, right "
+            f"{self.prof.right_m[j]:.2f})")
+
+    def initial_windows(self) -> list[Window]:
+        bad = ~self.fit[0]
+        out: list[Window] = []
+        s = self.prof.s
+        m = len(s)
+        i = 0
+        while i < m:
+            if not bad[i]:
+                i += 1
+                continue
+            j = i
+            while j + 1 < m and bad[j + 1]:
+                j += 1
+            a, b = s[max(i - 1, 0)], s[min(j + 1, m - 1)]
+            w = Window(a=float(a), b=float(b), shape=1)
+            w = replace(w, s_worst=float(s[self._worst_sample(a, b, 0)]))
+            out.append(self.choose(w, 1))
+            i = j + 1
+        return self.merge(out)
+
+    def merge(self, windows: list[Window]) -> list[Window]:
+        ws = sorted(windows, key=lambda w: (self.span(w)[0], w.a))
+        changed = True
+        while changed:
+            changed = False
+            for n in range(len(ws) - 1):
+                w1, w2 = ws[n], ws[n + 1]
+                if self.span(w2)[0] < self.span(w1)[1] + self.params.transition_m:
+                    a, b = min(w1.a, w2.a), max(w1.b, w2.b)
+                    worst = w1 if self._margin_at(w1.s_worst) <= self._margin_at(w2.s_worst) else w2
+                    merged = Window(a=a, b=b, shape=max(w1.shape, w2.shape),
+                                    early=w1.early if w1.a <= w2.a else w2.early,
+                                    late=w2.late if w2.b >= w1.b else w1.late,
+                                    s_worst=worst.s_worst, notes=w1.notes + w2.notes,
+                                    from_sweep=w1.from_sweep and w2.from_sweep)
+                    ws[n:n + 2] = [self.choose(merged, merged.shape)]
+                    changed = True
+                    break
+        return ws
+
+    def fix(self, windows: list[Window], sw: Sweep) -> tuple[list[Window], str]:
+        """Change one window (or add one) to remove the first failure of the sweep."""
+        bad = (sw.clearance < 0).any(axis=1)
+        k = int(np.argmax(bad))
+        i = int(np.argmin(sw.clearance[k]))
+        s_f = float(sw.s[k])
+        vid = self.ids[i]
+        depth = float(-sw.clearance[k, i])
+        step = self.params.fix_step_m
+        T = self.params.transition_m
+        what = f"vehicle {vid} {depth:.2f} m inside its danger radius at s = {s_f:.1f} m"
+        best = None
+        for n, w in enumerate(windows):
+            s_on, s_off = self.span(w)
+            if s_on - self.reach <= s_f <= s_off + self.reach:
+                dist = max(s_on - s_f, s_f - s_off, 0.0)
+                if best is None or dist < best[0]:
+                    best = (dist, n)
+        if best is None:
+            w = Window(a=s_f, b=s_f, shape=1, s_worst=s_f, from_sweep=True,
+                       notes=(f"FCL sweep: {what} in the {self.shapes[0].name} formation",))
+            w = self.choose(w, 1)
+            return self.merge([*windows, w]), f"new window at s = {s_f:.1f} m ({what})"
+        n = best[1]
+        w = windows[n]
+        s_on, s_off = self.span(w)
+        if s_f < s_on + T:
+            extra = max(step, s_on - s_f + step)
+            w2 = replace(w, early=w.early + extra)
+            if self.span(w2)[0] == s_on:
+                raise PlanningError(f"cannot switch early enough: {what} (the route starts there)")
+            note = f"switch moved {w2.early:.1f} m earlier"
+        elif s_f > s_off:
+            extra = max(step, s_f - s_off + step)
+            w2 = replace(w, late=w.late + extra)
+            if self.span(w2)[1] == s_off:
+                raise PlanningError(f"cannot restore late enough: {what} (the route ends there)")
+            note = f"restore moved {w2.late:.1f} m later"
+        else:
+            if w.shape + 1 >= len(self.shapes):
+                raise PlanningError(f"no formation shape passes s = {s_f:.1f} m: {what} "
+                                    f"even in {self.shapes[w.shape].name}")
+            old = self.shapes[w.shape].name
+            w2 = self.choose(replace(w, shape=w.shape + 1), w.shape + 1)
+            note = f"narrowed from {old} ({what})"
+        notes = w.notes + ((note,) if note.startswith("narrowed") else ())
+        w2 = replace(w2, notes=notes)
+        windows = [*windows[:n], w2, *windows[n + 1:]]
+        return self.merge(windows), f"{note}; {what}"
+
+    # ---------------------------------------------------------------- schedule
+    def schedule(self, windows: list[Window], route: np.ndarray, val: Validation) -> Schedule:
+        segs: list[Segment] = []
+        ref = self.shapes[0]
+        cur = 0.0
+        for w in windows:
+            s_on, s_off = self.span(w)
+            if s_on > cur + 1e-9:
+                segs.append(Segment(cur, s_on, ref.name, dict(ref.offsets)))
+            shp = self.shapes[w.shape]
+            segs.append(Segment(max(s_on, cur), s_off, shp.name, dict(shp.offsets), self.reason(w)))
+            cur = s_off
+        if cur < self.length - 1e-9:
+            segs.append(Segment(cur, self.length, ref.name, dict(ref.offsets)))
+        segs[-1] = replace(segs[-1], s_end=self.length)
+        return Schedule(map_name=self.mp.name, map_sha256=self.mp.sha256,
+                        route=tuple((float(x), float(y)) for x, y in route), length_m=self.length,
+                        segments=tuple(segs), validation=val, transition_m=self.params.transition_m,
+                        corner_radius_m=self.params.corner_radius_m)
+
+    def reason(self, w: Window) -> str:
+        k = w.shape
+        parts: list[str] = []
+        if not w.from_sweep:
+            j = self._worst_sample(w.a, w.b, 0)
+            parts.append(self._why(0, j))
+        else:
+            parts.extend(x for x in w.notes if x.startswith("FCL sweep"))
+        shp = self.shapes[k]
+        if shp.kind == "longitudinal":
+            lat = [n for n, s in enumerate(self.shapes) if s.kind == "lateral"]
+            if lat:
+                n = lat[-1]
+                parts.append(f"narrowest lateral shape {self.shapes[n].name} "
+                             f"(w_F {self.widths[n]:.1f} m) does not fit")
+        parts.extend(f"FCL sweep: {x}" for x in w.notes if not x.startswith("FCL sweep"))
+        if w.early > 0:
+            parts.append(f"FCL sweep: switch {w.early:.1f} m earlier")
+        if w.late > 0:
+            parts.append(f"FCL sweep: restore {w.late:.1f} m later")
+        return "; ".join(parts)
+
+    def _why(self, k: int, j: int) -> str:
+        pr = self.prof
+        wf = self.widths[k]
+        wc = float(pr.w_c[j])
+        s = float(pr.s[j])
+        if wf >= wc:
+            return f"w_F {wf:.1f} m >= w_C {wc:.1f} m at s = {s:.1f} m"
+        m = self.params.tracking_margin_m
+        left, right = self.ext[k][0] + m, self.ext[k][1] + m
+        dl, dr = pr.left_m[j] - left, pr.right_m[j] - right
+        side, need, have = ("left", left, pr.left_m[j]) if dl <= dr else ("right", right, pr.right_m[j])
+        return (f"w_F {wf:.1f} m < w_C {wc:.1f} m, but the {side} side needs {need:.1f} m "
+                f"(incl. {m:g} m margin) and has {have:.1f} m at s = {s:.1f} m")
+
+    def _worst_sample(self, a: float, b: float, k: int) -> int:
+        s = self.prof.s
+        mask = (s >= a - 1e-9) & (s <= b + 1e-9)
+        if not mask.any():
+            return int(np.argmin(np.abs(s - 0.5 * (a + b))))
+        # the narrowest sample (smallest w_C) where the shape does not fit; else the tightest
+        idx = np.flatnonzero(mask & ~self.fit[k])
+        if len(idx):
+            return int(idx[np.argmin(self.prof.w_c[idx])])
+        m = self.params.tracking_margin_m
+        marg = np.minimum(self.prof.left_m - self.ext[k][0] - m, self.prof.right_m - self.ext[k][1] - m)
+        idx = np.flatnonzero(mask)
+        return int(idx[np.argmin(marg[idx])])
+
+    def _margin_at(self, s_val: float) -> float:
+        if math.isnan(s_val):
+            return math.inf
+        j = int(np.argmin(np.abs(self.prof.s - s_val)))
+        m = self.params.tracking_margin_m
+        return float(min(self.prof.left_m[j] - self.ext[0][0] - m, self.prof.right_m[j] - self.ext[0][1] - m))
+
+
+def _r3(x: float) -> float:
+    """Round a switch position to 1 mm so the schedule file holds exactly what was validated."""
+    return float(round(x, 3))

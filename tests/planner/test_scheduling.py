@@ -1,0 +1,202 @@
+"""Schedule builder: narrow intervals, shape choice, switch placement, merging, the sweep and its
+fixes. Routes are given here (no OMPL); clearance is the exact analytic one, and one test
+uses the real FCL world."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from formca.errors import PlanningError
+from planner.maps import Box, Circle, Map
+from planner.mission import Formation, Mission, VehicleSpec, paper_mission, parse_edges
+from planner.schedule import dump_schedule
+from planner.scheduling import (ScheduleParams, analytic_clearance, build_schedule,
+                                scheduled_positions, sweep_schedule)
+
+STRAIGHT = np.array([[0.0, 0.0], [60.0, 0.0]])
+
+
+def corridor(gap: float, x0: float = 20.0, x1: float = 35.0, extra=()) -> Map:
+    """Two walls along y = +-gap/2 from x0 to x1 (the route runs along y = 0)."""
+    h = 6.0
+    return Map(name="corridor", bounds=(-10.0, -30.0, 70.0, 30.0), start=(0.0, 0.0), goal=(60.0, 0.0),
+               obstacles=(Box(((x0 + x1) / 2, gap / 2 + h / 2), (x1 - x0, h)),
+                          Box(((x0 + x1) / 2, -gap / 2 - h / 2), (x1 - x0, h)), *extra))
+
+
+def fleet(mp: Map, reference: dict, rv: int) -> Mission:
+    ids = list(reference)
+    topo = [f"{rv}<->{i}" for i in ids if i != rv]
+    return Mission(name="t", map=mp, vehicles=tuple(VehicleSpec(id=i) for i in ids),
+                   formation=Formation(reference=reference, edges=parse_edges(topo),
+                                       reference_vehicle=rv, topology_text=tuple(topo)))
+
+
+def non_ref(sch):
+    return [g for g in sch.segments if g.formation != "reference"]
+
+
+def check_cover(sch):
+    # SPEC Sec. 4: segments cover [0, length_m] without gaps, in order
+    assert sch.segments[0].s_start == 0.0
+    assert sch.segments[-1].s_end == pytest.approx(sch.length_m, abs=1e-9)
+    for g0, g1 in zip(sch.segments, sch.segments[1:]):
+        assert g1.s_start == g0.s_end
+        assert g0.s_end > g0.s_start
+    for g in non_ref(sch):
+        assert g.reason
+
+
+def test_lateral_corridor_switch_placement():
+    # 6.4 m gap: the paper triangle (w_F 7.6 m) must squeeze to 2 m lateral spacing (Fig. 7 B)
+    mp = corridor(6.4)
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
+    sch = res.schedule
+    check_cover(sch)
+    (g,) = non_ref(sch)
+    assert g.formation == "lateral-2.0"
+    assert g.offsets == {1: (-3.0, 2.0), 2: (0.0, 0.0), 3: (-3.0, -2.0)}
+    assert g.reason == "w_F 7.6 m >= w_C 6.4 m at s = 20.0 m"
+    T, rd, margin = sch.transition_m, 0.8, 0.25
+    # every vehicle (front extent 0: the RV leads) holds the new shape before its danger disc
+    # reaches the walls at x = 20 ...
+    assert g.s_start + T + rd <= 20.0
+    # ... and the switch is not needlessly early: a - T - (rd + margin), a one profile step
+    # (0.5 m) before the walls
+    assert g.s_start == pytest.approx(19.5 - T - rd - margin, abs=1e-9)
+    # restore only after the last vehicle (3 m behind the RV) has left the walls at x = 35
+    assert g.s_end - 3.0 - rd >= 35.0
+    assert g.s_end == pytest.approx(35.5 + 3.0 + rd + margin, abs=1e-9)
+    assert sch.validation.collision_free
+    assert sch.validation.min_clearance_m == pytest.approx(3.2 - 2.0 - rd, abs=1e-3)
+    assert res.sweep.pair_margin.min() >= 0.0
+
+
+def test_longitudinal_when_lateral_is_not_enough():
+    # 3.0 m canal: lateral-2.0 (w_F 5.6 m) and lanes-2 do not fit, a single file does
+    mp = corridor(3.0)
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
+    (g,) = non_ref(res.schedule)
+    assert g.formation == "single-file"
+    assert "lateral-2.0 (w_F 5.6 m) does not fit" in g.reason
+    # rear extent of the single file is 4 m (2 m spacings, SPEC Sec. 3 Fig. 7 C)
+    assert g.s_end == pytest.approx(35.5 + 4.0 + 0.8 + 0.25, abs=1e-9)
+    assert res.schedule.validation.collision_free
+
+
+def test_wide_corridor_needs_no_switch():
+    mp = corridor(9.0)  # w_F 7.6 m + 2 x 0.25 m margin < 9.0 m
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
+    assert [g.formation for g in res.schedule.segments] == ["reference"]
+    assert res.schedule.validation.min_clearance_m == pytest.approx(4.5 - 3.0 - 0.8, abs=1e-3)
+
+
+def test_close_passages_merge_into_one_window():
+    # two 6.4 m gaps 5 m apart: restoring in between would last less than a transition
+    h = 6.0
+    walls = []
+    for x0, x1 in ((15.0, 22.0), (27.0, 34.0)):
+        walls += [Box(((x0 + x1) / 2, 3.2 + h / 2), (x1 - x0, h)), Box(((x0 + x1) / 2, -3.2 - h / 2), (x1 - x0, h))]
+    mp = Map(name="two", bounds=(-10.0, -30.0, 70.0, 30.0), start=(0.0, 0.0), goal=(60.0, 0.0),
+             obstacles=tuple(walls))
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
+    check_cover(res.schedule)
+    (g,) = non_ref(res.schedule)
+    assert g.s_start < 15.0 - 6.0 and g.s_end > 34.0 + 3.0
+
+
+def test_too_narrow_raises_one_line():
+    mp = corridor(1.9)  # narrower than one vehicle's danger disc plus margins (2.1 m)
+    with pytest.raises(PlanningError) as exc:
+        build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
+    msg = str(exc.value)
+    assert "\n" not in msg and "single-file" in msg and "w_C is 1.90 m" in msg
+
+
+def test_sweep_fixes_what_the_profile_cannot_see():
+    # a buoy outside a left turn: the lateral rays never narrow below the triangle's needs, but
+    # vehicle 3 swings into it while the formation turns; the sweep adds a window
+    route = np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 30.0]])
+    mp = Map(name="buoy", bounds=(-10.0, -20.0, 50.0, 50.0), start=(0.0, 0.0), goal=(30.0, 30.0),
+             obstacles=(Circle((34.0, -2.0), 1.0),))
+    res = build_schedule(mp, paper_mission(mp), route, analytic_clearance(mp))
+    assert res.fixes and res.fixes[0].startswith("new window")
+    (g,) = non_ref(res.schedule)
+    assert g.reason.startswith("FCL sweep: vehicle 3")
+    assert res.schedule.validation.collision_free
+    assert res.sweep.clearance.min() >= 0.0
+
+
+def test_sweep_positions_follow_the_executor_formula():
+    # position(sigma) + R(heading) @ (offset_i - offset_rv), offsets blended at route_s(sigma)
+    mp = corridor(6.4)
+    res = build_schedule(mp, paper_mission(mp), np.array([[0.0, 0.0], [42.0, 0.0], [60.0, 18.0]]),
+                         analytic_clearance(mp))
+    sch, path = res.schedule, res.path
+    sig = np.linspace(0.0, path.length, 333)
+    pos = scheduled_positions(sch, path, sig, 1)
+    for k in (0, 50, 150, 200, 332):
+        h = float(path.heading(sig[k]))
+        rot = np.array([[math.cos(h), -math.sin(h)], [math.sin(h), math.cos(h)]])
+        offs = sch.offsets_at(float(path.route_s(sig[k])))
+        expect = path.position(sig[k]) + (offs - offs[1]) @ rot.T
+        assert np.allclose(pos[k], expect, atol=1e-12)
+    sw = sweep_schedule(sch, path, analytic_clearance(mp), np.full(3, 0.8), 1, mp.bounds, 0.1)
+    assert np.max(np.diff(sw.sigma)) <= 0.1 + 1e-12
+
+
+@pytest.mark.parametrize("gap,expect", [(10.5, "lateral-2.0"), (6.5, "lanes-3"), (3.0, "single-file")])
+def test_five_vehicle_vee(gap, expect):
+    vee = {1: (-6.0, 6.0), 2: (-3.0, 3.0), 3: (0.0, 0.0), 4: (-3.0, -3.0), 5: (-6.0, -6.0)}
+    mp = corridor(gap)
+    res = build_schedule(mp, fleet(mp, vee, 3), STRAIGHT, analytic_clearance(mp))
+    check_cover(res.schedule)
+    assert [g.formation for g in non_ref(res.schedule)] == [expect]
+    assert res.schedule.validation.collision_free and res.sweep.pair_margin.min() >= 0
+
+
+def test_eight_vehicle_grid_in_a_canal():
+    grid = {1: (0.0, 4.5), 2: (0.0, 1.5), 3: (0.0, -1.5), 4: (0.0, -4.5),
+            5: (-3.0, 4.5), 6: (-3.0, 1.5), 7: (-3.0, -1.5), 8: (-3.0, -4.5)}
+    mp = corridor(3.0, x0=25.0, x1=35.0)
+    route = np.array([[0.0, 0.0], [70.0, 0.0]])
+    mp = Map(name=mp.name, bounds=(-10.0, -30.0, 80.0, 30.0), start=(0.0, 0.0), goal=(70.0, 0.0),
+             obstacles=mp.obstacles)
+    res = build_schedule(mp, fleet(mp, grid, 2), route, analytic_clearance(mp))
+    (g,) = non_ref(res.schedule)
+    assert g.formation == "single-file"
+    xs = sorted(p[0] for p in g.offsets.values())
+    assert np.allclose(np.diff(xs), 2.0, atol=1e-9)  # 2 m spacings, 14 m long
+    assert g.s_end == pytest.approx(35.5 + 14.0 + 0.8 + 0.25, abs=1e-9)
+    assert res.schedule.validation.collision_free and res.sweep.pair_margin.min() >= 0
+
+
+def test_deterministic_bytes():
+    mp = corridor(3.0)
+    a = dump_schedule(build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp)).schedule)
+    b = dump_schedule(build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp)).schedule)
+    assert a == b
+
+
+def test_transition_parameter_moves_switch():
+    mp = corridor(6.4)
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp),
+                         ScheduleParams(transition_m=10.0))
+    (g,) = non_ref(res.schedule)
+    assert res.schedule.transition_m == 10.0
+    assert g.s_start == pytest.approx(19.5 - 10.0 - 1.05, abs=1e-9)
+
+
+def test_fcl_world_validates_like_the_analytic_check():
+    CollisionWorld = pytest.importorskip("planner.collision").CollisionWorld  # TEMP until it lands
+
+    mp = corridor(6.4, extra=(Circle((45.0, 6.0), 2.0),))
+    world = CollisionWorld(mp)
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT, world.clearance)
+    ana = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
+    assert dump_schedule(res.schedule) == dump_schedule(ana.schedule)
+    # FCL and the exact distance agree on the swept minimum within 1 mm
+    assert res.sweep.min_clearance_m == pytest.approx(ana.sweep.min_clearance_m, abs=1e-3)
