@@ -288,7 +288,7 @@ class PredictiveParams:
     horizon_s : look-ahead for the closest approach [s].
     margin : the gap aimed at is r_Vi * (1 + margin).
     w_min, w_max : weight of a reaction whose closest approach is ``horizon_s`` away / now.
-    w_paper : weight of a paper-rule reaction (and of a receding intruder inside the alert).
+    w_paper : weight of a reaction in mode="paper" (a formation edge weighs 1).
     """
 
     horizon_s: float = 3.0
@@ -428,34 +428,33 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     vrel = vo[j] - vv[i]
     v2 = np.einsum("kd,kd->k", vrel, vrel)
     tstar = np.where(v2 > 1e-12, -np.einsum("kd,kd->k", r0, vrel) / np.where(v2 > 1e-12, v2, 1), 0.0)
-    tstar = np.clip(tstar, 0.0, H)
-    mvec = r0 + vrel * tstar[:, None]                               # predicted i -> j at CA
-    miss = np.linalg.norm(mvec, axis=1)
+    tfull = np.maximum(tstar, 0.0)                                  # unclipped CA time
+    tclip = np.minimum(tfull, H)
+    # trigger: the closest approach WITHIN the horizon falls inside the gap circle
+    miss_h = np.linalg.norm(r0 + vrel * tclip[:, None], axis=1)
     gap = ra[i] * (1.0 + params.margin)
-    react = (miss < gap) | (dist <= ra[i])
-    i, j, dist, r0, vrel, tstar, mvec, miss, gap = (
-        x[react] for x in (i, j, dist, r0, vrel, tstar, mvec, miss, gap))
-    # direction in which i opens the gap: away from the predicted closest-approach point;
-    # an exactly head-on approach (miss ~ 0) dodges to the left of the relative motion
-    lateral = _left_normal(-vrel) if dim == 2 else np.eye(dim)[np.zeros(len(i), int) + 1]
+    react = (miss_h < gap) | (dist <= ra[i])
+    i, j, dist, r0, vrel, tfull, gap = (x[react] for x in (i, j, dist, r0, vrel, tfull, gap))
+    # direction in which i opens the gap: away from the (unclipped) closest-approach point,
+    # i.e. across the relative motion; an exactly head-on approach (miss ~ 0) dodges to
+    # starboard: the right of i's own motion relative to j (COLREGs Rule 14 style, so two
+    # vehicles meeting head-on both using this rule turn apart)
+    mvec = r0 + vrel * tfull[:, None]                               # predicted i -> j at CA
+    miss = np.linalg.norm(mvec, axis=1)
+    lateral = _left_normal(vrel) if dim == 2 else np.eye(dim)[np.zeros(len(i), int) + 1]
     nvec, _ = _unit(-mvec, lateral)
     shift = np.maximum(gap - miss, 0.0)
     desired = pv[i] + shift[:, None] * nvec
-    approaching = tstar > 0.0
-    # a receding intruder inside the alert area: the paper rule (hold it at the circle)
-    paper_like = ~approaching
-    fb = np.zeros(dim)
-    fb[0] = 1.0
-    u_away, _ = _unit(pv[i] - po[j], -fb)
-    desired = np.where(paper_like[:, None], po[j] + ra[i][:, None] * u_away, desired)
-    urgency = np.clip(1.0 - tstar / max(H, 1e-9), 0.0, 1.0)
-    w = np.where(paper_like, params.w_paper,
-                 params.w_min + (params.w_max - params.w_min) * urgency)
+    # t* = 0 (receding, or at closest approach now): the same formula is the paper rule
+    # with the gap radius, p_j + gap * unit(p_i - p_j); the weight stays at its maximum
+    # until the intruder is outside the gap circle, where the shift has fallen to zero
+    urgency = np.clip(1.0 - tfull / max(H, 1e-9), 0.0, 1.0)
+    w = params.w_min + (params.w_max - params.w_min) * urgency
     added = ~_existing_mask(existing_edges, n, ov, i, j)
-    tv = np.where(paper_like[:, None], 0.0, vv[i])
+    tv = vv[i].copy()
     k = i.shape[0]
     return Reactions(i, j, po[j].copy(), desired - po[j], w, added, tv, dist,
-                     dist <= ra[i], tstar, miss)
+                     dist <= ra[i], tfull, miss)
 
 
 # ============================================================ velocity estimation
