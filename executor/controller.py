@@ -270,13 +270,14 @@ class FleetController:
         self.nc = Ac.shape[0]
         # row-vector forms so that X (N, dim, nc) @ AdT is one matmul
         self._AdT = Ad.T.copy()
-        self._bd_e, self._bd_v, self._bd_u = Bd[:, 0].copy(), Bd[:, 1].copy(), Bd[:, 2].copy()
+        self._BdT = Bd.T.copy()                       # (3, nc): inputs [e, e', u]
         self._cc = Cc[0].copy()
         self._dp, self._dv = float(Dc[0, 0]), float(Dc[0, 1])
         self.max_accel = np.broadcast_to(np.asarray(max_accel, float), (self.n,)).copy()
         self.max_speed = np.broadcast_to(np.asarray(max_speed, float), (self.n,)).copy()
         if np.any(self.max_accel <= 0) or np.any(self.max_speed <= 0):
             raise ValueError("max_accel and max_speed must be > 0")
+        self._sat_tol = 1e-9 * (1.0 + self.max_accel)
         self.governor = governor
         if governor is not None:
             peak_p, peak_v = command_peaks(gains, self.dt)
@@ -284,6 +285,8 @@ class FleetController:
             self._v_lin = governor.lin_frac * self.max_accel / max(peak_v, 1e-9)
             self._a_gov = governor.accel_frac * self.max_accel
             self._v_gov = governor.speed_frac * self.max_speed
+            self._w2 = -governor.wn ** 2
+            self._2w = -2.0 * governor.wn
         self.X = np.zeros((self.n, self.dim, self.nc))
         self.r = np.zeros((self.n, self.dim))
         self.rd = np.zeros((self.n, self.dim))
@@ -299,10 +302,10 @@ class FleetController:
 
     @staticmethod
     def _clip_norm(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
-        """Scale rows of x (N, dim) so that |x_i| <= limit_i."""
-        nrm = np.linalg.norm(x, axis=-1)
-        scale = np.minimum(1.0, limit / np.maximum(nrm, 1e-300))
-        return x * scale[:, None]
+        """Scale rows of x (N, dim) so that |x_i| <= limit_i (limit > 0)."""
+        nrm = np.sqrt(np.einsum("ij,ij->i", x, x))
+        np.maximum(nrm, limit, out=nrm)
+        return x * (limit / nrm)[:, None]
 
     def step(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
              a_ff: np.ndarray | None = None, active: np.ndarray | None = None) -> np.ndarray:
@@ -324,49 +327,47 @@ class FleetController:
         e = np.asarray(e, float)
         e_dot = np.asarray(e_dot, float)
         v = np.asarray(v, float)
-        dt = self.dt
-        a_gov = np.zeros_like(e)
-        if self.governor is not None:
-            # 1. project the error into the linear range by moving the governor offset r
-            ec = e - self.r
-            ecd = e_dot - self.rd
-            r = self.r + (ec - self._clip_norm(ec, self._e_lin))
-            rd = self.rd + (ecd - self._clip_norm(ecd, self._v_lin))
-            # 2. governor path back to zero: saturated critically damped PD
-            wn = self.governor.wn
-            a_gov = self._clip_norm(-wn * wn * r - 2.0 * wn * rd, self._a_gov)
-            ec = e - r
-            ecd = e_dot - rd
+        clip = self._clip_norm
+        gov = self.governor is not None
+        if gov:
+            # 1. project (e - r, e' - r') into the linear range by moving the offset r
+            ec = clip(e - self.r, self._e_lin)
+            ecd = clip(e_dot - self.rd, self._v_lin)
+            r = e - ec
+            rd = e_dot - ecd
+            # 2. the offset's own path back to zero: saturated critically damped PD
+            a_gov = clip(self._w2 * r + self._2w * rd, self._a_gov)
         else:
             ec, ecd = e, e_dot
         X = self.X
-        u_fb = X @ self._cc + self._dp * ec + self._dv * ecd
-        u = u_fb + a_gov
+        u_fb = (X.reshape(-1, self.nc) @ self._cc).reshape(ec.shape) + self._dp * ec + self._dv * ecd
+        u = u_fb + a_gov if gov else u_fb
         if a_ff is not None:
             u = u + a_ff
-        u_app = self._clip_norm(u, self.max_accel)
-        v_next = self._clip_norm(v + u_app * dt, self.max_speed)
-        u_app = (v_next - v) / dt
-        u_app = self._clip_norm(u_app, self.max_accel)
-        sat = np.any(np.abs(u_app - u) > 1e-9 * (1.0 + np.abs(u)), axis=-1)
-        # feedback part actually applied, per axis: the IAS anti-windup input
-        u_fb_app = u_app - a_gov - (a_ff if a_ff is not None else 0.0)
-        Xn = X @ self._AdT + (ec[..., None] * self._bd_e + ecd[..., None] * self._bd_v
-                              + u_fb_app[..., None] * self._bd_u)
-        if self.governor is not None:
-            # the governor offset moves along its path (exact for constant a_gov)
-            rn = r + rd * dt + 0.5 * a_gov * dt * dt
-            rdn = rd + a_gov * dt
-            rdn = self._clip_norm(rdn, self._v_gov)
+        u_app = clip(u, self.max_accel)
+        v_next = clip(v + u_app * self.dt, self.max_speed)
+        u_app = clip((v_next - v) / self.dt, self.max_accel)
+        # feedback part actually applied: the IAS anti-windup input
+        u_fb_app = u_app - (u - u_fb)
+        nc = self.nc
+        Xn = (X.reshape(-1, nc) @ self._AdT
+              + np.stack((ec, ecd, u_fb_app), axis=-1).reshape(-1, 3) @ self._BdT
+              ).reshape(X.shape)
+        sat = np.abs(u_app - u).max(axis=-1) > self._sat_tol
+        if gov:
+            # the offset moves along its path (exact for constant a_gov)
+            dt = self.dt
+            rn = r + rd * dt + (0.5 * dt * dt) * a_gov
+            rdn = clip(rd + a_gov * dt, self._v_gov)
         if active is None:
             self.X = Xn
-            if self.governor is not None:
+            if gov:
                 self.r, self.rd = rn, rdn
             self.saturated = sat
             return u_app
         act = np.asarray(active, bool)
         self.X = np.where(act[:, None, None], Xn, X)
-        if self.governor is not None:
+        if gov:
             self.r = np.where(act[:, None], rn, self.r)
             self.rd = np.where(act[:, None], rdn, self.rd)
         self.saturated = sat & act

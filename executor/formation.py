@@ -14,7 +14,8 @@ left with no reaction node at all tracks the virtual reference point (weight 1).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Mapping
+from functools import cached_property
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
@@ -59,6 +60,18 @@ class Coupling:
     @property
     def n(self) -> int:
         return len(self.ids)
+
+    @cached_property
+    def sparse_W(self) -> Any:
+        """W as a scipy CSR matrix (built once): O(edges) products for large fleets."""
+        from scipy.sparse import csr_matrix
+
+        return csr_matrix(self.W)
+
+    @cached_property
+    def row_weight(self) -> np.ndarray:
+        """(N,) sum over j of W[i, j]."""
+        return self.W.sum(axis=1)
 
     def index(self, vid: int) -> int:
         """Row of vehicle id ``vid``."""
@@ -191,20 +204,25 @@ def formation_error(c: Coupling, p: np.ndarray, v: np.ndarray, slot: np.ndarray,
     v = np.asarray(v, float)
     slot = np.asarray(slot, float)
     slot_v = np.asarray(slot_v, float)
-    W = c.W
+    S = c.sparse_W
     w_ref = c.w_ref
-    if active is not None:
-        act = np.asarray(active, bool)
-        W = W * act[None, :] * act[:, None]
-        w_ref = np.where(act, w_ref, 0.0)
-        lost = act & (W.sum(axis=1) + w_ref <= 0)
-        w_ref = np.where(lost, 1.0, w_ref)
-    # neighbour j says i belongs at p_j - slot_j + slot_i
-    q = p - slot
+    q = p - slot                       # neighbour j says i belongs at p_j - slot_j + slot_i
     qv = v - slot_v
-    num = W @ q + w_ref[:, None] * np.asarray(ref_p, float)[None, :]
-    num_v = W @ qv + w_ref[:, None] * np.asarray(ref_v, float)[None, :]
-    tot = W.sum(axis=1) + w_ref
+    if active is None:
+        tot = c.row_weight + w_ref
+        num = S @ q
+        num_v = S @ qv
+    else:
+        act = np.asarray(active, bool)
+        actf = act.astype(float)
+        rw = actf * (S @ actf)
+        w_ref = np.where(act, w_ref, 0.0)
+        w_ref = np.where(act & (rw + w_ref <= 0), 1.0, w_ref)   # lost every node
+        tot = rw + w_ref
+        num = actf[:, None] * (S @ (actf[:, None] * q))
+        num_v = actf[:, None] * (S @ (actf[:, None] * qv))
+    num = num + w_ref[:, None] * np.asarray(ref_p, float)[None, :]
+    num_v = num_v + w_ref[:, None] * np.asarray(ref_v, float)[None, :]
     if extra_i is not None and len(extra_i):
         ei = np.asarray(extra_i, int)
         k, d = len(ei), p.shape[1]

@@ -1,0 +1,61 @@
+"""Controller cost per control step for 3, 100 and 1000 vehicles, against a numpy floor.
+
+Measures only (prints a table, writes nothing); the floor is one plain matrix multiply of
+the same state size, (N dim, nc) @ (nc, nc), measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import timeit
+
+import numpy as np
+
+from executor.controller import PAPER_GAINS, FleetController
+from executor.formation import Coupling, formation_error
+
+
+def _median_us(fn, number: int, repeat: int = 7) -> float:
+    return 1e6 * float(np.median(timeit.repeat(fn, number=number, repeat=repeat))) / number
+
+
+def bench(n: int, dim: int, rng: np.random.Generator) -> dict:
+    fc = FleetController(n, dim, 1 / 60, PAPER_GAINS)
+    e = rng.normal(0, 0.5, (n, dim))
+    ed = rng.normal(0, 0.2, (n, dim))
+    v = rng.normal(0, 1.0, (n, dim))
+    aff = rng.normal(0, 0.1, (n, dim))
+    X = rng.normal(0, 1, (n * dim, fc.nc))
+    AdT = fc._AdT
+    number = max(10, 20000 // max(n, 1))
+    step = _median_us(lambda: fc.step(e, ed, v, a_ff=aff), number)
+    floor = _median_us(lambda: X @ AdT, number)
+    ids = list(range(n))
+    c = Coupling.from_topology(ids, [(0, i) for i in range(1, n)], 0)
+    p = rng.normal(0, 5, (n, dim))
+    slot = rng.normal(0, 3, (n, dim))
+    z = np.zeros((n, dim))
+    ferr = _median_us(lambda: formation_error(c, p, v, slot, z, np.zeros(dim), np.zeros(dim)),
+                      number)
+    return {"n": n, "dim": dim, "step_us": step, "floor_us": floor, "ratio": step / floor,
+            "formation_error_us": ferr}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[3, 100, 1000])
+    ap.add_argument("--dim", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    print(f"FleetController.step, paper gains, dim {args.dim}, dt 1/60 s (median of 7 repeats)")
+    print(f"{'N':>6}  {'step [us]':>10}  {'matmul floor [us]':>17}  {'ratio':>6}  "
+          f"{'formation_error [us]':>20}")
+    for n in args.sizes:
+        r = bench(n, args.dim, rng)
+        print(f"{r['n']:>6}  {r['step_us']:>10.1f}  {r['floor_us']:>17.2f}  {r['ratio']:>6.1f}  "
+              f"{r['formation_error_us']:>20.1f}")
+
+
+if __name__ == "__main__":
+    main()
