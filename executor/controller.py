@@ -340,7 +340,8 @@ class FleetController:
         else:
             ec, ecd = e, e_dot
         X = self.X
-        u_fb = (X.reshape(-1, self.nc) @ self._cc).reshape(ec.shape) + self._dp * ec + self._dv * ecd
+        u_fb = ((X.reshape(-1, self.nc) @ self._cc).reshape(ec.shape)
+                + self._dp * ec + self._dv * ecd)
         u = u_fb + a_gov if gov else u_fb
         if a_ff is not None:
             u = u + a_ff

@@ -34,9 +34,10 @@ def _schedule_for(args: argparse.Namespace, mission: Any) -> tuple[Any, str]:
         return load_schedule(args.schedule), f"schedule {args.schedule}"
     try:
         from planner.api import plan  # type: ignore
-    except ImportError:
-        return None, "reference formation only (planner unavailable)"
-    return plan(mission.map, mission), "schedule planned now"
+
+        return plan(mission.map, mission), "schedule planned now"
+    except ImportError as exc:  # planner (or OMPL) not installed / not complete
+        return None, f"reference formation only (planner unavailable: {exc})"
 
 
 def format_table(rows: list[Any]) -> str:

@@ -105,3 +105,12 @@ def test_certificate_table_without_schedule_adds_algorithm1_edges(tmp_path):
     assert "reference + T(1->3)" in names and "reference + T(3->1)" in names
     assert len(rows) == 1 + 3 + 4     # reference, 3 UO edges, 4 missing directed edges
     assert rows[0].stable and rows[0].slowest.real == pytest.approx(-0.663, abs=0.01)
+
+
+def test_paper_mission_exits_0(capsys):
+    # issue 3 "done means": `formca check missions/paper.yaml` prints the table, exits 0
+    root = Path(__file__).resolve().parents[2]
+    rc = main(["check", str(root / "missions" / "paper.yaml")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "-0.096 +- 0.610j" in out and " NO" not in out

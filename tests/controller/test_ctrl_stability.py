@@ -49,11 +49,17 @@ def test_five_ring_is_unstable():
 def test_gain_margin_of_single_loop():
     # why the ring fails: the loop with plant gain lam is stable for lam in (0, ~1.8]
     # and unstable at lam = 2 (measured: lam = 1.5 -> -0.58, lam = 2 -> +3.19)
-    assert np.linalg.eigvals(loop_matrix(PAPER_GAINS, 1.5)).real.max() == pytest.approx(-0.575, abs=0.01)
-    assert np.linalg.eigvals(loop_matrix(PAPER_GAINS, 2.0)).real.max() == pytest.approx(3.186, abs=0.01)
+    def worst(lam):
+        return np.linalg.eigvals(loop_matrix(PAPER_GAINS, lam)).real.max()
+
+    assert worst(1.5) == pytest.approx(-0.575, abs=0.01)
+    assert worst(2.0) == pytest.approx(3.186, abs=0.01)
 
 
-@pytest.mark.parametrize("edges,n", [(TRI, 3), (RING5, 5), ([(i, i % 5 + 1) for i in range(1, 6)], 5)])
+DIRECTED_RING5 = [(i, i % 5 + 1) for i in range(1, 6)]
+
+
+@pytest.mark.parametrize("edges,n", [(TRI, 3), (RING5, 5), (DIRECTED_RING5, 5)])
 def test_modal_equals_full_matrix(edges, n):
     # Schur argument: spectrum of the 9N loop == union over eig(M) of the 9-state loop
     c = Coupling.from_topology(range(1, n + 1), edges, 1)
