@@ -234,8 +234,11 @@ class Reactions:
         the UO velocity is unknown; predictive: i's own velocity, the gap point moves with i).
     dist : (K,) float [m], current distance |p_j - p_i|.
     inside : (K,) bool, j is inside i's alert area now (|p_j - p_i| <= r_Vi).
-    t_ca : (K,) float [s], predicted time to closest approach (0 in paper mode).
-    miss : (K,) float [m], predicted closest-approach distance (= dist in paper mode).
+    t_ca : (K,) float [s], predicted time to closest approach, not limited to the horizon
+        (0 when receding, and in paper mode).
+    miss : (K,) float [m], predicted smallest distance within the horizon, the trigger
+        quantity (predictive: a reaction exists where miss < r_Vi (1 + margin) or j is
+        inside; = dist in paper mode).
     """
 
     i: np.ndarray
@@ -434,7 +437,8 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     miss_h = np.linalg.norm(r0 + vrel * tclip[:, None], axis=1)
     gap = ra[i] * (1.0 + params.margin)
     react = (miss_h < gap) | (dist <= ra[i])
-    i, j, dist, r0, vrel, tfull, gap = (x[react] for x in (i, j, dist, r0, vrel, tfull, gap))
+    i, j, dist, r0, vrel, tfull, gap, miss_h = (
+        x[react] for x in (i, j, dist, r0, vrel, tfull, gap, miss_h))
     # direction in which i opens the gap: away from the (unclipped) closest-approach point,
     # i.e. across the relative motion; an exactly head-on approach (miss ~ 0) dodges to
     # starboard: the right of i's own motion relative to j (COLREGs Rule 14 style, so two
@@ -454,7 +458,7 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     tv = vv[i].copy()
     k = i.shape[0]
     return Reactions(i, j, po[j].copy(), desired - po[j], w, added, tv, dist,
-                     dist <= ra[i], tfull, miss)
+                     dist <= ra[i], tfull, miss_h)
 
 
 # ============================================================ velocity estimation

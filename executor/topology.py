@@ -109,6 +109,9 @@ def select_reference_vehicle(vehicles: Iterable[int], edges: Iterable[Edge]) -> 
     return max(cands, key=key)
 
 
+choose_reference_vehicle = select_reference_vehicle   # alias (executor/stability.py looks for it)
+
+
 @dataclass(frozen=True)
 class TopologyState:
     """The formation's current topology, membership and reference vehicle.
