@@ -205,10 +205,11 @@ def synthesized_gains() -> ControllerGains:
 
 def describe(g: ControllerGains, dt: float = 1 / 60) -> str:
     """Report gamma and closed-loop poles of ``g`` beside the paper's controller."""
-    from executor.stability import hinf_norm
+    from executor.stability import hinf_norm, paper_hinf_loop
 
-    lines = ["controller       gamma   H-inf w->x (9-state loop)  slowest pole         "
-             "fastest pole  60 Hz radius"]
+    head = ("controller", "gamma", "H-inf w->x, loop with PI", "slowest pole", "fastest pole",
+            f"radius at {1 / dt:.0f} Hz")
+    rows = [head]
     for label, gg in (("paper eq. (7)", PAPER_GAINS), (g.name, g)):
         L = loop_matrix(gg)
         ev = np.linalg.eigvals(L)
@@ -218,10 +219,15 @@ def describe(g: ControllerGains, dt: float = 1 / 60) -> str:
         Cx[np.arange(4), np.arange(4)] = 1.0     # x = [e, e', th, th']
         hn, wpk = hinf_norm(L, Bw, Cx)
         slow = ev[np.argmax(ev.real)]
-        gam = "2.82*" if gg is PAPER_GAINS else f"{gg.gamma:.3g}"
-        lines.append(f"{label:15s}  {gam:6s}  {hn:5.2f} at {wpk:5.2f} rad/s         "
-                     f"{slow.real:+.3f} +- {abs(slow.imag):.3f}j  {ev.real.min():+9.2f}  "
-                     f"{sampled_loop_radius(gg, dt):.4f}")
-    lines.append("* the paper's gamma is its IAS + (7) w->x norm (no PI); the synthesised "
-                 "gamma bounds the weighted generalised plant")
+        if gg is PAPER_GAINS:
+            gam = f"{hinf_norm(*paper_hinf_loop(gg))[0]:.2f}*"
+        else:
+            gam = f"{gg.gamma:.3g}"
+        rows.append((label, gam, f"{hn:.2f} at {wpk:.2f} rad/s",
+                     f"{slow.real:+.3f} +- {abs(slow.imag):.3f}j", f"{ev.real.min():+.2f}",
+                     f"{sampled_loop_radius(gg, dt):.4f}"))
+    widths = [max(len(r[k]) for r in rows) for k in range(len(head))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    lines.append("* the paper's gamma is the w->x norm of IAS + eq. (7) without PI (2.82 at "
+                 "3.65 rad/s); the synthesised gamma bounds its weighted generalised plant")
     return "\n".join(lines)

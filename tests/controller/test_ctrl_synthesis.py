@@ -106,7 +106,8 @@ def test_gains_for_and_describe(synth):
     np.testing.assert_allclose(g.Ak, synth.Ak)
     text = describe(g)
     assert "paper eq. (7)" in text and "synthesized" in text
-    assert "2.51 at  7.44 rad/s" in text       # paper loop with PI: w -> x norm (measured)
+    assert "2.51 at 7.44 rad/s" in text       # paper loop with PI: w -> x norm (measured)
+    assert "2.82*" in text                    # SPEC Sec. 5: IAS + (7) w -> x norm
 
 
 def test_paper_path_never_imports_control():
