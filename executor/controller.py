@@ -48,7 +48,7 @@ def _ro(a: Any) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ControllerGains:
     """The linear controller, identical on every axis of every vehicle.
 
