@@ -319,9 +319,10 @@ def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
     if e.size == 0:
         return out
     e = e.reshape(-1, 2).astype(np.int64)           # (src, dst) in vehicle indices
-    keys = e[:, 0] * (n + 1) + e[:, 1]
-    q = jv.astype(np.int64) * (n + 1) + i
-    out[isv] = np.isin(q[isv], keys)
+    keys = np.sort(e[:, 0] * (n + 1) + e[:, 1])
+    q = jv[isv].astype(np.int64) * (n + 1) + i[isv]
+    pos = np.minimum(np.searchsorted(keys, q), keys.size - 1)
+    out[isv] = keys[pos] == q
     return out
 
 
@@ -419,14 +420,36 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     H = float(params.horizon_s if horizon_s is None else horizon_s)
     vo = np.zeros_like(po) if v_objects_est is None else np.asarray(v_objects_est, float)
     vv = np.zeros_like(pv) if v_vehicles is None else np.asarray(v_vehicles, float)
-    # candidate pairs: anything that can reach the gap circle within the horizon
-    speed = np.linalg.norm(vo, axis=1)
-    reach = ra * (1.0 + params.margin) + H * (float(speed.max()) + np.linalg.norm(vv, axis=1))
-    if sensing_range is not None:
-        reach = np.minimum(reach, np.broadcast_to(np.asarray(sensing_range, float), (n,)))
-    pr = pairs_within(pv, reach, po)
-    keep = (ov[pr.b] != pr.a) & act[pr.a]
-    i, j, dist = pr.a[keep], pr.b[keep], pr.dist[keep]
+    # candidate pairs: anything that can reach the gap circle within the horizon. Speeds
+    # are taken relative to the fleet's mean velocity, so formation members moving together
+    # are only queried at the small radius and fast objects (UOs) at the large one.
+    gap_all = ra * (1.0 + params.margin)
+    vbar = vv[act].mean(axis=0) if act.any() else np.zeros(dim)
+    s_obj = np.linalg.norm(vo - vbar, axis=1)
+    s_veh = np.linalg.norm(vv - vbar, axis=1)
+    s_cut = 0.25                                                     # m/s
+    slow = s_obj <= s_cut
+    sr = (None if sensing_range is None
+          else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
+    parts = []
+    for sel, smax in ((np.flatnonzero(slow), s_cut), (np.flatnonzero(~slow), None)):
+        if sel.size == 0:
+            continue
+        top = float(s_obj[sel].max()) if smax is None else smax
+        reach = gap_all + H * (top + s_veh)
+        if sr is not None:
+            reach = np.minimum(reach, sr)
+        pr = pairs_within(pv, reach, po[sel])
+        parts.append((pr.a, sel[pr.b], pr.dist))
+    if not parts:
+        return Reactions.empty(dim)
+    i = np.concatenate([x[0] for x in parts])
+    j = np.concatenate([x[1] for x in parts])
+    dist = np.concatenate([x[2] for x in parts])
+    keep = (ov[j] != i) & act[i]
+    i, j, dist = i[keep], j[keep], dist[keep]
+    order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
+    i, j, dist = i[order], j[order], dist[order]
     r0 = po[j] - pv[i]                                            # (K, D) i -> j
     vrel = vo[j] - vv[i]
     v2 = np.einsum("kd,kd->k", vrel, vrel)
@@ -507,33 +530,41 @@ class AlphaBetaEstimator:
         positions : (M, D) float array [m].
         """
         pos = np.asarray(positions, dtype=float)
-        xs = np.empty_like(pos)
-        vs = np.zeros_like(pos)
-        seen = set()
-        for k, oid in enumerate(ids):
-            z = pos[k]
-            seen.add(oid)
-            if oid not in self._x:
-                self._x[oid], self._v[oid], self._t[oid], self._n[oid] = z.copy(), np.zeros_like(z), t, 1
-            else:
-                dt = t - self._t[oid]
-                if dt > 0:
-                    if self._n[oid] == 1:
-                        self._v[oid] = (z - self._x[oid]) / dt
-                        self._x[oid] = z.copy()
-                    else:
-                        xp = self._x[oid] + dt * self._v[oid]
-                        r = z - xp
-                        self._x[oid] = xp + self.alpha * r
-                        self._v[oid] = self._v[oid] + (self.beta / dt) * r
-                    self._t[oid] = t
-                    self._n[oid] += 1
-            xs[k] = self._x[oid]
-            vs[k] = self._v[oid]
-        for oid in list(self._x):
-            if oid not in seen:
-                del self._x[oid], self._v[oid], self._t[oid], self._n[oid]
-        return xs, vs
+        m = pos.shape[0]
+        if m == 0:
+            self._x, self._v, self._t, self._n = {}, {}, {}, {}
+            return pos.copy(), np.zeros_like(pos)
+        known = [oid in self._x for oid in ids]
+        kn = np.array(known, bool)
+        x = pos.copy()
+        v = np.zeros_like(pos)
+        tl = np.full(m, t, dtype=float)
+        cnt = np.zeros(m, dtype=np.int64)
+        if kn.any():
+            kidx = np.flatnonzero(kn)
+            kids = [ids[k] for k in kidx]
+            x[kidx] = np.array([self._x[o] for o in kids])
+            v[kidx] = np.array([self._v[o] for o in kids])
+            tl[kidx] = [self._t[o] for o in kids]
+            cnt[kidx] = [self._n[o] for o in kids]
+        dt = t - tl
+        upd = kn & (dt > 0)
+        second = upd & (cnt == 1)
+        later = upd & (cnt > 1)
+        dts = np.where(upd, dt, 1.0)[:, None]
+        # second sample: finite difference; later ones: alpha-beta
+        v = np.where(second[:, None], (pos - x) / dts, v)
+        xp = x + dts * v
+        r = pos - xp
+        v = np.where(later[:, None], v + (self.beta / dts) * r, v)
+        x = np.where(later[:, None], xp + self.alpha * r, np.where(second[:, None], pos, x))
+        cnt = np.where(upd, cnt + 1, np.where(kn, cnt, 1))
+        tl = np.where(upd | ~kn, t, tl)
+        self._x = {o: x[k] for k, o in enumerate(ids)}
+        self._v = {o: v[k] for k, o in enumerate(ids)}
+        self._t = {o: float(tl[k]) for k, o in enumerate(ids)}
+        self._n = {o: int(cnt[k]) for k, o in enumerate(ids)}
+        return x.copy(), v.copy()
 
 
 # ============================================================ events

@@ -70,7 +70,7 @@ def _pairs_kdtree(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
     d = np.linalg.norm(points[b] - centres[a], axis=-1)   # exact, as the numpy path
     keep = d <= radii[a] if inclusive else d < radii[a]
     a, b, d = a[keep], b[keep], d[keep]
-    order = np.lexsort((b, a))
+    order = np.argsort(a.astype(np.int64) * (points.shape[0] + 1) + b, kind="stable")
     return Pairs(a[order], b[order], d[order])
 
 

@@ -1,0 +1,103 @@
+"""Level 2 cost per control step (zones + Algorithms 1/2 or predictive + events) for 10, 100
+and 1000 objects, against ORCA (pyrvo, C++ RVO2) stepping the same agents in the same run.
+
+A benchmark script: prints a markdown table; it must not be imported by the library.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from executor.avoidance import AlphaBetaEstimator, ReactionTracker, fleet_reactions
+from executor.zones import danger_entries
+
+
+def scene(n_objects: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """80 % vehicles on a 3 m grid, 20 % UOs crossing it at 1.5 m/s (positions, velocities)."""
+    n_uo = max(1, n_objects // 5)
+    n_v = n_objects - n_uo
+    side = int(np.ceil(np.sqrt(n_v)))
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n_v] * 3.0
+    uo = rng.uniform(0, side * 3.0, (n_uo, 2))
+    ang = rng.uniform(0, 2 * np.pi, n_uo)
+    uv = 1.5 * np.stack([np.cos(ang), np.sin(ang)], 1)
+    return g.astype(float), uo, uv
+
+
+def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random.Generator
+                ) -> float:
+    """Median microseconds per step: estimator (predictive) + reactions + events + danger count."""
+    pv, uo, uv = scene(n_objects, rng)
+    n = pv.shape[0]
+    isv = np.r_[np.ones(n, bool), np.zeros(uo.shape[0], bool)]
+    # grid topology: each vehicle reacts to its right and upper neighbours, both ways
+    d = np.linalg.norm(pv[:, None] - pv[None], axis=-1) if n <= 1500 else None
+    edges = np.argwhere((d > 0) & (d < 3.01)) if d is not None else np.zeros((0, 2), int)
+    edges = edges[:, ::-1].copy()          # (src, dst)
+    est, tr = AlphaBetaEstimator(), ReactionTracker()
+    ids = list(range(n))
+    oids = list(range(n + uo.shape[0]))
+    vv = np.zeros_like(pv)
+    out = []
+    for k in range(steps):
+        t = k * dt
+        u = uo + uv * t
+        p_obj = np.vstack([pv, u])
+        t0 = time.perf_counter()
+        v_obj = None
+        if mode == "predictive":
+            _, vu = est.update(t, oids[n:], u)
+            v_obj = np.vstack([vv, vu])
+        r = fleet_reactions(pv, 1.5, p_obj, isv, edges, mode=mode, v_objects_est=v_obj,
+                            dt=dt, v_vehicles=vv)
+        tr.update(t, r, ids, oids)
+        danger_entries(pv, 0.8, p_obj, object_owner=np.r_[np.arange(n), -np.ones(len(u), int)])
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out) * 1e6)
+
+
+def time_orca(n_objects: int, steps: int, dt: float, rng: np.random.Generator) -> float:
+    """Median microseconds of RVO2 ``do_step`` for the same agents (vehicles + UOs)."""
+    from pyrvo import RVOSimulator
+
+    pv, uo, uv = scene(n_objects, rng)
+    sim = RVOSimulator(dt, 5.0, 10, 2.0, 2.0, 0.4, 4.0)
+    pref = []
+    for p in pv:
+        sim.add_agent((float(p[0]), float(p[1])))
+        pref.append((2.058, 0.0))
+    for p, v in zip(uo, uv):
+        sim.add_agent((float(p[0]), float(p[1])))
+        pref.append((float(v[0]), float(v[1])))
+    for a, pv_ in enumerate(pref):
+        sim.set_agent_pref_velocity(a, pv_)
+    out = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        sim.do_step()
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out) * 1e6)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000])
+    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--dt", type=float, default=1 / 60)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    print("| objects | Level 2 paper [us/step] | Level 2 predictive [us/step] | ORCA pyrvo [us/step] | predictive / ORCA |")
+    print("|---:|---:|---:|---:|---:|")
+    for n in a.sizes:
+        rng = np.random.default_rng(a.seed)
+        lp = time_level2(n, a.steps, "paper", a.dt, rng)
+        lq = time_level2(n, a.steps, "predictive", a.dt, np.random.default_rng(a.seed))
+        orca = time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))
+        print(f"| {n} | {lp:.0f} | {lq:.0f} | {orca:.0f} | {lq / orca:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
