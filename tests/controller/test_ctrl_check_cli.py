@@ -114,3 +114,14 @@ def test_paper_mission_exits_0(capsys):
     out = capsys.readouterr().out
     assert rc == 0
     assert "-0.096 +- 0.610j" in out and " NO" not in out
+
+
+def test_auto_reference_vehicle_in_certificates(tmp_path):
+    # reference_vehicle: auto in a leader-follower tree 1->2, 1->3: the leader is the RV
+    from planner.mission import load_mission
+    from executor.stability import certificate_table
+
+    m = _mission(tmp_path, TRI_REF, '["1->2", "1->3"]', "auto")
+    rows = certificate_table(load_mission(m))
+    assert rows[0].topology == "1->2, 1->3; RV 1"
+    assert rows[0].slowest.real == pytest.approx(-0.663, abs=0.01)   # SPEC Sec. 2: LF -0.66

@@ -132,3 +132,12 @@ def test_inactive_and_without():
     e2, _ = formation_error(c2, p, np.zeros((3, 2)), slot, np.zeros((3, 2)), np.zeros(2),
                             np.zeros(2), active=act)
     np.testing.assert_allclose(e2, e, atol=1e-12)
+
+
+def test_with_reference_vehicle_moves_the_anchor():
+    # RV handover (SPEC Sec. 1: every NRV can take over): only the new RV tracks the point
+    c = _tri().with_reference_vehicle(0)
+    assert c.rv == 0 and c.w_ref.tolist() == [1.0, 0.0, 0.0]
+    np.testing.assert_array_equal(c.W, _tri().W)
+    heavy = Coupling.from_topology([1, 2, 3], TRI, 2, ref_weight=4.0)
+    assert heavy.w_ref.tolist() == [0.0, 4.0, 0.0]
