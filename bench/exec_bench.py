@@ -1,0 +1,137 @@
+"""Execution benchmark: real-time factor of the paper mission and of a 50-vehicle mission, and
+formca's per-control-step cost against raw PyBullet stepping the same bodies with the same
+per-body calls, measured in the same run.
+
+Usage: python bench/exec_bench.py [--repeat R] [--schedule FILE]
+(the paper schedule is planned with planner.api unless --schedule is given). Prints a
+markdown table. The raw floor imports pybullet directly on purpose: it is what formca's
+executor/world.py would cost with no formca logic at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, steps: int, substeps: int,
+              contacts: bool) -> float:
+    """Seconds per control step of bare PyBullet: the same world (obstacles + spheres), per
+    control step 2 getters per body, per physics sub-step 1 applyExternalForce per body +
+    stepSimulation (+ getContactPoints when ``contacts``)."""
+    import pybullet as p
+
+    from executor.world import World
+
+    w = World(obstacles)
+    w.add_bodies(positions, radii)
+    cid, bodies = w.cid, list(w.bodies)
+    getp, getv, apply, stepsim, getc = (p.getBasePositionAndOrientation, p.getBaseVelocity,
+                                        p.applyExternalForce, p.stepSimulation, p.getContactPoints)
+    frame = p.WORLD_FRAME
+    f = (1.0, 0.5, 0.0)
+    z = (0.0, 0.0, 0.0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for b in bodies:
+            getp(b, physicsClientId=cid)
+            getv(b, physicsClientId=cid)
+        for _ in range(substeps):
+            for b in bodies:
+                apply(b, -1, f, z, frame, physicsClientId=cid)
+            stepsim(physicsClientId=cid)
+            if contacts:
+                getc(physicsClientId=cid)
+    dt = (time.perf_counter() - t0) / steps
+    w.close()
+    return dt
+
+
+def fleet_mission(n_side: tuple[int, int] = (10, 5), spacing: float = 3.0):
+    """A 50-vehicle mission (10 rows x 5 columns, 3 m spacing) on an open 400 m map with one
+    gentle turn; leader-follower tree (each vehicle follows the one ahead; the front row
+    follows the RV at the front centre), which is certified stable. Returns (mission,
+    schedule)."""
+    from planner.maps import Map
+    from planner.mission import Formation, Mission, VehicleSpec
+    from planner.schedule import Schedule, Segment, Validation
+
+    rows, cols = n_side
+    ids = list(range(1, rows * cols + 1))
+    ref = {}
+    for r in range(rows):
+        for c in range(cols):
+            ref[ids[r * cols + c]] = (-spacing * r, spacing * (c - (cols - 1) / 2))
+    rv = ids[(cols - 1) // 2]
+    edges = []
+    for r in range(rows):
+        for c in range(cols):
+            i = ids[r * cols + c]
+            if i == rv:
+                continue
+            src = rv if r == 0 else ids[(r - 1) * cols + c]
+            edges.append((src, i))
+    route = ((10.0, 100.0), (130.0, 100.0), (230.0, 130.0))
+    mp = Map("open-400", (-50.0, 0.0, 300.0, 200.0), route[0], route[-1], via=(route[1],))
+    mission = Mission(name="fleet50", map=mp, vehicles=tuple(VehicleSpec(id=i) for i in ids),
+                      formation=Formation(ref, tuple(edges), rv), duration_s=80.0)
+    L = float(np.sum(np.linalg.norm(np.diff(np.asarray(route), axis=0), axis=1)))
+    sch = Schedule("open-400", "", route, L, (Segment(0.0, L, "reference", ref),),
+                   Validation(True, 0.0))
+    return mission, sch
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--schedule", default=None, help="paper schedule (default: plan it)")
+    args = ap.parse_args(argv)
+
+    from executor.runtime import RuntimeConfig, plan_schedule, run
+    from planner.mission import load_mission
+    from planner.schedule import load_schedule
+
+    cfg = RuntimeConfig()
+    substeps = int(round(cfg.physics_hz / cfg.control_hz))
+    paper = load_mission(ROOT / "missions" / "paper.yaml")
+    sch = load_schedule(args.schedule) if args.schedule else plan_schedule(paper, paper.seed)
+    fleet, fleet_sch = fleet_mission()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, m, s in (("paper (3 vehicles)", paper, sch), ("fleet50 (50 vehicles)", fleet, fleet_sch)):
+            rtf, per_step, raw_c, raw_n = [], [], [], []
+            for r in range(args.repeat):
+                summ = run(m, s, out_dir=Path(tmp) / f"{m.name}{r}", plots=False)
+                steps = int(summ.details["control_steps"])
+                loop = float(summ.details["loop_wall_time_s"])
+                rtf.append(summ.sim_time_s / loop)
+                per_step.append(loop / steps)
+                pos = np.array([[5.0 * k, 0.0] for k in range(len(m.vehicles))]) + np.array(m.map.start)
+                rad = np.array([v.radius for v in m.vehicles])
+                raw_c.append(raw_floor(m.map.obstacles, pos, rad, steps, substeps, True))
+                raw_n.append(raw_floor(m.map.obstacles, pos, rad, steps, substeps, False))
+            med = statistics.median
+            rows.append((name, len(m.vehicles), med(rtf), 1e6 * med(per_step), 1e6 * med(raw_c),
+                         1e6 * med(raw_n), med(per_step) / med(raw_c),
+                         1.0 / (cfg.control_hz * med(raw_c))))
+    print(f"\nexecution benchmark: physics {cfg.physics_hz:g} Hz, control {cfg.control_hz:g} Hz, "
+          f"log {cfg.log_hz:g} Hz, median of {args.repeat} runs (loop only, no plots)\n")
+    print("| mission | N | real-time factor | formca us/step | raw PyBullet us/step (with contacts) "
+          "| raw us/step (no contact query) | formca / raw | raw real-time factor |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]:.0f}x | {r[3]:.0f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.2f}x | {r[7]:.0f}x |")
+    print("\ngoal: paper mission >= 200x real time and <= 1.5x the raw floor")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,579 @@
+"""Level 2 runtime: execute a planned mission online in PyBullet (sense -> level2 -> controller
+-> actuate -> log), writing the SPEC Sec. 4 outputs.
+
+Orchestration only: physics is executor/world.py, control executor/controller.py, coupling
+executor/formation.py, safety counting executor/safety.py, files executor/outputs.py. Per-step
+work is numpy over vehicles; the only per-vehicle Python loops are the PyBullet body calls.
+
+Documented choices (the paper is silent):
+
+* the virtual reference point travels the schedule's smooth path at ``reference_speed``
+  with a smoothstep speed ramp of ``ease_s`` (2 s) at the start and at the goal, so it lags
+  a constant-speed point by ``ease_s / 2`` on the way;
+* the formation frame's x axis is the path heading at the reference point; the shape is the
+  schedule's ``offsets_at(s)`` at the reference point's polyline arc length ``s``;
+* desired positions, their rates and feed-forward accelerations of the nominal formation are
+  precomputed on the control grid before the loop (velocities/accelerations of the slots by
+  central differences, of the reference point analytically);
+* the reported formation error (SPEC Sec. 4, Fig. 10) of a non-RV is its distance to
+  p_RV + R(h_RV) (offset_i - offset_RV) with the RV's *actual* position and heading; h_RV is
+  the RV's course over ground atan2(vy, vx), held at its last value (initially the path
+  heading) while the RV moves slower than ``heading_hold_frac`` x reference speed. For the RV
+  it is the distance to the reference point. Metrics are sampled at the log rate;
+* the mission ends when the reference point has arrived and every formation error stayed
+  below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
+  it settled with the RV within ``goal_tol_m`` of the map's goal.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from formca.errors import InputError
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Rates and tolerances of the runtime (all documented in the README).
+
+    physics_hz, control_hz, log_hz : physics, control and logging rates [Hz]
+        (physics_hz / control_hz and control_hz / log_hz are rounded to integers).
+    ease_s : reference speed ramp at start and goal [s].
+    settle_tol_m, settle_hold_s : end-of-mission settling: every formation error below
+        the tolerance [m] for this long [s].
+    goal_tol_m : RV distance to the goal for "goal reached" [m].
+    waypoint_tol_m : RV distance to a map waypoint for "reached" [m].
+    heading_hold_frac : below this fraction of the reference speed a course over ground is
+        held, not measured.
+    reached_tol_m : formation error below which a shape counts as reached [m].
+    summary_every_s : summary.json is rewritten (completed: false) this often [s sim].
+    """
+
+    physics_hz: float = 240.0
+    control_hz: float = 60.0
+    log_hz: float = 20.0
+    ease_s: float = 2.0
+    settle_tol_m: float = 0.05
+    settle_hold_s: float = 1.0
+    goal_tol_m: float = 1.0
+    waypoint_tol_m: float = 1.5
+    heading_hold_frac: float = 0.2
+    reached_tol_m: float = 0.1
+    summary_every_s: float = 10.0
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a run produced (also written to summary.json, see :meth:`as_dict`)."""
+
+    completed: bool
+    interrupted: bool
+    goal_reached: bool
+    sim_time_s: float
+    wall_time_s: float
+    min_separation_m: float
+    min_obstacle_clearance_m: float
+    danger_violations: int
+    collisions: int
+    max_formation_error_m: float
+    final_formation_error_m: float
+    waypoints_reached: int
+    waypoints_total: int
+    out_dir: str
+    details: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """No collision, no danger entry, goal reached, not interrupted."""
+        return (self.completed and self.goal_reached and self.collisions == 0
+                and self.danger_violations == 0)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+    def as_dict(self) -> dict[str, Any]:
+        d = {k: getattr(self, k) for k in (
+            "completed", "interrupted", "goal_reached", "sim_time_s", "wall_time_s",
+            "min_separation_m", "min_obstacle_clearance_m", "danger_violations", "collisions",
+            "max_formation_error_m", "final_formation_error_m", "waypoints_reached",
+            "waypoints_total")}
+        d["real_time_factor"] = self.real_time_factor
+        d.update(self.details)
+        return d
+
+
+# ====================================================================== reference motion
+
+def reference_profile(length: float, speed: float, ease_s: float, t: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Smooth arc length travelled by the reference point.
+
+    Speed ramps with a smoothstep over ``ease_s`` at both ends. If the path is too short for
+    two full ramps the ramps are shortened.
+
+    Returns sigma (T,) [m], sigma' (T,) [m/s], sigma'' (T,) [m/s^2], arrival time [s].
+    """
+    t = np.asarray(t, float)
+    te = min(float(ease_s), length / speed) if ease_s > 0 else 0.0
+    t_arr = length / speed + te
+    sig = np.empty_like(t)
+    sd = np.empty_like(t)
+    sdd = np.empty_like(t)
+    if te > 0:
+        u = np.clip(t / te, 0.0, 1.0)
+        w = np.clip((t_arr - t) / te, 0.0, 1.0)
+    else:
+        u = np.ones_like(t)
+        w = np.ones_like(t)
+    a = t <= te
+    c = (t > te) & (t < t_arr - te)
+    b = (~a) & (~c) & (t < t_arr)
+    sig[a] = speed * te * (u[a] ** 3 - 0.5 * u[a] ** 4)
+    sd[a] = speed * (3 * u[a] ** 2 - 2 * u[a] ** 3)
+    sdd[a] = speed / te * 6 * u[a] * (1 - u[a]) if te > 0 else 0.0
+    sig[c] = speed * te / 2 + speed * (t[c] - te)
+    sd[c] = speed
+    sdd[c] = 0.0
+    sig[b] = length - speed * te * (w[b] ** 3 - 0.5 * w[b] ** 4)
+    sd[b] = speed * (3 * w[b] ** 2 - 2 * w[b] ** 3)
+    sdd[b] = -speed / te * 6 * w[b] * (1 - w[b]) if te > 0 else 0.0
+    done = t >= t_arr
+    sig[done] = length
+    sd[done] = 0.0
+    sdd[done] = 0.0
+    return np.minimum(sig, length), sd, sdd, t_arr
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The nominal formation on the control grid (precomputed before the loop).
+
+    t : (K,) [s]; sigma, s : (K,) smooth / polyline arc length [m]; heading : (K,) [rad];
+    ref_p, ref_v, ref_a : (K, 2) reference point [m], [m/s], [m/s^2];
+    rel : (K, N, 2) offsets relative to the RV's, formation frame [m];
+    slot, slot_v : (K, N, 2) world-frame slots R(h) rel and their rates [m], [m/s];
+    a_ff : (K, N, 2) acceleration of ref_p + slot [m/s^2]; segment : (K,) int;
+    t_arrive : arrival time of the reference point [s];
+    heading_sigma_s : width of the frame-heading smoothing used [s].
+    """
+
+    t: np.ndarray
+    sigma: np.ndarray
+    s: np.ndarray
+    heading: np.ndarray
+    ref_p: np.ndarray
+    ref_v: np.ndarray
+    ref_a: np.ndarray
+    rel: np.ndarray
+    slot: np.ndarray
+    slot_v: np.ndarray
+    a_ff: np.ndarray
+    segment: np.ndarray
+    t_arrive: float
+    heading_sigma_s: float = 0.0
+
+
+def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
+               duration_s: float, ease_s: float, *, max_accel: float | np.ndarray = 3.0,
+               max_speed: float | np.ndarray = 4.0, accel_frac: float = 0.4,
+               speed_frac: float = 0.8, heading_sigma_s: float | None = None) -> Plan:
+    """Precompute the nominal formation for vehicles ``ids`` (row order) with RV row ``rv``
+    on the grid t = k dt, k = 0..K-1, K = floor(duration_s / dt) + 1.
+
+    The formation frame's heading is the path heading smoothed in time by a zero-phase
+    Gaussian: with ``heading_sigma_s`` None, the smallest width in
+    :data:`HEADING_SIGMAS_S` for which the frame's rotation alone asks no slot for more
+    than ``accel_frac`` x min(max_accel) nor for more than ``speed_frac`` x (min(max_speed)
+    - speed) on top of the reference speed (a fillet's heading-rate step would otherwise
+    ask the outer vehicles for an impossible velocity jump).
+    """
+    path = schedule.path()
+    K = int(math.floor(duration_s / dt + 1e-9)) + 1
+    t = np.arange(K) * dt
+    sig, sd, sdd, t_arr = reference_profile(path.length, speed, ease_s, t)
+    s = path.route_s(sig)
+    h = path.heading(sig)
+    kap = path.curvature(sig)
+    ref_p = path.position(sig)
+    tang = np.stack([np.cos(h), np.sin(h)], -1)
+    norm = np.stack([-np.sin(h), np.cos(h)], -1)
+    ref_v = tang * sd[:, None]
+    ref_a = tang * sdd[:, None] + norm * (sd * sd * kap)[:, None]
+    order = [schedule.ids.index(i) for i in ids]
+    offs = schedule.offsets_at(s)[:, order, :]                # (K, N, 2)
+    rel = offs - offs[:, rv:rv + 1, :]
+    hu = np.unwrap(h)
+    a_lim = accel_frac * float(np.min(max_accel))
+    v_lim = speed_frac * max(float(np.min(max_speed)) - speed, 0.0)
+    r_rel = np.hypot(rel[..., 0], rel[..., 1])                 # (K, N)
+    chosen = 0.0
+    for sig_s in ((heading_sigma_s,) if heading_sigma_s is not None else HEADING_SIGMAS_S):
+        hf = _gaussian(hu, sig_s / dt) if sig_s > 0 else hu
+        chosen = sig_s
+        if len(hf) < 3:
+            break
+        w = np.gradient(hf, dt)
+        wd = np.gradient(w, dt)
+        # slot speed / acceleration caused by the frame's rotation alone
+        v_rot = float(np.max(r_rel * np.abs(w)[:, None], initial=0.0))
+        a_rot = float(np.max(r_rel * np.sqrt(wd * wd + w ** 4)[:, None], initial=0.0))
+        if a_rot <= a_lim and v_rot <= v_lim:
+            break
+    slot, slot_v, slot_a = _slots(rel, hf, dt)
+    a_ff = ref_a[:, None, :] + slot_a
+    seg = schedule.segment_index(s)
+    return Plan(t, sig, s, np.arctan2(np.sin(hf), np.cos(hf)), ref_p, ref_v, ref_a, rel, slot,
+                slot_v, a_ff, np.asarray(seg, int), t_arr, float(chosen))
+
+
+#: Safety margin on the speed bound used to skip obstacle queries (speeds are capped at
+#: max_speed by the controller; contacts could add a little).
+SPEED_BOUND_FACTOR = 1.5
+
+#: Candidate widths of the frame-heading smoothing [s], smallest first.
+HEADING_SIGMAS_S = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0)
+
+
+def _gaussian(x: np.ndarray, sigma_samples: float) -> np.ndarray:
+    """Zero-phase Gaussian smoothing of a (K,) signal, edges held (scipy.ndimage)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(x, sigma_samples, mode="nearest")
+
+
+def _slots(rel: np.ndarray, h: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World-frame slots R(h) rel (K, N, 2) and their first / second time derivatives."""
+    c, sn = np.cos(h)[:, None], np.sin(h)[:, None]
+    slot = np.stack([c * rel[..., 0] - sn * rel[..., 1], sn * rel[..., 0] + c * rel[..., 1]], -1)
+    if len(h) < 3:
+        return slot, np.zeros_like(slot), np.zeros_like(slot)
+    slot_v = np.gradient(slot, dt, axis=0)
+    slot_a = np.gradient(slot_v, dt, axis=0)
+    return slot, slot_v, slot_a
+
+
+# ====================================================================== Level 2 stage
+
+class Level2:
+    """The Level 2 stage slot: turns sensed states into extra reaction nodes for the
+    coupling (``formation_error``'s ``extra_*`` arguments) and events.
+
+    This default is a no-op (no reactions): Algorithms 1/2 (executor/avoidance.py) plug in
+    here by overriding :meth:`step`.
+    """
+
+    def step(self, t: float, p: np.ndarray, v: np.ndarray, events: list) -> dict | None:
+        """Return a dict of ``extra_*`` keyword arguments for ``formation_error`` or None;
+        append event dicts (with ``t`` and ``type``) to ``events``."""
+        return None
+
+
+# ====================================================================== run
+
+def _resolve_rv(mission) -> int:
+    rv = mission.formation.reference_vehicle
+    if rv == "auto":
+        from executor.topology import select_reference_vehicle
+
+        rv = select_reference_vehicle(mission.ids, mission.formation.edges)
+    return int(rv)
+
+
+def check_inputs(mission, schedule) -> None:
+    """Raise InputError if the schedule does not fit the mission (vehicle ids)."""
+    if sorted(schedule.ids) != sorted(mission.ids):
+        raise InputError(schedule.source, "segments[0].offsets",
+                         f"schedule vehicles {sorted(schedule.ids)} differ from the mission's "
+                         f"{sorted(mission.ids)}")
+
+
+def plan_schedule(mission, seed: int):
+    """Plan a schedule for ``mission`` with the Level 1 planner (planner.api.plan)."""
+    try:
+        from planner.api import plan
+    except ImportError as exc:  # pragma: no cover - only while the planner is missing
+        from formca.errors import PlanningError
+
+        raise PlanningError(f"the Level 1 planner is unavailable ({exc}); pass --schedule") from None
+    return plan(mission.map, mission, seed=seed)
+
+
+def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
+        duration_s: float | None = None, gui: bool = False, plots: bool = True,
+        replay_gif: str | Path | None = None, progress: Callable[[float], None] | None = None,
+        realtime: bool = False, config: RuntimeConfig = RuntimeConfig(),
+        level2: Level2 | None = None) -> Summary:
+    """Execute ``mission`` following ``schedule`` (planned first when None) and write the
+    SPEC Sec. 4 outputs into ``out_dir``.
+
+    Parameters
+    ----------
+    mission : planner.mission.Mission.
+    schedule : planner.schedule.Schedule or None (then planned with planner.api.plan).
+    out_dir : output directory (created).
+    seed : overrides ``mission.seed`` (planning and sensor noise).
+    duration_s : overrides ``mission.duration_s`` [s].
+    gui : PyBullet GUI instead of DIRECT; ``realtime`` sleeps to wall-clock pace (GUI only).
+    plots : write the three figures; replay_gif : also write an animation there.
+    progress : called with the simulated time [s] about once per simulated second.
+    config : rates and tolerances; level2 : the Level 2 stage (default: no-op).
+
+    Returns
+    -------
+    Summary. Also written to out_dir/summary.json. SIGINT/SIGTERM end the loop cleanly
+    (``completed: false, interrupted: true``).
+    """
+    from executor.controller import FleetController, gains_for
+    from executor.formation import Coupling, formation_error
+    from executor.outputs import EventWriter, TrajectoryWriter, write_summary
+    from executor.safety import ObstacleGeometry, SafetyMonitor
+    from executor.world import World
+    from planner.schedule import dump_schedule
+
+    seed = int(mission.seed if seed is None else seed)
+    duration = float(mission.duration_s if duration_s is None else duration_s)
+    if not duration > 0:
+        raise InputError("--duration", "", f"must be > 0, got {duration:g}")
+    if schedule is None:
+        schedule = plan_schedule(mission, seed)
+    check_inputs(mission, schedule)
+    rng = np.random.default_rng(seed)
+    level2 = level2 or Level2()
+
+    ids = mission.ids
+    n = len(ids)
+    rv = ids.index(_resolve_rv(mission))
+    radius = np.array([v.radius for v in mission.vehicles])
+    danger = np.array([v.danger_radius for v in mission.vehicles])
+    max_speed = np.array([v.max_speed for v in mission.vehicles])
+    max_accel = np.array([v.max_accel for v in mission.vehicles])
+    v_ref = float(mission.reference_speed)
+
+    substeps = max(1, int(round(config.physics_hz / config.control_hz)))
+    dtc = substeps / config.physics_hz
+    log_every = max(1, int(round(config.control_hz / config.log_hz)))
+    plan = build_plan(schedule, ids, rv, v_ref, dtc, duration, config.ease_s,
+                      max_accel=max_accel, max_speed=max_speed)
+    K = len(plan.t)
+
+    # initial states: given start, else the reference slot at t = 0
+    p0 = plan.ref_p[0][None, :] + plan.slot[0]
+    for k, vs in enumerate(mission.vehicles):
+        if vs.start is not None:
+            p0[k] = vs.start
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dump_schedule(schedule, out / "schedule.yaml")
+    traj = TrajectoryWriter(out / "trajectory.csv")
+    evw = EventWriter(out / "events.jsonl")
+    wall0 = time.perf_counter()
+    waypoints = np.asarray(mission.map.waypoints, float)
+    wp_min = np.full(len(waypoints), np.inf)
+    base = {"mission": mission.name, "seed": seed, "physics_hz": config.physics_hz,
+            "control_hz": 1.0 / dtc, "log_hz": 1.0 / (dtc * log_every),
+            "reference_vehicle": ids[rv], "vehicles": list(ids)}
+
+    def summary_now(completed: bool, interrupted: bool, goal: bool, t_sim: float,
+                    err_max: np.ndarray, err_last: np.ndarray, extra: dict) -> Summary:
+        reached = int(np.sum(wp_min <= config.waypoint_tol_m))
+        return Summary(
+            completed=completed, interrupted=interrupted, goal_reached=goal,
+            sim_time_s=round(t_sim, 6), wall_time_s=time.perf_counter() - wall0,
+            min_separation_m=monitor.min_separation_m,
+            min_obstacle_clearance_m=monitor.min_obstacle_clearance_m,
+            danger_violations=monitor.count, collisions=n_collisions,
+            max_formation_error_m=float(np.max(err_max)) if n else 0.0,
+            final_formation_error_m=float(np.max(err_last)) if n else 0.0,
+            waypoints_reached=reached, waypoints_total=len(waypoints), out_dir=str(out),
+            details={**base,
+                     "max_formation_error_by_vehicle_m": {str(i): float(x) for i, x in zip(ids, err_max)},
+                     "final_formation_error_by_vehicle_m": {str(i): float(x) for i, x in zip(ids, err_last)},
+                     "waypoint_min_distance_m": wp_min.tolist(),
+                     "saturated_fraction": float(sat_steps / max(1, steps_done * n)),
+                     "formation_switches": int(evw.counts.get("formation_switch", 0)),
+                     **extra})
+
+    monitor = SafetyMonitor(np.array(ids), radius, danger,
+                            ObstacleGeometry.from_obstacles(mission.map.obstacles)
+                            if mission.map.obstacles else None,
+                            max_speed=max_speed * SPEED_BOUND_FACTOR)
+    n_collisions = 0
+    sat_steps = 0
+    steps_done = 0
+    err_max = np.zeros(n)
+    err_last = np.zeros(n)
+    write_summary(out / "summary.json", summary_now(False, False, False, 0.0, err_max, err_last, {}).as_dict())
+
+    # signals: finish cleanly
+    stop = {"sig": None}
+    old_handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        def _handler(signum, frame):  # noqa: ARG001
+            stop["sig"] = signum
+        for sg in (signal.SIGINT, signal.SIGTERM):
+            old_handlers[sg] = signal.signal(sg, _handler)
+
+    world = None
+    try:
+        world = World(mission.map.obstacles, physics_hz=config.physics_hz, gui=gui)
+        world.add_bodies(p0, radius, kind="vehicle")
+        body_name = {b: f"obstacle {k}" for k, b in enumerate(world.obstacle_bodies)}
+        body_name.update({b: int(i) for b, i in zip(world.bodies, ids)})
+        coupling = Coupling.from_topology(ids, mission.formation.edges, ids[rv])
+        ctrl = FleetController(n, 2, dtc, gains_for(mission), max_accel, max_speed)
+        kinds = ["vehicle"] * n
+        roles = ["nrv"] * n
+        roles[rv] = "rv"
+        hold = np.full(n, plan.heading[0])
+        hold_speed = config.heading_hold_frac * v_ref
+        in_contact: set = set()
+        noise = float(mission.sensor_noise_m)
+        evbuf: list[dict] = []
+        settle_since = None
+        goal = False
+        completed = False
+        next_progress = 0.0
+        next_summary = config.summary_every_s
+        reach_pending = False
+        reach_from_s = 0.0
+        rv_h = float(plan.heading[0])
+        last_t = 0.0
+        seg_prev = int(plan.segment[0])
+        names = [g.formation for g in schedule.segments]
+        loop0 = time.perf_counter()
+        for k in range(K):
+            t = float(plan.t[k])
+            last_t = t
+            if stop["sig"] is not None:
+                break
+            # ---------------------------------------------------------------- sense
+            P, V = world.read_states()
+            Ps = P + rng.normal(0.0, noise, P.shape) if noise > 0 else P
+            # ---------------------------------------------------------------- events from the schedule
+            seg = int(plan.segment[k])
+            if seg != seg_prev:
+                evw.write(t, "formation_switch", **{"from": names[seg_prev], "to": names[seg],
+                          "segment": seg, "s": float(plan.s[k])})
+                seg_prev = seg
+                reach_pending = True
+                reach_from_s = schedule.segments[seg].s_start + schedule.transition_m
+            # ---------------------------------------------------------------- level 2
+            extra = level2.step(t, Ps, V, evbuf)
+            if evbuf:
+                for ev in evbuf:
+                    ev = dict(ev)
+                    evw.write(ev.pop("t", t), ev.pop("type"), **ev)
+                evbuf.clear()
+            # ---------------------------------------------------------------- controller
+            e, ed = formation_error(coupling, Ps, V, plan.slot[k], plan.slot_v[k], plan.ref_p[k],
+                                    plan.ref_v[k], **(extra or {}))
+            u = ctrl.step(e, ed, V, plan.a_ff[k])
+            sat_steps += int(ctrl.saturated.sum())
+            # ---------------------------------------------------------------- safety (positions)
+            for ep in monitor.update(t, P):
+                other = ep.b if ep.b >= 0 else f"obstacle {-1 - ep.b}"
+                evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
+            # ---------------------------------------------------------------- log
+            if k % log_every == 0:
+                speed = np.hypot(V[:, 0], V[:, 1])
+                moving = speed >= hold_speed
+                hold = np.where(moving, np.arctan2(V[:, 1], V[:, 0]), hold)
+                rv_h = float(hold[rv])
+                c, s_ = math.cos(rv_h), math.sin(rv_h)
+                rel = plan.rel[k]
+                tgt = P[rv] + np.column_stack([c * rel[:, 0] - s_ * rel[:, 1], s_ * rel[:, 0] + c * rel[:, 1]])
+                d = P - tgt
+                d[rv] = P[rv] - plan.ref_p[k]
+                err = np.hypot(d[:, 0], d[:, 1])
+                np.maximum(err_max, err, out=err_max)
+                err_last = err
+                traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
+                dw = np.hypot(waypoints[:, 0] - P[rv, 0], waypoints[:, 1] - P[rv, 1])
+                np.minimum(wp_min, dw, out=wp_min)
+                emax = float(err.max())
+                if reach_pending and plan.s[k] >= reach_from_s and emax < config.reached_tol_m:
+                    evw.write(t, "formation_reached", formation=names[seg], max_error_m=emax)
+                    reach_pending = False
+                if t >= plan.t_arrive:
+                    if emax < config.settle_tol_m:
+                        settle_since = t if settle_since is None else settle_since
+                        if t - settle_since >= config.settle_hold_s - 1e-9:
+                            goal = bool(np.hypot(*(P[rv] - waypoints[-1])) <= config.goal_tol_m)
+                            completed = True
+                    else:
+                        settle_since = None
+                if progress is not None and t >= next_progress:
+                    progress(t)
+                    next_progress += 1.0
+                if t >= next_summary:
+                    write_summary(out / "summary.json",
+                                  summary_now(False, False, False, t, err_max, err_last, {}).as_dict())
+                    next_summary += config.summary_every_s
+                if completed:
+                    steps_done += 1
+                    break
+            # ---------------------------------------------------------------- actuate
+            contacts = world.step(u, substeps)
+            steps_done += 1
+            if contacts or in_contact:
+                now = set()
+                for c_ in contacts:
+                    key = (c_.a, c_.b)
+                    now.add(key)
+                    if key not in in_contact:
+                        n_collisions += 1
+                        evw.write(t + dtc, "collision", a=body_name.get(c_.a, c_.a),
+                                  b=body_name.get(c_.b, c_.b), depth_m=c_.depth)
+                in_contact = now
+            if realtime:
+                lag = (time.perf_counter() - wall0) - (t + dtc)
+                if lag < 0:
+                    time.sleep(-lag)
+        else:
+            completed = True  # ran to duration_s
+        loop_wall = time.perf_counter() - loop0
+        interrupted = stop["sig"] is not None
+        if interrupted:
+            completed = False
+            evw.write(last_t, "interrupted", signal=int(stop["sig"]))
+        extra_info = {"loop_wall_time_s": loop_wall, "control_steps": steps_done,
+                      "loop_us_per_control_step": 1e6 * loop_wall / max(1, steps_done),
+                      "heading_smoothing_s": plan.heading_sigma_s}
+        if interrupted:
+            extra_info["signal"] = int(stop["sig"])
+        summ = summary_now(completed, interrupted, goal and completed, last_t, err_max, err_last,
+                           extra_info)
+        if not summ.ok and not interrupted:
+            reasons = []
+            if n_collisions:
+                reasons.append(f"{n_collisions} collision(s)")
+            if monitor.count:
+                reasons.append(f"{monitor.count} danger-area entr{'y' if monitor.count == 1 else 'ies'}")
+            if not summ.goal_reached:
+                reasons.append("goal not reached")
+            summ = replace(summ, details={**summ.details, "failures": reasons})
+        evw.write(last_t, "mission_end", completed=summ.completed, goal_reached=summ.goal_reached)
+    finally:
+        traj.close()
+        evw.close()
+        if world is not None:
+            world.close()
+        for sg, h in old_handlers.items():
+            signal.signal(sg, h)
+    write_summary(out / "summary.json", summ.as_dict())
+    if plots and not interrupted:
+        from executor.figures import make_figures
+
+        make_figures(out, mission, schedule, replay_gif=replay_gif)
+        summ = replace(summ, wall_time_s=summ.wall_time_s)
+    return summ

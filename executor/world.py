@@ -1,0 +1,238 @@
+"""The PyBullet world: static obstacle bodies, planar vehicle bodies driven by forces, contacts.
+
+The ONLY module that imports pybullet. It knows nothing about formations or control: it takes
+accelerations (N, 2) and returns states and contacts as numpy arrays / plain tuples.
+
+Model (documented choices):
+
+* no gravity, no ground plane; every body lives at z = 0;
+* a vehicle is a sphere of the mission's ``radius`` (its equator is the vehicle's disc) and
+  mass :data:`VEHICLE_MASS_KG`; linear/angular damping and friction are zero, so with the
+  force F = m u applied at the centre of mass at every physics sub-step, p'' = u holds
+  exactly (semi-implicit Euler at the physics rate) as long as nothing touches it;
+* obstacles are static (mass 0) bodies extruded over z in [-:data:`OBSTACLE_HALF_HEIGHT_M`,
+  +...]: circle -> cylinder, box -> box (rotated by ``yaw_deg``), polygon -> extruded
+  triangle mesh (trimesh + mapbox-earcut) used as a static concave mesh;
+* planar motion: all contact normals between z = 0 spheres and vertical walls are
+  horizontal; any residual z drift or z velocity is removed on each state read only if it
+  exceeds :data:`Z_TOLERANCE_M` (it never does in our missions, a test checks z stays 0);
+* collisions are read from ``getContactPoints`` (contact distance <= 0), after every
+  physics sub-step, never inferred from positions.
+
+Rates: physics :data:`PHYSICS_HZ` = 240 Hz, control 60 Hz by default (the runtime chooses
+``substeps`` = physics rate / control rate); both are arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+#: Physics rate [Hz] (PyBullet's own default time step, 1/240 s).
+PHYSICS_HZ = 240.0
+#: Mass of every vehicle body [kg] (the paper does not give one; only F = m u matters).
+VEHICLE_MASS_KG = 10.0
+#: Mass of every UO body [kg].
+UO_MASS_KG = 10.0
+#: Half height of the extruded obstacles [m].
+OBSTACLE_HALF_HEIGHT_M = 1.0
+#: Out-of-plane drift that triggers a correction [m].
+Z_TOLERANCE_M = 1e-6
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One contact pair at one sub-step: body ids ``a`` < ``b`` and penetration ``depth`` [m]
+    (>= 0)."""
+
+    a: int
+    b: int
+    depth: float
+
+
+class World:
+    """A PyBullet physics client holding the static map and the moving bodies.
+
+    Parameters
+    ----------
+    obstacles : sequence of planner.maps obstacles (Circle, Box, Polygon).
+    physics_hz : physics rate [Hz].
+    gui : open PyBullet's window instead of the headless DIRECT client.
+    """
+
+    def __init__(self, obstacles: Sequence = (), *, physics_hz: float = PHYSICS_HZ,
+                 gui: bool = False) -> None:
+        import pybullet as p  # the only pybullet import in formca
+
+        self._p = p
+        self.physics_hz = float(physics_hz)
+        self.dt = 1.0 / self.physics_hz
+        self.gui = bool(gui)
+        self.cid = p.connect(p.GUI if gui else p.DIRECT)
+        if self.cid < 0:
+            raise RuntimeError("could not connect to PyBullet")
+        cid = self.cid
+        p.resetSimulation(physicsClientId=cid)
+        p.setGravity(0, 0, 0, physicsClientId=cid)
+        p.setTimeStep(self.dt, physicsClientId=cid)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
+        if gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=cid)
+        self.obstacle_bodies: list[int] = []
+        for ob in obstacles:
+            self.obstacle_bodies.append(self._add_obstacle(ob))
+        self.bodies: list[int] = []          # moving bodies, array order
+        self.masses = np.zeros(0)
+        self.kinds: list[str] = []           # "vehicle" | "uo"
+        self._force_args: list[tuple] = []
+        self._zero = (0.0, 0.0, 0.0)
+
+    # ------------------------------------------------------------------ building
+    def _add_obstacle(self, ob) -> int:
+        p, cid = self._p, self.cid
+        h = OBSTACLE_HALF_HEIGHT_M
+        kind = getattr(ob, "kind", type(ob).__name__.lower())
+        orn = (0.0, 0.0, 0.0, 1.0)
+        if kind == "circle":
+            shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=float(ob.radius), height=2 * h,
+                                           physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_CYLINDER, radius=float(ob.radius), length=2 * h,
+                                      rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=cid) if self.gui else -1
+            pos = (float(ob.center[0]), float(ob.center[1]), 0.0)
+        elif kind == "box":
+            half = (float(ob.size[0]) / 2, float(ob.size[1]) / 2, h)
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=(0.5, 0.5, 0.5, 1),
+                                      physicsClientId=cid) if self.gui else -1
+            pos = (float(ob.center[0]), float(ob.center[1]), 0.0)
+            orn = p.getQuaternionFromEuler((0.0, 0.0, math.radians(float(ob.yaw_deg))))
+        elif kind == "polygon":
+            verts, faces = extrude_polygon(np.asarray(ob.vertices, float), h)
+            shape = p.createCollisionShape(p.GEOM_MESH, vertices=verts.tolist(),
+                                           indices=faces.reshape(-1).tolist(),
+                                           flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_MESH, vertices=verts.tolist(),
+                                      indices=faces.reshape(-1).tolist(),
+                                      rgbaColor=(0.5, 0.5, 0.5, 1), physicsClientId=cid) if self.gui else -1
+            pos = (0.0, 0.0, 0.0)
+        else:  # pragma: no cover - the map loader only makes these three
+            raise ValueError(f"unknown obstacle kind {kind!r}")
+        body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
+                                 baseVisualShapeIndex=vis, basePosition=pos,
+                                 baseOrientation=orn, physicsClientId=cid)
+        p.changeDynamics(body, -1, lateralFriction=0.0, restitution=0.0, physicsClientId=cid)
+        return body
+
+    def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
+                   mass_kg: float | None = None) -> list[int]:
+        """Add dynamic spheres at ``positions`` (K, 2) [m] with ``radii`` (K,) [m]; returns
+        their body ids (appended to the array order used by :meth:`read_states` and
+        :meth:`step`)."""
+        p, cid = self._p, self.cid
+        mass = float(mass_kg if mass_kg is not None else (VEHICLE_MASS_KG if kind == "vehicle" else UO_MASS_KG))
+        colour = (0.1, 0.4, 0.9, 1) if kind == "vehicle" else (0.9, 0.2, 0.1, 1)
+        ids = []
+        for (x, y), r in zip(np.asarray(positions, float), np.asarray(radii, float)):
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=float(r), physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_SPHERE, radius=float(r), rgbaColor=colour,
+                                      physicsClientId=cid) if self.gui else -1
+            body = p.createMultiBody(baseMass=mass, baseCollisionShapeIndex=shape,
+                                     baseVisualShapeIndex=vis, basePosition=(float(x), float(y), 0.0),
+                                     physicsClientId=cid)
+            p.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=0.0,
+                             spinningFriction=0.0, rollingFriction=0.0, restitution=0.0,
+                             physicsClientId=cid)
+            ids.append(body)
+            self.bodies.append(body)
+            self.kinds.append(kind)
+        self.masses = np.concatenate([self.masses, np.full(len(ids), mass)])
+        return ids
+
+    # ------------------------------------------------------------------ running
+    def read_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of every moving body.
+
+        Returns
+        -------
+        p, v : (N, 2) float arrays [m], [m/s], in :attr:`bodies` order.
+        """
+        p, cid = self._p, self.cid
+        getp, getv = p.getBasePositionAndOrientation, p.getBaseVelocity
+        pos = [getp(b, physicsClientId=cid)[0] for b in self.bodies]
+        vel = [getv(b, physicsClientId=cid)[0] for b in self.bodies]
+        P = np.array(pos, dtype=float).reshape(-1, 3)
+        V = np.array(vel, dtype=float).reshape(-1, 3)
+        if P.size and (np.abs(P[:, 2]).max() > Z_TOLERANCE_M or np.abs(V[:, 2]).max() > Z_TOLERANCE_M):
+            self._flatten(P, V)
+        return P[:, :2], V[:, :2]
+
+    def _flatten(self, P: np.ndarray, V: np.ndarray) -> None:
+        """Put drifting bodies back into the plane z = 0 (keeps x, y and the planar velocity)."""
+        p, cid = self._p, self.cid
+        for k in np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M)):
+            b = self.bodies[k]
+            p.resetBasePositionAndOrientation(b, (P[k, 0], P[k, 1], 0.0), (0, 0, 0, 1), physicsClientId=cid)
+            p.resetBaseVelocity(b, (V[k, 0], V[k, 1], 0.0), (0, 0, 0), physicsClientId=cid)
+
+    def set_velocity(self, index: int, velocity: np.ndarray) -> None:
+        """Set the planar velocity (2,) [m/s] of moving body ``index`` (for UOs / faults)."""
+        self._p.resetBaseVelocity(self.bodies[index], (float(velocity[0]), float(velocity[1]), 0.0),
+                                  (0.0, 0.0, 0.0), physicsClientId=self.cid)
+
+    def step(self, accel: np.ndarray, substeps: int, contacts: bool = True) -> list[Contact]:
+        """Advance ``substeps`` physics steps applying F = m u (u = ``accel`` (N, 2) [m/s^2])
+        at every sub-step; return every contact pair (deduplicated, deepest penetration)
+        seen at any sub-step."""
+        p, cid = self._p, self.cid
+        F = (np.asarray(accel, float) * self.masses[:, None]).tolist()
+        apply, stepsim, getc = p.applyExternalForce, p.stepSimulation, p.getContactPoints
+        frame = p.WORLD_FRAME
+        bodies = self.bodies
+        pos0 = self._zero
+        seen: dict[tuple[int, int], float] = {}
+        for _ in range(substeps):
+            for b, (fx, fy) in zip(bodies, F):
+                # linkIndex -1 with WORLD_FRAME: the force acts at the base's centre of mass
+                apply(b, -1, (fx, fy, 0.0), pos0, frame, physicsClientId=cid)
+            stepsim(physicsClientId=cid)
+            if contacts:
+                for c in getc(physicsClientId=cid):
+                    if c[8] <= 0.0:
+                        key = (c[1], c[2]) if c[1] < c[2] else (c[2], c[1])
+                        d = -c[8]
+                        if d >= seen.get(key, -1.0):
+                            seen[key] = d
+        return [Contact(a, b, d) for (a, b), d in seen.items()]
+
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        if self.cid is not None and self.cid >= 0:
+            try:
+                self._p.disconnect(physicsClientId=self.cid)
+            except Exception:  # pragma: no cover - already gone
+                pass
+            self.cid = -1
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def extrude_polygon(vertices: np.ndarray, half_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle mesh of a simple polygon (K, 2) [m] extruded over z in [-h, h].
+
+    Returns (V, 3) float vertices and (F, 3) int faces (outward normals). Uses trimesh
+    (triangulation by mapbox-earcut).
+    """
+    import trimesh.creation
+    from shapely.geometry import Polygon as ShapelyPolygon
+
+    mesh = trimesh.creation.extrude_polygon(ShapelyPolygon(np.asarray(vertices, float)), 2.0 * half_height)
+    verts = np.array(mesh.vertices, dtype=float)
+    verts[:, 2] -= half_height
+    return verts, np.array(mesh.faces, dtype=int)

@@ -1,0 +1,62 @@
+"""Shared executor fixtures: each mission is planned and executed once per test session
+(real OMPL / FCL / PyBullet) and several tests read its output files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "missions"
+
+
+def schedule_for(mission):
+    """The Level 1 schedule of ``mission`` from planner.api.plan (the production path).
+
+    While the planner's route module is missing, maps whose waypoints are a valid route
+    (paper, canal) fall back to the schedule builder on the straight waypoint route."""
+    from executor.runtime import plan_schedule
+
+    try:
+        return plan_schedule(mission, mission.seed)
+    except ModuleNotFoundError:
+        if not mission.map.via and mission.name != "canal":
+            pytest.skip("planner.api cannot plan yet (route module missing)")
+        import numpy as np
+
+        from planner.scheduling import analytic_clearance, build_schedule
+
+        return build_schedule(mission.map, mission, np.asarray(mission.map.waypoints, float),
+                              analytic_clearance(mission.map)).schedule
+
+
+class Run:
+    """A finished run: its mission, schedule, summary and output directory."""
+
+    def __init__(self, name: str, out: Path, **kw) -> None:
+        from executor.outputs import read_events, read_trajectory
+        from executor.runtime import run
+        from planner.mission import load_mission
+
+        self.mission = load_mission(MISSIONS / f"{name}.yaml")
+        self.schedule = schedule_for(self.mission)
+        self.out = out
+        self.summary = run(self.mission, self.schedule, out_dir=out, **kw)
+        self.traj = read_trajectory(out / "trajectory.csv")
+        self.events = read_events(out / "events.jsonl")
+
+
+@pytest.fixture(scope="session")
+def paper_run(tmp_path_factory) -> Run:
+    return Run("paper", tmp_path_factory.mktemp("paper"), plots=True)
+
+
+@pytest.fixture(scope="session")
+def canal_run(tmp_path_factory) -> Run:
+    return Run("canal", tmp_path_factory.mktemp("canal"), plots=False)
+
+
+@pytest.fixture(scope="session")
+def maze5_run(tmp_path_factory) -> Run:
+    return Run("maze5", tmp_path_factory.mktemp("maze5"), plots=False)

@@ -1,0 +1,48 @@
+"""executor/outputs.py: exact CSV header and formatting, torn-line tolerant readers, atomic
+summary."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from executor.outputs import (TRAJECTORY_HEADER, EventWriter, TrajectoryWriter, read_events,
+                              read_trajectory, write_summary)
+
+
+def test_trajectory_format_is_fixed(tmp_path):
+    w = TrajectoryWriter(tmp_path / "t.csv")
+    p = np.array([[1.23456, -0.00001], [2.0, 3.0]])
+    v = np.array([[0.5, 0.25], [0.0, -1.0]])
+    w.write_step(0.05, [1, 2], ["vehicle", "vehicle"], p, v, np.array([0.559, 1.0]),
+                 np.array([0.4636, -1.5708]), np.array([0.01, 0.0]), ["nrv", "rv"])
+    w.close()
+    lines = (tmp_path / "t.csv").read_text().splitlines()
+    # SPEC Sec. 4 header, exactly
+    assert lines[0] == "t,id,kind,x,y,vx,vy,speed,heading,formation_error,role" == TRAJECTORY_HEADER
+    assert lines[1] == "0.050,1,vehicle,1.2346,0.0000,0.5000,0.2500,0.5590,0.4636,0.0100,nrv"
+    assert lines[2] == "0.050,2,vehicle,2.0000,3.0000,0.0000,-1.0000,1.0000,-1.5708,0.0000,rv"
+
+
+def test_readers_ignore_a_torn_last_line(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text(TRAJECTORY_HEADER + "\n0.000,1,vehicle,0,0,0,0,0,0,0,rv\n0.050,1,vehi")
+    tr = read_trajectory(f)
+    assert tr["t"].tolist() == [0.0] and tr["role"].tolist() == ["rv"]
+    e = tmp_path / "e.jsonl"
+    ew = EventWriter(e)
+    ew.write(1.0, "formation_switch", **{"from": "reference", "to": "b"})
+    ew.close()
+    with open(e, "a") as fh:
+        fh.write('{"t": 2.0, "ty')
+    assert read_events(e) == [{"t": 1.0, "type": "formation_switch", "from": "reference", "to": "b"}]
+
+
+def test_summary_is_replaced_atomically(tmp_path):
+    f = tmp_path / "summary.json"
+    write_summary(f, {"completed": False, "x": float("inf"), "n": np.int64(3)})
+    assert json.loads(f.read_text()) == {"completed": False, "x": None, "n": 3}
+    write_summary(f, {"completed": True})
+    assert json.loads(f.read_text()) == {"completed": True}
+    assert not list(tmp_path.glob("*.tmp"))
