@@ -29,7 +29,10 @@ def scene(n_objects: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndar
 
 def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random.Generator
                 ) -> float:
-    """Median microseconds per step: estimator (predictive) + reactions + events + danger count."""
+    """Median microseconds per step: estimator (predictive) + zones/reactions + events.
+
+    Danger-entry counting is the runtime's safety counter, timed separately (``time_danger``).
+    """
     pv, uo, uv = scene(n_objects, rng)
     n = pv.shape[0]
     isv = np.r_[np.ones(n, bool), np.zeros(uo.shape[0], bool)]
@@ -54,7 +57,20 @@ def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random
         r = fleet_reactions(pv, 1.5, p_obj, isv, edges, mode=mode, v_objects_est=v_obj,
                             dt=dt, v_vehicles=vv)
         tr.update(t, r, ids, oids)
-        danger_entries(pv, 0.8, p_obj, object_owner=np.r_[np.arange(n), -np.ones(len(u), int)])
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out) * 1e6)
+
+
+def time_danger(n_objects: int, steps: int, dt: float, rng: np.random.Generator) -> float:
+    """Median microseconds of ``zones.danger_entries`` (the safety counter) per step."""
+    pv, uo, uv = scene(n_objects, rng)
+    n = pv.shape[0]
+    owner = np.r_[np.arange(n), -np.ones(len(uo), int)]
+    out = []
+    for k in range(steps):
+        p_obj = np.vstack([pv, uo + uv * k * dt])
+        t0 = time.perf_counter()
+        danger_entries(pv, 0.8, p_obj, object_owner=owner)
         out.append(time.perf_counter() - t0)
     return float(np.median(out) * 1e6)
 
@@ -89,14 +105,18 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=1 / 60)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
-    print("| objects | Level 2 paper [us/step] | Level 2 predictive [us/step] | ORCA pyrvo [us/step] | predictive / ORCA |")
-    print("|---:|---:|---:|---:|---:|")
+    print("| objects | Level 2 paper [us/step] | Level 2 predictive [us/step] | "
+          "danger count [us/step] | ORCA pyrvo do_step [us/step] | paper / ORCA | "
+          "predictive / ORCA |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for n in a.sizes:
         rng = np.random.default_rng(a.seed)
         lp = time_level2(n, a.steps, "paper", a.dt, rng)
         lq = time_level2(n, a.steps, "predictive", a.dt, np.random.default_rng(a.seed))
+        dg = time_danger(n, a.steps, a.dt, np.random.default_rng(a.seed))
         orca = time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))
-        print(f"| {n} | {lp:.0f} | {lq:.0f} | {orca:.0f} | {lq / orca:.2f} |")
+        print(f"| {n} | {lp:.0f} | {lq:.0f} | {dg:.0f} | {orca:.0f} | {lp / orca:.2f} | "
+              f"{lq / orca:.2f} |")
 
 
 if __name__ == "__main__":

@@ -346,6 +346,34 @@ def _left_normal(v: np.ndarray) -> np.ndarray:
     return out / n[:, None]
 
 
+def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, reach_veh: np.ndarray,
+                reach_other: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, dist) pairs with |po[j] - pv[i]| <= reach (vehicle objects: ``reach_veh``,
+    others: ``reach_other``), sorted by (i, j). When the first N objects are the vehicles
+    themselves (the runtime layout) that block is queried as one symmetric set."""
+    n, m = pv.shape[0], po.shape[0]
+    isv = ov >= 0
+    if (m >= n and np.array_equal(ov[:n], np.arange(n)) and not isv[n:].any()
+            and np.array_equal(po[:n], pv)):
+        blocks = [(pairs_within(pv, reach_veh, pv), 0)]
+        if m > n:
+            blocks.append((pairs_within(pv, reach_other, po[n:]), n))
+    else:
+        sel_v, sel_o = np.flatnonzero(isv), np.flatnonzero(~isv)
+        blocks = []
+        for sel, reach in ((sel_v, reach_veh), (sel_o, reach_other)):
+            if sel.size:
+                pr = pairs_within(pv, reach, po[sel])
+                blocks.append((type(pr)(pr.a, sel[pr.b], pr.dist), -1))
+    i = np.concatenate([b.a for b, _ in blocks])
+    j = np.concatenate([b.b + max(off, 0) for b, off in blocks])
+    dist = np.concatenate([b.dist for b, _ in blocks])
+    if len(blocks) > 1:
+        order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
+        i, j, dist = i[order], j[order], dist[order]
+    return i, j, dist
+
+
 def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
                     p_objects: np.ndarray, object_is_vehicle: np.ndarray,
                     existing_edges: Any = None, *, active: np.ndarray | None = None,
@@ -400,9 +428,9 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         return Reactions.empty(dim)
 
     if mode == "paper":
-        pr = pairs_within(pv, ra, po)                              # line 5: dist <= r_Vi
-        keep = (ov[pr.b] != pr.a) & act[pr.a]
-        i, j, dist = pr.a[keep], pr.b[keep], pr.dist[keep]
+        i, j, dist = _candidates(pv, po, ov, ra, ra)             # line 5: dist <= r_Vi
+        keep = (ov[j] != i) & act[i]
+        i, j, dist = i[keep], j[keep], dist[keep]
         if sensing_range is not None:
             sr = np.broadcast_to(np.asarray(sensing_range, float), (n,))
             ok = dist <= sr[i]
@@ -422,34 +450,22 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     vv = np.zeros_like(pv) if v_vehicles is None else np.asarray(v_vehicles, float)
     # candidate pairs: anything that can reach the gap circle within the horizon. Speeds
     # are taken relative to the fleet's mean velocity, so formation members moving together
-    # are only queried at the small radius and fast objects (UOs) at the large one.
+    # are queried at a small radius and only fast objects (UOs) at a large one.
     gap_all = ra * (1.0 + params.margin)
     vbar = vv[act].mean(axis=0) if act.any() else np.zeros(dim)
     s_obj = np.linalg.norm(vo - vbar, axis=1)
     s_veh = np.linalg.norm(vv - vbar, axis=1)
-    s_cut = 0.25                                                     # m/s
-    slow = s_obj <= s_cut
-    sr = (None if sensing_range is None
-          else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
-    parts = []
-    for sel, smax in ((np.flatnonzero(slow), s_cut), (np.flatnonzero(~slow), None)):
-        if sel.size == 0:
-            continue
-        top = float(s_obj[sel].max()) if smax is None else smax
-        reach = gap_all + H * (top + s_veh)
-        if sr is not None:
-            reach = np.minimum(reach, sr)
-        pr = pairs_within(pv, reach, po[sel])
-        parts.append((pr.a, sel[pr.b], pr.dist))
-    if not parts:
-        return Reactions.empty(dim)
-    i = np.concatenate([x[0] for x in parts])
-    j = np.concatenate([x[1] for x in parts])
-    dist = np.concatenate([x[2] for x in parts])
+    isv_o = ov >= 0
+    top_v = float(s_obj[isv_o].max()) if isv_o.any() else 0.0
+    top_o = float(s_obj[~isv_o].max()) if (~isv_o).any() else 0.0
+    reach_v = gap_all + H * (top_v + s_veh)
+    reach_o = gap_all + H * (top_o + s_veh)
+    if sensing_range is not None:
+        sr = np.broadcast_to(np.asarray(sensing_range, float), (n,))
+        reach_v, reach_o = np.minimum(reach_v, sr), np.minimum(reach_o, sr)
+    i, j, dist = _candidates(pv, po, ov, reach_v, reach_o)
     keep = (ov[j] != i) & act[i]
     i, j, dist = i[keep], j[keep], dist[keep]
-    order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
-    i, j, dist = i[order], j[order], dist[order]
     r0 = po[j] - pv[i]                                            # (K, D) i -> j
     vrel = vo[j] - vv[i]
     v2 = np.einsum("kd,kd->k", vrel, vrel)

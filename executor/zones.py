@@ -14,10 +14,11 @@ ALERT = 1
 DANGER = 2
 
 # Below this many (centres x points) candidate pairs numpy broadcasting beats a KD-tree.
-# Measured on the 2-core box (N = M, density 1 object / 9 m^2, r = 1.5 m): numpy 10 us at
-# 10, 107 us at 60, 278 us at 100; cKDTree 36 us at 10, 74 us at 60, 104 us at 100:
-# crossover near N = 45 (N*M ~ 2000), inside SPEC Sec. 5's 10-100.
-KDTREE_MIN_PAIRS = 2000
+# Measured on the 2-core box (N = M, 1 object / 9 m^2, r = 1.5 m; squared-distance
+# broadcasting vs cKDTree sparse_distance_matrix / query_pairs): numpy 21 us at 30, 104 us
+# at 100, 762 us at 200; cKDTree 55 / 119 / 195 us (one set against itself: 54 / 78 / 75):
+# crossover near N = 90 (N*M ~ 8000), inside SPEC Sec. 5's 10-100.
+KDTREE_MIN_PAIRS = 8000
 
 
 @dataclass(frozen=True)
@@ -48,30 +49,55 @@ def _as_radii(radius: float | np.ndarray, n: int) -> np.ndarray:
     return r
 
 
+def _dist(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+    """Row-wise Euclidean distance, computed the same way on every path [m]."""
+    dd = pa - pb
+    return np.sqrt(np.einsum("kd,kd->k", dd, dd))
+
+
+def _finish(centres: np.ndarray, radii: np.ndarray, points: np.ndarray, a: np.ndarray,
+            b: np.ndarray, inclusive: bool, sort: bool) -> Pairs:
+    d = _dist(points[b], centres[a])
+    keep = d <= radii[a] if inclusive else d < radii[a]
+    a, b, d = a[keep], b[keep], d[keep]
+    if sort and a.size:
+        order = np.argsort(a.astype(np.int64) * (points.shape[0] + 1) + b, kind="stable")
+        a, b, d = a[order], b[order], d[order]
+    return Pairs(a, b, d)
+
+
 def _pairs_bruteforce(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
                       inclusive: bool) -> Pairs:
-    d = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=-1)   # (N, M)
-    mask = d <= radii[:, None] if inclusive else d < radii[:, None]
-    a, b = np.nonzero(mask)
-    return Pairs(a.astype(np.intp), b.astype(np.intp), d[a, b])
+    d2 = np.zeros((centres.shape[0], points.shape[0]))
+    for k in range(centres.shape[1]):                      # D axes, not a loop over objects
+        diff = points[None, :, k] - centres[:, None, k]
+        d2 += diff * diff
+    r2 = (radii * (1 + 1e-9) + 1e-12) ** 2
+    a, b = np.nonzero(d2 <= r2[:, None])                   # candidates, then exact test
+    return _finish(centres, radii, points, a.astype(np.intp), b.astype(np.intp), inclusive,
+                   sort=False)                              # nonzero is already (a, b) order
 
 
 def _pairs_kdtree(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
                   inclusive: bool, same: bool) -> Pairs:
     from scipy.spatial import cKDTree
 
-    tc = cKDTree(centres)
-    tp = tc if same else cKDTree(points)
-    rmax = float(radii.max()) if radii.size else 0.0
-    # one sparse query at the largest radius, then filter by each centre's own radius
-    sd = tc.sparse_distance_matrix(tp, rmax * (1 + 1e-12) + 1e-12, output_type="ndarray")
-    a = sd["i"].astype(np.intp)
-    b = sd["j"].astype(np.intp)
-    d = np.linalg.norm(points[b] - centres[a], axis=-1)   # exact, as the numpy path
-    keep = d <= radii[a] if inclusive else d < radii[a]
-    a, b, d = a[keep], b[keep], d[keep]
-    order = np.argsort(a.astype(np.int64) * (points.shape[0] + 1) + b, kind="stable")
-    return Pairs(a[order], b[order], d[order])
+    # unbalanced, non-compact trees build ~35 % faster; queries cost the same here
+    tc = cKDTree(centres, balanced_tree=False, compact_nodes=False)
+    rmax = float(radii.max()) * (1 + 1e-9) + 1e-12 if radii.size else 0.0
+    if same:
+        # one tree, unordered pairs (a < b) once, mirrored, plus the self pairs
+        pr = tc.query_pairs(rmax, output_type="ndarray").astype(np.intp)
+        idx = np.arange(centres.shape[0], dtype=np.intp)
+        a = np.concatenate([pr[:, 0], pr[:, 1], idx])
+        b = np.concatenate([pr[:, 1], pr[:, 0], idx])
+    else:
+        # one sparse query at the largest radius, then filter by each centre's own radius
+        sd = tc.sparse_distance_matrix(cKDTree(points, balanced_tree=False, compact_nodes=False),
+                                       rmax, output_type="ndarray")
+        a = sd["i"].astype(np.intp)
+        b = sd["j"].astype(np.intp)
+    return _finish(centres, radii, points, a, b, inclusive, sort=True)
 
 
 def pairs_within(centres: np.ndarray, radius: float | np.ndarray, points: np.ndarray, *,
