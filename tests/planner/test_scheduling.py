@@ -191,7 +191,7 @@ def test_transition_parameter_moves_switch():
 
 
 def test_fcl_world_validates_like_the_analytic_check():
-    CollisionWorld = pytest.importorskip("planner.collision").CollisionWorld  # TEMP until it lands
+    from planner.collision import CollisionWorld
 
     mp = corridor(6.4, extra=(Circle((45.0, 6.0), 2.0),))
     world = CollisionWorld(mp)

@@ -1,0 +1,155 @@
+"""Picture of a Level 1 plan: map, route, formation footprints at every switch, and the w_C / w_F
+profiles along the route with the schedule's segments shaded.
+
+Drawing only (matplotlib Agg, imported lazily); it plans nothing and changes no data.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.maps import Box, Circle, Map, Polygon
+from planner.scheduling import scheduled_positions
+
+_SEG_COLOURS = ("#f4a261", "#2a9d8f", "#e76f51", "#8ab17d", "#9d4edd", "#e9c46a")
+_MAX_ZOOMS = 4
+
+
+def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
+    """Draw ``report`` (a :class:`planner.api.PlanReport`) on ``mp`` into ``path_png`` (PNG).
+
+    Top: the map with obstacles, bounds, the planned route and smooth path, and the
+    formation (vehicle discs = danger radius, labelled ids) where each switch completes.
+    Middle: close-ups of up to four non-reference stretches. Bottom: w_C (free width across
+    the route) and w_F (scheduled shape) against polyline arc length s, segments shaded.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.gridspec import GridSpec
+
+    sch = report.schedule
+    res = report.result
+    path = res.path
+    mission = report.mission
+    ids = list(sch.ids)
+    rv_idx = ids.index(res.reference_vehicle)
+    rd = np.array([mission.vehicle(i).danger_radius for i in ids], dtype=float)
+    names = sorted({g.formation for g in sch.segments if g.formation != "reference"})
+    colour = {n: _SEG_COLOURS[k % len(_SEG_COLOURS)] for k, n in enumerate(names)}
+    colour["reference"] = "#bbbbbb"
+    veh_col = plt.get_cmap("tab10")
+
+    windows = [g for g in sch.segments if g.formation != "reference"][:_MAX_ZOOMS]
+    nz = len(windows)
+    fig = plt.figure(figsize=(12, 13 if nz else 10), dpi=110)
+    gs = GridSpec(3 if nz else 2, max(nz, 1), figure=fig,
+                  height_ratios=[3.2, 1.6, 1.4] if nz else [3.2, 1.4], hspace=0.32, wspace=0.25)
+    ax = fig.add_subplot(gs[0, :])
+    sig = np.linspace(0.0, path.length, max(200, int(path.length * 4)))
+    smooth = path.position(sig)
+
+    def draw_world(a: Any) -> None:
+        xmin, ymin, xmax, ymax = mp.bounds
+        a.add_patch(plt.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False, lw=1.5,
+                                  ec="k"))
+        for ob in mp.obstacles:
+            if isinstance(ob, Circle):
+                a.add_patch(plt.Circle(ob.center, ob.radius, fc="#6c757d", ec="#343a40", lw=0.8))
+            elif isinstance(ob, (Polygon, Box)):
+                a.add_patch(plt.Polygon(ob.vertices, closed=True, fc="#6c757d", ec="#343a40", lw=0.8))
+        route = np.asarray(sch.route)
+        a.plot(route[:, 0], route[:, 1], ls="--", lw=0.8, c="#1d3557", alpha=0.6)
+        # the smooth path coloured by segment
+        s_of = path.route_s(sig)
+        gidx = sch.segment_index(s_of)
+        for g, seg in enumerate(sch.segments):
+            m = gidx == g
+            if m.any():
+                k = np.flatnonzero(m)
+                k = np.arange(max(k[0] - 1, 0), k[-1] + 1)
+                a.plot(smooth[k, 0], smooth[k, 1], c=colour[seg.formation] if seg.formation != "reference"
+                       else "#1d3557", lw=2.2 if seg.formation != "reference" else 1.4)
+        a.set_aspect("equal")
+
+    def draw_formation(a: Any, sigma: float, label_ids: bool = True, alpha: float = 0.9) -> None:
+        pos = scheduled_positions(sch, path, np.array([sigma]), rv_idx)[0]
+        for n, vid in enumerate(ids):
+            c = veh_col(n % 10)
+            a.add_patch(plt.Circle(pos[n], rd[n], fc=c, ec=c, alpha=0.25 * alpha, lw=0.8))
+            a.add_patch(plt.Circle(pos[n], mission.vehicle(vid).radius, fc=c, ec="k", lw=0.4, alpha=alpha))
+            if label_ids:
+                a.annotate(str(vid), pos[n], fontsize=7, ha="center", va="center", color="k",
+                           xytext=(0, 0), textcoords="offset points")
+
+    draw_world(ax)
+    T = sch.transition_m
+    marks = [0.0] + [min(sw.s + T, sch.length_m) for sw in report.switches]
+    for s_mark in marks:
+        draw_formation(ax, float(path.sigma_at(s_mark)), label_ids=False)
+    for sw in report.switches:
+        ax.plot(*sw.xy, marker="|", ms=10, mew=2, c="k")
+        ax.annotate(f"{sw.to_formation}\nt={sw.t:.0f} s", sw.xy, fontsize=7, xytext=(6, 6),
+                    textcoords="offset points",
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.6", alpha=0.85))
+    for p, mk, lab in [(mp.start, "o", "start"), (mp.goal, "*", "goal")]:
+        ax.plot(*p, marker=mk, ms=10, c="#e63946", mec="k", zorder=5)
+        ax.annotate(lab, p, fontsize=8, xytext=(6, -10), textcoords="offset points")
+    for p in mp.via:
+        ax.plot(*p, marker="D", ms=5, c="#ffb703", mec="k", zorder=5)
+    xmin, ymin, xmax, ymax = mp.bounds
+    pad = 0.02 * max(xmax - xmin, ymax - ymin)
+    ax.set_xlim(xmin - pad, xmax + pad)
+    ax.set_ylim(ymin - pad, ymax + pad)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    v = sch.validation
+    ax.set_title(f"{sch.map_name}: route {sch.length_m:.1f} m, {len(report.switches)} switches, "
+                 f"collision-free {v.collision_free}, min clearance {v.min_clearance_m:.2f} m")
+
+    for z, seg in enumerate(windows):
+        az = fig.add_subplot(gs[1, z])
+        draw_world(az)
+        s0, s1 = seg.s_start, seg.s_end
+        for s_mark in np.linspace(s0, s1, 5):
+            draw_formation(az, float(path.sigma_at(s_mark)), label_ids=(s_mark == s0 + (s1 - s0) / 2))
+        pts = path.position(path.sigma_at(np.linspace(max(0.0, s0 - 4), min(sch.length_m, s1 + 4), 50)))
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1]) + 4.0
+        cx, cy = 0.5 * (lo + hi)
+        az.set_xlim(cx - half, cx + half)
+        az.set_ylim(cy - half, cy + half)
+        az.set_title(f"{seg.formation}, s = {s0:.0f}-{s1:.0f} m", fontsize=9)
+        az.tick_params(labelsize=7)
+
+    ap = fig.add_subplot(gs[-1, :])
+    prof = report.profile
+    wf_ref = float(report.w_f.max()) if len(report.w_f) else 1.0
+    cap = max(2.0 * wf_ref, 8.0)
+    wc = np.minimum(prof.w_c, cap)
+    for seg in sch.segments:
+        if seg.formation != "reference":
+            ap.axvspan(seg.s_start, seg.s_end, color=colour[seg.formation], alpha=0.3, lw=0)
+            t0 = float(path.sigma_at(seg.s_start)) / mission.reference_speed
+            t1 = float(path.sigma_at(seg.s_end)) / mission.reference_speed
+            ap.text(0.5 * (seg.s_start + seg.s_end), cap * 0.93, f"{seg.formation}\n"
+                    f"t = {t0:.0f}-{t1:.0f} s", ha="center", va="top", fontsize=7)
+    ap.plot(prof.s, wc, c="#1d3557", lw=1.6, label=f"w_C (free width across the route, shown up to {cap:.0f} m)")
+    ap.axhline(wf_ref, c="#e63946", lw=0.8, ls=":", label=f"w_F of the reference ({wf_ref:.1f} m)")
+    ap.plot(prof.s, report.w_f, c="#e63946", lw=2.0, label="w_F of the scheduled shape")
+    ap.set_xlim(0, sch.length_m)
+    ap.set_ylim(0, cap)
+    ap.set_xlabel("s along the route [m]")
+    ap.set_ylabel("width [m]")
+    ap.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=3, fontsize=8, frameon=False)
+    ap.grid(alpha=0.3)
+
+    out = Path(path_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return out
