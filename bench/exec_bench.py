@@ -1,6 +1,7 @@
 """Execution benchmark: real-time factor of the paper mission and of a 50-vehicle mission, and
 formca's per-control-step cost against raw PyBullet stepping the same bodies with the same
-per-body calls, measured in the same run.
+per-body calls, measured in the same run (the raw loop replays formca's own accelerations,
+so its bodies take the same paths past the same obstacles).
 
 Usage: python bench/exec_bench.py [--repeat R] [--schedule FILE]
 (the paper schedule is planned with planner.api unless --schedule is given). Prints a
@@ -22,11 +23,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, steps: int, substeps: int,
-              contacts: bool) -> float:
-    """Seconds per control step of bare PyBullet: the same world (obstacles + spheres), per
-    control step 2 getters per body, per physics sub-step 1 applyExternalForce per body +
-    stepSimulation (+ getContactPoints when ``contacts``)."""
+def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: list,
+              substeps: int, contacts: bool) -> float:
+    """Seconds per control step of bare PyBullet replaying formca's own applied
+    accelerations ``commands`` (one (N, 2) array per control step) on the same world
+    (obstacles + spheres at the same starts), so the bodies follow the same paths past the
+    same obstacles: per control step 2 getters per body, per physics sub-step 1
+    applyExternalForce per body + stepSimulation (+ getContactPoints when ``contacts``)."""
     import pybullet as p
 
     from executor.world import World
@@ -37,20 +40,20 @@ def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, steps: int, s
     getp, getv, apply, stepsim, getc = (p.getBasePositionAndOrientation, p.getBaseVelocity,
                                         p.applyExternalForce, p.stepSimulation, p.getContactPoints)
     frame = p.WORLD_FRAME
-    f = (1.0, 0.5, 0.0)
     z = (0.0, 0.0, 0.0)
+    forces = [[(fx, fy, 0.0) for fx, fy in (u * w.masses[:, None]).tolist()] for u in commands]
     t0 = time.perf_counter()
-    for _ in range(steps):
+    for F in forces:
         for b in bodies:
             getp(b, physicsClientId=cid)
             getv(b, physicsClientId=cid)
         for _ in range(substeps):
-            for b in bodies:
+            for b, f in zip(bodies, F):
                 apply(b, -1, f, z, frame, physicsClientId=cid)
             stepsim(physicsClientId=cid)
             if contacts:
                 getc(physicsClientId=cid)
-    dt = (time.perf_counter() - t0) / steps
+    dt = (time.perf_counter() - t0) / max(1, len(forces))
     w.close()
     return dt
 
@@ -109,15 +112,20 @@ def main(argv: list[str] | None = None) -> int:
         for name, m, s in (("paper (3 vehicles)", paper, sch), ("fleet50 (50 vehicles)", fleet, fleet_sch)):
             rtf, per_step, raw_c, raw_n = [], [], [], []
             for r in range(args.repeat):
-                summ = run(m, s, out_dir=Path(tmp) / f"{m.name}{r}", plots=False)
+                cmds: list = []
+                summ = run(m, s, out_dir=Path(tmp) / f"{m.name}{r}", plots=False, command_log=cmds)
                 steps = int(summ.details["control_steps"])
                 loop = float(summ.details["loop_wall_time_s"])
                 rtf.append(summ.sim_time_s / loop)
                 per_step.append(loop / steps)
-                pos = np.array([[5.0 * k, 0.0] for k in range(len(m.vehicles))]) + np.array(m.map.start)
+                from executor.outputs import read_trajectory
+
+                tr = read_trajectory(Path(tmp) / f"{m.name}{r}" / "trajectory.csv")
+                first = tr["t"] == 0.0
+                pos = np.column_stack([tr["x"][first], tr["y"][first]])
                 rad = np.array([v.radius for v in m.vehicles])
-                raw_c.append(raw_floor(m.map.obstacles, pos, rad, steps, substeps, True))
-                raw_n.append(raw_floor(m.map.obstacles, pos, rad, steps, substeps, False))
+                raw_c.append(raw_floor(m.map.obstacles, pos, rad, cmds, substeps, True))
+                raw_n.append(raw_floor(m.map.obstacles, pos, rad, cmds, substeps, False))
             med = statistics.median
             rows.append((name, len(m.vehicles), med(rtf), 1e6 * med(per_step), 1e6 * med(raw_c),
                          1e6 * med(raw_n), med(per_step) / med(raw_c),

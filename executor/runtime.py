@@ -311,7 +311,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         duration_s: float | None = None, gui: bool = False, plots: bool = True,
         replay_gif: str | Path | None = None, progress: Callable[[float], None] | None = None,
         realtime: bool = False, config: RuntimeConfig = RuntimeConfig(),
-        level2: Level2 | None = None) -> Summary:
+        level2: Level2 | None = None, command_log: list | None = None) -> Summary:
     """Execute ``mission`` following ``schedule`` (planned first when None) and write the
     SPEC Sec. 4 outputs into ``out_dir``.
 
@@ -326,6 +326,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     plots : write the three figures; replay_gif : also write an animation there.
     progress : called with the simulated time [s] about once per simulated second.
     config : rates and tolerances; level2 : the Level 2 stage (default: no-op).
+    command_log : if a list, every applied acceleration (N, 2) [m/s^2] is appended (used by
+        bench/exec_bench.py to replay the same motion in bare PyBullet).
 
     Returns
     -------
@@ -437,6 +439,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         hold = np.full(n, plan.heading[0])
         hold_speed = config.heading_hold_frac * v_ref
         in_contact: set = set()
+        plane_fixes = 0
         noise = float(mission.sensor_noise_m)
         evbuf: list[dict] = []
         settle_since = None
@@ -485,6 +488,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
             # ---------------------------------------------------------------- log
             if k % log_every == 0:
+                plane_fixes += world.keep_planar()
                 speed = np.hypot(V[:, 0], V[:, 1])
                 moving = speed >= hold_speed
                 hold = np.where(moving, np.arctan2(V[:, 1], V[:, 0]), hold)
@@ -524,6 +528,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     break
             # ---------------------------------------------------------------- actuate
             contacts = world.step(u, substeps)
+            if command_log is not None:
+                command_log.append(u)
             steps_done += 1
             if contacts or in_contact:
                 now = set()
@@ -548,7 +554,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             evw.write(last_t, "interrupted", signal=int(stop["sig"]))
         extra_info = {"loop_wall_time_s": loop_wall, "control_steps": steps_done,
                       "loop_us_per_control_step": 1e6 * loop_wall / max(1, steps_done),
-                      "heading_smoothing_s": plan.heading_sigma_s}
+                      "heading_smoothing_s": plan.heading_sigma_s,
+                      "planarity_corrections": plane_fixes}
         if interrupted:
             extra_info["signal"] = int(stop["sig"])
         summ = summary_now(completed, interrupted, goal and completed, last_t, err_max, err_last,

@@ -14,8 +14,8 @@ Model (documented choices):
   +...]: circle -> cylinder, box -> box (rotated by ``yaw_deg``), polygon -> extruded
   triangle mesh (trimesh + mapbox-earcut) used as a static concave mesh;
 * planar motion: all contact normals between z = 0 spheres and vertical walls are
-  horizontal; any residual z drift or z velocity is removed on each state read only if it
-  exceeds :data:`Z_TOLERANCE_M` (it never does in our missions, a test checks z stays 0);
+  horizontal; any residual z drift or z velocity beyond :data:`Z_TOLERANCE_M` is removed by
+  :meth:`World.keep_planar` (the runtime calls it at the log rate and counts corrections);
 * collisions are read from ``getContactPoints`` (contact distance <= 0), after every
   physics sub-step, never inferred from positions.
 
@@ -165,17 +165,27 @@ class World:
         vel = [getv(b, physicsClientId=cid)[0] for b in self.bodies]
         P = np.array(pos, dtype=float).reshape(-1, 3)
         V = np.array(vel, dtype=float).reshape(-1, 3)
-        if P.size and (np.abs(P[:, 2]).max() > Z_TOLERANCE_M or np.abs(V[:, 2]).max() > Z_TOLERANCE_M):
-            self._flatten(P, V)
+        self._last = (P, V)
         return P[:, :2], V[:, :2]
+
+    def keep_planar(self) -> int:
+        """Put bodies that drifted out of the plane (|z| or |vz| > :data:`Z_TOLERANCE_M`) at
+        the last :meth:`read_states` back to z = 0; returns how many (the runtime calls this
+        at its log rate; it has never been non-zero in our missions)."""
+        P, V = getattr(self, "_last", (np.zeros((0, 3)), np.zeros((0, 3))))
+        if P.size and (np.abs(P[:, 2]).max() > Z_TOLERANCE_M or np.abs(V[:, 2]).max() > Z_TOLERANCE_M):
+            return self._flatten(P, V)
+        return 0
 
     def _flatten(self, P: np.ndarray, V: np.ndarray) -> None:
         """Put drifting bodies back into the plane z = 0 (keeps x, y and the planar velocity)."""
         p, cid = self._p, self.cid
-        for k in np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M)):
+        bad = np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M))
+        for k in bad:
             b = self.bodies[k]
             p.resetBasePositionAndOrientation(b, (P[k, 0], P[k, 1], 0.0), (0, 0, 0, 1), physicsClientId=cid)
             p.resetBaseVelocity(b, (V[k, 0], V[k, 1], 0.0), (0, 0, 0), physicsClientId=cid)
+        return len(bad)
 
     def set_velocity(self, index: int, velocity: np.ndarray) -> None:
         """Set the planar velocity (2,) [m/s] of moving body ``index`` (for UOs / faults)."""

@@ -145,3 +145,22 @@ def test_figures_written_and_readable(paper_run):
         assert p.exists() and p.stat().st_size > 20_000, name
         with open(p, "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_motion_stays_in_the_plane_and_rates_are_documented(paper_run):
+    d = paper_run.summary.details
+    assert d["planarity_corrections"] == 0
+    assert (d["physics_hz"], d["control_hz"], d["log_hz"]) == (240.0, 60.0, 20.0)
+    t = np.unique(paper_run.traj["t"])
+    assert np.allclose(np.diff(t), 0.05)
+
+
+def test_replay_gif(paper_run, tmp_path):
+    from executor.figures import make_figures
+
+    gif = tmp_path / "replay.gif"
+    make_figures(paper_run.out, paper_run.mission, paper_run.schedule, replay_gif=gif)
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.format == "GIF" and im.n_frames >= 90  # 103 s at 10x, 10 fps
