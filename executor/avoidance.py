@@ -290,7 +290,12 @@ class PredictiveParams:
 
     horizon_s : look-ahead for the closest approach [s].
     margin : the gap aimed at is r_Vi * (1 + margin).
-    w_min, w_max : weight of a reaction whose closest approach is ``horizon_s`` away / now.
+    w_min, w_max : weight of a reaction whose closest approach is ``horizon_s`` away / now,
+        when the predicted miss distance is at most ``full_depth`` * r_Vi; the weight then
+        falls linearly to 0 as the miss distance grows to the gap radius (so a neighbour
+        just inside the gap circle hardly disturbs the formation, and the weight is
+        continuous where a reaction starts or ends).
+    full_depth : see w_min, w_max (fraction of r_Vi).
     w_paper : weight of a reaction in mode="paper" (a formation edge weighs 1).
     """
 
@@ -298,6 +303,7 @@ class PredictiveParams:
     margin: float = 0.15
     w_min: float = 4.0
     w_max: float = 30.0
+    full_depth: float = 0.5
     w_paper: float = 1.0
 
 
@@ -489,10 +495,12 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     shift = np.maximum(gap - miss, 0.0)
     desired = pv[i] + shift[:, None] * nvec
     # t* = 0 (receding, or at closest approach now): the same formula is the paper rule
-    # with the gap radius, p_j + gap * unit(p_i - p_j); the weight stays at its maximum
-    # until the intruder is outside the gap circle, where the shift has fallen to zero
+    # with the gap radius, p_j + gap * unit(p_i - p_j). Weight: sooner -> larger (time
+    # urgency), and proportional to the gap deficit until it is deep (depth urgency)
     urgency = np.clip(1.0 - tfull / max(H, 1e-9), 0.0, 1.0)
-    w = params.w_min + (params.w_max - params.w_min) * urgency
+    band = np.maximum(gap - params.full_depth * ra[i], 1e-9)
+    depth = np.clip((gap - miss) / band, 0.0, 1.0)
+    w = (params.w_min + (params.w_max - params.w_min) * urgency) * depth
     added = ~_existing_mask(existing_edges, n, ov, i, j)
     tv = vv[i].copy()
     k = i.shape[0]

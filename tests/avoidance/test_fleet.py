@@ -59,7 +59,8 @@ def test_predictive_static_intruder_inside_is_paper_rule_with_gap() -> None:
                         v_objects_est=np.zeros((2, 2)))
     gap = R * 1.15
     np.testing.assert_allclose(r.desired()[0], [1.0 - gap, 0.0], atol=1e-12)
-    assert r.t_ca[0] == 0.0 and r.w[0] == pytest.approx(30.0)     # w_max at CA
+    # w_max at CA, scaled by the gap deficit (1.725 - 1.0) / (1.725 - 0.75)
+    assert r.t_ca[0] == 0.0 and r.w[0] == pytest.approx(30.0 * 0.725 / 0.975)
 
 
 def test_predictive_reacts_before_alert_entry_and_dodges_sideways() -> None:
