@@ -104,11 +104,19 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
     big = len(ids) > 10
 
     # ---------------------------------------------------------------- Fig. 8
-    fig, ax = plt.subplots(figsize=(8, 8))
+    bw = mission.map.bounds[2] - mission.map.bounds[0]
+    bh = mission.map.bounds[3] - mission.map.bounds[1]
+    fig, ax = plt.subplots(figsize=(9, float(np.clip(9 * bh / bw + 0.8, 3.5, 9.5))))
     _draw_map(ax, mission.map, schedule)
     for i in ids:
         ax.plot(X[i], Y[i], color=cols[i], lw=0.8 if big else 1.3, zorder=3,
                 label=None if big else f"vehicle {i}" + (" (RV)" if i == rv else ""))
+    uo = traj["kind"] == "uo"
+    for j, uid in enumerate(sorted(set(traj["id"][uo].tolist()))):
+        sel = uo & (traj["id"] == uid)
+        ax.plot(traj["x"][sel], traj["y"][sel], color="k", ls=":", lw=1.2, zorder=3,
+                label="UOs" if j == 0 else None)
+        ax.plot(traj["x"][sel][-1:], traj["y"][sel][-1:], "kx", ms=6, zorder=6)
     if len(t):
         snap_t = np.linspace(0.0, t_end, snapshots)
         for ts in snap_t:

@@ -311,7 +311,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         duration_s: float | None = None, gui: bool = False, plots: bool = True,
         replay_gif: str | Path | None = None, progress: Callable[[float], None] | None = None,
         realtime: bool = False, config: RuntimeConfig = RuntimeConfig(),
-        level2: Level2 | None = None, command_log: list | None = None) -> Summary:
+        level2: "Level2 | str | None" = "auto", command_log: list | None = None) -> Summary:
     """Execute ``mission`` following ``schedule`` (planned first when None) and write the
     SPEC Sec. 4 outputs into ``out_dir``.
 
@@ -325,7 +325,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     gui : PyBullet GUI instead of DIRECT; ``realtime`` sleeps to wall-clock pace (GUI only).
     plots : write the three figures; replay_gif : also write an animation there.
     progress : called with the simulated time [s] about once per simulated second.
-    config : rates and tolerances; level2 : the Level 2 stage (default: no-op).
+    config : rates and tolerances.
+    level2 : the Level 2 stage: "off" (no reactions), "on" (executor.level2.Level2Stage:
+        Algorithms 1/2 or the predictive mode, UOs, faults, topology changes), "auto" / None
+        (on when the mission has UOs or faults, else off), or a :class:`Level2` instance.
     command_log : if a list, every applied acceleration (N, 2) [m/s^2] is appended (used by
         bench/exec_bench.py to replay the same motion in bare PyBullet).
 
@@ -349,7 +352,14 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         schedule = plan_schedule(mission, seed)
     check_inputs(mission, schedule)
     rng = np.random.default_rng(seed)
-    level2 = level2 or Level2()
+    mode = "auto" if level2 is None else level2
+    if isinstance(mode, str):
+        if mode not in ("auto", "on", "off"):
+            raise InputError("--level2", "", f"must be auto, on or off, got {mode!r}")
+        full = mode == "on" or (mode == "auto" and bool(mission.uos or mission.faults))
+        simple = None if full else Level2()
+    else:
+        full, simple = False, mode
 
     ids = mission.ids
     n = len(ids)
@@ -394,21 +404,26 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             min_separation_m=monitor.min_separation_m,
             min_obstacle_clearance_m=monitor.min_obstacle_clearance_m,
             danger_violations=monitor.count, collisions=n_collisions,
-            max_formation_error_m=float(np.max(err_max)) if n else 0.0,
-            final_formation_error_m=float(np.max(err_last)) if n else 0.0,
+            max_formation_error_m=float(np.nanmax(err_max)) if n and np.isfinite(err_max).any() else 0.0,
+            final_formation_error_m=float(np.nanmax(err_last)) if n and np.isfinite(err_last).any() else 0.0,
             waypoints_reached=reached, waypoints_total=len(waypoints), out_dir=str(out),
             details={**base,
                      "max_formation_error_by_vehicle_m": {str(i): float(x) for i, x in zip(ids, err_max)},
                      "final_formation_error_by_vehicle_m": {str(i): float(x) for i, x in zip(ids, err_last)},
+                     "level2": "on" if full else "off",
                      "waypoint_min_distance_m": wp_min.tolist(),
                      "saturated_fraction": float(sat_steps / max(1, steps_done * n)),
                      "formation_switches": int(evw.counts.get("formation_switch", 0)),
                      **extra})
 
-    monitor = SafetyMonitor(np.array(ids), radius, danger,
+    uo_specs = tuple(mission.uos)
+    m_uo = len(uo_specs)
+    uo_ids = tuple(int(u.id) for u in uo_specs)
+    uo_radius = np.array([float(u.radius) for u in uo_specs]).reshape(m_uo)
+    monitor = SafetyMonitor(np.array(ids + uo_ids), np.r_[radius, uo_radius], np.r_[danger, np.zeros(m_uo)],
                             ObstacleGeometry.from_obstacles(mission.map.obstacles)
                             if mission.map.obstacles else None,
-                            max_speed=max_speed * SPEED_BOUND_FACTOR)
+                            max_speed=np.r_[max_speed * SPEED_BOUND_FACTOR, np.ones(m_uo)])
     n_collisions = 0
     sat_steps = 0
     steps_done = 0
@@ -429,13 +444,35 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     try:
         world = World(mission.map.obstacles, physics_hz=config.physics_hz, gui=gui)
         world.add_bodies(p0, radius, kind="vehicle")
+        uos = None
+        if m_uo:
+            from executor.uos import UOSet
+
+            uos = UOSet(uo_specs)
+            park = np.column_stack([mission.map.bounds[2] + 1000.0 + 10.0 * np.arange(m_uo),
+                                    np.full(m_uo, mission.map.bounds[3] + 1000.0)])
+            world.add_bodies(park, uo_radius, kind="uo")
+            uo_rows = np.arange(n, n + m_uo)
         body_name = {b: f"obstacle {k}" for k, b in enumerate(world.obstacle_bodies)}
-        body_name.update({b: int(i) for b, i in zip(world.bodies, ids)})
+        body_name.update({b: int(i) for b, i in zip(world.bodies, ids + uo_ids)})
         coupling = Coupling.from_topology(ids, mission.formation.edges, ids[rv])
-        ctrl = FleetController(n, 2, dtc, gains_for(mission), max_accel, max_speed)
-        kinds = ["vehicle"] * n
+        gains = gains_for(mission)
+        ctrl = FleetController(n, 2, dtc, gains, max_accel, max_speed)
+        stage = None
+        if full:
+            from executor.level2 import Level2Stage
+
+            stage = Level2Stage(mission, ids, gains, dtc)
+        kinds = ["vehicle"] * n + ["uo"] * m_uo
         roles = ["nrv"] * n
         roles[rv] = "rv"
+        rv0 = rv
+        members = np.ones(n, bool)
+        u_all = np.zeros((n + m_uo, 2))
+        upres = np.zeros(m_uo, bool)
+        up = np.zeros((m_uo, 2))
+        uv = np.zeros((m_uo, 2))
+        present_all = np.ones(n + m_uo, bool)
         hold = np.full(n, plan.heading[0])
         hold_speed = config.heading_hold_frac * v_ref
         in_contact: set = set()
@@ -459,8 +496,14 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             last_t = t
             if stop["sig"] is not None:
                 break
+            # ---------------------------------------------------------------- UOs (kinematic)
+            if uos is not None:
+                upres, up, uv = uos.state(t)
+                world.set_states(uo_rows, np.where(upres[:, None], up, park), np.where(upres[:, None], uv, 0.0))
+                present_all[n:] = upres
             # ---------------------------------------------------------------- sense
-            P, V = world.read_states()
+            P_all, V_all = world.read_states()
+            P, V = P_all[:n], V_all[:n]
             Ps = P + rng.normal(0.0, noise, P.shape) if noise > 0 else P
             # ---------------------------------------------------------------- events from the schedule
             seg = int(plan.segment[k])
@@ -470,20 +513,39 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 seg_prev = seg
                 reach_pending = True
                 reach_from_s = schedule.segments[seg].s_start + schedule.transition_m
-            # ---------------------------------------------------------------- level 2
-            extra = level2.step(t, Ps, V, evbuf)
+            # ---------------------------------------------------------------- level 2 + controller
+            if stage is None:
+                extra = simple.step(t, Ps, V, evbuf)
+                e, ed = formation_error(coupling, Ps, V, plan.slot[k], plan.slot_v[k], plan.ref_p[k],
+                                        plan.ref_v[k], **(extra or {}))
+                u = ctrl.step(e, ed, V, plan.a_ff[k])
+            else:
+                o = stage.step(t, P, V, None, upres, up, v_ref=plan.ref_v[k] + plan.slot_v[k])
+                evbuf.extend(o.events)
+                if o.reset_controller.any():
+                    ctrl.reset(np.flatnonzero(o.reset_controller))
+                rv = int(o.rv_index)
+                roles = list(o.roles)
+                members = np.asarray(o.members, bool)
+                sl, slv = plan.slot[k], plan.slot_v[k]
+                e, ed = formation_error(o.coupling, Ps, V, sl - sl[rv], slv - slv[rv],
+                                        plan.ref_p[k] + sl[rv], plan.ref_v[k] + slv[rv],
+                                        extra_i=o.extra_i, extra_target=o.extra_target,
+                                        extra_target_v=o.extra_target_v, extra_disp=o.extra_disp,
+                                        extra_w=o.extra_w, active=o.controlled)
+                u = ctrl.step(e, ed, V, plan.a_ff[k], active=o.controlled)
+                u = np.where(o.controlled[:, None], u, o.override_accel)
             if evbuf:
                 for ev in evbuf:
                     ev = dict(ev)
                     evw.write(ev.pop("t", t), ev.pop("type"), **ev)
                 evbuf.clear()
-            # ---------------------------------------------------------------- controller
-            e, ed = formation_error(coupling, Ps, V, plan.slot[k], plan.slot_v[k], plan.ref_p[k],
-                                    plan.ref_v[k], **(extra or {}))
-            u = ctrl.step(e, ed, V, plan.a_ff[k])
             sat_steps += int(ctrl.saturated.sum())
             # ---------------------------------------------------------------- safety (positions)
-            for ep in monitor.update(t, P):
+            if m_uo:
+                P_all = P_all.copy()
+                P_all[n:] = up
+            for ep in monitor.update(t, P_all, present_all if m_uo else None):
                 other = ep.b if ep.b >= 0 else f"obstacle {-1 - ep.b}"
                 evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
             # ---------------------------------------------------------------- log
@@ -494,17 +556,29 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 hold = np.where(moving, np.arctan2(V[:, 1], V[:, 0]), hold)
                 rv_h = float(hold[rv])
                 c, s_ = math.cos(rv_h), math.sin(rv_h)
-                rel = plan.rel[k]
+                rel = plan.rel[k] - plan.rel[k][rv]
                 tgt = P[rv] + np.column_stack([c * rel[:, 0] - s_ * rel[:, 1], s_ * rel[:, 0] + c * rel[:, 1]])
                 d = P - tgt
-                d[rv] = P[rv] - plan.ref_p[k]
+                d[rv] = P[rv] - (plan.ref_p[k] + plan.slot[k][rv] - plan.slot[k][rv0])
                 err = np.hypot(d[:, 0], d[:, 1])
-                np.maximum(err_max, err, out=err_max)
+                if not members.all():
+                    err = np.where(members, err, np.nan)
+                np.fmax(err_max, err, out=err_max)
                 err_last = err
-                traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
+                if m_uo:
+                    rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
+                    us = np.hypot(uv[:, 0], uv[:, 1])
+                    uh = np.arctan2(uv[:, 1], uv[:, 0])
+                    traj.write_step(t, [(ids + uo_ids)[r] for r in rows], [kinds[r] for r in rows],
+                                    np.vstack([P, up])[rows], np.vstack([V, uv])[rows],
+                                    np.r_[speed, us][rows], np.r_[hold, uh][rows],
+                                    np.r_[err, np.full(m_uo, np.nan)][rows],
+                                    [(roles + ["uo"] * m_uo)[r] for r in rows])
+                else:
+                    traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
                 dw = np.hypot(waypoints[:, 0] - P[rv, 0], waypoints[:, 1] - P[rv, 1])
                 np.minimum(wp_min, dw, out=wp_min)
-                emax = float(err.max())
+                emax = float(np.nanmax(err)) if members.any() else 0.0
                 if reach_pending and plan.s[k] >= reach_from_s and emax < config.reached_tol_m:
                     evw.write(t, "formation_reached", formation=names[seg], max_error_m=emax)
                     reach_pending = False
@@ -527,7 +601,11 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     steps_done += 1
                     break
             # ---------------------------------------------------------------- actuate
-            contacts = world.step(u, substeps)
+            if m_uo:
+                u_all[:n] = u
+                contacts = world.step(u_all, substeps)
+            else:
+                contacts = world.step(u, substeps)
             if command_log is not None:
                 command_log.append(u)
             steps_done += 1

@@ -187,6 +187,16 @@ class World:
             p.resetBaseVelocity(b, (V[k, 0], V[k, 1], 0.0), (0, 0, 0), physicsClientId=cid)
         return len(bad)
 
+    def set_states(self, index: np.ndarray, p: np.ndarray, v: np.ndarray) -> None:
+        """Place moving bodies ``index`` (K,) at positions ``p`` (K, 2) [m] with planar
+        velocities ``v`` (K, 2) [m/s] (kinematic objects: UOs)."""
+        pb, cid = self._p, self.cid
+        for k, (x, y), (vx, vy) in zip(np.asarray(index).tolist(), np.asarray(p, float).tolist(),
+                                       np.asarray(v, float).tolist()):
+            b = self.bodies[k]
+            pb.resetBasePositionAndOrientation(b, (x, y, 0.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
+            pb.resetBaseVelocity(b, (vx, vy, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
+
     def set_velocity(self, index: int, velocity: np.ndarray) -> None:
         """Set the planar velocity (2,) [m/s] of moving body ``index`` (for UOs / faults)."""
         self._p.resetBaseVelocity(self.bodies[index], (float(velocity[0]), float(velocity[1]), 0.0),

@@ -59,6 +59,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--duration", type=_positive, default=None, metavar="S",
                    help="stop after S simulated seconds (default: the mission's duration_s)")
     p.add_argument("--replay", metavar="GIF", default=None, help="also write an animated replay GIF")
+    p.add_argument("--level2", choices=("auto", "on", "off"), default="auto",
+                   help="reactive Level 2 (Algorithms 1/2, UOs, faults): auto = on when the "
+                        "mission has UOs or faults (default), on, off")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = run_mission(mission, schedule, out_dir=out, seed=args.seed,
                               duration_s=args.duration, gui=args.gui, plots=not args.no_plots,
-                              replay_gif=args.replay, progress=progress,
+                              replay_gif=args.replay, progress=progress, level2=args.level2,
                               realtime=bool(args.realtime and args.gui))
     finally:
         if bar is not None:

@@ -21,20 +21,25 @@ def schedule_for(mission):
     try:
         return plan_schedule(mission, mission.seed)
     except ModuleNotFoundError:
-        if not mission.map.via and mission.name != "canal":
-            pytest.skip("planner.api cannot plan yet (route module missing)")
         import numpy as np
 
+        from formca.errors import PlanningError
         from planner.scheduling import analytic_clearance, build_schedule
 
-        return build_schedule(mission.map, mission, np.asarray(mission.map.waypoints, float),
-                              analytic_clearance(mission.map)).schedule
+        wp = np.asarray(mission.map.waypoints, float)
+        pts = np.linspace(wp[:-1], wp[1:], 200).reshape(-1, 2)
+        if mission.map.obstacles and mission.map.distance(pts).min() < mission.max_danger_radius:
+            pytest.skip("planner.api cannot plan yet (route module missing)")
+        try:
+            return build_schedule(mission.map, mission, wp, analytic_clearance(mission.map)).schedule
+        except PlanningError as exc:  # pragma: no cover
+            pytest.skip(f"no straight-route schedule: {exc}")
 
 
 class Run:
     """A finished run: its mission, schedule, summary and output directory."""
 
-    def __init__(self, name: str, out: Path, **kw) -> None:
+    def __init__(self, name: str, out: Path, **kw) -> None:  # name: file under missions/
         from executor.outputs import read_events, read_trajectory
         from executor.runtime import run
         from planner.mission import load_mission
@@ -60,3 +65,8 @@ def canal_run(tmp_path_factory) -> Run:
 @pytest.fixture(scope="session")
 def maze5_run(tmp_path_factory) -> Run:
     return Run("maze5", tmp_path_factory.mktemp("maze5"), plots=False)
+
+
+@pytest.fixture(scope="session")
+def uo_run(tmp_path_factory) -> Run:
+    return Run("scenarios/uo_head_on", tmp_path_factory.mktemp("uo"), plots=False, duration_s=30.0)
