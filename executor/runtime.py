@@ -383,6 +383,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         if vs.start is not None:
             p0[k] = vs.start
 
+    try:
+        world = World(mission.map.obstacles, physics_hz=config.physics_hz, gui=gui)
+    except RuntimeError as exc:  # e.g. --gui without a display: before any output is written
+        raise InputError("--gui" if gui else "pybullet", "", str(exc)) from None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dump_schedule(schedule, out / "schedule.yaml")
@@ -440,9 +444,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         for sg in (signal.SIGINT, signal.SIGTERM):
             old_handlers[sg] = signal.signal(sg, _handler)
 
-    world = None
     try:
-        world = World(mission.map.obstacles, physics_hz=config.physics_hz, gui=gui)
         world.add_bodies(p0, radius, kind="vehicle")
         uos = None
         if m_uo:
@@ -651,8 +653,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     finally:
         traj.close()
         evw.close()
-        if world is not None:
-            world.close()
+        world.close()
         for sg, h in old_handlers.items():
             signal.signal(sg, h)
     write_summary(out / "summary.json", summ.as_dict())

@@ -26,6 +26,8 @@ Rates: physics :data:`PHYSICS_HZ` = 240 Hz, control 60 Hz by default (the runtim
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -71,9 +73,13 @@ class World:
         self.physics_hz = float(physics_hz)
         self.dt = 1.0 / self.physics_hz
         self.gui = bool(gui)
+        if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # PyBullet's GUI calls exit(1) itself when it cannot reach an X server
+            raise RuntimeError("needs a display (DISPLAY is not set); run headless without --gui")
         self.cid = p.connect(p.GUI if gui else p.DIRECT)
         if self.cid < 0:
-            raise RuntimeError("could not connect to PyBullet")
+            raise RuntimeError("could not open the PyBullet GUI (is there a display?)" if gui
+                               else "could not connect to PyBullet")
         cid = self.cid
         p.resetSimulation(physicsClientId=cid)
         p.setGravity(0, 0, 0, physicsClientId=cid)

@@ -106,3 +106,12 @@ def test_sigkill_mid_run_leaves_parsable_files(tmp_path, paper_run):
     assert len(tr["t"]) >= 300
     n = len(set(tr["id"].tolist()))
     assert n == 3
+
+
+def test_gui_without_display_is_bad_input(tmp_path, canal_run):
+    out = tmp_path / "o"
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    r = formca(MISSIONS / "canal.yaml", "--schedule", canal_run.out / "schedule.yaml",
+               "--out", out, "--gui", env=env)
+    assert r.returncode == 2 and "display" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
