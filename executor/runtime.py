@@ -415,6 +415,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                      "max_formation_error_by_vehicle_m": {str(i): float(x) for i, x in zip(ids, err_max)},
                      "final_formation_error_by_vehicle_m": {str(i): float(x) for i, x in zip(ids, err_last)},
                      "level2": "on" if full else "off",
+                     "max_slot_tracking_error_m": float(np.nanmax(track_max)) if n else 0.0,
                      "waypoint_min_distance_m": wp_min.tolist(),
                      "saturated_fraction": float(sat_steps / max(1, steps_done * n)),
                      "formation_switches": int(evw.counts.get("formation_switch", 0)),
@@ -433,6 +434,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     steps_done = 0
     err_max = np.zeros(n)
     err_last = np.zeros(n)
+    track_max = np.zeros(n)
     write_summary(out / "summary.json", summary_now(False, False, False, 0.0, err_max, err_last, {}).as_dict())
 
     # signals: finish cleanly
@@ -567,6 +569,9 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     err = np.where(members, err, np.nan)
                 np.fmax(err_max, err, out=err_max)
                 err_last = err
+                # tracking error of the nominal slot (frame at the reference point), diagnostics
+                q = P - (plan.ref_p[k] + plan.slot[k])
+                np.fmax(track_max, np.where(members, np.hypot(q[:, 0], q[:, 1]), np.nan), out=track_max)
                 if m_uo:
                     rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
                     us = np.hypot(uv[:, 0], uv[:, 1])
