@@ -1,7 +1,7 @@
 # A map without via points: OMPL must find the way itself around staggered walls and islands.
 # Used by bench/plan_bench.py (planner time and length vs the exact shortest route).
 name: maze
-bounds: [0, 0, 100, 60]
+bounds: [-4, 0, 104, 60]         # room behind the start and past the goal for wide formations
 start: [6, 30]
 goal: [94, 30]
 obstacles:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from formca.errors import PlanningError
 from planner.clearance import ClearanceProfile
 from planner.maps import Map
 from planner.mission import Mission, paper_mission
@@ -19,6 +20,11 @@ from planner.path import DEFAULT_CORNER_RADIUS_M
 from planner.schedule import DEFAULT_TRANSITION_M, Schedule
 from planner.scheduling import (TRACKING_MARGIN_M, ScheduleParams, ScheduleResult, analytic_clearance,
                                 build_schedule)
+
+#: Fillet radii [m] tried in turn when ``corner_radius_m`` is not given: the smooth path cuts
+#: each route corner by up to r (1/cos(turn/2) - 1), which can take a corner-hugging route
+#: below its clearance; a smaller radius is tried before the plan is rejected.
+CORNER_RADIUS_FALLBACK_M: tuple[float, ...] = (DEFAULT_CORNER_RADIUS_M, 1.25, 0.5, 0.0)
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,9 @@ def plan(mp: Map, mission: Mission | None = None, *, planner: str | None = None,
     time_limit_s : route planning budget for the whole route [s].
     seed : OMPL seed; same map + mission + seed give the same schedule bytes.
     transition_m : blending distance after each switch [m] (default 6).
-    corner_radius_m : fillet radius of the smooth path at route corners [m] (default 2.5).
+    corner_radius_m : fillet radius of the smooth path at route corners [m]; default 2.5,
+        falling back to 1.25, 0.5 and 0 when the smoothed route cannot be scheduled
+        (:data:`CORNER_RADIUS_FALLBACK_M`); an explicit value is used as given.
 
     Raises
     ------
@@ -121,12 +129,22 @@ def plan_report(mp: Map, mission: Mission | None = None, *, planner: str | None 
     t1 = time.perf_counter()
     # the schedule file stores 4 decimals: plan and validate exactly what is written
     route = np.round(np.asarray(rr.points, dtype=float), 4)
-    params = ScheduleParams(
-        transition_m=DEFAULT_TRANSITION_M if transition_m is None else float(transition_m),
-        corner_radius_m=DEFAULT_CORNER_RADIUS_M if corner_radius_m is None else float(corner_radius_m))
     world = CollisionWorld(mp)
-    res = build_schedule(mp, mission, route, world.clearance, params,
-                         prescreen_fn=analytic_clearance(mp))
+    radii = CORNER_RADIUS_FALLBACK_M if corner_radius_m is None else (float(corner_radius_m),)
+    first: PlanningError | None = None
+    for radius in radii:
+        params = ScheduleParams(
+            transition_m=DEFAULT_TRANSITION_M if transition_m is None else float(transition_m),
+            corner_radius_m=radius)
+        try:
+            res = build_schedule(mp, mission, route, world.clearance, params,
+                                 prescreen_fn=analytic_clearance(mp))
+            break
+        except PlanningError as exc:
+            first = first or exc
+    else:
+        assert first is not None
+        raise first
     t2 = time.perf_counter()
     return _report(res, rr, mission, {"route": t1 - t0, "schedule": t2 - t1, "total": t2 - t0},
                    clr, pref)

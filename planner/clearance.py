@@ -16,6 +16,10 @@ from planner.path import RoutePath
 #: Largest distance between two clearance samples along the route [m] (issue 2, item 4).
 DEFAULT_PROFILE_STEP_M = 0.5
 
+#: Rounding slack of the side-wise fit test [m]: a route kept at exactly the required
+#: clearance must pass it.
+FIT_TOLERANCE_M = 1e-6
+
 
 @dataclass(frozen=True)
 class ClearanceProfile:
@@ -49,7 +53,8 @@ class ClearanceProfile:
         """(M,) bool: a shape with these side extents (incl. danger radii) plus ``margin_m``
         on each side fits at each sample — compared side-wise, since the route need not be
         centred in the gap."""
-        return (left_extent_m + margin_m <= self.left_m) & (right_extent_m + margin_m <= self.right_m)
+        tol = FIT_TOLERANCE_M
+        return (left_extent_m + margin_m <= self.left_m + tol) & (right_extent_m + margin_m <= self.right_m + tol)
 
 
 def ray_distances(mp: Map, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:

@@ -46,9 +46,10 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
 
     windows = [g for g in sch.segments if g.formation != "reference"][:_MAX_ZOOMS]
     nz = len(windows)
-    fig = plt.figure(figsize=(12, 13 if nz else 10), dpi=110)
-    gs = GridSpec(3 if nz else 2, max(nz, 1), figure=fig,
-                  height_ratios=[3.2, 1.6, 1.4] if nz else [3.2, 1.4], hspace=0.32, wspace=0.25)
+    fig = plt.figure(figsize=(12, 15 if nz else 12), dpi=110)
+    gs = GridSpec(4 if nz else 3, max(nz, 1), figure=fig,
+                  height_ratios=[3.2, 1.6, 1.3, 1.1] if nz else [3.2, 1.3, 1.1], hspace=0.36,
+                  wspace=0.25)
     ax = fig.add_subplot(gs[0, :])
     sig = np.linspace(0.0, path.length, max(200, int(path.length * 4)))
     smooth = path.position(sig)
@@ -126,7 +127,7 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
         az.set_title(f"{seg.formation}, s = {s0:.0f}-{s1:.0f} m", fontsize=9)
         az.tick_params(labelsize=7)
 
-    ap = fig.add_subplot(gs[-1, :])
+    ap = fig.add_subplot(gs[-2, :])
     prof = report.profile
     wf_ref = float(report.w_f.max()) if len(report.w_f) else 1.0
     cap = max(2.0 * wf_ref, 8.0)
@@ -137,7 +138,8 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
             t0 = float(path.sigma_at(seg.s_start)) / mission.reference_speed
             t1 = float(path.sigma_at(seg.s_end)) / mission.reference_speed
             ap.text(0.5 * (seg.s_start + seg.s_end), cap * 0.93, f"{seg.formation}\n"
-                    f"t = {t0:.0f}-{t1:.0f} s", ha="center", va="top", fontsize=7)
+                    f"t = {t0:.0f}-{t1:.0f} s", ha="center", va="top", fontsize=7,
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
     ap.plot(prof.s, wc, c="#1d3557", lw=1.6, label=f"w_C (free width across the route, shown up to {cap:.0f} m)")
     ap.axhline(wf_ref, c="#e63946", lw=0.8, ls=":", label=f"w_F of the reference ({wf_ref:.1f} m)")
     ap.plot(prof.s, report.w_f, c="#e63946", lw=2.0, label="w_F of the scheduled shape")
@@ -146,6 +148,25 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
     ap.set_xlabel("s along the route [m]")
     ap.set_ylabel("width [m]")
     ap.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=3, fontsize=8, frameon=False)
+
+    # side-wise view: free distance left (+) and right (-) of the route vs the shape's extents
+    aside = fig.add_subplot(gs[-1, :], sharex=ap)
+    half = cap / 2
+    aside.fill_between(prof.s, -np.minimum(prof.right_m, half), np.minimum(prof.left_m, half),
+                       color="#a8dadc", alpha=0.6, lw=0, label="free water left (+) / right (-)")
+    offs = sch.offsets_at(prof.s)
+    rel_y = offs[..., 1] - offs[:, rv_idx:rv_idx + 1, 1]
+    left_ext = (rel_y + rd[None]).max(axis=1)
+    right_ext = (-rel_y + rd[None]).max(axis=1)
+    aside.fill_between(prof.s, -right_ext, left_ext, color="#e63946", alpha=0.45, lw=0,
+                       label="scheduled shape incl. danger radii")
+    aside.axhline(0.0, c="#1d3557", lw=0.8)
+    aside.set_ylim(-half, half)
+    aside.set_xlabel("s along the route [m]")
+    aside.set_ylabel("lateral [m]")
+    aside.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=2, fontsize=8, frameon=False)
+    aside.grid(alpha=0.3)
+    ap.set_xlabel("")
     ap.grid(alpha=0.3)
 
     out = Path(path_png)

@@ -112,7 +112,7 @@ def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
     lines.append(f"validation: collision_free {str(val.collision_free).lower()}, min clearance "
                  f"{val.min_clearance_m:.2f} m beyond the danger radii (FCL sweep, "
                  f"{sweep.positions.shape[1]} vehicles x {sweep.positions.shape[0]} samples"
-                 f"{f', {res.iterations} fixes' if res.iterations else ''})")
+                 f"{f', {len(res.fixes)} fixed by the sweep' if res.fixes else ''})")
     t = report.timings
     lines.append(f"planning time: {t['total']:.2f} s (route {t['route']:.2f} s, schedule and "
                  f"validation {t['schedule']:.2f} s)")

@@ -1,0 +1,143 @@
+"""The shipped maps end to end (real OMPL route, real FCL validation): the paper reconstruction
+meets Table V and the Sec. IV-B switch windows, the canal is passed in single file, and every
+schedule is collision-free by an independent analytic check written here."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.api import plan_report
+from planner.maps import load_map
+from planner.mission import paper_mission
+from planner.path import RoutePath
+from planner.schedule import dump_schedule, load_schedule
+
+MAPS = Path(__file__).resolve().parents[2] / "maps"
+TABLE_V = np.array([(6, 6), (22, 45), (45, 80), (81, 80), (81, 24), (56, 6)], dtype=float)
+V_REF = 2.058  # 4 knots (paper Sec. IV-B)
+
+pytestmark = pytest.mark.scenario
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    """Plan every shipped map once; keep the report and the schedule as written to disk."""
+    out = {}
+    d = tmp_path_factory.mktemp("sched")
+    for name in ("paper", "maze", "canal"):
+        mp = load_map(MAPS / f"{name}.yaml")
+        rep = plan_report(mp, paper_mission(mp), seed=0)
+        f = d / f"{name}.schedule.yaml"
+        dump_schedule(rep.schedule, f)
+        out[name] = (mp, rep, load_schedule(f))
+    return out
+
+
+def _dist_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    t = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1)[None], 0, 1)
+    c = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(p[:, None, :] - c, axis=-1).min(axis=1)
+
+
+def independent_positions(sch, ids, rv, step=0.05):
+    """Scheduled positions recomputed from the file: smooth path + R(heading) (offset - offset_rv)."""
+    path = RoutePath.build(np.asarray(sch.route), sch.corner_radius_m)
+    sig = np.arange(0.0, path.length + step, step).clip(max=path.length)
+    s = path.route_s(sig)
+    offs = sch.offsets_at(s)  # (K, N, 2)
+    k_rv = list(sch.ids).index(rv)
+    rel = offs - offs[:, k_rv:k_rv + 1]
+    h = path.heading(sig)
+    c, si = np.cos(h)[:, None], np.sin(h)[:, None]
+    x = c * rel[..., 0] - si * rel[..., 1]
+    y = si * rel[..., 0] + c * rel[..., 1]
+    p = path.position(sig)
+    return path, sig, s, np.stack([p[:, None, 0] + x, p[:, None, 1] + y], axis=-1)
+
+
+@pytest.mark.parametrize("name", ["paper", "maze", "canal"])
+def test_schedule_collision_free_by_independent_check(planned, name):
+    mp, rep, sch = planned[name]
+    assert sch.validation.collision_free is True
+    # segments cover [0, length] without gaps (SPEC Sec. 4)
+    assert sch.segments[0].s_start == 0.0
+    assert math.isclose(sch.segments[-1].s_end, sch.length_m, abs_tol=1e-6)
+    assert all(a.s_end == b.s_start for a, b in zip(sch.segments, sch.segments[1:]))
+    assert all(g.reason for g in sch.segments if g.formation != "reference")
+    mission = rep.mission
+    rd = np.array([mission.vehicle(i).danger_radius for i in sch.ids])
+    _, _, _, pos = independent_positions(sch, sch.ids, rep.result.reference_vehicle)
+    clear = mp.distance(pos) - rd[None]  # exact analytic signed distance, not FCL
+    xmin, ymin, xmax, ymax = mp.bounds
+    bound = np.minimum.reduce([pos[..., 0] - xmin, xmax - pos[..., 0], pos[..., 1] - ymin,
+                               ymax - pos[..., 1]]) - rd[None]
+    assert clear.min() >= -1e-6, f"danger disc overlaps an obstacle by {-clear.min():.3f} m"
+    assert bound.min() >= -1e-6
+    # the recorded minimum is the FCL sweep's (0.1 m samples): it agrees with this denser
+    # analytic sweep within 2 cm
+    assert sch.validation.min_clearance_m == pytest.approx(min(clear.min(), bound.min()), abs=0.02)
+    # no two vehicles within the larger danger radius, through every transition
+    n = pos.shape[1]
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+    iu = np.triu_indices(n, 1)
+    assert (d[:, iu[0], iu[1]] - np.maximum(rd[:, None], rd[None])[iu]).min() >= 0.0
+
+
+def test_paper_route_is_table_v(planned):
+    _, rep, sch = planned["paper"]
+    route = np.asarray(sch.route)
+    # issue 2 item 8: the route equals Table V within 0.5 m (both ways)
+    assert _dist_to_polyline(route, TABLE_V).max() <= 0.5
+    assert _dist_to_polyline(TABLE_V, route).max() <= 0.5
+    assert sch.length_m == pytest.approx(206.8, abs=0.5)  # SPEC Sec. 3
+
+
+def test_paper_switch_windows(planned):
+    _, rep, sch = planned["paper"]
+    path = rep.result.path
+    wins = [g for g in sch.segments if g.formation != "reference"]
+    assert len(wins) == 2
+    t = [(float(path.sigma_at(g.s_start)) / V_REF, float(path.sigma_at(g.s_end)) / V_REF) for g in wins]
+    # paper Sec. IV-B: intermediate formations during t = 24-36 s and 80-92 s; each end within 3 s
+    for (t0, t1), (p0, p1) in zip(t, [(24.0, 36.0), (80.0, 92.0)]):
+        assert abs(t0 - p0) <= 3.0 and abs(t1 - p1) <= 3.0, t
+    # passage 1 needs only a lateral change (Fig. 7 B), passage 2 a longitudinal one (Fig. 7 C)
+    assert wins[0].formation == "lateral-2.0"
+    assert wins[1].formation == "single-file"
+    # the second window contains the corner at (81, 24)
+    s_corner = float(np.sum(np.linalg.norm(np.diff(TABLE_V[:5], axis=0), axis=1)))
+    assert wins[1].s_start < s_corner < wins[1].s_end
+
+
+def test_canal_passed_in_single_file(planned):
+    mp, rep, sch = planned["canal"]
+    path, sig, s, pos = independent_positions(sch, sch.ids, 2)
+    in_canal = ((pos[..., 0] >= 32.0 - 0.8) & (pos[..., 0] <= 48.0 + 0.8)).any(axis=1)
+    assert in_canal.any()
+    offs = sch.offsets_at(s[in_canal])
+    # while any vehicle is within a danger radius of the banks, all hold one lane (y = 0) ...
+    assert np.abs(offs[..., 1]).max() <= 1e-9
+    # ... 2 m apart (SPEC Sec. 3: intermediate spacings 2 m)
+    xs = np.sort(offs[..., 0], axis=1)
+    assert np.allclose(np.diff(xs, axis=1), 2.0, atol=1e-9)
+    assert [g.formation for g in sch.segments] == ["reference", "single-file", "reference"]
+
+
+def test_maze_route_is_non_trivial(planned):
+    mp, rep, sch = planned["maze"]
+    straight = math.dist(mp.start, mp.goal)
+    assert len(sch.route) >= 4
+    assert sch.length_m > 1.2 * straight
+    assert rep.route.min_clearance_m >= rep.route_clearance_m - 1e-6
+
+
+def test_same_seed_same_bytes(planned):
+    mp, rep, sch = planned["paper"]
+    again = plan_report(mp, paper_mission(mp), seed=0)
+    assert dump_schedule(again.schedule) == dump_schedule(rep.schedule)
