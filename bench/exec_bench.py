@@ -58,6 +58,50 @@ def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: lis
     return dt
 
 
+def breakdown(mission, schedule) -> dict[str, float]:
+    """Microseconds per control step spent in each stage of one run (wrapped timers; the
+    wrappers add ~1 us per call). Keys: world.read_states, level2+formation_error,
+    controller, safety, log (trajectory rows), world.step (physics), other (the loop)."""
+    import executor.controller as C
+    import executor.formation as F
+    import executor.outputs as O
+    import executor.runtime as R
+    import executor.safety as S
+    import executor.world as W
+
+    acc: dict[str, int] = {}
+    saved = []
+
+    def wrap(obj, name, key):
+        f = getattr(obj, name)
+        saved.append((obj, name, f))
+
+        def g(*a, **k):
+            t0 = time.perf_counter_ns()
+            r = f(*a, **k)
+            acc[key] = acc.get(key, 0) + time.perf_counter_ns() - t0
+            return r
+        setattr(obj, name, g)
+
+    wrap(W.World, "read_states", "world.read_states (per-body getters)")
+    wrap(W.World, "step", "world.step (forces + physics + contacts)")
+    wrap(C.FleetController, "step", "controller (executor/controller.py)")
+    wrap(F, "formation_error", "formation_error (executor/formation.py)")
+    wrap(S.SafetyMonitor, "update", "safety (executor/safety.py)")
+    wrap(O.TrajectoryWriter, "write_step", "log rows (executor/outputs.py)")
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            summ = R.run(mission, schedule, out_dir=tmp, plots=False)
+    finally:
+        for obj, name, f in saved:
+            setattr(obj, name, f)
+    n = int(summ.details["control_steps"])
+    out = {k: v / 1e3 / n for k, v in acc.items()}
+    out["loop total"] = 1e6 * float(summ.details["loop_wall_time_s"]) / n
+    out["rest of the loop (runtime.py)"] = out["loop total"] - sum(v for k, v in out.items() if k != "loop total")
+    return out
+
+
 def fleet_mission(n_side: tuple[int, int] = (10, 5), spacing: float = 3.0):
     """A 50-vehicle mission (10 rows x 5 columns, 3 m spacing) on an open 400 m map with one
     gentle turn; leader-follower tree (each vehicle follows the one ahead; the front row
@@ -138,6 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]:.0f}x | {r[3]:.0f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.2f}x | {r[7]:.0f}x |")
     print("\ngoal: paper mission >= 200x real time and <= 1.5x the raw floor")
+    print("\nwhere the paper mission's control step goes (us per step, one instrumented run):\n")
+    print("| stage | us/step |")
+    print("|---|---:|")
+    for k, v in breakdown(paper, sch).items():
+        print(f"| {k} | {v:.0f} |")
     return 0
 
 

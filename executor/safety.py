@@ -22,6 +22,11 @@ from typing import Sequence
 import numpy as np
 
 
+#: With speed bounds, the minimum obstacle clearance is tracked exactly below this value [m]
+#: (above it, obstacle queries are skipped and the reported minimum is a sampled one).
+CLEARANCE_EXACT_BELOW_M = 3.0
+
+
 @dataclass(frozen=True)
 class ObstacleGeometry:
     """All map obstacles stacked for vectorised distance queries.
@@ -117,7 +122,8 @@ class SafetyMonitor:
     obstacles : ObstacleGeometry or None.
     max_speed : (N,) upper bounds of the objects' speeds [m/s], or None. With bounds the
         obstacle query is skipped while no object can have reached its danger radius or
-        beaten the minimum clearance (both results stay exact); without, it runs every
+        beaten the minimum clearance (entries stay exact, and the minimum clearance is
+        exact whenever it is below :data:`CLEARANCE_EXACT_BELOW_M`); without, it runs every
         update.
     """
 
@@ -189,7 +195,8 @@ class SafetyMonitor:
             if self.max_speed is not None:
                 # skip the obstacle query while no vehicle can have come closer than both
                 # its danger radius and the running minimum clearance (exact, not sampled)
-                thr = np.maximum(self.danger_radius, self.radius + self.min_obstacle_clearance_m)
+                thr = np.maximum(self.danger_radius,
+                                 self.radius + min(self.min_obstacle_clearance_m, CLEARANCE_EXACT_BELOW_M))
                 gap = np.where(ctrl, dob.min(axis=1) - thr, np.inf)
                 g = float(np.min(gap / self.max_speed))
                 self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
