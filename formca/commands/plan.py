@@ -35,7 +35,8 @@ def add_parser(subparsers: Any) -> None:
                    help="also draw the map, route, formation footprints at every switch and the "
                         "w_C / w_F profiles into this PNG")
     p.add_argument("--planner", metavar="NAME", default=None,
-                   help="OMPL planner (default and choices: see README; e.g. RRTstar, BITstar)")
+                   help="OMPL planner, case-insensitive: bitstar (default), rrtstar, rrtconnect, "
+                        "...; an unknown name is rejected with the list of choices")
     p.add_argument("--time-limit", metavar="S", type=float, default=1.0,
                    help="route planning budget for the whole route in seconds (default 1)")
     p.add_argument("--seed", metavar="N", type=int, default=0,
@@ -74,6 +75,9 @@ def _check_args(args: argparse.Namespace) -> None:
         from planner.route import PLANNERS
 
         names = list(PLANNERS)
+        by_lower = {n.lower(): n for n in names}
+        if args.planner.lower() in by_lower:
+            args.planner = by_lower[args.planner.lower()]
         if args.planner not in names:
             raise InputError("command line", "--planner",
                              f"unknown planner {args.planner!r} (choose from {', '.join(names)})")
@@ -91,7 +95,8 @@ def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
         f"map {map_path} ({sch.map_name}): {len(mission.ids)} vehicles, RV {res.reference_vehicle}, "
         f"reference w_F {res.shapes[0].width(list(sch.ids), _danger(mission, sch)):.1f} m",
         f"route: {sch.length_m:.2f} m through {len(sch.route)} points, planner {rr.planner}, "
-        f"clearance >= {report.route_clearance_m:.2f} m required, {rr.min_clearance_m:.2f} m kept",
+        f"clearance >= {report.route_clearance_m:.2f} m required, {rr.min_clearance_m:.2f} m kept; "
+        f"corners filleted with r = {sch.corner_radius_m:g} m",
         "segments (s along the route; t at the reference speed "
         f"{v:g} m/s):",
     ]

@@ -141,3 +141,19 @@ def test_same_seed_same_bytes(planned):
     mp, rep, sch = planned["paper"]
     again = plan_report(mp, paper_mission(mp), seed=0)
     assert dump_schedule(again.schedule) == dump_schedule(rep.schedule)
+
+
+def test_corner_radius_falls_back_when_the_fillet_cuts_too_close():
+    # a left turn around a block whose corner is 1.2 m from both legs: the route keeps the
+    # required 1.05 m, but a 2.5 m fillet would pass 0.66 m from the corner (less than the
+    # RV's danger radius); the planner retries with 1.25 m, whose arc passes 1.18 m from it
+    from planner.maps import Box, Map
+
+    mp = Map(name="turn", bounds=(-5.0, -10.0, 30.0, 30.0), start=(0.0, 0.0), goal=(20.0, 25.0),
+             via=((20.0, 0.0),), obstacles=(Box((10.0, 13.1), (17.6, 23.8)),))
+    rep = plan_report(mp, paper_mission(mp), seed=0)
+    sch = rep.schedule
+    assert sch.corner_radius_m == pytest.approx(1.25, abs=1e-12)
+    assert sch.validation.collision_free and sch.validation.min_clearance_m >= 0.0
+    _, _, _, pos = independent_positions(sch, sch.ids, rep.result.reference_vehicle)
+    assert (mp.distance(pos) - 0.8).min() >= -1e-6
