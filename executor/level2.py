@@ -1,0 +1,506 @@
+"""Level 2 stage: per control step, faults -> topology -> sensing -> Algorithms 1/2 -> certificate.
+
+Pure numpy over the avoidance / topology / formation / stability modules; it must not import
+PyBullet, run the controller or integrate motion (the runtime does that with its output).
+
+Integration (runtime, once per control step, after sensing)::
+
+    out = stage.step(t, p, v, active, uo_present, uo_p)
+    ctrl.reset(np.flatnonzero(out.reset_controller))            # rows that regained control
+    e, e_dot = formation_error(out.coupling, p, v, slot, slot_v, ref_p, ref_v,
+                               extra_i=out.extra_i, extra_target=out.extra_target,
+                               extra_target_v=out.extra_target_v, extra_disp=out.extra_disp,
+                               extra_w=out.extra_w, active=out.controlled)
+    u = ctrl.step(e, e_dot, v, active=out.controlled)
+    u = np.where(out.controlled[:, None], u, out.override_accel)
+    # slots / ref_p relative to out.rv_index; log out.events; role column = out.roles
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from executor.avoidance import (_FIELDS, DEFAULT_PREDICTIVE, AlphaBetaEstimator, PredictiveParams,
+                                ReactionTracker, Reactions, fleet_reactions, stabilise_reactions)
+from executor.controller import PAPER_GAINS, ControllerGains
+from executor.faults import FaultSchedule, FaultStatus, coast_accel, runaway_accel
+from executor.formation import Coupling
+from executor.stability import certify
+from executor.topology import (TopologyState, discard, edge_text, join, leave, link_down,
+                               select_reference_vehicle)
+
+__all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM", "WEIGHT_BINS_PER_OCTAVE"]
+
+#: The stage's noise generator is ``default_rng([mission.seed, LEVEL2_RNG_STREAM])``.
+LEVEL2_RNG_STREAM = 2
+#: The augmented-topology certificate is recomputed when the reacting pairs change or a
+#: reaction weight moves to another 1/WEIGHT_BINS_PER_OCTAVE-octave bin (cache key).
+WEIGHT_BINS_PER_OCTAVE = 2
+#: Predictive mode hysteresis: a reaction starts when the predicted miss distance is below
+#: r_V (1 + margin) and holds (aiming at the wider gap) until it is r_V (1 + margin + this).
+HOLD_MARGIN = 0.10
+#: Predictive mode with ``v_ref``: the largest speed relative to the formation a dodging
+#: vehicle may keep undamped [m/s] (above the 1.5 m/s UO design speed).
+DODGE_SPEED_MPS = 2.0
+
+
+@dataclass(frozen=True)
+class Level2Output:
+    """What the runtime needs from Level 2 for one control step (vehicles in ``ids`` order).
+
+    coupling : Coupling for ``formation_error`` — current topology (discards, link changes,
+        RV handover), uncontrolled vehicles removed, formation terms replaced by an
+        existing-edge reaction (Alg. 1 lines 8-11) zeroed.
+    rv_index : int, row of the current reference vehicle.
+    controlled : (N,) bool, vehicles under their controller this step.
+    override_accel : (N, 2) float [m/s^2], acceleration of the uncontrolled vehicles
+        (coast to rest, runaway, leave / wait); NaN where ``controlled``.
+    extra_i : (K,) int; extra_target, extra_target_v, extra_disp : (K, 2) float [m], [m/s],
+        [m]; extra_w : (K,) float — the reaction nodes for ``formation_error``.
+    events : list of dicts for events.jsonl.
+    roles : tuple of N strings, 'rv' | 'nrv' | 'discarded' (trajectory.csv role column).
+    reset_controller : (N,) bool, rows that regained control this step (reset their states).
+    members : (N,) bool, vehicles in the formation topology.
+    reactions : the applied Reactions (diagnostics).
+    """
+
+    coupling: Coupling
+    rv_index: int
+    controlled: np.ndarray
+    override_accel: np.ndarray
+    extra_i: np.ndarray
+    extra_target: np.ndarray
+    extra_target_v: np.ndarray
+    extra_disp: np.ndarray
+    extra_w: np.ndarray
+    events: list
+    roles: tuple
+    reset_controller: np.ndarray
+    members: np.ndarray
+    reactions: Reactions = field(repr=False, default_factory=Reactions.empty)
+
+
+def spanning_tree(edges: Iterable[tuple[int, int]], root: int,
+                  vehicles: Iterable[int]) -> list[tuple[int, int]]:
+    """Breadth-first spanning tree of the directed reaction ``edges`` from ``root``.
+
+    Each reached vehicle keeps one (parent, child) edge: the first by (BFS depth, parent id).
+    Vehicles not reachable from ``root`` among ``vehicles`` get no edge (they track the
+    reference point themselves, a stable single-vehicle loop).
+    """
+    vs = set(vehicles)
+    adj: dict[int, list[int]] = {}
+    for a, b in sorted(edges):
+        if a in vs and b in vs:
+            adj.setdefault(a, []).append(b)
+    out: list[tuple[int, int]] = []
+    if root not in vs:
+        return out
+    seen = {root}
+    frontier = [root]
+    while frontier:
+        nxt: list[int] = []
+        for a in sorted(frontier):
+            for b in adj.get(a, ()):
+                if b not in seen:
+                    seen.add(b)
+                    out.append((a, b))
+                    nxt.append(b)
+        frontier = nxt
+    return out
+
+
+def _concat(parts: list[Reactions]) -> Reactions:
+    """One Reactions from several (same D), sorted by (i, j)."""
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return Reactions.empty(2)
+    if len(parts) == 1:
+        return parts[0]
+    fields = {f: np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS}
+    r = Reactions(**fields)
+    order = np.lexsort((r.j, r.i))
+    return r.select(order)
+
+
+class Level2Stage:
+    """Reactive Level 2 of the whole fleet (paper Sec. III-B/C, issue 5), one call per step.
+
+    Parameters
+    ----------
+    mission : planner.mission.Mission (vehicles, formation, uos, faults, avoidance,
+        sensor_noise_m, seed).
+    ids : vehicle ids in array order; default ``mission.ids``.
+    gains : controller used by every vehicle (for the stability certificate).
+    dt : control period [s].
+    params : tuning of the predictive extension (``mission.avoidance == "predictive"``).
+    rng : generator for the sensing noise; default ``default_rng([seed, LEVEL2_RNG_STREAM])``.
+    """
+
+    def __init__(self, mission: Any, ids: Sequence[int] | None = None,
+                 gains: ControllerGains = PAPER_GAINS, dt: float = 1 / 60, *,
+                 params: PredictiveParams = DEFAULT_PREDICTIVE,
+                 rng: np.random.Generator | None = None,
+                 cooperative_rule: str = "paper", cooperative_weight: float = 4.0,
+                 cooperative_radius: float = 1.0) -> None:
+        self.mission = mission
+        self.cooperative_rule = cooperative_rule
+        self.cooperative_weight = float(cooperative_weight)
+        self.cooperative_radius = float(cooperative_radius)
+        self.ids = tuple(int(i) for i in (mission.ids if ids is None else ids))
+        self.n = n = len(self.ids)
+        self._row = {v: k for k, v in enumerate(self.ids)}
+        specs = [mission.vehicle(i) for i in self.ids]
+        self.alert_radius = np.array([s.alert_radius for s in specs], float)
+        self.danger_radius = np.array([s.danger_radius for s in specs], float)
+        self.radius = np.array([s.radius for s in specs], float)
+        self.max_accel = np.array([s.max_accel for s in specs], float)
+        self.max_speed = np.array([s.max_speed for s in specs], float)
+        self.comm_range = np.array([s.comm_range for s in specs], float)
+        self.sensing_range = np.array([s.sensing_range for s in specs], float)
+        self.gains = gains
+        self.dt = float(dt)
+        self.mode = str(getattr(mission, "avoidance", "predictive") or "predictive")
+        self.params = params
+        self.noise = float(getattr(mission, "sensor_noise_m", 0.0) or 0.0)
+        self.rng = rng if rng is not None else np.random.default_rng(
+            [int(getattr(mission, "seed", 0)), LEVEL2_RNG_STREAM])
+        self.uo_ids = tuple(int(u.id) for u in getattr(mission, "uos", ()))
+        self.uo_radius = np.array([float(u.radius) for u in getattr(mission, "uos", ())], float)
+        self.faults = FaultSchedule(mission, self.ids)
+        self.estimator = AlphaBetaEstimator.for_noise(self.noise, self.dt)
+        self.tracker = ReactionTracker()
+
+        member0 = self.faults.initially_member()
+        mids = [v for v, m in zip(self.ids, member0) if m]
+        edges = [(a, b) for a, b in mission.formation.edges if a in mids and b in mids]
+        rv = mission.formation.reference_vehicle
+        if rv != "auto" and int(rv) not in mids:
+            rv = "auto"
+        self.topology = TopologyState.create(mids, edges, rv, file=str(mission.source))
+        self._prev_controlled = np.zeros(n, bool)
+        self._cert_key: tuple | None = None
+        self._cert_decision: dict | None = None
+        self._cert_action = "as_requested"
+        self._active_pairs: set = set()
+        self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
+        self._topo_dirty = True
+        self._topo_W = np.zeros((n, n))
+        self._coupling: Coupling | None = None
+        self._uncontrolled_key: tuple | None = None
+        self.last_status: FaultStatus | None = None
+
+    # ------------------------------------------------------------------ topology helpers
+
+    def _positions(self, p: np.ndarray) -> dict[int, np.ndarray]:
+        return {v: p[self._row[v]] for v in self.topology.vehicles}
+
+    def _apply(self, res: tuple[TopologyState, list[dict]], events: list[dict]) -> None:
+        new, ev = res
+        if new != self.topology:
+            self._topo_dirty = True
+        self.topology = new
+        events.extend(ev)
+
+    def _comm_range_discards(self, t: float, p: np.ndarray, events: list[dict]) -> None:
+        """Discard members with no other member within their comm_range (active discard)."""
+        mem = sorted(self.topology.vehicles)
+        if len(mem) < 2:
+            return
+        rows = np.array([self._row[v] for v in mem])
+        pm = p[rows]
+        if len(mem) <= 200:
+            d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
+            np.fill_diagonal(d, np.inf)
+            nearest = d.min(axis=1)
+        else:
+            from scipy.spatial import cKDTree
+
+            nearest = cKDTree(pm).query(pm, k=2)[0][:, 1]
+        alone = nearest > self.comm_range[rows]
+        for k in np.flatnonzero(alone):
+            vid = mem[int(k)]
+            self._apply(discard(self.topology, vid, t, "comm_range", self._positions(p),
+                                comm_range=float(self.comm_range.min())), events)
+
+    def _hand_over_rv(self, t: float, uncontrolled: np.ndarray, events: list[dict]) -> None:
+        """An RV that is a member but not controlled (runaway) hands the role to an NRV."""
+        st = self.topology
+        if st.rv not in st.vehicles or not uncontrolled[self._row[st.rv]]:
+            return
+        cands = [v for v in st.vehicles if not uncontrolled[self._row[v]]]
+        if not cands:
+            return
+        es = [(a, b) for a, b in st.edges if a in cands and b in cands]
+        try:
+            new_rv = select_reference_vehicle(cands, es)
+        except ValueError:
+            new_rv = min(cands)
+        events.append({"t": float(t), "type": "role_change", "vehicle": st.rv, "from": "rv",
+                       "to": "nrv", "reason": "rv_uncontrolled"})
+        events.append({"t": float(t), "type": "role_change", "vehicle": new_rv, "from": "nrv",
+                       "to": "rv", "reason": "rv_takeover"})
+        self.topology = TopologyState(st.vehicles, st.edges, new_rv, st.discarded, st.down_links)
+        self._topo_dirty = True
+
+    def _coupling_for(self, t: float, uncontrolled: np.ndarray, events: list[dict]) -> Coupling:
+        key = tuple(np.flatnonzero(uncontrolled).tolist())
+        if not self._topo_dirty and self._coupling is not None and key == self._uncontrolled_key:
+            return self._coupling
+        st = self.topology
+        members = np.array([v in st.vehicles for v in self.ids])
+        rv = st.rv if st.rv in st.vehicles else self.ids[0]
+        base = Coupling.from_topology(self.ids, st.edges, rv)
+        self._topo_W = np.array(base.W)
+        drop = np.flatnonzero(~members | uncontrolled)
+        c = base.without(drop) if drop.size else base
+        if st.vehicles:
+            cert = certify(c, self.gains, name="topology")
+            if self._topo_dirty:
+                events.append({"t": float(t), "type": "topology_certificate",
+                               "stable": bool(cert.stable),
+                               "slowest_real": float(cert.slowest.real),
+                               "topology": cert.topology})
+            if not cert.stable:
+                # documented fallback: react along a spanning tree of the existing links,
+                # rooted at the RV (every controlled vehicle reacts to one parent; the
+                # coupled loop then has the single-vehicle spectrum, always certified)
+                ctrl_ids = [v for k, v in enumerate(self.ids) if members[k] and not uncontrolled[k]]
+                tree = spanning_tree(st.edges, rv, ctrl_ids)
+                tc = Coupling.from_topology(self.ids, tree, rv)
+                c = tc.without(drop) if drop.size else tc
+                cert2 = certify(c, self.gains, name="spanning tree")
+                W = np.array(tc.W)
+                unc = ~members | uncontrolled
+                W[unc, :] = self._topo_W[unc, :]
+                W[:, unc] = self._topo_W[:, unc]
+                self._topo_W = W
+                events.append({"t": float(t), "type": "stability_fallback",
+                               "action": "spanning_tree", "edges": edge_text(tree),
+                               "stable": bool(cert2.stable),
+                               "slowest_real": float(cert2.slowest.real),
+                               "unstable_slowest_real": float(cert.slowest.real)})
+        self._topo_dirty = False
+        self._uncontrolled_key = key
+        self._coupling = c
+        self._cert_key = None
+        return c
+
+    # ------------------------------------------------------------------ stability cache
+
+    def _stabilise(self, t: float, r: Reactions, coupling: Coupling, ov_ctrl: np.ndarray,
+                   oids: np.ndarray, events: list[dict]) -> Reactions:
+        if len(r) == 0:
+            self._cert_key = ()
+            self._cert_decision = {}
+            return r
+        wbin = np.floor(np.log2(np.maximum(r.w, 1e-12)) * WEIGHT_BINS_PER_OCTAVE).astype(int)
+        jid = oids[r.j]
+        key = tuple(zip(r.i.tolist(), jid.tolist(), r.added.tolist(), wbin.tolist()))
+        if key != self._cert_key:
+            out, ev = stabilise_reactions(r, certify, coupling, self.gains,
+                                          object_vehicle_index=ov_ctrl, t=t, ids=self.ids)
+            action = ev[-1]["action"] if ev else "as_requested"
+            if action != self._cert_action:
+                # log changes of the applied decision only (not every re-certification)
+                events.extend(ev if ev else [{"t": float(t), "type": "augmented_stability",
+                                              "action": "as_requested", "stable": True,
+                                              "reactions": int(len(r))}])
+                self._cert_action = action
+            w_in = {(int(a), int(b)): float(w) for a, b, w in zip(r.i, jid, r.w)}
+            self._cert_decision = {
+                (int(a), int(b)): float(w) / max(w_in[(int(a), int(b))], 1e-300)
+                for a, b, w in zip(out.i, oids[out.j], out.w)}
+            self._cert_key = key
+            if not ev:
+                return r
+        dec = self._cert_decision or {}
+        pairs = list(zip(r.i.tolist(), jid.tolist()))
+        keep = np.array([pq in dec for pq in pairs], bool)
+        if keep.all() and all(dec[pq] == 1.0 for pq in pairs):
+            return r
+        fac = np.array([dec.get(pq, 0.0) for pq in pairs])
+        return replace(r, w=r.w * fac).select(keep)
+
+    # ------------------------------------------------------------------ the step
+
+    def step(self, t: float, p: np.ndarray, v: np.ndarray, active: np.ndarray | None = None,
+             uo_present: np.ndarray | None = None, uo_p: np.ndarray | None = None, *,
+             v_ref: np.ndarray | None = None) -> Level2Output:
+        """One control step of Level 2 for the whole fleet.
+
+        Parameters
+        ----------
+        t : float [s], simulation time (non-decreasing between calls).
+        p, v : (N, 2) float arrays [m], [m/s], true vehicle positions and velocities.
+        active : (N,) bool, vehicles that exist in the world (default all).
+        uo_present : (M,) bool, UOs spawned (``UOSet.state``); default all when uo_p given.
+        uo_p : (M, 2) float array [m], true UO positions (the stage adds the sensing noise).
+        v_ref : (2,) or (N, 2) float array [m/s], the formation's desired velocity of each
+            vehicle (ref_v + slot_v). When given, a predictive reaction's gap point moves
+            with the vehicle only up to ``DODGE_SPEED_MPS`` relative to it (extra_target_v),
+            so a dodging vehicle cannot run off at full speed; without it the gap point moves
+            with the vehicle itself (the core's default), which removes all velocity damping
+            while the reaction weight dominates. Recommended.
+
+        Returns
+        -------
+        Level2Output.
+        """
+        t = float(t)
+        n = self.n
+        p = np.asarray(p, float)
+        v = np.asarray(v, float)
+        inworld = np.ones(n, bool) if active is None else np.asarray(active, bool)
+        m = 0 if uo_p is None else int(np.asarray(uo_p).shape[0])
+        uo_p = np.zeros((0, 2)) if uo_p is None else np.asarray(uo_p, float)
+        upres = np.ones(m, bool) if uo_present is None else np.asarray(uo_present, bool)
+        if m != len(self.uo_ids) or upres.shape != (m,):
+            raise ValueError(f"uo_p / uo_present must have one row per mission UO "
+                             f"({len(self.uo_ids)}), got {m} and {upres.shape}")
+        events: list[dict] = []
+
+        # 1. faults -> topology (active discard, positive accept, link_down, comm range)
+        st = self.faults.step(t)
+        self.last_status = st
+        events.extend(st.events)
+        for k in np.flatnonzero(st.broke_now):
+            self._apply(discard(self.topology, self.ids[k], t, "breakdown", self._positions(p),
+                                comm_range=float(self.comm_range.min())), events)
+        for k in np.flatnonzero(st.left_now):
+            self._apply(leave(self.topology, self.ids[k], t, self._positions(p),
+                              comm_range=float(self.comm_range.min())), events)
+        for k in np.flatnonzero(st.joined_now):
+            if self.ids[k] in self.topology.vehicles or st.broken[k]:
+                continue
+            pos = self._positions(p)
+            pos[self.ids[k]] = p[k]
+            try:
+                res = join(self.topology, self.ids[k], t, pos,
+                           comm_range=float(self.comm_range[k]))
+            except ValueError:
+                events.append({"t": t, "type": "join_refused", "vehicle": self.ids[k],
+                               "reason": "comm_range"})
+                continue
+            self._apply(res, events)
+        if st.new_down_links:
+            links = [e for e in st.new_down_links if e[0] < e[1]]
+            self._apply(link_down(self.topology, links, t, self._positions(p),
+                                  comm_range=float(self.comm_range.min())), events)
+        self._comm_range_discards(t, p, events)
+
+        members = np.array([vid in self.topology.vehicles for vid in self.ids])
+        uncontrolled_member = members & (st.runaway | st.broken | ~inworld)
+        self._hand_over_rv(t, uncontrolled_member, events)
+        controlled = members & ~st.runaway & ~st.broken & ~st.departed & ~st.waiting & inworld
+        coupling = self._coupling_for(t, ~controlled & members, events)
+
+        # 2. uncontrolled vehicles: coast (broken), driven (runaway / leave / wait), stop (gone)
+        override = np.full((n, 2), np.nan)
+        unc = ~controlled
+        if unc.any():
+            drive = unc & ~st.broken
+            a_drive = runaway_accel(v, st.drive_velocity, self.max_accel, self.max_speed, self.dt)
+            a_coast = coast_accel(v, self.max_accel, self.dt)
+            override[unc] = np.where(drive[unc, None], a_drive[unc], a_coast[unc])
+        reset = controlled & ~self._prev_controlled
+        self._prev_controlled = controlled.copy()
+
+        # 3. sensing: every body in the world, positions only (+ noise), velocity estimated
+        vrow = np.flatnonzero(inworld)
+        urow = np.flatnonzero(upres)
+        p_obj = np.vstack([p[vrow], uo_p[urow]]) if m else p[vrow].copy()
+        oids = np.array([self.ids[k] for k in vrow] + [self.uo_ids[k] for k in urow], int)
+        if self.noise > 0 and len(p_obj):
+            p_obj = p_obj + self.rng.normal(0.0, self.noise, p_obj.shape)
+        isveh = np.r_[np.ones(len(vrow), bool), np.zeros(len(urow), bool)]
+        ov = np.r_[vrow, -np.ones(len(urow), int)].astype(np.intp)
+        v_est = None
+        if self.mode == "predictive" and len(p_obj):
+            # members broadcast their state (the formation's links); everything else —
+            # UOs, broken-down and discarded vehicles — is tracked from sensed positions
+            comms = np.r_[members[vrow] & ~st.broken[vrow], np.zeros(len(urow), bool)]
+            v_est = np.zeros_like(p_obj)
+            v_est[comms] = v[ov[comms]]
+            sensed = np.flatnonzero(~comms)
+            if len(sensed):
+                _, v_est[sensed] = self.estimator.update(t, oids[sensed].tolist(), p_obj[sensed])
+
+        # 4. Algorithms 1/2 (or the predictive extension) for every controlled vehicle.
+        #    Predictive mode predicts only objects that do not cooperate (UOs, runaway,
+        #    broken-down or discarded vehicles); between two controlled members — who both
+        #    react and both follow the formation — the paper's rule applies (ours: predicting
+        #    cooperative neighbours 3 m apart makes reactions cascade through a formation).
+        ov_ctrl = np.where((ov >= 0) & controlled[np.maximum(ov, 0)], ov, -1)
+        coop = (ov_ctrl >= 0) if self.cooperative_rule == "paper" else np.zeros(len(ov), bool)
+        if len(p_obj) and controlled.any():
+            kw = dict(active=controlled, dt=self.dt, v_vehicles=v,
+                      sensing_range=self.sensing_range)
+            if self.mode == "paper":
+                r = fleet_reactions(p, self.alert_radius, p_obj, isveh, self._topo_W,
+                                    mode="paper", object_vehicle_index=ov, params=self.params,
+                                    **kw)
+            else:
+                parts = []
+                for sel, mode in ((np.flatnonzero(coop), "paper"),
+                                  (np.flatnonzero(~coop), "predictive")):
+                    if not len(sel):
+                        continue
+                    ra = self.alert_radius * (self.cooperative_radius if mode == "paper" else 1.0)
+                    rr = fleet_reactions(p, ra, p_obj[sel], isveh[sel],
+                                         self._topo_W, mode=mode, v_objects_est=v_est[sel],
+                                         object_vehicle_index=ov[sel],
+                                         params=self._params_hold if mode == "predictive"
+                                         else self.params, **kw)
+                    if mode == "predictive" and len(rr):
+                        # hysteresis: a new reaction needs the normal trigger (miss <
+                        # r (1 + margin), or inside); an active one holds to the wider gap
+                        jid = oids[sel[rr.j]]
+                        held = np.array([(self.ids[a], o) in self._active_pairs
+                                         for a, o in zip(rr.i.tolist(), jid.tolist())], bool)
+                        trig = (rr.miss < self.alert_radius[rr.i] * (1.0 + self.params.margin)
+                                ) | rr.inside
+                        rr = rr.select(held | trig)
+                    if mode == "paper" and len(rr):
+                        rr = replace(rr, w=np.full(len(rr), self.cooperative_weight))
+                    parts.append(replace(rr, j=sel[rr.j].astype(np.intp)))
+                r = _concat(parts)
+        else:
+            r = Reactions.empty(2)
+        self._active_pairs = {(self.ids[a], int(o)) for a, o in
+                              zip(r.i.tolist(), oids[r.j].tolist())}
+
+        if v_ref is not None and self.mode == "predictive" and len(r):
+            # the gap point moves with i as long as i's speed relative to the formation is
+            # at most DODGE_SPEED_MPS; any excess is damped (a dodging vehicle cannot run off)
+            vr = np.broadcast_to(np.asarray(v_ref, float), (n, 2))[r.i]
+            rel = v[r.i] - vr
+            nr = np.linalg.norm(rel, axis=1, keepdims=True)
+            tv = vr + rel * np.minimum(1.0, DODGE_SPEED_MPS / np.maximum(nr, 1e-12))
+            pred = (ov_ctrl[r.j] < 0)[:, None]
+            r = replace(r, target_v=np.where(pred, tv, r.target_v))
+
+        # 5. augmented-topology certificate and documented fallback. Paper-rule reactions
+        #    to controlled members couple i to p_j (internal edges); everything else is an
+        #    exogenous node: UOs and uncontrolled vehicles, and predictive reactions, which
+        #    anchor at i's own gap point (target + disp = p_i + shift n), not at p_j
+        r = self._stabilise(t, r, coupling, ov_ctrl, oids, events)
+
+        # 6. events and the coupling with replaced formation terms removed
+        events.extend(self.tracker.update(t, r, self.ids, oids.tolist()))
+        if len(r):
+            rp = r.replaced_pairs(ov_ctrl)
+            if len(rp):
+                W = np.array(coupling.W)
+                W[rp[:, 0], rp[:, 1]] = 0.0
+                coupling = Coupling(coupling.ids, W, coupling.w_ref, coupling.rv)
+
+        rv_index = self._row[self.topology.rv] if self.topology.rv in self._row else 0
+        roles = tuple("rv" if (vid == self.topology.rv and members[k]) else
+                      "nrv" if members[k] else "discarded" for k, vid in enumerate(self.ids))
+        return Level2Output(coupling, rv_index, controlled, override, r.i.copy(),
+                            r.target.copy(), r.target_v.copy(), r.disp.copy(), r.w.copy(),
+                            events, roles, reset, members, r)
