@@ -49,7 +49,9 @@ class Window:
 
     ``a``..``b`` [m] is the narrow interval (polyline s) the shape must be held through;
     ``shape`` indexes the candidate list; ``early`` / ``late`` [m] are extra distances the
-    FCL sweep added before the switch and after the restore; ``notes`` explain sweep fixes.
+    FCL sweep added before the switch and after the restore; ``notes`` explain sweep fixes;
+    ``chained``: the switch comes straight from the previous window's shape (no reference
+    formation in between, the two narrow parts being too close for a restore).
     """
 
     a: float
@@ -60,6 +62,7 @@ class Window:
     s_worst: float = math.nan
     notes: tuple[str, ...] = ()
     from_sweep: bool = False
+    chained: bool = False  # switches directly from the previous window's shape
 
 
 @dataclass(frozen=True)
@@ -261,10 +264,11 @@ class _Ctx:
             + self.params.transition_m + 2 * self.long_margin
 
     # ---------------------------------------------------------------- windows
-    def span(self, w: Window, k: int | None = None) -> tuple[float, float]:
-        """(s_on, s_off) [m] for window ``w`` with shape ``k`` (default ``w.shape``)."""
+    def span(self, w: Window, k: int | None = None, prev: int = 0) -> tuple[float, float]:
+        """(s_on, s_off) [m] for window ``w`` with shape ``k`` (default ``w.shape``), switched to
+        from shape ``prev`` (default the reference) and restoring the reference."""
         k = w.shape if k is None else k
-        front = max(self.ext[k][2], self.ext[0][2])
+        front = max(self.ext[k][2], self.ext[0][2], self.ext[prev][2])
         rear = max(self.ext[k][3], self.ext[0][3])
         s_on = w.a - front - self.params.transition_m - self.long_margin - w.early
         s_off = w.b + rear + self.long_margin + w.late
@@ -307,24 +311,48 @@ class _Ctx:
         return self.merge(out)
 
     def merge(self, windows: list[Window]) -> list[Window]:
+        """Resolve windows whose switches would overlap: chain them (switch straight from one
+        shape to the next) when the gap between their narrow parts leaves room for a whole
+        transition, otherwise merge them into one window with a shape fitting both."""
         ws = sorted(windows, key=lambda w: (self.span(w)[0], w.a))
+        T = self.params.transition_m
         changed = True
         while changed:
             changed = False
+            ws = [replace(w, chained=False) for w in ws]
             for n in range(len(ws) - 1):
                 w1, w2 = ws[n], ws[n + 1]
-                if self.span(w2)[0] < self.span(w1)[1] + self.params.transition_m:
-                    a, b = min(w1.a, w2.a), max(w1.b, w2.b)
-                    worst = w1 if self._margin_at(w1.s_worst) <= self._margin_at(w2.s_worst) else w2
-                    merged = Window(a=a, b=b, shape=max(w1.shape, w2.shape),
-                                    early=w1.early if w1.a <= w2.a else w2.early,
-                                    late=w2.late if w2.b >= w1.b else w1.late,
-                                    s_worst=worst.s_worst, notes=w1.notes + w2.notes,
-                                    from_sweep=w1.from_sweep and w2.from_sweep)
-                    ws[n:n + 2] = [self.choose(merged, merged.shape)]
-                    changed = True
-                    break
+                on1 = self.spans(ws[:n + 1])[n][0]
+                if self.span(w2)[0] >= self.span(w1)[1] + T:
+                    continue
+                on2, off2 = self.span(w2, prev=w1.shape)
+                rear = max(self.ext[w1.shape][3], self.ext[w2.shape][3], self.ext[0][3])
+                if (w1.shape != w2.shape and on2 >= w1.b + rear + self.long_margin + w1.late
+                        and on2 - on1 >= T and off2 - on2 >= T):
+                    ws[n + 1] = replace(w2, chained=True)
+                    continue
+                a, b = min(w1.a, w2.a), max(w1.b, w2.b)
+                worst = w1 if self._margin_at(w1.s_worst) <= self._margin_at(w2.s_worst) else w2
+                merged = Window(a=a, b=b, shape=max(w1.shape, w2.shape),
+                                early=w1.early if w1.a <= w2.a else w2.early,
+                                late=w2.late if w2.b >= w1.b else w1.late,
+                                s_worst=worst.s_worst, notes=w1.notes + w2.notes,
+                                from_sweep=w1.from_sweep and w2.from_sweep)
+                ws[n:n + 2] = [self.choose(merged, merged.shape)]
+                changed = True
+                break
         return ws
+
+    def spans(self, windows: list[Window]) -> list[tuple[float, float]]:
+        """Effective (s_on, s_off) [m] of each window: a chained window starts from the
+        previous window's shape, and the previous window ends where it starts."""
+        out: list[tuple[float, float]] = []
+        for n, w in enumerate(windows):
+            prev = windows[n - 1].shape if (n > 0 and w.chained) else 0
+            out.append(self.span(w, prev=prev))
+            if n > 0 and w.chained:
+                out[n - 1] = (out[n - 1][0], out[n][0])
+        return out
 
     def fix(self, windows: list[Window], sw: Sweep) -> tuple[list[Window], str]:
         """Change one window (or add one) to remove the first failure of the sweep."""
@@ -338,8 +366,9 @@ class _Ctx:
         T = self.params.transition_m
         what = f"vehicle {vid} {depth:.2f} m inside its danger radius at s = {s_f:.1f} m"
         best = None
+        eff = self.spans(windows)
         for n, w in enumerate(windows):
-            s_on, s_off = self.span(w)
+            s_on, s_off = eff[n]
             if s_on - self.reach <= s_f <= s_off + self.reach:
                 dist = max(s_on - s_f, s_f - s_off, 0.0)
                 if best is None or dist < best[0]:
@@ -351,11 +380,12 @@ class _Ctx:
             return self.merge([*windows, w]), f"new window at s = {s_f:.1f} m ({what})"
         n = best[1]
         w = windows[n]
-        s_on, s_off = self.span(w)
+        s_on, s_off = eff[n]
         if s_f < s_on + T:
             extra = max(step, s_on - s_f + step)
             w2 = replace(w, early=w.early + extra)
-            if self.span(w2)[0] == s_on:
+            prev = windows[n - 1].shape if (n > 0 and w.chained) else 0
+            if self.span(w2, prev=prev)[0] == s_on:
                 raise PlanningError(f"cannot switch early enough: {what} (the route starts there)")
             note = f"switch moved {w2.early:.1f} m earlier"
         elif s_f > s_off:
@@ -381,8 +411,7 @@ class _Ctx:
         segs: list[Segment] = []
         ref = self.shapes[0]
         cur = 0.0
-        for w in windows:
-            s_on, s_off = self.span(w)
+        for w, (s_on, s_off) in zip(windows, self.spans(windows)):
             if s_on > cur + 1e-9:
                 segs.append(Segment(cur, s_on, ref.name, dict(ref.offsets)))
             shp = self.shapes[w.shape]

@@ -116,8 +116,8 @@ def lateral_shapes(reference: Mapping[int, Point], rv: int, min_spacing: float,
     return out
 
 
-def lane_shape(reference: Mapping[int, Point], rv: int, lanes: int, spacing: float) -> Shape:
-    """Rearrange ``reference`` into ``lanes`` lanes (rows and lanes ``spacing`` apart).
+def lane_shapes(reference: Mapping[int, Point], rv: int, lanes: int, spacing: float) -> list[Shape]:
+    """Rearrangements of ``reference`` into ``lanes`` lanes (rows and lanes ``spacing`` apart).
 
     Lane assignment preserves the vehicles' lateral order (contiguous blocks of
     :func:`lateral_order`, block sizes differing by at most one; the larger blocks go to the
@@ -125,6 +125,11 @@ def lane_shape(reference: Mapping[int, Point], rv: int, lanes: int, spacing: flo
     possible, then as evenly as possible); inside a lane, rows follow the reference's
     longitudinal order (x descending), except that the RV is moved to the front row of its
     lane. Every lane's front row is level with the RV; the RV keeps its reference slot.
+
+    When the RV's lane cannot be central (e.g. 3 vehicles in 2 lanes), the two equally
+    central layouts are both returned, the one with more lanes left of the RV first, named
+    ``lanes-L-left`` / ``lanes-L-right`` (the side the extra lanes are on); otherwise one
+    shape named ``lanes-L`` (``single-file`` for one lane).
     """
     ids = list(reference)
     n = len(ids)
@@ -133,16 +138,36 @@ def lane_shape(reference: Mapping[int, Point], rv: int, lanes: int, spacing: flo
     order = lateral_order(reference)
     r = order.index(rv)
     base, extra = divmod(n, lanes)
-    best: tuple[float, int, list[int]] | None = None
+    options: list[tuple[float, float, int, list[int]]] = []
     for j in range(extra + 1):  # j extra vehicles in the leftmost lanes, the rest rightmost
         sizes = [base + (1 if (k < j or k >= lanes - (extra - j)) else 0) for k in range(lanes)]
-        cum = np.cumsum(sizes)
-        k_rv = int(np.searchsorted(cum, r, side="right"))
-        score = abs(k_rv - (lanes - 1) / 2.0) + 1e-3 * abs(2 * j - extra)
-        if best is None or score < best[0] - 1e-12:
-            best = (score, j, sizes)
-    assert best is not None
-    sizes = best[2]
+        k_rv = int(np.searchsorted(np.cumsum(sizes), r, side="right"))
+        options.append((abs(k_rv - (lanes - 1) / 2.0), abs(2 * j - extra), k_rv, sizes))
+    best = min(o[0] for o in options)
+    by_krv: dict[int, tuple[float, float, int, list[int]]] = {}
+    for o in options:
+        if o[0] <= best + 1e-12 and (o[2] not in by_krv or o[1] < by_krv[o[2]][1]):
+            by_krv[o[2]] = o
+    chosen = [by_krv[k] for k in sorted(by_krv, reverse=True)]  # more lanes left of the RV first
+    out = []
+    for _, _, k_rv, sizes in chosen:
+        if lanes == 1:
+            name = "single-file"
+        elif len(chosen) == 1:
+            name = f"lanes-{lanes}"
+        else:
+            name = f"lanes-{lanes}-{'left' if k_rv > (lanes - 1) / 2.0 else 'right'}"
+        out.append(_layout(reference, rv, order, sizes, spacing, lanes, name))
+    return out
+
+
+def lane_shape(reference: Mapping[int, Point], rv: int, lanes: int, spacing: float) -> Shape:
+    """The first of :func:`lane_shapes` (the layout with more lanes left of the RV on a tie)."""
+    return lane_shapes(reference, rv, lanes, spacing)[0]
+
+
+def _layout(reference: Mapping[int, Point], rv: int, order: list[int], sizes: list[int],
+            spacing: float, lanes: int, name: str) -> Shape:
     blocks: list[list[int]] = []
     pos = 0
     for size in sizes:
@@ -152,15 +177,14 @@ def lane_shape(reference: Mapping[int, Point], rv: int, lanes: int, spacing: flo
     x_rv, y_rv = float(reference[rv][0]), float(reference[rv][1])
     offs: dict[int, Point] = {}
     for k, block in enumerate(blocks):
-        rows = sorted(block, key=lambda i: (-reference[i][0], lateral_order(reference).index(i)))
+        rows = sorted(block, key=lambda i: (-reference[i][0], order.index(i)))
         if rv in rows:
             rows.remove(rv)
             rows.insert(0, rv)
         y = y_rv + (k_rv - k) * spacing
         for row, i in enumerate(rows):
             offs[i] = (x_rv - row * spacing, y)
-    offs = {i: offs[i] for i in ids}
-    name = "single-file" if lanes == 1 else f"lanes-{lanes}"
+    offs = {i: offs[i] for i in reference}
     return Shape(name=name, kind="longitudinal", offsets=offs, lanes=lanes,
                  spacing_m=spacing if lanes > 1 else math.inf)
 
@@ -169,14 +193,15 @@ def candidate_shapes(reference: Mapping[int, Point], rv: int, min_spacing: float
                      step_m: float = LATERAL_STEP_M) -> list[Shape]:
     """The reference, then its lateral squeezes (widest first), then longitudinal layouts with
     ``lanes(reference) - 1`` lanes down to a single file: the order in which Level 1 tries
-    them (paper Sec. III-A step 4: lateral first, longitudinal only when that is not enough)."""
+    them (paper Sec. III-A step 4: lateral first, longitudinal only when that is not enough).
+    Widths never increase along the list (the two variants of a lane count are equally wide)."""
     ref_lanes = len(lane_values(reference))
     gaps = -np.diff(lane_values(reference))
     ref = Shape(name="reference", kind="reference", offsets=dict(reference), lanes=ref_lanes,
                 spacing_m=float(gaps.min()) if len(gaps) else math.inf)
     out = [ref, *lateral_shapes(reference, rv, min_spacing, step_m)]
     for lanes in range(min(ref_lanes - 1, len(reference)), 0, -1):
-        out.append(lane_shape(reference, rv, lanes, min_spacing))
+        out.extend(lane_shapes(reference, rv, lanes, min_spacing))
     return out
 
 

@@ -200,3 +200,24 @@ def test_fcl_world_validates_like_the_analytic_check():
     assert dump_schedule(res.schedule) == dump_schedule(ana.schedule)
     # FCL and the exact distance agree on the swept minimum within 1 mm
     assert res.sweep.min_clearance_m == pytest.approx(ana.sweep.min_clearance_m, abs=1e-3)
+
+
+def test_close_passages_with_different_sides_are_chained():
+    # a wall 1.5 m to the right (x 20-30), then one 1.5 m to the left (x 45-55): two lanes with
+    # the free lane on the open side fit each; the restore in between would last less than a
+    # transition, so the planner switches lanes-2-left -> lanes-2-right directly
+    mp = Map(name="chain", bounds=(-10.0, -30.0, 90.0, 30.0), start=(0.0, 0.0), goal=(80.0, 0.0),
+             obstacles=(Box((25.0, -4.5), (10.0, 6.0)), Box((50.0, 4.5), (10.0, 6.0))))
+    res = build_schedule(mp, paper_mission(mp), np.array([[0.0, 0.0], [80.0, 0.0]]),
+                         analytic_clearance(mp))
+    sch = res.schedule
+    check_cover(sch)
+    assert [g.formation for g in sch.segments] == ["reference", "lanes-2-left", "lanes-2-right",
+                                                   "reference"]
+    left, right = sch.segments[1], sch.segments[2]
+    # the direct switch starts after the last vehicle (2 m behind in lanes-2-left, 3 m in the
+    # reference it came from) has left the first wall, and completes before the second
+    assert right.s_start - 3.0 - 0.8 >= 30.0
+    assert right.s_start + sch.transition_m + 0.8 <= 45.0
+    assert sch.validation.collision_free and res.sweep.pair_margin.min() >= 0.0
+    assert left.offsets == {1: (0.0, 2.0), 2: (0.0, 0.0), 3: (-2.0, 0.0)}

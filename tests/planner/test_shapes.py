@@ -27,12 +27,16 @@ def test_min_spacing_is_paper_two_metres():
 
 def test_paper_shapes_match_fig7():
     names = [s.name for s in candidate_shapes(PAPER, 2, MIN_SP)]
-    assert names == ["reference", "lateral-2.5", "lateral-2.0", "lanes-2", "single-file"]
+    assert names == ["reference", "lateral-2.5", "lateral-2.0", "lanes-2-left", "lanes-2-right",
+                     "single-file"]
     shapes = {s.name: s for s in candidate_shapes(PAPER, 2, MIN_SP)}
     # Fig. 7 (B) reading: same rows, 2 m lateral spacing
     assert shapes["lateral-2.0"].offsets == {1: (-3.0, 2.0), 2: (0.0, 0.0), 3: (-3.0, -2.0)}
     # Fig. 7 (C) reading: single file behind the RV, 2 m apart, 1 (left) before 3 (right)
     assert shapes["single-file"].offsets == {1: (-2.0, 0.0), 2: (0.0, 0.0), 3: (-4.0, 0.0)}
+    # 3 vehicles in 2 lanes: the RV's lane cannot be central; both layouts are offered
+    assert shapes["lanes-2-left"].offsets == {1: (0.0, 2.0), 2: (0.0, 0.0), 3: (-2.0, 0.0)}
+    assert shapes["lanes-2-right"].offsets == {1: (-2.0, 0.0), 2: (0.0, 0.0), 3: (0.0, -2.0)}
 
 
 def _lane_of(offs, i, lanes):
@@ -47,9 +51,15 @@ def test_lane_assignment_structure(ref, rv):
     ref_lanes = len(lane_values(ref))
     shapes = candidate_shapes(ref, rv, MIN_SP)
     longi = [s for s in shapes if s.kind == "longitudinal"]
-    assert [s.lanes for s in longi] == list(range(ref_lanes - 1, 0, -1))
+    assert sorted({s.lanes for s in longi}, reverse=True) == list(range(ref_lanes - 1, 0, -1))
+    assert [s.lanes for s in longi] == sorted((s.lanes for s in longi), reverse=True)
     widths = [s.width(ids, r) for s in shapes]
-    assert all(b < a - 1e-9 for a, b in zip(widths, widths[1:])), widths
+    # widths decrease; the two layouts of one lane count are equally wide
+    for a, b, sa, sb in zip(widths, widths[1:], shapes, shapes[1:]):
+        if sa.kind == sb.kind == "longitudinal" and sa.lanes == sb.lanes:
+            assert b == pytest.approx(a, abs=1e-12)
+        else:
+            assert b < a - 1e-9, widths
     for s in shapes[1:]:
         offs = s.offsets
         assert offs[rv] == ref[rv]  # the RV keeps its slot
