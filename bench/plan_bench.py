@@ -85,7 +85,9 @@ def exact_shortest_length(mp, clearance_m: float, quad_segs: int = 16) -> tuple[
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--map", default=str(ROOT / "maps" / "maze.yaml"))
-    ap.add_argument("--clearance", type=float, default=0.8, help="route clearance [m] (paper danger radius)")
+    ap.add_argument("--clearance", type=float, default=None,
+                    help="route clearance [m] (default: what `formca plan` uses for the paper fleet: "
+                         "danger radius 0.8 + tracking margin)")
     ap.add_argument("--time-limit", type=float, default=1.0, help="planning budget per route [s]")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--planners", default="", help="comma-separated subset (default: all offered)")
@@ -96,6 +98,11 @@ def main(argv: list[str] | None = None) -> int:
     from planner.route import DEFAULT_PLANNER, PLANNERS, plan_route
 
     mp = load_map(args.map)
+    if args.clearance is None:
+        from planner.api import route_clearance_m
+        from planner.mission import paper_mission
+
+        args.clearance = route_clearance_m(paper_mission(mp))
     t0 = time.perf_counter()
     exact, _ = exact_shortest_length(mp, args.clearance)
     t_exact = time.perf_counter() - t0

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -44,10 +44,10 @@ DEFAULT_PLANNER = "bitstar"
 
 #: Validity checks per second of budget granted to each planner. The OMPL run stops after
 #: this many checks (deterministic: same map + seed -> same route) or when the time budget
-#: runs out, whichever comes first. Set to ~55 % of the slowest rate measured on the 2-core
+#: runs out, whichever comes first. Set to ~40 % of the slowest rate measured on the 2-core
 #: reference machine, so the check count, not the clock, normally ends the run.
-CHECKS_PER_SECOND = {"bitstar": 33_000, "rrtstar": 160_000, "informedrrtstar": 65_000,
-                     "sorrtstar": 75_000, "rrtconnect": 100_000}
+CHECKS_PER_SECOND = {"bitstar": 24_000, "rrtstar": 120_000, "informedrrtstar": 50_000,
+                     "sorrtstar": 55_000, "rrtconnect": 100_000}
 
 #: Extra radius [m] of OMPL's validity checker over the required clearance, so that OMPL's
 #: discrete motion checks (which cut corners by up to ~3 cm, SPEC Sec. 5) rarely violate it.
@@ -86,6 +86,8 @@ class RouteResult:
     planner : planner name (one of ``PLANNERS``).
     clearance_m : the clearance every segment respects (continuously re-checked) [m].
     min_clearance_m : measured minimum distance of the polyline to the obstacles [m].
+    deterministic : False when the clock, not the check budget, ended an OMPL run (a slow or
+        loaded machine): the route is still valid but may differ between runs.
     """
 
     points: np.ndarray
@@ -94,6 +96,7 @@ class RouteResult:
     planner: str
     clearance_m: float
     min_clearance_m: float
+    deterministic: bool = True
 
 
 def plan_route(mp: Map, clearance_m: float, *, planner: str = DEFAULT_PLANNER,
@@ -146,11 +149,12 @@ def plan_route(mp: Map, clearance_m: float, *, planner: str = DEFAULT_PLANNER,
     n_ompl = sum(1 for s in straight if not s)
     leg_budget = time_limit_s * OMPL_BUDGET_FRACTION / max(n_ompl, 1)
     pieces: list[np.ndarray] = []
+    stats = {"timed_out": False}
     for (a, b), is_straight in zip(legs, straight):
         if is_straight:
             leg = np.array([a, b])
         else:
-            leg = _plan_leg(mp, world, a, b, clearance_m, pref, planner, leg_budget, seed)
+            leg = _plan_leg(mp, world, a, b, clearance_m, pref, planner, leg_budget, seed, stats)
         pieces.append(leg if not pieces else leg[1:])
     pts = np.round(np.concatenate(pieces, axis=0), ROUTE_DECIMALS)
     seg_clear = world.polyline_clearance(pts)
@@ -161,7 +165,8 @@ def plan_route(mp: Map, clearance_m: float, *, planner: str = DEFAULT_PLANNER,
             f"{pts[k + 1][1]:.2f}) comes {seg_clear[k]:.3f} m from an obstacle (< {clearance_m:.3f} m)")
     return RouteResult(points=pts, length_m=polyline_length(pts),
                        planning_time_s=time.perf_counter() - t_start, planner=planner,
-                       clearance_m=float(clearance_m), min_clearance_m=float(seg_clear.min()))
+                       clearance_m=float(clearance_m), min_clearance_m=float(seg_clear.min()),
+                       deterministic=not stats["timed_out"])
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -173,31 +178,30 @@ def polyline_length(points: np.ndarray) -> float:
 # --------------------------------------------------------------------------- one leg
 
 def _plan_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, clearance_m: float,
-              pref: float | None, planner: str, budget_s: float, seed: int) -> np.ndarray:
-    """OMPL + repair + shortening for one leg; (K, 2) polyline a..b keeping ``clearance_m``."""
-    if pref is not None:
-        end_clear = float(world.clearance(np.array([a, b])).min())
-        candidates = []
-        if end_clear >= pref and not _segment_ok(world, a, b, pref):
-            p_path = _solve_leg(mp, world, a, b, pref, planner, budget_s / 2, seed)
-            if p_path is not None:
-                candidates.append(_shorten(world, p_path, pref))
-        elif end_clear >= pref:
-            candidates.append(np.array([a, b]))
-        c_path = _solve_leg(mp, world, a, b, clearance_m, planner, budget_s / 2 if candidates or
-                            end_clear >= pref else budget_s, seed)
-        if c_path is None:
-            if candidates:
-                return candidates[0]
-            raise _no_route(a, b, budget_s, planner)
-        c_path = _shorten(world, c_path, clearance_m)
-        if candidates and polyline_length(candidates[0]) <= PREFERRED_LENGTH_RATIO * polyline_length(c_path):
-            return candidates[0]
-        return c_path
-    path = _solve_leg(mp, world, a, b, clearance_m, planner, budget_s, seed)
-    if path is None:
+              pref: float | None, planner: str, budget_s: float, seed: int,
+              stats: dict[str, bool]) -> np.ndarray:
+    """OMPL + repair + shortening for one leg; (K, 2) polyline a..b keeping ``clearance_m``.
+
+    With ``pref`` (and both ends at least ``pref`` from the obstacles) the leg is planned
+    twice, each run with half the budget: once keeping ``pref``, once keeping
+    ``clearance_m``; the ``pref`` route wins when at most ``PREFERRED_LENGTH_RATIO`` longer.
+    """
+    preferred: np.ndarray | None = None
+    share = budget_s
+    if pref is not None and float(world.clearance(np.array([a, b])).min()) >= pref:
+        share = budget_s / 2
+        raw = _solve_leg(mp, world, a, b, pref, planner, share, seed, stats)
+        if raw is not None:
+            preferred = _shorten(world, raw, pref)
+    raw = _solve_leg(mp, world, a, b, clearance_m, planner, share, seed, stats)
+    if raw is None:
+        if preferred is not None:
+            return preferred
         raise _no_route(a, b, budget_s, planner)
-    return _shorten(world, path, clearance_m)
+    plain = _shorten(world, raw, clearance_m)
+    if preferred is not None and polyline_length(preferred) <= PREFERRED_LENGTH_RATIO * polyline_length(plain):
+        return preferred
+    return plain
 
 
 def _no_route(a: np.ndarray, b: np.ndarray, budget_s: float, planner: str) -> PlanningError:
@@ -207,8 +211,9 @@ def _no_route(a: np.ndarray, b: np.ndarray, budget_s: float, planner: str) -> Pl
 
 
 def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, clearance_m: float,
-               planner: str, budget_s: float, seed: int) -> np.ndarray | None:
-    """Raw OMPL path a..b (K, 2) [m] repaired to keep ``clearance_m``, or None."""
+               planner: str, budget_s: float, seed: int, stats: dict[str, bool]) -> np.ndarray | None:
+    """Raw OMPL path a..b (K, 2) [m] repaired to keep ``clearance_m``, or None.
+    Sets ``stats["timed_out"]`` when the clock ended the run before the check budget."""
     import ompl.util as ou
 
     ou.setLogLevel(ou.LOG_NONE)  # re-seeding after the first leg logs a harmless error
@@ -246,8 +251,19 @@ def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, cle
     ss.setPlanner(getattr(og, _OMPL_CLASS[planner])(si))
     max_checks = max(int(CHECKS_PER_SECOND[planner] * budget_s), 200)
     t0 = time.perf_counter()
-    stop: Callable[[], bool] = lambda: checks[0] >= max_checks or time.perf_counter() - t0 > budget_s
+    clock = [False]
+
+    def stop() -> bool:
+        if checks[0] >= max_checks:
+            return True
+        if time.perf_counter() - t0 > budget_s:
+            clock[0] = True
+            return True
+        return False
+
     ss.solve(ob.PlannerTerminationCondition(stop))
+    if clock[0]:
+        stats["timed_out"] = True
     if not ss.haveExactSolutionPath():
         return None
     path = ss.getSolutionPath()

@@ -76,6 +76,15 @@ def test_maze_route_keeps_clearance_and_budget() -> None:
     assert r.length_m <= 1.01 * 105.07
 
 
+def test_small_time_budget_is_respected() -> None:
+    mp = load_map(MAZE)
+    r = plan_route(mp, 0.8, seed=1, time_limit_s=0.25)
+    check_route(mp, r, 0.8)
+    # OMPL gets <= 0.2 s; the deterministic shortening adds a bounded few tenths at most
+    assert r.planning_time_s < 0.7
+    assert r.length_m <= 1.02 * 105.07
+
+
 def test_mixed_obstacles_with_via() -> None:
     mp = Map(name="mixed", bounds=(0.0, 0.0, 40.0, 30.0), start=(2.0, 2.0), goal=(38.0, 28.0),
              via=((20.0, 26.0),),
@@ -119,6 +128,8 @@ def test_deterministic_in_process() -> None:
     mp = load_map(MAZE)
     a = plan_route(mp, 0.8, seed=5)
     b = plan_route(mp, 0.8, seed=5)
+    # the check budget, not the clock, ended OMPL (it normally uses ~40 % of its time share)
+    assert a.deterministic and b.deterministic
     assert a.points.tobytes() == b.points.tobytes()
 
 
@@ -161,3 +172,18 @@ def test_bad_arguments() -> None:
         plan_route(DISC, 0.8, planner="prmstar")
     with pytest.raises(ValueError):
         plan_route(DISC, 0.0)
+
+
+def test_repair_fixes_a_corner_cutting_path() -> None:
+    """A raw path whose vertices keep 0.8 m but whose segments cut the inflated disc (as
+    OMPL's discrete motion checks allow, SPEC Sec. 5) is repaired, not accepted."""
+    from planner.collision import CollisionWorld
+    from planner.route import _repair
+
+    world = CollisionWorld(DISC)
+    raw = np.array([[0.0, 0.0], [10.0, 2.85], [20.0, 0.0]])  # vertex 0.85 m from the disc
+    assert dense_min_distance(DISC, raw) < 0.75              # segments come 0.74 m close
+    fixed = _repair(world, raw, 0.8)
+    assert fixed is not None and len(fixed) > len(raw)
+    assert dense_min_distance(DISC, fixed) >= 0.8
+    assert np.array_equal(fixed[0], raw[0]) and np.array_equal(fixed[-1], raw[-1])
