@@ -153,6 +153,41 @@ def reference_profile(length: float, speed: float, ease_s: float, t: np.ndarray
     return np.minimum(sig, length), sd, sdd, t_arr
 
 
+def curvature_limited_profile(path, speed: float, ease_s: float, t: np.ndarray,
+                              a_lat: float, step_m: float = 0.02
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """Speed profile of the reference point on routes whose corners are too tight for
+    ``speed``: v(sigma) <= sqrt(a_lat / |curvature|), with forward / backward passes at the
+    tangential acceleration ``speed / ease_s`` (also the start and goal ramps, linear here).
+
+    Returns (sigma, sigma', sigma'', arrival time) like :func:`reference_profile`, or None
+    when no corner needs it (then the smoothstep profile is used unchanged).
+    """
+    L = float(path.length)
+    m = max(2, int(math.ceil(L / step_m)) + 1)
+    sg = np.linspace(0.0, L, m)
+    kap = np.abs(path.curvature(sg))
+    with np.errstate(divide="ignore"):
+        vlim = np.minimum(speed, np.sqrt(a_lat / np.maximum(kap, 1e-12)))
+    if float(vlim.min()) >= speed * (1.0 - 1e-9):
+        return None
+    a_t = speed / ease_s if ease_s > 0 else speed
+    ds = np.diff(sg)
+    v = vlim.copy()
+    v[0] = 0.0
+    v[-1] = 0.0
+    for i in range(m - 1):                      # forward: accelerate at most a_t
+        v[i + 1] = min(v[i + 1], math.sqrt(v[i] * v[i] + 2.0 * a_t * ds[i]))
+    for i in range(m - 2, -1, -1):              # backward: decelerate at most a_t
+        v[i] = min(v[i], math.sqrt(v[i + 1] * v[i + 1] + 2.0 * a_t * ds[i]))
+    tg = np.concatenate([[0.0], np.cumsum(2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-12))])
+    t = np.asarray(t, float)
+    sig = np.interp(t, tg, sg)
+    sd = np.interp(t, tg, v)
+    sdd = np.gradient(sd, t) if len(t) > 1 else np.zeros_like(t)
+    return sig, sd, sdd, float(tg[-1])
+
+
 @dataclass(frozen=True)
 class Plan:
     """The nominal formation on the control grid (precomputed before the loop).
@@ -163,7 +198,9 @@ class Plan:
     slot, slot_v : (K, N, 2) world-frame slots R(h) rel and their rates [m], [m/s];
     a_ff : (K, N, 2) acceleration of ref_p + slot [m/s^2]; segment : (K,) int;
     t_arrive : arrival time of the reference point [s];
-    heading_sigma_s : width of the frame-heading smoothing used [s].
+    heading_sigma_s : width of the frame-heading smoothing used [s];
+    corner_slowdown : whether the reference point slows in corners;
+    offset_sigma_s : width of the time smoothing of the offsets used [s] (0: none).
     """
 
     t: np.ndarray
@@ -180,26 +217,34 @@ class Plan:
     segment: np.ndarray
     t_arrive: float
     heading_sigma_s: float = 0.0
+    corner_slowdown: bool = False
+    offset_sigma_s: float = 0.0
 
 
 def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
                duration_s: float, ease_s: float, *, max_accel: float | np.ndarray = 3.0,
-               max_speed: float | np.ndarray = 4.0, accel_frac: float = 0.4,
-               speed_frac: float = 0.8, heading_sigma_s: float | None = None) -> Plan:
+               max_speed: float | np.ndarray = 4.0, accel_frac: float = 1.0,
+               speed_frac: float = 0.95, heading_sigma_s: float | None = None,
+               offset_sigma_s: float | None = None) -> Plan:
     """Precompute the nominal formation for vehicles ``ids`` (row order) with RV row ``rv``
     on the grid t = k dt, k = 0..K-1, K = floor(duration_s / dt) + 1.
 
-    The formation frame's heading is the path heading smoothed in time by a zero-phase
-    Gaussian: with ``heading_sigma_s`` None, the smallest width in
-    :data:`HEADING_SIGMAS_S` for which the frame's rotation alone asks no slot for more
-    than ``accel_frac`` x min(max_accel) nor for more than ``speed_frac`` x (min(max_speed)
-    - speed) on top of the reference speed (a fillet's heading-rate step would otherwise
-    ask the outer vehicles for an impossible velocity jump).
+    Feasibility (our addition; the schedule's rigid frame turns on 2.5 m fillets and blends
+    shapes over a few metres, which can ask vehicles for more than they can do): the frame
+    heading and, if needed, the offsets are smoothed in time by zero-phase Gaussians. Of
+    the widths in :data:`HEADING_SIGMAS_S` x (0, :data:`OFFSET_SIGMAS_S`) the smallest
+    heading width, then the smallest offset width, that keep every nominal acceleration
+    <= ``accel_frac`` x min(max_accel) and speed <= ``speed_frac`` x min(max_speed) are
+    chosen (small widths stay close to the schedule's rigid positions, which the planner
+    validated); ``heading_sigma_s`` / ``offset_sigma_s`` force a width. The feed-forward is finally clipped to :data:`FF_CLIP_FRAC` x max_accel.
     """
     path = schedule.path()
     K = int(math.floor(duration_s / dt + 1e-9)) + 1
     t = np.arange(K) * dt
-    sig, sd, sdd, t_arr = reference_profile(path.length, speed, ease_s, t)
+    a_lat = LATERAL_ACCEL_FRAC * float(np.min(max_accel))
+    prof = curvature_limited_profile(path, speed, ease_s, t, a_lat)
+    slowed = prof is not None
+    sig, sd, sdd, t_arr = prof if slowed else reference_profile(path.length, speed, ease_s, t)
     s = path.route_s(sig)
     h = path.heading(sig)
     kap = path.curvature(sig)
@@ -212,42 +257,76 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
     offs = schedule.offsets_at(s)[:, order, :]                # (K, N, 2)
     rel = offs - offs[:, rv:rv + 1, :]
     hu = np.unwrap(h)
-    a_lim = accel_frac * float(np.min(max_accel))
-    v_lim = speed_frac * max(float(np.min(max_speed)) - speed, 0.0)
-    r_rel = np.hypot(rel[..., 0], rel[..., 1])                 # (K, N)
-    chosen = 0.0
-    for sig_s in ((heading_sigma_s,) if heading_sigma_s is not None else HEADING_SIGMAS_S):
-        hf = _gaussian(hu, sig_s / dt) if sig_s > 0 else hu
-        chosen = sig_s
-        if len(hf) < 3:
+    rel0 = rel
+    a_budget = accel_frac * float(np.min(max_accel))
+    v_budget = speed_frac * float(np.min(max_speed))
+    hs = (heading_sigma_s,) if heading_sigma_s is not None else HEADING_SIGMAS_S
+    os_ = (offset_sigma_s,) if offset_sigma_s is not None else (0.0,) + OFFSET_SIGMAS_S
+
+    def candidate(sh: float, so: float, step: int):
+        """Slots etc. for smoothing widths (sh, so) on every ``step``-th sample."""
+        d = dt * step
+        hh, rr = hu[::step], rel0[::step]
+        hf = _gaussian(hh, sh / d) if sh > 0 and len(hh) >= 3 else hh
+        rl = _gaussian(rr, so / d) if so > 0 and len(rr) >= 3 else rr
+        slot, slot_v, slot_a = _slots(rl, hf, d)
+        a_ff = ref_a[::step, None, :] + slot_a
+        v_nom = ref_v[::step, None, :] + slot_v
+        viol = max(float(np.max(np.hypot(a_ff[..., 0], a_ff[..., 1]), initial=0.0)) / a_budget,
+                   float(np.max(np.hypot(v_nom[..., 0], v_nom[..., 1]), initial=0.0)) / v_budget)
+        return viol, hf, rl, slot, slot_v, a_ff
+
+    # search on a 3x coarser grid: the smallest heading width, then the smallest offset
+    # width, that make the nominal feasible (smaller widths = closer to the rigid schedule)
+    step = 3 if len(t) >= 30 else 1
+    choice, least = None, None
+    for sh in hs:
+        for so in os_:
+            viol = candidate(sh, so, step)[0]
+            if least is None or viol < least[0]:
+                least = (viol, sh, so)
+            if viol <= 1.0:
+                choice = (sh, so)
+                break
+        if choice is not None:
             break
-        w = np.gradient(hf, dt)
-        wd = np.gradient(w, dt)
-        # slot speed / acceleration caused by the frame's rotation alone
-        v_rot = float(np.max(r_rel * np.abs(w)[:, None], initial=0.0))
-        a_rot = float(np.max(r_rel * np.sqrt(wd * wd + w ** 4)[:, None], initial=0.0))
-        if a_rot <= a_lim and v_rot <= v_lim:
-            break
-    slot, slot_v, slot_a = _slots(rel, hf, dt)
-    a_ff = ref_a[:, None, :] + slot_a
+    chosen, offs_sigma = choice if choice is not None else least[1:]
+    _, hf, rel, slot, slot_v, a_ff = candidate(chosen, offs_sigma, 1)
+    # guard: the feed-forward alone never asks for more than FF_CLIP_FRAC x max_accel
+    an = np.hypot(a_ff[..., 0], a_ff[..., 1])
+    a_ff = a_ff * np.minimum(1.0, FF_CLIP_FRAC * float(np.min(max_accel)) / np.maximum(an, 1e-12))[..., None]
     seg = schedule.segment_index(s)
     return Plan(t, sig, s, np.arctan2(np.sin(hf), np.cos(hf)), ref_p, ref_v, ref_a, rel, slot,
-                slot_v, a_ff, np.asarray(seg, int), t_arr, float(chosen))
+                slot_v, a_ff, np.asarray(seg, int), t_arr, float(chosen), bool(slowed),
+                float(offs_sigma))
 
 
 #: Safety margin on the speed bound used to skip obstacle queries (speeds are capped at
 #: max_speed by the controller; contacts could add a little).
 SPEED_BOUND_FACTOR = 1.5
 
+#: The reference point slows in corners so that its lateral acceleration stays below this
+#: fraction of the smallest max_accel (paper route: 2.5 m fillets at 2.058 m/s need 0.56).
+LATERAL_ACCEL_FRAC = 0.6
+
+#: The feed-forward acceleration is clipped to this fraction of the smallest max_accel.
+FF_CLIP_FRAC = 0.8
+
+#: Candidate widths of the time smoothing of the formation offsets [s] (used only when a
+#: shape change is too fast for the budget; the controller's anti-windup does not recover
+#: when the feed-forward alone saturates it).
+OFFSET_SIGMAS_S = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0)
+
 #: Candidate widths of the frame-heading smoothing [s], smallest first.
 HEADING_SIGMAS_S = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
 def _gaussian(x: np.ndarray, sigma_samples: float) -> np.ndarray:
-    """Zero-phase Gaussian smoothing of a (K,) signal, edges held (scipy.ndimage)."""
+    """Zero-phase Gaussian smoothing along time (axis 0) of a (K, ...) signal, edges held
+    (scipy.ndimage)."""
     from scipy.ndimage import gaussian_filter1d
 
-    return gaussian_filter1d(x, sigma_samples, mode="nearest")
+    return gaussian_filter1d(x, sigma_samples, axis=0, mode="nearest")
 
 
 def _slots(rel: np.ndarray, h: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -640,6 +719,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         extra_info = {"loop_wall_time_s": loop_wall, "control_steps": steps_done,
                       "loop_us_per_control_step": 1e6 * loop_wall / max(1, steps_done),
                       "heading_smoothing_s": plan.heading_sigma_s,
+                      "corner_slowdown": plan.corner_slowdown,
+                      "offset_smoothing_s": plan.offset_sigma_s,
                       "planarity_corrections": plane_fixes}
         if interrupted:
             extra_info["signal"] = int(stop["sig"])
