@@ -42,16 +42,25 @@ _OMPL_CLASS = {"bitstar": "BITstar", "rrtstar": "RRTstar", "informedrrtstar": "I
 #: Default planner: asymptotically optimal; meets <= 1.01x the exact length in 1 s (bench/).
 DEFAULT_PLANNER = "bitstar"
 
-#: Validity checks per second of budget granted to each planner. The OMPL run stops after
-#: this many checks (deterministic: same map + seed -> same route) or when the time budget
-#: runs out, whichever comes first. Set to ~40 % of the slowest rate measured on the 2-core
-#: reference machine, so the check count, not the clock, normally ends the run.
-CHECKS_PER_SECOND = {"bitstar": 24_000, "rrtstar": 120_000, "informedrrtstar": 50_000,
-                     "sorrtstar": 55_000, "rrtconnect": 100_000}
+#: Validity checks per second of budget granted to each planner: ``time_limit_s`` is turned
+#: into a *work* budget of validity checks, so that the same map + seed give the same route
+#: (a clock-bounded run is not reproducible). The rates are ~60 % of those measured on the
+#: 2-core reference machine (BIT* 25-60k checks/s -- it slows down as its graph grows --,
+#: RRT* 170-300k, Informed RRT* and SORRT* 160-290k), so a run normally ends on its check
+#: count well within its time share; RRT-Connect stops at its first path anyway.
+CHECKS_PER_SECOND = {"bitstar": 25_000, "rrtstar": 150_000, "informedrrtstar": 120_000,
+                     "sorrtstar": 120_000, "rrtconnect": 150_000}
+#: The wall clock stops an OMPL run at this multiple of its time share (a slow or loaded
+#: machine); the route is then still valid but ``RouteResult.deterministic`` is False.
+CLOCK_CAP_FACTOR = 2.0
 
 #: Extra radius [m] of OMPL's validity checker over the required clearance, so that OMPL's
 #: discrete motion checks (which cut corners by up to ~3 cm, SPEC Sec. 5) rarely violate it.
 PLAN_MARGIN_M = 0.05
+#: Validity-radius margin [m] of the second OMPL run of a leg, for passages too narrow for
+#: PLAN_MARGIN_M; and the share of the leg's budget that run gets.
+TIGHT_MARGIN_M = 3e-4
+TIGHT_SHARE = 0.4
 #: Spacing [m] of OMPL's discrete motion checks: a motion between two checked discs of radius
 #: r can cut a corner by about spacing^2 / (8 r), < 1.5 cm for r >= 0.8 m -- well inside
 #: PLAN_MARGIN_M, so the continuous re-check rarely has anything to repair.
@@ -213,7 +222,27 @@ def _no_route(a: np.ndarray, b: np.ndarray, budget_s: float, planner: str) -> Pl
 def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, clearance_m: float,
                planner: str, budget_s: float, seed: int, stats: dict[str, bool]) -> np.ndarray | None:
     """Raw OMPL path a..b (K, 2) [m] repaired to keep ``clearance_m``, or None.
-    Sets ``stats["timed_out"]`` when the clock ended the run before the check budget."""
+
+    First with the validity radius ``clearance_m + PLAN_MARGIN_M`` (``1 - TIGHT_SHARE`` of the
+    budget); when that finds nothing (a passage narrower than that), again with the radius
+    ``clearance_m + TIGHT_MARGIN_M`` (the rest). Sets ``stats["timed_out"]`` when the clock
+    ended a run before its check budget.
+    """
+    end_clear = float(world.clearance(np.array([a, b])).min())
+    wide = max(clearance_m, min(clearance_m + PLAN_MARGIN_M, end_clear))
+    tight = max(clearance_m, min(clearance_m + TIGHT_MARGIN_M, end_clear))
+    pts = _ompl_path(mp, world, a, b, wide, planner, budget_s * (1.0 - TIGHT_SHARE), seed, stats)
+    if pts is not None:
+        fixed = _repair(world, pts, clearance_m)
+        if fixed is not None:
+            return fixed
+    pts = _ompl_path(mp, world, a, b, tight, planner, budget_s * TIGHT_SHARE, seed, stats)
+    return None if pts is None else _repair(world, pts, clearance_m)
+
+
+def _ompl_path(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, radius: float,
+               planner: str, budget_s: float, seed: int, stats: dict[str, bool]) -> np.ndarray | None:
+    """One OMPL run a..b with a disc of ``radius`` [m]; raw (K, 2) states [m] or None."""
     import ompl.util as ou
 
     ou.setLogLevel(ou.LOG_NONE)  # re-seeding after the first leg logs a harmless error
@@ -230,8 +259,6 @@ def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, cle
     bounds.setHigh(1, y1)
     space.setBounds(bounds)
     ss = og.SimpleSetup(space)
-    end_clear = float(world.clearance(np.array([a, b])).min())
-    radius = max(clearance_m, min(clearance_m + PLAN_MARGIN_M, end_clear))
     checks = [0]
     disc_free = world.disc_free
 
@@ -256,7 +283,7 @@ def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, cle
     def stop() -> bool:
         if checks[0] >= max_checks:
             return True
-        if time.perf_counter() - t0 > budget_s:
+        if time.perf_counter() - t0 > CLOCK_CAP_FACTOR * budget_s:
             clock[0] = True
             return True
         return False
@@ -269,7 +296,7 @@ def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, cle
     path = ss.getSolutionPath()
     pts = np.array([[path.getState(i)[0], path.getState(i)[1]] for i in range(path.getStateCount())])
     pts[0], pts[-1] = a, b
-    return _repair(world, pts, clearance_m)
+    return pts
 
 
 # --------------------------------------------------------------------------- repair / shorten
@@ -299,6 +326,8 @@ def _repair_segment(world: CollisionWorld, a: np.ndarray, b: np.ndarray, clearan
         return None
     mid = _push_out(world, (a + b) / 2, clearance_m + PLAN_MARGIN_M)
     if mid is None:
+        mid = _push_out(world, (a + b) / 2, clearance_m + TIGHT_MARGIN_M)
+    if mid is None:
         return None
     first = _repair_segment(world, a, mid, clearance_m, depth + 1)
     second = _repair_segment(world, mid, b, clearance_m, depth + 1)
@@ -308,16 +337,19 @@ def _repair_segment(world: CollisionWorld, a: np.ndarray, b: np.ndarray, clearan
 
 
 def _push_out(world: CollisionWorld, p: np.ndarray, radius: float) -> np.ndarray | None:
-    """Move ``p`` away from its nearest obstacle until the disc of ``radius`` is free."""
+    """Move ``p`` away from its nearest obstacle (staying within the map bounds) until the
+    disc of ``radius`` [m] is free; None when that does not work within 20 steps."""
+    x0, y0, x1, y1 = world.map.bounds
     q = np.asarray(p, dtype=float).copy()
     for _ in range(20):
         d, near = world.nearest_obstacle_point(q)
-        if d >= radius + CHECK_MARGIN_M:
+        if d >= radius:
             return q
         if d <= 0.0:
             return None
-        q = near + (q - near) * ((radius + 2 * CHECK_MARGIN_M) / d)
-    return q if world.disc_free(float(q[0]), float(q[1]), radius) else None
+        q = near + (q - near) * ((radius + CHECK_MARGIN_M) / d)
+        q = np.array([min(max(q[0], x0), x1), min(max(q[1], y0), y1)])
+    return None
 
 
 def _shortcut(world: CollisionWorld, pts: np.ndarray, clearance_m: float,

@@ -187,3 +187,16 @@ def test_repair_fixes_a_corner_cutting_path() -> None:
     assert fixed is not None and len(fixed) > len(raw)
     assert dense_min_distance(DISC, fixed) >= 0.8
     assert np.array_equal(fixed[0], raw[0]) and np.array_equal(fixed[-1], raw[-1])
+
+
+def test_narrow_gap_off_the_straight_line() -> None:
+    """A wall with a gap only 0.2 m wider than twice the clearance, away from the straight
+    line: OMPL must find it, and the route keeps the clearance through it."""
+    c, gap = 1.05, 2.3
+    lo, hi = 30.0 - gap / 2, 30.0 + gap / 2
+    mp = Map(name="gap", bounds=(0.0, 0.0, 40.0, 40.0), start=(5.0, 10.0), goal=(35.0, 10.0),
+             obstacles=(Box((20.0, lo / 2), (1.0, lo)), Box((20.0, (hi + 40.0) / 2), (1.0, 40.0 - hi))))
+    r = plan_route(mp, c, seed=0)
+    check_route(mp, r, c)
+    # shortest route through the gap's inflated corners is about 2 x hypot(15, 20) = 50 m
+    assert 50.0 <= r.length_m <= 1.02 * 50.0
