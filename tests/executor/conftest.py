@@ -44,7 +44,8 @@ class Run:
         from executor.runtime import run
         from planner.mission import load_mission
 
-        self.mission = load_mission(MISSIONS / f"{name}.yaml")
+        path = Path(name) if Path(name).is_absolute() else MISSIONS / f"{name}.yaml"
+        self.mission = load_mission(path)
         self.schedule = schedule_for(self.mission)
         self.out = out
         self.summary = run(self.mission, self.schedule, out_dir=out, **kw)
@@ -67,6 +68,29 @@ def maze5_run(tmp_path_factory) -> Run:
     return Run("maze5", tmp_path_factory.mktemp("maze5"), plots=False)
 
 
+#: A head-on UO on open water, 100 m straight route (our own copy, so other suites' edits
+#: of missions/scenarios cannot move it).
+UO_MISSION = """
+name: exec_uo_head_on
+map: {map}
+duration_s: 30
+seed: 0
+reference_speed: 2.058
+vehicles: [{{id: 1}}, {{id: 2}}, {{id: 3}}]
+formation:
+  reference: {{1: [-3, 3], 2: [0, 0], 3: [-3, -3]}}
+  topology: ["1<->2", "2<->3", "1<->3"]
+  reference_vehicle: 2
+uos:
+  - {{id: 101, t_spawn: 0, position: [60, 0], velocity: [-1.5, 0], radius: 0.5}}
+"""
+
+
 @pytest.fixture(scope="session")
 def uo_run(tmp_path_factory) -> Run:
-    return Run("scenarios/uo_head_on", tmp_path_factory.mktemp("uo"), plots=False, duration_s=30.0)
+    d = tmp_path_factory.mktemp("uo")
+    f = d / "exec_uo_head_on.yaml"
+    (d / "open.yaml").write_text("name: open\nbounds: [-20, -40, 140, 40]\nstart: [0, 0]\n"
+                                 "goal: [100, 0]\nobstacles: []\n")
+    f.write_text(UO_MISSION.format(map="open.yaml"))
+    return Run(str(f), d / "out", plots=False)
