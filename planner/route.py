@@ -7,17 +7,20 @@ Per leg:
 
 1. the straight segment, if it keeps ``clearance_m`` (continuous FCL check), is the leg;
 2. otherwise OMPL (``SimpleSetup``, path-length objective, a Python validity checker on
-   :meth:`CollisionWorld.disc_free` with radius ``clearance_m + PLAN_MARGIN_M``) plans it
-   within a work budget of validity checks (deterministic) capped by the time budget;
+   :meth:`CollisionWorld.disc_free` with radius ``clearance_m + PLAN_MARGIN_M``, motion
+   checks every ``MOTION_RESOLUTION_M``) plans it within a work budget (deterministic)
+   under a wall-clock cap; when that finds nothing (a passage too narrow for
+   the margin), a second run uses the radius ``clearance_m + TIGHT_MARGIN_M``;
 3. the raw path is re-checked segment by segment with the continuous check; a segment that
    cuts a corner is repaired by inserting its midpoint pushed away from the obstacle
    (recursively); if that fails the leg is rejected;
-4. the path is shortened deterministically: greedy shortcuts, then "string pulling" (each
-   vertex moved toward its neighbours' chord as far as the continuous check allows) with
-   midpoint refinement, then shortcuts again. Only moves that keep ``clearance_m`` are
-   accepted, so the final check in step 5 cannot fail for a path step 3 accepted;
-5. the route is rounded to 0.1 mm and every segment checked once more (clearance_m plus the
-   FCL tolerance); a violation raises ``PlanningError``.
+4. the path is shortened deterministically: greedy shortcuts, then rounds of corner cutting
+   (partial shortcuts), "string pulling" (each vertex moved toward its neighbours' chord as
+   far as the continuous check allows) and shortcuts. Only moves whose segments keep
+   ``clearance_m + CHECK_MARGIN_M`` are accepted;
+5. the route is rounded to 0.1 mm and every segment checked once more (``clearance_m`` plus
+   the FCL tolerance); a violation raises ``PlanningError`` (cannot happen for a route that
+   step 4 accepted: rounding moves points by < CHECK_MARGIN_M).
 """
 
 from __future__ import annotations
@@ -42,14 +45,18 @@ _OMPL_CLASS = {"bitstar": "BITstar", "rrtstar": "RRTstar", "informedrrtstar": "I
 #: Default planner: asymptotically optimal; meets <= 1.01x the exact length in 1 s (bench/).
 DEFAULT_PLANNER = "bitstar"
 
-#: Validity checks per second of budget granted to each planner: ``time_limit_s`` is turned
-#: into a *work* budget of validity checks, so that the same map + seed give the same route
-#: (a clock-bounded run is not reproducible). The rates are ~60 % of those measured on the
-#: 2-core reference machine (BIT* 25-60k checks/s -- it slows down as its graph grows --,
-#: RRT* 170-300k, Informed RRT* and SORRT* 160-290k), so a run normally ends on its check
-#: count well within its time share; RRT-Connect stops at its first path anyway.
-CHECKS_PER_SECOND = {"bitstar": 25_000, "rrtstar": 150_000, "informedrrtstar": 120_000,
-                     "sorrtstar": 120_000, "rrtconnect": 150_000}
+#: Work per second of budget granted to each planner: ``time_limit_s`` is turned into a
+#: budget of *work* so that the same map + seed give the same route (a clock-bounded run is
+#: not reproducible). Work is counted in what grows linearly with the planner's run time,
+#: measured on the 2-core reference machine: BIT* iterations (calls of the termination
+#: condition: 50-60k/s, while its validity checks per second fall 10x as its graph grows),
+#: and validity checks for the RRT* family (RRT* 250k/s, Informed RRT* 240k/s, SORRT*
+#: 210k/s, nearly constant). The budgets are ~60 % of those rates, so a run normally ends on
+#: its work count well within its time share; RRT-Connect stops at its first path anyway.
+WORK_PER_SECOND: dict[str, tuple[str, int]] = {
+    "bitstar": ("iterations", 30_000), "rrtstar": ("checks", 150_000),
+    "informedrrtstar": ("checks", 140_000), "sorrtstar": ("checks", 125_000),
+    "rrtconnect": ("checks", 150_000)}
 #: The wall clock stops an OMPL run at this multiple of its time share (a slow or loaded
 #: machine); the route is then still valid but ``RouteResult.deterministic`` is False.
 CLOCK_CAP_FACTOR = 2.0
@@ -95,7 +102,7 @@ class RouteResult:
     planner : planner name (one of ``PLANNERS``).
     clearance_m : the clearance every segment respects (continuously re-checked) [m].
     min_clearance_m : measured minimum distance of the polyline to the obstacles [m].
-    deterministic : False when the clock, not the check budget, ended an OMPL run (a slow or
+    deterministic : False when the clock, not the work budget, ended an OMPL run (a slow or
         loaded machine): the route is still valid but may differ between runs.
     """
 
@@ -120,8 +127,11 @@ def plan_route(mp: Map, clearance_m: float, *, planner: str = DEFAULT_PLANNER,
     clearance_m : minimum distance [m] every point of the route keeps from every obstacle
         (the vehicle's danger radius, or more).
     planner : one of ``PLANNERS``.
-    time_limit_s : OMPL time budget for the whole route [s], split evenly over the legs that
-        need OMPL (straight legs cost nothing).
+    time_limit_s : OMPL budget for the whole route [s], split evenly over the legs that need
+        OMPL (straight legs cost nothing). Each leg's share becomes a budget of validity
+        work (``WORK_PER_SECOND``) so that runs are reproducible; the wall clock stops a
+        run only at ``CLOCK_CAP_FACTOR`` times its share. The deterministic shortening
+        afterwards is not part of the budget (typically 0.05-0.2 s).
     seed : OMPL seed (process-wide ``ompl.util.RNG.setSeed``, re-applied before every leg).
     preferred_clearance_m : clearance [m] the formation would like (half its width plus the
         danger radius). Each OMPL leg is also planned with it; that version is kept when it
@@ -226,7 +236,7 @@ def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, cle
     First with the validity radius ``clearance_m + PLAN_MARGIN_M`` (``1 - TIGHT_SHARE`` of the
     budget); when that finds nothing (a passage narrower than that), again with the radius
     ``clearance_m + TIGHT_MARGIN_M`` (the rest). Sets ``stats["timed_out"]`` when the clock
-    ended a run before its check budget.
+    ended a run before its work budget.
     """
     end_clear = float(world.clearance(np.array([a, b])).min())
     wide = max(clearance_m, min(clearance_m + PLAN_MARGIN_M, end_clear))
@@ -243,13 +253,27 @@ def _solve_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, cle
 def _ompl_path(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, radius: float,
                planner: str, budget_s: float, seed: int, stats: dict[str, bool]) -> np.ndarray | None:
     """One OMPL run a..b with a disc of ``radius`` [m]; raw (K, 2) states [m] or None."""
-    import ompl.util as ou
-
-    ou.setLogLevel(ou.LOG_NONE)  # re-seeding after the first leg logs a harmless error
-    ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0; re-seeding before the objects exist
     import ompl.base as ob
     import ompl.geometric as og
+    import ompl.util as ou
 
+    # OMPL's seed is process-wide and must be set before the run's objects exist. Re-seeding
+    # after the first run works (new RNGs draw from the re-seeded generator: tested in
+    # process and across processes) but logs "Random number generation already started":
+    # silenced for this call only. OMPL rejects seed 0, hence the +1.
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        ou.RNG.setSeed(int(seed) % 0xFFFFFFFE + 1)
+        ou.setLogLevel(ou.LOG_WARN)  # no per-run Info/Debug chatter on stdout
+        return _ompl_run(ob, og, mp, world, a, b, radius, planner, budget_s, stats)
+    finally:
+        ou.setLogLevel(level)
+
+
+def _ompl_run(ob: Any, og: Any, mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray,
+              radius: float, planner: str, budget_s: float, stats: dict[str, bool]) -> np.ndarray | None:
+    """The OMPL run of :func:`_ompl_path` (seed and log level already set)."""
     x0, y0, x1, y1 = mp.bounds
     space = ob.RealVectorStateSpace(2)
     bounds = ob.RealVectorBounds(2)
@@ -276,12 +300,16 @@ def _ompl_path(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, rad
     ss.setStartAndGoalStates(start, goal)
     ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
     ss.setPlanner(getattr(og, _OMPL_CLASS[planner])(si))
-    max_checks = max(int(CHECKS_PER_SECOND[planner] * budget_s), 200)
+    measure, rate = WORK_PER_SECOND[planner]
+    work_budget = max(int(rate * budget_s), 200)
+    iterations = [0]
+    work = iterations if measure == "iterations" else checks
     t0 = time.perf_counter()
     clock = [False]
 
     def stop() -> bool:
-        if checks[0] >= max_checks:
+        iterations[0] += 1
+        if work[0] >= work_budget:
             return True
         if time.perf_counter() - t0 > CLOCK_CAP_FACTOR * budget_s:
             clock[0] = True

@@ -128,7 +128,7 @@ def test_deterministic_in_process() -> None:
     mp = load_map(MAZE)
     a = plan_route(mp, 0.8, seed=5)
     b = plan_route(mp, 0.8, seed=5)
-    # the check budget, not the clock, ended OMPL (it normally uses ~40 % of its time share)
+    # the work budget, not the clock, ended OMPL (it normally uses ~60 % of its time share)
     assert a.deterministic and b.deterministic
     assert a.points.tobytes() == b.points.tobytes()
 
