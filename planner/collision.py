@@ -69,6 +69,8 @@ class CollisionWorld:
         """
         probe = self._disc_probe.get(radius)
         if probe is None:
+            if len(self._disc_probe) >= 64:  # callers use a handful of radii; stay bounded
+                self._disc_probe.clear()
             probe = self._fcl.CollisionObject(self._fcl.Sphere(float(radius)), self._fcl.Transform())
             self._disc_probe[radius] = probe
         placed = False
