@@ -96,7 +96,9 @@ def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
         f"reference w_F {res.shapes[0].width(list(sch.ids), _danger(mission, sch)):.1f} m",
         f"route: {sch.length_m:.2f} m through {len(sch.route)} points, planner {rr.planner}, "
         f"clearance >= {report.route_clearance_m:.2f} m required, {rr.min_clearance_m:.2f} m kept; "
-        f"corners filleted with r = {sch.corner_radius_m:g} m",
+        f"corners filleted with r = {sch.corner_radius_m:g} m"
+        + ("" if getattr(rr, "deterministic", True) else
+           " (the clock ended OMPL: the route may differ between runs; raise --time-limit)"),
         "segments (s along the route; t at the reference speed "
         f"{v:g} m/s):",
     ]
