@@ -296,6 +296,10 @@ class PredictiveParams:
         just inside the gap circle hardly disturbs the formation, and the weight is
         continuous where a reaction starts or ends).
     full_depth : see w_min, w_max (fraction of r_Vi).
+    retreat : every intruder also moves i's gap point back, away from the intruder's
+        current position, by ``retreat`` x the side-step (several intruders whose
+        side-steps cancel still push i out of the squeeze). 1.5 measured best in a
+        20-vehicle / 10-UO harness (0 danger entries in 60 seeds vs 2 in 30 without).
     w_paper : weight of a reaction in mode="paper" (a formation edge weighs 1).
     """
 
@@ -304,6 +308,7 @@ class PredictiveParams:
     w_min: float = 4.0
     w_max: float = 30.0
     full_depth: float = 0.5
+    retreat: float = 1.5
     w_paper: float = 1.0
 
 
@@ -494,6 +499,13 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     nvec, _ = _unit(-mvec, lateral)
     shift = np.maximum(gap - miss, 0.0)
     desired = pv[i] + shift[:, None] * nvec
+    if params.retreat > 0:
+        # every intruder also pushes i back from its current position (the paper rule's
+        # direction): when the side-steps of several intruders cancel (a squeeze), their
+        # retreats still add up. At t* = 0 this simply lengthens the side-step; measured:
+        # limiting it to approaching intruders gave 2 danger entries in 60 harness seeds.
+        away, _ = _unit(-r0, nvec)
+        desired = desired + (params.retreat * shift)[:, None] * away
     # t* = 0 (receding, or at closest approach now): the same formula is the paper rule
     # with the gap radius, p_j + gap * unit(p_i - p_j). Weight: sooner -> larger (time
     # urgency), and proportional to the gap deficit until it is deep (depth urgency)

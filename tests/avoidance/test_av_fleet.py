@@ -52,13 +52,15 @@ def test_existing_edge_formats_and_self_and_inactive() -> None:
     assert list(zip(r4.i.tolist(), r4.j.tolist())) == [(0, 1)]
 
 
-def test_predictive_static_intruder_inside_is_paper_rule_with_gap() -> None:
+def test_predictive_static_intruder_inside_is_paper_direction_with_gap() -> None:
     pv = np.array([[0.0, 0.0]])
     po = np.vstack([pv, [[1.0, 0.0]]])
     r = fleet_reactions(pv, R, po, np.array([True, False]), mode="predictive",
                         v_objects_est=np.zeros((2, 2)))
     gap = R * 1.15
-    np.testing.assert_allclose(r.desired()[0], [1.0 - gap, 0.0], atol=1e-12)
+    # side-step to the gap circle, p_j + gap * unit(p_i - p_j), plus the retreat (1.5 x the
+    # 0.725 m deficit) in the same direction
+    np.testing.assert_allclose(r.desired()[0], [1.0 - gap - 1.5 * (gap - 1.0), 0.0], atol=1e-12)
     # w_max at CA, scaled by the gap deficit (1.725 - 1.0) / (1.725 - 0.75)
     assert r.t_ca[0] == 0.0 and r.w[0] == pytest.approx(30.0 * 0.725 / 0.975)
 
@@ -71,8 +73,9 @@ def test_predictive_reacts_before_alert_entry_and_dodges_sideways() -> None:
                         v_objects_est=vo)
     assert len(r) == 1 and not r.inside[0] and r.t_ca[0] == pytest.approx(2.0)
     move = r.desired()[0] - pv[0]
-    # exactly head-on: dodge to starboard, right of own relative motion +x -> -y (README)
-    np.testing.assert_allclose(move, [0.0, -R * 1.15], atol=1e-12)
+    # exactly head-on: side-step to starboard, right of own relative motion +x -> -y, by the
+    # gap r (1 + margin), plus the retreat 1.5 x that from the intruder (README)
+    np.testing.assert_allclose(move, [-1.5 * R * 1.15, -R * 1.15], atol=1e-12)
     assert r.w[0] == pytest.approx(4.0 + 26.0 * (1 - 2.0 / 3.0))
     # the same UO 12 m away (CA in 4 s > 3 s horizon): no reaction yet
     po[1, 0] = 12.0
