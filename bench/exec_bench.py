@@ -103,7 +103,7 @@ def breakdown(mission, schedule) -> dict[str, float]:
 
 
 def fleet_mission(n_side: tuple[int, int] = (10, 5), spacing: float = 3.0):
-    """A 50-vehicle mission (10 rows x 5 columns, 3 m spacing) on an open 400 m map with one
+    """A 50-vehicle mission (10 rows x 5 columns, 3 m spacing) on an open map, 143 m with one
     gentle turn; leader-follower tree (each vehicle follows the one ahead; the front row
     follows the RV at the front centre), which is certified stable. Returns (mission,
     schedule)."""
@@ -126,12 +126,12 @@ def fleet_mission(n_side: tuple[int, int] = (10, 5), spacing: float = 3.0):
                 continue
             src = rv if r == 0 else ids[(r - 1) * cols + c]
             edges.append((src, i))
-    route = ((10.0, 100.0), (130.0, 100.0), (230.0, 130.0))
-    mp = Map("open-400", (-50.0, 0.0, 300.0, 200.0), route[0], route[-1], via=(route[1],))
+    route = ((10.0, 100.0), (90.0, 100.0), (150.0, 120.0))
+    mp = Map("open-200", (-30.0, 60.0, 170.0, 140.0), route[0], route[-1], via=(route[1],))
     mission = Mission(name="fleet50", map=mp, vehicles=tuple(VehicleSpec(id=i) for i in ids),
-                      formation=Formation(ref, tuple(edges), rv), duration_s=80.0)
+                      formation=Formation(ref, tuple(edges), rv), duration_s=100.0)
     L = float(np.sum(np.linalg.norm(np.diff(np.asarray(route), axis=0), axis=1)))
-    sch = Schedule("open-400", "", route, L, (Segment(0.0, L, "reference", ref),),
+    sch = Schedule("open-200", "", route, L, (Segment(0.0, L, "reference", ref),),
                    Validation(True, 0.0))
     return mission, sch
 

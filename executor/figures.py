@@ -156,7 +156,7 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
     a2.set_ylabel("heading [deg]")
     a2.set_xlabel("t [s]")
     a1.set_title("speed and heading of every vehicle (cf. paper Fig. 9); shaded: intermediate formations")
-    a1.legend(loc="lower right", fontsize=8, ncol=2)
+    a1.legend(loc="lower right", fontsize=8, ncol=2 if not big else 1)
     fig.tight_layout()
     p9 = out / FIG9
     fig.savefig(p9, dpi=120)
@@ -177,7 +177,8 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
     ax.set_title("formation error relative to the RV (cf. paper Fig. 10)", pad=14)
     ax.grid(alpha=0.3)
     ax.set_ylim(bottom=0.0)
-    ax.legend(loc="upper left", fontsize=8)
+    if not big:
+        ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     p10 = out / FIG10
     fig.savefig(p10, dpi=120)
