@@ -116,7 +116,10 @@ class Node:
         if isinstance(key, int) and not isinstance(self.value, Mapping):
             sub = f"{self.path}[{key}]"
         else:
-            sub = f"{self.path}.{key}" if self.path else str(key)
+            text = str(key)
+            if not text or not text.isprintable() or len(text) > 40:
+                text = repr(text[:40])  # keep the error on one readable line
+            sub = f"{self.path}.{text}" if self.path else text
         return Node(value, self.file, sub)
 
     def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, "Node"]:

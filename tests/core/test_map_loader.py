@@ -143,3 +143,10 @@ def test_danger_radius_parameter(tmp_path):
     assert isinstance(load_map(path, danger_radius_m=0.8), Map)  # 1.0 m away
     with pytest.raises(InputError, match="1.00 m from obstacles"):
         load_map(path, danger_radius_m=1.2)
+
+
+def test_odd_keys_stay_on_one_line(tmp_path):
+    path = write(tmp_path, 'name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\n"a\\nb": 1\n')
+    with pytest.raises(InputError) as ei:
+        load_map(path)
+    assert "\n" not in str(ei.value) and "'a\\nb'" in str(ei.value)
