@@ -298,8 +298,10 @@ class PredictiveParams:
     full_depth : see w_min, w_max (fraction of r_Vi).
     retreat : every intruder also moves i's gap point back, away from the intruder's
         current position, by ``retreat`` x the side-step (several intruders whose
-        side-steps cancel still push i out of the squeeze). 1.5 measured best in a
-        20-vehicle / 10-UO harness (0 danger entries in 60 seeds vs 2 in 30 without).
+        side-steps cancel still push i out of the squeeze). Default 0 (what the runtime's
+        Level 2 scenarios are validated with, cooperative members by the paper rule); 1.5
+        measured best in tests/avoidance's 20-vehicle / 10-UO harness where members also
+        react predictively (0 danger entries in 60 seeds, vs 2 in 30 with 0).
     w_paper : weight of a reaction in mode="paper" (a formation edge weighs 1).
     """
 
@@ -308,7 +310,7 @@ class PredictiveParams:
     w_min: float = 4.0
     w_max: float = 30.0
     full_depth: float = 0.5
-    retreat: float = 1.5
+    retreat: float = 0.0
     w_paper: float = 1.0
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executor.avoidance import (AlphaBetaEstimator, ReactionTracker, crossing_point,
-                                fleet_reactions)
+from executor.avoidance import (AlphaBetaEstimator, PredictiveParams, ReactionTracker,
+                                crossing_point, fleet_reactions)
 
 R = 1.5   # alert radius [m], SPEC Sec. 4 default
 
@@ -58,9 +58,13 @@ def test_predictive_static_intruder_inside_is_paper_direction_with_gap() -> None
     r = fleet_reactions(pv, R, po, np.array([True, False]), mode="predictive",
                         v_objects_est=np.zeros((2, 2)))
     gap = R * 1.15
-    # side-step to the gap circle, p_j + gap * unit(p_i - p_j), plus the retreat (1.5 x the
-    # 0.725 m deficit) in the same direction
-    np.testing.assert_allclose(r.desired()[0], [1.0 - gap - 1.5 * (gap - 1.0), 0.0], atol=1e-12)
+    # side-step to the gap circle, p_j + gap * unit(p_i - p_j) (the paper rule's direction)
+    np.testing.assert_allclose(r.desired()[0], [1.0 - gap, 0.0], atol=1e-12)
+    # with a retreat of 1.5, 1.5 x the 0.725 m deficit more in the same direction
+    rr = fleet_reactions(pv, R, po, np.array([True, False]), mode="predictive",
+                         v_objects_est=np.zeros((2, 2)), params=PredictiveParams(retreat=1.5))
+    np.testing.assert_allclose(rr.desired()[0], [1.0 - gap - 1.5 * (gap - 1.0), 0.0],
+                               atol=1e-12)
     # w_max at CA, scaled by the gap deficit (1.725 - 1.0) / (1.725 - 0.75)
     assert r.t_ca[0] == 0.0 and r.w[0] == pytest.approx(30.0 * 0.725 / 0.975)
 
@@ -74,8 +78,8 @@ def test_predictive_reacts_before_alert_entry_and_dodges_sideways() -> None:
     assert len(r) == 1 and not r.inside[0] and r.t_ca[0] == pytest.approx(2.0)
     move = r.desired()[0] - pv[0]
     # exactly head-on: side-step to starboard, right of own relative motion +x -> -y, by the
-    # gap r (1 + margin), plus the retreat 1.5 x that from the intruder (README)
-    np.testing.assert_allclose(move, [-1.5 * R * 1.15, -R * 1.15], atol=1e-12)
+    # gap r (1 + margin) (README)
+    np.testing.assert_allclose(move, [0.0, -R * 1.15], atol=1e-12)
     assert r.w[0] == pytest.approx(4.0 + 26.0 * (1 - 2.0 / 3.0))
     # the same UO 12 m away (CA in 4 s > 3 s horizon): no reaction yet
     po[1, 0] = 12.0

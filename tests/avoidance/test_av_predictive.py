@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from av_dintsim import bisect_speed, crossing, from_angle, head_on, simulate
+from executor.avoidance import PredictiveParams
 
 DANGER = 0.8     # r^d_Vi [m], SPEC Sec. 4 default (alert 1.5 m, max_accel 3 m/s^2)
 OFFS = np.array([[0.0, 0.0], [-3.0, 3.0], [-3.0, -3.0]])   # paper triangle, row 0 = RV
@@ -60,11 +61,11 @@ def test_speed_envelope_by_bisection() -> None:
         ("crossing", 10.0): bisect_speed(crossing, 1.5, 40.0, dist0=35.0, sensing=10.0),
     }
     print("envelope [m/s] by (case, sensing_range):", env)
-    # measured 2026-12-13 (retreat 1.5): 29.6 / 31.7 (sensing 30 m), 9.2 / 11.0 (sensing
-    # 10 m); the limit is sensing range / (time to side-step 0.8 m at 3 m/s^2 + estimator
-    # lag). Thresholds leave ~15 % for platform noise-free differences.
-    assert env[("head_on", 30.0)] >= 25.0 and env[("crossing", 30.0)] >= 27.0
-    assert env[("head_on", 10.0)] >= 8.0 and env[("crossing", 10.0)] >= 9.5
+    # measured 2026-12-13 (default parameters): 38.8 / >= 40 (sensing 30 m), 11.4 / 13.2
+    # (sensing 10 m); with retreat 1.5: 29.6 / 31.7 and 9.2 / 11.0. The limit is sensing
+    # range / (time to side-step 0.8 m at 3 m/s^2 + estimator lag).
+    assert env[("head_on", 30.0)] >= 30.0 and env[("crossing", 30.0)] >= 30.0
+    assert env[("head_on", 10.0)] >= 9.0 and env[("crossing", 10.0)] >= 10.0
     assert head_on(1.5, dist0=35.0).min_uo_dist >= DANGER         # the required 1.5 m/s
     assert crossing(1.5, dist0=35.0).min_uo_dist >= DANGER
 
@@ -95,8 +96,10 @@ def _uos_at(offs: np.ndarray, rng: np.random.Generator, m: int = 10, speed: floa
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_twenty_vehicles_ten_uos(seed: int) -> None:
-    # issue 5 item 8 in the double-integrator harness: zero danger entries, UO and mutual
+    # issue 5 item 8 in the double-integrator harness: zero danger entries, UO and mutual.
+    # Here members also react to each other predictively; squeezes between UOs need the
+    # retreat term (retreat 0: 2 of 30 seeds had an entry; 1.5: 0 of 60)
     offs, edges = _grid20()
     p0, uv = _uos_at(offs, np.random.default_rng(seed))
-    r = simulate(offs, edges, p0, uv, t_end=30.0)
+    r = simulate(offs, edges, p0, uv, t_end=30.0, params=PredictiveParams(retreat=1.5))
     assert r.min_uo_dist >= DANGER and r.min_vv_dist >= DANGER
