@@ -610,13 +610,17 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 rv = int(o.rv_index)
                 roles = list(o.roles)
                 members = np.asarray(o.members, bool)
-                sl, slv = plan.slot[k], plan.slot_v[k]
-                e, ed = formation_error(o.coupling, Ps, V, sl - sl[rv], slv - slv[rv],
-                                        plan.ref_p[k] + sl[rv], plan.ref_v[k] + slv[rv],
+                # the current RV (after a handover: the new one) is the formation's origin
+                # and tracks the reference point; the others keep their slots relative to it
+                sl, slv, aff = plan.slot[k], plan.slot_v[k], plan.a_ff[k]
+                if rv != rv0:
+                    sl, slv = sl - sl[rv], slv - slv[rv]
+                    aff = aff - aff[rv] + plan.ref_a[k]
+                e, ed = formation_error(o.coupling, Ps, V, sl, slv, plan.ref_p[k], plan.ref_v[k],
                                         extra_i=o.extra_i, extra_target=o.extra_target,
                                         extra_target_v=o.extra_target_v, extra_disp=o.extra_disp,
                                         extra_w=o.extra_w, active=o.controlled)
-                u = ctrl.step(e, ed, V, plan.a_ff[k], active=o.controlled)
+                u = ctrl.step(e, ed, V, aff, active=o.controlled)
                 u = np.where(o.controlled[:, None], u, o.override_accel)
             if evbuf:
                 for ev in evbuf:
@@ -642,14 +646,14 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 rel = plan.rel[k] - plan.rel[k][rv]
                 tgt = P[rv] + np.column_stack([c * rel[:, 0] - s_ * rel[:, 1], s_ * rel[:, 0] + c * rel[:, 1]])
                 d = P - tgt
-                d[rv] = P[rv] - (plan.ref_p[k] + plan.slot[k][rv] - plan.slot[k][rv0])
+                d[rv] = P[rv] - plan.ref_p[k]
                 err = np.hypot(d[:, 0], d[:, 1])
                 if not members.all():
                     err = np.where(members, err, np.nan)
                 np.fmax(err_max, err, out=err_max)
                 err_last = err
                 # tracking error of the nominal slot (frame at the reference point), diagnostics
-                q = P - (plan.ref_p[k] + plan.slot[k])
+                q = P - (plan.ref_p[k] + plan.slot[k] - plan.slot[k][rv])
                 np.fmax(track_max, np.where(members, np.hypot(q[:, 0], q[:, 1]), np.nan), out=track_max)
                 if m_uo:
                     rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
