@@ -9,9 +9,15 @@ Documented choices (the paper is silent):
 
 * the virtual reference point travels the schedule's smooth path at ``reference_speed``
   with a smoothstep speed ramp of ``ease_s`` (2 s) at the start and at the goal, so it lags
-  a constant-speed point by ``ease_s / 2`` on the way;
+  a constant-speed point by ``ease_s / 2`` on the way; where a corner is so tight that
+  v^2 kappa would exceed 0.6 max_accel it slows there instead (linear ramps at
+  v_ref / ease_s; the paper route never needs it);
 * the formation frame's x axis is the path heading at the reference point; the shape is the
-  schedule's ``offsets_at(s)`` at the reference point's polyline arc length ``s``;
+  schedule's ``offsets_at(s)`` at the reference point's polyline arc length ``s``. Both are
+  smoothed in time by the smallest zero-phase Gaussians that keep every nominal speed
+  <= 0.95 max_speed and acceleration <= max_accel (a 2.5 m fillet would otherwise ask the
+  outer vehicles for a velocity jump and 4.5 m/s); the feed-forward is clipped at
+  0.8 max_accel (see :func:`build_plan`);
 * desired positions, their rates and feed-forward accelerations of the nominal formation are
   precomputed on the control grid before the loop (velocities/accelerations of the slots by
   central differences, of the reference point analytically);
@@ -22,7 +28,10 @@ Documented choices (the paper is silent):
   it is the distance to the reference point. Metrics are sampled at the log rate;
 * the mission ends when the reference point has arrived and every formation error stayed
   below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
-  it settled with the RV within ``goal_tol_m`` of the map's goal.
+  it settled with the RV within ``goal_tol_m`` of the map's goal;
+* Level 2 (executor/level2.py) runs when the mission has UOs or faults (``level2="auto"``);
+  UOs are PyBullet bodies placed kinematically on their specified motion every control
+  step; after an RV handover the new RV is the formation's origin on the reference point.
 """
 
 from __future__ import annotations
