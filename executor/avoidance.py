@@ -359,29 +359,67 @@ def _left_normal(v: np.ndarray) -> np.ndarray:
     return out / n[:, None]
 
 
-def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, reach_veh: np.ndarray,
-                reach_other: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(i, j, dist) pairs with |po[j] - pv[i]| <= reach (vehicle objects: ``reach_veh``,
-    others: ``reach_other``), sorted by (i, j). When the first N objects are the vehicles
-    themselves (the runtime layout) that block is queried as one symmetric set."""
+#: fleet_reactions broadcasts over all (vehicle, object) pairs below this many pairs and
+#: uses KD-tree blocks above (measured: 80 x 100 broadcast 99 us vs 161 us, 120 x 150
+#: 293 us vs 177 us for the whole paper-mode call).
+FLEET_BRUTE_MAX_PAIRS = 12000
+
+
+def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
+                b: np.ndarray | None = None, cap: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, dist) pairs, i != the vehicle object j, with |po[j] - pv[i]| <= reach_ij,
+    reach_ij = min(a_i + b_j, cap_i) [m], sorted by (i, j).
+
+    Small problems (N*M below ``FLEET_BRUTE_MAX_PAIRS``): one broadcast over all pairs.
+    Larger: KD-tree queries per block (vehicle objects, others) at the block's largest
+    b_j, then the exact per-pair test; when the first N objects are the vehicles themselves
+    (the runtime layout) that block is one symmetric query.
+    """
     n, m = pv.shape[0], po.shape[0]
+    bb = np.zeros(m) if b is None else b
+    if n * m < FLEET_BRUTE_MAX_PAIRS:
+        d2 = np.zeros((n, m))
+        for k in range(pv.shape[1]):
+            diff = po[None, :, k] - pv[:, None, k]
+            d2 += diff * diff
+        R = a[:, None] + bb[None, :]
+        if cap is not None:
+            R = np.minimum(R, cap[:, None])
+        ok = d2 <= R * R * (1 + 1e-9) + 1e-12
+        sv = np.flatnonzero((ov >= 0) & (ov < n))
+        ok[ov[sv], sv] = False                                  # never itself
+        i, j = np.nonzero(ok)
+        dist = np.sqrt(d2[i, j])
+        keep = dist <= R[i, j]
+        return i[keep], j[keep], dist[keep]
     isv = ov >= 0
     if (m >= n and np.array_equal(ov[:n], np.arange(n)) and not isv[n:].any()
             and np.array_equal(po[:n], pv)):
-        blocks = [(pairs_within(pv, reach_veh, pv), 0)]
-        if m > n:
-            blocks.append((pairs_within(pv, reach_other, po[n:]), n))
+        sel_blocks = [(np.arange(n), True), (np.arange(n, m), False)]
     else:
-        sel_v, sel_o = np.flatnonzero(isv), np.flatnonzero(~isv)
-        blocks = []
-        for sel, reach in ((sel_v, reach_veh), (sel_o, reach_other)):
-            if sel.size:
-                pr = pairs_within(pv, reach, po[sel])
-                blocks.append((type(pr)(pr.a, sel[pr.b], pr.dist), -1))
-    i = np.concatenate([b.a for b, _ in blocks])
-    j = np.concatenate([b.b + max(off, 0) for b, off in blocks])
-    dist = np.concatenate([b.dist for b, _ in blocks])
-    if len(blocks) > 1:
+        sel_blocks = [(np.flatnonzero(isv), False), (np.flatnonzero(~isv), False)]
+    parts = []
+    for sel, same in sel_blocks:
+        if sel.size == 0:
+            continue
+        reach = a + float(bb[sel].max())
+        if cap is not None:
+            reach = np.minimum(reach, cap)
+        pr = pairs_within(pv, reach, pv if same else po[sel])
+        parts.append((pr.a, sel[pr.b], pr.dist))
+    if not parts:
+        e = np.zeros(0, dtype=np.intp)
+        return e, e.copy(), np.zeros(0)
+    i = np.concatenate([x[0] for x in parts])
+    j = np.concatenate([x[1] for x in parts])
+    dist = np.concatenate([x[2] for x in parts])
+    R = a[i] + bb[j]
+    if cap is not None:
+        R = np.minimum(R, cap[i])
+    keep = (dist <= R) & (ov[j] != i)
+    i, j, dist = i[keep], j[keep], dist[keep]
+    if len(parts) > 1:
         order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
         i, j, dist = i[order], j[order], dist[order]
     return i, j, dist
@@ -441,13 +479,11 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         return Reactions.empty(dim)
 
     if mode == "paper":
-        i, j, dist = _candidates(pv, po, ov, ra, ra)             # line 5: dist <= r_Vi
-        keep = (ov[j] != i) & act[i]
+        cap = (None if sensing_range is None
+               else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
+        i, j, dist = _candidates(pv, po, ov, ra, None, cap)      # line 5: dist <= r_Vi
+        keep = act[i]
         i, j, dist = i[keep], j[keep], dist[keep]
-        if sensing_range is not None:
-            sr = np.broadcast_to(np.asarray(sensing_range, float), (n,))
-            ok = dist <= sr[i]
-            i, j, dist = i[ok], j[ok], dist[ok]
         fb = np.zeros(dim)
         fb[0] = 1.0
         u, _ = _unit(pv[i] - po[j], -fb)          # from the intruder towards i
@@ -468,37 +504,36 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     vbar = vv[act].mean(axis=0) if act.any() else np.zeros(dim)
     s_obj = np.linalg.norm(vo - vbar, axis=1)
     s_veh = np.linalg.norm(vv - vbar, axis=1)
-    isv_o = ov >= 0
-    top_v = float(s_obj[isv_o].max()) if isv_o.any() else 0.0
-    top_o = float(s_obj[~isv_o].max()) if (~isv_o).any() else 0.0
-    reach_v = gap_all + H * (top_v + s_veh)
-    reach_o = gap_all + H * (top_o + s_veh)
-    if sensing_range is not None:
-        sr = np.broadcast_to(np.asarray(sensing_range, float), (n,))
-        reach_v, reach_o = np.minimum(reach_v, sr), np.minimum(reach_o, sr)
-    i, j, dist = _candidates(pv, po, ov, reach_v, reach_o)
-    keep = (ov[j] != i) & act[i]
+    cap = (None if sensing_range is None
+           else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
+    i, j, dist = _candidates(pv, po, ov, gap_all + H * s_veh, H * s_obj, cap)
+    keep = act[i]
     i, j, dist = i[keep], j[keep], dist[keep]
     r0 = po[j] - pv[i]                                            # (K, D) i -> j
     vrel = vo[j] - vv[i]
     v2 = np.einsum("kd,kd->k", vrel, vrel)
-    tstar = np.where(v2 > 1e-12, -np.einsum("kd,kd->k", r0, vrel) / np.where(v2 > 1e-12, v2, 1), 0.0)
-    tfull = np.maximum(tstar, 0.0)                                  # unclipped CA time
-    tclip = np.minimum(tfull, H)
+    moving = v2 > 1e-12
+    tstar = -np.einsum("kd,kd->k", r0, vrel) / np.where(moving, v2, 1.0)
+    tfull = np.where(moving, np.maximum(tstar, 0.0), 0.0)           # unclipped CA time
     # trigger: the closest approach WITHIN the horizon falls inside the gap circle
-    miss_h = np.linalg.norm(r0 + vrel * tclip[:, None], axis=1)
+    mh = r0 + vrel * np.minimum(tfull, H)[:, None]
+    miss_h = np.sqrt(np.einsum("kd,kd->k", mh, mh))
     gap = ra[i] * (1.0 + params.margin)
     react = (miss_h < gap) | (dist <= ra[i])
-    i, j, dist, r0, vrel, tfull, gap, miss_h = (
-        x[react] for x in (i, j, dist, r0, vrel, tfull, gap, miss_h))
+    if not react.all():
+        i, j, dist, r0, vrel, tfull, gap, miss_h = (
+            x[react] for x in (i, j, dist, r0, vrel, tfull, gap, miss_h))
     # direction in which i opens the gap: away from the (unclipped) closest-approach point,
     # i.e. across the relative motion; an exactly head-on approach (miss ~ 0) dodges to
     # starboard: the right of i's own motion relative to j (COLREGs Rule 14 style, so two
     # vehicles meeting head-on both using this rule turn apart)
     mvec = r0 + vrel * tfull[:, None]                               # predicted i -> j at CA
-    miss = np.linalg.norm(mvec, axis=1)
-    lateral = _left_normal(vrel) if dim == 2 else np.eye(dim)[np.zeros(len(i), int) + 1]
-    nvec, _ = _unit(-mvec, lateral)
+    miss = np.sqrt(np.einsum("kd,kd->k", mvec, mvec))
+    small = miss < 1e-12
+    nvec = -mvec / np.where(small, 1.0, miss)[:, None]
+    if small.any():
+        nvec[small] = (_left_normal(vrel[small]) if dim == 2
+                       else np.eye(dim)[np.ones(int(small.sum()), int)])
     shift = np.maximum(gap - miss, 0.0)
     desired = pv[i] + shift[:, None] * nvec
     if params.retreat > 0:
@@ -506,7 +541,8 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         # direction): when the side-steps of several intruders cancel (a squeeze), their
         # retreats still add up. At t* = 0 this simply lengthens the side-step; measured:
         # limiting it to approaching intruders gave 2 danger entries in 60 harness seeds.
-        away, _ = _unit(-r0, nvec)
+        away = np.where((dist < 1e-12)[:, None], nvec,
+                        -r0 / np.where(dist < 1e-12, 1.0, dist)[:, None])
         desired = desired + (params.retreat * shift)[:, None] * away
     # t* = 0 (receding, or at closest approach now): the same formula is the paper rule
     # with the gap radius, p_j + gap * unit(p_i - p_j). Weight: sooner -> larger (time
@@ -516,10 +552,9 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     depth = np.clip((gap - miss) / band, 0.0, 1.0)
     w = (params.w_min + (params.w_max - params.w_min) * urgency) * depth
     added = ~_existing_mask(existing_edges, n, ov, i, j)
-    tv = vv[i].copy()
-    k = i.shape[0]
-    return Reactions(i, j, po[j].copy(), desired - po[j], w, added, tv, dist,
-                     dist <= ra[i], tfull, miss_h)
+    pj = po[j]
+    return Reactions(i, j, pj, desired - pj, w, added, vv[i], dist, dist <= ra[i], tfull,
+                     miss_h)
 
 
 # ============================================================ velocity estimation
