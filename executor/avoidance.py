@@ -576,10 +576,12 @@ class AlphaBetaEstimator:
     def __init__(self, alpha: float = 0.6, beta: float = 0.25) -> None:
         self.alpha = float(alpha)
         self.beta = float(beta)
-        self._x: dict[Any, np.ndarray] = {}
-        self._v: dict[Any, np.ndarray] = {}
-        self._t: dict[Any, float] = {}
-        self._n: dict[Any, int] = {}
+        self._ids: list[Any] = []
+        self._row: dict[Any, int] = {}
+        self._x = np.zeros((0, 0))
+        self._v = np.zeros((0, 0))
+        self._t = np.zeros(0)
+        self._n = np.zeros(0, dtype=np.int64)
 
     @classmethod
     def for_noise(cls, sensor_noise_m: float, dt: float) -> "AlphaBetaEstimator":
@@ -604,39 +606,34 @@ class AlphaBetaEstimator:
         """
         pos = np.asarray(positions, dtype=float)
         m = pos.shape[0]
-        if m == 0:
-            self._x, self._v, self._t, self._n = {}, {}, {}, {}
-            return pos.copy(), np.zeros_like(pos)
-        known = [oid in self._x for oid in ids]
-        kn = np.array(known, bool)
-        x = pos.copy()
-        v = np.zeros_like(pos)
-        tl = np.full(m, t, dtype=float)
-        cnt = np.zeros(m, dtype=np.int64)
-        if kn.any():
-            kidx = np.flatnonzero(kn)
-            kids = [ids[k] for k in kidx]
-            x[kidx] = np.array([self._x[o] for o in kids])
-            v[kidx] = np.array([self._v[o] for o in kids])
-            tl[kidx] = [self._t[o] for o in kids]
-            cnt[kidx] = [self._n[o] for o in kids]
+        ids = list(ids)
+        if ids == self._ids and m:
+            kn = np.ones(m, bool)
+            x, v, tl, cnt = self._x, self._v, self._t, self._n
+        else:
+            rows = np.array([self._row.get(o, -1) for o in ids], dtype=np.intp)
+            kn = rows >= 0
+            x, v = pos.copy(), np.zeros_like(pos)
+            tl, cnt = np.full(m, float(t)), np.zeros(m, dtype=np.int64)
+            if kn.any():
+                kr = rows[kn]
+                x[kn], v[kn], tl[kn], cnt[kn] = self._x[kr], self._v[kr], self._t[kr], self._n[kr]
+            self._ids = ids
+            self._row = {o: k for k, o in enumerate(ids)}
         dt = t - tl
         upd = kn & (dt > 0)
-        second = upd & (cnt == 1)
-        later = upd & (cnt > 1)
+        second = (upd & (cnt == 1))[:, None]
+        later = (upd & (cnt > 1))[:, None]
         dts = np.where(upd, dt, 1.0)[:, None]
         # second sample: finite difference; later ones: alpha-beta
-        v = np.where(second[:, None], (pos - x) / dts, v)
+        v = np.where(second, (pos - x) / dts, v)
         xp = x + dts * v
         r = pos - xp
-        v = np.where(later[:, None], v + (self.beta / dts) * r, v)
-        x = np.where(later[:, None], xp + self.alpha * r, np.where(second[:, None], pos, x))
-        cnt = np.where(upd, cnt + 1, np.where(kn, cnt, 1))
-        tl = np.where(upd | ~kn, t, tl)
-        self._x = {o: x[k] for k, o in enumerate(ids)}
-        self._v = {o: v[k] for k, o in enumerate(ids)}
-        self._t = {o: float(tl[k]) for k, o in enumerate(ids)}
-        self._n = {o: int(cnt[k]) for k, o in enumerate(ids)}
+        v = np.where(later, v + (self.beta / dts) * r, v)
+        x = np.where(later, xp + self.alpha * r, np.where(second, pos, x))
+        self._n = np.where(upd, cnt + 1, np.where(kn, cnt, 1))
+        self._t = np.where(upd | ~kn, float(t), tl)
+        self._x, self._v = x, v
         return x.copy(), v.copy()
 
 
