@@ -39,6 +39,9 @@ LEVEL2_RNG_STREAM = 2
 #: The augmented-topology certificate is recomputed when the reacting pairs change or a
 #: reaction weight moves to another 1/WEIGHT_BINS_PER_OCTAVE-octave bin (cache key).
 WEIGHT_BINS_PER_OCTAVE = 2
+#: The augmented certificate is recomputed at most this often [s] (an N x N eigenproblem
+#: plus fallbacks: ~100 ms at N = 500); in between, new reaction pairs apply as requested.
+CERT_MIN_INTERVAL_S = 0.25
 #: Predictive mode hysteresis: a reaction starts when the predicted miss distance is below
 #: r_V (1 + margin) and holds (aiming at the wider gap) until it is r_V (1 + margin + this).
 HOLD_MARGIN = 0.10
@@ -185,6 +188,7 @@ class Level2Stage:
         self._cert_key: tuple | None = None
         self._cert_decision: dict | None = None
         self._cert_action = "as_requested"
+        self._cert_t = -np.inf
         self._active_pairs: set = set()
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
         self._topo_dirty = True
@@ -300,7 +304,9 @@ class Level2Stage:
         wbin = np.floor(np.log2(np.maximum(r.w, 1e-12)) * WEIGHT_BINS_PER_OCTAVE).astype(int)
         jid = oids[r.j]
         key = tuple(zip(r.i.tolist(), jid.tolist(), r.added.tolist(), wbin.tolist()))
-        if key != self._cert_key:
+        due = t - self._cert_t >= CERT_MIN_INTERVAL_S or self._cert_key is None
+        if key != self._cert_key and due:
+            self._cert_t = t
             out, ev = stabilise_reactions(r, certify, coupling, self.gains,
                                           object_vehicle_index=ov_ctrl, t=t, ids=self.ids)
             action = ev[-1]["action"] if ev else "as_requested"
@@ -319,10 +325,15 @@ class Level2Stage:
                 return r
         dec = self._cert_decision or {}
         pairs = list(zip(r.i.tolist(), jid.tolist()))
-        keep = np.array([pq in dec for pq in pairs], bool)
-        if keep.all() and all(dec[pq] == 1.0 for pq in pairs):
+        if key != self._cert_key:
+            # between certificates (rate limit): pairs the last decision did not see are
+            # applied as requested (safety first); the others keep their decided factor
+            fac = np.array([dec.get(pq, 1.0) for pq in pairs])
+        else:
+            fac = np.array([dec.get(pq, 0.0) for pq in pairs])
+        keep = fac > 0
+        if keep.all() and np.all(fac == 1.0):
             return r
-        fac = np.array([dec.get(pq, 0.0) for pq in pairs])
         return replace(r, w=r.w * fac).select(keep)
 
     # ------------------------------------------------------------------ the step

@@ -8,7 +8,7 @@
 # 1 and 2 overlap.
 name: fig6_uo_pass
 map: ../../maps/scenarios/open.yaml
-duration_s: 75
+duration_s: 150             # the triangle settles slowly after arrival (slowest mode -0.096 1/s)
 seed: 0
 reference_speed: 2.058
 vehicles: [{id: 1}, {id: 2}, {id: 3}]

@@ -4,8 +4,9 @@ Each asserts, from the simulated trajectories: zero danger-area entries of contr
 vehicles (centre distance < danger_radius_i + radius_j), zero collisions, topology_add and
 topology_remove for the intruder, the original formation restored (error < 0.1 m, held
 2 s) within the stated time after the last reaction ended, and the route completed.
-Restoration times: the paper's all-bidirectional triangle has a slowest coupled mode of
--0.096 1/s (SPEC Sec. 2), so its limit is 30 s; tree topologies (-0.66 1/s) get 10 s.
+Restoration times: the paper's all-bidirectional triangle (fig6_uo_pass) has a slowest
+coupled mode of -0.096 1/s (SPEC Sec. 2), so its limit is 30 s; leader-follower trees
+(-0.66 1/s) get 10 s.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "missions" / "scenarios"
 TRIANGLE_RESTORE_S = 30.0
 TREE_RESTORE_S = 10.0
+JOIN_RESTORE_S = 20.0      # a joining vehicle starts 6 m from its slot, at rest
 
 # file stem -> (intruder object ids, restoration limit [s])
 CASES = {
@@ -31,13 +33,18 @@ CASES = {
     "fig5b_runaway": ((4,), TREE_RESTORE_S),
     "fig5c_runaway": ((4,), TREE_RESTORE_S),
     "fig6_uo_pass": ((4,), TRIANGLE_RESTORE_S),
-    "uo_head_on": ((101,), TRIANGLE_RESTORE_S),
-    "uo_crossing": ((101,), TRIANGLE_RESTORE_S),
-    "six_uos": ((201, 202, 203, 204, 205, 206), TRIANGLE_RESTORE_S),
+    "uo_head_on": ((101,), TREE_RESTORE_S),
+    "uo_crossing": ((101,), TREE_RESTORE_S),
+    "six_uos": ((201, 202, 203, 204, 205, 206), TREE_RESTORE_S),
     "rv_breakdown": ((101,), TREE_RESTORE_S),
     "link_lost": ((101,), TREE_RESTORE_S),
     "scale_20v_10uo": (tuple(range(101, 111)), TREE_RESTORE_S),
 }
+
+
+#: simulated time of the harness runs [s]: every intruder has gone and the formation has
+#: been restored well before (the files' duration_s also covers the runtime's settling)
+T_END_S = 80.0
 
 
 @lru_cache(maxsize=None)
@@ -45,7 +52,7 @@ def result(stem: str, avoidance: str | None = None, t_end: float | None = None) 
     m = load_mission(SCEN / f"{stem}.yaml")
     if avoidance is not None:
         m = replace(m, avoidance=avoidance)
-    return run(m, t_end=t_end)
+    return run(m, t_end=min(m.duration_s, T_END_S) if t_end is None else t_end)
 
 
 def reaction_objects(r: SimResult, typ: str) -> set:
@@ -143,6 +150,6 @@ def test_vehicle_leaving_and_one_joining() -> None:
     left = r.of_type("vehicle_discarded")
     assert [(e["vehicle"], e["reason"]) for e in left] == [(1, "leave")]
     assert not r.members[-1][0] and r.members[-1][[1, 2, 3]].all()
-    assert r.restored_after(22.0) <= TREE_RESTORE_S        # 4 reaches its slot (tree fallback)
+    assert r.restored_after(22.0) <= JOIN_RESTORE_S        # 4 reaches its slot, 6 m away
     assert r.restored_after(40.0) <= TRIANGLE_RESTORE_S    # 2<->3, 2<->4, 3<->4 after the leave
     assert r.completed
