@@ -197,8 +197,9 @@ def overlap_counts(points: np.ndarray, centres: np.ndarray,
 
 def danger_entries(p_vehicles: np.ndarray, danger_radius: float | np.ndarray,
                    p_objects: np.ndarray, *, object_owner: np.ndarray | None = None,
-                   active: np.ndarray | None = None) -> Pairs:
-    """Objects strictly inside a controlled vehicle's danger area (must never happen).
+                   active: np.ndarray | None = None,
+                   object_radius: float | np.ndarray = 0.0) -> Pairs:
+    """Objects inside a controlled vehicle's danger area (must never happen).
 
     Parameters
     ----------
@@ -207,16 +208,21 @@ def danger_entries(p_vehicles: np.ndarray, danger_radius: float | np.ndarray,
     p_objects : (M, D) float array [m], every other object (vehicles and UOs).
     object_owner : (M,) int array, vehicle index that object is (to skip itself), -1 = UO.
     active : (N,) bool array, only these vehicles' danger areas count (e.g. not discarded).
+    object_radius : float or (M,) float array [m]; an object enters when its body does,
+        i.e. centre distance < r^d_i + radius_j (0: centre points, the paper's figures).
 
     Returns
     -------
-    Pairs (vehicle a, object b, distance) of violations.
+    Pairs (vehicle a, object b, centre distance) of violations.
     """
-    p = pairs_within(p_vehicles, danger_radius, p_objects, inclusive=False)
+    po = np.asarray(p_objects, dtype=float)
+    orad = np.broadcast_to(np.asarray(object_radius, dtype=float), (po.shape[0],))
+    rd = _as_radii(danger_radius, np.asarray(p_vehicles).shape[0])
+    rmax = float(orad.max()) if orad.size else 0.0
+    p = pairs_within(p_vehicles, rd + rmax, po, inclusive=False)
+    keep = p.dist < rd[p.a] + orad[p.b]
     if object_owner is not None:
-        p = drop_self(p, object_owner)
+        keep &= np.asarray(object_owner)[p.b] != p.a
     if active is not None:
-        act = np.asarray(active, dtype=bool)
-        keep = act[p.a]
-        p = Pairs(p.a[keep], p.b[keep], p.dist[keep])
-    return p
+        keep &= np.asarray(active, dtype=bool)[p.a]
+    return Pairs(p.a[keep], p.b[keep], p.dist[keep])

@@ -52,3 +52,12 @@ def test_danger_entries_skip_self_and_inactive() -> None:
     p2 = danger_entries(pv, 0.8, po, object_owner=owner, active=np.array([True, True, False]))
     assert sorted(zip(p2.a.tolist(), p2.b.tolist())) == [(0, 1), (1, 0)]
     assert p.dist.max() == pytest.approx(0.5, abs=1e-12)
+
+
+def test_danger_entries_with_body_radii() -> None:
+    pv = np.array([[0.0, 0.0]])
+    po = np.array([[1.2, 0.0], [1.4, 0.0]])
+    # centre criterion: none inside 0.8 m; with a 0.5 m UO body: 1.2 < 1.3 enters, 1.4 not
+    assert len(danger_entries(pv, 0.8, po)) == 0
+    p = danger_entries(pv, 0.8, po, object_radius=0.5)
+    assert p.b.tolist() == [0] and p.dist[0] == pytest.approx(1.2, abs=1e-12)
