@@ -7,8 +7,8 @@
 # Triangle 1<->2, 2<->3, 1<->3 as in the paper, 2.83 m spacings so that the alert areas of
 # 1 and 2 overlap.
 name: fig6_uo_pass
-map: ../../maps/scenarios/open.yaml
-duration_s: 150             # the triangle settles slowly after arrival (slowest mode -0.096 1/s)
+map: ../../maps/scenarios/open_long.yaml
+duration_s: 150             # arrival at 78 s; the triangle settles slowly (slowest mode -0.096 1/s)
 seed: 0
 reference_speed: 2.058
 vehicles: [{id: 1}, {id: 2}, {id: 3}]

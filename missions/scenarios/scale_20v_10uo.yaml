@@ -5,8 +5,8 @@
 # with eq. (7), and deep leader-follower chains amplify a dodge down the chain (string
 # instability: a 5-deep chain reached 4 m/s at its tail in our runs).
 name: scale_20v_10uo
-map: ../../maps/scenarios/open.yaml
-duration_s: 80
+map: ../../maps/scenarios/open_long.yaml
+duration_s: 110
 seed: 0
 reference_speed: 2.058
 vehicles: [{id: 1}, {id: 2}, {id: 3}, {id: 4}, {id: 5}, {id: 6}, {id: 7}, {id: 8}, {id: 9}, {id: 10}, {id: 11}, {id: 12}, {id: 13}, {id: 14}, {id: 15}, {id: 16}, {id: 17}, {id: 18}, {id: 19}, {id: 20}]

@@ -65,7 +65,7 @@ def test_every_scenario_file_loads_and_is_covered() -> None:
     assert stems == sorted(CASES)
     for s in stems:
         m = load_mission(SCEN / f"{s}.yaml")
-        assert m.map.name == "open" and m.map.obstacles == ()
+        assert m.map.name.startswith("open") and m.map.obstacles == ()
 
 
 @pytest.mark.parametrize("stem", sorted(CASES))
