@@ -5,15 +5,18 @@ PyBullet, run the controller or integrate motion (the runtime does that with its
 
 Integration (runtime, once per control step, after sensing)::
 
-    out = stage.step(t, p, v, active, uo_present, uo_p)
+    out = stage.step(t, p, v, None, uo_present, uo_p, v_ref=ref_v + slot_v)
     ctrl.reset(np.flatnonzero(out.reset_controller))            # rows that regained control
-    e, e_dot = formation_error(out.coupling, p, v, slot, slot_v, ref_p, ref_v,
+    rv = out.rv_index                                           # slots relative to the RV
+    e, e_dot = formation_error(out.coupling, p, v, slot - slot[rv], slot_v - slot_v[rv],
+                               ref_p + slot[rv], ref_v + slot_v[rv],
                                extra_i=out.extra_i, extra_target=out.extra_target,
                                extra_target_v=out.extra_target_v, extra_disp=out.extra_disp,
                                extra_w=out.extra_w, active=out.controlled)
     u = ctrl.step(e, e_dot, v, active=out.controlled)
     u = np.where(out.controlled[:, None], u, out.override_accel)
-    # slots / ref_p relative to out.rv_index; log out.events; role column = out.roles
+    # log out.events; trajectory.csv role column = out.roles (slot = offset from the
+    # formation origin, so an RV handover keeps every desired position continuous)
 """
 
 from __future__ import annotations
@@ -141,6 +144,17 @@ class Level2Stage:
     dt : control period [s].
     params : tuning of the predictive extension (``mission.avoidance == "predictive"``).
     rng : generator for the sensing noise; default ``default_rng([seed, LEVEL2_RNG_STREAM])``.
+    cooperative_rule : predictive mode only — how a controlled vehicle reacts to another
+        controlled member: "paper" (Algorithm 1: only inside the alert area, held at its
+        boundary; default) or "predictive" (as to a UO; cascades through dense formations).
+    cooperative_weight : weight of those member-member reactions (formation edges weigh 1;
+        1 is the paper's, too weak against a neighbour pushed by a UO reaction of up to 30).
+    cooperative_radius : their trigger radius as a multiple of r_Vi.
+
+    Vehicles sense every body in the world (other vehicles, present UOs) within their
+    ``sensing_range``, positions only, with ``sensor_noise_m`` Gaussian noise (one draw per
+    object per step, shared by the fleet); members' velocities come over the formation
+    links, non-members' (UOs, broken-down, discarded) from an alpha-beta filter.
     """
 
     def __init__(self, mission: Any, ids: Sequence[int] | None = None,
