@@ -267,12 +267,24 @@ class FleetController:
         self.n, self.dim, self.dt, self.gains = int(n), int(dim), float(dt), gains
         Ac, Bc, Cc, Dc = controller_state_space(gains)
         Ad, Bd = discretize_zoh(Ac, Bc, self.dt)
-        self.nc = Ac.shape[0]
-        # row-vector forms so that X (N, dim, nc) @ AdT is one matmul
+        self.nc = nc = Ac.shape[0]
+        # row-vector forms so that X (N dim, nc) @ AdT is one matmul
         self._AdT = Ad.T.copy()
         self._BdT = Bd.T.copy()                       # (3, nc): inputs [e, e', u]
         self._cc = Cc[0].copy()
         self._dp, self._dv = float(Dc[0, 0]), float(Dc[0, 1])
+        # fused product: rows [X, e_c, e_c'] (nc + 2) -> columns [X+ (nc), u_fb, unused]
+        # where X+ assumes the applied feedback equals u_fb (unsaturated); a saturated step
+        # adds (u_applied - u) Bd[:, 2] afterwards, which is the same exact-ZOH update.
+        bu = Bd[:, 2]
+        M = np.zeros((nc + 2, nc + 2))
+        M[:nc, :nc] = Ad.T + np.outer(Cc[0], bu)
+        M[nc, :nc] = Bd[:, 0] + self._dp * bu
+        M[nc + 1, :nc] = Bd[:, 1] + self._dv * bu
+        M[:nc, nc] = Cc[0]
+        M[nc, nc], M[nc + 1, nc] = self._dp, self._dv
+        self._M = M
+        self._bu = bu.copy()
         self.max_accel = np.broadcast_to(np.asarray(max_accel, float), (self.n,)).copy()
         self.max_speed = np.broadcast_to(np.asarray(max_speed, float), (self.n,)).copy()
         if np.any(self.max_accel <= 0) or np.any(self.max_speed <= 0):
@@ -287,25 +299,53 @@ class FleetController:
             self._v_gov = governor.speed_frac * self.max_speed
             self._w2 = -governor.wn ** 2
             self._2w = -2.0 * governor.wn
-        self.X = np.zeros((self.n, self.dim, self.nc))
+        rows = self.n * self.dim
+        # two (N dim, nc + 2) buffers [X | e_c | e_c'], swapped every step
+        self._Z = [np.zeros((rows, nc + 2)), np.zeros((rows, nc + 2))]
+        self._Xv = [z[:, :nc].reshape(self.n, self.dim, nc) for z in self._Z]
+        self._Ev = [z[:, nc].reshape(self.n, self.dim) for z in self._Z]
+        self._EDv = [z[:, nc + 1].reshape(self.n, self.dim) for z in self._Z]
+        self._cur = 0
         self.r = np.zeros((self.n, self.dim))
         self.rd = np.zeros((self.n, self.dim))
-        self.saturated = np.zeros(self.n, dtype=bool)
+        self._r_zero = True                           # r = r' = 0 everywhere
+        self._nosat = np.zeros(self.n, dtype=bool)
+        self.saturated = self._nosat
+        # squared limits for the fast-path test, (2, N): [error, error rate], [accel, speed]
+        if governor is not None:
+            self._lin2 = np.stack([self._e_lin ** 2, self._v_lin ** 2])
+        self._lim2 = np.stack([self.max_accel ** 2, self.max_speed ** 2])
+        self._w = np.zeros((2, self.n, self.dim))
+
+    @property
+    def X(self) -> np.ndarray:
+        """(N, dim, nc) float array: controller states [th, th', xk, z] per vehicle and axis."""
+        return self._Xv[self._cur]
+
+    @X.setter
+    def X(self, value: np.ndarray) -> None:
+        self._Xv[self._cur][...] = value
 
     def reset(self, index: int | np.ndarray | None = None) -> None:
         """Zero the internal states of vehicle rows ``index`` (all when None)."""
         sel = slice(None) if index is None else index
-        self.X[sel] = 0.0
+        self._Xv[self._cur][sel] = 0.0
         self.r[sel] = 0.0
         self.rd[sel] = 0.0
+        self._r_zero = not (self.r.any() or self.rd.any())
+        self.saturated = self.saturated.copy()
         self.saturated[sel] = False
 
     @staticmethod
     def _clip_norm(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
         """Scale rows of x (N, dim) so that |x_i| <= limit_i (limit > 0)."""
-        nrm = np.sqrt(np.einsum("ij,ij->i", x, x))
+        if x.shape[1] == 2:
+            nrm = np.hypot(x[:, 0], x[:, 1])
+        else:
+            nrm = np.sqrt(np.einsum("ij,ij->i", x, x))
         np.maximum(nrm, limit, out=nrm)
-        return x * (limit / nrm)[:, None]
+        np.divide(limit, nrm, out=nrm)
+        return x * nrm[:, None]
 
     def step(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
              a_ff: np.ndarray | None = None, active: np.ndarray | None = None) -> np.ndarray:
@@ -327,6 +367,42 @@ class FleetController:
         e = np.asarray(e, float)
         e_dot = np.asarray(e_dot, float)
         v = np.asarray(v, float)
+        if active is not None:
+            active = np.asarray(active, bool)
+            if active.all():
+                active = None
+        cur = self._cur
+        nxt = 1 - cur
+        Ev, EDv = self._Ev[cur], self._EDv[cur]
+        gov = self.governor is not None
+        if active is None and (not gov or self._r_zero):
+            # fast path: r = r' = 0 and (e, e') inside the linear range -> the governor is
+            # the identity; no clipping -> u_applied = u. Both are checked, else fall through.
+            Ev[...] = e
+            EDv[...] = e_dot
+            w = self._w
+            ok = True
+            if gov:
+                np.multiply(e, e, out=w[0])
+                np.multiply(e_dot, e_dot, out=w[1])
+                ok = bool((w.sum(axis=2) <= self._lin2).all())
+            if ok:
+                Zn = self._Z[nxt]
+                np.dot(self._Z[cur], self._M, out=Zn)
+                u = self._Ev[nxt] + a_ff if a_ff is not None else self._Ev[nxt].copy()
+                np.multiply(u, self.dt, out=w[1])
+                w[1] += v
+                w[0] = u
+                w *= w
+                if bool((w.sum(axis=2) <= self._lim2).all()):
+                    self._cur = nxt
+                    self.saturated = self._nosat
+                    return u
+        return self._step_general(e, e_dot, v, a_ff, active)
+
+    def _step_general(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
+                      a_ff: np.ndarray | None, active: np.ndarray | None) -> np.ndarray:
+        """:meth:`step` with the governor, saturation and inactive rows (no shortcut)."""
         clip = self._clip_norm
         gov = self.governor is not None
         if gov:
@@ -339,37 +415,55 @@ class FleetController:
             a_gov = clip(self._w2 * r + self._2w * rd, self._a_gov)
         else:
             ec, ecd = e, e_dot
-        X = self.X
-        u_fb = ((X.reshape(-1, self.nc) @ self._cc).reshape(ec.shape)
-                + self._dp * ec + self._dv * ecd)
+        cur = self._cur
+        nxt = 1 - cur
+        X = self._Xv[cur]
+        self._Ev[cur][...] = ec
+        self._EDv[cur][...] = ecd
+        Zn = self._Z[nxt]
+        np.dot(self._Z[cur], self._M, out=Zn)
+        u_fb = self._Ev[nxt].copy()
         u = u_fb + a_gov if gov else u_fb
         if a_ff is not None:
             u = u + a_ff
-        u_app = clip(u, self.max_accel)
-        v_next = clip(v + u_app * self.dt, self.max_speed)
-        u_app = clip((v_next - v) / self.dt, self.max_accel)
-        # feedback part actually applied: the IAS anti-windup input
-        u_fb_app = u_app - (u - u_fb)
-        nc = self.nc
-        Xn = (X.reshape(-1, nc) @ self._AdT
-              + np.stack((ec, ecd, u_fb_app), axis=-1).reshape(-1, 3) @ self._BdT
-              ).reshape(X.shape)
-        sat = np.abs(u_app - u).max(axis=-1) > self._sat_tol
+        w = self._w
+        w[0] = u
+        np.multiply(u, self.dt, out=w[1])
+        w[1] += v
+        w *= w
+        if bool((w.sum(axis=2) <= self._lim2).all()):
+            u_app = u                                 # within both limits: no clipping
+        else:
+            u_app = clip(u, self.max_accel)
+            v_next = clip(v + u_app * self.dt, self.max_speed)
+            u_app = clip((v_next - v) / self.dt, self.max_accel)
+        # feedback part actually applied (u_app - (u - u_fb)) is the IAS anti-windup input:
+        # X+ = Ad X + Bd [e_c, e_c', u_fb] + Bd[:, 2] (u_app - u)
+        if u_app is u:
+            sat = self._nosat
+        else:
+            delta = u_app - u
+            sat = np.abs(delta).max(axis=-1) > self._sat_tol
+            Zn[:, :self.nc] += delta.reshape(-1, 1) * self._bu
         if gov:
             # the offset moves along its path (exact for constant a_gov)
             dt = self.dt
             rn = r + rd * dt + (0.5 * dt * dt) * a_gov
             rdn = clip(rd + a_gov * dt, self._v_gov)
         if active is None:
-            self.X = Xn
+            self._cur = nxt
             if gov:
                 self.r, self.rd = rn, rdn
+                self._r_zero = not (rn.any() or rdn.any())
             self.saturated = sat
             return u_app
-        act = np.asarray(active, bool)
-        self.X = np.where(act[:, None, None], Xn, X)
+        act = active
+        Xn = self._Xv[nxt]
+        Xn[~act] = X[~act]
+        self._cur = nxt
         if gov:
             self.r = np.where(act[:, None], rn, self.r)
             self.rd = np.where(act[:, None], rdn, self.rd)
+            self._r_zero = not (self.r.any() or self.rd.any())
         self.saturated = sat & act
         return np.where(act[:, None], u_app, 0.0)

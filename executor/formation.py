@@ -19,7 +19,12 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-__all__ = ["Coupling", "formation_error", "coupling_matrix"]
+__all__ = ["Coupling", "formation_error", "coupling_matrix", "DENSE_BELOW"]
+
+#: Fleets smaller than this use dense (N, N) products, larger ones CSR (measured crossover
+#: of (N, N) @ (N, 6): dense 2.4 us / CSR 5.4 us at N = 50, 6.0 / 6.2 at 100, 18.6 / 7.8 at
+#: 200 on the project machine, chain topology).
+DENSE_BELOW = 100
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -72,6 +77,50 @@ class Coupling:
     def row_weight(self) -> np.ndarray:
         """(N,) sum over j of W[i, j]."""
         return self.W.sum(axis=1)
+
+    @cached_property
+    def W_product(self) -> Any:
+        """W for products: the dense array below :data:`DENSE_BELOW` vehicles, else CSR."""
+        return self.W if self.n < DENSE_BELOW else self.sparse_W
+
+    @cached_property
+    def error_operator(self) -> tuple[Any, np.ndarray]:
+        """(L, wr) with e = L (p - slot) - wr ref_p (and the same for rates) when every
+        vehicle is active and there are no extra nodes: L = I - W / tot (N, N) (dense below
+        :data:`DENSE_BELOW` vehicles, else CSR), wr = w_ref / tot (N,), tot = row weight +
+        w_ref (1 where 0)."""
+        tot = self.row_weight + self.w_ref
+        safe = np.where(tot > 0, tot, 1.0)
+        L = np.eye(self.n) - self.W / safe[:, None]
+        if self.n >= DENSE_BELOW:
+            from scipy.sparse import csr_matrix
+
+            L = csr_matrix(L)
+        return L, self.w_ref / safe
+
+    def nominal_offsets(self, slot: np.ndarray, slot_v: np.ndarray, ref_p: np.ndarray,
+                        ref_v: np.ndarray) -> np.ndarray:
+        """The constant part of the formation error on a whole precomputed plan.
+
+        Parameters
+        ----------
+        slot, slot_v : (K, N, D) float arrays [m], [m/s]; ref_p, ref_v : (K, D) [m], [m/s].
+
+        Returns
+        -------
+        (K, N, 2 D) float array C such that, with every vehicle active and no extra node,
+        ``[e, e_dot] = L @ [p, v] - C[k]`` (L, see :attr:`error_operator`) equals
+        :func:`formation_error` at step k (up to rounding).
+        """
+        L, wr = self.error_operator
+        S = np.concatenate([np.asarray(slot, float), np.asarray(slot_v, float)], axis=-1)
+        R = np.concatenate([np.asarray(ref_p, float), np.asarray(ref_v, float)], axis=-1)
+        K, n, d2 = S.shape
+        if hasattr(L, "tocsr"):
+            LS = (L @ S.transpose(1, 0, 2).reshape(n, K * d2)).reshape(n, K, d2).transpose(1, 0, 2)
+        else:
+            LS = np.einsum("ij,kjd->kid", L, S)
+        return LS + wr[None, :, None] * R[:, None, :]
 
     def index(self, vid: int) -> int:
         """Row of vehicle id ``vid``."""
@@ -204,7 +253,15 @@ def formation_error(c: Coupling, p: np.ndarray, v: np.ndarray, slot: np.ndarray,
     v = np.asarray(v, float)
     slot = np.asarray(slot, float)
     slot_v = np.asarray(slot_v, float)
-    S = c.sparse_W
+    if active is None and (extra_i is None or not len(extra_i)) and c.n < DENSE_BELOW:
+        # the common case, one dense product with the precomputed normalised operator
+        L, wr = c.error_operator
+        d = p.shape[1]
+        E = L @ np.concatenate([p - slot, v - slot_v], axis=1)
+        E[:, :d] -= wr[:, None] * np.asarray(ref_p, float)[None, :]
+        E[:, d:] -= wr[:, None] * np.asarray(ref_v, float)[None, :]
+        return E[:, :d], E[:, d:]
+    S = c.W_product
     w_ref = c.w_ref
     q = p - slot                       # neighbour j says i belongs at p_j - slot_j + slot_i
     qv = v - slot_v
