@@ -1,0 +1,67 @@
+"""Every scenario run (missions/scenarios/*.yaml, Fig. 5 also in predictive mode) in real
+PyBullet: zero danger entries and collisions recounted from trajectory.csv, mission completed.
+
+Criterion (SPEC Sec. 1, paper Sec. II-B, as executor/safety.py counts it): a danger entry is
+a rising edge of "centre distance < danger_radius_i + radius_j" for a formation member i
+(role rv / nrv in trajectory.csv, a runaway member included) and any other object j; with
+two vehicles the larger bound applies. Recounted at the 20 Hz log rate; the runtime's own
+60 Hz count (summary.json, danger_violation events) must be zero as well.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sc_cases import CASES
+from sc_harness import run_keys, scenario_names
+
+pytestmark = pytest.mark.scenario
+KEYS = run_keys()
+
+
+def test_every_scenario_mission_has_a_case():
+    # a new mission file in missions/scenarios must state its intruders and bound
+    assert sorted(set(scenario_names())) == sorted({k.partition("@")[0] for k in CASES})
+    assert set(KEYS) == set(CASES)
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_no_danger_entry_recounted_from_trajectory(scenario, key):
+    r = scenario(key)
+    s = r.safety()
+    assert s.entries == [], f"{key}: danger entries {s.entries[:5]}"
+    assert s.min_margin_m > 0.0          # centre distance - danger_i - radius_j [m]
+    # the runtime's 60 Hz monitor agrees (summary.json and events.jsonl)
+    assert r.summary["danger_violations"] == 0
+    assert r.of_type("danger_violation") == []
+    # and with executor.safety.recount on the same rows (every vehicle's disc counts there)
+    from executor.safety import recount
+
+    tr = r.traj
+    rad = {v.id: v.radius for v in r.mission.vehicles} | {u.id: u.radius for u in r.mission.uos}
+    dan = {v.id: v.danger_radius for v in r.mission.vehicles}
+    mon = recount(tr["t"], tr["id"], np.column_stack([tr["x"], tr["y"]]), rad, dan)
+    assert mon.episodes == []
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_no_collision(scenario, key):
+    r = scenario(key)
+    assert r.summary["collisions"] == 0
+    assert r.of_type("collision") == []
+    # independent: every surface gap logged stays positive [m]
+    assert r.safety().min_gap_m > 0.0
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_mission_completed_and_ok(scenario, key):
+    r = scenario(key)
+    s = r.summary
+    assert s["completed"] is True and s["interrupted"] is False
+    assert s["goal_reached"] is True
+    # summary.ok (exit code 0 of formca execute) = completed, goal, no collision, no entry
+    assert r.ok is True
+    assert "failures" not in s
+    ends = r.of_type("mission_end")
+    assert len(ends) == 1 and ends[0]["completed"] is True and ends[0]["goal_reached"] is True
