@@ -312,10 +312,18 @@ class FleetController:
         self._nosat = np.zeros(self.n, dtype=bool)
         self.saturated = self._nosat
         # squared limits for the fast-path test, (2, N): [error, error rate], [accel, speed]
+        # a row is within its limit when |x|^2 / limit^2 <= 1; rows [0 .. N) are the first
+        # quantity (error | accel), rows [N .. 2N) the second (error rate | speed)
         if governor is not None:
-            self._lin2 = np.stack([self._e_lin ** 2, self._v_lin ** 2])
-        self._lim2 = np.stack([self.max_accel ** 2, self.max_speed ** 2])
+            self._inv_lin2 = 1.0 / np.concatenate([self._e_lin ** 2, self._v_lin ** 2])
+        self._inv_lim2 = 1.0 / np.concatenate([self.max_accel ** 2, self.max_speed ** 2])
+        self._ones = np.ones(self.dim)
         self._w = np.zeros((2, self.n, self.dim))
+
+    @property
+    def n_saturated(self) -> int:
+        """Number of vehicle rows whose command was clipped at the last step."""
+        return 0 if self.saturated is self._nosat else int(self.saturated.sum())
 
     @property
     def X(self) -> np.ndarray:
@@ -385,7 +393,9 @@ class FleetController:
             if gov:
                 np.multiply(e, e, out=w[0])
                 np.multiply(e_dot, e_dot, out=w[1])
-                ok = bool((w.sum(axis=2) <= self._lin2).all())
+                s = w.reshape(-1, self.dim) @ self._ones
+                s *= self._inv_lin2
+                ok = float(s.max()) <= 1.0
             if ok:
                 Zn = self._Z[nxt]
                 np.dot(self._Z[cur], self._M, out=Zn)
@@ -394,7 +404,9 @@ class FleetController:
                 w[1] += v
                 w[0] = u
                 w *= w
-                if bool((w.sum(axis=2) <= self._lim2).all()):
+                s = w.reshape(-1, self.dim) @ self._ones
+                s *= self._inv_lim2
+                if float(s.max()) <= 1.0:
                     self._cur = nxt
                     self.saturated = self._nosat
                     return u
@@ -431,7 +443,9 @@ class FleetController:
         np.multiply(u, self.dt, out=w[1])
         w[1] += v
         w *= w
-        if bool((w.sum(axis=2) <= self._lim2).all()):
+        s = w.reshape(-1, self.dim) @ self._ones
+        s *= self._inv_lim2
+        if float(s.max()) <= 1.0:
             u_app = u                                 # within both limits: no clipping
         else:
             u_app = clip(u, self.max_accel)

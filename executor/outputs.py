@@ -1,7 +1,8 @@
 """Run outputs (SPEC Sec. 4): streamed, flushed trajectory.csv / events.jsonl, atomic summary.json.
 
-Only formats, writes and reads files; no simulation, no figures. Every write is flushed so
-a killed run leaves valid files up to that moment; summary.json is replaced atomically.
+Only formats, writes and reads files; no simulation, no figures. Events are flushed per
+write, trajectory rows at least every 50 ms of wall time, so a killed run leaves valid files
+up to about that moment; summary.json is replaced atomically.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -20,28 +22,53 @@ _ROW = "%.3f,%d,%s,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%s"
 
 
 class TrajectoryWriter:
-    """Streams trajectory.csv: one row per object per logged step, flushed per step."""
+    """Streams trajectory.csv: one row per object per logged step.
 
-    def __init__(self, path: str | Path) -> None:
+    Rows are flushed at most every ``flush_s`` seconds of wall time (and at
+    :meth:`close`), so a killed run leaves valid rows up to that moment; a torn last line is
+    ignored by :func:`read_trajectory`.
+    """
+
+    def __init__(self, path: str | Path, flush_s: float = 0.05) -> None:
         self.path = Path(path)
         self._f = open(self.path, "w", encoding="utf-8", newline="\n")
         self._f.write(TRAJECTORY_HEADER + "\n")
         self._f.flush()
         self.rows = 0
+        self.flush_s = float(flush_s)
+        self._next_flush = time.perf_counter() + self.flush_s
+        self._tmpl: dict[tuple, str] = {}
+
+    def _template(self, i: int, k: str, role: str) -> str:
+        """Row template for (id, kind, role): the fixed fields preformatted once."""
+        key = (i, k, role)
+        tm = self._tmpl.get(key)
+        if tm is None:
+            tm = f"%s,{int(i)},{k},%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,{role}\n"
+            self._tmpl[key] = tm
+        return tm
 
     def write_step(self, t: float, ids: Iterable[int], kinds: Iterable[str], p: np.ndarray,
                    v: np.ndarray, speed: np.ndarray, heading: np.ndarray,
                    formation_error: np.ndarray, roles: Iterable[str]) -> None:
         """One logged step. p, v : (N, 2) [m], [m/s]; speed, heading, formation_error : (N,)
         [m/s], [rad], [m] (nan for objects without one, e.g. UOs)."""
-        rows = np.column_stack([p, v, speed, heading, formation_error]).tolist()
-        row = _ROW
+        ts = "%.3f" % t
+        tmpl = self._template
+        p = np.asarray(p, float).tolist()
+        v = np.asarray(v, float).tolist()
         text = "".join(
-            row % (t, i, k, r[0], r[1], r[2], r[3], r[4], r[5], r[6], role) + "\n"
-            for i, k, r, role in zip(ids, kinds, rows, roles))
+            tmpl(i, k, role) % (ts, px, py, vx, vy, s, h, e)
+            for i, k, (px, py), (vx, vy), s, h, e, role in zip(
+                ids, kinds, p, v, np.asarray(speed, float).tolist(),
+                np.asarray(heading, float).tolist(), np.asarray(formation_error, float).tolist(),
+                roles))
         self._f.write(text.replace("-0.0000,", "0.0000,"))
-        self._f.flush()
-        self.rows += len(rows)
+        now = time.perf_counter()
+        if now >= self._next_flush:
+            self._f.flush()
+            self._next_flush = now + self.flush_s
+        self.rows += len(p)
 
     def close(self) -> None:
         if not self._f.closed:

@@ -426,7 +426,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     (``completed: false, interrupted: true``).
     """
     from executor.controller import FleetController, gains_for
-    from executor.formation import Coupling, formation_error
+    from executor.formation import DENSE_BELOW, Coupling, formation_error
     from executor.outputs import EventWriter, TrajectoryWriter, write_summary
     from executor.safety import ObstacleGeometry, SafetyMonitor
     from executor.world import World
@@ -582,9 +582,21 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         last_t = 0.0
         seg_prev = int(plan.segment[0])
         names = [g.formation for g in schedule.segments]
+        # the nominal part of every formation error, precomputed on the plan: with the
+        # default (no-op) Level 2 stage, [e, e'] = L [p, v] - C[k] is one small product
+        fast = stage is None and coupling.n < DENSE_BELOW
+        if fast:
+            L_op = coupling.error_operator[0]
+            C4 = coupling.nominal_offsets(plan.slot, plan.slot_v, plan.ref_p, plan.ref_v)
+            C6 = np.zeros((K, n, 6))
+            C6[..., 0:2] = C4[..., 0:2]
+            C6[..., 3:5] = C4[..., 2:4]
+            del C4
+        t_list = plan.t.tolist()
+        seg_list = plan.segment.tolist()
         loop0 = time.perf_counter()
         for k in range(K):
-            t = float(plan.t[k])
+            t = t_list[k]
             last_t = t
             if stop["sig"] is not None:
                 break
@@ -594,11 +606,16 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 world.set_states(uo_rows, np.where(upres[:, None], up, park), np.where(upres[:, None], uv, 0.0))
                 present_all[n:] = upres
             # ---------------------------------------------------------------- sense
-            P_all, V_all = world.read_states()
+            A = world.read_pv()                                   # (N + M, 6)
+            P_all, V_all = A[:, 0:2], A[:, 3:5]
             P, V = P_all[:n], V_all[:n]
-            Ps = P + rng.normal(0.0, noise, P.shape) if noise > 0 else P
+            if noise > 0:
+                dP = rng.normal(0.0, noise, P.shape)
+                Ps = P + dP
+            else:
+                Ps = P
             # ---------------------------------------------------------------- events from the schedule
-            seg = int(plan.segment[k])
+            seg = seg_list[k]
             if seg != seg_prev:
                 evw.write(t, "formation_switch", **{"from": names[seg_prev], "to": names[seg],
                           "segment": seg, "s": float(plan.s[k])})
@@ -608,8 +625,18 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             # ---------------------------------------------------------------- level 2 + controller
             if stage is None:
                 extra = simple.step(t, Ps, V, evbuf)
-                e, ed = formation_error(coupling, Ps, V, plan.slot[k], plan.slot_v[k], plan.ref_p[k],
-                                        plan.ref_v[k], **(extra or {}))
+                if fast and not extra:
+                    if noise > 0:
+                        As = A[:n].copy()
+                        As[:, 0:2] += dP
+                    else:
+                        As = A[:n]
+                    E = L_op @ As
+                    E -= C6[k]
+                    e, ed = E[:, 0:2], E[:, 3:5]
+                else:
+                    e, ed = formation_error(coupling, Ps, V, plan.slot[k], plan.slot_v[k],
+                                            plan.ref_p[k], plan.ref_v[k], **(extra or {}))
                 u = ctrl.step(e, ed, V, plan.a_ff[k])
             else:
                 o = stage.step(t, P, V, None, upres, up, v_ref=plan.ref_v[k] + plan.slot_v[k])
@@ -636,7 +663,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     ev = dict(ev)
                     evw.write(ev.pop("t", t), ev.pop("type"), **ev)
                 evbuf.clear()
-            sat_steps += int(ctrl.saturated.sum())
+            sat_steps += ctrl.n_saturated
             # ---------------------------------------------------------------- safety (positions)
             if m_uo:
                 P_all = P_all.copy()
@@ -647,23 +674,29 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             # ---------------------------------------------------------------- log
             if k % log_every == 0:
                 plane_fixes += world.keep_planar()
-                speed = np.hypot(V[:, 0], V[:, 1])
-                moving = speed >= hold_speed
-                hold = np.where(moving, np.arctan2(V[:, 1], V[:, 0]), hold)
+                vx, vy = V[:, 0], V[:, 1]
+                speed = np.hypot(vx, vy)
+                hold = hold.copy()
+                np.copyto(hold, np.arctan2(vy, vx), where=speed >= hold_speed)
                 rv_h = float(hold[rv])
                 c, s_ = math.cos(rv_h), math.sin(rv_h)
-                rel = plan.rel[k] - plan.rel[k][rv]
-                tgt = P[rv] + np.column_stack([c * rel[:, 0] - s_ * rel[:, 1], s_ * rel[:, 0] + c * rel[:, 1]])
+                relk = plan.rel[k]
+                rel = relk - relk[rv]
+                # R(h) rel as rows: rel @ [[c, s], [-s, c]]
+                tgt = P[rv] + rel @ np.array(((c, s_), (-s_, c)))
                 d = P - tgt
                 d[rv] = P[rv] - plan.ref_p[k]
                 err = np.hypot(d[:, 0], d[:, 1])
-                if not members.all():
+                all_members = stage is None or bool(members.all())
+                if not all_members:
                     err = np.where(members, err, np.nan)
                 np.fmax(err_max, err, out=err_max)
                 err_last = err
                 # tracking error of the nominal slot (frame at the reference point), diagnostics
-                q = P - (plan.ref_p[k] + plan.slot[k] - plan.slot[k][rv])
-                np.fmax(track_max, np.where(members, np.hypot(q[:, 0], q[:, 1]), np.nan), out=track_max)
+                slk = plan.slot[k]
+                q = P - (plan.ref_p[k] + slk - slk[rv])
+                qn = np.hypot(q[:, 0], q[:, 1])
+                np.fmax(track_max, qn if all_members else np.where(members, qn, np.nan), out=track_max)
                 if m_uo:
                     rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
                     us = np.hypot(uv[:, 0], uv[:, 1])
@@ -677,7 +710,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
                 dw = np.hypot(waypoints[:, 0] - P[rv, 0], waypoints[:, 1] - P[rv, 1])
                 np.minimum(wp_min, dw, out=wp_min)
-                emax = float(np.nanmax(err)) if members.any() else 0.0
+                if all_members:
+                    emax = max(err.tolist()) if n else 0.0
+                else:
+                    emax = float(np.nanmax(err)) if members.any() else 0.0
                 if reach_pending and plan.s[k] >= reach_from_s and emax < config.reached_tol_m:
                     evw.write(t, "formation_reached", formation=names[seg], max_error_m=emax)
                     reach_pending = False

@@ -26,6 +26,11 @@ import numpy as np
 #: (above it, obstacle queries are skipped and the reported minimum is a sampled one).
 CLEARANCE_EXACT_BELOW_M = 3.0
 
+#: Up to this many pairs (about 100 objects) pair differences are one dense product D p
+#: (D: (pairs, N) of +1 / -1; 0.7 us for 3 vehicles, 10 us for 50 against 1.8 / 27 us by
+#: fancy indexing), above it p[i] - p[j].
+DENSE_PAIRS_MAX = 5000
+
 
 @dataclass(frozen=True)
 class ObstacleGeometry:
@@ -151,6 +156,19 @@ class SafetyMonitor:
         self._pair_bound = self._bound[iu]
         self._pair_rsum = self._rsum[iu]
         self._pair_in = np.zeros(len(iu[0]), bool)
+        self._pair_any = False
+        # pair differences as one product: q = D p, D (pairs, N) with +1 / -1 entries
+        npair = len(iu[0])
+        self._D = None
+        if npair <= DENSE_PAIRS_MAX:
+            self._D = np.zeros((npair, n))
+            self._D[np.arange(npair), iu[0]] = 1.0
+            self._D[np.arange(npair), iu[1]] = -1.0
+        # squared centre distance below which a pair needs the full check (danger bound or
+        # a new minimum separation); refreshed whenever the minimum changes
+        self._pair_lim2 = np.full(npair, np.inf)
+        self._Ds = np.zeros_like(self._D) if self._D is not None else None  # D / lim (0: lim inf)
+        self._ones = np.ones(2)
         self._ob_in = np.zeros((n, self.obstacles.n if self.obstacles else 0), bool)
         self._ctrl = ctrl
         self._next_obstacle_check = -np.inf
@@ -162,6 +180,22 @@ class SafetyMonitor:
         objects not in the world yet. Returns the episodes that start now."""
         new: list[Episode] = []
         i, j = self._iu
+        if len(i) and present is None:
+            # cheap screen: nothing changes unless a pair is inside its danger bound or
+            # closer than the running minimum separation (then the full check below runs)
+            if self._D is not None:
+                q = self._Ds @ p                    # (p_i - p_j) / lim
+                q *= q
+                hit = float((q @ self._ones).min()) < 1.0
+            else:
+                q = p[i] - p[j]
+                q *= q
+                hit = bool((q.sum(axis=1) < self._pair_lim2).any())
+            if not hit:
+                if self._pair_any:
+                    self._pair_in[:] = False
+                    self._pair_any = False
+                i = ()
         if len(i):
             q = p[i] - p[j]
             d = np.hypot(q[:, 0], q[:, 1])
@@ -179,6 +213,12 @@ class SafetyMonitor:
                 for k in np.flatnonzero(start):
                     new.append(Episode(float(t), int(self.ids[i[k]]), int(self.ids[j[k]]), float(d[k])))
             self._pair_in = inside
+            self._pair_any = bool(inside.any())
+            lim = np.maximum(self._pair_bound, self.min_separation_m + self._pair_rsum)
+            lim = lim * (1.0 + 1e-9)                        # the screen errs on the safe side
+            self._pair_lim2 = lim * lim
+            if self._D is not None:
+                self._Ds = self._D / np.maximum(lim, 1e-12)[:, None]
         if self.obstacles is not None and self.obstacles.n and t >= self._next_obstacle_check:
             dob = self.obstacles.distances(p)                      # (N, M)
             ctrl = self._ctrl if present is None else (self._ctrl & present)

@@ -163,24 +163,36 @@ class World:
 
         Returns
         -------
-        p, v : (N, 2) float arrays [m], [m/s], in :attr:`bodies` order.
+        p, v : (N, 2) float arrays [m], [m/s], in :attr:`bodies` order (views into
+        :meth:`read_pv`'s array).
+        """
+        A = self.read_pv()
+        return A[:, 0:2], A[:, 3:5]
+
+    def read_pv(self) -> np.ndarray:
+        """Positions and velocities of every moving body in one array (2 getters per body).
+
+        Returns
+        -------
+        (N, 6) float array [x, y, z, vx, vy, vz] [m], [m/s], in :attr:`bodies` order.
         """
         p, cid = self._p, self.cid
         getp, getv = p.getBasePositionAndOrientation, p.getBaseVelocity
-        pos = [getp(b, physicsClientId=cid)[0] for b in self.bodies]
-        vel = [getv(b, physicsClientId=cid)[0] for b in self.bodies]
-        P = np.array(pos, dtype=float).reshape(-1, 3)
-        V = np.array(vel, dtype=float).reshape(-1, 3)
-        self._last = (P, V)
-        return P[:, :2], V[:, :2]
+        flat: list = []
+        for b in self.bodies:
+            flat += getp(b, physicsClientId=cid)[0]
+            flat += getv(b, physicsClientId=cid)[0]
+        A = np.array(flat, dtype=float).reshape(-1, 6)
+        self._last = A
+        return A
 
     def keep_planar(self) -> int:
         """Put bodies that drifted out of the plane (|z| or |vz| > :data:`Z_TOLERANCE_M`) at
         the last :meth:`read_states` back to z = 0; returns how many (the runtime calls this
         at its log rate; it has never been non-zero in our missions)."""
-        P, V = getattr(self, "_last", (np.zeros((0, 3)), np.zeros((0, 3))))
-        if P.size and (np.abs(P[:, 2]).max() > Z_TOLERANCE_M or np.abs(V[:, 2]).max() > Z_TOLERANCE_M):
-            return self._flatten(P, V)
+        A = getattr(self, "_last", None)
+        if A is not None and A.size and float(np.abs(A[:, 2::3]).max()) > Z_TOLERANCE_M:
+            return self._flatten(A[:, 0:3], A[:, 3:6])
         return 0
 
     def _flatten(self, P: np.ndarray, V: np.ndarray) -> None:
@@ -213,16 +225,16 @@ class World:
         at every sub-step; return every contact pair (deduplicated, deepest penetration)
         seen at any sub-step."""
         p, cid = self._p, self.cid
-        F = (np.asarray(accel, float) * self.masses[:, None]).tolist()
+        pairs = [(b, (m * fx, m * fy, 0.0)) for b, m, (fx, fy) in
+                 zip(self.bodies, self.masses.tolist(), np.asarray(accel, float).tolist())]
         apply, stepsim, getc = p.applyExternalForce, p.stepSimulation, p.getContactPoints
         frame = p.WORLD_FRAME
-        bodies = self.bodies
         pos0 = self._zero
         seen: dict[tuple[int, int], float] = {}
         for _ in range(substeps):
-            for b, (fx, fy) in zip(bodies, F):
+            for b, f in pairs:
                 # linkIndex -1 with WORLD_FRAME: the force acts at the base's centre of mass
-                apply(b, -1, (fx, fy, 0.0), pos0, frame, physicsClientId=cid)
+                apply(b, -1, f, pos0, frame, physicsClientId=cid)
             stepsim(physicsClientId=cid)
             if contacts:
                 for c in getc(physicsClientId=cid):
