@@ -61,7 +61,8 @@ def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: lis
 def breakdown(mission, schedule) -> dict[str, float]:
     """Microseconds per control step spent in each stage of one run (wrapped timers; the
     wrappers add ~1 us per call). Keys: world.read_states, level2+formation_error,
-    controller, safety, log (trajectory rows), world.step (physics), other (the loop)."""
+    controller, safety, log (trajectory rows), world.step (physics), other (the loop; with
+    the default Level 2 stage it includes the formation error, one precomputed product)."""
     import executor.controller as C
     import executor.formation as F
     import executor.outputs as O
@@ -83,7 +84,7 @@ def breakdown(mission, schedule) -> dict[str, float]:
             return r
         setattr(obj, name, g)
 
-    wrap(W.World, "read_states", "world.read_states (per-body getters)")
+    wrap(W.World, "read_pv", "world.read_pv (per-body getters)")
     wrap(W.World, "step", "world.step (forces + physics + contacts)")
     wrap(C.FleetController, "step", "controller (executor/controller.py)")
     wrap(F, "formation_error", "formation_error (executor/formation.py)")

@@ -319,6 +319,12 @@ class FleetController:
         self._inv_lim2 = 1.0 / np.concatenate([self.max_accel ** 2, self.max_speed ** 2])
         self._ones = np.ones(self.dim)
         self._w = np.zeros((2, self.n, self.dim))
+        # fast path: rows [e (N), e' (N), u (N), v + u dt (N)] in one test
+        self._w4 = np.zeros((4, self.n, self.dim))
+        self._inv4_nogov = np.concatenate([np.zeros(2 * self.n), self._inv_lim2])
+        self._inv4 = (np.concatenate([self._inv_lin2, self._inv_lim2]) if governor is not None
+                      else self._inv4_nogov)
+        self._small = self.n <= 32
 
     @property
     def n_saturated(self) -> int:
@@ -379,37 +385,30 @@ class FleetController:
             active = np.asarray(active, bool)
             if active.all():
                 active = None
-        cur = self._cur
-        nxt = 1 - cur
-        Ev, EDv = self._Ev[cur], self._EDv[cur]
         gov = self.governor is not None
         if active is None and (not gov or self._r_zero):
             # fast path: r = r' = 0 and (e, e') inside the linear range -> the governor is
-            # the identity; no clipping -> u_applied = u. Both are checked, else fall through.
-            Ev[...] = e
-            EDv[...] = e_dot
-            w = self._w
-            ok = True
-            if gov:
-                np.multiply(e, e, out=w[0])
-                np.multiply(e_dot, e_dot, out=w[1])
-                s = w.reshape(-1, self.dim) @ self._ones
-                s *= self._inv_lin2
-                ok = float(s.max()) <= 1.0
-            if ok:
-                Zn = self._Z[nxt]
-                np.dot(self._Z[cur], self._M, out=Zn)
-                u = self._Ev[nxt] + a_ff if a_ff is not None else self._Ev[nxt].copy()
-                np.multiply(u, self.dt, out=w[1])
-                w[1] += v
-                w[0] = u
-                w *= w
-                s = w.reshape(-1, self.dim) @ self._ones
-                s *= self._inv_lim2
-                if float(s.max()) <= 1.0:
-                    self._cur = nxt
-                    self.saturated = self._nosat
-                    return u
+            # the identity; no clipping -> u_applied = u. One test checks both after the
+            # product (its result lands in the other buffer, so a miss costs nothing).
+            cur = self._cur
+            nxt = 1 - cur
+            self._Ev[cur][...] = e
+            self._EDv[cur][...] = e_dot
+            np.dot(self._Z[cur], self._M, out=self._Z[nxt])
+            u = self._Ev[nxt] + a_ff if a_ff is not None else self._Ev[nxt].copy()
+            w = self._w4
+            w[0] = e
+            w[1] = e_dot
+            w[2] = u
+            np.multiply(u, self.dt, out=w[3])
+            w[3] += v
+            w *= w
+            s = w.reshape(-1, self.dim) @ self._ones
+            s *= self._inv4 if gov else self._inv4_nogov
+            if (max(s.tolist()) if self._small else float(s.max())) <= 1.0:
+                self._cur = nxt
+                self.saturated = self._nosat
+                return u
         return self._step_general(e, e_dot, v, a_ff, active)
 
     def _step_general(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,

@@ -112,15 +112,21 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def write_summary(path: str | Path, summary: Mapping[str, Any]) -> None:
-    """Write summary.json atomically (temp file + fsync + rename)."""
+def write_summary(path: str | Path, summary: Mapping[str, Any], durable: bool = True) -> None:
+    """Write summary.json atomically (temp file + rename; + fsync when ``durable``).
+
+    Without fsync the replacement is still atomic for a killed process (the page cache
+    survives it), only not across an OS crash; the runtime's periodic in-run rewrites use
+    that (an fsync costs about 1.5 ms), the first and the final summary are durable.
+    """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", encoding="utf-8") as f:
         json.dump(_jsonable(dict(summary)), f, indent=2)
         f.write("\n")
         f.flush()
-        os.fsync(f.fileno())
+        if durable:
+            os.fsync(f.fileno())
     os.replace(tmp, path)
 
 

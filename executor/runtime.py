@@ -592,6 +592,9 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             C6[..., 0:2] = C4[..., 0:2]
             C6[..., 3:5] = C4[..., 2:4]
             del C4
+        # log-rate quantities relative to the initial RV (recomputed after a handover)
+        rel_rv0 = plan.rel - plan.rel[:, rv0:rv0 + 1]
+        nom_rv0 = plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1]
         t_list = plan.t.tolist()
         seg_list = plan.segment.tolist()
         loop0 = time.perf_counter()
@@ -680,8 +683,11 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 np.copyto(hold, np.arctan2(vy, vx), where=speed >= hold_speed)
                 rv_h = float(hold[rv])
                 c, s_ = math.cos(rv_h), math.sin(rv_h)
-                relk = plan.rel[k]
-                rel = relk - relk[rv]
+                if rv == rv0:
+                    rel = rel_rv0[k]
+                else:
+                    relk = plan.rel[k]
+                    rel = relk - relk[rv]
                 # R(h) rel as rows: rel @ [[c, s], [-s, c]]
                 tgt = P[rv] + rel @ np.array(((c, s_), (-s_, c)))
                 d = P - tgt
@@ -693,8 +699,11 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 np.fmax(err_max, err, out=err_max)
                 err_last = err
                 # tracking error of the nominal slot (frame at the reference point), diagnostics
-                slk = plan.slot[k]
-                q = P - (plan.ref_p[k] + slk - slk[rv])
+                if rv == rv0:
+                    q = P - nom_rv0[k]
+                else:
+                    slk = plan.slot[k]
+                    q = P - (plan.ref_p[k] + slk - slk[rv])
                 qn = np.hypot(q[:, 0], q[:, 1])
                 np.fmax(track_max, qn if all_members else np.where(members, qn, np.nan), out=track_max)
                 if m_uo:
@@ -730,7 +739,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     next_progress += 1.0
                 if t >= next_summary:
                     write_summary(out / "summary.json",
-                                  summary_now(False, False, False, t, err_max, err_last, {}).as_dict())
+                                  summary_now(False, False, False, t, err_max, err_last, {}).as_dict(),
+                                  durable=False)
                     next_summary += config.summary_every_s
                 if completed:
                     steps_done += 1

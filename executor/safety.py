@@ -186,7 +186,8 @@ class SafetyMonitor:
             if self._D is not None:
                 q = self._Ds @ p                    # (p_i - p_j) / lim
                 q *= q
-                hit = float((q @ self._ones).min()) < 1.0
+                s = q @ self._ones
+                hit = (min(s.tolist()) if len(s) <= 64 else float(s.min())) < 1.0
             else:
                 q = p[i] - p[j]
                 q *= q
@@ -214,8 +215,10 @@ class SafetyMonitor:
                     new.append(Episode(float(t), int(self.ids[i[k]]), int(self.ids[j[k]]), float(d[k])))
             self._pair_in = inside
             self._pair_any = bool(inside.any())
-            lim = np.maximum(self._pair_bound, self.min_separation_m + self._pair_rsum)
-            lim = lim * (1.0 + 1e-9)                        # the screen errs on the safe side
+            # the danger bound with a margin (the screen errs on the safe side); the minimum
+            # separation without one (a pair staying at the minimum does not re-trigger)
+            lim = np.maximum(self._pair_bound * (1.0 + 1e-9),
+                             self.min_separation_m + self._pair_rsum)
             self._pair_lim2 = lim * lim
             if self._D is not None:
                 self._Ds = self._D / np.maximum(lim, 1e-12)[:, None]
