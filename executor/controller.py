@@ -325,6 +325,12 @@ class FleetController:
         self._inv4 = (np.concatenate([self._inv_lin2, self._inv_lim2]) if governor is not None
                       else self._inv4_nogov)
         self._small = self.n <= 32
+        if governor is not None:
+            # governed test rows: [a_gov (N), u (N), v + u dt (N), r' + a_gov dt (N)]
+            self._inv4_gov = 1.0 / np.concatenate([self._a_gov ** 2, self.max_accel ** 2,
+                                                   self.max_speed ** 2, self._v_gov ** 2])
+            self._g2 = np.zeros((2, self.n, self.dim))
+            self._w2buf = np.zeros((2, self.n, self.dim))
 
     @property
     def n_saturated(self) -> int:
@@ -409,7 +415,63 @@ class FleetController:
                 self._cur = nxt
                 self.saturated = self._nosat
                 return u
+        if active is None and gov:
+            u = self._step_governed(e, e_dot, v, a_ff)
+            if u is not None:
+                return u
         return self._step_general(e, e_dot, v, a_ff, active)
+
+    def _step_governed(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
+                       a_ff: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`step` with a moving governor offset when no norm clip would act: every
+        clip of :meth:`_step_general` is replaced by the test |x_i| <= limit_i (a clip that
+        does not act is the identity). Returns None, with no state changed, when a test
+        fails (then :meth:`_step_general` runs)."""
+        dim = self.dim
+        ones = self._ones
+        pick = max if self._small else np.max
+        G = self._g2
+        np.subtract(e, self.r, out=G[0])
+        np.subtract(e_dot, self.rd, out=G[1])
+        w = self._w2buf
+        np.multiply(G, G, out=w)
+        s = w.reshape(-1, dim) @ ones
+        s *= self._inv_lin2
+        if pick(s.tolist() if self._small else s) > 1.0:
+            return None
+        ec, ecd = G[0], G[1]
+        r = e - ec
+        rd = e_dot - ecd
+        a_gov = self._w2 * r
+        a_gov += self._2w * rd
+        dt = self.dt
+        cur = self._cur
+        nxt = 1 - cur
+        self._Ev[cur][...] = ec
+        self._EDv[cur][...] = ecd
+        np.dot(self._Z[cur], self._M, out=self._Z[nxt])
+        u = self._Ev[nxt] + a_gov
+        if a_ff is not None:
+            u += a_ff
+        rdn = a_gov * dt
+        rdn += rd
+        w4 = self._w4
+        w4[0] = a_gov
+        w4[1] = u
+        np.multiply(u, dt, out=w4[2])
+        w4[2] += v
+        w4[3] = rdn
+        w4 *= w4
+        s = w4.reshape(-1, dim) @ ones
+        s *= self._inv4_gov
+        if pick(s.tolist() if self._small else s) > 1.0:
+            return None
+        rn = r + rd * dt + (0.5 * dt * dt) * a_gov
+        self._cur = nxt
+        self.r, self.rd = rn, rdn
+        self._r_zero = not (rn.any() or rdn.any())
+        self.saturated = self._nosat
+        return u
 
     def _step_general(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
                       a_ff: np.ndarray | None, active: np.ndarray | None) -> np.ndarray:

@@ -171,6 +171,8 @@ class SafetyMonitor:
         self._ones = np.ones(2)
         self._ob_in = np.zeros((n, self.obstacles.n if self.obstacles else 0), bool)
         self._ctrl = ctrl
+        self._all_ctrl = bool(ctrl.all())
+        self._ob_any = False
         self._next_obstacle_check = -np.inf
         if self.max_speed is not None:
             self.max_speed = np.broadcast_to(np.asarray(self.max_speed, float), (n,)).copy()
@@ -224,6 +226,10 @@ class SafetyMonitor:
                 self._Ds = self._D / np.maximum(lim, 1e-12)[:, None]
         if self.obstacles is not None and self.obstacles.n and t >= self._next_obstacle_check:
             dob = self.obstacles.distances(p)                      # (N, M)
+            if present is None and self._all_ctrl:
+                self._obstacles_lean(t, dob, new)
+                self.episodes.extend(new)
+                return new
             ctrl = self._ctrl if present is None else (self._ctrl & present)
             clear = np.where(ctrl[:, None], dob - self.radius[:, None], np.inf)
             m = float(clear.min())
@@ -235,6 +241,7 @@ class SafetyMonitor:
                 for a, k in zip(*np.nonzero(start)):
                     new.append(Episode(float(t), int(self.ids[a]), -1 - int(k), float(dob[a, k])))
             self._ob_in = inside
+            self._ob_any = bool(inside.any())
             if self.max_speed is not None:
                 # skip the obstacle query while no vehicle can have come closer than both
                 # its danger radius and the running minimum clearance (exact, not sampled)
@@ -245,6 +252,28 @@ class SafetyMonitor:
                 self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
         self.episodes.extend(new)
         return new
+
+    def _obstacles_lean(self, t: float, dob: np.ndarray, new: list[Episode]) -> None:
+        """The obstacle part of :meth:`update` when every object is a present, controlled
+        vehicle: the same numbers from the per-vehicle nearest distance ``dob.min(1)``
+        (the full (N, M) test runs only while some vehicle is inside a danger radius)."""
+        dmin = dob.min(axis=1)                                     # (N,)
+        m = float((dmin - self.radius).min())
+        if m < self.min_obstacle_clearance_m:
+            self.min_obstacle_clearance_m = m
+        if self._ob_any or bool((dmin < self.danger_radius).any()):
+            inside = dob < self.danger_radius[:, None]
+            start = inside & ~self._ob_in
+            if start.any():
+                for a, k in zip(*np.nonzero(start)):
+                    new.append(Episode(float(t), int(self.ids[a]), -1 - int(k), float(dob[a, k])))
+            self._ob_in = inside
+            self._ob_any = bool(inside.any())
+        if self.max_speed is not None:
+            thr = np.maximum(self.danger_radius,
+                             self.radius + min(self.min_obstacle_clearance_m, CLEARANCE_EXACT_BELOW_M))
+            g = float(((dmin - thr) / self.max_speed).min())
+            self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
 
     @property
     def count(self) -> int:
