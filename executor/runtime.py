@@ -596,6 +596,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         rel_rv0 = plan.rel - plan.rel[:, rv0:rv0 + 1]
         nom_rv0 = plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1]
         t_list = plan.t.tolist()
+        dq_buf = np.zeros((2 * n, 2))
+        wp_x, wp_y = waypoints[:, 0].copy(), waypoints[:, 1].copy()
         seg_list = plan.segment.tolist()
         loop0 = time.perf_counter()
         for k in range(K):
@@ -688,23 +690,25 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 else:
                     relk = plan.rel[k]
                     rel = relk - relk[rv]
-                # R(h) rel as rows: rel @ [[c, s], [-s, c]]
-                tgt = P[rv] + rel @ np.array(((c, s_), (-s_, c)))
-                d = P - tgt
-                d[rv] = P[rv] - plan.ref_p[k]
-                err = np.hypot(d[:, 0], d[:, 1])
+                # rows [0, n): P - (P_rv + R(h) rel) (RV: P_rv - ref_p); rows [n, 2n): the
+                # tracking error of the nominal slot (frame at the reference point), diagnostics
+                prv = P[rv]
+                dq = dq_buf
+                np.subtract(P, prv, out=dq[:n])
+                dq[:n] -= rel @ np.array(((c, s_), (-s_, c)))          # R(h) rel as rows
+                dq[rv] = prv - plan.ref_p[k]
+                if rv == rv0:
+                    np.subtract(P, nom_rv0[k], out=dq[n:])
+                else:
+                    slk = plan.slot[k]
+                    np.subtract(P, plan.ref_p[k] + slk - slk[rv], out=dq[n:])
+                hq = np.hypot(dq[:, 0], dq[:, 1])
+                err, qn = hq[:n], hq[n:]
                 all_members = stage is None or bool(members.all())
                 if not all_members:
                     err = np.where(members, err, np.nan)
                 np.fmax(err_max, err, out=err_max)
                 err_last = err
-                # tracking error of the nominal slot (frame at the reference point), diagnostics
-                if rv == rv0:
-                    q = P - nom_rv0[k]
-                else:
-                    slk = plan.slot[k]
-                    q = P - (plan.ref_p[k] + slk - slk[rv])
-                qn = np.hypot(q[:, 0], q[:, 1])
                 np.fmax(track_max, qn if all_members else np.where(members, qn, np.nan), out=track_max)
                 if m_uo:
                     rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
@@ -717,7 +721,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                                     [(roles + ["uo"] * m_uo)[r] for r in rows])
                 else:
                     traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
-                dw = np.hypot(waypoints[:, 0] - P[rv, 0], waypoints[:, 1] - P[rv, 1])
+                prx, pry = prv.tolist()
+                dw = np.hypot(wp_x - prx, wp_y - pry)
                 np.minimum(wp_min, dw, out=wp_min)
                 if all_members:
                     emax = max(err.tolist()) if n else 0.0
