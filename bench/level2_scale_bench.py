@@ -4,7 +4,7 @@ entries (runtime and recounted from trajectory.csv), collisions and separations.
 
 Usage: python bench/level2_scale_bench.py [--rows 10 --cols 10 --uos 50 --seed 0 --out DIR]
 The mission is built in code (straight 160 m open route, no planning): a rows x cols grid
-at ``--spacing`` (5 m), RV at the front row, leader-follower star (every vehicle reacts to the RV,
+at ``--spacing`` (8 m), RV at the front row, leader-follower star (every vehicle reacts to the RV,
 as missions/scenarios/scale_20v_10uo.yaml), default predictive avoidance. Each UO moves at
 1.0-1.5 m/s from a random direction, timed to hit one slot of the nominal formation (one
 UO every ``--every`` s); drawn by rejection so that no two UOs come within 2 m of each other
@@ -23,7 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-SPACING_M = 5.0
+#: Default grid spacing [m]. At 5 m (the 20-vehicle scenario's) a 10 x 10 grid under this
+#: UO traffic gets vehicle-vehicle squeezes (35 entries, 16 contacts measured); 8 m leaves
+#: shallow UO entries only (README).
+SPACING_M = 8.0
 ROUTE_M = 160.0
 SPEED_MPS = 2.058
 #: Minimum centre distance between two UOs over the run [m] (radii 0.5 + 0.5 + margin).
