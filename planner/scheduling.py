@@ -16,6 +16,7 @@ from formca.errors import PlanningError
 from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
 from planner.maps import Map
 from planner.mission import Mission
+from planner.nominal import CONTROL_DT_S, EASE_S, nominal_positions
 from planner.path import DEFAULT_CORNER_RADIUS_M, RoutePath
 from planner.schedule import DEFAULT_TRANSITION_M, Schedule, Segment, Validation
 from planner.shapes import LATERAL_STEP_M, SPACING_MARGIN_M, Shape, candidate_shapes, min_spacing_m
@@ -41,6 +42,10 @@ class ScheduleParams:
     sweep_step_m: float = 0.1
     fix_step_m: float = 1.0
     max_fixes: int = 80
+    #: also sweep the executor's time-smoothed nominal positions (planner/nominal.py); off
+    #: until tests/planner expect its effect (paper: min clearance 0.343 m instead of the
+    #: rigid frame's 0.400 m; 8-vehicle canal: restore 2 m later)
+    validate_nominal: bool = False
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,28 @@ class Window:
 
 
 @dataclass(frozen=True)
+class NominalSpec:
+    """How the executor will move the formation (planner/nominal.py); the sweep validates
+    those nominal positions as well as the rigid schedule frame.
+
+    speed : reference speed [m/s]; max_accel, max_speed : float or (N,) [m/s^2], [m/s];
+    dt : control period [s]; ease_s : speed ramp at start and goal [s] (executor defaults).
+    """
+
+    speed: float
+    max_accel: float | tuple[float, ...] = 3.0
+    max_speed: float | tuple[float, ...] = 4.0
+    dt: float = CONTROL_DT_S
+    ease_s: float = EASE_S
+
+    @classmethod
+    def for_mission(cls, mission: Mission, ids: Sequence[int]) -> "NominalSpec":
+        return cls(float(mission.reference_speed),
+                   tuple(float(mission.vehicle(i).max_accel) for i in ids),
+                   tuple(float(mission.vehicle(i).max_speed) for i in ids))
+
+
+@dataclass(frozen=True)
 class Sweep:
     """Every vehicle's scheduled position along the smooth path and its clearance.
 
@@ -76,6 +103,9 @@ class Sweep:
     positions : (K, N, 2) scheduled vehicle positions [m] (ids in mission order).
     clearance : (K, N) obstacle/bound clearance minus each vehicle's danger radius [m].
     pair_margin : (K,) smallest (distance - larger danger radius) over vehicle pairs [m].
+    nominal_from : samples from this index on are the executor's nominal positions
+        (planner/nominal.py, time-smoothed frame); before it the rigid schedule frame.
+        K when only the rigid frame was swept.
     """
 
     sigma: np.ndarray
@@ -83,6 +113,7 @@ class Sweep:
     positions: np.ndarray
     clearance: np.ndarray
     pair_margin: np.ndarray
+    nominal_from: int = -1
 
     @property
     def min_clearance_m(self) -> float:
@@ -168,12 +199,14 @@ def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: C
     ctx = _Ctx(mp, mission, ids, rv, rv_idx, rd, shapes, path, prof, params, length)
 
     windows = ctx.initial_windows()
+    nominal = NominalSpec.for_mission(mission, ids) if params.validate_nominal else None
     fixes: list[str] = []
     fn = prescreen_fn if prescreen_fn is not None else clearance_fn
     final = prescreen_fn is None
     for it in range(params.max_fixes + 1):
         sch = ctx.schedule(windows, route, Validation(True, 0.0))
-        sw = sweep_schedule(sch, path, fn, rd, rv_idx, mp.bounds, params.sweep_step_m)
+        sw = sweep_schedule(sch, path, fn, rd, rv_idx, mp.bounds, params.sweep_step_m,
+                            nominal=nominal)
         if sw.pair_margin.min() < 0:
             k = int(np.argmin(sw.pair_margin))
             raise PlanningError(
@@ -192,10 +225,13 @@ def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: C
 
 
 def sweep_schedule(sch: Schedule, path: RoutePath, clearance_fn: ClearanceFn, danger_radii: np.ndarray,
-                   rv_index: int, bounds: Sequence[float] | None = None, step_m: float = 0.1) -> Sweep:
+                   rv_index: int, bounds: Sequence[float] | None = None, step_m: float = 0.1,
+                   *, nominal: NominalSpec | None = None) -> Sweep:
     """Sweep every vehicle's scheduled position (route point plus rotated offsets relative to
-    the RV, blended through transitions — exactly what the executor follows) at most
-    ``step_m`` apart in smooth arc length, and measure clearances.
+    the RV, blended through transitions) at most ``step_m`` apart in smooth arc length and,
+    with ``nominal``, also the positions the executor will actually follow (the time-smoothed
+    nominal plan of planner/nominal.py, up to ~2 m off the rigid frame at corners); measure
+    clearances over both.
 
     Parameters
     ----------
@@ -204,10 +240,22 @@ def sweep_schedule(sch: Schedule, path: RoutePath, clearance_fn: ClearanceFn, da
     danger_radii : (N,) [m] in ``sch.ids`` order.
     rv_index : row of the RV.
     bounds : optional (xmin, ymin, xmax, ymax); the distance to them also counts.
+    nominal : the executor's motion parameters, or None (rigid frame only).
     """
     k = max(2, int(math.ceil(path.length / step_m - 1e-9)) + 1)
     sigma = np.linspace(0.0, path.length, k)
     pos = scheduled_positions(sch, path, sigma, rv_index)
+    s_route = path.route_s(sigma)
+    k_rigid = k
+    if nominal is not None:
+        sg_n, s_n, pos_n = nominal_positions(sch, tuple(sch.ids), rv_index, nominal.speed,
+                                             max_accel=np.asarray(nominal.max_accel, float),
+                                             max_speed=np.asarray(nominal.max_speed, float),
+                                             dt=nominal.dt, ease_s=nominal.ease_s, step_m=step_m)
+        sigma = np.concatenate([sigma, sg_n])
+        s_route = np.concatenate([s_route, s_n])
+        pos = np.concatenate([pos, pos_n], axis=0)
+        k = len(sigma)
     n = pos.shape[1]
     flat = pos.reshape(-1, 2)
     clr = np.asarray(clearance_fn(flat), dtype=float).reshape(k, n)
@@ -224,7 +272,8 @@ def sweep_schedule(sch: Schedule, path: RoutePath, clearance_fn: ClearanceFn, da
         pair = (d - req[None])[:, iu[0], iu[1]].min(axis=1)
     else:
         pair = np.full(k, np.inf)
-    return Sweep(sigma=sigma, s=path.route_s(sigma), positions=pos, clearance=margin, pair_margin=pair)
+    return Sweep(sigma=sigma, s=s_route, positions=pos, clearance=margin, pair_margin=pair,
+                 nominal_from=k_rigid)
 
 
 def scheduled_positions(sch: Schedule, path: RoutePath, sigma: np.ndarray, rv_index: int) -> np.ndarray:
@@ -381,6 +430,16 @@ class _Ctx:
         n = best[1]
         w = windows[n]
         s_on, s_off = eff[n]
+        nominal = 0 <= sw.nominal_from <= k
+        if nominal and s_on + T <= s_f <= s_off:
+            # a nominal-only failure inside the window: the executor's time smoothing (zero
+            # phase) starts the switch / restore before the schedule does, so move the
+            # nearer end away rather than narrow a shape the rigid sweep already passed
+            what += " (nominal, time-smoothed frame)"
+            if s_f - s_on < s_off - s_f:
+                s_f = s_on
+            else:
+                s_f = s_off + step
         if s_f < s_on + T:
             extra = max(step, s_on - s_f + step)
             w2 = replace(w, early=w.early + extra)
