@@ -1,7 +1,9 @@
 """Controller cost per control step for 3, 100 and 1000 vehicles, against a numpy floor.
 
 Measures only (prints a table, writes nothing); the floor is one plain matrix multiply of
-the same state size, (N dim, nc) @ (nc, nc), measured in the same run.
+the same state size, (N dim, nc) @ (nc, nc), measured in the same run. Two regimes: errors
+of 0.5 m (outside the governor's linear range of ~4 cm: governor and norm clips act) and of
+5 mm (inside it, the common case of a mission: the fused fast path).
 """
 
 from __future__ import annotations
@@ -19,10 +21,10 @@ def _median_us(fn, number: int, repeat: int = 7) -> float:
     return 1e6 * float(np.median(timeit.repeat(fn, number=number, repeat=repeat))) / number
 
 
-def bench(n: int, dim: int, rng: np.random.Generator) -> dict:
+def bench(n: int, dim: int, rng: np.random.Generator, err_m: float = 0.5) -> dict:
     fc = FleetController(n, dim, 1 / 60, PAPER_GAINS)
-    e = rng.normal(0, 0.5, (n, dim))
-    ed = rng.normal(0, 0.2, (n, dim))
+    e = rng.normal(0, err_m, (n, dim))
+    ed = rng.normal(0, 0.4 * err_m, (n, dim))
     v = rng.normal(0, 1.0, (n, dim))
     aff = rng.normal(0, 0.1, (n, dim))
     X = rng.normal(0, 1, (n * dim, fc.nc))
@@ -49,12 +51,13 @@ def main() -> None:
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     print(f"FleetController.step, paper gains, dim {args.dim}, dt 1/60 s (median of 7 repeats)")
-    print(f"{'N':>6}  {'step [us]':>10}  {'matmul floor [us]':>17}  {'ratio':>6}  "
+    print(f"{'N':>6}  {'errors':>7}  {'step [us]':>10}  {'matmul floor [us]':>17}  {'ratio':>6}  "
           f"{'formation_error [us]':>20}")
     for n in args.sizes:
-        r = bench(n, args.dim, rng)
-        print(f"{r['n']:>6}  {r['step_us']:>10.1f}  {r['floor_us']:>17.2f}  {r['ratio']:>6.1f}  "
-              f"{r['formation_error_us']:>20.1f}")
+        for err in (0.5, 0.005):
+            r = bench(n, args.dim, rng, err)
+            print(f"{r['n']:>6}  {err:>5.2f} m  {r['step_us']:>10.1f}  {r['floor_us']:>17.2f}  "
+                  f"{r['ratio']:>6.1f}  {r['formation_error_us']:>20.1f}")
 
 
 if __name__ == "__main__":
