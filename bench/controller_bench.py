@@ -25,7 +25,7 @@ def bench(n: int, dim: int, rng: np.random.Generator, err_m: float = 0.5) -> dic
     fc = FleetController(n, dim, 1 / 60, PAPER_GAINS)
     e = rng.normal(0, err_m, (n, dim))
     ed = rng.normal(0, 0.4 * err_m, (n, dim))
-    v = rng.normal(0, 1.0, (n, dim))
+    v = rng.normal(0, 1.0 if err_m > 0.05 else 0.5, (n, dim))   # linear regime: no speed clip
     aff = rng.normal(0, 0.1, (n, dim))
     X = rng.normal(0, 1, (n * dim, fc.nc))
     AdT = fc._AdT
@@ -56,7 +56,7 @@ def main() -> None:
     for n in args.sizes:
         for err in (0.5, 0.005):
             r = bench(n, args.dim, rng, err)
-            print(f"{r['n']:>6}  {err:>5.2f} m  {r['step_us']:>10.1f}  {r['floor_us']:>17.2f}  "
+            print(f"{r['n']:>6}  {err:>5.3f} m  {r['step_us']:>10.1f}  {r['floor_us']:>17.2f}  "
                   f"{r['ratio']:>6.1f}  {r['formation_error_us']:>20.1f}")
 
 
