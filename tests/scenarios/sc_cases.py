@@ -40,7 +40,7 @@ CASES: dict[str, Case] = {
     "uo_head_on": Case((101,), (101,), 8.0, 4.8),
     "uo_crossing": Case((101,), (101,), 8.0, 3.1),
     "six_uos": Case((201, 202, 203, 204, 205, 206), (201, 202, 203, 204, 205, 206), 8.0, 3.8),
-    "rv_breakdown": Case((2, 101), (2, 101), 9.0, 5.6),
+    "rv_breakdown": Case((2, 101), (2, 101), 8.0, 2.5),
     "link_lost": Case((101,), (101,), 8.0, 4.1),
     # no intruder: the bound counts from the join (t = 25 s)
     "leave_join": Case((4,), (), 16.0, 10.4),
