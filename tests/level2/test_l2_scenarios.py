@@ -39,6 +39,7 @@ CASES = {
     "rv_breakdown": ((101,), TREE_RESTORE_S),
     "link_lost": ((101,), TREE_RESTORE_S),
     "scale_20v_10uo": (tuple(range(101, 111)), TREE_RESTORE_S),
+    "leave_join": ((), JOIN_RESTORE_S),   # no intruder; restored after the leave/join rebuild
 }
 
 
