@@ -12,7 +12,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -69,6 +69,30 @@ class TrajectoryWriter:
             self._f.flush()
             self._next_flush = now + self.flush_s
         self.rows += len(p)
+
+    def write_steps(self, ts: Sequence[float], ids: Sequence[int], kinds: Sequence[str],
+                    p: np.ndarray, v: np.ndarray, speed: np.ndarray, heading: np.ndarray,
+                    formation_error: np.ndarray, roles: Sequence[str]) -> None:
+        """Several logged steps of the same objects at once (the same bytes as
+        :meth:`write_step` per step). ts : (B,) [s]; p, v : (B, N, 2); speed, heading,
+        formation_error : (B, N)."""
+        tmpls = [self._template(i, k, r) for i, k, r in zip(ids, kinds, roles)]
+        P = np.asarray(p, float).tolist()
+        V = np.asarray(v, float).tolist()
+        S = np.asarray(speed, float).tolist()
+        H = np.asarray(heading, float).tolist()
+        E = np.asarray(formation_error, float).tolist()
+        parts = []
+        for t, pb, vb, sb, hb, eb in zip(ts, P, V, S, H, E):
+            ts_ = "%.3f" % t
+            parts.extend(tm % (ts_, px, py, vx, vy, s, h, e)
+                         for tm, (px, py), (vx, vy), s, h, e in zip(tmpls, pb, vb, sb, hb, eb))
+        self._f.write("".join(parts).replace("-0.0000,", "0.0000,"))
+        now = time.perf_counter()
+        if now >= self._next_flush:
+            self._f.flush()
+            self._next_flush = now + self.flush_s
+        self.rows += len(ts) * len(tmpls)
 
     def close(self) -> None:
         if not self._f.closed:

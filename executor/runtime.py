@@ -127,6 +127,10 @@ from planner.nominal import (FF_CLIP_FRAC, HEADING_SIGMAS_S, LATERAL_ACCEL_FRAC,
                              OFFSET_SIGMAS_S, Plan, _gaussian, _slots, build_plan,
                              curvature_limited_profile, reference_profile)
 
+#: Log steps buffered before their rows and metrics are computed together (the default
+#: Level 2 stage only; steps that decide an event, the end or a summary go at once).
+LOG_BATCH = 20
+
 #: Safety margin on the speed bound used to skip obstacle queries (speeds are capped at
 #: max_speed by the controller; contacts could add a little).
 SPEED_BOUND_FACTOR = 1.5
@@ -380,6 +384,45 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         nom_rv0 = plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1]
         t_list = plan.t.tolist()
         dq_buf = np.zeros((2 * n, 2))
+        batch_log = stage is None and n > 0
+        log_buf: list = []
+
+        def log_rows(buf: list, hold_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+            """Trajectory rows and log-rate metrics of the buffered steps ``buf`` [(k, A)]
+            (default Level 2: fixed RV, every vehicle a member), vectorised over the steps;
+            the same numbers as the per-step code below. Returns (hold, err_last, emax)."""
+            ks = [kk for kk, _ in buf]
+            S = np.stack([a[:n] for _, a in buf])                 # (B, N, 6)
+            buf.clear()
+            Pb, Vb = S[..., 0:2], S[..., 3:5]
+            vxb, vyb = Vb[..., 0], Vb[..., 1]
+            spd = np.hypot(vxb, vyb)                               # (B, N)
+            ang = np.arctan2(vyb, vxb)
+            B = len(ks)
+            # course over ground, held while slower than hold_speed: forward fill
+            last = np.where(spd >= hold_speed, np.arange(B)[:, None], -1)
+            np.maximum.accumulate(last, axis=0, out=last)
+            H = np.where(last >= 0, np.take_along_axis(ang, np.maximum(last, 0), axis=0),
+                         hold_in[None, :])
+            hr = H[:, rv].tolist()
+            cb = np.array([math.cos(x) for x in hr])[:, None]
+            sb = np.array([math.sin(x) for x in hr])[:, None]
+            rel = rel_rv0[ks]                                      # (B, N, 2)
+            rx, ry = rel[..., 0], rel[..., 1]
+            prv = Pb[:, rv]                                        # (B, 2)
+            dx = (Pb[..., 0] - prv[:, 0:1]) - (rx * cb - ry * sb)
+            dy = (Pb[..., 1] - prv[:, 1:2]) - (rx * sb + ry * cb)
+            rp = plan.ref_p[ks]
+            dx[:, rv] = prv[:, 0] - rp[:, 0]
+            dy[:, rv] = prv[:, 1] - rp[:, 1]
+            err = np.hypot(dx, dy)                                 # (B, N)
+            np.fmax(err_max, err.max(axis=0), out=err_max)
+            q = Pb - nom_rv0[ks]
+            np.fmax(track_max, np.hypot(q[..., 0], q[..., 1]).max(axis=0), out=track_max)
+            traj.write_steps([t_list[kk] for kk in ks], ids, kinds, Pb, Vb, spd, H, err, roles)
+            dw = np.hypot(wp_x[None, :] - prv[:, 0:1], wp_y[None, :] - prv[:, 1:2])
+            np.minimum(wp_min, dw.min(axis=0), out=wp_min)
+            return H[-1].copy(), err[-1], max(err[-1].tolist())
         wp_x, wp_y = waypoints[:, 0].copy(), waypoints[:, 1].copy()
         seg_list = plan.segment.tolist()
         loop0 = time.perf_counter()
@@ -462,6 +505,17 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             # ---------------------------------------------------------------- log
             if k % log_every == 0:
                 plane_fixes += world.keep_planar()
+                due = True
+                if batch_log:
+                    # rows are buffered and computed for up to LOG_BATCH log steps at once;
+                    # a step whose numbers decide something now is processed at once
+                    log_buf.append((k, A))
+                    due = (len(log_buf) >= LOG_BATCH or t >= plan.t_arrive or t >= next_summary
+                           or (reach_pending and plan.s[k] >= reach_from_s)
+                           or (progress is not None and t >= next_progress))
+                    if due:
+                        hold, err_last, emax = log_rows(log_buf, hold)
+            if k % log_every == 0 and not batch_log:
                 vx, vy = V[:, 0], V[:, 1]
                 speed = np.hypot(vx, vy)
                 hold = hold.copy()
@@ -511,6 +565,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     emax = max(err.tolist()) if n else 0.0
                 else:
                     emax = float(np.nanmax(err)) if members.any() else 0.0
+            if k % log_every == 0 and due:
                 if reach_pending and plan.s[k] >= reach_from_s and emax < config.reached_tol_m:
                     evw.write(t, "formation_reached", formation=names[seg], max_error_m=emax)
                     reach_pending = False
@@ -558,6 +613,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     time.sleep(-lag)
         else:
             completed = True  # ran to duration_s
+        if log_buf:
+            hold, err_last, _ = log_rows(log_buf, hold)
         loop_wall = time.perf_counter() - loop0
         interrupted = stop["sig"] is not None
         if interrupted:
