@@ -15,8 +15,10 @@ controller regulates e_c = e - r, where the governor offset r (per vehicle, vect
 whatever part of the error lies outside the linear range and is then brought back to zero
 along a smooth, acceleration-limited path whose acceleration is fed forward. When r = 0
 and the error is within range, the loop is exactly the linear loop certified by
-executor/stability.py. The IAS states are always driven with the feedback part of the
-command actually applied (after saturation), which is the anti-windup.
+executor/stability.py. Anti-windup: whatever the limits clip from the command is charged to
+the governor's offset (r moves with the acceleration really applied), so the IAS states —
+open-loop unstable, k1 > 0 — always see their own command and e - r evolves exactly as the
+linear loop assumes; without a governor the clipped command drives the IAS states instead.
 """
 
 from __future__ import annotations
@@ -512,14 +514,20 @@ class FleetController:
             u_app = clip(u, self.max_accel)
             v_next = clip(v + u_app * self.dt, self.max_speed)
             u_app = clip((v_next - v) / self.dt, self.max_accel)
-        # feedback part actually applied (u_app - (u - u_fb)) is the IAS anti-windup input:
-        # X+ = Ad X + Bd [e_c, e_c', u_fb] + Bd[:, 2] (u_app - u)
+        # anti-windup: with the governor, the clipped part (u_app - u) goes to the offset r;
+        # without it, to the IAS: X+ = Ad X + Bd [e_c, e_c', u_fb] + Bd[:, 2] (u_app - u)
         if u_app is u:
             sat = self._nosat
         else:
             delta = u_app - u
             sat = np.abs(delta).max(axis=-1) > self._sat_tol
-            Zn[:, :self.nc] += delta.reshape(-1, 1) * self._bu
+            if gov:
+                # the governor's offset absorbs the saturation: r moves with what was really
+                # applied, so the IAS keeps its own command and e - r evolves exactly as the
+                # linear loop assumes (the IAS is open-loop unstable: never starve it)
+                a_gov = a_gov + delta
+            else:
+                Zn[:, :self.nc] += delta.reshape(-1, 1) * self._bu
         if gov:
             # the offset moves along its path (exact for constant a_gov)
             dt = self.dt
