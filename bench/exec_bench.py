@@ -90,6 +90,7 @@ def breakdown(mission, schedule) -> dict[str, float]:
     wrap(F, "formation_error", "formation_error (executor/formation.py)")
     wrap(S.SafetyMonitor, "update", "safety (executor/safety.py)")
     wrap(O.TrajectoryWriter, "write_step", "log rows (executor/outputs.py)")
+    wrap(O.TrajectoryWriter, "write_steps", "log rows (executor/outputs.py)")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             summ = R.run(mission, schedule, out_dir=tmp, plots=False)

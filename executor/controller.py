@@ -386,9 +386,13 @@ class FleetController:
         (N, dim) float array [m/s^2], the applied acceleration: |u_i| <= max_accel_i and
         |v_i + u_i dt| <= max_speed_i. Internal states are updated with it (anti-windup).
         """
-        e = np.asarray(e, float)
-        e_dot = np.asarray(e_dot, float)
-        v = np.asarray(v, float)
+        nd = np.ndarray
+        if type(e) is not nd or e.dtype != float:
+            e = np.asarray(e, float)
+        if type(e_dot) is not nd or e_dot.dtype != float:
+            e_dot = np.asarray(e_dot, float)
+        if type(v) is not nd or v.dtype != float:
+            v = np.asarray(v, float)
         if active is not None:
             active = np.asarray(active, bool)
             if active.all():

@@ -372,6 +372,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         # the nominal part of every formation error, precomputed on the plan: with the
         # default (no-op) Level 2 stage, [e, e'] = L [p, v] - C[k] is one small product
         fast = stage is None and coupling.n < DENSE_BELOW
+        custom_l2 = simple is not None and type(simple).step is not Level2.step
         if fast:
             L_op = coupling.error_operator[0]
             C4 = coupling.nominal_offsets(plan.slot, plan.slot_v, plan.ref_p, plan.ref_v)
@@ -455,7 +456,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 reach_from_s = schedule.segments[seg].s_start + schedule.transition_m
             # ---------------------------------------------------------------- level 2 + controller
             if stage is None:
-                extra = simple.step(t, Ps, V, evbuf)
+                extra = simple.step(t, Ps, V, evbuf) if custom_l2 else None
                 if fast and not extra:
                     if noise > 0:
                         As = A[:n].copy()
