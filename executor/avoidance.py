@@ -317,13 +317,30 @@ class PredictiveParams:
 DEFAULT_PREDICTIVE = PredictiveParams()
 
 
+#: sorted edge keys of the last (E, 2) edge array seen by ``_existing_mask``: (n, a copy of
+#: the edges, keys); reused while the caller passes equal edges (no sort every step)
+_EDGE_KEYS: list[tuple[int, np.ndarray, np.ndarray]] = []
+
+
+def _edge_keys(e: np.ndarray, n: int) -> np.ndarray:
+    """Sorted int64 keys src * (n + 1) + dst of (E, 2) vehicle-index edges (cached)."""
+    if _EDGE_KEYS:
+        n0, e0, k0 = _EDGE_KEYS[0]
+        if n0 == n and e0.shape == e.shape and np.array_equal(e0, e):
+            return k0
+    e64 = e.reshape(-1, 2).astype(np.int64)
+    keys = np.sort(e64[:, 0] * (n + 1) + e64[:, 1])
+    _EDGE_KEYS[:] = [(n, e.copy(), keys)]
+    return keys
+
+
 def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
                    j: np.ndarray) -> np.ndarray:
     """(K,) bool: does vehicle i[k] already react to object j[k] (a vehicle)?"""
-    jv = ov[j]
     out = np.zeros(i.shape[0], dtype=bool)
     if existing_edges is None or i.size == 0:
         return out
+    jv = ov[j]
     e = np.asarray(existing_edges)
     isv = jv >= 0
     if e.ndim == 2 and e.shape == (n, n) and e.dtype.kind in "bf":
@@ -331,10 +348,10 @@ def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
         return out
     if e.size == 0:
         return out
-    e = e.reshape(-1, 2).astype(np.int64)           # (src, dst) in vehicle indices
-    keys = np.sort(e[:, 0] * (n + 1) + e[:, 1])
+    keys = _edge_keys(e, n)                         # (src, dst) in vehicle indices
     q = jv[isv].astype(np.int64) * (n + 1) + i[isv]
-    pos = np.minimum(np.searchsorted(keys, q), keys.size - 1)
+    pos = np.searchsorted(keys, q)
+    np.minimum(pos, keys.size - 1, out=pos)
     out[isv] = keys[pos] == q
     return out
 
@@ -372,57 +389,83 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
     reach_ij = min(a_i + b_j, cap_i) [m], sorted by (i, j).
 
     Small problems (N*M below ``FLEET_BRUTE_MAX_PAIRS``): one broadcast over all pairs.
-    Larger: KD-tree queries per block (vehicle objects, others) at the block's largest
-    b_j, then the exact per-pair test; when the first N objects are the vehicles themselves
-    (the runtime layout) that block is one symmetric query.
+    Larger: one KD-tree over the vehicles; when the first N objects are the vehicles
+    themselves (the runtime layout) that block is one symmetric ``query_pairs``, the other
+    objects one ``sparse_distance_matrix`` against a tree of theirs, each at the block's
+    largest reach; then the exact per-pair test (distances computed the same way on both
+    paths) and one sort of the survivors.
     """
     n, m = pv.shape[0], po.shape[0]
-    bb = np.zeros(m) if b is None else b
+    dim = pv.shape[1]
     if n * m < FLEET_BRUTE_MAX_PAIRS:
-        d2 = np.zeros((n, m))
-        for k in range(pv.shape[1]):
-            diff = po[None, :, k] - pv[:, None, k]
-            d2 += diff * diff
-        R = a[:, None] + bb[None, :]
-        if cap is not None:
-            R = np.minimum(R, cap[:, None])
-        ok = d2 <= R * R * (1 + 1e-9) + 1e-12
-        sv = np.flatnonzero((ov >= 0) & (ov < n))
-        ok[ov[sv], sv] = False                                  # never itself
-        i, j = np.nonzero(ok)
-        dist = np.sqrt(d2[i, j])
-        keep = dist <= R[i, j]
+        d2 = np.subtract.outer(pv[:, 0], po[:, 0])
+        d2 *= d2
+        for k in range(1, dim):                                  # D axes, not objects
+            diff = np.subtract.outer(pv[:, k], po[:, k])
+            diff *= diff
+            d2 += diff
+        if b is None:
+            R = a if cap is None else np.minimum(a, cap)
+            thr = (R * R * (1 + 1e-9) + 1e-12)[:, None]
+        else:
+            R = a[:, None] + b[None, :]
+            if cap is not None:
+                np.minimum(R, cap[:, None], out=R)
+            thr = R * R * (1 + 1e-9) + 1e-12
+        ok = d2 <= thr
+        sv = np.flatnonzero(ov >= 0)
+        if sv.size:
+            sv = sv[ov[sv] < n]
+            ok[ov[sv], sv] = False                                # never itself
+        f = np.flatnonzero(ok)
+        i = f // m
+        j = f - i * m
+        dist = np.sqrt(d2.ravel()[f])
+        keep = dist <= (R[i] if b is None else R.ravel()[f])
         return i[keep], j[keep], dist[keep]
+
+    from scipy.spatial import cKDTree
+
+    bb = np.zeros(m) if b is None else b
+    amax = float(a.max())
+    cmax = float(cap.max()) if cap is not None else np.inf
     isv = ov >= 0
     if (m >= n and np.array_equal(ov[:n], np.arange(n)) and not isv[n:].any()
             and np.array_equal(po[:n], pv)):
-        sel_blocks = [(np.arange(n), True), (np.arange(n, m), False)]
+        same, other = True, np.arange(n, m)
     else:
-        sel_blocks = [(np.flatnonzero(isv), False), (np.flatnonzero(~isv), False)]
-    parts = []
-    for sel, same in sel_blocks:
-        if sel.size == 0:
-            continue
-        reach = a + float(bb[sel].max())
-        if cap is not None:
-            reach = np.minimum(reach, cap)
-        pr = pairs_within(pv, reach, pv if same else po[sel])
-        parts.append((pr.a, sel[pr.b], pr.dist))
-    if not parts:
+        same, other = False, np.arange(m)
+
+    def radius(sel: np.ndarray) -> float:
+        r = min(amax + float(bb[sel].max()), cmax)
+        return r * (1 + 1e-9) + 1e-12
+
+    # unbalanced, non-compact trees build ~35 % faster; queries cost the same here
+    tv = cKDTree(pv, balanced_tree=False, compact_nodes=False)
+    ii, jj = [], []
+    if same and n > 1:
+        pr = tv.query_pairs(radius(np.arange(n)), output_type="ndarray")
+        ii += [pr[:, 0], pr[:, 1]]
+        jj += [pr[:, 1], pr[:, 0]]
+    if other.size:
+        tu = cKDTree(po[other], balanced_tree=False, compact_nodes=False)
+        sd = tv.sparse_distance_matrix(tu, radius(other), output_type="ndarray")
+        ii.append(sd["i"])
+        jj.append(other[sd["j"]])
+    if not ii:
         e = np.zeros(0, dtype=np.intp)
         return e, e.copy(), np.zeros(0)
-    i = np.concatenate([x[0] for x in parts])
-    j = np.concatenate([x[1] for x in parts])
-    dist = np.concatenate([x[2] for x in parts])
+    i = np.concatenate(ii).astype(np.intp)
+    j = np.concatenate(jj).astype(np.intp)
+    dd = po[j] - pv[i]
+    dist = np.sqrt(np.einsum("kd,kd->k", dd, dd))
     R = a[i] + bb[j]
     if cap is not None:
-        R = np.minimum(R, cap[i])
+        np.minimum(R, cap[i], out=R)
     keep = (dist <= R) & (ov[j] != i)
     i, j, dist = i[keep], j[keep], dist[keep]
-    if len(parts) > 1:
-        order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
-        i, j, dist = i[order], j[order], dist[order]
-    return i, j, dist
+    order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
+    return i[order], j[order], dist[order]
 
 
 def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
@@ -471,8 +514,11 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         ov = np.where(isveh, np.arange(m), -1)
     else:
         ov = np.asarray(object_vehicle_index, dtype=np.intp)
-    ra = np.broadcast_to(np.asarray(alert_radius, dtype=float), (n,))
-    act = np.ones(n, bool) if active is None else np.asarray(active, dtype=bool)
+    ra = np.asarray(alert_radius, dtype=float)
+    ra = np.full(n, float(ra)) if ra.ndim == 0 else np.broadcast_to(ra, (n,))
+    act = None if active is None else np.asarray(active, dtype=bool)
+    if act is not None and act.all():
+        act = None                                  # every vehicle reacts: no masking
     if mode not in ("paper", "predictive"):
         raise ValueError(f"mode must be 'paper' or 'predictive', got {mode!r}")
     if m == 0 or n == 0:
@@ -482,8 +528,9 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         cap = (None if sensing_range is None
                else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
         i, j, dist = _candidates(pv, po, ov, ra, None, cap)      # line 5: dist <= r_Vi
-        keep = act[i]
-        i, j, dist = i[keep], j[keep], dist[keep]
+        if act is not None:
+            keep = act[i]
+            i, j, dist = i[keep], j[keep], dist[keep]
         fb = np.zeros(dim)
         fb[0] = 1.0
         u, _ = _unit(pv[i] - po[j], -fb)          # from the intruder towards i
@@ -501,14 +548,20 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     # are taken relative to the fleet's mean velocity, so formation members moving together
     # are queried at a small radius and only fast objects (UOs) at a large one.
     gap_all = ra * (1.0 + params.margin)
-    vbar = vv[act].mean(axis=0) if act.any() else np.zeros(dim)
-    s_obj = np.linalg.norm(vo - vbar, axis=1)
-    s_veh = np.linalg.norm(vv - vbar, axis=1)
+    if act is None:
+        vbar = np.add.reduce(vv, axis=0) / n                     # = vv.mean(axis=0)
+    else:
+        vbar = vv[act].mean(axis=0) if act.any() else np.zeros(dim)
+    dvo = vo - vbar
+    s_obj = np.sqrt(np.add.reduce(dvo * dvo, axis=1))           # = norm(vo - vbar, axis=1)
+    dvv = vv - vbar
+    s_veh = np.sqrt(np.add.reduce(dvv * dvv, axis=1))
     cap = (None if sensing_range is None
            else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
     i, j, dist = _candidates(pv, po, ov, gap_all + H * s_veh, H * s_obj, cap)
-    keep = act[i]
-    i, j, dist = i[keep], j[keep], dist[keep]
+    if act is not None:
+        keep = act[i]
+        i, j, dist = i[keep], j[keep], dist[keep]
     r0 = po[j] - pv[i]                                            # (K, D) i -> j
     vrel = vo[j] - vv[i]
     v2 = np.einsum("kd,kd->k", vrel, vrel)
@@ -516,26 +569,36 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     tstar = -np.einsum("kd,kd->k", r0, vrel) / np.where(moving, v2, 1.0)
     tfull = np.where(moving, np.maximum(tstar, 0.0), 0.0)           # unclipped CA time
     # trigger: the closest approach WITHIN the horizon falls inside the gap circle
-    mh = r0 + vrel * np.minimum(tfull, H)[:, None]
+    th = np.minimum(tfull, H)
+    mh = vrel * th[:, None]
+    mh += r0
     miss_h = np.sqrt(np.einsum("kd,kd->k", mh, mh))
-    gap = ra[i] * (1.0 + params.margin)
-    react = (miss_h < gap) | (dist <= ra[i])
+    rai = ra[i]
+    gap = rai * (1.0 + params.margin)
+    react = (miss_h < gap) | (dist <= rai)
     if not react.all():
-        i, j, dist, r0, vrel, tfull, gap, miss_h = (
-            x[react] for x in (i, j, dist, r0, vrel, tfull, gap, miss_h))
+        sel = np.flatnonzero(react)
+        i, j, dist, r0, vrel, tfull, th, gap, miss_h, mh, rai = (
+            x[sel] for x in (i, j, dist, r0, vrel, tfull, th, gap, miss_h, mh, rai))
     # direction in which i opens the gap: away from the (unclipped) closest-approach point,
     # i.e. across the relative motion; an exactly head-on approach (miss ~ 0) dodges to
     # starboard: the right of i's own motion relative to j (COLREGs Rule 14 style, so two
     # vehicles meeting head-on both using this rule turn apart)
-    mvec = r0 + vrel * tfull[:, None]                               # predicted i -> j at CA
-    miss = np.sqrt(np.einsum("kd,kd->k", mvec, mvec))
+    # predicted i -> j at CA: mh where the CA is within the horizon (the same numbers)
+    far = tfull > th
+    if far.any():
+        mvec = r0 + vrel * tfull[:, None]
+        miss = np.sqrt(np.einsum("kd,kd->k", mvec, mvec))
+    else:
+        mvec, miss = mh, miss_h
     small = miss < 1e-12
     nvec = -mvec / np.where(small, 1.0, miss)[:, None]
     if small.any():
         nvec[small] = (_left_normal(vrel[small]) if dim == 2
                        else np.eye(dim)[np.ones(int(small.sum()), int)])
     shift = np.maximum(gap - miss, 0.0)
-    desired = pv[i] + shift[:, None] * nvec
+    desired = shift[:, None] * nvec
+    desired += pv[i]
     if params.retreat > 0:
         # every intruder also pushes i back from its current position (the paper rule's
         # direction): when the side-steps of several intruders cancel (a squeeze), their
@@ -547,14 +610,14 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     # t* = 0 (receding, or at closest approach now): the same formula is the paper rule
     # with the gap radius, p_j + gap * unit(p_i - p_j). Weight: sooner -> larger (time
     # urgency), and proportional to the gap deficit until it is deep (depth urgency)
-    urgency = np.clip(1.0 - tfull / max(H, 1e-9), 0.0, 1.0)
-    band = np.maximum(gap - params.full_depth * ra[i], 1e-9)
-    depth = np.clip((gap - miss) / band, 0.0, 1.0)
+    urgency = np.minimum(np.maximum(1.0 - tfull / max(H, 1e-9), 0.0), 1.0)   # clip to [0, 1]
+    band = np.maximum(gap - params.full_depth * rai, 1e-9)
+    depth = np.minimum(np.maximum((gap - miss) / band, 0.0), 1.0)
     w = (params.w_min + (params.w_max - params.w_min) * urgency) * depth
     added = ~_existing_mask(existing_edges, n, ov, i, j)
     pj = po[j]
-    return Reactions(i, j, pj, desired - pj, w, added, vv[i], dist, dist <= ra[i], tfull,
-                     miss_h)
+    desired -= pj
+    return Reactions(i, j, pj, desired, w, added, vv[i], dist, dist <= rai, tfull, miss_h)
 
 
 # ============================================================ velocity estimation
@@ -649,11 +712,22 @@ class ReactionTracker:
     plus ``"predicted": true`` when the edge was added before j entered the alert area).
     Reactions through an existing formation edge change geometry only (paper Table I) and
     emit no topology event.
+
+    The pairs are kept as int keys i * M + j of the step's row indices; while the
+    id lists stay the same, only the pairs that changed are turned into ids (no per-pair
+    Python work), otherwise the sets of (vehicle id, object id) are compared.
     """
 
     def __init__(self) -> None:
-        self._inside: set[tuple[Any, Any]] = set()
-        self._edges: set[tuple[Any, Any]] = set()
+        self._ids: list[Any] | None = None
+        self._oids: list[Any] | None = None
+        self._in_keys: set[int] = set()
+        self._ed_keys: set[int] = set()
+
+    def _pairs(self, keys: Iterable[int]) -> set[tuple[Any, Any]]:
+        ids, oids = self._ids or [], self._oids or []
+        m = max(len(oids), 1)
+        return {(ids[k // m], oids[k % m]) for k in keys}
 
     def update(self, t: float, reactions: Reactions, ids: Sequence[Any],
                object_ids: Sequence[Any] | None = None) -> list[dict]:
@@ -662,30 +736,48 @@ class ReactionTracker:
         ids : N vehicle ids (row i of the vehicle arrays); object_ids : M object ids (row j
         of the object arrays), default ``ids`` (objects = vehicles, then nothing).
         """
-        oids = ids if object_ids is None else object_ids
-        pairs = [(ids[a], oids[b]) for a, b in zip(reactions.i.tolist(), reactions.j.tolist())]
-        inside = {p for p, f in zip(pairs, reactions.inside.tolist()) if f}
-        edges = {p for p, f in zip(pairs, reactions.added.tolist()) if f}
-        ev: list[dict] = []
+        ids_l = list(ids)
+        oids_l = ids_l if object_ids is None else list(object_ids)
+        m = max(len(oids_l), 1)
+        key = reactions.i.astype(np.int64) * m + reactions.j
+        in_keys = set(key[reactions.inside].tolist())
+        ed_keys = set(key[reactions.added].tolist())
         tt = float(t)
-        for v, o in sorted(inside - self._inside, key=repr):
+        ev: list[dict] = []
+        if (self._ids is None and not self._in_keys and not self._ed_keys) or (
+                ids_l == self._ids and oids_l == self._oids):
+            def pairs(ks: set[int]) -> list[tuple[Any, Any]]:
+                return [(ids_l[q // m], oids_l[q % m]) for q in ks]
+            add_k = ed_keys - self._ed_keys
+            enter, add = pairs(in_keys - self._in_keys), pairs(add_k)
+            remove, leave = pairs(self._ed_keys - ed_keys), pairs(self._in_keys - in_keys)
+            predicted = set(pairs(add_k - in_keys))
+        else:
+            old_in, old_ed = self._pairs(self._in_keys), self._pairs(self._ed_keys)
+            self._ids, self._oids = ids_l, oids_l
+            inside, edges = self._pairs(in_keys), self._pairs(ed_keys)
+            enter, add = list(inside - old_in), list(edges - old_ed)
+            remove, leave = list(old_ed - edges), list(old_in - inside)
+            predicted = {p for p in add if p not in inside}
+        for v, o in sorted(enter, key=repr):
             ev.append({"t": tt, "type": "alert_enter", "vehicle": v, "object": o})
-        for v, o in sorted(edges - self._edges, key=repr):
+        for v, o in sorted(add, key=repr):
             e = {"t": tt, "type": "topology_add", "edge": f"{o}->{v}", "vehicle": v, "object": o}
-            if (v, o) not in inside:
+            if (v, o) in predicted:
                 e["predicted"] = True
             ev.append(e)
-        for v, o in sorted(self._edges - edges, key=repr):
+        for v, o in sorted(remove, key=repr):
             ev.append({"t": tt, "type": "topology_remove", "edge": f"{o}->{v}", "vehicle": v,
                        "object": o})
-        for v, o in sorted(self._inside - inside, key=repr):
+        for v, o in sorted(leave, key=repr):
             ev.append({"t": tt, "type": "alert_exit", "vehicle": v, "object": o})
-        self._inside, self._edges = inside, edges
+        self._ids, self._oids = ids_l, oids_l
+        self._in_keys, self._ed_keys = in_keys, ed_keys
         return ev
 
     def active_edges(self) -> frozenset:
         """(vehicle id, object id) pairs whose reaction edge currently exists."""
-        return frozenset(self._edges)
+        return frozenset(self._pairs(self._ed_keys))
 
 
 # ============================================================ augmented-formation stability
