@@ -42,10 +42,10 @@ class ScheduleParams:
     sweep_step_m: float = 0.1
     fix_step_m: float = 1.0
     max_fixes: int = 80
-    #: also sweep the executor's time-smoothed nominal positions (planner/nominal.py); off
-    #: until tests/planner expect its effect (paper: min clearance 0.343 m instead of the
-    #: rigid frame's 0.400 m; 8-vehicle canal: restore 2 m later)
-    validate_nominal: bool = False
+    #: also sweep the executor's time-smoothed nominal positions (planner/nominal.py), so the
+    #: schedule is validated on what the vehicles will follow (paper: min clearance 0.343 m
+    #: instead of the rigid frame's 0.400 m; 8-vehicle canal: restore 2 m later)
+    validate_nominal: bool = True
 
 
 @dataclass(frozen=True)

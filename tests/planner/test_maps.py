@@ -13,6 +13,7 @@ import pytest
 from planner.api import plan_report
 from planner.maps import load_map
 from planner.mission import paper_mission
+from planner.nominal import nominal_positions
 from planner.path import RoutePath
 from planner.schedule import dump_schedule, load_schedule
 
@@ -45,6 +46,17 @@ def _dist_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p[:, None, :] - c, axis=-1).min(axis=1)
 
 
+def executor_nominal(sch, rep):
+    """(K, N, 2) where the executor's time-smoothed nominal formation puts every vehicle
+    (planner/nominal.py, the executor's own plan builder), to be checked as well."""
+    m = rep.mission
+    _, _, nom = nominal_positions(sch, sch.ids, list(sch.ids).index(rep.result.reference_vehicle),
+                                  m.reference_speed,
+                                  max_accel=np.array([m.vehicle(i).max_accel for i in sch.ids]),
+                                  max_speed=np.array([m.vehicle(i).max_speed for i in sch.ids]))
+    return nom
+
+
 def independent_positions(sch, ids, rv, step=0.05):
     """Scheduled positions recomputed from the file: smooth path + R(heading) (offset - offset_rv)."""
     path = RoutePath.build(np.asarray(sch.route), sch.corner_radius_m)
@@ -73,6 +85,7 @@ def test_schedule_collision_free_by_independent_check(planned, name):
     mission = rep.mission
     rd = np.array([mission.vehicle(i).danger_radius for i in sch.ids])
     _, _, _, pos = independent_positions(sch, sch.ids, rep.result.reference_vehicle)
+    pos = np.concatenate([pos, executor_nominal(sch, rep)], axis=0)
     clear = mp.distance(pos) - rd[None]  # exact analytic signed distance, not FCL
     xmin, ymin, xmax, ymax = mp.bounds
     bound = np.minimum.reduce([pos[..., 0] - xmin, xmax - pos[..., 0], pos[..., 1] - ymin,
@@ -156,4 +169,5 @@ def test_corner_radius_falls_back_when_the_fillet_cuts_too_close():
     assert sch.corner_radius_m == pytest.approx(1.25, abs=1e-12)
     assert sch.validation.collision_free and sch.validation.min_clearance_m >= 0.0
     _, _, _, pos = independent_positions(sch, sch.ids, rep.result.reference_vehicle)
+    pos = np.concatenate([pos, executor_nominal(sch, rep)], axis=0)
     assert (mp.distance(pos) - 0.8).min() >= -1e-6

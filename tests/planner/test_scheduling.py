@@ -165,13 +165,23 @@ def test_eight_vehicle_grid_in_a_canal():
     route = np.array([[0.0, 0.0], [70.0, 0.0]])
     mp = Map(name=mp.name, bounds=(-10.0, -30.0, 80.0, 30.0), start=(0.0, 0.0), goal=(70.0, 0.0),
              obstacles=mp.obstacles)
-    res = build_schedule(mp, fleet(mp, grid, 2), route, analytic_clearance(mp))
+    # the placement formula, on the rigid schedule frame alone
+    res = build_schedule(mp, fleet(mp, grid, 2), route, analytic_clearance(mp),
+                         ScheduleParams(validate_nominal=False))
     (g,) = non_ref(res.schedule)
     assert g.formation == "single-file"
     xs = sorted(p[0] for p in g.offsets.values())
     assert np.allclose(np.diff(xs), 2.0, atol=1e-9)  # 2 m spacings, 14 m long
-    assert g.s_end == pytest.approx(35.5 + 14.0 + 0.8 + 0.25, abs=1e-9)
+    formula = 35.5 + 14.0 + 0.8 + 0.25
+    assert g.s_end == pytest.approx(formula, abs=1e-9)
     assert res.schedule.validation.collision_free and res.sweep.pair_margin.min() >= 0
+    # default: the executor's time-smoothed nominal positions are validated too; its
+    # smoothing starts the restore early, so the restore moves later (the last vehicle would
+    # otherwise touch its danger radius inside the canal) and never earlier
+    res2 = build_schedule(mp, fleet(mp, grid, 2), route, analytic_clearance(mp))
+    (g2,) = non_ref(res2.schedule)
+    assert g2.formation == "single-file" and g2.s_end >= formula - 1e-9
+    assert res2.schedule.validation.collision_free
 
 
 def test_deterministic_bytes():
