@@ -1,5 +1,6 @@
 """Level 2 cost per control step (zones + Algorithms 1/2 or predictive + events) for 10, 100
-and 1000 objects, against ORCA (pyrvo, C++ RVO2) stepping the same agents in the same run.
+and 1000 objects, against ORCA (pyrvo, C++ RVO2) stepping the same agents in the same run;
+plus the amortised augmented-certificate cost measured over whole Level 2 runs.
 
 A benchmark script: prints a markdown table; it must not be imported by the library.
 """
@@ -7,7 +8,9 @@ A benchmark script: prints a markdown table; it must not be imported by the libr
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -98,12 +101,62 @@ def time_orca(n_objects: int, steps: int, dt: float, rng: np.random.Generator) -
     return float(np.median(out) * 1e6)
 
 
+def time_certificate(stem: str, mode: str, t_end: float) -> dict:
+    """Whole ``Level2Stage.step`` and its certificate calls over a Level 2 run of a scenario.
+
+    Runs tests/level2/l2sim.py (numpy double integrator, the real Level2Stage) on
+    missions/scenarios/<stem>.yaml and wraps ``executor.level2.certify`` (topology and
+    augmented certificates, cached / rate-limited inside level2.py) with a timer.
+    Returns steps, mean step [us], certify calls, certify amortised per step [us], and the
+    largest single certify call [us].
+    """
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "tests" / "level2"))
+    from dataclasses import replace
+
+    import executor.level2 as l2
+    from l2sim import run
+    from planner.mission import load_mission
+
+    cert_t: list[float] = []
+    step_t: list[float] = []
+    certify0, step0 = l2.certify, l2.Level2Stage.step
+
+    def certify(*a, **k):
+        t0 = time.perf_counter()
+        out = certify0(*a, **k)
+        cert_t.append(time.perf_counter() - t0)
+        return out
+
+    def step(self, *a, **k):
+        t0 = time.perf_counter()
+        out = step0(self, *a, **k)
+        step_t.append(time.perf_counter() - t0)
+        return out
+
+    l2.certify, l2.Level2Stage.step = certify, step
+    try:
+        m = replace(load_mission(root / "missions" / "scenarios" / f"{stem}.yaml"),
+                    avoidance=mode)
+        run(m, t_end=t_end)
+    finally:
+        l2.certify, l2.Level2Stage.step = certify0, step0
+    s = max(len(step_t), 1)
+    return {"steps": len(step_t), "step_us": float(np.sum(step_t) / s * 1e6),
+            "calls": len(cert_t), "cert_us": float(np.sum(cert_t) / s * 1e6),
+            "cert_max_us": float(max(cert_t, default=0.0) * 1e6),
+            "n_vehicles": len(m.ids), "n_uos": len(m.uos)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000])
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--dt", type=float, default=1 / 60)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cert-scenarios", nargs="*", default=["scale_20v_10uo", "six_uos"],
+                    help="missions/scenarios stems for the amortised certificate table")
+    ap.add_argument("--cert-t-end", type=float, default=40.0, help="simulated s per run")
     a = ap.parse_args()
     print("| objects | Level 2 paper [us/step] | Level 2 predictive [us/step] | "
           "danger count [us/step] | ORCA pyrvo do_step [us/step] | paper / ORCA | "
@@ -117,6 +170,17 @@ def main() -> None:
         orca = time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))
         print(f"| {n} | {lp:.0f} | {lq:.0f} | {dg:.0f} | {orca:.0f} | {lp / orca:.2f} | "
               f"{lq / orca:.2f} |")
+    if a.cert_scenarios:
+        print()
+        print("| scenario | mode | vehicles + UOs | steps | Level2Stage.step mean [us] | "
+              "certify calls | certify amortised [us/step] | largest certify [us] |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|")
+        for stem in a.cert_scenarios:
+            for mode in ("paper", "predictive"):
+                c = time_certificate(stem, mode, a.cert_t_end)
+                print(f"| {stem} | {mode} | {c['n_vehicles']} + {c['n_uos']} | {c['steps']} | "
+                      f"{c['step_us']:.0f} | {c['calls']} | {c['cert_us']:.0f} | "
+                      f"{c['cert_max_us']:.0f} |")
 
 
 if __name__ == "__main__":

@@ -326,7 +326,7 @@ def _edge_keys(e: np.ndarray, n: int) -> np.ndarray:
     """Sorted int64 keys src * (n + 1) + dst of (E, 2) vehicle-index edges (cached)."""
     if _EDGE_KEYS:
         n0, e0, k0 = _EDGE_KEYS[0]
-        if n0 == n and e0.shape == e.shape and np.array_equal(e0, e):
+        if n0 == n and e0.shape == e.shape and bool((e0 == e).all()):
             return k0
     e64 = e.reshape(-1, 2).astype(np.int64)
     keys = np.sort(e64[:, 0] * (n + 1) + e64[:, 1])
@@ -404,14 +404,13 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
             diff = np.subtract.outer(pv[:, k], po[:, k])
             diff *= diff
             d2 += diff
+        # column-wise superset test at the largest a_i, exact per-pair test on survivors
+        amax = float(a.max())
         if b is None:
-            R = a if cap is None else np.minimum(a, cap)
-            thr = (R * R * (1 + 1e-9) + 1e-12)[:, None]
+            thr = amax * amax * (1 + 1e-9) + 1e-12
         else:
-            R = a[:, None] + b[None, :]
-            if cap is not None:
-                np.minimum(R, cap[:, None], out=R)
-            thr = R * R * (1 + 1e-9) + 1e-12
+            ab = amax + b
+            thr = (ab * ab * (1 + 1e-9) + 1e-12)[None, :]
         ok = d2 <= thr
         sv = np.flatnonzero(ov >= 0)
         if sv.size:
@@ -421,7 +420,10 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
         i = f // m
         j = f - i * m
         dist = np.sqrt(d2.ravel()[f])
-        keep = dist <= (R[i] if b is None else R.ravel()[f])
+        R = a[i] if b is None else a[i] + b[j]
+        if cap is not None:
+            R = np.minimum(R, cap[i])
+        keep = dist <= R
         return i[keep], j[keep], dist[keep]
 
     from scipy.spatial import cKDTree
@@ -684,6 +686,19 @@ class AlphaBetaEstimator:
             self._ids = ids
             self._row = {o: k for k, o in enumerate(ids)}
         dt = t - tl
+        if kn.all() and m and cnt.min() > 1 and dt.min() > 0:
+            # steady state (every object known, seen twice, time advanced): the alpha-beta
+            # update below with every mask True, without the masks
+            dts = dt[:, None]
+            xp = v * dts
+            xp += x
+            r = pos - xp
+            v = v + (self.beta / dts) * r
+            x = xp + self.alpha * r
+            self._n = cnt + 1
+            self._t = np.full(m, float(t))
+            self._x, self._v = x, v
+            return x.copy(), v.copy()
         upd = kn & (dt > 0)
         second = (upd & (cnt == 1))[:, None]
         later = (upd & (cnt > 1))[:, None]
