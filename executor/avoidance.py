@@ -317,20 +317,22 @@ class PredictiveParams:
 DEFAULT_PREDICTIVE = PredictiveParams()
 
 
-#: sorted edge keys of the last (E, 2) edge array seen by ``_existing_mask``: (n, a copy of
-#: the edges, keys); reused while the caller passes equal edges (no sort every step)
-_EDGE_KEYS: list[tuple[int, np.ndarray, np.ndarray]] = []
+#: sorted edge keys of the last (E, 2) edge array seen by ``_existing_mask``: (n, shape,
+#: dtype, the edges' bytes, keys); reused while the caller passes equal edges (no sort
+#: every step; equality is checked on the bytes, so an edited array is never stale)
+_EDGE_KEYS: list[tuple[int, tuple, str, bytes, np.ndarray]] = []
 
 
 def _edge_keys(e: np.ndarray, n: int) -> np.ndarray:
     """Sorted int64 keys src * (n + 1) + dst of (E, 2) vehicle-index edges (cached)."""
+    raw = e.tobytes()
     if _EDGE_KEYS:
-        n0, e0, k0 = _EDGE_KEYS[0]
-        if n0 == n and e0.shape == e.shape and bool((e0 == e).all()):
+        n0, s0, t0, b0, k0 = _EDGE_KEYS[0]
+        if n0 == n and s0 == e.shape and t0 == e.dtype.str and b0 == raw:
             return k0
     e64 = e.reshape(-1, 2).astype(np.int64)
     keys = np.sort(e64[:, 0] * (n + 1) + e64[:, 1])
-    _EDGE_KEYS[:] = [(n, e.copy(), keys)]
+    _EDGE_KEYS[:] = [(n, e.shape, e.dtype.str, raw, keys)]
     return keys
 
 
@@ -340,7 +342,7 @@ def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
     out = np.zeros(i.shape[0], dtype=bool)
     if existing_edges is None or i.size == 0:
         return out
-    jv = ov[j]
+    jv = ov.take(j)
     e = np.asarray(existing_edges)
     isv = jv >= 0
     if e.ndim == 2 and e.shape == (n, n) and e.dtype.kind in "bf":
@@ -354,6 +356,13 @@ def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
     np.minimum(pos, keys.size - 1, out=pos)
     out[isv] = keys[pos] == q
     return out
+
+
+def _rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) row-wise dot product of two (K, D) arrays (= einsum("kd,kd->k"), cheaper at D=2)."""
+    if a.shape[1] == 2:
+        return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+    return np.einsum("kd,kd->k", a, b)
 
 
 def _unit(v: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -411,19 +420,14 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
         else:
             ab = amax + b
             thr = (ab * ab * (1 + 1e-9) + 1e-12)[None, :]
-        ok = d2 <= thr
-        sv = np.flatnonzero(ov >= 0)
-        if sv.size:
-            sv = sv[ov[sv] < n]
-            ok[ov[sv], sv] = False                                # never itself
-        f = np.flatnonzero(ok)
+        f = np.flatnonzero(d2 <= thr)
         i = f // m
         j = f - i * m
-        dist = np.sqrt(d2.ravel()[f])
-        R = a[i] if b is None else a[i] + b[j]
+        dist = np.sqrt(d2.ravel().take(f))
+        R = a.take(i) if b is None else a.take(i) + b.take(j)
         if cap is not None:
-            R = np.minimum(R, cap[i])
-        keep = dist <= R
+            R = np.minimum(R, cap.take(i))
+        keep = (dist <= R) & (ov.take(j) != i)                    # never itself
         return i[keep], j[keep], dist[keep]
 
     from scipy.spatial import cKDTree
@@ -459,12 +463,12 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
         return e, e.copy(), np.zeros(0)
     i = np.concatenate(ii).astype(np.intp)
     j = np.concatenate(jj).astype(np.intp)
-    dd = po[j] - pv[i]
+    dd = po.take(j, axis=0) - pv.take(i, axis=0)
     dist = np.sqrt(np.einsum("kd,kd->k", dd, dd))
-    R = a[i] + bb[j]
+    R = a.take(i) + bb.take(j)
     if cap is not None:
-        np.minimum(R, cap[i], out=R)
-    keep = (dist <= R) & (ov[j] != i)
+        np.minimum(R, cap.take(i), out=R)
+    keep = (dist <= R) & (ov.take(j) != i)
     i, j, dist = i[keep], j[keep], dist[keep]
     order = np.argsort(i.astype(np.int64) * (m + 1) + j, kind="stable")
     return i[order], j[order], dist[order]
@@ -531,15 +535,16 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
                else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
         i, j, dist = _candidates(pv, po, ov, ra, None, cap)      # line 5: dist <= r_Vi
         if act is not None:
-            keep = act[i]
-            i, j, dist = i[keep], j[keep], dist[keep]
+            keep = np.flatnonzero(act.take(i))
+            i, j, dist = i.take(keep), j.take(keep), dist.take(keep)
         fb = np.zeros(dim)
         fb[0] = 1.0
-        u, _ = _unit(pv[i] - po[j], -fb)          # from the intruder towards i
-        disp = ra[i][:, None] * u                  # p_j + disp = p_i + (p_i - p_cross)...
+        pj = po.take(j, axis=0)
+        u, _ = _unit(pv.take(i, axis=0) - pj, -fb)  # from the intruder towards i
+        disp = ra.take(i)[:, None] * u              # p_j + disp = p_i + (p_i - p_cross)...
         added = ~_existing_mask(existing_edges, n, ov, i, j)
         k = i.shape[0]
-        return Reactions(i, j, po[j].copy(), disp, np.full(k, params.w_paper), added,
+        return Reactions(i, j, pj, disp, np.full(k, params.w_paper), added,
                          np.zeros((k, dim)), dist, np.ones(k, bool), np.zeros(k), dist.copy())
 
     # ---------------------------------------------------------------- predictive
@@ -562,35 +567,42 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
            else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
     i, j, dist = _candidates(pv, po, ov, gap_all + H * s_veh, H * s_obj, cap)
     if act is not None:
-        keep = act[i]
-        i, j, dist = i[keep], j[keep], dist[keep]
-    r0 = po[j] - pv[i]                                            # (K, D) i -> j
-    vrel = vo[j] - vv[i]
-    v2 = np.einsum("kd,kd->k", vrel, vrel)
+        keep = np.flatnonzero(act.take(i))
+        i, j, dist = i.take(keep), j.take(keep), dist.take(keep)
+    # (take: the same gathers as fancy indexing, without its per-call overhead)
+    pvi = pv.take(i, axis=0)
+    vvi = vv.take(i, axis=0)
+    pj = po.take(j, axis=0)
+    r0 = pj - pvi                                                 # (K, D) i -> j
+    vrel = vo.take(j, axis=0)
+    vrel -= vvi
+    v2 = _rowdot(vrel, vrel)
     moving = v2 > 1e-12
-    tstar = -np.einsum("kd,kd->k", r0, vrel) / np.where(moving, v2, 1.0)
+    tstar = -_rowdot(r0, vrel) / np.where(moving, v2, 1.0)
     tfull = np.where(moving, np.maximum(tstar, 0.0), 0.0)           # unclipped CA time
     # trigger: the closest approach WITHIN the horizon falls inside the gap circle
     th = np.minimum(tfull, H)
     mh = vrel * th[:, None]
     mh += r0
-    miss_h = np.sqrt(np.einsum("kd,kd->k", mh, mh))
-    rai = ra[i]
+    miss_h = np.sqrt(_rowdot(mh, mh))
+    rai = ra.take(i)
     gap = rai * (1.0 + params.margin)
-    react = (miss_h < gap) | (dist <= rai)
+    inside = dist <= rai
+    react = (miss_h < gap) | inside
     if not react.all():
         sel = np.flatnonzero(react)
-        i, j, dist, r0, vrel, tfull, th, gap, miss_h, mh, rai = (
-            x[sel] for x in (i, j, dist, r0, vrel, tfull, th, gap, miss_h, mh, rai))
+        i, j, dist, tfull, th, gap, miss_h, rai, inside = (
+            x.take(sel) for x in (i, j, dist, tfull, th, gap, miss_h, rai, inside))
+        r0, vrel, mh, pvi, vvi, pj = (
+            x.take(sel, axis=0) for x in (r0, vrel, mh, pvi, vvi, pj))
     # direction in which i opens the gap: away from the (unclipped) closest-approach point,
     # i.e. across the relative motion; an exactly head-on approach (miss ~ 0) dodges to
     # starboard: the right of i's own motion relative to j (COLREGs Rule 14 style, so two
     # vehicles meeting head-on both using this rule turn apart)
     # predicted i -> j at CA: mh where the CA is within the horizon (the same numbers)
-    far = tfull > th
-    if far.any():
+    if (tfull > th).any():
         mvec = r0 + vrel * tfull[:, None]
-        miss = np.sqrt(np.einsum("kd,kd->k", mvec, mvec))
+        miss = np.sqrt(_rowdot(mvec, mvec))
     else:
         mvec, miss = mh, miss_h
     small = miss < 1e-12
@@ -600,7 +612,7 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
                        else np.eye(dim)[np.ones(int(small.sum()), int)])
     shift = np.maximum(gap - miss, 0.0)
     desired = shift[:, None] * nvec
-    desired += pv[i]
+    desired += pvi
     if params.retreat > 0:
         # every intruder also pushes i back from its current position (the paper rule's
         # direction): when the side-steps of several intruders cancel (a squeeze), their
@@ -617,9 +629,8 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     depth = np.minimum(np.maximum((gap - miss) / band, 0.0), 1.0)
     w = (params.w_min + (params.w_max - params.w_min) * urgency) * depth
     added = ~_existing_mask(existing_edges, n, ov, i, j)
-    pj = po[j]
     desired -= pj
-    return Reactions(i, j, pj, desired, w, added, vv[i], dist, dist <= rai, tfull, miss_h)
+    return Reactions(i, j, pj, desired, w, added, vvi, dist, inside, tfull, miss_h)
 
 
 # ============================================================ velocity estimation
@@ -673,8 +684,22 @@ class AlphaBetaEstimator:
         m = pos.shape[0]
         ids = list(ids)
         if ids == self._ids and m:
-            kn = np.ones(m, bool)
             x, v, tl, cnt = self._x, self._v, self._t, self._n
+            dt = t - tl
+            if cnt.min() > 1 and dt.min() > 0:
+                # steady state (every object known, seen twice, time advanced): the
+                # alpha-beta update below with every mask True, without the masks
+                dts = dt[:, None]
+                xp = v * dts
+                xp += x
+                r = pos - xp
+                v = v + (self.beta / dts) * r
+                x = xp + self.alpha * r
+                self._n = cnt + 1
+                self._t = np.full(m, float(t))
+                self._x, self._v = x, v
+                return x.copy(), v.copy()
+            kn = np.ones(m, bool)
         else:
             rows = np.array([self._row.get(o, -1) for o in ids], dtype=np.intp)
             kn = rows >= 0
@@ -686,19 +711,6 @@ class AlphaBetaEstimator:
             self._ids = ids
             self._row = {o: k for k, o in enumerate(ids)}
         dt = t - tl
-        if kn.all() and m and cnt.min() > 1 and dt.min() > 0:
-            # steady state (every object known, seen twice, time advanced): the alpha-beta
-            # update below with every mask True, without the masks
-            dts = dt[:, None]
-            xp = v * dts
-            xp += x
-            r = pos - xp
-            v = v + (self.beta / dts) * r
-            x = xp + self.alpha * r
-            self._n = cnt + 1
-            self._t = np.full(m, float(t))
-            self._x, self._v = x, v
-            return x.copy(), v.copy()
         upd = kn & (dt > 0)
         second = (upd & (cnt == 1))[:, None]
         later = (upd & (cnt > 1))[:, None]
