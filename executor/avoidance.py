@@ -317,23 +317,32 @@ class PredictiveParams:
 DEFAULT_PREDICTIVE = PredictiveParams()
 
 
-#: sorted edge keys of the last (E, 2) edge array seen by ``_existing_mask``: (n, shape,
-#: dtype, the edges' bytes, keys); reused while the caller passes equal edges (no sort
+#: lookup built from the last (E, 2) edge array seen by ``_existing_mask``: (n, shape,
+#: dtype, the edges' bytes, lookup); reused while the caller passes equal edges (no sort
 #: every step; equality is checked on the bytes, so an edited array is never stale)
-_EDGE_KEYS: list[tuple[int, tuple, str, bytes, np.ndarray]] = []
+_EDGE_LOOKUP: list[tuple[int, tuple, str, bytes, np.ndarray]] = []
+#: up to this many vehicles the lookup is a dense (N, N) bool matrix (4 MB at 2048),
+#: above it sorted int64 keys src * (n + 1) + dst searched with ``searchsorted``
+EDGE_DENSE_MAX_N = 2048
 
 
-def _edge_keys(e: np.ndarray, n: int) -> np.ndarray:
-    """Sorted int64 keys src * (n + 1) + dst of (E, 2) vehicle-index edges (cached)."""
+def _edge_lookup(e: np.ndarray, n: int) -> np.ndarray:
+    """(N, N) bool R[dst, src] (dst reacts to src) or sorted int64 keys src * (n + 1) + dst
+    of (E, 2) vehicle-index (src, dst) edges; cached while the edges stay equal."""
     raw = e.tobytes()
-    if _EDGE_KEYS:
-        n0, s0, t0, b0, k0 = _EDGE_KEYS[0]
+    if _EDGE_LOOKUP:
+        n0, s0, t0, b0, k0 = _EDGE_LOOKUP[0]
         if n0 == n and s0 == e.shape and t0 == e.dtype.str and b0 == raw:
             return k0
     e64 = e.reshape(-1, 2).astype(np.int64)
-    keys = np.sort(e64[:, 0] * (n + 1) + e64[:, 1])
-    _EDGE_KEYS[:] = [(n, e.shape, e.dtype.str, raw, keys)]
-    return keys
+    if n <= EDGE_DENSE_MAX_N:
+        look = np.zeros((n, n), dtype=bool)
+        ok = (e64 >= 0).all(axis=1) & (e64 < n).all(axis=1)
+        look[e64[ok, 1], e64[ok, 0]] = True
+    else:
+        look = np.sort(e64[:, 0] * (n + 1) + e64[:, 1])
+    _EDGE_LOOKUP[:] = [(n, e.shape, e.dtype.str, raw, look)]
+    return look
 
 
 def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
@@ -350,11 +359,14 @@ def _existing_mask(existing_edges: Any, n: int, ov: np.ndarray, i: np.ndarray,
         return out
     if e.size == 0:
         return out
-    keys = _edge_keys(e, n)                         # (src, dst) in vehicle indices
+    look = _edge_lookup(e, n)                       # (src, dst) in vehicle indices
+    if look.ndim == 2:
+        out[isv] = look[i[isv], jv[isv]]
+        return out
     q = jv[isv].astype(np.int64) * (n + 1) + i[isv]
-    pos = np.searchsorted(keys, q)
-    np.minimum(pos, keys.size - 1, out=pos)
-    out[isv] = keys[pos] == q
+    pos = np.searchsorted(look, q)
+    np.minimum(pos, look.size - 1, out=pos)
+    out[isv] = look[pos] == q
     return out
 
 
@@ -386,8 +398,9 @@ def _left_normal(v: np.ndarray) -> np.ndarray:
 
 
 #: fleet_reactions broadcasts over all (vehicle, object) pairs below this many pairs and
-#: uses KD-tree blocks above (measured: 80 x 100 broadcast 99 us vs 161 us, 120 x 150
-#: 293 us vs 177 us for the whole paper-mode call).
+#: uses KD-tree blocks above (measured, whole call, broadcast vs KD-tree, paper /
+#: predictive mode, bench scene: 40 x 50: 41 vs 100 / 92 vs 167 us; 80 x 100: 60 vs 107 /
+#: 124 vs 173 us; 120 x 150: 117 vs 113 / 206 vs 205 us).
 FLEET_BRUTE_MAX_PAIRS = 12000
 
 
