@@ -261,6 +261,12 @@ def discard(state: TopologyState, vehicle: int, t: float, reason: str,
                    "to": "discarded"})
     ev += _role_events(float(t), state, new)
     # a rebuild that cannot reach everyone (everything beyond comm_range): discard the rest
+    return _discard_unreached(new, ev, t, positions, comm_range)
+
+
+def _discard_unreached(new: "TopologyState", ev: list[dict], t: float, positions,
+                       comm_range: float | None) -> tuple["TopologyState", list[dict]]:
+    """Discard every member the rebuilt graph cannot reach from the RV; events appended."""
     unreached = set(new.vehicles) - reachable(new.edges, new.rv, new.vehicles)
     for v in sorted(unreached):
         new, more = discard(new, v, t, "unreachable", positions, comm_range=comm_range)
@@ -280,11 +286,7 @@ def link_down(state: TopologyState, link: Iterable[Edge], t: float,
                   comm_range=comm_range)
     ev = _edge_events(float(t), state.edges, new.edges, "link_down")
     ev += _role_events(float(t), state, new)
-    unreached = set(new.vehicles) - reachable(new.edges, new.rv, new.vehicles)
-    for v in sorted(unreached):
-        new, more = discard(new, v, t, "unreachable", positions, comm_range=comm_range)
-        ev += more
-    return new, ev
+    return _discard_unreached(new, ev, t, positions, comm_range)
 
 
 def join(state: TopologyState, vehicle: int, t: float,
