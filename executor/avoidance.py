@@ -12,8 +12,6 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from executor.zones import pairs_within
-
 Edge = tuple[int, int]  # (src, dst): T^F_{src->dst}, dst reacts to src (SPEC "a->b")
 
 # ============================================================ local formation representations

@@ -14,11 +14,11 @@ ALERT = 1
 DANGER = 2
 
 # Below this many (centres x points) candidate pairs numpy broadcasting beats a KD-tree.
-# Measured on the 2-core box (N = M, 1 object / 9 m^2, r = 1.5 m; squared-distance
-# broadcasting vs cKDTree sparse_distance_matrix / query_pairs): numpy 21 us at 30, 104 us
-# at 100, 762 us at 200; cKDTree 55 / 119 / 195 us (one set against itself: 54 / 78 / 75):
-# crossover near N = 90 (N*M ~ 8000), inside SPEC Sec. 5's 10-100.
-KDTREE_MIN_PAIRS = 8000
+# Measured on the 2-core box (bench scene: vehicles on a 3 m grid + 20 % UOs, r = 0.8 m,
+# N x M; squared-distance broadcasting with a flat candidate index vs two cKDTrees and
+# sparse_distance_matrix): numpy 24 / 39 / 67 / 108 / 305 us at N x M = 2880 / 8000 /
+# 18000 / 32000 / 50000, cKDTree 47 / 55 / 71 / 84 / 96 us: crossover near 20000 pairs.
+KDTREE_MIN_PAIRS = 20000
 
 
 @dataclass(frozen=True)
@@ -52,14 +52,19 @@ def _as_radii(radius: float | np.ndarray, n: int) -> np.ndarray:
 def _dist(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
     """Row-wise Euclidean distance, computed the same way on every path [m]."""
     dd = pa - pb
+    if dd.shape[1] == 2:                      # = einsum("kd,kd->k"), cheaper at D = 2
+        return np.sqrt(dd[:, 0] * dd[:, 0] + dd[:, 1] * dd[:, 1])
     return np.sqrt(np.einsum("kd,kd->k", dd, dd))
 
 
 def _finish(centres: np.ndarray, radii: np.ndarray, points: np.ndarray, a: np.ndarray,
             b: np.ndarray, inclusive: bool, sort: bool) -> Pairs:
-    d = _dist(points[b], centres[a])
-    keep = d <= radii[a] if inclusive else d < radii[a]
-    a, b, d = a[keep], b[keep], d[keep]
+    # ndarray.take: the same gathers as fancy indexing, without its per-call overhead
+    d = _dist(points.take(b, axis=0), centres.take(a, axis=0))
+    ra = radii.take(a)
+    keep = d <= ra if inclusive else d < ra
+    if not keep.all():
+        a, b, d = a[keep], b[keep], d[keep]
     if sort and a.size:
         order = np.argsort(a.astype(np.int64) * (points.shape[0] + 1) + b, kind="stable")
         a, b, d = a[order], b[order], d[order]
@@ -68,14 +73,18 @@ def _finish(centres: np.ndarray, radii: np.ndarray, points: np.ndarray, a: np.nd
 
 def _pairs_bruteforce(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
                       inclusive: bool) -> Pairs:
-    d2 = np.zeros((centres.shape[0], points.shape[0]))
-    for k in range(centres.shape[1]):                      # D axes, not a loop over objects
-        diff = points[None, :, k] - centres[:, None, k]
-        d2 += diff * diff
-    r2 = (radii * (1 + 1e-9) + 1e-12) ** 2
-    a, b = np.nonzero(d2 <= r2[:, None])                   # candidates, then exact test
-    return _finish(centres, radii, points, a.astype(np.intp), b.astype(np.intp), inclusive,
-                   sort=False)                              # nonzero is already (a, b) order
+    m = points.shape[0]
+    d2 = np.subtract.outer(centres[:, 0], points[:, 0])
+    d2 *= d2
+    for k in range(1, centres.shape[1]):                   # D axes, not a loop over objects
+        diff = np.subtract.outer(centres[:, k], points[:, k])
+        diff *= diff
+        d2 += diff
+    rmax = float(radii.max())                               # superset at the largest radius
+    f = np.flatnonzero(d2 <= (rmax * (1 + 1e-9) + 1e-12) ** 2)   # candidates, exact test next
+    a = f // m
+    return _finish(centres, radii, points, a, f - a * m, inclusive,
+                   sort=False)                              # row-major: already (a, b) order
 
 
 def _pairs_kdtree(centres: np.ndarray, radii: np.ndarray, points: np.ndarray,
@@ -216,13 +225,22 @@ def danger_entries(p_vehicles: np.ndarray, danger_radius: float | np.ndarray,
     Pairs (vehicle a, object b, centre distance) of violations.
     """
     po = np.asarray(p_objects, dtype=float)
-    orad = np.broadcast_to(np.asarray(object_radius, dtype=float), (po.shape[0],))
+    orad0 = np.asarray(object_radius, dtype=float)
     rd = _as_radii(danger_radius, np.asarray(p_vehicles).shape[0])
-    rmax = float(orad.max()) if orad.size else 0.0
-    p = pairs_within(p_vehicles, rd + rmax, po, inclusive=False)
-    keep = p.dist < rd[p.a] + orad[p.b]
+    if orad0.ndim == 0 and float(orad0) == 0.0:
+        p = pairs_within(p_vehicles, rd, po, inclusive=False)   # centre points: d < rd
+        keep = None
+    else:
+        orad = np.broadcast_to(orad0, (po.shape[0],))
+        rmax = float(orad.max()) if orad.size else 0.0
+        p = pairs_within(p_vehicles, rd + rmax, po, inclusive=False)
+        keep = p.dist < rd.take(p.a) + orad.take(p.b)
     if object_owner is not None:
-        keep &= np.asarray(object_owner)[p.b] != p.a
+        k = np.asarray(object_owner).take(p.b) != p.a
+        keep = k if keep is None else keep & k
     if active is not None:
-        keep &= np.asarray(active, dtype=bool)[p.a]
+        k = np.asarray(active, dtype=bool).take(p.a)
+        keep = k if keep is None else keep & k
+    if keep is None:
+        return p
     return Pairs(p.a[keep], p.b[keep], p.dist[keep])
