@@ -23,8 +23,8 @@ def test_help_imports_no_heavy_module():
 def test_help_lists_commands():
     out = run("--help")
     assert out.returncode == 0
-    for cmd in ("plan", "check", "execute"):
-        assert cmd in out.stdout
+    listed = [line.split()[0] for line in out.stdout.splitlines() if line.startswith("    ")]
+    assert listed == ["plan", "check", "execute"], out.stdout
 
 
 def test_no_command_and_unknown_command_exit_2():
