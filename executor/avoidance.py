@@ -408,8 +408,8 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
     """(i, j, dist) pairs, i != the vehicle object j, with |po[j] - pv[i]| <= reach_ij,
     reach_ij = min(a_i + b_j, cap_i) [m], sorted by (i, j).
 
-    Small problems (N*M below ``FLEET_BRUTE_MAX_PAIRS``): one broadcast over all pairs.
-    Larger: one KD-tree over the vehicles; when the first N objects are the vehicles
+    Small problems (N*M below ``FLEET_BRUTE_MAX_PAIRS``): one (N, M) superset test from a
+    matrix product at the largest a_i, then the exact test on the survivors. Larger: one KD-tree over the vehicles; when the first N objects are the vehicles
     themselves (the runtime layout) that block is one symmetric ``query_pairs``, the other
     objects one ``sparse_distance_matrix`` against a tree of theirs, each at the block's
     largest reach; then the exact per-pair test (distances computed the same way on both
@@ -418,23 +418,22 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
     n, m = pv.shape[0], po.shape[0]
     dim = pv.shape[1]
     if n * m < FLEET_BRUTE_MAX_PAIRS:
-        d2 = np.subtract.outer(pv[:, 0], po[:, 0])
-        d2 *= d2
-        for k in range(1, dim):                                  # D axes, not objects
-            diff = np.subtract.outer(pv[:, k], po[:, k])
-            diff *= diff
-            d2 += diff
-        # column-wise superset test at the largest a_i, exact per-pair test on survivors
+        # superset test on |p|^2 + |q|^2 - 2 p.q (one matrix product; its rounding, a few
+        # eps (|p|^2 + |q|^2), is covered by ``slack``), exact distances on the survivors
+        sqv = _rowdot(pv, pv) if dim == 2 else np.einsum("kd,kd->k", pv, pv)
+        sqo = _rowdot(po, po) if dim == 2 else np.einsum("kd,kd->k", po, po)
+        slack = 1e-9 * (float(sqv.max()) + float(sqo.max())) + 1e-12
         amax = float(a.max())
-        if b is None:
-            thr = amax * amax * (1 + 1e-9) + 1e-12
-        else:
-            ab = amax + b
-            thr = (ab * ab * (1 + 1e-9) + 1e-12)[None, :]
-        f = np.flatnonzero(d2 <= thr)
+        ab = amax if b is None else amax + b
+        thr = ab * ab * (1 + 1e-9) + 1e-12
+        G = pv @ po.T
+        G *= 2.0
+        G -= sqv[:, None]
+        f = np.flatnonzero(G >= sqo - thr - slack)                 # d2 <= thr (superset)
         i = f // m
         j = f - i * m
-        dist = np.sqrt(d2.ravel().take(f))
+        dd = po.take(j, axis=0) - pv.take(i, axis=0)
+        dist = np.sqrt(_rowdot(dd, dd) if dim == 2 else np.einsum("kd,kd->k", dd, dd))
         R = a.take(i) if b is None else a.take(i) + b.take(j)
         if cap is not None:
             R = np.minimum(R, cap.take(i))
