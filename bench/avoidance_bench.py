@@ -152,6 +152,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000])
     ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--rounds", type=int, default=5, help="repetitions; medians reported")
     ap.add_argument("--dt", type=float, default=1 / 60)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cert-scenarios", nargs="*", default=["scale_20v_10uo", "six_uos"],
@@ -163,11 +164,16 @@ def main() -> None:
           "predictive / ORCA |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
     for n in a.sizes:
-        rng = np.random.default_rng(a.seed)
-        lp = time_level2(n, a.steps, "paper", a.dt, rng)
-        lq = time_level2(n, a.steps, "predictive", a.dt, np.random.default_rng(a.seed))
-        dg = time_danger(n, a.steps, a.dt, np.random.default_rng(a.seed))
-        orca = time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))
+        # rounds alternate the four timings, so a load spike on the shared box hits every
+        # column alike; each entry is the median over rounds of the per-round median
+        rows = []
+        for _ in range(a.rounds):
+            rows.append((time_level2(n, a.steps, "paper", a.dt, np.random.default_rng(a.seed)),
+                         time_level2(n, a.steps, "predictive", a.dt,
+                                     np.random.default_rng(a.seed)),
+                         time_danger(n, a.steps, a.dt, np.random.default_rng(a.seed)),
+                         time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))))
+        lp, lq, dg, orca = np.median(np.array(rows), axis=0)
         print(f"| {n} | {lp:.0f} | {lq:.0f} | {dg:.0f} | {orca:.0f} | {lp / orca:.2f} | "
               f"{lq / orca:.2f} |")
     if a.cert_scenarios:
