@@ -235,21 +235,8 @@ class SafetyMonitor:
             m = float(clear.min())
             if m < self.min_obstacle_clearance_m:
                 self.min_obstacle_clearance_m = m
-            inside = ctrl[:, None] & (dob < self.danger_radius[:, None])
-            start = inside & ~self._ob_in
-            if start.any():
-                for a, k in zip(*np.nonzero(start)):
-                    new.append(Episode(float(t), int(self.ids[a]), -1 - int(k), float(dob[a, k])))
-            self._ob_in = inside
-            self._ob_any = bool(inside.any())
-            if self.max_speed is not None:
-                # skip the obstacle query while no vehicle can have come closer than both
-                # its danger radius and the running minimum clearance (exact, not sampled)
-                thr = np.maximum(self.danger_radius,
-                                 self.radius + min(self.min_obstacle_clearance_m, CLEARANCE_EXACT_BELOW_M))
-                gap = np.where(ctrl, dob.min(axis=1) - thr, np.inf)
-                g = float(np.min(gap / self.max_speed))
-                self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
+            self._obstacle_entries(t, ctrl[:, None] & (dob < self.danger_radius[:, None]), dob, new)
+            self._next_check(t, np.where(ctrl, dob.min(axis=1), np.inf))
         self.episodes.extend(new)
         return new
 
@@ -262,18 +249,29 @@ class SafetyMonitor:
         if m < self.min_obstacle_clearance_m:
             self.min_obstacle_clearance_m = m
         if self._ob_any or bool((dmin < self.danger_radius).any()):
-            inside = dob < self.danger_radius[:, None]
-            start = inside & ~self._ob_in
-            if start.any():
-                for a, k in zip(*np.nonzero(start)):
-                    new.append(Episode(float(t), int(self.ids[a]), -1 - int(k), float(dob[a, k])))
-            self._ob_in = inside
-            self._ob_any = bool(inside.any())
-        if self.max_speed is not None:
-            thr = np.maximum(self.danger_radius,
-                             self.radius + min(self.min_obstacle_clearance_m, CLEARANCE_EXACT_BELOW_M))
-            g = float(((dmin - thr) / self.max_speed).min())
-            self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
+            self._obstacle_entries(t, dob < self.danger_radius[:, None], dob, new)
+        self._next_check(t, dmin)
+
+    def _obstacle_entries(self, t: float, inside: np.ndarray, dob: np.ndarray,
+                          new: list[Episode]) -> None:
+        """Start an episode for every (vehicle, obstacle) pair newly inside a danger radius."""
+        start = inside & ~self._ob_in
+        if start.any():
+            for a, k in zip(*np.nonzero(start)):
+                new.append(Episode(float(t), int(self.ids[a]), -1 - int(k), float(dob[a, k])))
+        self._ob_in = inside
+        self._ob_any = bool(inside.any())
+
+    def _next_check(self, t: float, dmin: np.ndarray) -> None:
+        """Skip the obstacle query while no vehicle (nearest obstacle distance ``dmin``, inf
+        for those not checked) can have come closer than both its danger radius and the
+        running minimum clearance (exact, not sampled)."""
+        if self.max_speed is None:
+            return
+        thr = np.maximum(self.danger_radius,
+                         self.radius + min(self.min_obstacle_clearance_m, CLEARANCE_EXACT_BELOW_M))
+        g = float(np.min((dmin - thr) / self.max_speed))
+        self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
 
     @property
     def count(self) -> int:
