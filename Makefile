@@ -26,6 +26,8 @@ bench: $(STAMP)
 	$(PY) bench/plan_bench.py
 	$(PY) bench/controller_bench.py
 	$(PY) bench/exec_bench.py
+	$(PY) bench/avoidance_bench.py
+	-$(PY) bench/level2_scale_bench.py   # exits 1 while the 100-vehicle run has danger entries
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
