@@ -22,10 +22,14 @@ Documented choices (the paper is silent):
   precomputed on the control grid before the loop (velocities/accelerations of the slots by
   central differences, of the reference point analytically);
 * the reported formation error (SPEC Sec. 4, Fig. 10) of a non-RV is its distance to
-  p_RV + R(h_RV) (offset_i - offset_RV) with the RV's *actual* position and heading; h_RV is
-  the RV's course over ground atan2(vy, vx), held at its last value (initially the path
-  heading) while the RV moves slower than ``heading_hold_frac`` x reference speed. For the RV
-  it is the distance to the reference point. Metrics are sampled at the log rate;
+  p_RV + R(h_RV) (offset_i - offset_RV) with the RV's *actual* position; h_RV is the RV's
+  course over ground atan2(vy, vx) while the RV moves at least ``heading_hold_frac`` x
+  reference speed, and the nominal plan's frame heading at that step (``plan.heading[k]``)
+  while it is slower (a course held from the last fast step can be off by a few 0.01 rad,
+  which a large fleet's lever arm turns into metres of apparent error at the goal). The
+  trajectory.csv heading column is each vehicle's course over ground, held at its last value
+  (initially the path heading) while slower than that speed. For the RV the error is the
+  distance to the reference point. Metrics are sampled at the log rate;
 * the mission ends when the reference point has arrived and every formation error stayed
   below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
   it settled with the RV within ``goal_tol_m`` of the map's goal;
@@ -405,7 +409,9 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             np.maximum.accumulate(last, axis=0, out=last)
             H = np.where(last >= 0, np.take_along_axis(ang, np.maximum(last, 0), axis=0),
                          hold_in[None, :])
-            hr = H[:, rv].tolist()
+            # frame heading of the error: the RV's course while it moves at least at the
+            # hold speed, else the nominal plan's frame heading at that step (module doc)
+            hr = np.where(spd[:, rv] >= hold_speed, ang[:, rv], plan.heading[ks]).tolist()
             cb = np.array([math.cos(x) for x in hr])[:, None]
             sb = np.array([math.sin(x) for x in hr])[:, None]
             rel = rel_rv0[ks]                                      # (B, N, 2)
@@ -521,7 +527,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 speed = np.hypot(vx, vy)
                 hold = hold.copy()
                 np.copyto(hold, np.arctan2(vy, vx), where=speed >= hold_speed)
-                rv_h = float(hold[rv])
+                rv_h = float(hold[rv] if speed[rv] >= hold_speed else plan.heading[k])
                 c, s_ = math.cos(rv_h), math.sin(rv_h)
                 if rv == rv0:
                     rel = rel_rv0[k]
