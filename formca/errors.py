@@ -35,6 +35,9 @@ class InputError(FormcaError, ValueError):
         where = f"{self.file}: {self.key_path}" if self.key_path else self.file
         return f"{where}: {self.message}"
 
+    def __reduce__(self):  # picklable, so it crosses process pools intact
+        return (type(self), (self.file, self.key_path, self.message))
+
 
 class PlanningError(FormcaError):
     """No feasible route or schedule exists (exit code 1)."""

@@ -150,3 +150,10 @@ def test_odd_keys_stay_on_one_line(tmp_path):
     with pytest.raises(InputError) as ei:
         load_map(path)
     assert "\n" not in str(ei.value) and "'a\\nb'" in str(ei.value)
+
+
+def test_input_error_pickles():
+    import pickle
+
+    err = pickle.loads(pickle.dumps(InputError("m.yaml", "bounds", "bad")))
+    assert isinstance(err, InputError) and str(err) == "m.yaml: bounds: bad" and err.exit_code == 2
