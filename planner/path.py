@@ -61,7 +61,6 @@ class RoutePath:
         L = np.linalg.norm(seg, axis=1)
         d = seg / L[:, None]
         S = np.concatenate([[0.0], np.cumsum(L)])
-        n_c = len(pts) - 2
         t = np.zeros(len(pts))
         theta = np.zeros(len(pts))
         for k in range(1, len(pts) - 1):
@@ -108,7 +107,6 @@ class RoutePath:
                 p0.append(centre); dirs.append(d[k]); h0.append(math.atan2(d[k, 1], d[k, 0]))
                 turn.append(side); rad.append(r)
                 sigma += arc
-        _ = n_c
         return cls(route=pts, corner_radius_m=float(corner_radius_m),
                    _kind=np.array(kinds, dtype=int), _sig0=np.array(sig0), _s0=np.array(s0),
                    _ds_dsig=np.array(ratio), _p0=np.array(p0).reshape(-1, 2),

@@ -23,8 +23,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("mission", metavar="MISSION", help="mission YAML file")
     p.add_argument("--schedule", metavar="FILE", default=None,
                    help="geometry schedule YAML (from `formca plan`); default: plan the "
-                        "mission's map now, or certify the reference formation only if "
-                        "planning is unavailable")
+                        "mission's map now")
 
 
 def _schedule_for(args: argparse.Namespace, mission: Any) -> tuple[Any, str]:
@@ -32,12 +31,9 @@ def _schedule_for(args: argparse.Namespace, mission: Any) -> tuple[Any, str]:
         from planner.schedule import load_schedule
 
         return load_schedule(args.schedule), f"schedule {args.schedule}"
-    try:
-        from planner.api import plan  # type: ignore
+    from planner.api import plan
 
-        return plan(mission.map, mission), "schedule planned now"
-    except ImportError as exc:  # planner (or OMPL) not installed / not complete
-        return None, f"reference formation only (planner unavailable: {exc})"
+    return plan(mission.map, mission), "schedule planned now"
 
 
 def format_table(rows: list[Any]) -> str:
