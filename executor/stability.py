@@ -21,6 +21,7 @@ from executor.controller import ControllerGains, controller_state_space, loop_ma
 from executor.formation import Coupling, coupling_matrix
 
 __all__ = ["Certificate", "STABLE_TOL", "closed_loop_matrix", "slowest_eigenvalue",
+           "coupling_eigenvalues", "loop_matrices",
            "certify", "topology_text", "mission_coupling", "certificate_table",
            "auto_reference_vehicle", "paper_hinf_loop", "hinf_norm"]
 
@@ -87,44 +88,128 @@ def closed_loop_matrix(c: Coupling, gains: ControllerGains, *,
     return np.kron(np.eye(c.n), F) + np.kron(M, Ke)
 
 
+def _reaction_pairs(c: Coupling) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) index arrays, row-major, of the entries W[a, b] > 0 (a reacts to b: edge b->a)."""
+    return np.nonzero(np.asarray(c.W) > 0)
+
+
+def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]] = (), *,
+                         _pairs: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """All eigenvalues of the coupling matrix M = I - W / tot (``coupling_matrix``), (N,) complex.
+
+    Block-triangular method: ordering the vehicles by the strongly connected components of
+    the reaction graph (i -> j where W[i, j] > 0) in topological order makes M block
+    triangular, so its spectrum is the union of the spectra of the diagonal blocks
+    M[C, C]. A vehicle in no cycle (every vehicle of a leader-follower tree; a UO reaction
+    only adds to its row's denominator) is a 1 x 1 block whose eigenvalue is exactly
+    M_ii = 1; only the cycles' blocks need an eigensolver (same-size blocks in one call).
+    This is exact — and more accurate than one dense eigenproblem, which perturbs the
+    defective eigenvalue 1 of a long chain by about eps^(1/chain length).
+    """
+    n = c.n
+    ext = _external_vector(c, external_edges)         # validates the edges
+    if n == 0:
+        return np.zeros(0, complex)
+    W = np.asarray(c.W)
+    a, b = _reaction_pairs(c) if _pairs is None else _pairs
+    lams = np.ones(n, complex)
+    if a.size == 0:
+        return lams
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = csr_matrix((np.ones(a.size, np.int8), (a, b)), shape=(n, n))
+    ncomp, lab = connected_components(g, directed=True, connection="strong")
+    if ncomp == n:
+        return lams                                  # acyclic: every block is 1 x 1
+    size = np.bincount(lab, minlength=ncomp)
+    big = np.flatnonzero(size > 1)
+    order = np.argsort(lab, kind="stable")           # members of each component, ascending
+    start = np.r_[0, np.cumsum(size)]
+    out = [np.ones(int(np.sum(size == 1)), complex)]
+    for s in np.unique(size[big]):
+        comps = big[size[big] == s]
+        rows = np.stack([order[start[q]:start[q] + s] for q in comps])     # (B, s)
+        Wb = W[rows[:, :, None], rows[:, None, :]]                         # (B, s, s)
+        tot = W[rows].sum(axis=2) + c.w_ref[rows] + ext[rows]              # full row sums
+        safe = np.where(tot > 0, tot, 1.0)
+        Mb = np.eye(int(s)) - Wb / safe[:, :, None]
+        out.append(np.linalg.eigvals(Mb).reshape(-1))
+    return np.concatenate(out)
+
+
+def loop_matrices(gains: ControllerGains, lams: np.ndarray) -> np.ndarray:
+    """``controller.loop_matrix(gains, lam)`` for every lam at once: (K, nc + 2, nc + 2).
+
+    The same element operations as ``loop_matrix`` (so the same numbers); real ``lams``
+    give a float stack, complex ones a complex stack.
+    """
+    lams = np.asarray(lams)
+    Ac, Bc, Cc, Dc = controller_state_space(gains)
+    nc = Ac.shape[0]
+    n1 = nc + 2
+    k = lams.shape[0]
+    M = np.zeros((k, n1, n1), dtype=lams.dtype)
+    U = np.zeros((k, n1), dtype=lams.dtype)
+    U[:, 0] = Dc[0, 0] * lams
+    U[:, 1] = Dc[0, 1] * lams
+    U[:, 2:] = Cc[0]
+    M[:, 0, 1] = 1.0
+    M[:, 1, :] = U
+    M[:, 2:, 2:] = Ac
+    M[:, 2:, 0] += Bc[None, :, 0] * lams[:, None]
+    M[:, 2:, 1] += Bc[None, :, 1] * lams[:, None]
+    M[:, 2:, :] += Bc[None, :, 2, None] * U[:, None, :]
+    return M
+
+
 def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
-                       external_edges: Iterable[tuple[int, float]] = ()) -> complex:
+                       external_edges: Iterable[tuple[int, float]] = (),
+                       _pairs: tuple[np.ndarray, np.ndarray] | None = None) -> complex:
     """Eigenvalue with the largest real part of the coupled loop [1/s] (modal method).
 
-    Cost: one N x N eigenproblem plus N small (nc + 2)^2 ones, so N = 1000 is fine.
+    The loop's spectrum is the union over the eigenvalues lam of M (``coupling_eigenvalues``,
+    block-triangular) of the single-vehicle loop with plant gain lam; the distinct lam
+    (rounded to 12 digits, one of each conjugate pair) are solved in two batched calls
+    (real, complex). Cost: O(N + edges) plus the cycles' blocks, so a leader-follower tree
+    of any size costs one (nc + 2)^2 eigenproblem; one big strongly connected graph still
+    costs its dense N x N eigenproblem.
     """
-    M = coupling_matrix(c, _external_vector(c, external_edges))
+    lams = coupling_eigenvalues(c, external_edges, _pairs=_pairs)
     if c.n == 0:
         return complex(-np.inf)
-    lams = np.linalg.eigvals(M)
     # conjugate pairs give conjugate spectra: keep one of each
     lams = np.unique(np.round(lams.real, 12) + 1j * np.round(np.abs(lams.imag), 12))
     best = None
-    for lam in lams:
-        ev = np.linalg.eigvals(loop_matrix(gains, complex(lam) if lam.imag else float(lam.real)))
-        cand = ev[np.argmax(ev.real)]
+    for part in (lams[lams.imag == 0].real, lams[lams.imag != 0]):
+        if part.size == 0:
+            continue
+        ev = np.linalg.eigvals(loop_matrices(gains, part))        # (K, nc + 2)
+        k = np.argmax(ev.real.max(axis=1))
+        cand = ev[k][np.argmax(ev[k].real)]
         if best is None or cand.real > best.real:
             best = cand
     best = complex(best)
     return complex(best.real, abs(best.imag))
 
 
-def topology_text(c: Coupling, external_edges: Iterable[tuple[int, float]] = ()) -> str:
+def topology_text(c: Coupling, external_edges: Iterable[tuple[int, float]] = (), *,
+                  _pairs: tuple[np.ndarray, np.ndarray] | None = None) -> str:
     """Human-readable topology: "1<->2, 2<->3, 1<->3; RV 2" (+ "; UO->3" per external edge)."""
-    parts: list[str] = []
     n = c.n
-    for a in range(n):
-        for b in range(n):
-            fwd = c.W[b, a] > 0      # b reacts to a: a->b
-            back = c.W[a, b] > 0
-            if fwd and back and a < b:
-                parts.append(f"{c.ids[a]}<->{c.ids[b]}")
-            elif fwd and not back:
-                parts.append(f"{c.ids[a]}->{c.ids[b]}")
+    ids = c.ids
+    dst, src = _reaction_pairs(c) if _pairs is None else _pairs   # dst reacts to src
+    both = np.asarray(c.W)[src, dst] > 0    # src reacts to dst too: printed once, min<->max
+    keep = ~both | (src < dst)
+    src, dst, both = src[keep], dst[keep], both[keep]
+    order = np.argsort(src.astype(np.int64) * max(n, 1) + dst, kind="stable")
+    parts = [f"{ids[a]}<->{ids[b]}" if m else f"{ids[a]}->{ids[b]}"
+             for a, b, m in zip(src[order].tolist(), dst[order].tolist(),
+                                both[order].tolist())]
     text = ", ".join(parts) if parts else "(no edges)"
-    text += f"; RV {c.ids[c.rv]}" if n else ""
+    text += f"; RV {ids[c.rv]}" if n else ""
     for idx, _w in external_edges:
-        text += f"; UO->{c.ids[int(idx)]}"
+        text += f"; UO->{ids[int(idx)]}"
     return text
 
 
@@ -132,8 +217,9 @@ def certify(c: Coupling, gains: ControllerGains, name: str = "",
             external_edges: Iterable[tuple[int, float]] = ()) -> Certificate:
     """Certificate (slowest eigenvalue, verdict) for one topology and controller."""
     ext = tuple((int(i), float(w)) for i, w in external_edges)
-    lam = slowest_eigenvalue(c, gains, external_edges=ext)
-    return Certificate(name=name, topology=topology_text(c, ext), slowest=lam,
+    pairs = _reaction_pairs(c)
+    lam = slowest_eigenvalue(c, gains, external_edges=ext, _pairs=pairs)
+    return Certificate(name=name, topology=topology_text(c, ext, _pairs=pairs), slowest=lam,
                        stable=bool(lam.real < -STABLE_TOL))
 
 
