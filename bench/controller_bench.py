@@ -13,7 +13,7 @@ import timeit
 
 import numpy as np
 
-from executor.controller import PAPER_GAINS, FleetController
+from executor.controller import PAPER_GAINS, FleetController, controller_state_space, discretize_zoh
 from executor.formation import Coupling, formation_error
 
 
@@ -28,7 +28,8 @@ def bench(n: int, dim: int, rng: np.random.Generator, err_m: float = 0.5) -> dic
     v = rng.normal(0, 1.0 if err_m > 0.05 else 0.5, (n, dim))   # linear regime: no speed clip
     aff = rng.normal(0, 0.1, (n, dim))
     X = rng.normal(0, 1, (n * dim, fc.nc))
-    AdT = fc._AdT
+    Ac, Bc, _, _ = controller_state_space(PAPER_GAINS)
+    AdT = discretize_zoh(Ac, Bc, 1 / 60)[0].T.copy()
     number = max(10, 20000 // max(n, 1))
     step = _median_us(lambda: fc.step(e, ed, v, a_ff=aff), number)
     floor = _median_us(lambda: X @ AdT, number)

@@ -60,11 +60,13 @@ def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: lis
 
 def breakdown(mission, schedule) -> dict[str, float]:
     """Microseconds per control step spent in each stage of one run (wrapped timers; the
-    wrappers add ~1 us per call). Keys: world.read_states, level2+formation_error,
-    controller, safety, log (trajectory rows), world.step (physics), other (the loop; with
-    the default Level 2 stage it includes the formation error, one precomputed product)."""
+    wrappers add ~1 us per call). Keys: world.read_pv, the fused compiled step (formation
+    error + controller + safety, executor/kernels.py; the default path without UOs), the
+    separate controller / formation_error / safety calls (other paths), log rows,
+    world.step (forces + physics + contacts), and the rest of the loop in runtime.py."""
     import executor.controller as C
     import executor.formation as F
+    import executor.kernels as KN
     import executor.outputs as O
     import executor.runtime as R
     import executor.safety as S
@@ -86,11 +88,12 @@ def breakdown(mission, schedule) -> dict[str, float]:
 
     wrap(W.World, "read_pv", "world.read_pv (per-body getters)")
     wrap(W.World, "step", "world.step (forces + physics + contacts)")
+    wrap(KN, "fused_step", "fused step: formation error + controller + safety (executor/kernels.py)")
     wrap(C.FleetController, "step", "controller (executor/controller.py)")
     wrap(F, "formation_error", "formation_error (executor/formation.py)")
     wrap(S.SafetyMonitor, "update", "safety (executor/safety.py)")
     wrap(O.TrajectoryWriter, "write_step", "log rows (executor/outputs.py)")
-    wrap(O.TrajectoryWriter, "write_steps", "log rows (executor/outputs.py)")
+    wrap(O.TrajectoryWriter, "write_rows", "log rows (executor/outputs.py)")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             summ = R.run(mission, schedule, out_dir=tmp, plots=False)

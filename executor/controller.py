@@ -1,6 +1,7 @@
 """EDA formation controller (Yang et al. 2017, Sec. IV-A): IAS model, H-infinity eq. (7), PI.
 
-Pure numpy over (N, dim) arrays, discretised once by exact ZOH; it must not import
+Numpy over (N, dim) arrays, discretised once by exact ZOH; the per-step law is one compiled
+call (executor/kernels.py ``controller_step``, looping over vehicles). It must not import
 pybullet, ompl or control, nor know anything about topology (see executor/formation.py).
 
 Reading implemented (the paper is silent; SPEC Sec. 2 offers it and tests/controller checks
@@ -270,108 +271,94 @@ class FleetController:
         Ac, Bc, Cc, Dc = controller_state_space(gains)
         Ad, Bd = discretize_zoh(Ac, Bc, self.dt)
         self.nc = nc = Ac.shape[0]
-        # row-vector forms so that X (N dim, nc) @ AdT is one matmul
-        self._AdT = Ad.T.copy()
-        self._BdT = Bd.T.copy()                       # (3, nc): inputs [e, e', u]
-        self._cc = Cc[0].copy()
-        self._dp, self._dv = float(Dc[0, 0]), float(Dc[0, 1])
-        # fused product: rows [X, e_c, e_c'] (nc + 2) -> columns [X+ (nc), u_fb, unused]
-        # where X+ assumes the applied feedback equals u_fb (unsaturated); a saturated step
-        # adds (u_applied - u) Bd[:, 2] afterwards, which is the same exact-ZOH update.
+        dp, dv = float(Dc[0, 0]), float(Dc[0, 1])
+        # fused product: the row [X, e_c, e_c'] (nc + 2) times M (nc + 2, nc + 1) gives
+        # [X+ (nc), u_fb] where X+ assumes the applied feedback equals u_fb (unsaturated);
+        # a saturated step adds (u_applied - u) Bd[:, 2] afterwards (the same exact-ZOH update)
         bu = Bd[:, 2]
-        M = np.zeros((nc + 2, nc + 2))
+        M = np.zeros((nc + 2, nc + 1))
         M[:nc, :nc] = Ad.T + np.outer(Cc[0], bu)
-        M[nc, :nc] = Bd[:, 0] + self._dp * bu
-        M[nc + 1, :nc] = Bd[:, 1] + self._dv * bu
+        M[nc, :nc] = Bd[:, 0] + dp * bu
+        M[nc + 1, :nc] = Bd[:, 1] + dv * bu
         M[:nc, nc] = Cc[0]
-        M[nc, nc], M[nc + 1, nc] = self._dp, self._dv
-        self._M = M
+        M[nc, nc], M[nc + 1, nc] = dp, dv
+        self._Mk = M
         self._bu = bu.copy()
         self.max_accel = np.broadcast_to(np.asarray(max_accel, float), (self.n,)).copy()
         self.max_speed = np.broadcast_to(np.asarray(max_speed, float), (self.n,)).copy()
         if np.any(self.max_accel <= 0) or np.any(self.max_speed <= 0):
             raise ValueError("max_accel and max_speed must be > 0")
-        self._sat_tol = 1e-9 * (1.0 + self.max_accel)
         self.governor = governor
+        # per-vehicle limits and scalars in the kernel layout (executor/kernels.py):
+        # lim (N, 8) [e_lin, v_lin, a_gov, v_gov, max_accel, max_speed, sat tolerance, 0],
+        # par (4,) [dt, -wn^2, -2 wn, governor on]
+        lim = np.zeros((self.n, 8))
+        lim[:, 4] = self.max_accel
+        lim[:, 5] = self.max_speed
+        lim[:, 6] = 1e-9 * (1.0 + self.max_accel)   # a clip smaller than this is rounding
+        par = np.array([self.dt, 0.0, 0.0, 0.0])
         if governor is not None:
             peak_p, peak_v = command_peaks(gains, self.dt)
-            self._e_lin = governor.lin_frac * self.max_accel / max(peak_p, 1e-9)
-            self._v_lin = governor.lin_frac * self.max_accel / max(peak_v, 1e-9)
-            self._a_gov = governor.accel_frac * self.max_accel
-            self._v_gov = governor.speed_frac * self.max_speed
-            self._w2 = -governor.wn ** 2
-            self._2w = -2.0 * governor.wn
-        rows = self.n * self.dim
-        # two (N dim, nc + 2) buffers [X | e_c | e_c'], swapped every step
-        self._Z = [np.zeros((rows, nc + 2)), np.zeros((rows, nc + 2))]
-        self._Xv = [z[:, :nc].reshape(self.n, self.dim, nc) for z in self._Z]
-        self._Ev = [z[:, nc].reshape(self.n, self.dim) for z in self._Z]
-        self._EDv = [z[:, nc + 1].reshape(self.n, self.dim) for z in self._Z]
-        self._cur = 0
+            lim[:, 0] = governor.lin_frac * self.max_accel / max(peak_p, 1e-9)
+            lim[:, 1] = governor.lin_frac * self.max_accel / max(peak_v, 1e-9)
+            lim[:, 2] = governor.accel_frac * self.max_accel
+            lim[:, 3] = governor.speed_frac * self.max_speed
+            par[1:] = (-governor.wn ** 2, -2.0 * governor.wn, 1.0)
+        self._lim, self._par = lim, par
+        self._X = np.zeros((self.n, self.dim, nc))
         self.r = np.zeros((self.n, self.dim))
         self.rd = np.zeros((self.n, self.dim))
-        self._r_zero = True                           # r = r' = 0 everywhere
-        self._nosat = np.zeros(self.n, dtype=bool)
-        self.saturated = self._nosat
-        # squared limits for the fast-path test, (2, N): [error, error rate], [accel, speed]
-        # a row is within its limit when |x|^2 / limit^2 <= 1; rows [0 .. N) are the first
-        # quantity (error | accel), rows [N .. 2N) the second (error rate | speed)
-        if governor is not None:
-            self._inv_lin2 = 1.0 / np.concatenate([self._e_lin ** 2, self._v_lin ** 2])
-        self._inv_lim2 = 1.0 / np.concatenate([self.max_accel ** 2, self.max_speed ** 2])
-        self._ones = np.ones(self.dim)
-        self._w = np.zeros((2, self.n, self.dim))
-        # fast path: rows [e (N), e' (N), u (N), v + u dt (N)] in one test
-        self._w4 = np.zeros((4, self.n, self.dim))
-        self._inv4_nogov = np.concatenate([np.zeros(2 * self.n), self._inv_lim2])
-        self._inv4 = (np.concatenate([self._inv_lin2, self._inv_lim2]) if governor is not None
-                      else self._inv4_nogov)
-        self._small = self.n <= 32
-        if governor is not None:
-            # governed test rows: [a_gov (N), u (N), v + u dt (N), r' + a_gov dt (N)]
-            self._inv4_gov = 1.0 / np.concatenate([self._a_gov ** 2, self.max_accel ** 2,
-                                                   self.max_speed ** 2, self._v_gov ** 2])
-            self._g2 = np.zeros((2, self.n, self.dim))
-            self._w2buf = np.zeros((2, self.n, self.dim))
+        self.saturated = np.zeros(self.n, dtype=bool)
+        self._nsat = 0
+        self._zero = np.zeros((self.n, self.dim))
+        self._all = np.ones(self.n, dtype=bool)
+        from executor.kernels import controller_step  # numba: loaded with the first controller
+
+        self._kernel = controller_step
 
     @property
     def n_saturated(self) -> int:
         """Number of vehicle rows whose command was clipped at the last step."""
-        return 0 if self.saturated is self._nosat else int(self.saturated.sum())
+        return self._nsat
 
     @property
     def X(self) -> np.ndarray:
         """(N, dim, nc) float array: controller states [th, th', xk, z] per vehicle and axis."""
-        return self._Xv[self._cur]
+        return self._X
 
     @X.setter
     def X(self, value: np.ndarray) -> None:
-        self._Xv[self._cur][...] = value
+        self._X[...] = value
 
     def reset(self, index: int | np.ndarray | None = None) -> None:
         """Zero the internal states of vehicle rows ``index`` (all when None)."""
         sel = slice(None) if index is None else index
-        self._Xv[self._cur][sel] = 0.0
+        self._X[sel] = 0.0
         self.r[sel] = 0.0
         self.rd[sel] = 0.0
-        self._r_zero = not (self.r.any() or self.rd.any())
-        self.saturated = self.saturated.copy()
         self.saturated[sel] = False
+        self._nsat = int(self.saturated.sum())
 
-    @staticmethod
-    def _clip_norm(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
-        """Scale rows of x (N, dim) so that |x_i| <= limit_i (limit > 0)."""
-        if x.shape[1] == 2:
-            nrm = np.hypot(x[:, 0], x[:, 1])
-        else:
-            nrm = np.sqrt(np.einsum("ij,ij->i", x, x))
-        np.maximum(nrm, limit, out=nrm)
-        np.divide(limit, nrm, out=nrm)
-        return x * nrm[:, None]
+    def kernel_state(self) -> tuple:
+        """The arrays executor/kernels.py's ``controller_step`` works on, after (e, ed, v,
+        aff, active): X, r, rd, saturated, M, bu, lim, par (updated in place)."""
+        return (self._X, self.r, self.rd, self.saturated, self._Mk, self._bu, self._lim, self._par)
+
+    def _arg(self, x: np.ndarray, name: str) -> np.ndarray:
+        if type(x) is not np.ndarray or x.dtype != float or not x.flags.c_contiguous:
+            x = np.ascontiguousarray(x, dtype=float)
+        if x.shape != (self.n, self.dim):
+            raise ValueError(f"{name} must be ({self.n}, {self.dim}), got {x.shape}")
+        return x
 
     def step(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
              a_ff: np.ndarray | None = None, active: np.ndarray | None = None) -> np.ndarray:
-        """One control step for the whole fleet.
+        """One control step for the whole fleet (one compiled call, executor/kernels.py).
+
+        Per vehicle: the governor projects (e - r, e' - r') into the linear range by moving
+        r, whose own path back to zero is a saturated critically damped PD; the controller
+        runs on e_c = e - r; the command u = u_fb + a_gov + a_ff is clipped to
+        |u| <= max_accel and |v + u dt| <= max_speed; anti-windup as in the module doc.
 
         Parameters
         ----------
@@ -386,171 +373,17 @@ class FleetController:
         (N, dim) float array [m/s^2], the applied acceleration: |u_i| <= max_accel_i and
         |v_i + u_i dt| <= max_speed_i. Internal states are updated with it (anti-windup).
         """
-        nd = np.ndarray
-        if type(e) is not nd or e.dtype != float:
-            e = np.asarray(e, float)
-        if type(e_dot) is not nd or e_dot.dtype != float:
-            e_dot = np.asarray(e_dot, float)
-        if type(v) is not nd or v.dtype != float:
-            v = np.asarray(v, float)
-        if active is not None:
-            active = np.asarray(active, bool)
-            if active.all():
-                active = None
-        gov = self.governor is not None
-        if active is None and (not gov or self._r_zero):
-            # fast path: r = r' = 0 and (e, e') inside the linear range -> the governor is
-            # the identity; no clipping -> u_applied = u. One test checks both after the
-            # product (its result lands in the other buffer, so a miss costs nothing).
-            cur = self._cur
-            nxt = 1 - cur
-            self._Ev[cur][...] = e
-            self._EDv[cur][...] = e_dot
-            np.dot(self._Z[cur], self._M, out=self._Z[nxt])
-            u = self._Ev[nxt] + a_ff if a_ff is not None else self._Ev[nxt].copy()
-            w = self._w4
-            w[0] = e
-            w[1] = e_dot
-            w[2] = u
-            np.multiply(u, self.dt, out=w[3])
-            w[3] += v
-            w *= w
-            s = w.reshape(-1, self.dim) @ self._ones
-            s *= self._inv4 if gov else self._inv4_nogov
-            if (max(s.tolist()) if self._small else float(s.max())) <= 1.0:
-                self._cur = nxt
-                self.saturated = self._nosat
-                return u
-        if active is None and gov:
-            u = self._step_governed(e, e_dot, v, a_ff)
-            if u is not None:
-                return u
-        return self._step_general(e, e_dot, v, a_ff, active)
-
-    def _step_governed(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
-                       a_ff: np.ndarray | None) -> np.ndarray | None:
-        """:meth:`step` with a moving governor offset when no norm clip would act: every
-        clip of :meth:`_step_general` is replaced by the test |x_i| <= limit_i (a clip that
-        does not act is the identity). Returns None, with no state changed, when a test
-        fails (then :meth:`_step_general` runs)."""
-        dim = self.dim
-        ones = self._ones
-        pick = max if self._small else np.max
-        G = self._g2
-        np.subtract(e, self.r, out=G[0])
-        np.subtract(e_dot, self.rd, out=G[1])
-        w = self._w2buf
-        np.multiply(G, G, out=w)
-        s = w.reshape(-1, dim) @ ones
-        s *= self._inv_lin2
-        if pick(s.tolist() if self._small else s) > 1.0:
-            return None
-        ec, ecd = G[0], G[1]
-        r = e - ec
-        rd = e_dot - ecd
-        a_gov = self._w2 * r
-        a_gov += self._2w * rd
-        dt = self.dt
-        cur = self._cur
-        nxt = 1 - cur
-        self._Ev[cur][...] = ec
-        self._EDv[cur][...] = ecd
-        np.dot(self._Z[cur], self._M, out=self._Z[nxt])
-        u = self._Ev[nxt] + a_gov
-        if a_ff is not None:
-            u += a_ff
-        rdn = a_gov * dt
-        rdn += rd
-        w4 = self._w4
-        w4[0] = a_gov
-        w4[1] = u
-        np.multiply(u, dt, out=w4[2])
-        w4[2] += v
-        w4[3] = rdn
-        w4 *= w4
-        s = w4.reshape(-1, dim) @ ones
-        s *= self._inv4_gov
-        if pick(s.tolist() if self._small else s) > 1.0:
-            return None
-        rn = r + rd * dt + (0.5 * dt * dt) * a_gov
-        self._cur = nxt
-        self.r, self.rd = rn, rdn
-        self._r_zero = not (rn.any() or rdn.any())
-        self.saturated = self._nosat
-        return u
-
-    def _step_general(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
-                      a_ff: np.ndarray | None, active: np.ndarray | None) -> np.ndarray:
-        """:meth:`step` with the governor, saturation and inactive rows (no shortcut)."""
-        clip = self._clip_norm
-        gov = self.governor is not None
-        if gov:
-            # 1. project (e - r, e' - r') into the linear range by moving the offset r
-            ec = clip(e - self.r, self._e_lin)
-            ecd = clip(e_dot - self.rd, self._v_lin)
-            r = e - ec
-            rd = e_dot - ecd
-            # 2. the offset's own path back to zero: saturated critically damped PD
-            a_gov = clip(self._w2 * r + self._2w * rd, self._a_gov)
-        else:
-            ec, ecd = e, e_dot
-        cur = self._cur
-        nxt = 1 - cur
-        X = self._Xv[cur]
-        self._Ev[cur][...] = ec
-        self._EDv[cur][...] = ecd
-        Zn = self._Z[nxt]
-        np.dot(self._Z[cur], self._M, out=Zn)
-        u_fb = self._Ev[nxt].copy()
-        u = u_fb + a_gov if gov else u_fb
-        if a_ff is not None:
-            u = u + a_ff
-        w = self._w
-        w[0] = u
-        np.multiply(u, self.dt, out=w[1])
-        w[1] += v
-        w *= w
-        s = w.reshape(-1, self.dim) @ self._ones
-        s *= self._inv_lim2
-        if float(s.max()) <= 1.0:
-            u_app = u                                 # within both limits: no clipping
-        else:
-            u_app = clip(u, self.max_accel)
-            v_next = clip(v + u_app * self.dt, self.max_speed)
-            u_app = clip((v_next - v) / self.dt, self.max_accel)
-        # anti-windup: with the governor, the clipped part (u_app - u) goes to the offset r;
-        # without it, to the IAS: X+ = Ad X + Bd [e_c, e_c', u_fb] + Bd[:, 2] (u_app - u)
-        if u_app is u:
-            sat = self._nosat
-        else:
-            delta = u_app - u
-            sat = np.abs(delta).max(axis=-1) > self._sat_tol
-            if gov:
-                # the governor's offset absorbs the saturation: r moves with what was really
-                # applied, so the IAS keeps its own command and e - r evolves exactly as the
-                # linear loop assumes (the IAS is open-loop unstable: never starve it)
-                a_gov = a_gov + delta
-            else:
-                Zn[:, :self.nc] += delta.reshape(-1, 1) * self._bu
-        if gov:
-            # the offset moves along its path (exact for constant a_gov)
-            dt = self.dt
-            rn = r + rd * dt + (0.5 * dt * dt) * a_gov
-            rdn = clip(rd + a_gov * dt, self._v_gov)
+        e = self._arg(e, "e")
+        e_dot = self._arg(e_dot, "e_dot")
+        v = self._arg(v, "v")
+        a_ff = self._zero if a_ff is None else self._arg(a_ff, "a_ff")
         if active is None:
-            self._cur = nxt
-            if gov:
-                self.r, self.rd = rn, rdn
-                self._r_zero = not (rn.any() or rdn.any())
-            self.saturated = sat
-            return u_app
-        act = active
-        Xn = self._Xv[nxt]
-        Xn[~act] = X[~act]
-        self._cur = nxt
-        if gov:
-            self.r = np.where(act[:, None], rn, self.r)
-            self.rd = np.where(act[:, None], rdn, self.rd)
-            self._r_zero = not (self.r.any() or self.rd.any())
-        self.saturated = sat & act
-        return np.where(act[:, None], u_app, 0.0)
+            active = self._all
+        else:
+            active = np.ascontiguousarray(active, dtype=bool)
+            if active.shape != (self.n,):
+                raise ValueError(f"active must be ({self.n},), got {active.shape}")
+        u = np.empty((self.n, self.dim))
+        self._nsat = self._kernel(e, e_dot, v, a_ff, active, self._X, self.r, self.rd,
+                                  self.saturated, self._Mk, self._bu, self._lim, self._par, u)
+        return u

@@ -70,23 +70,16 @@ class TrajectoryWriter:
             self._next_flush = now + self.flush_s
         self.rows += len(p)
 
-    def write_steps(self, ts: Sequence[float], ids: Sequence[int], kinds: Sequence[str],
-                    p: np.ndarray, v: np.ndarray, speed: np.ndarray, heading: np.ndarray,
-                    formation_error: np.ndarray, roles: Sequence[str]) -> None:
+    def write_rows(self, ts: Sequence[float], ids: Sequence[int], kinds: Sequence[str],
+                   rows: np.ndarray, roles: Sequence[str]) -> None:
         """Several logged steps of the same objects at once (the same bytes as
-        :meth:`write_step` per step). ts : (B,) [s]; p, v : (B, N, 2); speed, heading,
-        formation_error : (B, N)."""
+        :meth:`write_step` per step). ts : (B,) [s]; rows : (B, N, 7) float array, per object
+        [x, y, vx, vy, speed, heading, formation_error] [m, m/s, rad]."""
         tmpls = [self._template(i, k, r) for i, k, r in zip(ids, kinds, roles)]
-        P = np.asarray(p, float).tolist()
-        V = np.asarray(v, float).tolist()
-        S = np.asarray(speed, float).tolist()
-        H = np.asarray(heading, float).tolist()
-        E = np.asarray(formation_error, float).tolist()
         parts = []
-        for t, pb, vb, sb, hb, eb in zip(ts, P, V, S, H, E):
+        for t, rb in zip(ts, np.asarray(rows, float).tolist()):
             ts_ = "%.3f" % t
-            parts.extend(tm % (ts_, px, py, vx, vy, s, h, e)
-                         for tm, (px, py), (vx, vy), s, h, e in zip(tmpls, pb, vb, sb, hb, eb))
+            parts.extend(tm % (ts_, *r) for tm, r in zip(tmpls, rb))
         self._f.write("".join(parts).replace("-0.0000,", "0.0000,"))
         now = time.perf_counter()
         if now >= self._next_flush:

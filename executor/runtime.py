@@ -131,8 +131,8 @@ from planner.nominal import (FF_CLIP_FRAC, HEADING_SIGMAS_S, LATERAL_ACCEL_FRAC,
                              OFFSET_SIGMAS_S, Plan, _gaussian, _slots, build_plan,
                              curvature_limited_profile, reference_profile)
 
-#: Log steps buffered before their rows and metrics are computed together (the default
-#: Level 2 stage only; steps that decide an event, the end or a summary go at once).
+#: Log steps whose trajectory rows are buffered and written together (the default Level 2
+#: stage without UOs; their numbers are computed, and decide events, at every log step).
 LOG_BATCH = 20
 
 #: Safety margin on the speed bound used to skip obstacle queries (speeds are capped at
@@ -220,7 +220,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     from executor.formation import DENSE_BELOW, Coupling, formation_error
     from executor.outputs import EventWriter, TrajectoryWriter, write_summary
     from executor.safety import ObstacleGeometry, SafetyMonitor
-    from executor.world import World
+    from executor.world import Z_TOLERANCE_M, World
     from planner.schedule import dump_schedule
 
     seed = int(mission.seed if seed is None else seed)
@@ -378,58 +378,39 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         fast = stage is None and coupling.n < DENSE_BELOW
         custom_l2 = simple is not None and type(simple).step is not Level2.step
         if fast:
-            L_op = coupling.error_operator[0]
+            L_op = np.ascontiguousarray(coupling.error_operator[0], float)
             C4 = coupling.nominal_offsets(plan.slot, plan.slot_v, plan.ref_p, plan.ref_v)
             C6 = np.zeros((K, n, 6))
             C6[..., 0:2] = C4[..., 0:2]
             C6[..., 3:5] = C4[..., 2:4]
             del C4
+        # fused: without UOs and without a custom Level 2 stage, formation error + controller
+        # + safety are one compiled call per step (executor/kernels.py fused_step) on the
+        # controller's and the monitor's own state arrays
+        fused = fast and not custom_l2 and m_uo == 0
+        # klog: the default stage without UOs (fixed RV, every vehicle a member): the
+        # log-rate numbers of a step are one compiled call (kernels.log_metrics), its rows
+        # are buffered for LOG_BATCH log steps and written together
+        klog = stage is None and m_uo == 0 and n > 0
+        if fused or klog:
+            from executor import kernels
+        if fused:
+            fused_step = kernels.fused_step
+            kstate = ctrl.kernel_state() + monitor.kernel_state()
+            a_ff_all = np.ascontiguousarray(plan.a_ff, float)
+            kbuf = np.zeros((3, n, 2))
         # log-rate quantities relative to the initial RV (recomputed after a handover)
         rel_rv0 = plan.rel - plan.rel[:, rv0:rv0 + 1]
         nom_rv0 = plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1]
         t_list = plan.t.tolist()
         dq_buf = np.zeros((2 * n, 2))
-        batch_log = stage is None and n > 0
-        log_buf: list = []
-
-        def log_rows(buf: list, hold_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-            """Trajectory rows and log-rate metrics of the buffered steps ``buf`` [(k, A)]
-            (default Level 2: fixed RV, every vehicle a member), vectorised over the steps;
-            the same numbers as the per-step code below. Returns (hold, err_last, emax)."""
-            ks = [kk for kk, _ in buf]
-            S = np.stack([a[:n] for _, a in buf])                 # (B, N, 6)
-            buf.clear()
-            Pb, Vb = S[..., 0:2], S[..., 3:5]
-            vxb, vyb = Vb[..., 0], Vb[..., 1]
-            spd = np.hypot(vxb, vyb)                               # (B, N)
-            ang = np.arctan2(vyb, vxb)
-            B = len(ks)
-            # course over ground, held while slower than hold_speed: forward fill
-            last = np.where(spd >= hold_speed, np.arange(B)[:, None], -1)
-            np.maximum.accumulate(last, axis=0, out=last)
-            H = np.where(last >= 0, np.take_along_axis(ang, np.maximum(last, 0), axis=0),
-                         hold_in[None, :])
-            # frame heading of the error: the RV's course while it moves at least at the
-            # hold speed, else the nominal plan's frame heading at that step (module doc)
-            hr = np.where(spd[:, rv] >= hold_speed, ang[:, rv], plan.heading[ks]).tolist()
-            cb = np.array([math.cos(x) for x in hr])[:, None]
-            sb = np.array([math.sin(x) for x in hr])[:, None]
-            rel = rel_rv0[ks]                                      # (B, N, 2)
-            rx, ry = rel[..., 0], rel[..., 1]
-            prv = Pb[:, rv]                                        # (B, 2)
-            dx = (Pb[..., 0] - prv[:, 0:1]) - (rx * cb - ry * sb)
-            dy = (Pb[..., 1] - prv[:, 1:2]) - (rx * sb + ry * cb)
-            rp = plan.ref_p[ks]
-            dx[:, rv] = prv[:, 0] - rp[:, 0]
-            dy[:, rv] = prv[:, 1] - rp[:, 1]
-            err = np.hypot(dx, dy)                                 # (B, N)
-            np.fmax(err_max, err.max(axis=0), out=err_max)
-            q = Pb - nom_rv0[ks]
-            np.fmax(track_max, np.hypot(q[..., 0], q[..., 1]).max(axis=0), out=track_max)
-            traj.write_steps([t_list[kk] for kk in ks], ids, kinds, Pb, Vb, spd, H, err, roles)
-            dw = np.hypot(wp_x[None, :] - prv[:, 0:1], wp_y[None, :] - prv[:, 1:2])
-            np.minimum(wp_min, dw.min(axis=0), out=wp_min)
-            return H[-1].copy(), err[-1], max(err[-1].tolist())
+        if klog:
+            log_metrics = kernels.log_metrics
+            heading_c = np.ascontiguousarray(plan.heading, float)
+            ref_p_c = np.ascontiguousarray(plan.ref_p, float)
+            wp_c = np.ascontiguousarray(waypoints, float).reshape(-1, 2)
+            blk = np.zeros((LOG_BATCH, n, 7))     # rows [x, y, vx, vy, speed, heading, error]
+            blk_t: list[float] = []
         wp_x, wp_y = waypoints[:, 0].copy(), waypoints[:, 1].copy()
         seg_list = plan.segment.tolist()
         loop0 = time.perf_counter()
@@ -445,13 +426,14 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 present_all[n:] = upres
             # ---------------------------------------------------------------- sense
             A = world.read_pv()                                   # (N + M, 6)
-            P_all, V_all = A[:, 0:2], A[:, 3:5]
-            P, V = P_all[:n], V_all[:n]
+            if not fused:
+                P_all, V_all = A[:, 0:2], A[:, 3:5]
+                P, V = P_all[:n], V_all[:n]
             if noise > 0:
-                dP = rng.normal(0.0, noise, P.shape)
-                Ps = P + dP
+                dP = rng.normal(0.0, noise, (n, 2))
+                Ps = A[:n, 0:2] + dP
             else:
-                Ps = P
+                Ps = None if fused else P
             # ---------------------------------------------------------------- events from the schedule
             seg = seg_list[k]
             if seg != seg_prev:
@@ -461,7 +443,17 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 reach_pending = True
                 reach_from_s = schedule.segments[seg].s_start + schedule.transition_m
             # ---------------------------------------------------------------- level 2 + controller
-            if stage is None:
+            if fused:
+                # + safety, in one call: the episodes it found are collected below
+                u = np.empty((n, 2))
+                nsat, nep = fused_step(k, t, A, A if Ps is None else np.hstack([Ps, A[:, 2:]]),
+                                       L_op, C6, a_ff_all, *kstate, kbuf, u)
+                sat_steps += nsat
+                if nep:
+                    for ep in monitor.collect(t, nep):
+                        other = ep.b if ep.b >= 0 else f"obstacle {-1 - ep.b}"
+                        evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
+            elif stage is None:
                 extra = simple.step(t, Ps, V, evbuf) if custom_l2 else None
                 if fast and not extra:
                     if noise > 0:
@@ -501,28 +493,29 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     ev = dict(ev)
                     evw.write(ev.pop("t", t), ev.pop("type"), **ev)
                 evbuf.clear()
-            sat_steps += ctrl.n_saturated
-            # ---------------------------------------------------------------- safety (positions)
-            if m_uo:
-                P_all = P_all.copy()
-                P_all[n:] = up
-            for ep in monitor.update(t, P_all, present_all if m_uo else None):
-                other = ep.b if ep.b >= 0 else f"obstacle {-1 - ep.b}"
-                evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
+            if not fused:
+                sat_steps += ctrl.n_saturated
+                # ------------------------------------------------------------ safety (positions)
+                if m_uo:
+                    P_all = P_all.copy()
+                    P_all[n:] = up
+                for ep in monitor.update(t, P_all, present_all if m_uo else None):
+                    other = ep.b if ep.b >= 0 else f"obstacle {-1 - ep.b}"
+                    evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
             # ---------------------------------------------------------------- log
-            if k % log_every == 0:
+            if k % log_every == 0 and klog:
+                j = len(blk_t)
+                emax, zmax = log_metrics(k, A, rv, hold_speed, rel_rv0, heading_c, ref_p_c,
+                                         nom_rv0, wp_c, hold, err_max, track_max, wp_min, blk[j])
+                err_last = blk[j, :, 6].copy()
+                blk_t.append(t)
+                if j + 1 == LOG_BATCH:
+                    traj.write_rows(blk_t, ids, kinds, blk, roles)
+                    blk_t.clear()
+                if zmax > Z_TOLERANCE_M:
+                    plane_fixes += world.keep_planar()
+            elif k % log_every == 0:
                 plane_fixes += world.keep_planar()
-                due = True
-                if batch_log:
-                    # rows are buffered and computed for up to LOG_BATCH log steps at once;
-                    # a step whose numbers decide something now is processed at once
-                    log_buf.append((k, A))
-                    due = (len(log_buf) >= LOG_BATCH or t >= plan.t_arrive or t >= next_summary
-                           or (reach_pending and plan.s[k] >= reach_from_s)
-                           or (progress is not None and t >= next_progress))
-                    if due:
-                        hold, err_last, emax = log_rows(log_buf, hold)
-            if k % log_every == 0 and not batch_log:
                 vx, vy = V[:, 0], V[:, 1]
                 speed = np.hypot(vx, vy)
                 hold = hold.copy()
@@ -572,7 +565,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     emax = max(err.tolist()) if n else 0.0
                 else:
                     emax = float(np.nanmax(err)) if members.any() else 0.0
-            if k % log_every == 0 and due:
+            if k % log_every == 0:
                 if reach_pending and plan.s[k] >= reach_from_s and emax < config.reached_tol_m:
                     evw.write(t, "formation_reached", formation=names[seg], max_error_m=emax)
                     reach_pending = False
@@ -580,7 +573,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     if emax < config.settle_tol_m:
                         settle_since = t if settle_since is None else settle_since
                         if t - settle_since >= config.settle_hold_s - 1e-9:
-                            goal = bool(np.hypot(*(P[rv] - waypoints[-1])) <= config.goal_tol_m)
+                            goal = bool(np.hypot(*(A[rv, 0:2] - waypoints[-1])) <= config.goal_tol_m)
                             completed = True
                     else:
                         settle_since = None
@@ -620,8 +613,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     time.sleep(-lag)
         else:
             completed = True  # ran to duration_s
-        if log_buf:
-            hold, err_last, _ = log_rows(log_buf, hold)
+        if klog and blk_t:
+            traj.write_rows(blk_t, ids, kinds, blk[:len(blk_t)], roles)
         loop_wall = time.perf_counter() - loop0
         interrupted = stop["sig"] is not None
         if interrupted:

@@ -1,7 +1,8 @@
 """Safety counted from positions: danger-area entries (episodes), separations, obstacle clearance.
 
-Pure numpy over (N, 2) arrays; used by the runtime every control step AND by the tests on
-trajectory.csv (an independent recount). Must not import pybullet (contacts are world.py's).
+Arrays over (N, 2) positions, one compiled call per update (executor/kernels.py); used by the
+runtime every control step AND by the tests on trajectory.csv (an independent recount). Must
+not import pybullet (contacts are world.py's).
 
 Definitions (SPEC Sec. 1, Sec. II-B of the paper):
 
@@ -26,10 +27,12 @@ import numpy as np
 #: (above it, obstacle queries are skipped and the reported minimum is a sampled one).
 CLEARANCE_EXACT_BELOW_M = 3.0
 
-#: Up to this many pairs (about 100 objects) pair differences are one dense product D p
-#: (D: (pairs, N) of +1 / -1; 0.7 us for 3 vehicles, 10 us for 50 against 1.8 / 27 us by
-#: fancy indexing), above it p[i] - p[j].
-DENSE_PAIRS_MAX = 5000
+
+def _kernels():
+    """executor/kernels.py (imports numba; loaded on first use, not at import time)."""
+    from executor import kernels
+
+    return kernels
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,8 @@ class ObstacleGeometry:
     """All map obstacles stacked for vectorised distance queries.
 
     circles : (C, 3) float array [m] — x, y, r.  circle_ob : (C,) int obstacle index.
-    edges_a, edges_b : (E, 2) float arrays [m] — polygon / box edges.  edge_ob : (E,) int.
+    edges_a, edges_b : (E, 2) float arrays [m] — polygon / box edges.  edge_ob : (E,) int
+    (edges of one obstacle contiguous, in obstacle order).
     n : number of obstacles.
     """
 
@@ -65,42 +69,29 @@ class ObstacleGeometry:
                    np.array(eob, int), len(obstacles))
 
     def __post_init__(self) -> None:
+        # the kernel layouts (executor/kernels.py): circles (C, 4) [x, y, r, obstacle],
+        # edges (E, 7) [ax, ay, by, abx, aby, 1 / |ab|^2, dx/dy slope], polys (Q, 3)
+        # [obstacle, first edge, end edge]
         a, b = self.edges_a, self.edges_b
         ab = b - a
-        object.__setattr__(self, "_ax", a[:, 0].copy())
-        object.__setattr__(self, "_ay", a[:, 1].copy())
-        object.__setattr__(self, "_by", b[:, 1].copy())
-        object.__setattr__(self, "_abx", ab[:, 0].copy())
-        object.__setattr__(self, "_aby", ab[:, 1].copy())
-        object.__setattr__(self, "_inv", 1.0 / np.maximum((ab * ab).sum(-1), 1e-300))
         with np.errstate(divide="ignore", invalid="ignore"):
             slope = np.where(ab[:, 1] != 0, ab[:, 0] / np.where(ab[:, 1] != 0, ab[:, 1], 1.0), 0.0)
-        object.__setattr__(self, "_slope", slope)
-        obs = np.unique(self.edge_ob)
-        object.__setattr__(self, "_poly_obs", obs)
-        object.__setattr__(self, "_starts", np.searchsorted(self.edge_ob, obs))
+        edges = np.column_stack([a[:, 0], a[:, 1], b[:, 1], ab[:, 0], ab[:, 1],
+                                 1.0 / np.maximum((ab * ab).sum(-1), 1e-300), slope])
+        obs, starts = np.unique(self.edge_ob, return_index=True)
+        ends = np.r_[starts[1:], len(self.edge_ob)] if len(obs) else starts
+        circles = np.column_stack([self.circles, self.circle_ob.astype(float)])
+        object.__setattr__(self, "_k_circles", np.ascontiguousarray(circles, float).reshape(-1, 4))
+        object.__setattr__(self, "_k_edges", np.ascontiguousarray(edges, float).reshape(-1, 7))
+        object.__setattr__(self, "_k_polys",
+                           np.ascontiguousarray(np.column_stack([obs, starts, ends]), np.int64).reshape(-1, 3))
 
     def distances(self, p: np.ndarray) -> np.ndarray:
         """Signed distance (N, n_obstacles) [m] from points ``p`` (N, 2) to each obstacle
         (< 0 inside)."""
-        p = np.asarray(p, float)
-        out = np.empty((len(p), self.n))
-        px, py = p[:, 0:1], p[:, 1:2]
-        if len(self.circles):
-            c = self.circles
-            out[:, self.circle_ob] = np.hypot(px - c[:, 0], py - c[:, 1]) - c[:, 2]
-        if len(self._ax):
-            apx = px - self._ax
-            apy = py - self._ay
-            t = (apx * self._abx + apy * self._aby) * self._inv
-            np.clip(t, 0.0, 1.0, out=t)
-            d = np.hypot(apx - t * self._abx, apy - t * self._aby)      # (N, E)
-            # even-odd crossing test per obstacle (edges whose y-span holds the point)
-            cross = ((self._ay > py) != (self._by > py)) & (px < self._ax + apy * self._slope)
-            dmin = np.minimum.reduceat(d, self._starts, axis=1)
-            odd = np.add.reduceat(cross, self._starts, axis=1, dtype=np.int64) & 1
-            out[:, self._poly_obs] = np.where(odd == 1, -dmin, dmin)
-        return out
+        p = np.ascontiguousarray(p, float).reshape(-1, 2)
+        return _kernels().obstacle_distances(p, self._k_circles, self._k_edges, self._k_polys,
+                                             self.n)
 
 
 @dataclass
@@ -114,9 +105,10 @@ class Episode:
     distance: float
 
 
-@dataclass
+@dataclass(eq=False)
 class SafetyMonitor:
-    """Incremental danger-entry counter for N objects.
+    """Incremental danger-entry counter for N objects (one compiled call per update:
+    executor/kernels.py ``safety_update``).
 
     Parameters
     ----------
@@ -130,6 +122,11 @@ class SafetyMonitor:
         beaten the minimum clearance (entries stay exact, and the minimum clearance is
         exact whenever it is below :data:`CLEARANCE_EXACT_BELOW_M`); without, it runs every
         update.
+
+    Attributes
+    ----------
+    episodes : list of Episode, in order. min_separation_m, min_obstacle_clearance_m :
+    running minima [m] (inf before any pair / obstacle was checked).
     """
 
     ids: np.ndarray
@@ -138,140 +135,88 @@ class SafetyMonitor:
     obstacles: ObstacleGeometry | None = None
     max_speed: np.ndarray | None = None
     episodes: list[Episode] = field(default_factory=list)
-    min_separation_m: float = float("inf")
-    min_obstacle_clearance_m: float = float("inf")
 
     def __post_init__(self) -> None:
         self.ids = np.asarray(self.ids, int)
         self.radius = np.asarray(self.radius, float)
         self.danger_radius = np.asarray(self.danger_radius, float)
         n = len(self.ids)
+        if self.radius.shape != (n,) or self.danger_radius.shape != (n,):
+            raise ValueError(f"radius and danger_radius must be ({n},)")
         ctrl = self.danger_radius > 0
         # pair bound: max over the controlled members of danger_i + radius_j
         b1 = np.where(ctrl[:, None], self.danger_radius[:, None] + self.radius[None, :], 0.0)
-        self._bound = np.maximum(b1, b1.T)
-        self._rsum = self.radius[:, None] + self.radius[None, :]
+        bound = np.maximum(b1, b1.T)
+        rsum = self.radius[:, None] + self.radius[None, :]
         iu = np.triu_indices(n, 1)
-        self._iu = iu
-        self._pair_bound = self._bound[iu]
-        self._pair_rsum = self._rsum[iu]
+        self._pairs = np.ascontiguousarray(np.column_stack(iu), np.int64).reshape(-1, 2)
+        self._pair_f = np.ascontiguousarray(np.column_stack([bound[iu], rsum[iu]]), float).reshape(-1, 2)
         self._pair_in = np.zeros(len(iu[0]), bool)
-        self._pair_any = False
-        # pair differences as one product: q = D p, D (pairs, N) with +1 / -1 entries
-        npair = len(iu[0])
-        self._D = None
-        if npair <= DENSE_PAIRS_MAX:
-            self._D = np.zeros((npair, n))
-            self._D[np.arange(npair), iu[0]] = 1.0
-            self._D[np.arange(npair), iu[1]] = -1.0
-        # squared centre distance below which a pair needs the full check (danger bound or
-        # a new minimum separation); refreshed whenever the minimum changes
-        self._pair_lim2 = np.full(npair, np.inf)
-        self._Ds = np.zeros_like(self._D) if self._D is not None else None  # D / lim (0: lim inf)
-        self._ones = np.ones(2)
-        self._ob_in = np.zeros((n, self.obstacles.n if self.obstacles else 0), bool)
-        self._ctrl = ctrl
-        self._all_ctrl = bool(ctrl.all())
-        self._ob_any = False
-        self._next_obstacle_check = -np.inf
         if self.max_speed is not None:
             self.max_speed = np.broadcast_to(np.asarray(self.max_speed, float), (n,)).copy()
+            if np.any(self.max_speed <= 0):
+                raise ValueError("max_speed must be > 0")
+        speed = self.max_speed if self.max_speed is not None else np.zeros(n)
+        self._obj_f = np.ascontiguousarray(np.column_stack([self.radius, self.danger_radius, speed]),
+                                           float).reshape(n, 3)
+        g = self.obstacles if self.obstacles is not None and self.obstacles.n else None
+        n_ob = g.n if g is not None else 0
+        g = g if g is not None else ObstacleGeometry.from_obstacles(())
+        self._geom = (g._k_circles, g._k_edges, g._k_polys)
+        self._ob_in = np.zeros((n, n_ob), bool)
+        # [min separation, min obstacle clearance, next obstacle check time, exact below]
+        self._ms = np.array([np.inf, np.inf, -np.inf, CLEARANCE_EXACT_BELOW_M])
+        cap = max(1, len(iu[0]) + n * n_ob)          # every pair and (vehicle, obstacle) at once
+        self._ep_i = np.zeros((cap, 2), np.int64)
+        self._ep_d = np.zeros(cap)
+        self._all = np.ones(n, bool)
+        self._update = _kernels().safety_update
+
+    @property
+    def min_separation_m(self) -> float:
+        """Smallest surface gap of any pair so far [m]."""
+        return float(self._ms[0])
+
+    @property
+    def min_obstacle_clearance_m(self) -> float:
+        """Smallest clearance of a controlled vehicle to an obstacle so far [m] (exact below
+        :data:`CLEARANCE_EXACT_BELOW_M` with speed bounds)."""
+        return float(self._ms[1])
+
+    def kernel_state(self) -> tuple:
+        """The arrays executor/kernels.py's ``safety_update`` works on, after (t, p,
+        present): the fused runtime step updates this monitor in place with them; call
+        :meth:`collect` with its episode count afterwards."""
+        return (self._pairs, self._pair_f, self._pair_in, self._obj_f, *self._geom, self._ob_in,
+                self._ms, self._ep_i, self._ep_d)
 
     def update(self, t: float, p: np.ndarray, present: np.ndarray | None = None) -> list[Episode]:
         """Check positions ``p`` (N, 2) [m] at time ``t`` [s]; ``present`` (N,) bool masks
         objects not in the world yet. Returns the episodes that start now."""
-        new: list[Episode] = []
-        i, j = self._iu
-        if len(i) and present is None:
-            # cheap screen: nothing changes unless a pair is inside its danger bound or
-            # closer than the running minimum separation (then the full check below runs)
-            if self._D is not None:
-                q = self._Ds @ p                    # (p_i - p_j) / lim
-                q *= q
-                s = q @ self._ones
-                hit = (min(s.tolist()) if len(s) <= 64 else float(s.min())) < 1.0
-            else:
-                q = p[i] - p[j]
-                q *= q
-                hit = bool((q.sum(axis=1) < self._pair_lim2).any())
-            if not hit:
-                if self._pair_any:
-                    self._pair_in[:] = False
-                    self._pair_any = False
-                i = ()
-        if len(i):
-            q = p[i] - p[j]
-            d = np.hypot(q[:, 0], q[:, 1])
-            if present is None:
-                inside = d < self._pair_bound
-                m = float((d - self._pair_rsum).min())
-            else:
-                live = present[i] & present[j]
-                inside = live & (d < self._pair_bound)
-                m = float(np.where(live, d - self._pair_rsum, np.inf).min())
-            if m < self.min_separation_m:
-                self.min_separation_m = m
-            start = inside > self._pair_in
-            if start.any():
-                for k in np.flatnonzero(start):
-                    new.append(Episode(float(t), int(self.ids[i[k]]), int(self.ids[j[k]]), float(d[k])))
-            self._pair_in = inside
-            self._pair_any = bool(inside.any())
-            # the danger bound with a margin (the screen errs on the safe side); the minimum
-            # separation without one (a pair staying at the minimum does not re-trigger)
-            lim = np.maximum(self._pair_bound * (1.0 + 1e-9),
-                             self.min_separation_m + self._pair_rsum)
-            self._pair_lim2 = lim * lim
-            if self._D is not None:
-                self._Ds = self._D / np.maximum(lim, 1e-12)[:, None]
-        if self.obstacles is not None and self.obstacles.n and t >= self._next_obstacle_check:
-            dob = self.obstacles.distances(p)                      # (N, M)
-            if present is None and self._all_ctrl:
-                self._obstacles_lean(t, dob, new)
-                self.episodes.extend(new)
-                return new
-            ctrl = self._ctrl if present is None else (self._ctrl & present)
-            clear = np.where(ctrl[:, None], dob - self.radius[:, None], np.inf)
-            m = float(clear.min())
-            if m < self.min_obstacle_clearance_m:
-                self.min_obstacle_clearance_m = m
-            self._obstacle_entries(t, ctrl[:, None] & (dob < self.danger_radius[:, None]), dob, new)
-            self._next_check(t, np.where(ctrl, dob.min(axis=1), np.inf))
+        n = len(self.ids)
+        p = np.asarray(p)
+        if p.dtype != float or not p.flags.c_contiguous:
+            p = np.ascontiguousarray(p, float)
+        if p.shape != (n, 2):
+            raise ValueError(f"positions must be ({n}, 2), got {p.shape}")
+        if present is None:
+            present = self._all
+        else:
+            present = np.ascontiguousarray(present, bool)
+            if present.shape != (n,):
+                raise ValueError(f"present must be ({n},), got {present.shape}")
+        nep = self._update(float(t), p, present, self._pairs, self._pair_f, self._pair_in,
+                           self._obj_f, *self._geom, self._ob_in, self._ms, self._ep_i, self._ep_d)
+        return self.collect(t, nep) if nep else []
+
+    def collect(self, t: float, count: int) -> list[Episode]:
+        """Turn the first ``count`` kernel episode rows into Episode objects (appended to
+        :attr:`episodes`) and return them."""
+        ids = self.ids.tolist()
+        new = [Episode(float(t), ids[a], ids[b] if b >= 0 else b, float(d))
+               for (a, b), d in zip(self._ep_i[:count].tolist(), self._ep_d[:count].tolist())]
         self.episodes.extend(new)
         return new
-
-    def _obstacles_lean(self, t: float, dob: np.ndarray, new: list[Episode]) -> None:
-        """The obstacle part of :meth:`update` when every object is a present, controlled
-        vehicle: the same numbers from the per-vehicle nearest distance ``dob.min(1)``
-        (the full (N, M) test runs only while some vehicle is inside a danger radius)."""
-        dmin = dob.min(axis=1)                                     # (N,)
-        m = float((dmin - self.radius).min())
-        if m < self.min_obstacle_clearance_m:
-            self.min_obstacle_clearance_m = m
-        if self._ob_any or bool((dmin < self.danger_radius).any()):
-            self._obstacle_entries(t, dob < self.danger_radius[:, None], dob, new)
-        self._next_check(t, dmin)
-
-    def _obstacle_entries(self, t: float, inside: np.ndarray, dob: np.ndarray,
-                          new: list[Episode]) -> None:
-        """Start an episode for every (vehicle, obstacle) pair newly inside a danger radius."""
-        start = inside & ~self._ob_in
-        if start.any():
-            for a, k in zip(*np.nonzero(start)):
-                new.append(Episode(float(t), int(self.ids[a]), -1 - int(k), float(dob[a, k])))
-        self._ob_in = inside
-        self._ob_any = bool(inside.any())
-
-    def _next_check(self, t: float, dmin: np.ndarray) -> None:
-        """Skip the obstacle query while no vehicle (nearest obstacle distance ``dmin``, inf
-        for those not checked) can have come closer than both its danger radius and the
-        running minimum clearance (exact, not sampled)."""
-        if self.max_speed is None:
-            return
-        thr = np.maximum(self.danger_radius,
-                         self.radius + min(self.min_obstacle_clearance_m, CLEARANCE_EXACT_BELOW_M))
-        g = float(np.min((dmin - thr) / self.max_speed))
-        self._next_obstacle_check = t + g - 1e-9 if g > 0 else -np.inf
 
     @property
     def count(self) -> int:

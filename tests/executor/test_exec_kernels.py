@@ -1,0 +1,278 @@
+"""executor/kernels.py: the compiled per-step kernels against plain numpy written from the
+definitions (controller law, safety definitions, log-rate formation error), and the fused
+runtime step against the separate calls. Tolerances: 1e-12 where only the summation order
+differs; exact where the kernel and the reference do the same operations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from executor import kernels
+from executor.controller import (PAPER_GAINS, FleetController, GovernorParams, command_peaks,
+                                 controller_state_space, discretize_zoh)
+from executor.safety import ObstacleGeometry, SafetyMonitor
+from planner.maps import load_map
+from tests.executor.conftest import ROOT
+
+DT = 1 / 60
+
+
+class ReferenceController:
+    """The FleetController law in plain numpy, in the unfused exact-ZOH form
+    x+ = Ad x + Bd [e_c, e_c', u_ias] (executor/controller.py module doc)."""
+
+    def __init__(self, n, dim, amax, vmax, governor):
+        Ac, Bc, self.Cc, self.Dc = controller_state_space(PAPER_GAINS)
+        self.Ad, self.Bd = discretize_zoh(Ac, Bc, DT)
+        self.X = np.zeros((n, dim, Ac.shape[0]))
+        self.r = np.zeros((n, dim))
+        self.rd = np.zeros((n, dim))
+        self.amax, self.vmax, self.g = amax, vmax, governor
+        if governor is not None:
+            pp, pv = command_peaks(PAPER_GAINS, DT)
+            self.e_lin = governor.lin_frac * amax / pp
+            self.v_lin = governor.lin_frac * amax / pv
+            self.a_gov = governor.accel_frac * amax
+            self.v_gov = governor.speed_frac * vmax
+
+    @staticmethod
+    def clip(x, lim):
+        return x * (lim / np.maximum(np.linalg.norm(x, axis=1), lim))[:, None]
+
+    def step(self, e, ed, v, aff, active):
+        clip, g = self.clip, self.g
+        if g is not None:
+            ec, ecd = clip(e - self.r, self.e_lin), clip(ed - self.rd, self.v_lin)
+            r, rd = e - ec, ed - ecd
+            ag = clip(-g.wn ** 2 * r - 2 * g.wn * rd, self.a_gov)
+        else:
+            ec, ecd, ag = e, ed, 0.0
+        ufb = self.X @ self.Cc[0] + self.Dc[0, 0] * ec + self.Dc[0, 1] * ecd
+        u = ufb + ag + aff
+        ua = clip(u, self.amax)
+        vn = clip(v + ua * DT, self.vmax)
+        ua = clip((vn - v) / DT, self.amax)
+        inside = ((np.linalg.norm(u, axis=1) <= self.amax)
+                  & (np.linalg.norm(v + u * DT, axis=1) <= self.vmax))
+        ua = np.where(inside[:, None], u, ua)
+        delta = ua - u
+        w_ias = ufb if g is not None else ufb + delta       # anti-windup
+        Bd = self.Bd
+        Xn = (self.X @ self.Ad.T + ec[..., None] * Bd[:, 0] + ecd[..., None] * Bd[:, 1]
+              + w_ias[..., None] * Bd[:, 2])
+        act = active[:, None]
+        self.X = np.where(act[..., None], Xn, self.X)
+        if g is not None:
+            ag = ag + delta
+            rn = r + rd * DT + 0.5 * DT * DT * ag
+            rdn = clip(rd + ag * DT, self.v_gov)
+            self.r = np.where(act, rn, self.r)
+            self.rd = np.where(act, rdn, self.rd)
+        sat = (np.abs(delta).max(axis=1) > 1e-9 * (1 + self.amax)) & active
+        return np.where(act, ua, 0.0), sat
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("governed", [True, False])
+@pytest.mark.parametrize("err_m", [0.005, 0.5, 3.0])
+def test_controller_kernel_equals_numpy_law(dim, governed, err_m):
+    # random errors, velocities near the speed limit, per-vehicle limits, some inactive
+    # rows: the linear range, governor action, both saturations and anti-windup all occur
+    rng = np.random.default_rng(int(1000 * err_m) + dim + 7 * governed)
+    n = 7
+    amax = rng.uniform(2.0, 4.0, n)
+    vmax = rng.uniform(3.0, 5.0, n)
+    gov = GovernorParams() if governed else None
+    fc = FleetController(n, dim, DT, max_accel=amax, max_speed=vmax, governor=gov)
+    ref = ReferenceController(n, dim, amax, vmax, gov)
+    n_sat = 0
+    for k in range(60):
+        e = rng.normal(0, err_m, (n, dim))
+        ed = rng.normal(0, 0.4 * err_m, (n, dim))
+        v = rng.normal(0, 2.0, (n, dim))
+        aff = rng.normal(0, 0.3, (n, dim))
+        active = rng.random(n) > 0.15
+        u = fc.step(e, ed, v, a_ff=aff, active=active)
+        u_ref, sat_ref = ref.step(e, ed, v, aff, active)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fc.X, ref.X, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fc.r, ref.r, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fc.rd, ref.rd, rtol=1e-12, atol=1e-12)
+        assert fc.saturated.tolist() == sat_ref.tolist()
+        assert fc.n_saturated == int(sat_ref.sum())
+        n_sat += fc.n_saturated
+    if err_m >= 0.5:
+        assert n_sat > 0          # the saturated branch was exercised
+
+
+def test_controller_rejects_wrong_shapes():
+    fc = FleetController(3, 2, DT)
+    z = np.zeros((3, 2))
+    with pytest.raises(ValueError):
+        fc.step(np.zeros((2, 2)), z, z)
+    with pytest.raises(ValueError):
+        fc.step(z, z, z, active=np.ones(4, bool))
+
+
+def test_controller_kernel_is_deterministic():
+    rng = np.random.default_rng(11)
+    seq = [(rng.normal(0, 0.6, (5, 2)), rng.normal(0, 0.3, (5, 2)), rng.normal(0, 2, (5, 2)))
+           for _ in range(80)]
+    outs = []
+    for _ in range(2):
+        fc = FleetController(5, 2, DT)
+        outs.append(np.array([fc.step(e, ed, v) for e, ed, v in seq]))
+    assert outs[0].tobytes() == outs[1].tobytes()
+
+
+def _reference_safety(ts, P, present, radius, danger, obstacles):
+    """Episodes and minima straight from the definitions (executor/safety.py module doc),
+    obstacle distances from planner.maps (independent of the kernel's geometry)."""
+    steps, n = P.shape[:2]
+    dob = np.stack([ob.distance(P.reshape(-1, 2)).reshape(steps, n) for ob in obstacles], axis=-1)
+    eps, was_pair, was_ob = [], set(), set()
+    msep = mclear = np.inf
+    for t, p, pres, dk in zip(ts, P, present, dob):
+        now_pair = set()
+        for i in range(n):
+            for j in range(i + 1, n):
+                if not (pres[i] and pres[j]):
+                    continue
+                d = float(np.hypot(*(p[i] - p[j])))
+                msep = min(msep, d - radius[i] - radius[j])
+                bound = max(danger[i] + radius[j] if danger[i] > 0 else 0.0,
+                            danger[j] + radius[i] if danger[j] > 0 else 0.0)
+                if d < bound:
+                    now_pair.add((i, j))
+                    if (i, j) not in was_pair:
+                        eps.append((t, i, j))
+        now_ob = set()
+        for a in range(n):
+            if not (pres[a] and danger[a] > 0):
+                continue
+            for k in range(len(obstacles)):
+                mclear = min(mclear, dk[a, k] - radius[a])
+                if dk[a, k] < danger[a]:
+                    now_ob.add((a, k))
+                    if (a, k) not in was_ob:
+                        eps.append((t, a, -1 - k))
+        was_pair, was_ob = now_pair, now_ob
+    return eps, msep, mclear
+
+
+def _along_route(mp, n, steps, dt, rng):
+    """n objects travelling the map's waypoint route at slightly different speeds with a
+    +-2 m lateral wobble: they pass each other and brush the walls of the passages."""
+    wp = np.asarray(mp.waypoints, float)
+    seg = np.diff(wp, axis=0)
+    cum = np.r_[0.0, np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))]
+    speed = rng.uniform(1.6, 2.4, n)
+    t = dt * np.arange(steps)
+    s = np.minimum(np.outer(t, speed) + rng.uniform(0, 4, n), cum[-1] - 1e-6)
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    d = seg[k] / np.hypot(seg[k, ..., 0], seg[k, ..., 1])[..., None]
+    base = wp[k] + d * (s - cum[k])[..., None]
+    lat = 2.0 * np.sin(np.outer(t, rng.uniform(0.5, 1.5, n)) + rng.uniform(0, 6, n))
+    return base + np.stack([-d[..., 1], d[..., 0]], axis=-1) * lat[..., None]
+
+
+@pytest.mark.parametrize("name", ["paper", "canal"])
+def test_safety_kernel_equals_definitions(name):
+    # 3 vehicles and one UO (danger radius 0, appears late) along the route; pair and
+    # obstacle entries, exits and re-entries all happen
+    mp = load_map(ROOT / "maps" / f"{name}.yaml")
+    rng = np.random.default_rng(5)
+    n, steps, dt = 4, 1200, 0.1
+    radius = np.array([0.3, 0.3, 0.4, 0.5])
+    danger = np.array([0.8, 0.8, 1.0, 0.0])
+    P = _along_route(mp, n, steps, dt, rng)
+    present = np.ones((steps, n), bool)
+    present[:100, 3] = False
+    ts = dt * np.arange(steps)
+    eps, msep, mclear = _reference_safety(ts, P, present, radius, danger, mp.obstacles)
+    assert sum(b >= 0 for _, _, b in eps) >= 3 and sum(b < 0 for _, _, b in eps) >= 3
+    g = ObstacleGeometry.from_obstacles(mp.obstacles)
+    vmax = float(np.hypot(*np.diff(P, axis=0).transpose(2, 0, 1)).max()) / dt
+    for speed in (None, np.full(n, 1.2 * vmax)):      # a valid speed bound: skipping is exact
+        mon = SafetyMonitor(np.arange(n), radius, danger, g, max_speed=speed)
+        for t, pk, pres in zip(ts, P, present):
+            mon.update(float(t), pk, pres)
+        assert [(e.t, e.a, e.b) for e in mon.episodes] == [(float(t), a, b) for t, a, b in eps]
+        assert mon.min_separation_m == pytest.approx(msep, abs=1e-9)
+        assert mon.min_obstacle_clearance_m == pytest.approx(mclear, abs=1e-9)
+
+
+def test_log_metrics_equal_the_definition():
+    # formation error of a non-RV: |p_i - (p_rv + R(h) rel_i)|, h the RV's course when it
+    # moves at least at the hold speed, else the plan heading; RV: |p_rv - ref_p|
+    rng = np.random.default_rng(3)
+    n, K, rv, hold_speed = 5, 8, 2, 0.4
+    rel = rng.normal(0, 3, (K, n, 2))
+    rel -= rel[:, rv:rv + 1]
+    heading = rng.uniform(-3, 3, K)
+    ref_p = rng.normal(0, 10, (K, 2))
+    nom = rng.normal(0, 10, (K, n, 2))
+    wp = rng.normal(0, 10, (4, 2))
+    hold = rng.uniform(-3, 3, n)
+    err_max, track_max, wp_min = np.zeros(n), np.zeros(n), np.full(4, np.inf)
+    for k in range(K):
+        A = rng.normal(0, 5, (n, 6))
+        A[:, 3:5] *= 0.1 if k % 3 == 0 else 1.0     # sometimes slower than the hold speed
+        A[:, [2, 5]] *= 1e-7
+        hold0 = hold.copy()
+        row = np.zeros((n, 7))
+        emax, zmax = kernels.log_metrics(k, A, rv, hold_speed, rel, heading, ref_p, nom, wp,
+                                         hold, err_max, track_max, wp_min, row)
+        spd = np.hypot(A[:, 3], A[:, 4])
+        h_ref = np.where(spd >= hold_speed, np.arctan2(A[:, 4], A[:, 3]), hold0)
+        h = h_ref[rv] if spd[rv] >= hold_speed else heading[k]
+        R = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
+        want = A[:, 0:2] - (A[rv, 0:2] + rel[k] @ R.T)
+        want[rv] = A[rv, 0:2] - ref_p[k]
+        err = np.hypot(want[:, 0], want[:, 1])
+        np.testing.assert_allclose(row[:, 6], err, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(row[:, 0:4], A[:, [0, 1, 3, 4]])
+        np.testing.assert_allclose(row[:, 4], spd, rtol=1e-15)
+        np.testing.assert_allclose(row[:, 5], h_ref, rtol=0, atol=1e-15)
+        assert emax == pytest.approx(err.max(), abs=1e-12)
+        assert zmax == pytest.approx(np.abs(A[:, [2, 5]]).max(), rel=1e-15)
+    assert np.all(err_max > 0) and np.all(np.isfinite(wp_min)) and np.all(track_max > 0)
+
+
+def test_fused_step_equals_the_separate_calls():
+    # the runtime's one-call step == numpy formation error + FleetController.step +
+    # SafetyMonitor.update, on the paper map with a formation drifting through obstacles
+    mp = load_map(ROOT / "maps" / "paper.yaml")
+    g = ObstacleGeometry.from_obstacles(mp.obstacles)
+    rng = np.random.default_rng(9)
+    n, K = 3, 120
+    L = np.eye(n) - (np.ones((n, n)) - np.eye(n)) / 3.0
+    C6 = rng.normal(0, 0.5, (K, n, 6))
+    a_ff = rng.normal(0, 0.5, (K, n, 2))
+    radius, danger = np.full(n, 0.3), np.full(n, 0.8)
+    mk = lambda: (FleetController(n, 2, DT), SafetyMonitor(np.arange(n), radius, danger, g,  # noqa: E731
+                                                           max_speed=np.full(n, 6.0)))
+    fc1, mon1 = mk()
+    fc2, mon2 = mk()
+    state = fc1.kernel_state() + mon1.kernel_state()
+    buf = np.zeros((3, n, 2))
+    p = np.array([[28.0, 60.0], [31.0, 62.0], [34.0, 64.0]])
+    for k in range(K):
+        p = p + rng.normal(0, 0.3, (n, 2))
+        A = np.zeros((n, 6))
+        A[:, 0:2] = p
+        A[:, 3:5] = rng.normal(0, 2.0, (n, 2))
+        As = A.copy()
+        As[:, 0:2] += rng.normal(0, 0.05, (n, 2))     # sensed (noisy) states
+        u1 = np.empty((n, 2))
+        nsat, nep = kernels.fused_step(k, 0.1 * k, A, As, L, C6, a_ff, *state, buf, u1)
+        E = L @ As - C6[k]
+        u2 = fc2.step(E[:, 0:2], E[:, 3:5], A[:, 3:5], a_ff[k])
+        new2 = mon2.update(0.1 * k, A[:, 0:2])
+        new1 = mon1.collect(0.1 * k, nep)
+        np.testing.assert_allclose(u1, u2, rtol=1e-12, atol=1e-12)
+        assert nsat == fc2.n_saturated
+        assert [(e.t, e.a, e.b, e.distance) for e in new1] == [(e.t, e.a, e.b, e.distance) for e in new2]
+    assert mon1.count > 0 and mon1.min_obstacle_clearance_m == mon2.min_obstacle_clearance_m
+    assert mon1.min_separation_m == mon2.min_separation_m
