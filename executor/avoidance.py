@@ -400,6 +400,38 @@ def _left_normal(v: np.ndarray) -> np.ndarray:
 #: predictive mode, bench scene: 40 x 50: 41 vs 100 / 92 vs 167 us; 80 x 100: 60 vs 107 /
 #: 124 vs 173 us; 120 x 150: 117 vs 113 / 206 vs 205 us).
 FLEET_BRUTE_MAX_PAIRS = 12000
+#: the compiled 2-D kernels test every pair below this many and use a uniform grid above
+#: (measured, bench scene, predictive: see avoid_kernels.candidate_pairs)
+FLEET_BRUTE_MAX_PAIRS_2D = 4000
+
+#: use the compiled 2-D kernels (executor/avoid_kernels.py); False runs the numpy
+#: reference below (tests compare the two)
+USE_KERNELS = True
+_KERNELS: list[Any] = []
+
+
+def _kernels() -> Any:
+    """executor.avoid_kernels (numba, imported on first use), or None when disabled."""
+    if not USE_KERNELS:
+        return None
+    if not _KERNELS:
+        from executor import avoid_kernels
+
+        _KERNELS.append(avoid_kernels)
+    return _KERNELS[0]
+
+
+def _i64(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.int64)
+
+
+def _cap_array(cap: np.ndarray | None, n: int) -> np.ndarray:
+    """(N,) float sensing cap for the kernels: inf where none."""
+    return np.full(n, np.inf) if cap is None else np.ascontiguousarray(cap, dtype=float)
+
+
+def _act_array(act: np.ndarray | None, n: int) -> np.ndarray:
+    return np.ones(n, bool) if act is None else np.ascontiguousarray(act, dtype=bool)
 
 
 def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
@@ -540,9 +572,21 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     if m == 0 or n == 0:
         return Reactions.empty(dim)
 
+    kern = _kernels() if dim == 2 else None
     if mode == "paper":
         cap = (None if sensing_range is None
                else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
+        if kern is not None:
+            # compiled: the same candidates, filter and formulas as below (bit-identical)
+            i, j, pj, disp, dist = kern.paper_reactions(
+                np.ascontiguousarray(pv), np.ascontiguousarray(po), _i64(ov),
+                np.ascontiguousarray(ra), _cap_array(cap, n), _act_array(act, n),
+                FLEET_BRUTE_MAX_PAIRS_2D)
+            added = ~_existing_mask(existing_edges, n, ov, i, j)
+            k = i.shape[0]
+            return Reactions(i, j, pj, disp, np.full(k, params.w_paper), added,
+                             np.zeros((k, dim)), dist, np.ones(k, bool), np.zeros(k),
+                             dist.copy())
         i, j, dist = _candidates(pv, po, ov, ra, None, cap)      # line 5: dist <= r_Vi
         if act is not None:
             keep = np.flatnonzero(act.take(i))
@@ -561,6 +605,21 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     H = float(params.horizon_s if horizon_s is None else horizon_s)
     vo = np.zeros_like(po) if v_objects_est is None else np.asarray(v_objects_est, float)
     vv = np.zeros_like(pv) if v_vehicles is None else np.asarray(v_vehicles, float)
+    cap = (None if sensing_range is None
+           else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
+    if kern is not None:
+        # compiled (avoid_kernels.predictive_reactions): the reach below and steps 1-5,
+        # written out per pair in the same floating-point order (bit-identical; this
+        # numpy code is the reference)
+        i, j, pj, disp, w, tv, dist, inside, tfull, miss_h = kern.predictive_reactions(
+            np.ascontiguousarray(pv), np.ascontiguousarray(vv), np.ascontiguousarray(po),
+            np.ascontiguousarray(vo), _i64(ov), np.ascontiguousarray(ra),
+            _cap_array(cap, n), _act_array(act, n), act is not None,
+            FLEET_BRUTE_MAX_PAIRS_2D, H, max(H, 1e-9), 1.0 + params.margin,
+            float(params.full_depth), float(params.w_min),
+            float(params.w_max - params.w_min), float(params.retreat))
+        added = ~_existing_mask(existing_edges, n, ov, i, j)
+        return Reactions(i, j, pj, disp, w, added, tv, dist, inside, tfull, miss_h)
     # candidate pairs: anything that can reach the gap circle within the horizon. Speeds
     # are taken relative to the fleet's mean velocity, so formation members moving together
     # are queried at a small radius and only fast objects (UOs) at a large one.
@@ -573,8 +632,6 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     s_obj = np.sqrt(np.add.reduce(dvo * dvo, axis=1))           # = norm(vo - vbar, axis=1)
     dvv = vv - vbar
     s_veh = np.sqrt(np.add.reduce(dvv * dvv, axis=1))
-    cap = (None if sensing_range is None
-           else np.broadcast_to(np.asarray(sensing_range, float), (n,)))
     i, j, dist = _candidates(pv, po, ov, gap_all + H * s_veh, H * s_obj, cap)
     if act is not None:
         keep = np.flatnonzero(act.take(i))
@@ -695,6 +752,15 @@ class AlphaBetaEstimator:
         ids = list(ids)
         if ids == self._ids and m:
             x, v, tl, cnt = self._x, self._v, self._t, self._n
+            kern = _kernels()
+            if kern is not None and pos.flags.c_contiguous and x.shape == pos.shape:
+                # compiled steady state: the update below, element by element (the same
+                # numbers); it declines (ok False) whenever the masks below would matter
+                ok, x2, v2 = kern.alpha_beta_steady(x, v, tl, cnt, pos, float(t),
+                                                    self.alpha, self.beta)
+                if ok:
+                    self._x, self._v = x2, v2
+                    return x2.copy(), v2.copy()
             dt = t - tl
             if cnt.min() > 1 and dt.min() > 0:
                 # steady state (every object known, seen twice, time advanced): the
