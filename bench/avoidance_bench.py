@@ -1,6 +1,7 @@
-"""Level 2 cost per control step (zones + Algorithms 1/2 or predictive + events) for 10, 100
-and 1000 objects, against ORCA (pyrvo, C++ RVO2) stepping the same agents in the same run;
-plus the amortised augmented-certificate cost measured over whole Level 2 runs.
+"""Level 2 cost per control step (zones + Algorithms 1/2 or predictive + events + the
+augmented-formation certificate, amortised) for 10, 100 and 1000 objects, against ORCA
+(pyrvo, C++ RVO2) stepping the same agents in the same run; the cost of one certificate at
+100 and 800 vehicles; and the amortised certificate cost over whole Level 2 scenario runs.
 
 A benchmark script: prints a markdown table; it must not be imported by the library.
 """
@@ -14,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from executor.avoidance import AlphaBetaEstimator, ReactionTracker, fleet_reactions
+from executor.avoidance import (AlphaBetaEstimator, ReactionTracker, fleet_reactions,
+                                stabilise_reactions)
 from executor.zones import danger_entries
 
 
@@ -31,23 +33,41 @@ def scene(n_objects: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndar
 
 
 def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random.Generator
-                ) -> float:
-    """Median microseconds per step: estimator (predictive) + zones/reactions + events.
+                ) -> tuple[float, float, float]:
+    """One Level 2 step: estimator (predictive) + zones/reactions + events, and the
+    augmented certificate as executor/level2.py schedules it.
 
-    Danger-entry counting is the runtime's safety counter, timed separately (``time_danger``).
+    The formation is the 3 m grid's breadth-first spanning tree from vehicle 0 (what Level 2
+    falls back to: the two-way grid itself is not certifiable with eq. (7)). The augmented
+    certificate (``stabilise_reactions`` with ``stability.certify``) reruns, as in
+    ``Level2Stage._stabilise``, when the reacting pairs, their ``added`` flags or a weight's
+    half-octave bin change, at most every ``CERT_MIN_INTERVAL_S``.
+
+    Returns (median us per step without the certificate, certificate us per step amortised
+    = total certificate time / steps, largest single certificate us). Danger-entry counting
+    is the runtime's safety counter, timed separately (``time_danger``).
     """
+    from executor.controller import PAPER_GAINS
+    from executor.formation import Coupling
+    from executor.level2 import CERT_MIN_INTERVAL_S, WEIGHT_BINS_PER_OCTAVE, spanning_tree
+    from executor.stability import certify
+
     pv, uo, uv = scene(n_objects, rng)
     n = pv.shape[0]
     isv = np.r_[np.ones(n, bool), np.zeros(uo.shape[0], bool)]
-    # grid topology: each vehicle reacts to its right and upper neighbours, both ways
-    d = np.linalg.norm(pv[:, None] - pv[None], axis=-1) if n <= 1500 else None
-    edges = np.argwhere((d > 0) & (d < 3.01)) if d is not None else np.zeros((0, 2), int)
-    edges = edges[:, ::-1].copy()          # (src, dst)
+    ov = np.r_[np.arange(n), -np.ones(uo.shape[0], int)]
+    # grid topology: each vehicle's right / upper neighbours, both ways; Level 2 reacts
+    # along its spanning tree from the RV (vehicle 0)
+    grid = _grid_edges(pv)
+    tree = spanning_tree(grid, 0, range(n))
+    coupling = Coupling.from_topology(tuple(range(n)), tree, 0)
+    edges = np.array(tree, dtype=np.int64).reshape(-1, 2)     # (src, dst)
     est, tr = AlphaBetaEstimator(), ReactionTracker()
     ids = list(range(n))
     oids = list(range(n + uo.shape[0]))
     vv = np.zeros_like(pv)
-    out = []
+    out, cert = [], []
+    cert_key, cert_t = None, -np.inf
     for k in range(steps):
         t = k * dt
         u = uo + uv * t
@@ -60,8 +80,62 @@ def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random
         r = fleet_reactions(pv, 1.5, p_obj, isv, edges, mode=mode, v_objects_est=v_obj,
                             dt=dt, v_vehicles=vv)
         tr.update(t, r, ids, oids)
-        out.append(time.perf_counter() - t0)
-    return float(np.median(out) * 1e6)
+        t1 = time.perf_counter()
+        out.append(t1 - t0)
+        wbin = np.floor(np.log2(np.maximum(r.w, 1e-12)) * WEIGHT_BINS_PER_OCTAVE).astype(int)
+        key = tuple(zip(r.i.tolist(), r.j.tolist(), r.added.tolist(), wbin.tolist()))
+        if len(r) and key != cert_key and t - cert_t >= CERT_MIN_INTERVAL_S:
+            t2 = time.perf_counter()
+            stabilise_reactions(r, certify, coupling, PAPER_GAINS, object_vehicle_index=ov,
+                                t=t)
+            cert.append(time.perf_counter() - t2)
+            cert_key, cert_t = key, t
+    return (float(np.median(out) * 1e6), float(np.sum(cert) / steps * 1e6),
+            float(max(cert, default=0.0) * 1e6))
+
+
+def _grid_edges(pv: np.ndarray) -> list[tuple[int, int]]:
+    """(src, dst) pairs of vehicles 3 m apart on the grid, both directions."""
+    from scipy.spatial import cKDTree
+
+    pr = cKDTree(pv).query_pairs(3.01, output_type="ndarray")
+    return sorted([(int(a), int(b)) for a, b in pr] + [(int(b), int(a)) for a, b in pr])
+
+
+def time_one_certificate(n: int, reps: int = 5) -> dict:
+    """Microseconds of one ``stability.certify`` call at n vehicles (median of reps):
+    the grid's spanning tree with UO reactions on 20 % of the vehicles ('tree + UOs'), the
+    same plus 10 mutual vehicle-vehicle reactions of weight 4 ('+ mutual'), and the
+    two-way grid itself, one strongly connected graph ('two-way grid', dense N x N)."""
+    from executor.controller import PAPER_GAINS
+    from executor.formation import Coupling
+    from executor.level2 import spanning_tree
+    from executor.stability import certify
+
+    rng = np.random.default_rng(1)
+    side = int(np.ceil(np.sqrt(n)))
+    pv = (np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n]
+          * 3.0).astype(float)
+    grid = _grid_edges(pv)
+    tree = Coupling.from_topology(tuple(range(n)), spanning_tree(grid, 0, range(n)), 0)
+    ext = [(int(i), 4.0 + 26.0 * float(rng.random()))
+           for i in rng.choice(n, max(1, n // 5), replace=False)]
+    W = np.array(tree.W)
+    for a in rng.choice(np.arange(1, n), min(10, n - 1), replace=False):
+        W[a, a - 1] += 4.0
+        W[a - 1, a] += 4.0
+    mutual = Coupling(tree.ids, W, tree.w_ref, tree.rv)
+    twoway = Coupling.from_topology(tuple(range(n)), grid, 0)
+    out = {}
+    for name, c, e in (("tree + UOs", tree, ext), ("+ mutual", mutual, ext),
+                       ("two-way grid", twoway, [])):
+        ts = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            certify(c, PAPER_GAINS, external_edges=e)
+            ts.append(time.perf_counter() - t0)
+        out[name] = float(np.median(ts) * 1e6)
+    return out
 
 
 def time_danger(n_objects: int, steps: int, dt: float, rng: np.random.Generator) -> float:
@@ -158,24 +232,35 @@ def main() -> None:
     ap.add_argument("--cert-scenarios", nargs="*", default=["scale_20v_10uo", "six_uos"],
                     help="missions/scenarios stems for the amortised certificate table")
     ap.add_argument("--cert-t-end", type=float, default=40.0, help="simulated s per run")
+    ap.add_argument("--cert-sizes", type=int, nargs="*", default=[100, 800],
+                    help="vehicle counts for the one-certificate table")
     a = ap.parse_args()
-    print("| objects | Level 2 paper [us/step] | Level 2 predictive [us/step] | "
-          "danger count [us/step] | ORCA pyrvo do_step [us/step] | paper / ORCA | "
-          "predictive / ORCA |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    print("| objects | paper [us/step] | predictive [us/step] | certificate amortised "
+          "paper / predictive [us/step] | danger count [us/step] | ORCA pyrvo do_step "
+          "[us/step] | paper total / ORCA | predictive total / ORCA |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in a.sizes:
-        # rounds alternate the four timings, so a load spike on the shared box hits every
-        # column alike; each entry is the median over rounds of the per-round median
+        # rounds alternate the timings, so a load spike on the shared box hits every
+        # column alike; each entry is the median over rounds of the per-round figure
         rows = []
         for _ in range(a.rounds):
-            rows.append((time_level2(n, a.steps, "paper", a.dt, np.random.default_rng(a.seed)),
-                         time_level2(n, a.steps, "predictive", a.dt,
-                                     np.random.default_rng(a.seed)),
+            lp = time_level2(n, a.steps, "paper", a.dt, np.random.default_rng(a.seed))
+            lq = time_level2(n, a.steps, "predictive", a.dt, np.random.default_rng(a.seed))
+            rows.append((lp[0], lq[0], lp[1], lq[1],
                          time_danger(n, a.steps, a.dt, np.random.default_rng(a.seed)),
                          time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))))
-        lp, lq, dg, orca = np.median(np.array(rows), axis=0)
-        print(f"| {n} | {lp:.0f} | {lq:.0f} | {dg:.0f} | {orca:.0f} | {lp / orca:.2f} | "
-              f"{lq / orca:.2f} |")
+        lp, lq, cp, cq, dg, orca = np.median(np.array(rows), axis=0)
+        print(f"| {n} | {lp:.0f} | {lq:.0f} | {cp:.1f} / {cq:.1f} | {dg:.0f} | {orca:.0f} | "
+              f"{(lp + cp) / orca:.2f} | {(lq + cq) / orca:.2f} |")
+    if a.cert_sizes:
+        print()
+        print("| vehicles | one certificate: tree + UOs [us] | + 10 mutual reactions [us] | "
+              "two-way grid (one strongly connected graph) [us] |")
+        print("|---:|---:|---:|---:|")
+        for n in a.cert_sizes:
+            c = time_one_certificate(n)
+            print(f"| {n} | {c['tree + UOs']:.0f} | {c['+ mutual']:.0f} | "
+                  f"{c['two-way grid']:.0f} |")
     if a.cert_scenarios:
         print()
         print("| scenario | mode | vehicles + UOs | steps | Level2Stage.step mean [us] | "

@@ -400,8 +400,9 @@ def _left_normal(v: np.ndarray) -> np.ndarray:
 #: predictive mode, bench scene: 40 x 50: 41 vs 100 / 92 vs 167 us; 80 x 100: 60 vs 107 /
 #: 124 vs 173 us; 120 x 150: 117 vs 113 / 206 vs 205 us).
 FLEET_BRUTE_MAX_PAIRS = 12000
-#: the compiled 2-D kernels test every pair below this many and use a uniform grid above
-#: (measured, bench scene, predictive: see avoid_kernels.candidate_pairs)
+#: the compiled 2-D kernels test every pair below this many and use two uniform grids above
+#: (measured, candidate_pairs alone on the bench scene, every pair vs grids: 1620 pairs 5.7
+#: vs 7.0 us; 2880: 8.1 vs 8.8; 8000: 21 vs 19; 32000: 51 vs 25; 800000: 1113 vs 152)
 FLEET_BRUTE_MAX_PAIRS_2D = 4000
 
 #: use the compiled 2-D kernels (executor/avoid_kernels.py); False runs the numpy
@@ -440,8 +441,11 @@ def _candidates(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
     """(i, j, dist) pairs, i != the vehicle object j, with |po[j] - pv[i]| <= reach_ij,
     reach_ij = min(a_i + b_j, cap_i) [m], sorted by (i, j).
 
-    Small problems (N*M below ``FLEET_BRUTE_MAX_PAIRS``): one (N, M) superset test from a
-    matrix product at the largest a_i, then the exact test on the survivors. Larger: one KD-tree over the vehicles; when the first N objects are the vehicles
+    The numpy reference (D != 2, and the tests' reference for the compiled
+    ``avoid_kernels.candidate_pairs``). Small problems (N*M below
+    ``FLEET_BRUTE_MAX_PAIRS``): one (N, M) superset test from a matrix product at the
+    largest a_i, then the exact test on the survivors. Larger: one KD-tree over the
+    vehicles; when the first N objects are the vehicles
     themselves (the runtime layout) that block is one symmetric ``query_pairs``, the other
     objects one ``sparse_distance_matrix`` against a tree of theirs, each at the block's
     largest reach; then the exact per-pair test (distances computed the same way on both
@@ -898,6 +902,9 @@ def stabilise_reactions(reactions: Reactions, certify: Callable[..., Any], coupl
     an external edge (i, w[k]) when it is a UO (exogenous non-reaction node). ``certify``
     is ``executor.stability.certify(coupling, gains, external_edges=[(i, w)])`` or any
     callable with that signature returning an object with ``.stable`` (and ``.slowest``).
+    When the callable has an ``augmented`` attribute (``stability.certify`` does:
+    ``certify_augmented(coupling, gains, internal=[(i, jv, w, added)], external_edges)``),
+    that is called instead with the same reactions, without copying W per check.
 
     Fallback order (first stable wins, each logged as an ``augmented_stability`` event):
     1. as requested; 2. weights of intra-group reactions scaled by each of ``factors``;
@@ -918,7 +925,17 @@ def stabilise_reactions(reactions: Reactions, certify: Callable[..., Any], coupl
     jv = np.where(reactions.j < ov.shape[0], ov[np.minimum(reactions.j, ov.shape[0] - 1)], -1)
     intra = jv >= 0
 
+    augmented = getattr(certify, "augmented", None)
+
     def check(r: Reactions, jvr: np.ndarray) -> Any:
+        if augmented is not None:
+            # the same certificate from the reactions as modifications of ``coupling``
+            # (stability.certify_augmented: no O(N^2) copy of W per check)
+            m = jvr >= 0
+            internal = zip(r.i[m].tolist(), jvr[m].tolist(), r.w[m].tolist(),
+                           r.added[m].tolist())
+            ext = list(zip(r.i[~m].tolist(), r.w[~m].tolist()))
+            return augmented(coupling, gains, internal=internal, external_edges=ext)
         W = np.array(coupling.W, dtype=float, copy=True)
         ext = []
         for k in range(len(r)):

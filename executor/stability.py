@@ -21,7 +21,7 @@ from executor.controller import ControllerGains, controller_state_space, loop_ma
 from executor.formation import Coupling, coupling_matrix
 
 __all__ = ["Certificate", "STABLE_TOL", "closed_loop_matrix", "slowest_eigenvalue",
-           "coupling_eigenvalues", "loop_matrices",
+           "coupling_eigenvalues", "loop_matrices", "certify_augmented",
            "certify", "topology_text", "mission_coupling", "certificate_table",
            "auto_reference_vehicle", "paper_hinf_loop", "hinf_norm"]
 
@@ -46,13 +46,22 @@ class Certificate:
 
 
 def _external_vector(c: Coupling, external_edges: Iterable[tuple[int, float]]) -> np.ndarray:
+    """(N,) total external (UO) reaction weight per vehicle; ValueError names the first bad
+    edge (row outside 0..N-1, or weight not > 0)."""
     ext = np.zeros(c.n)
-    for idx, w in external_edges:
-        if not 0 <= int(idx) < c.n:
-            raise ValueError(f"external edge names row {idx}, not in 0..{c.n - 1}")
-        if not float(w) > 0:
-            raise ValueError(f"external edge weight must be > 0, got {w}")
-        ext[int(idx)] += float(w)
+    edges = list(external_edges)
+    if not edges:
+        return ext
+    idx = np.array([int(i) for i, _w in edges], dtype=np.int64)
+    w = np.array([float(x) for _i, x in edges])
+    bad_i = ~((idx >= 0) & (idx < c.n))
+    bad = bad_i | ~(w > 0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        if bad_i[k]:
+            raise ValueError(f"external edge names row {idx[k]}, not in 0..{c.n - 1}")
+        raise ValueError(f"external edge weight must be > 0, got {edges[k][1]}")
+    np.add.at(ext, idx, w)                     # in order, as ext[i] += w edge by edge
     return ext
 
 
@@ -88,13 +97,62 @@ def closed_loop_matrix(c: Coupling, gains: ControllerGains, *,
     return np.kron(np.eye(c.n), F) + np.kron(M, Ke)
 
 
-def _reaction_pairs(c: Coupling) -> tuple[np.ndarray, np.ndarray]:
-    """(a, b) index arrays, row-major, of the entries W[a, b] > 0 (a reacts to b: edge b->a)."""
-    return np.nonzero(np.asarray(c.W) > 0)
+@dataclass(frozen=True)
+class _Graph:
+    """The reaction graph of a coupling, possibly with modified entries (private).
+
+    a, b : (E,) int64, the entries W[a, b] > 0 in row-major order (a reacts to b, the edge
+    b->a). rows(idx) : the full W rows idx, (k, N) float. mods : {(a, b): value} entries
+    that differ from ``c.W`` (augmented certificates), empty for ``c`` itself.
+    """
+
+    c: Coupling
+    a: np.ndarray
+    b: np.ndarray
+    mods: dict
+
+    @classmethod
+    def of(cls, c: Coupling, mods: dict | None = None) -> "_Graph":
+        mods = mods or {}
+        if _BASE and _BASE[0][0] is c:
+            a, b = _BASE[0][1], _BASE[0][2]         # cached: couplings are immutable
+        else:
+            a, b = (x.astype(np.int64) for x in np.nonzero(np.asarray(c.W)))  # W >= 0
+            _BASE[:] = [(c, a, b)]
+        if mods:
+            n = c.n
+            mk = np.array([p * n + q for p, q in mods], dtype=np.int64)
+            mv = np.array(list(mods.values()), dtype=float)
+            k0 = a * n + b
+            keys = np.union1d(k0[~np.isin(k0, mk)], mk[mv > 0])
+            a, b = keys // n, keys % n
+        return cls(c, a, b, mods)
+
+    def rows(self, idx: np.ndarray) -> np.ndarray:
+        R = np.asarray(self.c.W)[idx]
+        if self.mods:
+            R = np.array(R)
+            flat = idx.reshape(-1)
+            Rf = R.reshape(-1, self.c.n)
+            for (p, q), v in self.mods.items():
+                Rf[flat == p, q] = v
+        return R
+
+    def has(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(K,) bool: W[p, q] > 0 in this graph."""
+        if not self.mods:
+            return np.asarray(self.c.W)[p, q] > 0
+        n = self.c.n
+        return np.isin(p.astype(np.int64) * n + q, self.a * n + self.b)
+
+
+#: last coupling whose reaction pairs were computed: [(coupling, a, b)] (Level 2 certifies
+#: many augmentations of one coupling; the coupling and its W are immutable)
+_BASE: list = []
 
 
 def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]] = (), *,
-                         _pairs: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+                         _graph: _Graph | None = None) -> np.ndarray:
     """All eigenvalues of the coupling matrix M = I - W / tot (``coupling_matrix``), (N,) complex.
 
     Block-triangular method: ordering the vehicles by the strongly connected components of
@@ -102,7 +160,8 @@ def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]
     triangular, so its spectrum is the union of the spectra of the diagonal blocks
     M[C, C]. A vehicle in no cycle (every vehicle of a leader-follower tree; a UO reaction
     only adds to its row's denominator) is a 1 x 1 block whose eigenvalue is exactly
-    M_ii = 1; only the cycles' blocks need an eigensolver (same-size blocks in one call).
+    M_ii = 1; only the cycles' blocks need an eigensolver (same-size blocks in one call;
+    the symmetric solver where the block's weights are symmetric).
     This is exact — and more accurate than one dense eigenproblem, which perturbs the
     defective eigenvalue 1 of a long chain by about eps^(1/chain length).
     """
@@ -110,16 +169,13 @@ def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]
     ext = _external_vector(c, external_edges)         # validates the edges
     if n == 0:
         return np.zeros(0, complex)
-    W = np.asarray(c.W)
-    a, b = _reaction_pairs(c) if _pairs is None else _pairs
+    g = _Graph.of(c) if _graph is None else _graph
     lams = np.ones(n, complex)
-    if a.size == 0:
+    if g.a.size == 0:
         return lams
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
+    from executor.graph_kernels import scc_labels
 
-    g = csr_matrix((np.ones(a.size, np.int8), (a, b)), shape=(n, n))
-    ncomp, lab = connected_components(g, directed=True, connection="strong")
+    ncomp, lab = scc_labels(n, g.a, g.b)
     if ncomp == n:
         return lams                                  # acyclic: every block is 1 x 1
     size = np.bincount(lab, minlength=ncomp)
@@ -130,11 +186,22 @@ def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]
     for s in np.unique(size[big]):
         comps = big[size[big] == s]
         rows = np.stack([order[start[q]:start[q] + s] for q in comps])     # (B, s)
-        Wb = W[rows[:, :, None], rows[:, None, :]]                         # (B, s, s)
-        tot = W[rows].sum(axis=2) + c.w_ref[rows] + ext[rows]              # full row sums
+        R = g.rows(rows)                                                   # (B, s, N)
+        Wb = np.take_along_axis(R, np.broadcast_to(rows[:, None, :], R.shape[:2] + (s,)),
+                                axis=2)                                    # (B, s, s)
+        tot = R.sum(axis=2) + c.w_ref[rows] + ext[rows]                    # full row sums
         safe = np.where(tot > 0, tot, 1.0)
-        Mb = np.eye(int(s)) - Wb / safe[:, :, None]
-        out.append(np.linalg.eigvals(Mb).reshape(-1))
+        sym = np.array_equal(Wb, Wb.transpose(0, 2, 1))
+        if sym:
+            # symmetric weights (two-way edges of equal weight): M_C = I - D^-1 W_C is
+            # similar to I - D^-1/2 W_C D^-1/2, symmetric, so its eigenvalues are real and
+            # come from the (faster, more accurate) symmetric solver
+            r = 1.0 / np.sqrt(safe)
+            S = np.eye(int(s)) - Wb * r[:, :, None] * r[:, None, :]
+            out.append(np.linalg.eigvalsh(S).reshape(-1).astype(complex))
+        else:
+            Mb = np.eye(int(s)) - Wb / safe[:, :, None]
+            out.append(np.linalg.eigvals(Mb).reshape(-1))
     return np.concatenate(out)
 
 
@@ -165,7 +232,7 @@ def loop_matrices(gains: ControllerGains, lams: np.ndarray) -> np.ndarray:
 
 def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
                        external_edges: Iterable[tuple[int, float]] = (),
-                       _pairs: tuple[np.ndarray, np.ndarray] | None = None) -> complex:
+                       _graph: _Graph | None = None) -> complex:
     """Eigenvalue with the largest real part of the coupled loop [1/s] (modal method).
 
     The loop's spectrum is the union over the eigenvalues lam of M (``coupling_eigenvalues``,
@@ -175,7 +242,7 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
     of any size costs one (nc + 2)^2 eigenproblem; one big strongly connected graph still
     costs its dense N x N eigenproblem.
     """
-    lams = coupling_eigenvalues(c, external_edges, _pairs=_pairs)
+    lams = coupling_eigenvalues(c, external_edges, _graph=_graph)
     if c.n == 0:
         return complex(-np.inf)
     # conjugate pairs give conjugate spectra: keep one of each
@@ -194,33 +261,66 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
 
 
 def topology_text(c: Coupling, external_edges: Iterable[tuple[int, float]] = (), *,
-                  _pairs: tuple[np.ndarray, np.ndarray] | None = None) -> str:
+                  _graph: _Graph | None = None) -> str:
     """Human-readable topology: "1<->2, 2<->3, 1<->3; RV 2" (+ "; UO->3" per external edge)."""
     n = c.n
     ids = c.ids
-    dst, src = _reaction_pairs(c) if _pairs is None else _pairs   # dst reacts to src
-    both = np.asarray(c.W)[src, dst] > 0    # src reacts to dst too: printed once, min<->max
+    g = _Graph.of(c) if _graph is None else _graph
+    dst, src = g.a, g.b                     # dst reacts to src: the edge src->dst
+    both = g.has(src, dst)                  # src reacts to dst too: printed once, min<->max
     keep = ~both | (src < dst)
     src, dst, both = src[keep], dst[keep], both[keep]
-    order = np.argsort(src.astype(np.int64) * max(n, 1) + dst, kind="stable")
+    order = np.argsort(src * max(n, 1) + dst, kind="stable")
     parts = [f"{ids[a]}<->{ids[b]}" if m else f"{ids[a]}->{ids[b]}"
              for a, b, m in zip(src[order].tolist(), dst[order].tolist(),
                                 both[order].tolist())]
     text = ", ".join(parts) if parts else "(no edges)"
     text += f"; RV {ids[c.rv]}" if n else ""
-    for idx, _w in external_edges:
-        text += f"; UO->{ids[int(idx)]}"
-    return text
+    return text + "".join(f"; UO->{ids[int(idx)]}" for idx, _w in external_edges)
 
 
 def certify(c: Coupling, gains: ControllerGains, name: str = "",
             external_edges: Iterable[tuple[int, float]] = ()) -> Certificate:
     """Certificate (slowest eigenvalue, verdict) for one topology and controller."""
     ext = tuple((int(i), float(w)) for i, w in external_edges)
-    pairs = _reaction_pairs(c)
-    lam = slowest_eigenvalue(c, gains, external_edges=ext, _pairs=pairs)
-    return Certificate(name=name, topology=topology_text(c, ext, _pairs=pairs), slowest=lam,
+    g = _Graph.of(c)
+    lam = slowest_eigenvalue(c, gains, external_edges=ext, _graph=g)
+    return Certificate(name=name, topology=topology_text(c, ext, _graph=g), slowest=lam,
                        stable=bool(lam.real < -STABLE_TOL))
+
+
+def certify_augmented(c: Coupling, gains: ControllerGains, *,
+                      internal: Iterable[tuple[int, int, float, bool]] = (),
+                      external_edges: Iterable[tuple[int, float]] = (),
+                      name: str = "") -> Certificate:
+    """``certify`` of c augmented by Level 2 reactions, without building the augmented W.
+
+    internal : (i, j, w, added) per intra-group reaction, applied in order as
+        W[i, j] = W[i, j] + w (added: a new edge) or W[i, j] = w (replacing i's formation
+        term for j); external_edges : (i, w) UO reactions. The result equals
+        ``certify(replace(c, W=W_augmented), gains, name, external_edges)``: the same
+        rows, sums and blocks are used; only the O(N^2) copies and scans are skipped
+        (the reaction pairs of c itself are cached while c is reused).
+    """
+    mods: dict = {}
+    Wc = np.asarray(c.W)
+    for i, j, w, added in internal:
+        i, j = int(i), int(j)
+        if i == j or not 0 <= i < c.n or not 0 <= j < c.n:
+            raise ValueError(f"internal reaction ({i}, {j}) is not an edge of {c.n} vehicles")
+        cur = mods.get((i, j), Wc[i, j])
+        mods[(i, j)] = (cur + w) if added else w
+        if not mods[(i, j)] >= 0:
+            raise ValueError(f"internal reaction weight must be >= 0, got {w}")
+    ext = tuple((int(i), float(w)) for i, w in external_edges)
+    g = _Graph.of(c, mods)
+    lam = slowest_eigenvalue(c, gains, external_edges=ext, _graph=g)
+    return Certificate(name=name, topology=topology_text(c, ext, _graph=g), slowest=lam,
+                       stable=bool(lam.real < -STABLE_TOL))
+
+
+#: ``stabilise_reactions`` calls ``certify.augmented`` when its certify callable has one
+certify.augmented = certify_augmented  # type: ignore[attr-defined]
 
 
 def auto_reference_vehicle(ids: Sequence[int], edges: Iterable[tuple[int, int]]) -> int:

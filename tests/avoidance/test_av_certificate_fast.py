@@ -9,9 +9,9 @@ import pytest
 
 from executor.controller import PAPER_GAINS, loop_matrix
 from executor.formation import Coupling, coupling_matrix
-from executor.stability import (_external_vector, certify, closed_loop_matrix,
-                                coupling_eigenvalues, loop_matrices, slowest_eigenvalue,
-                                topology_text)
+from executor.stability import (_external_vector, certify, certify_augmented,
+                                closed_loop_matrix, coupling_eigenvalues, loop_matrices,
+                                slowest_eigenvalue, topology_text)
 
 
 def _random_coupling(rng: np.random.Generator, n: int, p_edge: float) -> Coupling:
@@ -159,3 +159,56 @@ def test_external_edges_still_validated() -> None:
         slowest_eigenvalue(c, PAPER_GAINS, external_edges=[(5, 1.0)])
     with pytest.raises(ValueError):
         certify(c, PAPER_GAINS, external_edges=[(0, 0.0)])
+
+
+def _dense_augmented(c: Coupling, internal: list) -> Coupling:
+    W = np.array(c.W)
+    for i, j, w, added in internal:
+        W[i, j] = (W[i, j] + w) if added else w
+    return Coupling(c.ids, W, c.w_ref, c.rv)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_certify_augmented_equals_certify_of_the_dense_augmented_coupling(seed: int) -> None:
+    # reactions as modifications (added edges, replaced terms incl. weight 0, repeats):
+    # the same certificate, field by field, as building the augmented W
+    rng = np.random.default_rng(300 + seed)
+    n = int(rng.integers(2, 30))
+    c = _random_coupling(rng, n, float(rng.uniform(0.0, 0.3)))
+    internal = []
+    for _ in range(int(rng.integers(0, 8))):
+        i, j = (int(x) for x in rng.choice(n, 2, replace=False))
+        w = 0.0 if rng.random() < 0.15 else float(rng.uniform(0.5, 30.0))
+        internal.append((i, j, w, bool(rng.random() < 0.6)))
+    ext = _random_external(rng, n)
+    fast = certify_augmented(c, PAPER_GAINS, internal=internal, external_edges=ext, name="x")
+    dense = certify(_dense_augmented(c, internal), PAPER_GAINS, "x", external_edges=ext)
+    assert fast == dense
+
+
+def test_stabilise_reactions_fast_path_equals_dense_path() -> None:
+    # the same decisions and events through certify.augmented and through a plain callable
+    # (which makes stabilise_reactions build each augmented coupling)
+    from executor.avoidance import Reactions, stabilise_reactions
+
+    rng = np.random.default_rng(5)
+    n = 12
+    c = Coupling.from_topology(tuple(range(n)), [(k - 1, k) for k in range(1, n)], 0)
+    fallbacks = 0
+    for _trial in range(20):
+        k = int(rng.integers(1, 10))
+        i = rng.integers(0, n, k)
+        j = rng.integers(0, n + 4, k)
+        j = np.where(j == i, (j + 1) % (n + 4), j)
+        z = np.zeros((k, 2))
+        r = Reactions(i, j, z, z.copy(), rng.uniform(0.5, 30.0, k), rng.random(k) < 0.7,
+                      z.copy(), np.ones(k), np.ones(k, bool), np.zeros(k), np.ones(k))
+        ov = np.r_[np.arange(n), -np.ones(4, int)]
+        out_f, ev_f = stabilise_reactions(r, certify, c, PAPER_GAINS, object_vehicle_index=ov)
+        out_d, ev_d = stabilise_reactions(r, lambda *a, **kw: certify(*a, **kw), c,
+                                          PAPER_GAINS, object_vehicle_index=ov)
+        assert ev_f == ev_d
+        fallbacks += bool(ev_f)
+        for f in ("i", "j", "w", "added"):
+            assert np.array_equal(getattr(out_f, f), getattr(out_d, f))
+    assert 3 <= fallbacks <= 17                   # both stable and unstable requests seen
