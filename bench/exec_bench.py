@@ -24,12 +24,49 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: list,
-              substeps: int, contacts: bool) -> float:
+              substeps: int, contacts: bool, keyword_client: bool = False) -> float:
     """Seconds per control step of bare PyBullet replaying formca's own applied
     accelerations ``commands`` (one (N, 2) array per control step) on the same world
     (obstacles + spheres at the same starts), so the bodies follow the same paths past the
     same obstacles: per control step 2 getters per body, per physics sub-step 1
-    applyExternalForce per body + stepSimulation (+ getContactPoints when ``contacts``)."""
+    applyExternalForce per body + stepSimulation (+ getContactPoints when ``contacts``).
+    The client id is passed by position where it is the next positional parameter, as
+    executor/world.py does (not to getContactPoints, whose first one is bodyA);
+    ``keyword_client`` passes it as ``physicsClientId=`` everywhere (the floor before
+    world.py switched; printed for comparison)."""
+    if keyword_client:
+        return _raw_floor_keyword(obstacles, positions, radii, commands, substeps, contacts)
+    import pybullet as p
+
+    from executor.world import World
+
+    w = World(obstacles)
+    w.add_bodies(positions, radii)
+    cid, bodies = w.cid, list(w.bodies)
+    getp, getv, apply, stepsim, getc = (p.getBasePositionAndOrientation, p.getBaseVelocity,
+                                        p.applyExternalForce, p.stepSimulation, p.getContactPoints)
+    frame = p.WORLD_FRAME
+    z = (0.0, 0.0, 0.0)
+    forces = [[(fx, fy, 0.0) for fx, fy in (u * w.masses[:, None]).tolist()] for u in commands]
+    t0 = time.perf_counter()
+    for F in forces:
+        for b in bodies:
+            getp(b, cid)
+            getv(b, cid)
+        for _ in range(substeps):
+            for b, f in zip(bodies, F):
+                apply(b, -1, f, z, frame, cid)
+            stepsim(cid)
+            if contacts:
+                getc(physicsClientId=cid)   # (its first positional is bodyA)
+    dt = (time.perf_counter() - t0) / max(1, len(forces))
+    w.close()
+    return dt
+
+
+def _raw_floor_keyword(obstacles, positions: np.ndarray, radii: np.ndarray, commands: list,
+                       substeps: int, contacts: bool) -> float:
+    """:func:`raw_floor` with ``physicsClientId=`` keywords (unchanged from the first bench)."""
     import pybullet as p
 
     from executor.world import World
@@ -159,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, m, s in (("paper (3 vehicles)", paper, sch), ("fleet50 (50 vehicles)", fleet, fleet_sch)):
-            rtf, per_step, raw_c, raw_n = [], [], [], []
+            rtf, per_step, raw_c, raw_n, raw_k = [], [], [], [], []
             for r in range(args.repeat):
                 cmds: list = []
                 summ = run(m, s, out_dir=Path(tmp) / f"{m.name}{r}", plots=False, command_log=cmds)
@@ -175,18 +212,24 @@ def main(argv: list[str] | None = None) -> int:
                 rad = np.array([v.radius for v in m.vehicles])
                 raw_c.append(raw_floor(m.map.obstacles, pos, rad, cmds, substeps, True))
                 raw_n.append(raw_floor(m.map.obstacles, pos, rad, cmds, substeps, False))
+                raw_k.append(raw_floor(m.map.obstacles, pos, rad, cmds, substeps, True,
+                                       keyword_client=True))
             med = statistics.median
             rows.append((name, len(m.vehicles), med(rtf), 1e6 * med(per_step), 1e6 * med(raw_c),
                          1e6 * med(raw_n), med(per_step) / med(raw_c),
-                         1.0 / (cfg.control_hz * med(raw_c))))
+                         1.0 / (cfg.control_hz * med(raw_c)), 1e6 * med(raw_k),
+                         med(per_step) / med(raw_k)))
     print(f"\nexecution benchmark: physics {cfg.physics_hz:g} Hz, control {cfg.control_hz:g} Hz, "
           f"log {cfg.log_hz:g} Hz, median of {args.repeat} runs (loop only, no plots)\n")
     print("| mission | N | real-time factor | formca us/step | raw PyBullet us/step (with contacts) "
-          "| raw us/step (no contact query) | formca / raw | raw real-time factor |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+          "| raw us/step (no contact query) | formca / raw | raw real-time factor "
+          "| raw us/step, keyword client id | formca / keyword raw |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.0f}x | {r[3]:.0f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.2f}x | {r[7]:.0f}x |")
-    print("\ngoal: paper mission >= 200x real time and <= 1.5x the raw floor")
+        print(f"| {r[0]} | {r[1]} | {r[2]:.0f}x | {r[3]:.0f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.2f}x "
+              f"| {r[7]:.0f}x | {r[8]:.0f} | {r[9]:.2f}x |")
+    print("\ngoal: paper mission >= 200x real time and <= 1.5x the raw floor (raw: the same "
+          "calls as executor/world.py, client id by position)")
     print("\nwhere the paper mission's control step goes (us per step, one instrumented run):\n")
     print("| stage | us/step |")
     print("|---|---:|")

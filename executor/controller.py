@@ -312,9 +312,11 @@ class FleetController:
         self._nsat = 0
         self._zero = np.zeros((self.n, self.dim))
         self._all = np.ones(self.n, dtype=bool)
-        from executor.kernels import controller_step  # numba: loaded with the first controller
+        from executor import kernels  # numba: imported with the first controller
 
-        self._kernel = controller_step
+        self._kernel = kernels.controller_step
+        z = self._zero
+        kernels.preload(self._kernel, z, z, z, z, self._all, *self.kernel_state(), z)
 
     @property
     def n_saturated(self) -> int:

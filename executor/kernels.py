@@ -30,6 +30,17 @@ import math
 import numpy as np
 from numba import njit
 
+def preload(fn, *args) -> None:
+    """Load ``fn``'s compiled code for arguments typed like ``args`` (from the cache, or
+    compile it) without running it, so that its first real call costs what the others do.
+    A wrapped kernel (no ``compile``, e.g. a bench's timer) is left alone."""
+    compile_ = getattr(fn, "compile", None)
+    if compile_ is not None:
+        from numba import typeof
+
+        compile_(tuple(typeof(a) for a in args))
+
+
 # ====================================================================== controller
 
 @njit(cache=True)
@@ -316,16 +327,16 @@ def fused_step(k, t, A, As, L, C6, a_ff,
 # ====================================================================== log-rate metrics
 
 @njit(cache=True)
-def log_metrics(k, A, rv, hold_speed, rel, heading, ref_p, nom, wp, hold, err_max, track_max,
-                wp_min, row):
+def log_metrics(k, t, A, rv, hold_speed, rel, heading, ref_p, nom, wp, hold, err_max,
+                track_max, wp_min, row):
     """Trajectory row values and log-rate metrics of control step k for the default Level 2
     stage (fixed RV ``rv``, every vehicle a member; executor/runtime.py documents the
     quantities). A (N, 6) states; rel (K, N, 2) slot offsets relative to the RV; heading
     (K,) plan frame heading [rad]; ref_p (K, 2); nom (K, N, 2) nominal slot positions; wp
     (W, 2) map waypoints. Updates hold (N,) course over ground held below hold_speed,
     err_max / track_max (N,) running maxima, wp_min (W,) RV distance minima, and writes row
-    (N, 7) = [x, y, vx, vy, speed, heading, formation error]. Returns (largest formation
-    error now, largest |z| or |vz|)."""
+    (N, 8) = the trajectory.csv numbers [t, x, y, vx, vy, speed, heading, formation error]
+    with t [s]. Returns (largest formation error now, largest |z| or |vz|)."""
     n = row.shape[0]
     zmax = 0.0
     for i in range(n):
@@ -333,17 +344,18 @@ def log_metrics(k, A, rv, hold_speed, rel, heading, ref_p, nom, wp, hold, err_ma
         spd = math.hypot(vx, vy)
         if spd >= hold_speed:
             hold[i] = math.atan2(vy, vx)
-        row[i, 0] = A[i, 0]
-        row[i, 1] = A[i, 1]
-        row[i, 2] = vx
-        row[i, 3] = vy
-        row[i, 4] = spd
-        row[i, 5] = hold[i]
+        row[i, 0] = t
+        row[i, 1] = A[i, 0]
+        row[i, 2] = A[i, 1]
+        row[i, 3] = vx
+        row[i, 4] = vy
+        row[i, 5] = spd
+        row[i, 6] = hold[i]
         z = max(abs(A[i, 2]), abs(A[i, 5]))
         if z > zmax:
             zmax = z
     # frame heading: the RV's course while it moves at least at hold_speed, else the plan's
-    h = hold[rv] if row[rv, 4] >= hold_speed else heading[k]
+    h = hold[rv] if row[rv, 5] >= hold_speed else heading[k]
     c, s = math.cos(h), math.sin(h)
     px, py = A[rv, 0], A[rv, 1]
     emax = -np.inf
@@ -356,7 +368,7 @@ def log_metrics(k, A, rv, hold_speed, rel, heading, ref_p, nom, wp, hold, err_ma
             dx = (A[i, 0] - px) - (rx * c - ry * s)
             dy = (A[i, 1] - py) - (rx * s + ry * c)
         err = math.hypot(dx, dy)
-        row[i, 6] = err
+        row[i, 7] = err
         if err > err_max[i]:
             err_max[i] = err
         if err > emax:

@@ -38,6 +38,7 @@ class TrajectoryWriter:
         self.flush_s = float(flush_s)
         self._next_flush = time.perf_counter() + self.flush_s
         self._tmpl: dict[tuple, str] = {}
+        self._batch: dict[tuple, str] = {}
 
     def _template(self, i: int, k: str, role: str) -> str:
         """Row template for (id, kind, role): the fixed fields preformatted once."""
@@ -70,22 +71,25 @@ class TrajectoryWriter:
             self._next_flush = now + self.flush_s
         self.rows += len(p)
 
-    def write_rows(self, ts: Sequence[float], ids: Sequence[int], kinds: Sequence[str],
-                   rows: np.ndarray, roles: Sequence[str]) -> None:
-        """Several logged steps of the same objects at once (the same bytes as
-        :meth:`write_step` per step). ts : (B,) [s]; rows : (B, N, 7) float array, per object
-        [x, y, vx, vy, speed, heading, formation_error] [m, m/s, rad]."""
-        tmpls = [self._template(i, k, r) for i, k, r in zip(ids, kinds, roles)]
-        parts = []
-        for t, rb in zip(ts, np.asarray(rows, float).tolist()):
-            ts_ = "%.3f" % t
-            parts.extend(tm % (ts_, *r) for tm, r in zip(tmpls, rb))
-        self._f.write("".join(parts).replace("-0.0000,", "0.0000,"))
+    def write_rows(self, ids: Sequence[int], kinds: Sequence[str], rows: np.ndarray,
+                   roles: Sequence[str]) -> None:
+        """Several logged steps of the same objects at once, formatted by one operation (the
+        same bytes as :meth:`write_step` per step). rows : (B, N, 8) float array, per step
+        and object [t, x, y, vx, vy, speed, heading, formation_error] [s, m, m/s, rad, m]."""
+        rows = np.asarray(rows, float)
+        B, N = rows.shape[:2]
+        key = (B, tuple(ids), tuple(kinds), tuple(roles))
+        fmt = self._batch.get(key)
+        if fmt is None:
+            row = "".join(self._template(i, k, r).replace("%s,", "%.3f,", 1)
+                          for i, k, r in zip(ids, kinds, roles))
+            fmt = self._batch[key] = row * B
+        self._f.write((fmt % tuple(rows.reshape(-1).tolist())).replace("-0.0000,", "0.0000,"))
         now = time.perf_counter()
         if now >= self._next_flush:
             self._f.flush()
             self._next_flush = now + self.flush_s
-        self.rows += len(ts) * len(tmpls)
+        self.rows += B * N
 
     def close(self) -> None:
         if not self._f.closed:
@@ -138,9 +142,9 @@ def write_summary(path: str | Path, summary: Mapping[str, Any], durable: bool = 
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
+    text = json.dumps(_jsonable(dict(summary)), indent=2) + "\n"   # one write, not ~150
     with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(_jsonable(dict(summary)), f, indent=2)
-        f.write("\n")
+        f.write(text)
         f.flush()
         if durable:
             os.fsync(f.fileno())

@@ -400,8 +400,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             a_ff_all = np.ascontiguousarray(plan.a_ff, float)
             kbuf = np.zeros((3, n, 2))
         # log-rate quantities relative to the initial RV (recomputed after a handover)
-        rel_rv0 = plan.rel - plan.rel[:, rv0:rv0 + 1]
-        nom_rv0 = plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1]
+        rel_rv0 = np.ascontiguousarray(plan.rel - plan.rel[:, rv0:rv0 + 1])
+        nom_rv0 = np.ascontiguousarray(plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1])
         t_list = plan.t.tolist()
         dq_buf = np.zeros((2 * n, 2))
         if klog:
@@ -409,10 +409,18 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             heading_c = np.ascontiguousarray(plan.heading, float)
             ref_p_c = np.ascontiguousarray(plan.ref_p, float)
             wp_c = np.ascontiguousarray(waypoints, float).reshape(-1, 2)
-            blk = np.zeros((LOG_BATCH, n, 7))     # rows [x, y, vx, vy, speed, heading, error]
-            blk_t: list[float] = []
+            blk = np.zeros((LOG_BATCH, n, 8))     # rows [t, x, y, vx, vy, speed, heading, error]
+            nblk = 0
         wp_x, wp_y = waypoints[:, 0].copy(), waypoints[:, 1].copy()
         seg_list = plan.segment.tolist()
+        # compiled code is loaded (or compiled, on a machine's first run) here, not in the loop
+        A0 = np.zeros((n, 6))
+        if fused:
+            kernels.preload(fused_step, 0, 0.0, A0, A0, L_op, C6, a_ff_all, *kstate, kbuf,
+                            np.empty((n, 2)))
+        if klog:
+            kernels.preload(log_metrics, 0, 0.0, A0, rv, hold_speed, rel_rv0, heading_c, ref_p_c,
+                            nom_rv0, wp_c, hold, err_max, track_max, wp_min, blk[0])
         loop0 = time.perf_counter()
         for k in range(K):
             t = t_list[k]
@@ -504,14 +512,14 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
             # ---------------------------------------------------------------- log
             if k % log_every == 0 and klog:
-                j = len(blk_t)
-                emax, zmax = log_metrics(k, A, rv, hold_speed, rel_rv0, heading_c, ref_p_c,
-                                         nom_rv0, wp_c, hold, err_max, track_max, wp_min, blk[j])
-                err_last = blk[j, :, 6].copy()
-                blk_t.append(t)
-                if j + 1 == LOG_BATCH:
-                    traj.write_rows(blk_t, ids, kinds, blk, roles)
-                    blk_t.clear()
+                row = blk[nblk]
+                emax, zmax = log_metrics(k, t, A, rv, hold_speed, rel_rv0, heading_c, ref_p_c,
+                                         nom_rv0, wp_c, hold, err_max, track_max, wp_min, row)
+                err_last = row[:, 7]
+                nblk += 1
+                if nblk == LOG_BATCH:
+                    traj.write_rows(ids, kinds, blk, roles)
+                    nblk = 0
                 if zmax > Z_TOLERANCE_M:
                     plane_fixes += world.keep_planar()
             elif k % log_every == 0:
@@ -613,8 +621,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     time.sleep(-lag)
         else:
             completed = True  # ran to duration_s
-        if klog and blk_t:
-            traj.write_rows(blk_t, ids, kinds, blk[:len(blk_t)], roles)
+        if klog and nblk:
+            traj.write_rows(ids, kinds, blk[:nblk], roles)
         loop_wall = time.perf_counter() - loop0
         interrupted = stop["sig"] is not None
         if interrupted:

@@ -170,7 +170,9 @@ class SafetyMonitor:
         self._ep_i = np.zeros((cap, 2), np.int64)
         self._ep_d = np.zeros(cap)
         self._all = np.ones(n, bool)
-        self._update = _kernels().safety_update
+        kernels = _kernels()
+        self._update = kernels.safety_update
+        kernels.preload(self._update, 0.0, np.zeros((n, 2)), self._all, *self.kernel_state())
 
     @property
     def min_separation_m(self) -> float:

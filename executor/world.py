@@ -93,8 +93,9 @@ class World:
         self.bodies: list[int] = []          # moving bodies, array order
         self.masses = np.zeros(0)
         self.kinds: list[str] = []           # "vehicle" | "uo"
-        self._force_args: list[tuple] = []
         self._zero = (0.0, 0.0, 0.0)
+        self._F = np.zeros((0, 3))           # per-body force rows [m ax, m ay, 0] [N]
+        self._mass_col = np.zeros((0, 1))
 
     # ------------------------------------------------------------------ building
     def _add_obstacle(self, ob) -> int:
@@ -155,6 +156,8 @@ class World:
             self.bodies.append(body)
             self.kinds.append(kind)
         self.masses = np.concatenate([self.masses, np.full(len(ids), mass)])
+        self._F = np.zeros((len(self.bodies), 3))
+        self._mass_col = self.masses[:, None].copy()
         return ids
 
     # ------------------------------------------------------------------ running
@@ -180,9 +183,9 @@ class World:
         getp, getv = p.getBasePositionAndOrientation, p.getBaseVelocity
         flat: list = []
         for b in self.bodies:
-            flat += getp(b, physicsClientId=cid)[0]
-            flat += getv(b, physicsClientId=cid)[0]
-        A = np.array(flat, dtype=float).reshape(-1, 6)
+            flat += getp(b, cid)[0]           # physicsClientId passed by position
+            flat += getv(b, cid)[0]
+        A = np.array(flat).reshape(-1, 6)
         self._last = A
         return A
 
@@ -225,8 +228,9 @@ class World:
         at every sub-step; return every contact pair (deduplicated, deepest penetration)
         seen at any sub-step."""
         p, cid = self._p, self.cid
-        pairs = [(b, (m * fx, m * fy, 0.0)) for b, m, (fx, fy) in
-                 zip(self.bodies, self.masses.tolist(), np.asarray(accel, float).tolist())]
+        F = self._F
+        np.multiply(accel, self._mass_col, out=F[:, 0:2])
+        pairs = list(zip(self.bodies, F.tolist()))
         apply, stepsim, getc = p.applyExternalForce, p.stepSimulation, p.getContactPoints
         frame = p.WORLD_FRAME
         pos0 = self._zero
@@ -234,16 +238,17 @@ class World:
         for _ in range(substeps):
             for b, f in pairs:
                 # linkIndex -1 with WORLD_FRAME: the force acts at the base's centre of mass
-                apply(b, -1, f, pos0, frame, physicsClientId=cid)
-            stepsim(physicsClientId=cid)
+                # (physicsClientId passed by position where it is the next positional)
+                apply(b, -1, f, pos0, frame, cid)
+            stepsim(cid)
             if contacts:
-                for c in getc(physicsClientId=cid):
+                for c in getc(physicsClientId=cid):   # (its first positional is bodyA)
                     if c[8] <= 0.0:
                         key = (c[1], c[2]) if c[1] < c[2] else (c[2], c[1])
                         d = -c[8]
                         if d >= seen.get(key, -1.0):
                             seen[key] = d
-        return [Contact(a, b, d) for (a, b), d in seen.items()]
+        return [Contact(a, b, d) for (a, b), d in seen.items()] if seen else []
 
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""

@@ -221,9 +221,9 @@ def test_log_metrics_equal_the_definition():
         A[:, 3:5] *= 0.1 if k % 3 == 0 else 1.0     # sometimes slower than the hold speed
         A[:, [2, 5]] *= 1e-7
         hold0 = hold.copy()
-        row = np.zeros((n, 7))
-        emax, zmax = kernels.log_metrics(k, A, rv, hold_speed, rel, heading, ref_p, nom, wp,
-                                         hold, err_max, track_max, wp_min, row)
+        row = np.zeros((n, 8))
+        emax, zmax = kernels.log_metrics(k, 0.05 * k, A, rv, hold_speed, rel, heading, ref_p,
+                                         nom, wp, hold, err_max, track_max, wp_min, row)
         spd = np.hypot(A[:, 3], A[:, 4])
         h_ref = np.where(spd >= hold_speed, np.arctan2(A[:, 4], A[:, 3]), hold0)
         h = h_ref[rv] if spd[rv] >= hold_speed else heading[k]
@@ -231,10 +231,11 @@ def test_log_metrics_equal_the_definition():
         want = A[:, 0:2] - (A[rv, 0:2] + rel[k] @ R.T)
         want[rv] = A[rv, 0:2] - ref_p[k]
         err = np.hypot(want[:, 0], want[:, 1])
-        np.testing.assert_allclose(row[:, 6], err, rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(row[:, 0:4], A[:, [0, 1, 3, 4]])
-        np.testing.assert_allclose(row[:, 4], spd, rtol=1e-15)
-        np.testing.assert_allclose(row[:, 5], h_ref, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(row[:, 7], err, rtol=0, atol=1e-12)
+        assert np.all(row[:, 0] == 0.05 * k)
+        np.testing.assert_array_equal(row[:, 1:5], A[:, [0, 1, 3, 4]])
+        np.testing.assert_allclose(row[:, 5], spd, rtol=1e-15)
+        np.testing.assert_allclose(row[:, 6], h_ref, rtol=0, atol=1e-15)
         assert emax == pytest.approx(err.max(), abs=1e-12)
         assert zmax == pytest.approx(np.abs(A[:, [2, 5]]).max(), rel=1e-15)
     assert np.all(err_max > 0) and np.all(np.isfinite(wp_min)) and np.all(track_max > 0)

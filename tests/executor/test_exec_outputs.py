@@ -46,3 +46,21 @@ def test_summary_is_replaced_atomically(tmp_path):
     write_summary(f, {"completed": True})
     assert json.loads(f.read_text()) == {"completed": True}
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_batched_rows_are_the_same_bytes_as_single_steps(tmp_path):
+    # write_rows (the runtime's batched log) == write_step per step, incl. -0.0000 fields
+    rng = np.random.default_rng(2)
+    B, ids, kinds, roles = 7, [4, 1, 9], ["vehicle"] * 3, ["nrv", "rv", "nrv"]
+    rows = rng.normal(0, 3, (B, 3, 8))
+    rows[..., 0] = 0.05 * np.arange(B)[:, None] + 1e-12
+    rows[2, 1, 3] = -0.00001
+    a, b = TrajectoryWriter(tmp_path / "a.csv"), TrajectoryWriter(tmp_path / "b.csv")
+    a.write_rows(ids, kinds, rows, roles)
+    for r in rows:
+        b.write_step(r[0, 0], ids, kinds, r[:, 1:3], r[:, 3:5], r[:, 5], r[:, 6], r[:, 7], roles)
+    a.close()
+    b.close()
+    text = (tmp_path / "a.csv").read_text()
+    assert text == (tmp_path / "b.csv").read_text() and a.rows == b.rows == 3 * B
+    assert "-0.0000," not in text and text.splitlines()[1 + 2 * 3 + 1].split(",")[5] == "0.0000"
