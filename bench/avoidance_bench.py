@@ -179,8 +179,10 @@ def time_certificate(stem: str, mode: str, t_end: float) -> dict:
     """Whole ``Level2Stage.step`` and its certificate calls over a Level 2 run of a scenario.
 
     Runs tests/level2/l2sim.py (numpy double integrator, the real Level2Stage) on
-    missions/scenarios/<stem>.yaml and wraps ``executor.level2.certify`` (topology and
-    augmented certificates, cached / rate-limited inside level2.py) with a timer.
+    missions/scenarios/<stem>.yaml and wraps ``executor.level2.certify`` and its
+    ``augmented`` form (topology and augmented certificates, cached / rate-limited inside
+    level2.py) with a timer; "certify calls" counts every certificate (a fallback makes
+    several per decision).
     Returns steps, mean step [us], certify calls, certify amortised per step [us], and the
     largest single certify call [us].
     """
@@ -201,6 +203,14 @@ def time_certificate(stem: str, mode: str, t_end: float) -> dict:
         out = certify0(*a, **k)
         cert_t.append(time.perf_counter() - t0)
         return out
+
+    def augmented(*a, **k):           # stabilise_reactions' path (certify.augmented)
+        t0 = time.perf_counter()
+        out = certify0.augmented(*a, **k)
+        cert_t.append(time.perf_counter() - t0)
+        return out
+
+    certify.augmented = augmented
 
     def step(self, *a, **k):
         t0 = time.perf_counter()

@@ -212,3 +212,25 @@ def test_stabilise_reactions_fast_path_equals_dense_path() -> None:
         for f in ("i", "j", "w", "added"):
             assert np.array_equal(getattr(out_f, f), getattr(out_d, f))
     assert 3 <= fallbacks <= 17                   # both stable and unstable requests seen
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_scc_kernel_equals_scipy(seed: int) -> None:
+    # the compiled Tarjan against scipy's strongly connected components (same partition)
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from executor.graph_kernels import scc_labels
+
+    rng = np.random.default_rng(400 + seed)
+    n = int(rng.integers(1, 300))
+    e = int(rng.integers(0, 3 * n))
+    a = rng.integers(0, n, e).astype(np.int64)
+    b = rng.integers(0, n, e).astype(np.int64)
+    k, lab = scc_labels(n, a, b)
+    k2, lab2 = connected_components(csr_matrix((np.ones(e), (a, b)), shape=(n, n)),
+                                    directed=True, connection="strong")
+    assert k == k2
+    # same partition: labels map one-to-one
+    pairs = set(zip(lab.tolist(), lab2.tolist()))
+    assert len(pairs) == k and len({p for p, _ in pairs}) == k
