@@ -215,19 +215,23 @@ def main(argv: list[str] | None = None) -> int:
                 raw_k.append(raw_floor(m.map.obstacles, pos, rad, cmds, substeps, True,
                                        keyword_client=True))
             med = statistics.median
+            # paired: each run against the floor measured right after it (a load spike of the
+            # shared machine then hits both sides of a ratio alike)
+            paired = med([f / c for f, c in zip(per_step, raw_c)])
             rows.append((name, len(m.vehicles), med(rtf), 1e6 * med(per_step), 1e6 * med(raw_c),
                          1e6 * med(raw_n), med(per_step) / med(raw_c),
                          1.0 / (cfg.control_hz * med(raw_c)), 1e6 * med(raw_k),
-                         med(per_step) / med(raw_k)))
+                         med(per_step) / med(raw_k), paired))
     print(f"\nexecution benchmark: physics {cfg.physics_hz:g} Hz, control {cfg.control_hz:g} Hz, "
           f"log {cfg.log_hz:g} Hz, median of {args.repeat} runs (loop only, no plots)\n")
     print("| mission | N | real-time factor | formca us/step | raw PyBullet us/step (with contacts) "
           "| raw us/step (no contact query) | formca / raw | raw real-time factor "
-          "| raw us/step, keyword client id | formca / keyword raw |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| raw us/step, keyword client id | formca / keyword raw | formca / raw, median of "
+          "paired runs |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]:.0f}x | {r[3]:.0f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.2f}x "
-              f"| {r[7]:.0f}x | {r[8]:.0f} | {r[9]:.2f}x |")
+              f"| {r[7]:.0f}x | {r[8]:.0f} | {r[9]:.2f}x | {r[10]:.2f}x |")
     print("\ngoal: paper mission >= 200x real time and <= 1.5x the raw floor (raw: the same "
           "calls as executor/world.py, client id by position)")
     print("\nwhere the paper mission's control step goes (us per step, one instrumented run):\n")

@@ -218,14 +218,22 @@ def safety_update(t, p, present, pairs, pair_f, pair_in, obj_f, circles, edges, 
     (pairs first, then obstacles row by row) and returns their number."""
     n = p.shape[0]
     nep = 0
-    # pairs: rising edges of "centre distance < danger bound", minimum surface gap
+    # pairs: rising edges of "centre distance < danger bound", minimum surface gap; the
+    # squared distance screens out pairs that can do neither (with a margin: the exact
+    # test on hypot decides)
     msep = ms[0]
     for k in range(pairs.shape[0]):
         i, j = pairs[k, 0], pairs[k, 1]
         if present is not None and not (present[i] and present[j]):
             pair_in[k] = False
             continue
-        d = math.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+        dx = p[i, 0] - p[j, 0]
+        dy = p[i, 1] - p[j, 1]
+        lim = max(pair_f[k, 0], msep + pair_f[k, 1])
+        if dx * dx + dy * dy > lim * lim * (1.0 + 1e-9):
+            pair_in[k] = False
+            continue
+        d = math.hypot(dx, dy)
         g = d - pair_f[k, 1]
         if g < msep:
             msep = g
@@ -307,6 +315,8 @@ def fused_step(k, t, A, As, L, C6, a_ff,
         s4 = 0.0
         for j in range(n):
             lij = L[i, j]
+            if lij == 0.0:                  # (sparse topologies: most of L)
+                continue
             s0 += lij * As[j, 0]
             s1 += lij * As[j, 1]
             s3 += lij * As[j, 3]

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import queue
+import threading
 import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -140,15 +142,53 @@ def write_summary(path: str | Path, summary: Mapping[str, Any], durable: bool = 
     survives it), only not across an OS crash; the runtime's periodic in-run rewrites use
     that (an fsync costs about 1.5 ms), the first and the final summary are durable.
     """
-    path = Path(path)
+    _replace_text(Path(path), _summary_text(summary), durable)
+
+
+def _summary_text(summary: Mapping[str, Any]) -> str:
+    return json.dumps(_jsonable(dict(summary)), indent=2) + "\n"
+
+
+def _replace_text(path: Path, text: str, durable: bool) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    text = json.dumps(_jsonable(dict(summary)), indent=2) + "\n"   # one write, not ~150
     with open(tmp, "w", encoding="utf-8") as f:
         f.write(text)
         f.flush()
         if durable:
             os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+class SummaryRewriter:
+    """The runtime's periodic (non-durable) summary.json rewrites, done in order by one
+    worker thread: the rename over the previous file waits for the file system (~1 ms on
+    ext4), which the control loop need not wait for. Each summary is serialised at
+    :meth:`write` (the numbers of that moment); :meth:`close` waits for every queued
+    rewrite and re-raises the first error. Atomicity is that of :func:`write_summary`."""
+
+    def __init__(self) -> None:
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._err: BaseException | None = None
+        self._t = threading.Thread(target=self._run, name="formca-summary", daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while (item := self._q.get()) is not None:
+            try:
+                _replace_text(item[0], item[1], durable=False)
+            except BaseException as exc:  # re-raised by close()
+                self._err = self._err or exc
+
+    def write(self, path: str | Path, summary: Mapping[str, Any]) -> None:
+        self._q.put((Path(path), _summary_text(summary)))
+
+    def close(self) -> None:
+        if self._t.is_alive():
+            self._q.put(None)
+            self._t.join()
+        if self._err is not None:
+            err, self._err = self._err, None
+            raise err
 
 
 # ------------------------------------------------------------------------ reading

@@ -218,7 +218,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     """
     from executor.controller import FleetController, gains_for
     from executor.formation import DENSE_BELOW, Coupling, formation_error
-    from executor.outputs import EventWriter, TrajectoryWriter, write_summary
+    from executor.outputs import EventWriter, SummaryRewriter, TrajectoryWriter, write_summary
     from executor.safety import ObstacleGeometry, SafetyMonitor
     from executor.world import Z_TOLERANCE_M, World
     from planner.schedule import dump_schedule
@@ -271,6 +271,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     dump_schedule(schedule, out / "schedule.yaml")
     traj = TrajectoryWriter(out / "trajectory.csv")
     evw = EventWriter(out / "events.jsonl")
+    rewriter = SummaryRewriter()          # the periodic in-run summaries, off the loop's path
     wall0 = time.perf_counter()
     waypoints = np.asarray(mission.map.waypoints, float)
     wp_min = np.full(len(waypoints), np.inf)
@@ -589,9 +590,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     progress(t)
                     next_progress += 1.0
                 if t >= next_summary:
-                    write_summary(out / "summary.json",
-                                  summary_now(False, False, False, t, err_max, err_last, {}).as_dict(),
-                                  durable=False)
+                    rewriter.write(out / "summary.json",
+                                   summary_now(False, False, False, t, err_max, err_last, {}).as_dict())
                     next_summary += config.summary_every_s
                 if completed:
                     steps_done += 1
@@ -654,6 +654,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         world.close()
         for sg, h in old_handlers.items():
             signal.signal(sg, h)
+        rewriter.close()                  # every queued rewrite is done before the final one
     write_summary(out / "summary.json", summ.as_dict())
     if plots and not interrupted:
         from executor.figures import make_figures

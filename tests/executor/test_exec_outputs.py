@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from executor.outputs import (TRAJECTORY_HEADER, EventWriter, TrajectoryWriter, read_events,
                               read_trajectory, write_summary)
@@ -64,3 +65,19 @@ def test_batched_rows_are_the_same_bytes_as_single_steps(tmp_path):
     text = (tmp_path / "a.csv").read_text()
     assert text == (tmp_path / "b.csv").read_text() and a.rows == b.rows == 3 * B
     assert "-0.0000," not in text and text.splitlines()[1 + 2 * 3 + 1].split(",")[5] == "0.0000"
+
+
+def test_background_summary_rewrites_are_ordered_and_complete(tmp_path):
+    from executor.outputs import SummaryRewriter
+
+    f = tmp_path / "summary.json"
+    w = SummaryRewriter()
+    for k in range(30):
+        w.write(f, {"completed": False, "k": k})
+    w.close()
+    assert json.loads(f.read_text()) == {"completed": False, "k": 29}
+    assert not list(tmp_path.glob("*.tmp"))
+    w = SummaryRewriter()
+    w.write(tmp_path / "missing" / "summary.json", {"k": 0})   # no such directory
+    with pytest.raises(FileNotFoundError):                    # the worker's error surfaces
+        w.close()
