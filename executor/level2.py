@@ -51,6 +51,18 @@ HOLD_MARGIN = 0.10
 #: Predictive mode with ``v_ref``: the largest speed relative to the formation a dodging
 #: vehicle may keep undamped [m/s] (above the 1.5 m/s UO design speed).
 DODGE_SPEED_MPS = 2.0
+#: Below this nominal speed [m/s] the formation counts as stopped (prediction velocity).
+MOVING_SPEED_MPS = 0.2
+#: While the formation is stopped, a vehicle's own deviation from it enters the prediction
+#: up to this speed [m/s] (see ``prediction_velocity``).
+STOPPED_DEVIATION_MPS = 0.5
+#: Squeeze resolution: candidate velocity changes [m/s] (16 directions each), the
+#: acceleration assumed to reach one [m/s^2], the lead time of the desired point [s] and
+#: the cost of a velocity change per (m/s)^2 relative to a squared gap deficit x 10.
+SQUEEZE_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0)
+SQUEEZE_ACCEL = 1.5
+SQUEEZE_LEAD_S = 0.5
+SQUEEZE_SPEED_COST = 0.05
 
 
 @dataclass(frozen=True)
@@ -132,6 +144,93 @@ def _concat(parts: list[Reactions]) -> Reactions:
     return r.select(order)
 
 
+def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
+    """(N, 2) velocities [m/s] the predictive extension assumes for the vehicles.
+
+    The nominal velocity ``v_ref`` plus the vehicle's own deviation from it across the
+    formation's direction of motion (a side-step under way is seen); the deviation along it
+    is dropped. With the actual velocity a vehicle dodging along the track matches the
+    intruder's speed, which turns the relative motion sideways and asks for more of the same
+    dodge (measured: vehicles chased by or trailing a UO for seconds, up to 7 m from their
+    slots, into their neighbours). While the formation is stopped (|v_ref| <=
+    ``MOVING_SPEED_MPS``) the deviation is kept up to ``STOPPED_DEVIATION_MPS``.
+    """
+    vr = np.array(np.broadcast_to(np.asarray(v_ref, float), v.shape))
+    dv = v - vr
+    sp = np.hypot(vr[:, 0], vr[:, 1])
+    moving = sp > MOVING_SPEED_MPS
+    h = vr / np.maximum(sp, 1e-12)[:, None]
+    along = dv[:, 0] * h[:, 0] + dv[:, 1] * h[:, 1]
+    nd = np.hypot(dv[:, 0], dv[:, 1])
+    capped = dv * np.minimum(1.0, STOPPED_DEVIATION_MPS / np.maximum(nd, 1e-12))[:, None]
+    return vr + np.where(moving[:, None], dv - along[:, None] * h, capped)
+
+
+def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
+                     v_obj: np.ndarray, predictive: np.ndarray, alert_radius: np.ndarray,
+                     params: PredictiveParams) -> Reactions:
+    """One common desired point for a vehicle whose predictive side-steps conflict.
+
+    A weighted mean of two side-steps pointing apart (two intruders passing on opposite
+    sides) cancels, and the vehicle stays in the squeeze. For every vehicle with at least two
+    ``predictive`` reactions whose shift directions point apart (negative dot product), a
+    velocity change is chosen from ``SQUEEZE_SPEEDS_MPS`` x 16 directions (and none): the
+    vehicle is assumed to reach it at ``SQUEEZE_ACCEL``; each intruder keeps its estimated
+    velocity over the horizon; cost = 10 x sum of squared gap deficits (gap r_V (1 + margin)
+    minus the smallest predicted distance) + ``SQUEEZE_SPEED_COST`` |dv|^2; the first
+    minimum wins (deterministic). Every such reaction of the vehicle then aims at
+    p_i + dv ``SQUEEZE_LEAD_S`` (weights unchanged). Others are returned unchanged.
+
+    Parameters
+    ----------
+    r : the step's reactions (object rows ``r.j`` index ``p_obj`` / ``v_obj``).
+    p, v : (N, 2) float [m], [m/s], vehicle positions and velocities.
+    p_obj, v_obj : (M, 2) float [m], [m/s], sensed object positions and estimated velocities.
+    predictive : (K,) bool, the predictive reactions among ``r``.
+    alert_radius : (N,) float [m]. params : PredictiveParams (horizon, margin).
+    """
+    if int(np.count_nonzero(predictive)) < 2:
+        return r
+    ii = r.i[predictive]
+    uniq, cnt = np.unique(ii, return_counts=True)
+    multi = uniq[cnt >= 2]
+    if not len(multi):
+        return r
+    H = float(params.horizon_s)
+    tg = np.linspace(0.0, H, 31)
+    dirs = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
+    unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
+    cand = np.vstack([np.zeros((1, 2))] + [s * unit for s in SQUEEZE_SPEEDS_MPS])
+    dvn = np.hypot(cand[:, 0], cand[:, 1])
+    tau = dvn / SQUEEZE_ACCEL                      # time to reach the new velocity [s]
+    tt = tg[None, :]
+    frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
+                    0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
+    own = cand[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
+    disp = r.disp.copy()
+    changed = False
+    for i in multi.tolist():
+        ks = np.flatnonzero((r.i == i) & predictive)
+        sv = r.target[ks] + r.disp[ks] - p[i]
+        un = sv / np.maximum(np.hypot(sv[:, 0], sv[:, 1]), 1e-12)[:, None]
+        if float((un @ un.T).min()) >= 0.0:
+            continue
+        gap = float(alert_radius[i]) * (1.0 + params.margin)
+        cost = SQUEEZE_SPEED_COST * dvn * dvn
+        for k in ks.tolist():
+            j = int(r.j[k])
+            rel = ((p_obj[j] - p[i])[None, None, :] + (v_obj[j] - v[i])[None, None, :]
+                   * tg[None, :, None] - own)
+            dmin = np.sqrt((rel * rel).sum(axis=-1)).min(axis=1)
+            cost = cost + 10.0 * np.maximum(gap - dmin, 0.0) ** 2
+        c = int(np.argmin(cost))
+        if c == 0:
+            continue
+        disp[ks] = (p[i] + cand[c] * SQUEEZE_LEAD_S)[None, :] - r.target[ks]
+        changed = True
+    return replace(r, disp=disp) if changed else r
+
+
 class Level2Stage:
     """Reactive Level 2 of the whole fleet (paper Sec. III-B/C, issue 5), one call per step.
 
@@ -150,6 +249,11 @@ class Level2Stage:
     cooperative_weight : weight of those member-member reactions (formation edges weigh 1;
         1 is the paper's, too weak against a neighbour pushed by a UO reaction of up to 30).
     cooperative_radius : their trigger radius as a multiple of r_Vi.
+    resolve_squeezes : predictive mode only — apply ``resolve_squeezes`` (one sampled
+        velocity change for a vehicle whose side-steps conflict). Off by default: it takes
+        the 100-vehicle scale bench from 12 to 2 danger entries over seeds 0-4 (with
+        ``full_depth`` 0.87), but it ignores neighbouring members and gives entries in the
+        5 m spaced 20-vehicle scenario.
 
     Vehicles sense every body in the world (other vehicles, present UOs) within their
     ``sensing_range``, positions only, with ``sensor_noise_m`` Gaussian noise (one draw per
@@ -162,11 +266,12 @@ class Level2Stage:
                  params: PredictiveParams = DEFAULT_PREDICTIVE,
                  rng: np.random.Generator | None = None,
                  cooperative_rule: str = "paper", cooperative_weight: float = 4.0,
-                 cooperative_radius: float = 1.0) -> None:
+                 cooperative_radius: float = 1.0, resolve_squeezes: bool = False) -> None:
         self.mission = mission
         self.cooperative_rule = cooperative_rule
         self.cooperative_weight = float(cooperative_weight)
         self.cooperative_radius = float(cooperative_radius)
+        self.resolve_squeezes = bool(resolve_squeezes)
         self.ids = tuple(int(i) for i in (mission.ids if ids is None else ids))
         self.n = n = len(self.ids)
         self._row = {v: k for k, v in enumerate(self.ids)}
@@ -464,6 +569,10 @@ class Level2Stage:
         if len(p_obj) and controlled.any():
             kw = dict(active=controlled, dt=self.dt, v_vehicles=v,
                       sensing_range=self.sensing_range)
+            # predictive reactions see the vehicles' nominal motion plus their sideways
+            # deviation from it (``prediction_velocity``); without v_ref, the actual velocity
+            v_pred = (prediction_velocity(v, v_ref)
+                      if v_ref is not None and self.mode == "predictive" else None)
             if self.mode == "paper":
                 r = fleet_reactions(p, self.alert_radius, p_obj, isveh, self._topo_W,
                                     mode="paper", object_vehicle_index=ov, params=self.params,
@@ -475,11 +584,12 @@ class Level2Stage:
                     if not len(sel):
                         continue
                     ra = self.alert_radius * (self.cooperative_radius if mode == "paper" else 1.0)
+                    kwm = kw if mode == "paper" or v_pred is None else dict(kw, v_vehicles=v_pred)
                     rr = fleet_reactions(p, ra, p_obj[sel], isveh[sel],
                                          self._topo_W, mode=mode, v_objects_est=v_est[sel],
                                          object_vehicle_index=ov[sel],
                                          params=self._params_hold if mode == "predictive"
-                                         else self.params, **kw)
+                                         else self.params, **kwm)
                     if mode == "predictive" and len(rr):
                         # hysteresis: a new reaction needs the normal trigger (miss <
                         # r (1 + margin), or inside); an active one holds to the wider gap
@@ -493,6 +603,9 @@ class Level2Stage:
                         rr = replace(rr, w=np.full(len(rr), self.cooperative_weight))
                     parts.append(replace(rr, j=sel[rr.j].astype(np.intp)))
                 r = _concat(parts)
+                if self.resolve_squeezes and len(r):
+                    r = resolve_squeezes(r, p, v, p_obj, v_est, ov_ctrl[r.j] < 0,
+                                         self.alert_radius, self.params)
         else:
             r = Reactions.empty(2)
         self._active_pairs = {(self.ids[a], int(o)) for a, o in
