@@ -473,3 +473,63 @@ def alpha_beta_steady(x: np.ndarray, v: np.ndarray, tl: np.ndarray, cnt: np.ndar
         tl[k] = t
         cnt[k] += 1
     return True, xn, vn
+
+
+# ============================================================ reaction events
+
+
+@njit(cache=True)
+def _minus(a: np.ndarray, b: np.ndarray, out: np.ndarray, k: int) -> int:
+    """Append to out[k:] the elements of sorted unique a not in sorted unique b (a merge);
+    returns the new k."""
+    q = 0
+    for x in a:
+        while q < b.shape[0] and b[q] < x:
+            q += 1
+        if q < b.shape[0] and b[q] == x:
+            continue
+        out[k] = x
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _sorted_unique(key: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Sorted unique key[mask] (one pass when key is already strictly increasing)."""
+    sel = key[mask]
+    for q in range(1, sel.shape[0]):
+        if not sel[q] > sel[q - 1]:
+            return np.unique(sel)
+    return sel
+
+
+@njit(cache=True)
+def reaction_key_changes(key: np.ndarray, inside: np.ndarray, added: np.ndarray,
+                         prev_in: np.ndarray, prev_ed: np.ndarray):
+    """ReactionTracker's set arithmetic on int64 pair keys (prev_* sorted unique).
+
+    Returns (packed, counts): packed holds, one after the other, the sorted key arrays
+    in = unique key[inside], ed = unique key[added], enter = in - prev_in,
+    leave = prev_in - in, add = ed - prev_ed, remove = prev_ed - ed, predicted = add - in;
+    counts (7,) their lengths.
+    """
+    in_keys = _sorted_unique(key, inside)
+    ed_keys = _sorted_unique(key, added)
+    ni, ne = in_keys.shape[0], ed_keys.shape[0]
+    out = np.empty(3 * (ni + ne) + prev_in.shape[0] + prev_ed.shape[0], np.int64)
+    counts = np.zeros(7, np.int64)
+    out[:ni] = in_keys
+    out[ni:ni + ne] = ed_keys
+    k = ni + ne
+    counts[0], counts[1] = ni, ne
+    k1 = _minus(in_keys, prev_in, out, k)
+    counts[2] = k1 - k
+    k2 = _minus(prev_in, in_keys, out, k1)
+    counts[3] = k2 - k1
+    k3 = _minus(ed_keys, prev_ed, out, k2)
+    counts[4] = k3 - k2
+    k4 = _minus(prev_ed, ed_keys, out, k3)
+    counts[5] = k4 - k3
+    k5 = _minus(out[k2:k3], in_keys, out, k4)
+    counts[6] = k5 - k4
+    return out[:k5], counts

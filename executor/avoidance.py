@@ -405,8 +405,9 @@ FLEET_BRUTE_MAX_PAIRS = 12000
 #: vs 7.0 us; 2880: 8.1 vs 8.8; 8000: 21 vs 19; 32000: 51 vs 25; 800000: 1113 vs 152)
 FLEET_BRUTE_MAX_PAIRS_2D = 4000
 
-#: use the compiled 2-D kernels (executor/avoid_kernels.py); False runs the numpy
-#: reference below (tests compare the two)
+#: use the compiled kernels (executor/avoid_kernels.py) in fleet_reactions (D = 2) and the
+#: alpha-beta steady state; False runs the numpy reference code (tests compare the two).
+#: ReactionTracker always uses its compiled key arithmetic (tested against Python sets)
 USE_KERNELS = True
 _KERNELS: list[Any] = []
 
@@ -820,21 +821,22 @@ class ReactionTracker:
     Reactions through an existing formation edge change geometry only (paper Table I) and
     emit no topology event.
 
-    The pairs are kept as int keys i * M + j of the step's row indices; while the
-    id lists stay the same, only the pairs that changed are turned into ids (no per-pair
-    Python work), otherwise the sets of (vehicle id, object id) are compared.
+    The pairs are kept as sorted int64 keys i * M + j of the step's row indices; while
+    the id lists stay the same, the set differences are taken on the keys (compiled:
+    avoid_kernels.reaction_key_changes) and only the pairs that changed are turned into
+    ids; when the lists change, the sets of (vehicle id, object id) are compared.
     """
 
     def __init__(self) -> None:
         self._ids: list[Any] | None = None
         self._oids: list[Any] | None = None
-        self._in_keys: set[int] = set()
-        self._ed_keys: set[int] = set()
+        self._in_keys = np.zeros(0, np.int64)
+        self._ed_keys = np.zeros(0, np.int64)
 
-    def _pairs(self, keys: Iterable[int]) -> set[tuple[Any, Any]]:
+    def _pairs(self, keys: np.ndarray) -> set[tuple[Any, Any]]:
         ids, oids = self._ids or [], self._oids or []
         m = max(len(oids), 1)
-        return {(ids[k // m], oids[k % m]) for k in keys}
+        return {(ids[k // m], oids[k % m]) for k in keys.tolist()}
 
     def update(self, t: float, reactions: Reactions, ids: Sequence[Any],
                object_ids: Sequence[Any] | None = None) -> list[dict]:
@@ -847,25 +849,42 @@ class ReactionTracker:
         oids_l = ids_l if object_ids is None else list(object_ids)
         m = max(len(oids_l), 1)
         key = reactions.i.astype(np.int64) * m + reactions.j
-        in_keys = set(key[reactions.inside].tolist())
-        ed_keys = set(key[reactions.added].tolist())
-        tt = float(t)
-        ev: list[dict] = []
-        if (self._ids is None and not self._in_keys and not self._ed_keys) or (
+        inside = np.ascontiguousarray(reactions.inside, dtype=bool)
+        added = np.ascontiguousarray(reactions.added, dtype=bool)
+        if (self._ids is None and not self._in_keys.size and not self._ed_keys.size) or (
                 ids_l == self._ids and oids_l == self._oids):
-            def pairs(ks: set[int]) -> list[tuple[Any, Any]]:
-                return [(ids_l[q // m], oids_l[q % m]) for q in ks]
-            add_k = ed_keys - self._ed_keys
-            enter, add = pairs(in_keys - self._in_keys), pairs(add_k)
-            remove, leave = pairs(self._ed_keys - ed_keys), pairs(self._in_keys - in_keys)
-            predicted = set(pairs(add_k - in_keys))
+            from executor import avoid_kernels
+
+            packed, counts = avoid_kernels.reaction_key_changes(key, inside, added,
+                                                                self._in_keys, self._ed_keys)
+            c = counts.tolist()
+            if c[2] == c[3] == c[4] == c[5] == 0:
+                return []                               # nothing changed: keep the state
+            o = [0]
+            for x in c:
+                o.append(o[-1] + x)
+            in_keys, ed_keys, enter_k, leave_k, add_k, remove_k, pred_k = (
+                packed[o[q]:o[q + 1]] for q in range(7))
+            self._ids, self._oids = ids_l, oids_l
+            self._in_keys, self._ed_keys = in_keys, ed_keys
+
+            def pairs(ks: np.ndarray) -> list[tuple[Any, Any]]:
+                return [(ids_l[q // m], oids_l[q % m]) for q in ks.tolist()]
+
+            enter, add, remove, leave = pairs(enter_k), pairs(add_k), pairs(remove_k), pairs(
+                leave_k)
+            predicted = set(pairs(pred_k))
         else:
             old_in, old_ed = self._pairs(self._in_keys), self._pairs(self._ed_keys)
+            in_keys, ed_keys = np.unique(key[inside]), np.unique(key[added])
             self._ids, self._oids = ids_l, oids_l
-            inside, edges = self._pairs(in_keys), self._pairs(ed_keys)
-            enter, add = list(inside - old_in), list(edges - old_ed)
-            remove, leave = list(old_ed - edges), list(old_in - inside)
-            predicted = {p for p in add if p not in inside}
+            inside_p, edges = self._pairs(in_keys), self._pairs(ed_keys)
+            enter, add = list(inside_p - old_in), list(edges - old_ed)
+            remove, leave = list(old_ed - edges), list(old_in - inside_p)
+            predicted = {p for p in add if p not in inside_p}
+            self._in_keys, self._ed_keys = in_keys, ed_keys
+        tt = float(t)
+        ev: list[dict] = []
         for v, o in sorted(enter, key=repr):
             ev.append({"t": tt, "type": "alert_enter", "vehicle": v, "object": o})
         for v, o in sorted(add, key=repr):
@@ -878,8 +897,6 @@ class ReactionTracker:
                        "object": o})
         for v, o in sorted(leave, key=repr):
             ev.append({"t": tt, "type": "alert_exit", "vehicle": v, "object": o})
-        self._ids, self._oids = ids_l, oids_l
-        self._in_keys, self._ed_keys = in_keys, ed_keys
         return ev
 
     def active_edges(self) -> frozenset:

@@ -129,3 +129,62 @@ def test_alpha_beta_kernel_equals_numpy(monkeypatch) -> None:
         monkeypatch.setattr(av, "USE_KERNELS", True)
         for a, b in zip(out[0], out[1]):
             assert a.tobytes() == b.tobytes()
+
+
+class _SetTracker:
+    """The straightforward reference: events from Python sets of (vehicle id, object id)."""
+
+    def __init__(self) -> None:
+        self.inside: set = set()
+        self.edges: set = set()
+
+    def update(self, t, r, ids, oids):
+        inside = {(ids[a], oids[b]) for a, b, f in zip(r.i, r.j, r.inside) if f}
+        edges = {(ids[a], oids[b]) for a, b, f in zip(r.i, r.j, r.added) if f}
+        ev = [{"t": t, "type": "alert_enter", "vehicle": v, "object": o}
+              for v, o in sorted(inside - self.inside, key=repr)]
+        for v, o in sorted(edges - self.edges, key=repr):
+            e = {"t": t, "type": "topology_add", "edge": f"{o}->{v}", "vehicle": v, "object": o}
+            if (v, o) not in inside:
+                e["predicted"] = True
+            ev.append(e)
+        ev += [{"t": t, "type": "topology_remove", "edge": f"{o}->{v}", "vehicle": v,
+                "object": o} for v, o in sorted(self.edges - edges, key=repr)]
+        ev += [{"t": t, "type": "alert_exit", "vehicle": v, "object": o}
+               for v, o in sorted(self.inside - inside, key=repr)]
+        self.inside, self.edges = inside, edges
+        return ev
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_reaction_tracker_equals_set_reference(seed: int) -> None:
+    # random reaction sequences, repeated steps, unsorted and duplicate-free pairs, id lists
+    # that change (vehicles discarded, UOs appearing): the same events in the same order
+    from executor.avoidance import ReactionTracker, Reactions
+
+    rng = np.random.default_rng(500 + seed)
+    tr, ref = ReactionTracker(), _SetTracker()
+    ids = list(range(100, 106))
+    oids = ids + [900, 901, 902]
+    pairs: list = []
+    ins = add = np.zeros(0, bool)
+    for step in range(40):
+        changed = rng.random() < 0.1
+        if changed:
+            ids = sorted(rng.choice(range(100, 108), int(rng.integers(3, 7)),
+                                    replace=False).tolist())
+            oids = ids + [900 + k for k in range(int(rng.integers(1, 5)))]
+        if changed or step == 0 or rng.random() < 0.6:
+            pairs = list({(int(rng.integers(len(ids))), int(rng.integers(len(oids))))
+                          for _ in range(int(rng.integers(0, 9)))})
+            if rng.random() < 0.5:
+                pairs.sort()
+            ins, add = rng.random(len(pairs)) < 0.5, rng.random(len(pairs)) < 0.5
+        k = len(pairs)
+        z = np.zeros((k, 2))
+        r = Reactions(np.array([p[0] for p in pairs], np.intp),
+                      np.array([p[1] for p in pairs], np.intp), z, z.copy(), np.ones(k),
+                      add, z.copy(), np.ones(k), ins, np.zeros(k), np.ones(k))
+        t = step * 0.1
+        assert tr.update(t, r, ids, oids) == ref.update(t, r, ids, oids)
+        assert tr.active_edges() == frozenset(ref.edges)
