@@ -2,8 +2,11 @@
 -> actuate -> log), writing the SPEC Sec. 4 outputs.
 
 Orchestration only: physics is executor/world.py, control executor/controller.py, coupling
-executor/formation.py, safety counting executor/safety.py, files executor/outputs.py. Per-step
-work is numpy over vehicles; the only per-vehicle Python loops are the PyBullet body calls.
+executor/formation.py, safety counting executor/safety.py, files executor/outputs.py, compiled
+per-step arithmetic executor/kernels.py. Per-step work is vectorised over vehicles (numpy, or
+one compiled call looping over them: on the default path without UOs, formation error +
+controller + safety are one call per control step and the log-rate numbers one per log
+step); the only per-vehicle Python loops are the PyBullet body calls.
 
 Documented choices (the paper is silent):
 
