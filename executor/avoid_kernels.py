@@ -60,11 +60,14 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
     cap_i), sorted by (i, j): avoidance._candidates' exact test (the same distance
     formula), the active-vehicle filter included.
 
-    Below ``brute_max_pairs`` vehicle x object pairs every pair is tested (a cheap
-    bounding-square reject first); above, the objects are binned on a uniform grid (cell
-    >= the largest query radius, at most ~4 cells per object) and each vehicle tests the
-    objects of the cells its query square min(a_i + max b, cap_i) overlaps — a superset of
-    the pairs, then the same exact test and a sort of each vehicle's survivors by j.
+    Below ``brute_max_pairs`` vehicle x object pairs every pair is tested; above, the
+    objects are binned on two uniform grids, slow (b_j <= max b / 2) and fast ones, each
+    with cells >= its largest query radius (at most ~4 cells per object), and each vehicle
+    tests the objects of the cells its query square min(a_i + max b of the grid, cap_i)
+    overlaps — a superset of the pairs — then sorts its survivors by j. Every tested pair
+    first gets a cheap reject on the squared distance, d^2 > R^2 (1 + 1e-9) (certainly
+    farther than R, whatever the rounding), then the exact test on
+    sqrt(dx dx + dy dy), the formula of the numpy code.
     """
     n = pv.shape[0]
     m = po.shape[0]
