@@ -19,8 +19,11 @@ Array layouts (built by the owners, documented here once):
   bound)]; ``circles`` (C, 4) = [x, y, r, obstacle index]; ``edges`` (E, 7) = [ax, ay, by,
   abx, aby, 1 / |ab|^2, dx/dy slope]; ``polys`` (Q, 3) int64 = [obstacle index, first edge,
   end edge]; ``ob_in`` (N, n_obstacles) bool; ``ms`` (4,) = [min separation, min obstacle
-  clearance, next obstacle check time, clearance tracked exactly below this]; ``ep_i`` (cap, 2) int64 / ``ep_d`` (cap,) episode
-  buffer: (row a, row b or -1 - obstacle) and distance.
+  clearance, next obstacle check time, clearance tracked exactly below this]; ``ep_i``
+  (cap, 2) int64 / ``ep_d`` (cap,) episode buffer: (row a, row b or -1 - obstacle) and
+  distance.
+
+Shapes are not checked here (no bounds checks in compiled code): the owners check them.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import math
 
 import numpy as np
 from numba import njit
+
 
 def preload(fn, *args) -> None:
     """Load ``fn``'s compiled code for arguments typed like ``args`` (from the cache, or
