@@ -185,7 +185,8 @@ class World:
         for b in self.bodies:
             flat += getp(b, cid)[0]           # physicsClientId passed by position
             flat += getv(b, cid)[0]
-        A = np.array(flat).reshape(-1, 6)
+        A = np.array(flat)
+        A.shape = (-1, 6)
         self._last = A
         return A
 
