@@ -67,7 +67,9 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
     overlaps — a superset of the pairs — then sorts its survivors by j. Every tested pair
     first gets a cheap reject on the squared distance, d^2 > R^2 (1 + 1e-9) (certainly
     farther than R, whatever the rounding), then the exact test on
-    sqrt(dx dx + dy dy), the formula of the numpy code.
+    sqrt(dx dx + dy dy), the formula of the numpy code. A non-finite position or reach
+    (NaN / inf) leaves that vehicle's or object's pairs out (every pair is then tested:
+    the grid needs finite inputs); the numpy code then finds no pair at all.
     """
     n = pv.shape[0]
     m = po.shape[0]
@@ -90,7 +92,16 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
     jb = np.empty(size, np.int64)
     db = np.empty(size)
     k = 0                                    # pairs found; capacity ensured per vehicle
-    if n * m < brute_max_pairs:
+    finite = True                            # the grid needs finite positions and reach
+    for i in range(n):
+        if not (np.isfinite(pv[i, 0]) and np.isfinite(pv[i, 1]) and np.isfinite(a[i])):
+            finite = False
+    for j in range(m):
+        if not (np.isfinite(po[j, 0]) and np.isfinite(po[j, 1]) and np.isfinite(b[j])):
+            finite = False
+    if n * m < brute_max_pairs or not finite:
+        # every pair (also the fallback for NaN / inf inputs: those pairs fail the
+        # comparisons below and are left out, as in the numpy code)
         for i in range(n):
             if not act[i]:
                 continue

@@ -188,3 +188,34 @@ def test_reaction_tracker_equals_set_reference(seed: int) -> None:
         t = step * 0.1
         assert tr.update(t, r, ids, oids) == ref.update(t, r, ids, oids)
         assert tr.active_edges() == frozenset(ref.edges)
+
+
+def test_kernels_non_finite_inputs_leave_only_those_pairs_out(monkeypatch) -> None:
+    # a NaN / inf sensed position or velocity (grid-sized problem): the kernel leaves those
+    # pairs out and returns exactly what numpy gives when those objects are out of reach.
+    # (The numpy reference itself returns no pair at all there: its superset threshold
+    # becomes NaN; the runtime never senses non-finite positions.)
+    rng = np.random.default_rng(21)
+    n, n_uo = 50, 40
+    pv, vv, po, vo, isv = _scene(rng, n, n_uo, 25.0)
+    far_pv, far_po, far_vo = pv.copy(), po.copy(), vo.copy()
+    bad = [n + 5, n + 6, n + 7, 7]
+    po[n + 5] = [np.nan, 3.0]
+    po[n + 6] = [np.inf, 1.0]
+    vo[n + 7] = [np.nan, 0.0]
+    pv[7] = [np.nan, np.nan]
+    po[7] = pv[7]
+    for q, b in enumerate(bad):
+        far_po[b] = [1e6 + 1e3 * q, -1e6]
+        far_vo[b] = 0.0
+    far_pv[7] = far_po[7]
+    for mode in ("paper", "predictive"):
+        out = fleet_reactions(pv, 1.5, po, isv, None, mode=mode, v_objects_est=vo,
+                              v_vehicles=vv, dt=1 / 60)
+        monkeypatch.setattr(av, "USE_KERNELS", False)
+        ref = fleet_reactions(far_pv, 1.5, far_po, isv, None, mode=mode,
+                              v_objects_est=far_vo, v_vehicles=vv, dt=1 / 60)
+        monkeypatch.setattr(av, "USE_KERNELS", True)
+        _assert_same(out, ref)
+        assert len(out) > 0 and 7 not in out.i.tolist()
+        assert not set(out.j.tolist()) & set(bad)
