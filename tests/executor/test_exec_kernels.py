@@ -277,3 +277,13 @@ def test_fused_step_equals_the_separate_calls():
         assert [(e.t, e.a, e.b, e.distance) for e in new1] == [(e.t, e.a, e.b, e.distance) for e in new2]
     assert mon1.count > 0 and mon1.min_obstacle_clearance_m == mon2.min_obstacle_clearance_m
     assert mon1.min_separation_m == mon2.min_separation_m
+
+
+def test_paper_run_twice_in_one_process_is_byte_identical(tmp_path, paper_run):
+    # the compiled kernels keep no state between runs: a second run of the paper mission in
+    # the same process writes the same trajectory.csv bytes as the session's first one
+    from executor.runtime import run
+
+    run(paper_run.mission, paper_run.schedule, out_dir=tmp_path, plots=False)
+    a = (paper_run.out / "trajectory.csv").read_bytes()
+    assert len(a) > 100_000 and (tmp_path / "trajectory.csv").read_bytes() == a
