@@ -274,7 +274,6 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     dump_schedule(schedule, out / "schedule.yaml")
     traj = TrajectoryWriter(out / "trajectory.csv")
     evw = EventWriter(out / "events.jsonl")
-    rewriter = SummaryRewriter()          # the periodic in-run summaries, off the loop's path
     wall0 = time.perf_counter()
     waypoints = np.asarray(mission.map.waypoints, float)
     wp_min = np.full(len(waypoints), np.inf)
@@ -329,6 +328,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         for sg in (signal.SIGINT, signal.SIGTERM):
             old_handlers[sg] = signal.signal(sg, _handler)
 
+    rewriter = SummaryRewriter()          # the periodic in-run summaries, off the loop's path
     try:
         world.add_bodies(p0, radius, kind="vehicle")
         uos = None
