@@ -76,21 +76,19 @@ class TrajectoryWriter:
     def write_rows(self, ids: Sequence[int], kinds: Sequence[str], rows: np.ndarray,
                    roles: Sequence[str]) -> None:
         """Several logged steps of the same objects at once, formatted by one operation (the
-        same bytes as :meth:`write_step` per step). rows : (B, N, 8) float array, per step
-        and object [t, x, y, vx, vy, speed, heading, formation_error] [s, m, m/s, rad, m]."""
+        same bytes as :meth:`write_step` per step), flushed at once: the caller buffers them
+        for at most ``flush_s`` of wall time. rows : (B, N, 8) float array, per step and
+        object [t, x, y, vx, vy, speed, heading, formation_error] [s, m, m/s, rad, m]."""
         rows = np.asarray(rows, float)
         B, N = rows.shape[:2]
-        key = (B, tuple(ids), tuple(kinds), tuple(roles))
-        fmt = self._batch.get(key)
-        if fmt is None:
-            row = "".join(self._template(i, k, r).replace("%s,", "%.3f,", 1)
-                          for i, k, r in zip(ids, kinds, roles))
-            fmt = self._batch[key] = row * B
-        self._f.write((fmt % tuple(rows.reshape(-1).tolist())).replace("-0.0000,", "0.0000,"))
-        now = time.perf_counter()
-        if now >= self._next_flush:
-            self._f.flush()
-            self._next_flush = now + self.flush_s
+        key = (tuple(ids), tuple(kinds), tuple(roles))
+        step = self._batch.get(key)                # one step's rows, t formatted as %.3f
+        if step is None:
+            step = self._batch[key] = "".join(self._template(i, k, r).replace("%s,", "%.3f,", 1)
+                                              for i, k, r in zip(ids, kinds, roles))
+        self._f.write(((step * B) % tuple(rows.reshape(-1).tolist())).replace("-0.0000,", "0.0000,"))
+        self._f.flush()                            # the caller batches (runtime: <= flush_s)
+        self._next_flush = time.perf_counter() + self.flush_s
         self.rows += B * N
 
     def close(self) -> None:

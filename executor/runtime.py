@@ -134,9 +134,11 @@ from planner.nominal import (FF_CLIP_FRAC, HEADING_SIGMAS_S, LATERAL_ACCEL_FRAC,
                              OFFSET_SIGMAS_S, Plan, _gaussian, _slots, build_plan,
                              curvature_limited_profile, reference_profile)
 
-#: Log steps whose trajectory rows are buffered and written together (the default Level 2
-#: stage without UOs; their numbers are computed, and decide events, at every log step).
-LOG_BATCH = 20
+#: Trajectory rows of the default Level 2 stage without UOs are buffered and written together
+#: (one format operation), at the latest ``TrajectoryWriter.flush_s`` (50 ms) of wall time
+#: after the previous write and at most this many rows at a time (their numbers are
+#: computed, and decide events, at every log step).
+LOG_BUFFER_ROWS = 20000
 
 #: Safety margin on the speed bound used to skip obstacle queries (speeds are capped at
 #: max_speed by the controller; contacts could add a little).
@@ -394,7 +396,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         fused = fast and not custom_l2 and m_uo == 0
         # klog: the default stage without UOs (fixed RV, every vehicle a member): the
         # log-rate numbers of a step are one compiled call (kernels.log_metrics), its rows
-        # are buffered for LOG_BATCH log steps and written together
+        # are buffered (LOG_BUFFER_ROWS) and written together
         klog = stage is None and m_uo == 0 and n > 0
         if fused or klog:
             from executor import kernels
@@ -413,8 +415,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             heading_c = np.ascontiguousarray(plan.heading, float)
             ref_p_c = np.ascontiguousarray(plan.ref_p, float)
             wp_c = np.ascontiguousarray(waypoints, float).reshape(-1, 2)
-            blk = np.zeros((LOG_BATCH, n, 8))     # rows [t, x, y, vx, vy, speed, heading, error]
+            cap = max(1, min(1000, LOG_BUFFER_ROWS // n))     # log steps
+            blk = np.zeros((cap, n, 8))           # rows [t, x, y, vx, vy, speed, heading, error]
             nblk = 0
+            next_write = time.perf_counter() + traj.flush_s
         wp_x, wp_y = waypoints[:, 0].copy(), waypoints[:, 1].copy()
         seg_list = plan.segment.tolist()
         # compiled code is loaded (or compiled, on a machine's first run) here, not in the loop
@@ -521,9 +525,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                                          nom_rv0, wp_c, hold, err_max, track_max, wp_min, row)
                 err_last = row[:, 7]
                 nblk += 1
-                if nblk == LOG_BATCH:
-                    traj.write_rows(ids, kinds, blk, roles)
+                if nblk == cap or time.perf_counter() >= next_write:
+                    traj.write_rows(ids, kinds, blk[:nblk], roles)
                     nblk = 0
+                    next_write = time.perf_counter() + traj.flush_s
                 if zmax > Z_TOLERANCE_M:
                     plane_fixes += world.keep_planar()
             elif k % log_every == 0:
