@@ -9,7 +9,9 @@ as missions/scenarios/scale_20v_10uo.yaml), default predictive avoidance. Each U
 1.0-1.5 m/s from a random direction, timed to hit one slot of the nominal formation (one
 UO every ``--every`` s); drawn by rejection so that no two UOs come within 2 m of each other
 (kinematic UOs pass through each other, PyBullet would log their contact) and none spawns
-within 10 m of a slot. It must not be used as a test (it takes minutes).
+within 10 m of a slot. The mission lasts until the UO traffic has left the formation plus
+a settling allowance (``traffic_end_s`` + ``SETTLE_S``) unless ``--duration`` is given. It
+must not be used as a test (it takes minutes).
 """
 
 from __future__ import annotations
@@ -33,6 +35,18 @@ SPEED_MPS = 2.058
 UO_CLEAR_M = 2.0
 #: Minimum distance of a UO from every nominal slot when it spawns [m].
 SPAWN_CLEAR_M = 10.0
+#: UOs are checked for mutual clearance over this many seconds (the longest settling runs
+#: last ~160 s; two UOs meeting after the end of the check would be a PyBullet contact).
+DRAW_HORIZON_S = 240.0
+#: Shortest default mission duration [s].
+MIN_DURATION_S = 110.0
+#: Default mission duration: the last time a UO path passes within TRAFFIC_NEAR_M of a
+#: nominal slot, plus SETTLE_S for the last reaction to end and the formation to settle
+#: (runtime: every error < 0.05 m for 1 s), and never less than MIN_DURATION_S. The UOs keep
+#: crossing the formation after it has stopped at the goal (a 72 m wide grid takes a 1 m/s UO
+#: over a minute), so a fixed 110 s ends the run while the traffic is still there.
+TRAFFIC_NEAR_M = 5.0
+SETTLE_S = 15.0
 
 
 def grid(rows: int, cols: int, spacing: float = SPACING_M) -> tuple[list[int], dict[int, tuple[float, float]], int]:
@@ -93,7 +107,22 @@ def draw_uos(ref: dict[int, tuple[float, float]], n_uo: int, rng: np.random.Gene
     return chosen
 
 
-def build(rows: int, cols: int, n_uo: int, seed: int, every_s: float, duration_s: float,
+def traffic_end_s(ref: dict[int, tuple[float, float]], uos: list[dict],
+                  near_m: float = TRAFFIC_NEAR_M, t_max: float = 600.0) -> float:
+    """Last time [s] (0.1 s grid, up to t_max) a UO passes within near_m of a nominal slot."""
+    t = np.arange(0.0, t_max, 0.1)
+    slots = nominal_slots(ref, t)                                  # (T, N, 2)
+    last = 0.0
+    for u in uos:
+        p = np.asarray(u["position"]) + np.asarray(u["velocity"]) * (t - u["t_spawn"])[:, None]
+        d = np.linalg.norm(slots - p[:, None, :], axis=2).min(axis=1)
+        near = np.flatnonzero((t >= u["t_spawn"]) & (d < near_m))
+        if near.size:
+            last = max(last, float(t[near[-1]]))
+    return last
+
+
+def build(rows: int, cols: int, n_uo: int, seed: int, every_s: float, duration_s: float | None,
           spacing: float = SPACING_M):
     """(mission, schedule, uo list) of the benchmark."""
     from planner.maps import Map
@@ -103,7 +132,9 @@ def build(rows: int, cols: int, n_uo: int, seed: int, every_s: float, duration_s
     ids, ref, rv = grid(rows, cols, spacing)
     edges = tuple((rv, i) for i in ids if i != rv)
     uos = draw_uos(ref, n_uo, np.random.default_rng(seed), every_s=every_s,
-                   horizon_s=max(110.0, duration_s))
+                   horizon_s=max(DRAW_HORIZON_S, duration_s or 0.0))
+    if duration_s is None:
+        duration_s = max(MIN_DURATION_S, round(traffic_end_s(ref, uos) + SETTLE_S, 1))
     half = spacing * max(rows, cols) + 60.0
     mp = Map("open-scale", (-half, -half, ROUTE_M + half, half), (0.0, 0.0), (ROUTE_M, 0.0))
     mission = Mission(
@@ -127,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=float, default=1.2, help="seconds between UO hits")
     ap.add_argument("--spacing", type=float, default=SPACING_M, help="grid spacing [m]")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--duration", type=float, default=110.0)
+    ap.add_argument("--duration", type=float, default=None,
+                    help="mission duration [s]; default: the UO traffic's end + SETTLE_S")
     ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
     a = ap.parse_args(argv)
 
@@ -152,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     n_add = sum(e["type"] == "topology_add" for e in ev)
     rows = [
         ("vehicles / UOs", f"{len(mission.vehicles)} / {len(mission.uos)}"),
+        ("mission duration [s]", f"{mission.duration_s:.1f}"),
         ("UOs reacted to", f"{len(reacted)}"),
         ("topology_add events", f"{n_add}"),
         ("sim time [s]", f"{s.sim_time_s:.2f}"),

@@ -63,6 +63,9 @@ SQUEEZE_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0)
 SQUEEZE_ACCEL = 1.5
 SQUEEZE_LEAD_S = 0.5
 SQUEEZE_SPEED_COST = 0.05
+#: A vehicle's side-steps count as a squeeze when their weighted sum is shorter than this
+#: fraction of the sum of their weighted lengths (they cancel in the weighted mean).
+SQUEEZE_CANCEL = 0.5
 
 
 @dataclass(frozen=True)
@@ -173,8 +176,10 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
 
     A weighted mean of two side-steps pointing apart (two intruders passing on opposite
     sides) cancels, and the vehicle stays in the squeeze. For every vehicle with at least two
-    ``predictive`` reactions whose shift directions point apart (negative dot product), a
-    velocity change is chosen from ``SQUEEZE_SPEEDS_MPS`` x 16 directions (and none): the
+    ``predictive`` reactions whose shift directions point apart (negative dot product) and
+    cancel (|sum_k w_k s_k| < ``SQUEEZE_CANCEL`` sum_k w_k |s_k|, s_k the side-steps; a
+    weak second reaction leaves the strong one alone), a velocity change is chosen from
+    ``SQUEEZE_SPEEDS_MPS`` x 16 directions (and none): the
     vehicle is assumed to reach it at ``SQUEEZE_ACCEL``; each intruder keeps its estimated
     velocity over the horizon; cost = 10 x sum of squared gap deficits (gap r_V (1 + margin)
     minus the smallest predicted distance) + ``SQUEEZE_SPEED_COST`` |dv|^2; the first
@@ -215,6 +220,10 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
         un = sv / np.maximum(np.hypot(sv[:, 0], sv[:, 1]), 1e-12)[:, None]
         if float((un @ un.T).min()) >= 0.0:
             continue
+        wk = r.w[ks]
+        if (float(np.hypot(*(wk[:, None] * sv).sum(axis=0)))
+                >= SQUEEZE_CANCEL * float((wk * np.hypot(sv[:, 0], sv[:, 1])).sum())):
+            continue
         gap = float(alert_radius[i]) * (1.0 + params.margin)
         cost = SQUEEZE_SPEED_COST * dvn * dvn
         for k in ks.tolist():
@@ -250,10 +259,10 @@ class Level2Stage:
         1 is the paper's, too weak against a neighbour pushed by a UO reaction of up to 30).
     cooperative_radius : their trigger radius as a multiple of r_Vi.
     resolve_squeezes : predictive mode only — apply ``resolve_squeezes`` (one sampled
-        velocity change for a vehicle whose side-steps conflict). Off by default: it takes
-        the 100-vehicle scale bench from 12 to 2 danger entries over seeds 0-4 (with
-        ``full_depth`` 0.87), but it ignores neighbouring members and gives entries in the
-        5 m spaced 20-vehicle scenario.
+        velocity change for a vehicle whose side-steps cancel) to every vehicle no other
+        member reacts to. A vehicle others follow (the RV of a leader-follower star) is left
+        out: its velocity change drags every follower along (measured: the 20-vehicle
+        scenario's RV, 0 -> 7 danger entries).
 
     Vehicles sense every body in the world (other vehicles, present UOs) within their
     ``sensing_range``, positions only, with ``sensor_noise_m`` Gaussian noise (one draw per
@@ -266,7 +275,7 @@ class Level2Stage:
                  params: PredictiveParams = DEFAULT_PREDICTIVE,
                  rng: np.random.Generator | None = None,
                  cooperative_rule: str = "paper", cooperative_weight: float = 4.0,
-                 cooperative_radius: float = 1.0, resolve_squeezes: bool = False) -> None:
+                 cooperative_radius: float = 1.0, resolve_squeezes: bool = True) -> None:
         self.mission = mission
         self.cooperative_rule = cooperative_rule
         self.cooperative_weight = float(cooperative_weight)
@@ -604,7 +613,9 @@ class Level2Stage:
                     parts.append(replace(rr, j=sel[rr.j].astype(np.intp)))
                 r = _concat(parts)
                 if self.resolve_squeezes and len(r):
-                    r = resolve_squeezes(r, p, v, p_obj, v_est, ov_ctrl[r.j] < 0,
+                    followed = (self._topo_W > 0).any(axis=0)     # some member reacts to it
+                    r = resolve_squeezes(r, p, v, p_obj, v_est,
+                                         (ov_ctrl[r.j] < 0) & ~followed[r.i],
                                          self.alert_radius, self.params)
         else:
             r = Reactions.empty(2)

@@ -239,3 +239,50 @@ def test_gains_argument_reaches_certificate() -> None:
     cert = [e for e in out.events if e["type"] == "topology_certificate"][0]
     # SPEC Sec. 2: the all-bidirectional triangle with one reference-tracking RV, -0.10 1/s
     assert cert["stable"] and abs(cert["slowest_real"] - (-0.096)) < 0.005
+
+
+def test_prediction_velocity_keeps_sideways_deviation_only() -> None:
+    from executor.level2 import STOPPED_DEVIATION_MPS, prediction_velocity
+
+    v_ref = np.array([[2.0, 0.0], [2.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    v = np.array([[1.0, 0.7], [3.5, -0.4], [1.35, 0.0], [0.1, 0.2]])
+    vp = prediction_velocity(v, v_ref)
+    # moving formation: along-track deviation dropped, sideways kept exactly
+    np.testing.assert_allclose(vp[0], [2.0, 0.7], atol=TOL)
+    np.testing.assert_allclose(vp[1], [2.0, -0.4], atol=TOL)
+    # stopped formation: the deviation is kept up to STOPPED_DEVIATION_MPS
+    np.testing.assert_allclose(vp[2], [STOPPED_DEVIATION_MPS, 0.0], atol=TOL)
+    np.testing.assert_allclose(vp[3], [0.1, 0.2], atol=TOL)
+    # one (2,) v_ref broadcasts to every vehicle
+    np.testing.assert_allclose(prediction_velocity(v[:2], np.array([2.0, 0.0])), vp[:2], atol=TOL)
+
+
+def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
+    from executor.avoidance import DEFAULT_PREDICTIVE, fleet_reactions
+    from executor.level2 import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
+
+    # vehicle at rest; two UOs crossing 1.0 m to its left and right, 2 s and 2.5 s ahead
+    p = np.zeros((1, 2))
+    v = np.zeros((1, 2))
+    p_obj = np.array([[0.0, 0.0], [-3.0, 1.0], [3.75, -1.0]])
+    v_obj = np.array([[0.0, 0.0], [1.5, 0.0], [-1.5, 0.0]])
+    isveh = np.array([True, False, False])
+    r = fleet_reactions(p, R, p_obj, isveh, None, mode="predictive", v_objects_est=v_obj,
+                        v_vehicles=v, params=DEFAULT_PREDICTIVE)
+    assert len(r) == 2
+    step = r.target + r.disp - p[0]
+    assert step[0] @ step[1] < 0                         # the side-steps point apart
+    out = resolve_squeezes(r, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                           DEFAULT_PREDICTIVE)
+    d = out.target + out.disp
+    np.testing.assert_allclose(d[0], d[1], atol=TOL)     # one common desired point
+    dv = (d[0] - p[0]) / SQUEEZE_LEAD_S
+    assert np.isclose(np.linalg.norm(dv), SQUEEZE_SPEEDS_MPS, atol=1e-9).any()
+    np.testing.assert_array_equal(out.w, r.w)            # weights unchanged
+    out2 = resolve_squeezes(r, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                            DEFAULT_PREDICTIVE)
+    np.testing.assert_array_equal(out2.disp, out.disp)   # deterministic
+    # a single reaction is returned unchanged
+    one = r.select(np.array([True, False]))
+    assert resolve_squeezes(one, p, v, p_obj, v_obj, np.ones(1, bool), np.array([R]),
+                            DEFAULT_PREDICTIVE) is one
