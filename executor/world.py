@@ -94,8 +94,18 @@ class World:
         self.masses = np.zeros(0)
         self.kinds: list[str] = []           # "vehicle" | "uo"
         self._zero = (0.0, 0.0, 0.0)
-        self._F = np.zeros((0, 3))           # per-body force rows [m ax, m ay, 0] [N]
-        self._mass_col = np.zeros((0, 1))
+        self._mass_list: list[float] = []    # masses [kg] as Python floats, bodies order
+        self._bind()
+
+    def _bind(self) -> None:
+        """Bind the per-step PyBullet functions once (the loop then does no attribute
+        lookups)."""
+        p = self._p
+        self._getp, self._getv = p.getBasePositionAndOrientation, p.getBaseVelocity
+        self._apply, self._stepsim, self._getc = (p.applyExternalForce, p.stepSimulation,
+                                                  p.getContactPoints)
+        self._frame = p.WORLD_FRAME
+        self._body_mass = list(zip(self.bodies, self._mass_list))
 
     # ------------------------------------------------------------------ building
     def _add_obstacle(self, ob) -> int:
@@ -156,8 +166,8 @@ class World:
             self.bodies.append(body)
             self.kinds.append(kind)
         self.masses = np.concatenate([self.masses, np.full(len(ids), mass)])
-        self._F = np.zeros((len(self.bodies), 3))
-        self._mass_col = self.masses[:, None].copy()
+        self._mass_list = self.masses.tolist()
+        self._bind()
         return ids
 
     # ------------------------------------------------------------------ running
@@ -179,13 +189,12 @@ class World:
         -------
         (N, 6) float array [x, y, z, vx, vy, vz] [m], [m/s], in :attr:`bodies` order.
         """
-        p, cid = self._p, self.cid
-        getp, getv = p.getBasePositionAndOrientation, p.getBaseVelocity
+        cid, getp, getv = self.cid, self._getp, self._getv
         flat: list = []
         for b in self.bodies:
             flat += getp(b, cid)[0]           # physicsClientId passed by position
             flat += getv(b, cid)[0]
-        A = np.array(flat)
+        A = np.array(flat, float)
         A.shape = (-1, 6)
         self._last = A
         return A
@@ -228,12 +237,11 @@ class World:
         """Advance ``substeps`` physics steps applying F = m u (u = ``accel`` (N, 2) [m/s^2])
         at every sub-step; return every contact pair (deduplicated, deepest penetration)
         seen at any sub-step."""
-        p, cid = self._p, self.cid
-        F = self._F
-        np.multiply(accel, self._mass_col, out=F[:, 0:2])
-        pairs = list(zip(self.bodies, F.tolist()))
-        apply, stepsim, getc = p.applyExternalForce, p.stepSimulation, p.getContactPoints
-        frame = p.WORLD_FRAME
+        cid, apply, stepsim, getc = self.cid, self._apply, self._stepsim, self._getc
+        # F = m u as Python floats (the same IEEE products as numpy's), one tuple per body
+        ul = accel.tolist() if type(accel) is np.ndarray else np.asarray(accel, float).tolist()
+        pairs = [(b, (m * ax, m * ay, 0.0)) for (b, m), (ax, ay) in zip(self._body_mass, ul)]
+        frame = self._frame
         pos0 = self._zero
         seen: dict[tuple[int, int], float] = {}
         for _ in range(substeps):
