@@ -346,6 +346,17 @@ class FleetController:
         aff, active): X, r, rd, saturated, M, bu, lim, par (updated in place)."""
         return (self._X, self.r, self.rd, self.saturated, self._Mk, self._bu, self._lim, self._par)
 
+    def bind_kernel_state(self, arrays) -> None:
+        """Use ``arrays`` (copies of :meth:`kernel_state`, same order, shapes and dtypes,
+        C-contiguous: e.g. views into kernels.pack's buffers) as this controller's state
+        from now on."""
+        from executor import kernels
+
+        arrays = tuple(arrays)
+        kernels.check_replacement(self.kernel_state(), arrays)
+        (self._X, self.r, self.rd, self.saturated, self._Mk, self._bu, self._lim,
+         self._par) = arrays
+
     def _arg(self, x: np.ndarray, name: str) -> np.ndarray:
         if type(x) is not np.ndarray or x.dtype != float or not x.flags.c_contiguous:
             x = np.ascontiguousarray(x, dtype=float)

@@ -45,6 +45,81 @@ def preload(fn, *args) -> None:
         compile_(tuple(typeof(a) for a in args))
 
 
+# ====================================================================== packed arguments
+
+#: dtypes :func:`pack` accepts, in the order of its buffers.
+PACK_DTYPES = (np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_))
+
+
+def pack(arrays) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], list[np.ndarray]]:
+    """Copy ``arrays`` (float64 / int64 / bool, 1-3 dimensions) into one flat buffer per
+    dtype, so that a kernel takes 4 arguments instead of one per array (each array argument
+    costs the dispatcher ~0.08 us per call).
+
+    Returns
+    -------
+    (fb, ib, bb, lay) : the float64, int64 and bool buffers (1-d) and ``lay`` (len(arrays),
+        4) int64 rows [offset in its dtype's buffer, d0, d1, d2] (missing dims 1).
+    views : the copies, in input order, as C-contiguous views of the buffers with the input
+        shapes (the owners use these from now on, so the kernel's in-place updates are
+        theirs).
+    """
+    arrays = [np.asarray(a) for a in arrays]
+    sizes = [0, 0, 0]
+    lay = np.ones((len(arrays), 4), np.int64)
+    kinds = []
+    for j, a in enumerate(arrays):
+        if a.dtype not in PACK_DTYPES or not 1 <= a.ndim <= 3:
+            raise ValueError(f"pack: array {j} is {a.dtype} {a.ndim}-d; need float64 / int64 / "
+                             f"bool with 1-3 dimensions")
+        kd = PACK_DTYPES.index(a.dtype)
+        kinds.append(kd)
+        lay[j, 0] = sizes[kd]
+        lay[j, 1:1 + a.ndim] = a.shape
+        sizes[kd] += a.size
+    bufs = [np.zeros(sz, dt) for sz, dt in zip(sizes, PACK_DTYPES)]
+    views = []
+    for j, (a, kd) in enumerate(zip(arrays, kinds)):
+        o = int(lay[j, 0])
+        v = bufs[kd][o:o + a.size].reshape(a.shape)
+        v[...] = a
+        views.append(v)
+    return (bufs[0], bufs[1], bufs[2], lay), views
+
+
+def check_replacement(old, new) -> None:
+    """Raise ValueError unless the arrays ``new`` can replace ``old`` in an owner's kernel
+    state: same count and, array by array, same shape, dtype and values, C-contiguous."""
+    old, new = tuple(old), tuple(new)
+    if len(new) != len(old):
+        raise ValueError(f"need {len(old)} arrays, got {len(new)}")
+    for j, (a, b) in enumerate(zip(old, new)):
+        if (type(b) is not np.ndarray or b.shape != a.shape or b.dtype != a.dtype
+                or not b.flags.c_contiguous or not np.array_equal(a, b, equal_nan=True)):
+            raise ValueError(f"array {j} does not match the kernel state array it replaces")
+
+
+@njit(cache=True)
+def _v1(buf, lay, j):
+    """Packed array j as a 1-d view (see :func:`pack`)."""
+    o = lay[j, 0]
+    return buf[o:o + lay[j, 1]]
+
+
+@njit(cache=True)
+def _v2(buf, lay, j):
+    """Packed array j as a 2-d view."""
+    o, d0, d1 = lay[j, 0], lay[j, 1], lay[j, 2]
+    return buf[o:o + d0 * d1].reshape((d0, d1))
+
+
+@njit(cache=True)
+def _v3(buf, lay, j):
+    """Packed array j as a 3-d view."""
+    o, d0, d1, d2 = lay[j, 0], lay[j, 1], lay[j, 2], lay[j, 3]
+    return buf[o:o + d0 * d1 * d2].reshape((d0, d1, d2))
+
+
 # ====================================================================== controller
 
 @njit(cache=True)
@@ -299,19 +374,24 @@ def safety_update(t, p, present, pairs, pair_f, pair_in, obj_f, circles, edges, 
 
 # ====================================================================== fused runtime step
 
+#: :func:`fused_step`'s packed arrays, in :func:`pack` order: the runtime's L (N, N),
+#: C6 (K, N, 6), a_ff (K, N, 2), scratch (3, N, 2); FleetController.kernel_state() (8);
+#: SafetyMonitor.kernel_state() (11); active (N,) bool, all True.
+FUSED_SLOTS = 24
+
+
 @njit(cache=True)
-def fused_step(k, t, A, As, L, C6, a_ff,
-               X, r, rd, sat, M, bu, lim, par,
-               pairs, pair_f, pair_in, obj_f, circles, edges, polys, ob_in, ms, ep_i, ep_d,
-               buf, u):
+def fused_step(k, t, A, As, fb, ib, bb, lay, u):
     """The runtime's default control step (no Level 2 reaction, no UO) in one call:
     [e, e'] = L [p, v] - C6[k] from the sensed states As (N, 6), the controller step with
     feed-forward a_ff[k] and true velocities A[:, 3:5] (u (N, 2) written), and the safety
-    update on the true positions A[:, 0:2]. buf : (3, N, 2) scratch. Returns
-    (saturated rows, new episodes)."""
+    update on the true positions A[:, 0:2]. (fb, ib, bb, lay) : :func:`pack` of the
+    :data:`FUSED_SLOTS` arrays listed there. Returns (saturated rows, new episodes)."""
+    L = _v2(fb, lay, 0)
+    C = _v3(fb, lay, 1)[k]
+    buf = _v3(fb, lay, 3)
     n = L.shape[0]
     e, ed, v = buf[0], buf[1], buf[2]
-    C = C6[k]
     for i in range(n):
         s0 = 0.0
         s1 = 0.0
@@ -331,26 +411,39 @@ def fused_step(k, t, A, As, L, C6, a_ff,
         ed[i, 1] = s4 - C[i, 4]
         v[i, 0] = A[i, 3]
         v[i, 1] = A[i, 4]
-    active = np.ones(n, np.bool_)
-    nsat = controller_step(e, ed, v, a_ff[k], active, X, r, rd, sat, M, bu, lim, par, u)
-    nep = safety_update(t, A, None, pairs, pair_f, pair_in, obj_f, circles, edges, polys, ob_in,
-                        ms, ep_i, ep_d)
+    nsat = controller_step(e, ed, v, _v3(fb, lay, 2)[k], _v1(bb, lay, 23),
+                           _v3(fb, lay, 4), _v2(fb, lay, 5), _v2(fb, lay, 6), _v1(bb, lay, 7),
+                           _v2(fb, lay, 8), _v1(fb, lay, 9), _v2(fb, lay, 10), _v1(fb, lay, 11), u)
+    nep = safety_update(t, A, None, _v2(ib, lay, 12), _v2(fb, lay, 13), _v1(bb, lay, 14),
+                        _v2(fb, lay, 15), _v2(fb, lay, 16), _v2(fb, lay, 17), _v2(ib, lay, 18),
+                        _v2(bb, lay, 19), _v1(fb, lay, 20), _v2(ib, lay, 21), _v1(fb, lay, 22))
     return nsat, nep
 
 
 # ====================================================================== log-rate metrics
 
+#: :func:`log_metrics`' packed arrays (float64), in :func:`pack` order: rel (K, N, 2),
+#: heading (K,), ref_p (K, 2), nom (K, N, 2), wp (W, 2), hold (N,), err_max (N,),
+#: track_max (N,), wp_min (W,).
+LOG_SLOTS = 9
+
+
 @njit(cache=True)
-def log_metrics(k, t, A, rv, hold_speed, rel, heading, ref_p, nom, wp, hold, err_max,
-                track_max, wp_min, row):
+def log_metrics(k, t, A, rv, hold_speed, fb, lay, row):
     """Trajectory row values and log-rate metrics of control step k for the default Level 2
     stage (fixed RV ``rv``, every vehicle a member; executor/runtime.py documents the
-    quantities). A (N, 6) states; rel (K, N, 2) slot offsets relative to the RV; heading
+    quantities). A (N, 6) states; (fb, lay) : the float buffer and layout of :func:`pack`
+    of the :data:`LOG_SLOTS` arrays: rel (K, N, 2) slot offsets relative to the RV; heading
     (K,) plan frame heading [rad]; ref_p (K, 2); nom (K, N, 2) nominal slot positions; wp
-    (W, 2) map waypoints. Updates hold (N,) course over ground held below hold_speed,
-    err_max / track_max (N,) running maxima, wp_min (W,) RV distance minima, and writes row
-    (N, 8) = the trajectory.csv numbers [t, x, y, vx, vy, speed, heading, formation error]
-    with t [s]. Returns (largest formation error now, largest |z| or |vz|)."""
+    (W, 2) map waypoints; updated in place: hold (N,) course over ground held below
+    hold_speed, err_max / track_max (N,) running maxima, wp_min (W,) RV distance minima.
+    Writes row (N, 8) = the trajectory.csv numbers [t, x, y, vx, vy, speed, heading,
+    formation error] with t [s]. Returns (largest formation error now, largest |z| or
+    |vz|)."""
+    rel, heading, ref_p, nom, wp = (_v3(fb, lay, 0), _v1(fb, lay, 1), _v2(fb, lay, 2),
+                                    _v3(fb, lay, 3), _v2(fb, lay, 4))
+    hold, err_max, track_max, wp_min = (_v1(fb, lay, 5), _v1(fb, lay, 6), _v1(fb, lay, 7),
+                                        _v1(fb, lay, 8))
     n = row.shape[0]
     zmax = 0.0
     for i in range(n):

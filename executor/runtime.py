@@ -401,10 +401,16 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         if fused or klog:
             from executor import kernels
         if fused:
+            # its arrays packed into 3 buffers (kernels.pack: few arguments per call); the
+            # controller and the monitor use the packed copies of their state from now on
             fused_step = kernels.fused_step
-            kstate = ctrl.kernel_state() + monitor.kernel_state()
-            a_ff_all = np.ascontiguousarray(plan.a_ff, float)
-            kbuf = np.zeros((3, n, 2))
+            kpack, kviews = kernels.pack((L_op, C6, np.ascontiguousarray(plan.a_ff, float),
+                                          np.zeros((3, n, 2)), *ctrl.kernel_state(),
+                                          *monitor.kernel_state(), np.ones(n, bool)))
+            ctrl.bind_kernel_state(kviews[4:12])
+            monitor.bind_kernel_state(kviews[12:23])
+            L_op, C6 = kviews[0], kviews[1]
+            del kviews
         # log-rate quantities relative to the initial RV (recomputed after a handover)
         rel_rv0 = np.ascontiguousarray(plan.rel - plan.rel[:, rv0:rv0 + 1])
         nom_rv0 = np.ascontiguousarray(plan.ref_p[:, None, :] + plan.slot - plan.slot[:, rv0:rv0 + 1])
@@ -412,9 +418,16 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         dq_buf = np.zeros((2 * n, 2))
         if klog:
             log_metrics = kernels.log_metrics
-            heading_c = np.ascontiguousarray(plan.heading, float)
-            ref_p_c = np.ascontiguousarray(plan.ref_p, float)
-            wp_c = np.ascontiguousarray(waypoints, float).reshape(-1, 2)
+            # its arrays packed (kernels.pack); the running maxima / minima and the held
+            # courses are the packed copies from now on
+            lpack, lviews = kernels.pack((rel_rv0, np.ascontiguousarray(plan.heading, float),
+                                          np.ascontiguousarray(plan.ref_p, float), nom_rv0,
+                                          np.ascontiguousarray(waypoints, float).reshape(-1, 2),
+                                          hold, err_max, track_max, wp_min))
+            lfb, llay = lpack[0], lpack[3]
+            rel_rv0, nom_rv0 = lviews[0], lviews[3]
+            hold, err_max, track_max, wp_min = lviews[5:9]
+            del lviews
             cap = max(1, min(1000, LOG_BUFFER_ROWS // n))     # log steps
             blk = np.zeros((cap, n, 8))           # rows [t, x, y, vx, vy, speed, heading, error]
             nblk = 0
@@ -424,11 +437,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
         # compiled code is loaded (or compiled, on a machine's first run) here, not in the loop
         A0 = np.zeros((n, 6))
         if fused:
-            kernels.preload(fused_step, 0, 0.0, A0, A0, L_op, C6, a_ff_all, *kstate, kbuf,
-                            np.empty((n, 2)))
+            kernels.preload(fused_step, 0, 0.0, A0, A0, *kpack, np.empty((n, 2)))
+            fb, ib, bb, lay = kpack
         if klog:
-            kernels.preload(log_metrics, 0, 0.0, A0, rv, hold_speed, rel_rv0, heading_c, ref_p_c,
-                            nom_rv0, wp_c, hold, err_max, track_max, wp_min, blk[0])
+            kernels.preload(log_metrics, 0, 0.0, A0, rv, hold_speed, lfb, llay, blk[0])
         loop0 = time.perf_counter()
         for k in range(K):
             t = t_list[k]
@@ -463,7 +475,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 # + safety, in one call: the episodes it found are collected below
                 u = np.empty((n, 2))
                 nsat, nep = fused_step(k, t, A, A if Ps is None else np.hstack([Ps, A[:, 2:]]),
-                                       L_op, C6, a_ff_all, *kstate, kbuf, u)
+                                       fb, ib, bb, lay, u)
                 sat_steps += nsat
                 if nep:
                     for ep in monitor.collect(t, nep):
@@ -521,8 +533,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             # ---------------------------------------------------------------- log
             if k % log_every == 0 and klog:
                 row = blk[nblk]
-                emax, zmax = log_metrics(k, t, A, rv, hold_speed, rel_rv0, heading_c, ref_p_c,
-                                         nom_rv0, wp_c, hold, err_max, track_max, wp_min, row)
+                emax, zmax = log_metrics(k, t, A, rv, hold_speed, lfb, llay, row)
                 err_last = row[:, 7]
                 nblk += 1
                 if nblk == cap or time.perf_counter() >= next_write:

@@ -192,6 +192,16 @@ class SafetyMonitor:
         return (self._pairs, self._pair_f, self._pair_in, self._obj_f, *self._geom, self._ob_in,
                 self._ms, self._ep_i, self._ep_d)
 
+    def bind_kernel_state(self, arrays) -> None:
+        """Use ``arrays`` (copies of :meth:`kernel_state`, same order, shapes and dtypes,
+        C-contiguous: e.g. views into kernels.pack's buffers) as this monitor's state from
+        now on."""
+        arrays = tuple(arrays)
+        _kernels().check_replacement(self.kernel_state(), arrays)
+        (self._pairs, self._pair_f, self._pair_in, self._obj_f, c, e, q, self._ob_in, self._ms,
+         self._ep_i, self._ep_d) = arrays
+        self._geom = (c, e, q)
+
     def update(self, t: float, p: np.ndarray, present: np.ndarray | None = None) -> list[Episode]:
         """Check positions ``p`` (N, 2) [m] at time ``t`` [s]; ``present`` (N,) bool masks
         objects not in the world yet. Returns the episodes that start now."""

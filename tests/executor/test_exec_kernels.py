@@ -216,14 +216,16 @@ def test_log_metrics_equal_the_definition():
     wp = rng.normal(0, 10, (4, 2))
     hold = rng.uniform(-3, 3, n)
     err_max, track_max, wp_min = np.zeros(n), np.zeros(n), np.full(4, np.inf)
+    (fb, _, _, lay), views = kernels.pack((rel, heading, ref_p, nom, wp, hold, err_max,
+                                           track_max, wp_min))
+    hold, err_max, track_max, wp_min = views[5:9]        # the packed copies are updated
     for k in range(K):
         A = rng.normal(0, 5, (n, 6))
         A[:, 3:5] *= 0.1 if k % 3 == 0 else 1.0     # sometimes slower than the hold speed
         A[:, [2, 5]] *= 1e-7
         hold0 = hold.copy()
         row = np.zeros((n, 8))
-        emax, zmax = kernels.log_metrics(k, 0.05 * k, A, rv, hold_speed, rel, heading, ref_p,
-                                         nom, wp, hold, err_max, track_max, wp_min, row)
+        emax, zmax = kernels.log_metrics(k, 0.05 * k, A, rv, hold_speed, fb, lay, row)
         spd = np.hypot(A[:, 3], A[:, 4])
         h_ref = np.where(spd >= hold_speed, np.arctan2(A[:, 4], A[:, 3]), hold0)
         h = h_ref[rv] if spd[rv] >= hold_speed else heading[k]
@@ -256,8 +258,11 @@ def test_fused_step_equals_the_separate_calls():
                                                            max_speed=np.full(n, 6.0)))
     fc1, mon1 = mk()
     fc2, mon2 = mk()
-    state = fc1.kernel_state() + mon1.kernel_state()
-    buf = np.zeros((3, n, 2))
+    kpack, views = kernels.pack((L, C6, a_ff, np.zeros((3, n, 2)), *fc1.kernel_state(),
+                                 *mon1.kernel_state(), np.ones(n, bool)))
+    assert len(views) == kernels.FUSED_SLOTS
+    fc1.bind_kernel_state(views[4:12])
+    mon1.bind_kernel_state(views[12:23])
     p = np.array([[28.0, 60.0], [31.0, 62.0], [34.0, 64.0]])
     for k in range(K):
         p = p + rng.normal(0, 0.3, (n, 2))
@@ -267,7 +272,7 @@ def test_fused_step_equals_the_separate_calls():
         As = A.copy()
         As[:, 0:2] += rng.normal(0, 0.05, (n, 2))     # sensed (noisy) states
         u1 = np.empty((n, 2))
-        nsat, nep = kernels.fused_step(k, 0.1 * k, A, As, L, C6, a_ff, *state, buf, u1)
+        nsat, nep = kernels.fused_step(k, 0.1 * k, A, As, *kpack, u1)
         E = L @ As - C6[k]
         u2 = fc2.step(E[:, 0:2], E[:, 3:5], A[:, 3:5], a_ff[k])
         new2 = mon2.update(0.1 * k, A[:, 0:2])
@@ -277,6 +282,29 @@ def test_fused_step_equals_the_separate_calls():
         assert [(e.t, e.a, e.b, e.distance) for e in new1] == [(e.t, e.a, e.b, e.distance) for e in new2]
     assert mon1.count > 0 and mon1.min_obstacle_clearance_m == mon2.min_obstacle_clearance_m
     assert mon1.min_separation_m == mon2.min_separation_m
+    # the bound controller sees the kernel's updates of its packed state
+    np.testing.assert_allclose(fc1.X, fc2.X, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(fc1.saturated, fc2.saturated)
+
+
+def test_pack_views_share_the_buffers_and_keep_shapes():
+    a = np.arange(12.0).reshape(2, 3, 2)
+    i = np.array([[1, 2], [3, 4]], np.int64)
+    b = np.array([True, False, True])
+    e = np.zeros((0, 4))
+    (fb, ib, bb, lay), (va, vi, vb, ve) = kernels.pack((a, i, b, e))
+    assert fb.shape == (12,) and ib.shape == (4,) and bb.shape == (3,)
+    assert lay.tolist() == [[0, 2, 3, 2], [0, 2, 2, 1], [0, 3, 1, 1], [12, 0, 4, 1]]
+    for v, x in ((va, a), (vi, i), (vb, b), (ve, e)):
+        assert v.shape == x.shape and v.dtype == x.dtype and v.flags.c_contiguous
+        np.testing.assert_array_equal(v, x)
+    va[1, 2, 0] = -1.0
+    assert fb[10] == -1.0 and a[1, 2, 0] == 10.0        # a view of the buffer, not the input
+    with pytest.raises(ValueError, match="float64 / int64 / bool"):
+        kernels.pack((np.zeros(3, np.float32),))
+    fc = FleetController(2, 2, DT)
+    with pytest.raises(ValueError, match="array 0"):
+        fc.bind_kernel_state((np.zeros((3, 2, 4)),) + fc.kernel_state()[1:])
 
 
 def test_paper_run_twice_in_one_process_is_byte_identical(tmp_path, paper_run):
