@@ -12,6 +12,7 @@ executor/world.py would cost with no formca logic at all.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -222,8 +223,10 @@ def main(argv: list[str] | None = None) -> int:
                          1e6 * med(raw_n), med(per_step) / med(raw_c),
                          1.0 / (cfg.control_hz * med(raw_c)), 1e6 * med(raw_k),
                          med(per_step) / med(raw_k), paired))
+    load = " / ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
     print(f"\nexecution benchmark: physics {cfg.physics_hz:g} Hz, control {cfg.control_hz:g} Hz, "
-          f"log {cfg.log_hz:g} Hz, median of {args.repeat} runs (loop only, no plots)\n")
+          f"log {cfg.log_hz:g} Hz, median of {args.repeat} runs (loop only, no plots); machine "
+          f"load (1 / 5 / 15 min) at the end: {load}\n")
     print("| mission | N | real-time factor | formca us/step | raw PyBullet us/step (with contacts) "
           "| raw us/step (no contact query) | formca / raw | raw real-time factor "
           "| raw us/step, keyword client id | formca / keyword raw | formca / raw, median of "

@@ -23,6 +23,11 @@ Array layouts (built by the owners, documented here once):
   (cap, 2) int64 / ``ep_d`` (cap,) episode buffer: (row a, row b or -1 - obstacle) and
   distance.
 
+The per-step kernels of the runtime's default path (``fused_step``, ``log_metrics``) take
+their many arrays packed by :func:`pack` into one buffer per dtype plus a layout table and
+take views of them inside: the dispatcher's cost per call grows with the number of array
+arguments (~0.08 us each, here; ~2 us for the 28 arrays of the fused step unpacked).
+
 Shapes are not checked here (no bounds checks in compiled code): the owners check them.
 """
 
@@ -424,26 +429,28 @@ def fused_step(k, t, A, As, fb, ib, bb, lay, u):
 
 #: :func:`log_metrics`' packed arrays (float64), in :func:`pack` order: rel (K, N, 2),
 #: heading (K,), ref_p (K, 2), nom (K, N, 2), wp (W, 2), hold (N,), err_max (N,),
-#: track_max (N,), wp_min (W,).
-LOG_SLOTS = 9
+#: track_max (N,), wp_min (W,), err_last (N,).
+LOG_SLOTS = 10
 
 
 @njit(cache=True)
-def log_metrics(k, t, A, rv, hold_speed, fb, lay, row):
+def log_metrics(k, t, A, rv, hold_speed, fb, lay, blk, b):
     """Trajectory row values and log-rate metrics of control step k for the default Level 2
     stage (fixed RV ``rv``, every vehicle a member; executor/runtime.py documents the
     quantities). A (N, 6) states; (fb, lay) : the float buffer and layout of :func:`pack`
     of the :data:`LOG_SLOTS` arrays: rel (K, N, 2) slot offsets relative to the RV; heading
     (K,) plan frame heading [rad]; ref_p (K, 2); nom (K, N, 2) nominal slot positions; wp
     (W, 2) map waypoints; updated in place: hold (N,) course over ground held below
-    hold_speed, err_max / track_max (N,) running maxima, wp_min (W,) RV distance minima.
-    Writes row (N, 8) = the trajectory.csv numbers [t, x, y, vx, vy, speed, heading,
-    formation error] with t [s]. Returns (largest formation error now, largest |z| or
-    |vz|)."""
+    hold_speed, err_max / track_max (N,) running maxima, wp_min (W,) RV distance minima,
+    err_last (N,) the formation errors of this step. Writes row ``blk[b]`` (N, 8) = the
+    trajectory.csv numbers [t, x, y, vx, vy, speed, heading, formation error] with t [s].
+    Returns (largest formation error now, largest |z| or |vz|)."""
     rel, heading, ref_p, nom, wp = (_v3(fb, lay, 0), _v1(fb, lay, 1), _v2(fb, lay, 2),
                                     _v3(fb, lay, 3), _v2(fb, lay, 4))
     hold, err_max, track_max, wp_min = (_v1(fb, lay, 5), _v1(fb, lay, 6), _v1(fb, lay, 7),
                                         _v1(fb, lay, 8))
+    err_last = _v1(fb, lay, 9)
+    row = blk[b]
     n = row.shape[0]
     zmax = 0.0
     for i in range(n):
@@ -476,6 +483,7 @@ def log_metrics(k, t, A, rv, hold_speed, fb, lay, row):
             dy = (A[i, 1] - py) - (rx * s + ry * c)
         err = math.hypot(dx, dy)
         row[i, 7] = err
+        err_last[i] = err
         if err > err_max[i]:
             err_max[i] = err
         if err > emax:

@@ -423,10 +423,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             lpack, lviews = kernels.pack((rel_rv0, np.ascontiguousarray(plan.heading, float),
                                           np.ascontiguousarray(plan.ref_p, float), nom_rv0,
                                           np.ascontiguousarray(waypoints, float).reshape(-1, 2),
-                                          hold, err_max, track_max, wp_min))
+                                          hold, err_max, track_max, wp_min, err_last))
             lfb, llay = lpack[0], lpack[3]
             rel_rv0, nom_rv0 = lviews[0], lviews[3]
-            hold, err_max, track_max, wp_min = lviews[5:9]
+            hold, err_max, track_max, wp_min, err_last = lviews[5:10]
             del lviews
             cap = max(1, min(1000, LOG_BUFFER_ROWS // n))     # log steps
             blk = np.zeros((cap, n, 8))           # rows [t, x, y, vx, vy, speed, heading, error]
@@ -440,7 +440,18 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             kernels.preload(fused_step, 0, 0.0, A0, A0, *kpack, np.empty((n, 2)))
             fb, ib, bb, lay = kpack
         if klog:
-            kernels.preload(log_metrics, 0, 0.0, A0, rv, hold_speed, lfb, llay, blk[0])
+            kernels.preload(log_metrics, 0, 0.0, A0, rv, hold_speed, lfb, llay, blk, 0)
+        # per-step lookups bound once (the loop's own Python runs between physics steps, with
+        # cold caches: every attribute lookup and branch there costs)
+        read_pv, wstep, empty, perf = world.read_pv, world.step, np.empty, time.perf_counter
+        u_shape = (n, 2)
+        noisy = noise > 0
+        log_cmd = command_log is not None
+        # the fused step writes every row of u; world.step only reads it: one buffer unless
+        # command_log keeps every step's array
+        u_buf = None if log_cmd else np.empty(u_shape)
+        t_arrive = plan.t_arrive
+        z_tol = Z_TOLERANCE_M
         loop0 = time.perf_counter()
         for k in range(K):
             t = t_list[k]
@@ -453,11 +464,11 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 world.set_states(uo_rows, np.where(upres[:, None], up, park), np.where(upres[:, None], uv, 0.0))
                 present_all[n:] = upres
             # ---------------------------------------------------------------- sense
-            A = world.read_pv()                                   # (N + M, 6)
+            A = read_pv()                                         # (N + M, 6)
             if not fused:
                 P_all, V_all = A[:, 0:2], A[:, 3:5]
                 P, V = P_all[:n], V_all[:n]
-            if noise > 0:
+            if noisy:
                 dP = rng.normal(0.0, noise, (n, 2))
                 Ps = A[:n, 0:2] + dP
             else:
@@ -473,7 +484,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             # ---------------------------------------------------------------- level 2 + controller
             if fused:
                 # + safety, in one call: the episodes it found are collected below
-                u = np.empty((n, 2))
+                u = empty(u_shape) if u_buf is None else u_buf
                 nsat, nep = fused_step(k, t, A, A if Ps is None else np.hstack([Ps, A[:, 2:]]),
                                        fb, ib, bb, lay, u)
                 sat_steps += nsat
@@ -484,7 +495,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             elif stage is None:
                 extra = simple.step(t, Ps, V, evbuf) if custom_l2 else None
                 if fast and not extra:
-                    if noise > 0:
+                    if noisy:
                         As = A[:n].copy()
                         As[:, 0:2] += dP
                     else:
@@ -531,73 +542,71 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                     other = ep.b if ep.b >= 0 else f"obstacle {-1 - ep.b}"
                     evw.write(t, "danger_violation", a=ep.a, b=other, distance_m=ep.distance)
             # ---------------------------------------------------------------- log
-            if k % log_every == 0 and klog:
-                row = blk[nblk]
-                emax, zmax = log_metrics(k, t, A, rv, hold_speed, lfb, llay, row)
-                err_last = row[:, 7]
-                nblk += 1
-                if nblk == cap or time.perf_counter() >= next_write:
-                    traj.write_rows(ids, kinds, blk[:nblk], roles)
-                    nblk = 0
-                    next_write = time.perf_counter() + traj.flush_s
-                if zmax > Z_TOLERANCE_M:
-                    plane_fixes += world.keep_planar()
-            elif k % log_every == 0:
-                plane_fixes += world.keep_planar()
-                vx, vy = V[:, 0], V[:, 1]
-                speed = np.hypot(vx, vy)
-                hold = hold.copy()
-                np.copyto(hold, np.arctan2(vy, vx), where=speed >= hold_speed)
-                rv_h = float(hold[rv] if speed[rv] >= hold_speed else plan.heading[k])
-                c, s_ = math.cos(rv_h), math.sin(rv_h)
-                if rv == rv0:
-                    rel = rel_rv0[k]
-                else:
-                    relk = plan.rel[k]
-                    rel = relk - relk[rv]
-                # rows [0, n): P - (P_rv + R(h) rel) (RV: P_rv - ref_p); rows [n, 2n): the
-                # tracking error of the nominal slot (frame at the reference point), diagnostics
-                prv = P[rv]
-                dq = dq_buf
-                np.subtract(P, prv, out=dq[:n])
-                dq[:n] -= rel @ np.array(((c, s_), (-s_, c)))          # R(h) rel as rows
-                dq[rv] = prv - plan.ref_p[k]
-                if rv == rv0:
-                    np.subtract(P, nom_rv0[k], out=dq[n:])
-                else:
-                    slk = plan.slot[k]
-                    np.subtract(P, plan.ref_p[k] + slk - slk[rv], out=dq[n:])
-                hq = np.hypot(dq[:, 0], dq[:, 1])
-                err, qn = hq[:n], hq[n:]
-                all_members = stage is None or bool(members.all())
-                if not all_members:
-                    err = np.where(members, err, np.nan)
-                np.fmax(err_max, err, out=err_max)
-                err_last = err
-                np.fmax(track_max, qn if all_members else np.where(members, qn, np.nan), out=track_max)
-                if m_uo:
-                    rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
-                    us = np.hypot(uv[:, 0], uv[:, 1])
-                    uh = np.arctan2(uv[:, 1], uv[:, 0])
-                    traj.write_step(t, [(ids + uo_ids)[r] for r in rows], [kinds[r] for r in rows],
-                                    np.vstack([P, up])[rows], np.vstack([V, uv])[rows],
-                                    np.r_[speed, us][rows], np.r_[hold, uh][rows],
-                                    np.r_[err, np.full(m_uo, np.nan)][rows],
-                                    [(roles + ["uo"] * m_uo)[r] for r in rows])
-                else:
-                    traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
-                prx, pry = prv.tolist()
-                dw = np.hypot(wp_x - prx, wp_y - pry)
-                np.minimum(wp_min, dw, out=wp_min)
-                if all_members:
-                    emax = max(err.tolist()) if n else 0.0
-                else:
-                    emax = float(np.nanmax(err)) if members.any() else 0.0
             if k % log_every == 0:
+                if klog:
+                    emax, zmax = log_metrics(k, t, A, rv, hold_speed, lfb, llay, blk, nblk)
+                    nblk += 1
+                    if nblk == cap or perf() >= next_write:
+                        traj.write_rows(ids, kinds, blk[:nblk], roles)
+                        nblk = 0
+                        next_write = perf() + traj.flush_s
+                    if zmax > z_tol:
+                        plane_fixes += world.keep_planar()
+                else:
+                    plane_fixes += world.keep_planar()
+                    vx, vy = V[:, 0], V[:, 1]
+                    speed = np.hypot(vx, vy)
+                    hold = hold.copy()
+                    np.copyto(hold, np.arctan2(vy, vx), where=speed >= hold_speed)
+                    rv_h = float(hold[rv] if speed[rv] >= hold_speed else plan.heading[k])
+                    c, s_ = math.cos(rv_h), math.sin(rv_h)
+                    if rv == rv0:
+                        rel = rel_rv0[k]
+                    else:
+                        relk = plan.rel[k]
+                        rel = relk - relk[rv]
+                    # rows [0, n): P - (P_rv + R(h) rel) (RV: P_rv - ref_p); rows [n, 2n): the
+                    # tracking error of the nominal slot (frame at the reference point), diagnostics
+                    prv = P[rv]
+                    dq = dq_buf
+                    np.subtract(P, prv, out=dq[:n])
+                    dq[:n] -= rel @ np.array(((c, s_), (-s_, c)))          # R(h) rel as rows
+                    dq[rv] = prv - plan.ref_p[k]
+                    if rv == rv0:
+                        np.subtract(P, nom_rv0[k], out=dq[n:])
+                    else:
+                        slk = plan.slot[k]
+                        np.subtract(P, plan.ref_p[k] + slk - slk[rv], out=dq[n:])
+                    hq = np.hypot(dq[:, 0], dq[:, 1])
+                    err, qn = hq[:n], hq[n:]
+                    all_members = stage is None or bool(members.all())
+                    if not all_members:
+                        err = np.where(members, err, np.nan)
+                    np.fmax(err_max, err, out=err_max)
+                    err_last = err
+                    np.fmax(track_max, qn if all_members else np.where(members, qn, np.nan), out=track_max)
+                    if m_uo:
+                        rows = np.r_[np.arange(n), n + np.flatnonzero(upres)]
+                        us = np.hypot(uv[:, 0], uv[:, 1])
+                        uh = np.arctan2(uv[:, 1], uv[:, 0])
+                        traj.write_step(t, [(ids + uo_ids)[r] for r in rows], [kinds[r] for r in rows],
+                                        np.vstack([P, up])[rows], np.vstack([V, uv])[rows],
+                                        np.r_[speed, us][rows], np.r_[hold, uh][rows],
+                                        np.r_[err, np.full(m_uo, np.nan)][rows],
+                                        [(roles + ["uo"] * m_uo)[r] for r in rows])
+                    else:
+                        traj.write_step(t, ids, kinds, P, V, speed, hold, err, roles)
+                    prx, pry = prv.tolist()
+                    dw = np.hypot(wp_x - prx, wp_y - pry)
+                    np.minimum(wp_min, dw, out=wp_min)
+                    if all_members:
+                        emax = max(err.tolist()) if n else 0.0
+                    else:
+                        emax = float(np.nanmax(err)) if members.any() else 0.0
                 if reach_pending and plan.s[k] >= reach_from_s and emax < config.reached_tol_m:
                     evw.write(t, "formation_reached", formation=names[seg], max_error_m=emax)
                     reach_pending = False
-                if t >= plan.t_arrive:
+                if t >= t_arrive:
                     if emax < config.settle_tol_m:
                         settle_since = t if settle_since is None else settle_since
                         if t - settle_since >= config.settle_hold_s - 1e-9:
@@ -618,10 +627,10 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
             # ---------------------------------------------------------------- actuate
             if m_uo:
                 u_all[:n] = u
-                contacts = world.step(u_all, substeps)
+                contacts = wstep(u_all, substeps)
             else:
-                contacts = world.step(u, substeps)
-            if command_log is not None:
+                contacts = wstep(u, substeps)
+            if log_cmd:
                 command_log.append(u)
             steps_done += 1
             if contacts or in_contact:

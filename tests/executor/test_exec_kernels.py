@@ -217,15 +217,17 @@ def test_log_metrics_equal_the_definition():
     hold = rng.uniform(-3, 3, n)
     err_max, track_max, wp_min = np.zeros(n), np.zeros(n), np.full(4, np.inf)
     (fb, _, _, lay), views = kernels.pack((rel, heading, ref_p, nom, wp, hold, err_max,
-                                           track_max, wp_min))
-    hold, err_max, track_max, wp_min = views[5:9]        # the packed copies are updated
+                                           track_max, wp_min, np.zeros(n)))
+    hold, err_max, track_max, wp_min, err_last = views[5:10]   # the packed copies are updated
     for k in range(K):
         A = rng.normal(0, 5, (n, 6))
         A[:, 3:5] *= 0.1 if k % 3 == 0 else 1.0     # sometimes slower than the hold speed
         A[:, [2, 5]] *= 1e-7
         hold0 = hold.copy()
-        row = np.zeros((n, 8))
-        emax, zmax = kernels.log_metrics(k, 0.05 * k, A, rv, hold_speed, fb, lay, row)
+        blk = np.zeros((2, n, 8))
+        emax, zmax = kernels.log_metrics(k, 0.05 * k, A, rv, hold_speed, fb, lay, blk, 1)
+        row = blk[1]
+        assert not blk[0].any()
         spd = np.hypot(A[:, 3], A[:, 4])
         h_ref = np.where(spd >= hold_speed, np.arctan2(A[:, 4], A[:, 3]), hold0)
         h = h_ref[rv] if spd[rv] >= hold_speed else heading[k]
@@ -234,6 +236,7 @@ def test_log_metrics_equal_the_definition():
         want[rv] = A[rv, 0:2] - ref_p[k]
         err = np.hypot(want[:, 0], want[:, 1])
         np.testing.assert_allclose(row[:, 7], err, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(err_last, row[:, 7])
         assert np.all(row[:, 0] == 0.05 * k)
         np.testing.assert_array_equal(row[:, 1:5], A[:, [0, 1, 3, 4]])
         np.testing.assert_allclose(row[:, 5], spd, rtol=1e-15)
