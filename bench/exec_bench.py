@@ -24,6 +24,19 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _replay_world(obstacles, positions: np.ndarray, radii: np.ndarray, commands: list):
+    """The bench world (obstacles + spheres at ``positions``) and the forces F = m u of every
+    control step as PyBullet tuples. Returns (world, pybullet module, bodies, forces)."""
+    import pybullet as p
+
+    from executor.world import World
+
+    w = World(obstacles)
+    w.add_bodies(positions, radii)
+    forces = [[(fx, fy, 0.0) for fx, fy in (u * w.masses[:, None]).tolist()] for u in commands]
+    return w, p, list(w.bodies), forces
+
+
 def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: list,
               substeps: int, contacts: bool, keyword_client: bool = False) -> float:
     """Seconds per control step of bare PyBullet replaying formca's own applied
@@ -34,63 +47,37 @@ def raw_floor(obstacles, positions: np.ndarray, radii: np.ndarray, commands: lis
     The client id is passed by position where it is the next positional parameter, as
     executor/world.py does (not to getContactPoints, whose first one is bodyA);
     ``keyword_client`` passes it as ``physicsClientId=`` everywhere (the floor before
-    world.py switched; printed for comparison)."""
+    world.py switched; printed for comparison). The two timed loops are written out
+    separately so neither pays for a branch the other does not make."""
+    w, p, bodies, forces = _replay_world(obstacles, positions, radii, commands)
+    cid = w.cid
+    getp, getv, apply, stepsim, getc = (p.getBasePositionAndOrientation, p.getBaseVelocity,
+                                        p.applyExternalForce, p.stepSimulation, p.getContactPoints)
+    frame = p.WORLD_FRAME
+    z = (0.0, 0.0, 0.0)
+    t0 = time.perf_counter()
     if keyword_client:
-        return _raw_floor_keyword(obstacles, positions, radii, commands, substeps, contacts)
-    import pybullet as p
-
-    from executor.world import World
-
-    w = World(obstacles)
-    w.add_bodies(positions, radii)
-    cid, bodies = w.cid, list(w.bodies)
-    getp, getv, apply, stepsim, getc = (p.getBasePositionAndOrientation, p.getBaseVelocity,
-                                        p.applyExternalForce, p.stepSimulation, p.getContactPoints)
-    frame = p.WORLD_FRAME
-    z = (0.0, 0.0, 0.0)
-    forces = [[(fx, fy, 0.0) for fx, fy in (u * w.masses[:, None]).tolist()] for u in commands]
-    t0 = time.perf_counter()
-    for F in forces:
-        for b in bodies:
-            getp(b, cid)
-            getv(b, cid)
-        for _ in range(substeps):
-            for b, f in zip(bodies, F):
-                apply(b, -1, f, z, frame, cid)
-            stepsim(cid)
-            if contacts:
-                getc(physicsClientId=cid)   # (its first positional is bodyA)
-    dt = (time.perf_counter() - t0) / max(1, len(forces))
-    w.close()
-    return dt
-
-
-def _raw_floor_keyword(obstacles, positions: np.ndarray, radii: np.ndarray, commands: list,
-                       substeps: int, contacts: bool) -> float:
-    """:func:`raw_floor` with ``physicsClientId=`` keywords (unchanged from the first bench)."""
-    import pybullet as p
-
-    from executor.world import World
-
-    w = World(obstacles)
-    w.add_bodies(positions, radii)
-    cid, bodies = w.cid, list(w.bodies)
-    getp, getv, apply, stepsim, getc = (p.getBasePositionAndOrientation, p.getBaseVelocity,
-                                        p.applyExternalForce, p.stepSimulation, p.getContactPoints)
-    frame = p.WORLD_FRAME
-    z = (0.0, 0.0, 0.0)
-    forces = [[(fx, fy, 0.0) for fx, fy in (u * w.masses[:, None]).tolist()] for u in commands]
-    t0 = time.perf_counter()
-    for F in forces:
-        for b in bodies:
-            getp(b, physicsClientId=cid)
-            getv(b, physicsClientId=cid)
-        for _ in range(substeps):
-            for b, f in zip(bodies, F):
-                apply(b, -1, f, z, frame, physicsClientId=cid)
-            stepsim(physicsClientId=cid)
-            if contacts:
-                getc(physicsClientId=cid)
+        for F in forces:
+            for b in bodies:
+                getp(b, physicsClientId=cid)
+                getv(b, physicsClientId=cid)
+            for _ in range(substeps):
+                for b, f in zip(bodies, F):
+                    apply(b, -1, f, z, frame, physicsClientId=cid)
+                stepsim(physicsClientId=cid)
+                if contacts:
+                    getc(physicsClientId=cid)
+    else:
+        for F in forces:
+            for b in bodies:
+                getp(b, cid)
+                getv(b, cid)
+            for _ in range(substeps):
+                for b, f in zip(bodies, F):
+                    apply(b, -1, f, z, frame, cid)
+                stepsim(cid)
+                if contacts:
+                    getc(physicsClientId=cid)   # (its first positional is bodyA)
     dt = (time.perf_counter() - t0) / max(1, len(forces))
     w.close()
     return dt
