@@ -59,8 +59,13 @@ STOPPED_DEVIATION_MPS = 0.5
 #: Squeeze resolution: candidate velocity changes [m/s] (16 directions each), the
 #: acceleration assumed to reach one [m/s^2], the lead time of the desired point [s] and
 #: the cost of a velocity change per (m/s)^2 relative to a squared gap deficit x 10.
+#: SQUEEZE_ACCEL is what the controller delivers towards a squeeze point, not its 1.5
+#: m/s^2 limit: its reference governor keeps the error in its linear range, and a desired
+#: point dv x SQUEEZE_LEAD_S ahead gave ~30 % of 1.5 (measured, 100-vehicle scale bench).
+#: Scale bench seeds 0-4 (with the reacting vehicle's feed-forward scaled, runtime.py):
+#: 1.5 -> 8 danger entries, 0.5 -> 7, 0.4 -> 6, 0.3 -> 10 and 3 collisions.
 SQUEEZE_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0)
-SQUEEZE_ACCEL = 1.5
+SQUEEZE_ACCEL = 0.4
 SQUEEZE_LEAD_S = 0.5
 SQUEEZE_SPEED_COST = 0.05
 #: A vehicle's side-steps count as a squeeze when their weighted sum is shorter than this
