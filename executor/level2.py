@@ -63,10 +63,11 @@ STOPPED_DEVIATION_MPS = 0.5
 #: m/s^2 limit: its reference governor keeps the error in its linear range, and a desired
 #: point dv x SQUEEZE_LEAD_S ahead gave ~30 % of 1.5 (measured, 100-vehicle scale bench).
 #: Scale bench seeds 0-4 (with the reacting vehicle's feed-forward scaled, runtime.py):
-#: 1.5 -> 8 danger entries, 0.5 -> 7, 0.4 -> 6, 0.3 -> 10 and 3 collisions.
+#: 1.5 -> 8 danger entries, 0.5 -> 7, 0.4 -> 6, 0.3 -> 10 and 3 collisions; with 0.4, a
+#: lead of 0.5 s -> 6, 0.75 s -> 5 (min surface gap 0.054 m instead of 0.143 m on seed 3).
 SQUEEZE_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0)
 SQUEEZE_ACCEL = 0.4
-SQUEEZE_LEAD_S = 0.5
+SQUEEZE_LEAD_S = 0.75
 SQUEEZE_SPEED_COST = 0.05
 #: A vehicle's side-steps count as a squeeze when their weighted sum is shorter than this
 #: fraction of the sum of their weighted lengths (they cancel in the weighted mean).
