@@ -46,8 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  peak formation error {s.max_formation_error_m:.2f} m (paper Fig. 10: about 3 m)")
     print(f"  final formation err. {s.final_formation_error_m:.3f} m")
     print(f"  waypoints reached    {s.waypoints_reached}/{s.waypoints_total} (within 1.5 m)")
+    loop = float(s.details.get("loop_wall_time_s", 0.0))
+    loop_rtf = f", loop alone {s.sim_time_s / loop:.0f}x" if loop > 0 else ""
     print(f"  real-time factor     {s.real_time_factor:.0f}x ({s.sim_time_s:.1f} s sim in "
-          f"{s.wall_time_s:.2f} s wall)")
+          f"{s.wall_time_s:.2f} s wall incl. start-up{loop_rtf})")
     return 0 if s.ok else 1
 
 

@@ -116,8 +116,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {out / name}")
     if args.replay and Path(args.replay).exists():
         print(f"  {args.replay}")
+    loop = float(summary.details.get("loop_wall_time_s", 0.0))
+    loop_rtf = f", loop alone {summary.sim_time_s / loop:.0f}x" if loop > 0 else ""
     print(f"  sim {summary.sim_time_s:.1f} s in {summary.wall_time_s:.2f} s wall "
-          f"({summary.real_time_factor:.0f}x real time); collisions {summary.collisions}, "
+          f"({summary.real_time_factor:.0f}x real time incl. start-up{loop_rtf}); "
+          f"collisions {summary.collisions}, "
           f"danger entries {summary.danger_violations}, min separation "
           f"{summary.min_separation_m:.2f} m, peak / final formation error "
           f"{summary.max_formation_error_m:.2f} / {summary.final_formation_error_m:.3f} m, "
