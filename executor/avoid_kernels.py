@@ -52,6 +52,25 @@ def _grow(ib: np.ndarray, jb: np.ndarray, db: np.ndarray, k: int, need: int):
     return ib2, jb2, db2
 
 
+@njit(cache=True, inline="always")
+def _pair_distance(po: np.ndarray, ov: np.ndarray, a: np.ndarray, b: np.ndarray,
+                   cap: np.ndarray, i: int, j: int, xi: float, yi: float) -> float:
+    """Distance |po[j] - (xi, yi)| if object j is a candidate of vehicle i (within
+    reach_ij = min(a_i + b_j, cap_i) and not i itself), else -1.0."""
+    dx = po[j, 0] - xi
+    dy = po[j, 1] - yi
+    d2 = dx * dx + dy * dy
+    R = a[i] + b[j]
+    if not R < cap[i]:              # np.minimum(R, cap_i)
+        R = cap[i]
+    if d2 > R * R * (1.0 + 1e-9) + 1e-300:
+        return -1.0                 # certainly farther than R (cheap reject)
+    dist = np.sqrt(d2)
+    if dist <= R and ov[j] != i:
+        return dist
+    return -1.0
+
+
 @njit(cache=True)
 def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
                     b: np.ndarray, cap: np.ndarray, act: np.ndarray, brute_max_pairs: int
@@ -109,16 +128,8 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
                 ib, jb, db = _grow(ib, jb, db, k, k + m)
             xi, yi = pv[i, 0], pv[i, 1]
             for j in range(m):
-                dx = po[j, 0] - xi
-                dy = po[j, 1] - yi
-                d2 = dx * dx + dy * dy
-                R = a[i] + b[j]
-                if not R < cap[i]:              # np.minimum(R, cap_i)
-                    R = cap[i]
-                if d2 > R * R * (1.0 + 1e-9) + 1e-300:
-                    continue                    # certainly farther than R (cheap reject)
-                dist = np.sqrt(d2)
-                if dist <= R and ov[j] != i:
+                dist = _pair_distance(po, ov, a, b, cap, i, j, xi, yi)
+                if dist >= 0.0:
                     ib[k] = i
                     jb[k] = j
                     db[k] = dist
@@ -219,16 +230,8 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
                 base = goff[g] + cy * gnx[g]
                 for q in range(start[base + rng[g, 0]], start[base + rng[g, 1] + 1]):
                     j = objs[q]
-                    dx = po[j, 0] - xi
-                    dy = po[j, 1] - yi
-                    d2 = dx * dx + dy * dy
-                    R = a[i] + b[j]
-                    if not R < cap[i]:          # np.minimum(R, cap_i)
-                        R = cap[i]
-                    if d2 > R * R * (1.0 + 1e-9) + 1e-300:
-                        continue                # certainly farther than R (cheap reject)
-                    dist = np.sqrt(d2)
-                    if dist <= R and ov[j] != i:
+                    dist = _pair_distance(po, ov, a, b, cap, i, j, xi, yi)
+                    if dist >= 0.0:
                         ib[k] = i
                         jb[k] = j
                         db[k] = dist
