@@ -42,8 +42,10 @@ LEVEL2_RNG_STREAM = 2
 #: The augmented-topology certificate is recomputed when the reacting pairs change or a
 #: reaction weight moves to another 1/WEIGHT_BINS_PER_OCTAVE-octave bin (cache key).
 WEIGHT_BINS_PER_OCTAVE = 2
-#: The augmented certificate is recomputed at most this often [s] (an N x N eigenproblem
-#: plus fallbacks: ~100 ms at N = 500); in between, new reaction pairs apply as requested.
+#: The augmented certificate is recomputed at most this often [s]; in between, new reaction
+#: pairs apply as requested. Chosen when one certificate was a dense N x N eigenproblem
+#: (~100 ms at N = 500); by strongly connected components it now costs ~1 ms at N = 800
+#: for trees with local cycles (README), so this limit could be lowered (not re-validated).
 CERT_MIN_INTERVAL_S = 0.25
 #: Predictive mode hysteresis: a reaction starts when the predicted miss distance is below
 #: r_V (1 + margin) and holds (aiming at the wider gap) until it is r_V (1 + margin + this).
