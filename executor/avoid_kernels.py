@@ -52,6 +52,24 @@ def _grow(ib: np.ndarray, jb: np.ndarray, db: np.ndarray, k: int, need: int):
     return ib2, jb2, db2
 
 
+@njit(cache=True)
+def _query_radii(a: np.ndarray, cap: np.ndarray, act: np.ndarray, bmax: float):
+    """Per-vehicle query radius min(a_i + bmax, cap_i) (1 + 1e-9) + 1e-12 (covers every exact
+    reach_ij with b_j <= bmax, whatever the rounding) and the largest over active vehicles."""
+    n = a.shape[0]
+    rq = np.empty(n)
+    hmax = 0.0
+    for i in range(n):
+        r = a[i] + bmax
+        if cap[i] < r:
+            r = cap[i]
+        r = r * (1.0 + 1e-9) + 1e-12
+        rq[i] = r
+        if act[i] and r > hmax:
+            hmax = r
+    return rq, hmax
+
+
 @njit(cache=True, inline="always")
 def _pair_distance(po: np.ndarray, ov: np.ndarray, a: np.ndarray, b: np.ndarray,
                    cap: np.ndarray, i: int, j: int, xi: float, yi: float) -> float:
@@ -96,16 +114,7 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
     for q in range(m):
         if b[q] > bmax:
             bmax = b[q]
-    rq = np.empty(n)
-    hmax = 0.0
-    for i in range(n):
-        r = a[i] + bmax
-        if cap[i] < r:
-            r = cap[i]
-        r = r * (1.0 + 1e-9) + 1e-12        # query radius (covers every exact reach_ij)
-        rq[i] = r
-        if act[i] and r > hmax:
-            hmax = r
+    rq, hmax = _query_radii(a, cap, act, bmax)
     size = 64 if n < 16 else 4 * n
     ib = np.empty(size, np.int64)
     jb = np.empty(size, np.int64)
@@ -157,16 +166,7 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
     for q in range(cnt[0]):
         if b[idx[q]] > bm0:
             bm0 = b[idx[q]]
-    rq0 = np.empty(n)
-    h0 = 0.0
-    for i in range(n):
-        r = a[i] + bm0
-        if cap[i] < r:
-            r = cap[i]
-        r = r * (1.0 + 1e-9) + 1e-12
-        rq0[i] = r
-        if act[i] and r > h0:
-            h0 = r
+    rq0, h0 = _query_radii(a, cap, act, bm0)
     gx0 = np.zeros(2)
     gy0 = np.zeros(2)
     gh = np.ones(2)
