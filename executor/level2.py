@@ -74,6 +74,27 @@ SQUEEZE_SPEED_COST = 0.05
 #: A vehicle's side-steps count as a squeeze when their weighted sum is shorter than this
 #: fraction of the sum of their weighted lengths (they cancel in the weighted mean).
 SQUEEZE_CANCEL = 0.5
+#: A held squeeze keeps its velocity change unless it costs more than SQUEEZE_SWITCH x the
+#: cheapest plus SQUEEZE_SWITCH_ABS (costs in m^2, see ``resolve_squeezes``).
+SQUEEZE_SWITCH = 1.25
+SQUEEZE_SWITCH_ABS = 0.02
+#: A controlled member whose velocity differs from its formation velocity (v_ref) by more
+#: than this [m/s] — dodging, squeezed or racing back to its slot — is predicted by the
+#: others like a non-cooperative object (predictive mode). Under the paper's rule alone its
+#: neighbours see it only inside their alert circle, too late at 8 m spacing (scale bench:
+#: vehicle-vehicle entries and contacts once UO reactions got stronger).
+DODGING_MPS = 0.5
+#: Feed-forward of a predictive reaction (``Level2Output.feed_forward``): the side-step s
+#: (desired point - p_i) is asked for at min(REACT_ACCEL_FRAC max_accel, 2 |s| / T^2) along
+#: s, T = max(REACT_T_FRAC t_ca, REACT_T_MIN_S): done by a fraction of the time left to the
+#: closest approach. The feedback cannot deliver it: the desired point moves with the
+#: vehicle (no error rate) and the reference governor keeps the error in its linear range,
+#: ~0.4 m/s^2 measured. Scale bench seeds 0-9, with the squeeze hold and DODGING_MPS:
+#: T_FRAC 1.0 -> 1 entry, 0.7 -> 2 (seed 9; seeds 0-8 clean); the 20-vehicle scenario's
+#: margin 1.0 -> -0.13 (an entry), 0.7 -> +0.10, 0.5 -> +0.01 m.
+REACT_ACCEL_FRAC = 0.5
+REACT_T_FRAC = 0.7
+REACT_T_MIN_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -94,6 +115,8 @@ class Level2Output:
     reset_controller : (N,) bool, rows that regained control this step (reset their states).
     members : (N,) bool, vehicles in the formation topology.
     reactions : the applied Reactions (diagnostics).
+    extra_accel : (K, 2) float [m/s^2], each reaction's feed-forward (predictive reactions
+        to non-cooperative objects, ``REACT_ACCEL_FRAC``; zero otherwise).
     """
 
     coupling: Coupling
@@ -110,6 +133,27 @@ class Level2Output:
     reset_controller: np.ndarray
     members: np.ndarray
     reactions: Reactions = field(repr=False, default_factory=Reactions.empty)
+    extra_accel: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+
+    def feed_forward(self, a_plan: np.ndarray) -> np.ndarray:
+        """(N, 2) feed-forward acceleration [m/s^2] of every vehicle for the controller.
+
+        A vehicle without reactions gets ``a_plan`` (the formation's nominal feed-forward).
+        A reacting one gets the weighted mean of ``a_plan`` (weight: its formation terms
+        + w_ref) and its reactions' ``extra_accel`` (weights ``extra_w``): at full strength
+        the plan's feed-forward fights a braking reaction, and the reaction's own one makes
+        a predictive side-step happen in time (``Level2Stage.step``; zero in paper mode).
+        """
+        a_plan = np.asarray(a_plan, float)
+        if not len(self.extra_i):
+            return a_plan
+        n = a_plan.shape[0]
+        fw = self.coupling.row_weight + self.coupling.w_ref
+        xw = np.bincount(self.extra_i, weights=self.extra_w, minlength=n)
+        ax = np.zeros((n, a_plan.shape[1]))
+        if len(self.extra_accel):
+            np.add.at(ax, self.extra_i, self.extra_w[:, None] * self.extra_accel)
+        return (a_plan * fw[:, None] + ax) / np.maximum(fw + xw, 1e-12)[:, None]
 
 
 def spanning_tree(edges: Iterable[tuple[int, int]], root: int,
@@ -179,7 +223,8 @@ def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
 
 def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
                      v_obj: np.ndarray, predictive: np.ndarray, alert_radius: np.ndarray,
-                     params: PredictiveParams) -> Reactions:
+                     params: PredictiveParams, held: dict[int, int] | None = None
+                     ) -> Reactions:
     """One common desired point for a vehicle whose predictive side-steps conflict.
 
     A weighted mean of two side-steps pointing apart (two intruders passing on opposite
@@ -194,6 +239,16 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     minimum wins (deterministic). Every such reaction of the vehicle then aims at
     p_i + dv ``SQUEEZE_LEAD_S`` (weights unchanged). Others are returned unchanged.
 
+    With ``held`` (a dict vehicle row -> candidate index, updated in place; the stage keeps
+    one across steps) a squeeze, once entered, is kept while the vehicle has at least two
+    predictive reactions, without the entry test, and its velocity change is kept unless
+    it costs more than ``SQUEEZE_SWITCH`` x the cheapest plus ``SQUEEZE_SWITCH_ABS``; it
+    ends when the cheapest change is none. Without it the entry test sits on its edge in
+    a squeeze, the desired point flips between the common point and the separate
+    side-steps every few steps and the vehicle follows neither (100-vehicle scale bench,
+    seeds 0-9: 8 entries and a contact without the hold, 1 with it; the squeeze costs use
+    the actual velocity: with ``prediction_velocity`` the 20-vehicle scenario had 4).
+
     Parameters
     ----------
     r : the step's reactions (object rows ``r.j`` index ``p_obj`` / ``v_obj``).
@@ -202,11 +257,12 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     predictive : (K,) bool, the predictive reactions among ``r``.
     alert_radius : (N,) float [m]. params : PredictiveParams (horizon, margin).
     """
-    if int(np.count_nonzero(predictive)) < 2:
-        return r
     ii = r.i[predictive]
     uniq, cnt = np.unique(ii, return_counts=True)
     multi = uniq[cnt >= 2]
+    if held is not None:
+        for i in set(held) - set(multi.tolist()):
+            del held[i]
     if not len(multi):
         return r
     H = float(params.horizon_s)
@@ -224,14 +280,16 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     changed = False
     for i in multi.tolist():
         ks = np.flatnonzero((r.i == i) & predictive)
-        sv = r.target[ks] + r.disp[ks] - p[i]
-        un = sv / np.maximum(np.hypot(sv[:, 0], sv[:, 1]), 1e-12)[:, None]
-        if float((un @ un.T).min()) >= 0.0:
-            continue
-        wk = r.w[ks]
-        if (float(np.hypot(*(wk[:, None] * sv).sum(axis=0)))
-                >= SQUEEZE_CANCEL * float((wk * np.hypot(sv[:, 0], sv[:, 1])).sum())):
-            continue
+        keep = held.get(i) if held is not None else None
+        if keep is None:
+            sv = r.target[ks] + r.disp[ks] - p[i]
+            un = sv / np.maximum(np.hypot(sv[:, 0], sv[:, 1]), 1e-12)[:, None]
+            if float((un @ un.T).min()) >= 0.0:
+                continue
+            wk = r.w[ks]
+            if (float(np.hypot(*(wk[:, None] * sv).sum(axis=0)))
+                    >= SQUEEZE_CANCEL * float((wk * np.hypot(sv[:, 0], sv[:, 1])).sum())):
+                continue
         gap = float(alert_radius[i]) * (1.0 + params.margin)
         cost = SQUEEZE_SPEED_COST * dvn * dvn
         for k in ks.tolist():
@@ -241,8 +299,14 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
             dmin = np.sqrt((rel * rel).sum(axis=-1)).min(axis=1)
             cost = cost + 10.0 * np.maximum(gap - dmin, 0.0) ** 2
         c = int(np.argmin(cost))
+        if keep is not None and cost[keep] <= SQUEEZE_SWITCH * cost[c] + SQUEEZE_SWITCH_ABS:
+            c = keep
         if c == 0:
+            if held is not None:
+                held.pop(i, None)
             continue
+        if held is not None:
+            held[i] = c
         disp[ks] = (p[i] + cand[c] * SQUEEZE_LEAD_S)[None, :] - r.target[ks]
         changed = True
     return replace(r, disp=disp) if changed else r
@@ -326,6 +390,7 @@ class Level2Stage:
         self._cert_action = "as_requested"
         self._cert_t = -np.inf
         self._active_pairs: set = set()
+        self._squeezes: dict[int, int] = {}       # vehicle row -> held squeeze candidate
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
         self._topo_dirty = True
         self._topo_W = np.zeros((n, n))
@@ -580,9 +645,20 @@ class Level2Stage:
         #    Predictive mode predicts only objects that do not cooperate (UOs, runaway,
         #    broken-down or discarded vehicles); between two controlled members — who both
         #    react and both follow the formation — the paper's rule applies (ours: predicting
-        #    cooperative neighbours 3 m apart makes reactions cascade through a formation).
+        #    cooperative neighbours 3 m apart makes reactions cascade through a formation),
+        #    unless the member is far off its formation velocity (``DODGING_MPS``).
         ov_ctrl = np.where((ov >= 0) & controlled[np.maximum(ov, 0)], ov, -1)
         coop = (ov_ctrl >= 0) if self.cooperative_rule == "paper" else np.zeros(len(ov), bool)
+        if (self.mode == "predictive" and v_ref is not None and DODGING_MPS > 0
+                and coop.any()):
+            # a member far off its formation velocity (dodging, or squeezed) is predicted
+            # like a non-cooperative object: its neighbours see it coming in time
+            dev = v - np.broadcast_to(np.asarray(v_ref, float), (n, 2))
+            fast = np.hypot(dev[:, 0], dev[:, 1]) > DODGING_MPS
+            dodging = coop & fast[np.maximum(ov, 0)]
+            coop &= ~dodging
+            # their reactions anchor at i's own gap point: exogenous nodes, as for UOs
+            ov_ctrl = np.where(dodging, -1, ov_ctrl)
         if len(p_obj) and controlled.any():
             kw = dict(active=controlled, dt=self.dt, v_vehicles=v,
                       sensing_range=self.sensing_range)
@@ -624,7 +700,8 @@ class Level2Stage:
                     followed = (self._topo_W > 0).any(axis=0)     # some member reacts to it
                     r = resolve_squeezes(r, p, v, p_obj, v_est,
                                          (ov_ctrl[r.j] < 0) & ~followed[r.i],
-                                         self.alert_radius, self.params)
+                                         self.alert_radius, self.params,
+                                         held=self._squeezes)
         else:
             r = Reactions.empty(2)
         self._active_pairs = {(self.ids[a], int(o)) for a, o in
@@ -658,6 +735,14 @@ class Level2Stage:
         rv_index = self._row[self.topology.rv] if self.topology.rv in self._row else 0
         roles = tuple("rv" if (vid == self.topology.rv and members[k]) else
                       "nrv" if members[k] else "discarded" for k, vid in enumerate(self.ids))
+        extra_a = np.zeros((len(r), 2))
+        if self.mode == "predictive" and len(r) and REACT_ACCEL_FRAC > 0:
+            pred = ov_ctrl[r.j] < 0
+            sv = r.target + r.disp - p[r.i]
+            sn = np.hypot(sv[:, 0], sv[:, 1])
+            T = np.maximum(r.t_ca * REACT_T_FRAC, REACT_T_MIN_S)
+            mag = np.minimum(REACT_ACCEL_FRAC * self.max_accel[r.i], 2.0 * sn / (T * T))
+            extra_a = np.where(pred[:, None], sv * (mag / np.maximum(sn, 1e-12))[:, None], 0.0)
         return Level2Output(coupling, rv_index, controlled, override, r.i.copy(),
                             r.target.copy(), r.target_v.copy(), r.disp.copy(), r.w.copy(),
-                            events, roles, reset, members, r)
+                            events, roles, reset, members, r, extra_a)

@@ -524,9 +524,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                 if len(o.extra_i) and stage.mode == "predictive":
                     # a reacting vehicle gets the feed-forward in the formation's share of
                     # its weights (at full strength it fights a braking reaction)
-                    fw = o.coupling.row_weight + o.coupling.w_ref
-                    xw = np.bincount(o.extra_i, weights=o.extra_w, minlength=n)
-                    aff = aff * (fw / np.maximum(fw + xw, 1e-12))[:, None]
+                    aff = o.feed_forward(aff)
                 e, ed = formation_error(o.coupling, Ps, V, sl, slv, plan.ref_p[k], plan.ref_v[k],
                                         extra_i=o.extra_i, extra_target=o.extra_target,
                                         extra_target_v=o.extra_target_v, extra_disp=o.extra_disp,

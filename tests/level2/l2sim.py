@@ -158,7 +158,10 @@ def run(mission, *, dt: float = 1 / 60, t_end: float | None = None, params=None,
                                    extra_w=out.extra_w, active=out.controlled)
         if out.reset_controller.any():
             ctrl.reset(np.flatnonzero(out.reset_controller))
-        u = ctrl.step(e, e_dot, v, active=out.controlled)
+        # as executor/runtime.py: no plan feed-forward on the straight route at constant speed,
+        # a reacting vehicle's predictive reactions' feed-forward
+        a_ff = out.feed_forward(np.zeros_like(p)) if stage.mode == "predictive" else None
+        u = ctrl.step(e, e_dot, v, a_ff, active=out.controlled)
         u = np.where(out.controlled[:, None], u, out.override_accel)
         p = p + v * dt + 0.5 * u * dt * dt
         v = v + u * dt

@@ -286,3 +286,86 @@ def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
     one = r.select(np.array([True, False]))
     assert resolve_squeezes(one, p, v, p_obj, v_obj, np.ones(1, bool), np.array([R]),
                             DEFAULT_PREDICTIVE) is one
+
+
+def test_resolve_squeezes_hold_keeps_the_squeeze_until_one_reaction_is_left() -> None:
+    from executor.avoidance import DEFAULT_PREDICTIVE, fleet_reactions
+    from executor.level2 import resolve_squeezes
+
+    p = np.zeros((1, 2))
+    v = np.zeros((1, 2))
+    p_obj = np.array([[0.0, 0.0], [-3.0, 1.0], [3.75, -1.0]])
+    v_obj = np.array([[0.0, 0.0], [1.5, 0.0], [-1.5, 0.0]])
+    isveh = np.array([True, False, False])
+    r = fleet_reactions(p, R, p_obj, isveh, None, mode="predictive", v_objects_est=v_obj,
+                        v_vehicles=v, params=DEFAULT_PREDICTIVE)
+    held: dict[int, int] = {}
+    out = resolve_squeezes(r, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                           DEFAULT_PREDICTIVE, held=held)
+    assert set(held) == {0} and held[0] > 0
+    d0 = out.target + out.disp
+    # the same reactions with side-steps that no longer cancel (both point one way): the
+    # entry test alone would leave them; the held squeeze keeps one common point
+    same = replace(r, disp=np.abs(r.disp))
+    assert resolve_squeezes(same, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                            DEFAULT_PREDICTIVE) is same
+    kept = resolve_squeezes(same, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                            DEFAULT_PREDICTIVE, held=held)
+    np.testing.assert_allclose(kept.target + kept.disp, d0, atol=TOL)
+    # one reaction left: the hold ends and the reaction is returned unchanged
+    one = r.select(np.array([True, False]))
+    assert resolve_squeezes(one, p, v, p_obj, v_obj, np.ones(1, bool), np.array([R]),
+                            DEFAULT_PREDICTIVE, held=held) is one
+    assert held == {}
+
+
+def test_feed_forward_weighted_mean_of_plan_and_reactions() -> None:
+    from executor.level2 import REACT_ACCEL_FRAC, REACT_T_FRAC, REACT_T_MIN_S
+
+    m = mission(TRI, uos=(UOSpec(id=101, t_spawn=0.0, radius=0.5, position=(4.0, 0.6),
+                                 velocity=(-1.5, 0.0)),))
+    st = Level2Stage(m, m.ids, PAPER_GAINS, 1 / 60)
+    p = slots(m)
+    v = np.zeros_like(p)
+    for k in range(10):                # the UO's velocity is estimated from its positions
+        t = k / 60
+        o = st.step(t, p, v, None, np.ones(1, bool), np.array([[4.0 - 1.5 * t, 0.6]]),
+                    v_ref=np.zeros(2))
+    assert len(o.extra_i) >= 1 and 1 in o.extra_i.tolist()       # vehicle 2 (row 1)
+    k = int(np.flatnonzero(o.extra_i == 1)[0])
+    r = o.reactions
+    s = r.target[k] + r.disp[k] - p[1]
+    T = max(r.t_ca[k] * REACT_T_FRAC, REACT_T_MIN_S)
+    mag = min(REACT_ACCEL_FRAC * 3.0, 2 * np.linalg.norm(s) / T ** 2)
+    np.testing.assert_allclose(o.extra_accel[k], s / np.linalg.norm(s) * mag, atol=1e-12)
+    a_plan = np.array([[0.1, 0.0], [0.2, -0.1], [0.0, 0.3]])
+    ff = o.feed_forward(a_plan)
+    fw = o.coupling.row_weight + o.coupling.w_ref
+    for row in range(3):
+        ks = np.flatnonzero(o.extra_i == row)
+        want = (a_plan[row] * fw[row] + (o.extra_w[ks, None] * o.extra_accel[ks]).sum(0)) / (
+            fw[row] + o.extra_w[ks].sum())
+        np.testing.assert_allclose(ff[row], want, atol=1e-12)
+    # paper mode: no reaction feed-forward
+    mp = replace(m, avoidance="paper")
+    op = Level2Stage(mp, mp.ids, PAPER_GAINS, 1 / 60).step(
+        0.0, p, v, None, np.ones(1, bool), np.array([[0.5, 0.6]]), v_ref=np.zeros(2))
+    assert len(op.extra_i) and not op.extra_accel.any()
+
+
+@pytest.mark.parametrize("speed, reacts", [(0.3, False), (1.5, True)])
+def test_member_far_off_its_formation_velocity_is_predicted(speed: float, reacts: bool) -> None:
+    from executor.level2 import DODGING_MPS
+
+    assert 0.3 < DODGING_MPS < 1.5
+    m = mission(TRI)
+    st = Level2Stage(m, m.ids, PAPER_GAINS, 1 / 60)
+    p = slots(m)                       # 1 at (-3, 3), 2 at (0, 0): 4.2 m apart
+    v = np.zeros_like(p)
+    v[0] = speed * np.array([1.0, -1.0]) / np.sqrt(2.0)          # 1 heads straight at 2
+    o = st.step(0.0, p, v, v_ref=np.zeros(2))
+    r = o.reactions
+    hit = (r.i == 1) & (r.j == 0)      # vehicle 2 reacts to vehicle 1 (object row 0)
+    assert bool(hit.any()) is reacts
+    if reacts:                         # predicted (outside the alert circle), with feed-forward
+        assert r.dist[hit][0] > R and np.linalg.norm(o.extra_accel[hit][0]) > 0
