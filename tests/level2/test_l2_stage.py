@@ -257,11 +257,11 @@ def test_prediction_velocity_keeps_sideways_deviation_only() -> None:
     np.testing.assert_allclose(prediction_velocity(v[:2], np.array([2.0, 0.0])), vp[:2], atol=TOL)
 
 
-def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
+def _squeeze_scene():
+    """A vehicle at rest; two UOs crossing 1.0 m to its left and right, 2 s and 2.5 s ahead.
+    Returns p, v, p_obj, v_obj and the predictive reactions."""
     from executor.avoidance import DEFAULT_PREDICTIVE, fleet_reactions
-    from executor.level2 import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
 
-    # vehicle at rest; two UOs crossing 1.0 m to its left and right, 2 s and 2.5 s ahead
     p = np.zeros((1, 2))
     v = np.zeros((1, 2))
     p_obj = np.array([[0.0, 0.0], [-3.0, 1.0], [3.75, -1.0]])
@@ -269,6 +269,14 @@ def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
     isveh = np.array([True, False, False])
     r = fleet_reactions(p, R, p_obj, isveh, None, mode="predictive", v_objects_est=v_obj,
                         v_vehicles=v, params=DEFAULT_PREDICTIVE)
+    return p, v, p_obj, v_obj, r
+
+
+def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
+    from executor.avoidance import DEFAULT_PREDICTIVE
+    from executor.level2 import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
+
+    p, v, p_obj, v_obj, r = _squeeze_scene()
     assert len(r) == 2
     step = r.target + r.disp - p[0]
     assert step[0] @ step[1] < 0                         # the side-steps point apart
@@ -289,16 +297,10 @@ def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
 
 
 def test_resolve_squeezes_hold_keeps_the_squeeze_until_one_reaction_is_left() -> None:
-    from executor.avoidance import DEFAULT_PREDICTIVE, fleet_reactions
+    from executor.avoidance import DEFAULT_PREDICTIVE
     from executor.level2 import resolve_squeezes
 
-    p = np.zeros((1, 2))
-    v = np.zeros((1, 2))
-    p_obj = np.array([[0.0, 0.0], [-3.0, 1.0], [3.75, -1.0]])
-    v_obj = np.array([[0.0, 0.0], [1.5, 0.0], [-1.5, 0.0]])
-    isveh = np.array([True, False, False])
-    r = fleet_reactions(p, R, p_obj, isveh, None, mode="predictive", v_objects_est=v_obj,
-                        v_vehicles=v, params=DEFAULT_PREDICTIVE)
+    p, v, p_obj, v_obj, r = _squeeze_scene()
     held: dict[int, int] = {}
     out = resolve_squeezes(r, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
                            DEFAULT_PREDICTIVE, held=held)
