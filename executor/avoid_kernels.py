@@ -89,6 +89,19 @@ def _pair_distance(po: np.ndarray, ov: np.ndarray, a: np.ndarray, b: np.ndarray,
     return -1.0
 
 
+@njit(cache=True, inline="always")
+def _keep_pair(ib: np.ndarray, jb: np.ndarray, db: np.ndarray, k: int, i: int, j: int,
+               dist: float) -> int:
+    """Append the candidate (i, j, dist) at row k when dist >= 0 (``_pair_distance``'s
+    "no candidate" is negative); returns the new row count."""
+    if dist >= 0.0:
+        ib[k] = i
+        jb[k] = j
+        db[k] = dist
+        return k + 1
+    return k
+
+
 @njit(cache=True)
 def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
                     b: np.ndarray, cap: np.ndarray, act: np.ndarray, brute_max_pairs: int
@@ -137,12 +150,8 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
                 ib, jb, db = _grow(ib, jb, db, k, k + m)
             xi, yi = pv[i, 0], pv[i, 1]
             for j in range(m):
-                dist = _pair_distance(po, ov, a, b, cap, i, j, xi, yi)
-                if dist >= 0.0:
-                    ib[k] = i
-                    jb[k] = j
-                    db[k] = dist
-                    k += 1
+                k = _keep_pair(ib, jb, db, k, i, j,
+                               _pair_distance(po, ov, a, b, cap, i, j, xi, yi))
         return ib[:k].copy(), jb[:k].copy(), db[:k].copy()
 
     # two uniform grids: slow objects (b_j <= bmax / 2, e.g. the formation) and fast ones
@@ -230,12 +239,8 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
                 base = goff[g] + cy * gnx[g]
                 for q in range(start[base + rng[g, 0]], start[base + rng[g, 1] + 1]):
                     j = objs[q]
-                    dist = _pair_distance(po, ov, a, b, cap, i, j, xi, yi)
-                    if dist >= 0.0:
-                        ib[k] = i
-                        jb[k] = j
-                        db[k] = dist
-                        k += 1
+                    k = _keep_pair(ib, jb, db, k, i, j,
+                                   _pair_distance(po, ov, a, b, cap, i, j, xi, yi))
         _sort_segment(jb, db, seg, k)
     return ib[:k].copy(), jb[:k].copy(), db[:k].copy()
 

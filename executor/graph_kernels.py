@@ -11,6 +11,21 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, inline="always")
+def _visit(w: int, nxt: int, sp: int, csp: int, index: np.ndarray, low: np.ndarray,
+           stack: np.ndarray, onstack: np.ndarray, cs_node: np.ndarray, cs_edge: np.ndarray,
+           ptr: np.ndarray) -> tuple[int, int, int]:
+    """Tarjan's first visit of node w: number it, push it on the component stack and on
+    the DFS call stack. Returns the new (nxt, sp, csp)."""
+    index[w] = nxt
+    low[w] = nxt
+    stack[sp] = w
+    onstack[w] = True
+    cs_node[csp] = w
+    cs_edge[csp] = ptr[w]
+    return nxt + 1, sp + 1, csp + 1
+
+
 @njit(cache=True)
 def scc_labels(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray]:
     """Strongly connected components of the directed graph src[e] -> dst[e] on n nodes
@@ -42,15 +57,8 @@ def scc_labels(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarra
     for s in range(n):
         if index[s] != -1:
             continue
-        index[s] = nxt
-        low[s] = nxt
-        nxt += 1
-        stack[sp] = s
-        sp += 1
-        onstack[s] = True
-        cs_node[0] = s
-        cs_edge[0] = ptr[s]
-        csp = 1
+        nxt, sp, csp = _visit(s, nxt, sp, 0, index, low, stack, onstack, cs_node, cs_edge,
+                              ptr)
         while csp > 0:
             v = cs_node[csp - 1]
             e = cs_edge[csp - 1]
@@ -58,15 +66,8 @@ def scc_labels(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarra
                 cs_edge[csp - 1] = e + 1
                 w = adj[e]
                 if index[w] == -1:
-                    index[w] = nxt
-                    low[w] = nxt
-                    nxt += 1
-                    stack[sp] = w
-                    sp += 1
-                    onstack[w] = True
-                    cs_node[csp] = w
-                    cs_edge[csp] = ptr[w]
-                    csp += 1
+                    nxt, sp, csp = _visit(w, nxt, sp, csp, index, low, stack, onstack,
+                                          cs_node, cs_edge, ptr)
                 elif onstack[w] and index[w] < low[v]:
                     low[v] = index[w]
             else:
