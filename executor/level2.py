@@ -89,10 +89,14 @@ DODGING_MPS = 0.5
 #: s, T = max(REACT_T_FRAC t_ca, REACT_T_MIN_S): done by a fraction of the time left to the
 #: closest approach. The feedback cannot deliver it: the desired point moves with the
 #: vehicle (no error rate) and the reference governor keeps the error in its linear range,
-#: ~0.4 m/s^2 measured. Scale bench seeds 0-9, with the squeeze hold and DODGING_MPS:
-#: T_FRAC 1.0 -> 1 entry, 0.7 -> 2 (seed 9; seeds 0-8 clean); the 20-vehicle scenario's
-#: margin 1.0 -> -0.13 (an entry), 0.7 -> +0.10, 0.5 -> +0.01 m.
-REACT_ACCEL_FRAC = 0.5
+#: ~0.4 m/s^2 measured. Scale bench seeds 0-9, with the squeeze hold and DODGING_MPS and
+#: ACCEL_FRAC 0.5: T_FRAC 1.0 -> 1 entry, 0.7 -> 2, 0.8 -> 10 and 4 contacts (seeds 0-14);
+#: the 20-vehicle scenario's margin 1.0 -> -0.13 (an entry), 0.7 -> +0.10, 0.5 -> +0.01 m.
+#: With T_FRAC 0.7, ACCEL_FRAC 0.5 / 0.6 / 0.7 / 0.8 on seeds 0-24: 8 entries and a
+#: contact / 5 / 4 / 6 entries. The 20-vehicle scenario in real PyBullet (tests/scenarios):
+#: margin 0.201 / 0.207 / -0.007 (2 entries) / 0.189 m, 1.0 -> -0.30: outcomes in dense
+#: traffic are not monotonic in the gains, so they are judged on many seeds, not one.
+REACT_ACCEL_FRAC = 0.6
 REACT_T_FRAC = 0.7
 REACT_T_MIN_S = 0.25
 
