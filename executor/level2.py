@@ -121,6 +121,8 @@ class Level2Output:
     reactions : the applied Reactions (diagnostics).
     extra_accel : (K, 2) float [m/s^2], each reaction's feed-forward (predictive reactions
         to non-cooperative objects, ``REACT_ACCEL_FRAC``; zero otherwise).
+    evade_accel : (N, 2) float [m/s^2], last-resort evasion (executor/evasion.py; predictive
+        mode), NaN where the vehicle keeps its controller; None when off.
     """
 
     coupling: Coupling
@@ -138,6 +140,18 @@ class Level2Output:
     members: np.ndarray
     reactions: Reactions = field(repr=False, default_factory=Reactions.empty)
     extra_accel: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    evade_accel: np.ndarray | None = field(repr=False, default=None)
+
+    def command(self, u: np.ndarray) -> np.ndarray:
+        """(N, 2) acceleration [m/s^2] to apply: the controller's ``u`` for the controlled
+        vehicles, ``override_accel`` for the others, ``evade_accel`` where a controlled
+        vehicle evades (executor/evasion.py)."""
+        u = np.where(self.controlled[:, None], u, self.override_accel)
+        if self.evade_accel is not None:
+            ev = ~np.isnan(self.evade_accel[:, 0])
+            if ev.any():
+                u = np.where(ev[:, None], self.evade_accel, u)
+        return u
 
     def feed_forward(self, a_plan: np.ndarray) -> np.ndarray:
         """(N, 2) feed-forward acceleration [m/s^2] of every vehicle for the controller.
@@ -227,31 +241,42 @@ def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
 
 def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
                      v_obj: np.ndarray, predictive: np.ndarray, alert_radius: np.ndarray,
-                     params: PredictiveParams, held: dict[int, int] | None = None
-                     ) -> Reactions:
+                     params: PredictiveParams, held: dict[int, np.ndarray] | None = None,
+                     v_ref: np.ndarray | None = None) -> Reactions:
     """One common desired point for a vehicle whose predictive side-steps conflict.
 
     A weighted mean of two side-steps pointing apart (two intruders passing on opposite
     sides) cancels, and the vehicle stays in the squeeze. For every vehicle with at least two
     ``predictive`` reactions whose shift directions point apart (negative dot product) and
     cancel (|sum_k w_k s_k| < ``SQUEEZE_CANCEL`` sum_k w_k |s_k|, s_k the side-steps; a
-    weak second reaction leaves the strong one alone), a velocity change is chosen from
-    ``SQUEEZE_SPEEDS_MPS`` x 16 directions (and none): the
-    vehicle is assumed to reach it at ``SQUEEZE_ACCEL``; each intruder keeps its estimated
-    velocity over the horizon; cost = 10 x sum of squared gap deficits (gap r_V (1 + margin)
-    minus the smallest predicted distance) + ``SQUEEZE_SPEED_COST`` |dv|^2; the first
-    minimum wins (deterministic). Every such reaction of the vehicle then aims at
-    p_i + dv ``SQUEEZE_LEAD_S`` (weights unchanged). Others are returned unchanged.
+    weak second reaction leaves the strong one alone), a velocity is chosen for the vehicle:
+    its formation velocity ``v_ref`` (the "none" candidate) or ``v_ref`` plus one of
+    ``SQUEEZE_SPEEDS_MPS`` x 16 directions. The vehicle is assumed to reach it from its
+    current velocity at ``SQUEEZE_ACCEL``; each intruder keeps its estimated velocity over
+    the horizon; cost = 10 x sum of squared gap deficits (gap r_V (1 + margin) minus the
+    smallest predicted distance) + ``SQUEEZE_SPEED_COST`` |u - v_ref|^2; the first minimum
+    wins (deterministic). Every such reaction of the vehicle then aims at
+    p_i + (u - v_i) ``SQUEEZE_LEAD_S`` with a gap point moving at u (``target_v``; weights
+    unchanged). Others are returned unchanged. Without ``v_ref`` the candidates are taken
+    about the current velocity.
 
-    With ``held`` (a dict vehicle row -> candidate index, updated in place; the stage keeps
-    one across steps) a squeeze, once entered, is kept while the vehicle has at least two
-    predictive reactions, without the entry test, and its velocity change is kept unless
-    it costs more than ``SQUEEZE_SWITCH`` x the cheapest plus ``SQUEEZE_SWITCH_ABS``; it
-    ends when the cheapest change is none. Without it the entry test sits on its edge in
-    a squeeze, the desired point flips between the common point and the separate
-    side-steps every few steps and the vehicle follows neither (100-vehicle scale bench,
-    seeds 0-9: 8 entries and a contact without the hold, 1 with it; the squeeze costs use
-    the actual velocity: with ``prediction_velocity`` the 20-vehicle scenario had 4).
+    The candidates are anchored at v_ref, not at the current velocity, so a squeeze never
+    takes a vehicle more than max(``SQUEEZE_SPEEDS_MPS``) off its formation velocity. About
+    the current velocity, re-chosen step after step, "brake by 0.5 m/s" was chosen again
+    and again against a UO ahead moving the same way (each brake pushes the encounter past
+    the horizon, which the cost rewards): a vehicle went from 2.06 to -0.43 m/s, fell 10 m
+    behind its slot and raced back at 4 m/s into the next UO (scale bench, seed 13).
+
+    With ``held`` (a dict vehicle row -> (2,) velocity u [m/s], updated in place; the stage
+    keeps one across steps) a squeeze, once entered, is kept while the vehicle has at least
+    two predictive reactions, without the entry test; its velocity is kept (one more
+    candidate, the change still needed to reach it) unless it costs more than
+    ``SQUEEZE_SWITCH`` x the cheapest candidate plus ``SQUEEZE_SWITCH_ABS``; the hold ends
+    when the cheapest is "none". Without the hold the entry test sits on its edge in a
+    squeeze, the desired point flips between the common point and the separate side-steps
+    every few steps and the vehicle follows neither (100-vehicle scale bench, seeds 0-9: 8
+    entries and a contact without the hold, 1 with it). The squeeze costs use the actual
+    velocity: with ``prediction_velocity`` the 20-vehicle scenario had 4 entries.
 
     Parameters
     ----------
@@ -260,6 +285,7 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     p_obj, v_obj : (M, 2) float [m], [m/s], sensed object positions and estimated velocities.
     predictive : (K,) bool, the predictive reactions among ``r``.
     alert_radius : (N,) float [m]. params : PredictiveParams (horizon, margin).
+    v_ref : (2,) or (N, 2) float [m/s], the formation velocity of each vehicle (optional).
     """
     ii = r.i[predictive]
     uniq, cnt = np.unique(ii, return_counts=True)
@@ -274,13 +300,10 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     dirs = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
     unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
     cand = np.vstack([np.zeros((1, 2))] + [s * unit for s in SQUEEZE_SPEEDS_MPS])
-    dvn = np.hypot(cand[:, 0], cand[:, 1])
-    tau = dvn / SQUEEZE_ACCEL                      # time to reach the new velocity [s]
-    tt = tg[None, :]
-    frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
-                    0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
-    own = cand[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
+    nc = len(cand)
+    base = v if v_ref is None else np.broadcast_to(np.asarray(v_ref, float), v.shape)
     disp = r.disp.copy()
+    target_v = r.target_v.copy()
     changed = False
     for i in multi.tolist():
         ks = np.flatnonzero((r.i == i) & predictive)
@@ -294,26 +317,38 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
             if (float(np.hypot(*(wk[:, None] * sv).sum(axis=0)))
                     >= SQUEEZE_CANCEL * float((wk * np.hypot(sv[:, 0], sv[:, 1])).sum())):
                 continue
+        # candidate velocities about the base (formation) velocity, and the held one
+        U = base[i] + cand
+        if keep is not None:
+            U = np.vstack([U, np.asarray(keep, float)[None, :]])
+        dv = U - v[i]                                  # change still needed [m/s]
+        tau = np.hypot(dv[:, 0], dv[:, 1]) / SQUEEZE_ACCEL
+        tt = tg[None, :]
+        frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
+                        0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
+        own = dv[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
         gap = float(alert_radius[i]) * (1.0 + params.margin)
-        cost = SQUEEZE_SPEED_COST * dvn * dvn
+        off = U - base[i]
+        cost = SQUEEZE_SPEED_COST * (off[:, 0] ** 2 + off[:, 1] ** 2)
         for k in ks.tolist():
             j = int(r.j[k])
             rel = ((p_obj[j] - p[i])[None, None, :] + (v_obj[j] - v[i])[None, None, :]
                    * tg[None, :, None] - own)
             dmin = np.sqrt((rel * rel).sum(axis=-1)).min(axis=1)
             cost = cost + 10.0 * np.maximum(gap - dmin, 0.0) ** 2
-        c = int(np.argmin(cost))
-        if keep is not None and cost[keep] <= SQUEEZE_SWITCH * cost[c] + SQUEEZE_SWITCH_ABS:
-            c = keep
-        if c == 0:
+        c = int(np.argmin(cost[:nc]))
+        if keep is not None and cost[-1] <= SQUEEZE_SWITCH * cost[c] + SQUEEZE_SWITCH_ABS:
+            c = nc
+        elif c == 0:
             if held is not None:
                 held.pop(i, None)
             continue
         if held is not None:
-            held[i] = c
-        disp[ks] = (p[i] + cand[c] * SQUEEZE_LEAD_S)[None, :] - r.target[ks]
+            held[i] = U[c].copy()
+        disp[ks] = (p[i] + dv[c] * SQUEEZE_LEAD_S)[None, :] - r.target[ks]
+        target_v[ks] = U[c][None, :]
         changed = True
-    return replace(r, disp=disp) if changed else r
+    return replace(r, disp=disp, target_v=target_v) if changed else r
 
 
 class Level2Stage:
@@ -339,6 +374,9 @@ class Level2Stage:
         member reacts to. A vehicle others follow (the RV of a leader-follower star) is left
         out: its velocity change drags every follower along (measured: the 20-vehicle
         scenario's RV, 0 -> 7 danger entries).
+    evasion : predictive mode only — run the last-resort evasion (``executor/evasion.py``):
+        a controlled vehicle in imminent danger its controller does not prevent leaves the
+        controller (``Level2Output.evade_accel``, events evasion_start / evasion_end).
 
     Vehicles sense every body in the world (other vehicles, present UOs) within their
     ``sensing_range``, positions only, with ``sensor_noise_m`` Gaussian noise (one draw per
@@ -351,8 +389,10 @@ class Level2Stage:
                  params: PredictiveParams = DEFAULT_PREDICTIVE,
                  rng: np.random.Generator | None = None,
                  cooperative_rule: str = "paper", cooperative_weight: float = 4.0,
-                 cooperative_radius: float = 1.0, resolve_squeezes: bool = True) -> None:
+                 cooperative_radius: float = 1.0, resolve_squeezes: bool = True,
+                 evasion: bool = True) -> None:
         self.mission = mission
+        self.evasion = bool(evasion)
         self.cooperative_rule = cooperative_rule
         self.cooperative_weight = float(cooperative_weight)
         self.cooperative_radius = float(cooperative_radius)
@@ -394,7 +434,10 @@ class Level2Stage:
         self._cert_action = "as_requested"
         self._cert_t = -np.inf
         self._active_pairs: set = set()
-        self._squeezes: dict[int, int] = {}       # vehicle row -> held squeeze candidate
+        self._squeezes: dict[int, np.ndarray] = {}  # vehicle row -> held squeeze velocity
+        self._evading = np.zeros(n, bool)
+        self._v_prev: np.ndarray | None = None     # velocities at the previous step
+        self._t_prev = 0.0
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
         self._topo_dirty = True
         self._topo_W = np.zeros((n, n))
@@ -700,26 +743,26 @@ class Level2Stage:
                         rr = replace(rr, w=np.full(len(rr), self.cooperative_weight))
                     parts.append(replace(rr, j=sel[rr.j].astype(np.intp)))
                 r = _concat(parts)
+                if v_ref is not None and len(r):
+                    # the gap point moves with i as long as i's speed relative to the
+                    # formation is at most DODGE_SPEED_MPS; any excess is damped (a dodging
+                    # vehicle cannot run off). A squeeze sets its own (resolve_squeezes).
+                    vr = np.broadcast_to(np.asarray(v_ref, float), (n, 2))[r.i]
+                    rel = v[r.i] - vr
+                    nr = np.linalg.norm(rel, axis=1, keepdims=True)
+                    tv = vr + rel * np.minimum(1.0, DODGE_SPEED_MPS / np.maximum(nr, 1e-12))
+                    pred = (ov_ctrl[r.j] < 0)[:, None]
+                    r = replace(r, target_v=np.where(pred, tv, r.target_v))
                 if self.resolve_squeezes and len(r):
                     followed = (self._topo_W > 0).any(axis=0)     # some member reacts to it
                     r = resolve_squeezes(r, p, v, p_obj, v_est,
                                          (ov_ctrl[r.j] < 0) & ~followed[r.i],
                                          self.alert_radius, self.params,
-                                         held=self._squeezes)
+                                         held=self._squeezes, v_ref=v_ref)
         else:
             r = Reactions.empty(2)
         self._active_pairs = {(self.ids[a], int(o)) for a, o in
                               zip(r.i.tolist(), oids[r.j].tolist())}
-
-        if v_ref is not None and self.mode == "predictive" and len(r):
-            # the gap point moves with i as long as i's speed relative to the formation is
-            # at most DODGE_SPEED_MPS; any excess is damped (a dodging vehicle cannot run off)
-            vr = np.broadcast_to(np.asarray(v_ref, float), (n, 2))[r.i]
-            rel = v[r.i] - vr
-            nr = np.linalg.norm(rel, axis=1, keepdims=True)
-            tv = vr + rel * np.minimum(1.0, DODGE_SPEED_MPS / np.maximum(nr, 1e-12))
-            pred = (ov_ctrl[r.j] < 0)[:, None]
-            r = replace(r, target_v=np.where(pred, tv, r.target_v))
 
         # 5. augmented-topology certificate and documented fallback. Paper-rule reactions
         #    to controlled members couple i to p_j (internal edges); everything else is an
@@ -747,6 +790,27 @@ class Level2Stage:
             T = np.maximum(r.t_ca * REACT_T_FRAC, REACT_T_MIN_S)
             mag = np.minimum(REACT_ACCEL_FRAC * self.max_accel[r.i], 2.0 * sn / (T * T))
             extra_a = np.where(pred[:, None], sv * (mag / np.maximum(sn, 1e-12))[:, None], 0.0)
+        evade = None
+        if self.mode == "predictive" and self.evasion and v_est is not None:
+            from executor.evasion import evasion_accel
+
+            orad = np.r_[self.radius[vrow], self.uo_radius[urow]] if m else self.radius[vrow]
+            # each vehicle's current acceleration, from its velocity one step ago
+            a_now = (np.zeros_like(v) if self._v_prev is None
+                     else (v - self._v_prev) / max(t - self._t_prev, 1e-9))
+            self._v_prev, self._t_prev = v.copy(), t
+            evade = evasion_accel(p, v, controlled, self.danger_radius, self.max_accel,
+                                  self.max_speed, p_obj, v_est, orad, ov,
+                                  evading=self._evading, dt=self.dt, a_now=a_now,
+                                  sensing_range=self.sensing_range)
+            now = ~np.isnan(evade[:, 0])
+            for k in np.flatnonzero(now & ~self._evading):
+                events.append({"t": t, "type": "evasion_start", "vehicle": self.ids[k]})
+            for k in np.flatnonzero(self._evading & ~now):
+                events.append({"t": t, "type": "evasion_end", "vehicle": self.ids[k]})
+            # back under its controller: start it afresh from where the evasion left it
+            reset = reset | (self._evading & ~now & controlled)
+            self._evading = now
         return Level2Output(coupling, rv_index, controlled, override, r.i.copy(),
                             r.target.copy(), r.target_v.copy(), r.disp.copy(), r.w.copy(),
-                            events, roles, reset, members, r, extra_a)
+                            events, roles, reset, members, r, extra_a, evade)

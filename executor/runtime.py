@@ -303,6 +303,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                      "waypoint_min_distance_m": wp_min.tolist(),
                      "saturated_fraction": float(sat_steps / max(1, steps_done * n)),
                      "formation_switches": int(evw.counts.get("formation_switch", 0)),
+                     "evasions": int(evw.counts.get("evasion_start", 0)),
                      **extra})
 
     uo_specs = tuple(mission.uos)
@@ -529,8 +530,7 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
                                         extra_i=o.extra_i, extra_target=o.extra_target,
                                         extra_target_v=o.extra_target_v, extra_disp=o.extra_disp,
                                         extra_w=o.extra_w, active=o.controlled)
-                u = ctrl.step(e, ed, V, aff, active=o.controlled)
-                u = np.where(o.controlled[:, None], u, o.override_accel)
+                u = o.command(ctrl.step(e, ed, V, aff, active=o.controlled))
             if evbuf:
                 for ev in evbuf:
                     ev = dict(ev)

@@ -161,8 +161,7 @@ def run(mission, *, dt: float = 1 / 60, t_end: float | None = None, params=None,
         # as executor/runtime.py: no plan feed-forward on the straight route at constant speed,
         # a reacting vehicle's predictive reactions' feed-forward
         a_ff = out.feed_forward(np.zeros_like(p)) if stage.mode == "predictive" else None
-        u = ctrl.step(e, e_dot, v, a_ff, active=out.controlled)
-        u = np.where(out.controlled[:, None], u, out.override_accel)
+        u = out.command(ctrl.step(e, e_dot, v, a_ff, active=out.controlled))
         p = p + v * dt + 0.5 * u * dt * dt
         v = v + u * dt
     res.t = np.array(ts)

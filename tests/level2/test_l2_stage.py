@@ -298,14 +298,18 @@ def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
 
 def test_resolve_squeezes_hold_keeps_the_squeeze_until_one_reaction_is_left() -> None:
     from executor.avoidance import DEFAULT_PREDICTIVE
-    from executor.level2 import resolve_squeezes
+    from executor.level2 import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
 
     p, v, p_obj, v_obj, r = _squeeze_scene()
-    held: dict[int, int] = {}
+    held: dict[int, np.ndarray] = {}
     out = resolve_squeezes(r, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
                            DEFAULT_PREDICTIVE, held=held)
-    assert set(held) == {0} and held[0] > 0
+    assert set(held) == {0}
+    u = held[0].copy()                                   # the held absolute velocity
+    assert np.isclose(np.linalg.norm(u - v[0]), SQUEEZE_SPEEDS_MPS, atol=1e-9).any()
+    np.testing.assert_allclose(out.target_v, np.tile(u, (2, 1)), atol=TOL)
     d0 = out.target + out.disp
+    np.testing.assert_allclose(d0[0], p[0] + u * SQUEEZE_LEAD_S, atol=TOL)
     # the same reactions with side-steps that no longer cancel (both point one way): the
     # entry test alone would leave them; the held squeeze keeps one common point
     same = replace(r, disp=np.abs(r.disp))
@@ -314,11 +318,42 @@ def test_resolve_squeezes_hold_keeps_the_squeeze_until_one_reaction_is_left() ->
     kept = resolve_squeezes(same, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
                             DEFAULT_PREDICTIVE, held=held)
     np.testing.assert_allclose(kept.target + kept.disp, d0, atol=TOL)
+    # part-way to the held velocity: the point asks for the change still needed (held
+    # velocity - current), not the first change again, and moves at the held velocity
+    vh = 0.5 * u[None, :]
+    mid = resolve_squeezes(same, p, vh, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                           DEFAULT_PREDICTIVE, held=dict(held))
+    hnew = dict(held)
+    resolve_squeezes(same, p, vh, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                     DEFAULT_PREDICTIVE, held=hnew)
+    want = p[0] + (hnew[0] - vh[0]) * SQUEEZE_LEAD_S
+    np.testing.assert_allclose(mid.target + mid.disp, np.tile(want, (2, 1)), atol=TOL)
+    np.testing.assert_allclose(mid.target_v, np.tile(hnew[0], (2, 1)), atol=TOL)
     # one reaction left: the hold ends and the reaction is returned unchanged
     one = r.select(np.array([True, False]))
     assert resolve_squeezes(one, p, v, p_obj, v_obj, np.ones(1, bool), np.array([R]),
                             DEFAULT_PREDICTIVE, held=held) is one
     assert held == {}
+
+
+def test_resolve_squeezes_chooses_a_velocity_near_the_formation_velocity() -> None:
+    """With v_ref the candidates are v_ref + dv: a vehicle already 1.8 m/s slower than its
+    formation is never asked to brake further than max(SQUEEZE_SPEEDS_MPS) off v_ref."""
+    from executor.avoidance import DEFAULT_PREDICTIVE
+    from executor.level2 import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
+
+    p, v, p_obj, v_obj, r = _squeeze_scene()
+    v_ref = np.array([[1.8, 0.0]])                      # the vehicle (at rest) lags 1.8 m/s
+    held: dict[int, np.ndarray] = {}
+    out = resolve_squeezes(r, p, v, p_obj, v_obj, np.ones(2, bool), np.array([R]),
+                           DEFAULT_PREDICTIVE, held=held, v_ref=v_ref)
+    assert set(held) == {0}
+    off = np.linalg.norm(held[0] - v_ref[0])
+    assert np.isclose(off, SQUEEZE_SPEEDS_MPS, atol=1e-9).any()
+    assert off <= max(SQUEEZE_SPEEDS_MPS) + 1e-9
+    want = p[0] + (held[0] - v[0]) * SQUEEZE_LEAD_S
+    np.testing.assert_allclose(out.target + out.disp, np.tile(want, (2, 1)), atol=TOL)
+    np.testing.assert_allclose(out.target_v, np.tile(held[0], (2, 1)), atol=TOL)
 
 
 def test_feed_forward_weighted_mean_of_plan_and_reactions() -> None:

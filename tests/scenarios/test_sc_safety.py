@@ -65,3 +65,15 @@ def test_mission_completed_and_ok(scenario, key):
     assert "failures" not in s
     ends = r.of_type("mission_end")
     assert len(ends) == 1 and ends[0]["completed"] is True and ends[0]["goal_reached"] is True
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_evasions_are_counted_and_paper_mode_has_none(scenario, key):
+    # the last-resort evasion (executor/evasion.py) is an event pair per episode and a
+    # summary count; the paper rule (avoidance: paper) never uses it
+    r = scenario(key)
+    starts, ends = r.of_type("evasion_start"), r.of_type("evasion_end")
+    assert r.summary["evasions"] == len(starts)
+    assert len(starts) - 1 <= len(ends) <= len(starts)      # the last may outlast the run
+    if r.mission.avoidance == "paper" and "@" not in key:
+        assert starts == []

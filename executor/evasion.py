@@ -1,0 +1,217 @@
+"""Last-resort evasion: a safety filter under Level 2's predictive mode (our addition).
+
+The predictive extension (executor/level2.py) reacts to an intruder by moving the vehicle's
+desired point; the formation controller then follows it, through its reference governor
+and within the feed-forward's share of max_accel. In dense traffic that is sometimes too
+little, too late: two intruders at once, or a vehicle coming back to its slot into the next
+one (100-vehicle scale bench: a few entries, 0.01-0.08 m deep, in 25 seeds).
+
+This filter looks at every controlled vehicle's neighbourhood with the vehicles' actual
+velocities and the objects' estimated ones. When an object closing in is predicted, at
+constant velocities, to come within ``danger_radius_i + radius_j + EVADE_MARGIN_M`` in the
+next ``EVADE_HORIZON_S``, and the vehicle's current acceleration held over the horizon does
+not prevent it, the vehicle leaves its controller for that step. It takes the acceleration,
+from none, the current one and ``EVADE_LEVELS`` x max_accel in ``EVADE_DIRS`` directions,
+that keeps the largest clearance to every object in reach over the horizon (other vehicles
+included, so it does not dodge into a neighbour). Among candidates that keep the margin, the
+one closest to the current acceleration wins. The evasion lasts while the threat does, with the trigger widened by
+``EVADE_HOLD_M`` and no longer requiring the object to close in (no chatter at the edge or
+past the closest approach); the controller is reset when it ends.
+
+numpy, with two compiled (numba) kernels loaded on first use: the pair search of
+executor/avoid_kernels.py and the candidate choice of executor/evasion_kernels.py (numpy
+references kept; tests compare the bytes). No PyBullet. Map obstacles are not part of it
+(they are Level 1's: the schedule keeps the formation clear of them).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: look-ahead of the trigger and of the candidate evaluation [s]
+EVADE_HORIZON_S = 1.0
+#: clearance kept beyond the danger bound danger_radius_i + radius_j [m]
+EVADE_MARGIN_M = 0.10
+#: an evasion under way holds while the predicted distance is below bound + margin + this [m]
+EVADE_HOLD_M = 0.10
+#: candidate accelerations: these fractions of max_accel in EVADE_DIRS directions (and none)
+EVADE_LEVELS = (1.0, 0.5)
+EVADE_DIRS = 16
+#: time samples of the candidate evaluation over (0, EVADE_HORIZON_S]: at least this many,
+#: and enough that no object moves more than EVADE_SAMPLE_STEP_M relative to the vehicle
+#: between two (10 fixed samples let a 22 m/s head-on UO slip between them)
+EVADE_SAMPLES = 10
+EVADE_SAMPLE_STEP_M = 0.05
+EVADE_MAX_SAMPLES = 2000
+#: choose among the candidates with the compiled kernel (executor/evasion_kernels.py);
+#: False: the numpy reference (``_choose_numpy``), identical choices, slower
+USE_KERNELS = True
+
+
+def closest_approach(d: np.ndarray, w: np.ndarray, horizon: float) -> tuple[np.ndarray,
+                                                                             np.ndarray]:
+    """Closest approach over [0, horizon] at constant velocities.
+
+    d : (K, 2) relative positions [m] (object - vehicle); w : (K, 2) relative velocities
+    [m/s]. Returns (t*, dmin): (K,) time [s] and distance [m] of the closest approach.
+    """
+    ww = (w * w).sum(axis=1)
+    ts = np.clip(-(d * w).sum(axis=1) / np.maximum(ww, 1e-12), 0.0, horizon)
+    q = d + w * ts[:, None]
+    return ts, np.hypot(q[:, 0], q[:, 1])
+
+
+def clearance(A: np.ndarray, d: np.ndarray, w: np.ndarray, bound: np.ndarray,
+              tg: np.ndarray) -> np.ndarray:
+    """(C,) smallest distance minus bound [m] over objects and samples, for each constant
+    acceleration A (C, 2) of the vehicle; objects at d (K, 2) moving at w (K, 2) relative to
+    it at constant velocity, bounds (K,), sample times tg (T,)."""
+    rel = (d[None, :, None, :] + w[None, :, None, :] * tg[None, None, :, None]
+           - 0.5 * A[:, None, None, :] * (tg * tg)[None, None, :, None])
+    return (np.sqrt((rel * rel).sum(axis=-1)) - bound[None, :, None]).min(axis=(1, 2))
+
+
+def _choose_numpy(vehicles, starts, d, w, bound, dmin, v, an, max_accel, max_speed, was, dt,
+                  A0, H, margin, step, nmin, nmax, out) -> None:
+    """The candidate choice in numpy (the reference of ``evasion_kernels.choose``): for each
+    threatened vehicle, the candidates A0 x max_accel and its current acceleration, limited
+    by max_speed; only objects that some candidate could bring within the margin count (the
+    others cannot change a score clipped at it); samples every ``step`` of relative motion."""
+    for q, i in enumerate(vehicles.tolist()):
+        lo, hi = int(starts[q]), int(starts[q + 1])
+        amax = float(max_accel[i])
+        A = np.vstack([A0 * amax, an[i][None, :]])
+        if dt > 0:
+            vn = v[i][None, :] + A * dt
+            sp = np.hypot(vn[:, 0], vn[:, 1])
+            over = sp > max_speed[i]
+            vn[over] *= (max_speed[i] / sp[over])[:, None]
+            A = (vn - v[i][None, :]) / dt
+        reach = 0.5 * float(np.hypot(A[:, 0], A[:, 1]).max()) * H * H
+        ks = lo + np.flatnonzero(dmin[lo:hi] - reach < bound[lo:hi] + margin)
+        wmax = (float(np.hypot(w[ks, 0], w[ks, 1]).max()) if len(ks) else 0.0) + amax * H
+        ns = int(min(float(nmax), max(float(nmin), math.ceil(H * wmax / step))))
+        tg = H * np.arange(1, ns + 1) / ns
+        if not was[i]:
+            cl = (float(clearance(an[i][None, :], d[ks], w[ks], bound[ks], tg)[0])
+                  if len(ks) else np.inf)
+            if cl >= margin:
+                continue                   # what the vehicle is doing already keeps the margin
+        clear = clearance(A, d[ks], w[ks], bound[ks], tg) if len(ks) else np.full(len(A), np.inf)
+        dev = np.hypot(A[:, 0] - an[i, 0], A[:, 1] - an[i, 1]) / max(amax, 1e-12)
+        score = np.minimum(clear, margin) - 1e-3 * dev
+        out[i] = A[int(np.argmax(score))]
+
+
+def _kernels():
+    """executor.evasion_kernels (numba, imported on first use), or None when disabled."""
+    if not USE_KERNELS:
+        return None
+    from executor import evasion_kernels
+
+    return evasion_kernels
+
+
+def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
+                  danger_radius: np.ndarray, max_accel: np.ndarray, max_speed: np.ndarray,
+                  p_obj: np.ndarray, v_obj: np.ndarray, obj_radius: np.ndarray,
+                  obj_vehicle: np.ndarray, evading: np.ndarray | None = None,
+                  dt: float = 0.0, a_now: np.ndarray | None = None,
+                  sensing_range: np.ndarray | None = None) -> np.ndarray:
+    """(N, 2) evasive acceleration [m/s^2] of each vehicle, NaN where it keeps its controller.
+
+    Parameters
+    ----------
+    p, v : (N, 2) float [m], [m/s], vehicle positions and (actual) velocities.
+    controlled : (N,) bool, vehicles under their controller (only these evade).
+    danger_radius, max_accel, max_speed : (N,) float [m], [m/s^2], [m/s].
+    p_obj, v_obj : (M, 2) float [m], [m/s], sensed objects and their velocities (members'
+        from their broadcast, others estimated).
+    obj_radius : (M,) float [m], body radius of each object.
+    obj_vehicle : (M,) int, the vehicle row an object is (-1 for UOs); a vehicle ignores
+        itself.
+    evading : (N,) bool, vehicles evading at the previous step (hold band), default none.
+    dt : control period [s]; with dt > 0 the acceleration is limited so that
+        |v + a dt| <= max_speed.
+    sensing_range : (N,) float [m], what each vehicle can see (default: unlimited); objects
+        further away are unknown to it.
+    a_now : (N, 2) float [m/s^2], the vehicles' current acceleration (optional). A vehicle
+        not yet evading whose current acceleration, held over the horizon, keeps the margin
+        is left to its controller: a side-step under way is not cut short (l2sim envelope:
+        margins at 20-26 m/s head-on fell from 0.16-0.44 m to the 0.10 m floor without
+        this). Among the candidates that keep the margin the one closest to it wins
+        (default: zero, i.e. the smallest). Triggering on it too (an object the vehicle
+        accelerates towards) made 70-90 of the 100-vehicle bench's vehicles evade 300-580
+        times per run (14 seeds; no entries either way): a held acceleration is too
+        pessimistic a prediction.
+    """
+    p = np.asarray(p, float)
+    v = np.asarray(v, float)
+    n = len(p)
+    out = np.full((n, 2), np.nan)
+    rows = np.flatnonzero(np.asarray(controlled, bool))
+    if not len(rows) or not len(p_obj):
+        return out
+    H = EVADE_HORIZON_S
+    an = np.zeros((n, 2)) if a_now is None else np.asarray(a_now, float)
+    an_n = np.hypot(an[:, 0], an[:, 1])
+    an = an * np.minimum(1.0, max_accel / np.maximum(an_n, 1e-12))[:, None]
+    # candidate pairs: what can come within reach over the horizon, speeds taken relative
+    # to the fleet's mean velocity (|v_i - v_j| <= |v_i - vbar| + |v_j - vbar|), as in
+    # avoidance.fleet_reactions; the same compiled pair search
+    vbar = v[rows].mean(axis=0)
+    s_veh = np.hypot(v[:, 0] - vbar[0], v[:, 1] - vbar[1])
+    s_obj = np.hypot(v_obj[:, 0] - vbar[0], v_obj[:, 1] - vbar[1])
+    ra = ((s_veh + max_accel * H) * H + danger_radius + EVADE_MARGIN_M + EVADE_HOLD_M)
+    rb = s_obj * H + obj_radius
+    cap = (np.full(n, np.inf) if sensing_range is None
+           else np.ascontiguousarray(np.broadcast_to(np.asarray(sensing_range, float), (n,))))
+    act = np.ascontiguousarray(controlled, dtype=bool)
+    ov = np.ascontiguousarray(obj_vehicle, dtype=np.int64)
+    from executor import avoidance
+
+    k = avoidance._kernels()
+    if k is not None:
+        a, j, _ = k.candidate_pairs(np.ascontiguousarray(p), np.ascontiguousarray(p_obj), ov,
+                                    np.ascontiguousarray(ra), np.ascontiguousarray(rb), cap,
+                                    act, avoidance.FLEET_BRUTE_MAX_PAIRS_2D)
+    else:
+        a, j, _ = avoidance._candidates(p, np.asarray(p_obj, float), ov, ra, rb, cap)
+        keep = act[a]
+        a, j = a[keep], j[keep]
+    if not len(a):
+        return out
+    d = p_obj[j] - p[a]
+    w = v_obj[j] - v[a]
+    _, dmin = closest_approach(d, w, H)
+    bound = danger_radius[a] + obj_radius[j]
+    # a new evasion needs an object closing in; one under way holds, in the wider band,
+    # also past the closest approach (else it flickers there, every other step)
+    held = (np.zeros(len(a), bool) if evading is None else np.asarray(evading, bool)[a])
+    band = np.where(held, EVADE_MARGIN_M + EVADE_HOLD_M, EVADE_MARGIN_M)
+    closing = (d * w).sum(axis=1) < 0.0
+    threat = (closing | held) & (dmin < bound + band)
+    if not threat.any():
+        return out
+    dirs = np.linspace(0.0, 2.0 * np.pi, EVADE_DIRS, endpoint=False)
+    unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
+    levels = np.r_[0.0, np.repeat(np.asarray(EVADE_LEVELS, float), EVADE_DIRS)]
+    units = np.vstack([np.zeros((1, 2))] + [unit] * len(EVADE_LEVELS))
+    A0 = np.ascontiguousarray(units * levels[:, None])           # (C0, 2) per unit max_accel
+    vehicles = np.unique(a[threat]).astype(np.int64)
+    sel = np.isin(a, vehicles)                                   # a is sorted by vehicle
+    a, d, w, bound, dmin = a[sel], d[sel], w[sel], bound[sel], dmin[sel]
+    starts = np.searchsorted(a, vehicles).astype(np.int64)
+    starts = np.r_[starts, len(a)].astype(np.int64)
+    was = (np.zeros(n, bool) if evading is None else np.asarray(evading, bool)).copy()
+    args = (vehicles, starts, np.ascontiguousarray(d), np.ascontiguousarray(w),
+            np.ascontiguousarray(bound, dtype=float), np.ascontiguousarray(dmin, dtype=float),
+            np.ascontiguousarray(v), np.ascontiguousarray(an),
+            np.ascontiguousarray(max_accel, dtype=float),
+            np.ascontiguousarray(max_speed, dtype=float), was, float(dt), A0, float(H),
+            EVADE_MARGIN_M, EVADE_SAMPLE_STEP_M, EVADE_SAMPLES, EVADE_MAX_SAMPLES, out)
+    k = _kernels()
+    (k.choose if k is not None else _choose_numpy)(*args)
+    return out

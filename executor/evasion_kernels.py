@@ -1,0 +1,103 @@
+"""Compiled (numba) kernel of the last-resort evasion's candidate choice (executor/evasion.py).
+
+Imported lazily by executor/evasion.py. ``choose`` repeats ``evasion._choose_numpy``'s
+floating-point operations in the same order (no fastmath), so its choices are
+bit-identical to it (tests/level2/test_evasion.py, random scenes). It differs only in
+stopping a candidate's evaluation as soon as it can no longer beat the best one so far.
+Inputs: float64 / int64 / bool C-contiguous arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _clear(d: np.ndarray, w: np.ndarray, bound: np.ndarray, ks: np.ndarray, nk: int,
+           ns: int, H: float, ax: float, ay: float, margin: float, pen: float,
+           best: float) -> tuple[float, bool]:
+    """Smallest distance minus bound over objects ks[:nk] and samples H (s + 1) / ns, the
+    vehicle accelerating at (ax, ay) (``evasion.clearance``'s operations, in its order).
+    Stops early, returning True, once min(clear, margin) - pen <= best (the candidate can
+    no longer win)."""
+    cl = np.inf
+    for kk in range(nk):
+        k = ks[kk]
+        for s in range(ns):
+            t = H * (s + 1) / ns
+            rx = (d[k, 0] + w[k, 0] * t) - (0.5 * ax) * (t * t)
+            ry = (d[k, 1] + w[k, 1] * t) - (0.5 * ay) * (t * t)
+            e = math.sqrt(rx * rx + ry * ry) - bound[k]
+            if e < cl:
+                cl = e
+                if min(cl, margin) - pen <= best:
+                    return cl, True
+    return cl, False
+
+
+@njit(cache=True)
+def choose(vehicles: np.ndarray, starts: np.ndarray, d: np.ndarray, w: np.ndarray,
+           bound: np.ndarray, dmin: np.ndarray, v: np.ndarray, an: np.ndarray,
+           max_accel: np.ndarray, max_speed: np.ndarray, was: np.ndarray, dt: float,
+           A0: np.ndarray, H: float, margin: float, step: float, nmin: int, nmax: int,
+           out: np.ndarray) -> None:
+    """Fill out[i] (row i of vehicles[q]) with its evasive acceleration, or leave NaN.
+    Pairs starts[q]:starts[q + 1] of d / w / bound / dmin belong to vehicles[q]."""
+    c0 = A0.shape[0]
+    A = np.empty((c0 + 1, 2))
+    ks = np.empty(d.shape[0], np.int64)
+    for q in range(vehicles.shape[0]):
+        i = vehicles[q]
+        lo, hi = starts[q], starts[q + 1]
+        amax = max_accel[i]
+        for c in range(c0):
+            A[c, 0] = A0[c, 0] * amax
+            A[c, 1] = A0[c, 1] * amax
+        A[c0, 0] = an[i, 0]
+        A[c0, 1] = an[i, 1]
+        if dt > 0:
+            for c in range(c0 + 1):
+                vx = v[i, 0] + A[c, 0] * dt
+                vy = v[i, 1] + A[c, 1] * dt
+                sp = math.hypot(vx, vy)
+                if sp > max_speed[i]:
+                    f = max_speed[i] / sp
+                    vx = vx * f
+                    vy = vy * f
+                A[c, 0] = (vx - v[i, 0]) / dt
+                A[c, 1] = (vy - v[i, 1]) / dt
+        aeff = 0.0
+        for c in range(c0 + 1):
+            aeff = max(aeff, math.hypot(A[c, 0], A[c, 1]))
+        reach = 0.5 * aeff * H * H
+        nk = 0
+        wmax = 0.0
+        for k in range(lo, hi):
+            if dmin[k] - reach < bound[k] + margin:
+                ks[nk] = k
+                nk += 1
+                wmax = max(wmax, math.hypot(w[k, 0], w[k, 1]))
+        wmax = wmax + amax * H
+        ns = int(min(float(nmax), max(float(nmin), math.ceil(H * wmax / step))))
+        if not was[i]:
+            cl, _ = _clear(d, w, bound, ks, nk, ns, H, an[i, 0], an[i, 1], margin, 0.0,
+                           -np.inf)
+            if cl >= margin:
+                continue
+        best = -np.inf
+        bc = 0
+        for c in range(c0 + 1):
+            dev = math.hypot(A[c, 0] - an[i, 0], A[c, 1] - an[i, 1]) / max(amax, 1e-12)
+            pen = 1e-3 * dev
+            cl, dead = _clear(d, w, bound, ks, nk, ns, H, A[c, 0], A[c, 1], margin, pen, best)
+            if dead:
+                continue
+            sc = min(cl, margin) - pen
+            if sc > best:
+                best = sc
+                bc = c
+        out[i, 0] = A[bc, 0]
+        out[i, 1] = A[bc, 1]

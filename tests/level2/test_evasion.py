@@ -1,0 +1,216 @@
+"""Last-resort evasion (executor/evasion.py): pure numpy, no PyBullet."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from executor.evasion import (EVADE_HORIZON_S, EVADE_MARGIN_M, clearance, closest_approach,
+                              evasion_accel)
+
+DANGER, RADIUS, UO_R, AMAX, VMAX, DT = 0.8, 0.5, 0.5, 3.0, 4.0, 1 / 60
+
+
+def _call(p, v, p_obj, v_obj, obj_radius, obj_vehicle, controlled=None, evading=None):
+    n = len(p)
+    return evasion_accel(np.asarray(p, float), np.asarray(v, float),
+                         np.ones(n, bool) if controlled is None else controlled,
+                         np.full(n, DANGER), np.full(n, AMAX), np.full(n, VMAX),
+                         np.asarray(p_obj, float), np.asarray(v_obj, float),
+                         np.asarray(obj_radius, float), np.asarray(obj_vehicle, np.intp),
+                         evading=evading, dt=DT)
+
+
+def _fly(p, v, uo_p, uo_v, steps):
+    """Vehicles + UOs at constant velocity; the evasion re-evaluated every step (vehicles
+    that do not evade keep their velocity). Returns the smallest vehicle-UO and
+    vehicle-vehicle centre distances [m], the steps spent evading and the evasions started."""
+    p, v = np.array(p, float), np.array(v, float)
+    uo_p, uo_v = np.array(uo_p, float), np.array(uo_v, float)
+    n, m = len(p), len(uo_p)
+    dmin_uo = dmin_vv = np.inf
+    evading = np.zeros(n, bool)
+    n_ev = starts = 0
+    for _ in range(steps):
+        a = _call(p, v, np.vstack([p, uo_p]), np.vstack([v, uo_v]),
+                  np.r_[np.full(n, RADIUS), np.full(m, UO_R)], np.r_[np.arange(n), -np.ones(m)],
+                  evading=evading)
+        starts += int((~np.isnan(a[:, 0]) & ~evading).sum())
+        evading = ~np.isnan(a[:, 0])
+        n_ev += int(evading.sum())
+        a = np.where(evading[:, None], a, 0.0)
+        p = p + v * DT + 0.5 * a * DT * DT
+        v = v + a * DT
+        uo_p = uo_p + uo_v * DT
+        dmin_uo = min(dmin_uo, float(np.linalg.norm(p[:, None] - uo_p[None], axis=-1).min()))
+        if n > 1:
+            dd = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(n) * 1e9
+            dmin_vv = min(dmin_vv, float(dd.min()))
+    return dmin_uo, dmin_vv, n_ev, starts
+
+
+def test_closest_approach_matches_the_formula() -> None:
+    d = np.array([[4.0, 0.3], [4.0, 0.3], [-1.0, 0.0]])
+    w = np.array([[-2.0, 0.0], [-2.0, 0.0], [-1.0, 0.0]])          # closing, closing, receding
+    ts, dm = closest_approach(d, w, 1.0)
+    np.testing.assert_allclose(ts, [1.0, 1.0, 0.0], atol=1e-12)      # clipped to the horizon
+    np.testing.assert_allclose(dm, [np.hypot(2.0, 0.3), np.hypot(2.0, 0.3), 1.0], atol=1e-12)
+    ts, dm = closest_approach(d[:1], w[:1], 3.0)
+    np.testing.assert_allclose([ts[0], dm[0]], [2.0, 0.3], atol=1e-12)
+
+
+def test_no_threat_no_evasion() -> None:
+    p, v = [[0.0, 0.0]], [[2.0, 0.0]]
+    # a UO 3 m to the side moving in parallel, one far ahead, one receding behind
+    p_obj = [[0.0, 0.0], [0.0, 3.0], [30.0, 0.0], [-2.0, 0.0]]
+    v_obj = [[2.0, 0.0], [2.0, 0.0], [-1.5, 0.0], [0.0, 0.0]]
+    a = _call(p, v, p_obj, v_obj, [RADIUS, UO_R, UO_R, UO_R], [0, -1, -1, -1])
+    assert np.isnan(a).all()                        # itself (row 0) ignored, nothing closing
+
+
+@pytest.mark.parametrize("speed", [1.5, 3.0, 5.0])
+def test_head_on_uo_is_kept_out_of_the_danger_area(speed: float) -> None:
+    """A vehicle at rest, a UO coming straight at it (0.05 m off centre) from 10 m, with
+    nothing else to steer the vehicle: the evasion alone keeps the UO out of the danger
+    disc (bound 1.3 m) with its margin, to within 0.03 m (10 samples over the horizon)."""
+    bound = DANGER + UO_R
+    dmin, _, n_ev, starts = _fly([[0.0, 0.0]], [[0.0, 0.0]], [[10.0, 0.05]], [[-speed, 0.0]],
+                                 int(12.0 / speed / DT))
+    assert n_ev > 0 and starts == 1                     # one evasion, no flicker
+    assert dmin >= bound + EVADE_MARGIN_M - 0.03
+    a = _call([[0.0, 0.0]], [[0.0, 0.0]], [[0.0, 0.0], [1.2 + speed, 0.05]],
+              [[0.0, 0.0], [-speed, 0.0]], [RADIUS, UO_R], [0, -1])
+    assert 0.0 < np.linalg.norm(a[0]) <= AMAX + 1e-9
+
+
+def test_evasion_does_not_dodge_into_a_neighbour() -> None:
+    """The UO passes just left of vehicle 0, whose neighbour sits 1.6 m to its right; the
+    straight dodge to the right would enter the neighbour's danger disc."""
+    bound_vv = DANGER + RADIUS
+    p = [[0.0, 0.0], [0.0, -1.6]]
+    dmin_uo, dmin_vv, n_ev, _ = _fly(p, np.zeros((2, 2)), [[8.0, 0.4]], [[-3.0, 0.0]], 300)
+    assert n_ev > 0
+    assert dmin_uo >= DANGER + UO_R + EVADE_MARGIN_M - 0.03
+    assert dmin_vv >= bound_vv
+
+
+def test_only_controlled_vehicles_evade_and_the_hold_band_widens_the_trigger() -> None:
+    bound = DANGER + UO_R
+    p, v = [[0.0, 0.0]], [[0.0, 0.0]]
+    # closest approach 1.47 m: above bound + margin (1.40), below it + the hold band (1.50)
+    p_obj, v_obj = [[0.0, 0.0], [3.0, bound + 0.17]], [[0.0, 0.0], [-3.0, 0.0]]
+    args = (p, v, p_obj, v_obj, [RADIUS, UO_R], [0, -1])
+    assert np.isnan(_call(*args)).all()
+    assert not np.isnan(_call(*args, evading=np.array([True]))).any()
+    close = (p, v, [[0.0, 0.0], [3.0, 0.2]], v_obj, [RADIUS, UO_R], [0, -1])
+    assert not np.isnan(_call(*close)).any()
+    assert np.isnan(_call(*close, controlled=np.array([False]))).all()
+
+
+def test_output_command_applies_override_and_evasion_rows() -> None:
+    from executor.formation import Coupling
+    from executor.level2 import Level2Output
+
+    n = 3
+    cp = Coupling((1, 2, 3), np.zeros((n, n)), np.ones(n), 0)
+    ev = np.full((n, 2), np.nan)
+    ev[1] = [0.0, 3.0]
+    ov = np.full((n, 2), np.nan)
+    ov[2] = [-1.0, 0.0]
+    o = Level2Output(cp, 0, np.array([True, True, False]), ov, np.zeros(0, int),
+                     np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), [],
+                     ("rv", "nrv", "nrv"), np.zeros(n, bool), np.ones(n, bool),
+                     evade_accel=ev)
+    u = o.command(np.full((n, 2), 0.5))
+    np.testing.assert_array_equal(u, [[0.5, 0.5], [0.0, 3.0], [-1.0, 0.0]])
+
+
+@pytest.mark.parametrize("speed", [0.3, 1.0])
+def test_evasion_does_not_flicker_against_a_controller_pulling_back(speed: float) -> None:
+    """A slow UO passes 0.8 m beside a vehicle whose own (PD) control pulls it back home,
+    i.e. towards the UO, whenever it does not evade. Past the closest approach the UO no
+    longer closes in; the hold band keeps the evasion on there (measured: 3-5 starts at
+    0.3-1.0 m/s; requiring the object to close in also when holding: 50-200, one every
+    few steps) and the margin holds within 0.01 m."""
+    bound = DANGER + UO_R
+    p, v = np.zeros((1, 2)), np.zeros((1, 2))
+    up, uv = np.array([[6.0, 0.8]]), np.array([[-speed, 0.0]])
+    evading = np.zeros(1, bool)
+    starts, dmin = 0, np.inf
+    for _ in range(int(14.0 / speed / DT)):
+        a = _call(p, v, np.vstack([p, up]), np.vstack([v, uv]), [RADIUS, UO_R], [0, -1],
+                  evading=evading)
+        now = ~np.isnan(a[:, 0])
+        starts += int((now & ~evading).sum())
+        evading = now
+        a = np.where(now[:, None], a, np.clip(-4.0 * p - 4.0 * v, -AMAX, AMAX))
+        p, v = p + v * DT + 0.5 * a * DT * DT, v + a * DT
+        up = up + uv * DT
+        dmin = min(dmin, float(np.linalg.norm(p - up)))
+    assert 1 <= starts <= 8
+    assert dmin >= bound + EVADE_MARGIN_M - 0.01
+
+
+def test_a_side_step_under_way_is_left_alone_and_one_into_an_object_is_caught() -> None:
+    """A UO 0.6 m off the vehicle's line, 3 m ahead, closing at 3 m/s: at constant velocity it
+    enters the danger disc. A side-step away from it under way at max_accel keeps the margin
+    (no evasion); no acceleration, or one towards the UO, does not (evasion)."""
+    p, v = [[0.0, 0.0]], [[0.0, 0.0]]
+    p_obj, v_obj = [[0.0, 0.0], [3.0, 0.6]], [[0.0, 0.0], [-3.0, 0.0]]
+    args = (p, v, p_obj, v_obj, [RADIUS, UO_R], [0, -1])
+    n = len(p)
+
+    def with_a(a_now):
+        return evasion_accel(np.asarray(p, float), np.asarray(v, float), np.ones(n, bool),
+                             np.full(n, DANGER), np.full(n, AMAX), np.full(n, VMAX),
+                             np.asarray(p_obj, float), np.asarray(v_obj, float),
+                             np.array([RADIUS, UO_R]), np.array([0, -1]), dt=DT,
+                             a_now=np.asarray(a_now, float))
+
+    assert not np.isnan(_call(*args)).any()
+    assert np.isnan(with_a([[0.0, -AMAX]])).all()          # dodging away already
+    towards = with_a([[0.0, AMAX]])
+    assert not np.isnan(towards).any()
+    tg = np.linspace(0.01, EVADE_HORIZON_S, 100)
+    d, w, b = np.array([[3.0, 0.6]]), np.array([[-3.0, 0.0]]), np.array([DANGER + UO_R])
+    assert clearance(np.array([[0.0, AMAX]]), d, w, b, tg)[0] < 0.0       # would enter
+    assert clearance(towards, d, w, b, tg)[0] >= EVADE_MARGIN_M - 0.01    # the evasion won't
+
+
+def test_objects_beyond_the_sensing_range_are_unknown() -> None:
+    """A 60 m/s UO on a collision course 40 m out: within the 1 s horizon, but beyond a 30 m
+    sensing range the vehicle cannot know it."""
+    p, v = np.zeros((1, 2)), np.zeros((1, 2))
+    p_obj, v_obj = np.array([[0.0, 0.0], [40.0, 0.0]]), np.array([[0.0, 0.0], [-60.0, 0.0]])
+    args = (p, v, np.ones(1, bool), np.full(1, DANGER), np.full(1, AMAX), np.full(1, VMAX),
+            p_obj, v_obj, np.array([RADIUS, UO_R]), np.array([0, -1]))
+    assert not np.isnan(evasion_accel(*args, dt=DT)).any()
+    assert np.isnan(evasion_accel(*args, dt=DT, sensing_range=np.array([30.0]))).all()
+    assert not np.isnan(evasion_accel(*args, dt=DT, sensing_range=np.array([50.0]))).any()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_choice_is_bit_identical_to_numpy(seed: int, monkeypatch) -> None:
+    """Random dense scenes (vehicles on a 3 m grid with noise and velocities, UOs crossing
+    at up to 8 m/s, some vehicles already evading): the numba kernel and the numpy reference
+    return the same bytes."""
+    import executor.evasion as ev
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(6), np.arange(6)), -1).reshape(-1, 2) * 3.0
+    p = g + rng.normal(0.0, 0.4, g.shape)
+    n = len(p)
+    v = rng.normal(0.0, 1.0, (n, 2))
+    m = 12
+    uo = rng.uniform(-2.0, 17.0, (m, 2))
+    uv = rng.normal(0.0, 4.0, (m, 2))
+    p_obj, v_obj = np.vstack([p, uo]), np.vstack([v, uv])
+    args = (p, v, rng.random(n) < 0.9, np.full(n, DANGER), np.full(n, AMAX), np.full(n, VMAX),
+            p_obj, v_obj, np.full(n + m, 0.5), np.r_[np.arange(n), -np.ones(m, int)])
+    kw = dict(evading=rng.random(n) < 0.3, dt=DT, a_now=rng.normal(0.0, 2.0, (n, 2)))
+    monkeypatch.setattr(ev, "USE_KERNELS", True)
+    fast = ev.evasion_accel(*args, **kw)
+    monkeypatch.setattr(ev, "USE_KERNELS", False)
+    ref = ev.evasion_accel(*args, **kw)
+    assert (~np.isnan(ref[:, 0])).sum() >= 3                # the scene has evasions
+    assert fast.tobytes() == ref.tobytes()
