@@ -152,6 +152,34 @@ def time_danger(n_objects: int, steps: int, dt: float, rng: np.random.Generator)
     return float(np.median(out) * 1e6)
 
 
+def time_evasion(n_objects: int, steps: int, dt: float, rng: np.random.Generator
+                 ) -> tuple[float, float]:
+    """Median microseconds per step of the last-resort evasion (``evasion.evasion_accel``,
+    predictive mode's safety filter, not part of the issue's Level 2 step) on the same scene,
+    and the mean number of vehicles evading. A worst case: the vehicles never move, so the
+    UOs drive through them and the filter has threats to resolve at every step (about a
+    fifth of the vehicles); in the 100-vehicle runs it acts 0-18 times per run."""
+    from executor.evasion import evasion_accel
+
+    pv, uo, uv = scene(n_objects, rng)
+    n, m = pv.shape[0], uo.shape[0]
+    ov = np.r_[np.arange(n), -np.ones(m, int)]
+    vv = np.zeros_like(pv)
+    alive, evading = np.ones(n, bool), np.zeros(n, bool)
+    dr, am, vm, orad = np.full(n, 0.8), np.full(n, 3.0), np.full(n, 4.0), np.full(n + m, 0.5)
+    out, cnt = [], []
+    for k in range(steps):
+        p_obj = np.vstack([pv, uo + uv * k * dt])
+        v_obj = np.vstack([vv, uv])
+        t0 = time.perf_counter()
+        a = evasion_accel(pv, vv, alive, dr, am, vm, p_obj, v_obj, orad, ov,
+                          evading=evading, dt=dt)
+        out.append(time.perf_counter() - t0)
+        evading = ~np.isnan(a[:, 0])
+        cnt.append(int(evading.sum()))
+    return float(np.median(out) * 1e6), float(np.mean(cnt))
+
+
 def time_orca(n_objects: int, steps: int, dt: float, rng: np.random.Generator) -> float:
     """Median microseconds of RVO2 ``do_step`` for the same agents (vehicles + UOs)."""
     from pyrvo import RVOSimulator
@@ -247,8 +275,9 @@ def main() -> None:
     a = ap.parse_args()
     print("| objects | paper [us/step] | predictive [us/step] | certificate amortised "
           "paper / predictive [us/step] | danger count [us/step] | ORCA pyrvo do_step "
-          "[us/step] | paper total / ORCA | predictive total / ORCA |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "[us/step] | paper total / ORCA | predictive total / ORCA | evasion, worst case "
+          "[us/step] (vehicles evading) | predictive + evasion / ORCA |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in a.sizes:
         # rounds alternate the timings, so a load spike on the shared box hits every
         # column alike; each entry is the median over rounds of the per-round figure
@@ -256,12 +285,15 @@ def main() -> None:
         for _ in range(a.rounds):
             lp = time_level2(n, a.steps, "paper", a.dt, np.random.default_rng(a.seed))
             lq = time_level2(n, a.steps, "predictive", a.dt, np.random.default_rng(a.seed))
+            ev = time_evasion(n, a.steps, a.dt, np.random.default_rng(a.seed))
             rows.append((lp[0], lq[0], lp[1], lq[1],
                          time_danger(n, a.steps, a.dt, np.random.default_rng(a.seed)),
-                         time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed))))
-        lp, lq, cp, cq, dg, orca = np.median(np.array(rows), axis=0)
+                         time_orca(n, a.steps, a.dt, np.random.default_rng(a.seed)),
+                         ev[0], ev[1]))
+        lp, lq, cp, cq, dg, orca, evt, evn = np.median(np.array(rows), axis=0)
         print(f"| {n} | {lp:.0f} | {lq:.0f} | {cp:.1f} / {cq:.1f} | {dg:.0f} | {orca:.0f} | "
-              f"{(lp + cp) / orca:.2f} | {(lq + cq) / orca:.2f} |")
+              f"{(lp + cp) / orca:.2f} | {(lq + cq) / orca:.2f} | {evt:.0f} ({evn:.1f}) | "
+              f"{(lq + cq + evt) / orca:.2f} |")
     if a.cert_sizes:
         print()
         print("| vehicles | one certificate: tree + UOs [us] | + 10 mutual reactions [us] | "

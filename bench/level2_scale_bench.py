@@ -182,11 +182,14 @@ def main(argv: list[str] | None = None) -> int:
     reacted = {e["object"] for e in ev if e["type"] == "topology_add" and e.get("object") in rad
                and e["object"] >= 1000}
     n_add = sum(e["type"] == "topology_add" for e in ev)
+    evaders = {e["vehicle"] for e in ev if e["type"] == "evasion_start"}
+    n_ev = sum(e["type"] == "evasion_start" for e in ev)
     rows = [
         ("vehicles / UOs", f"{len(mission.vehicles)} / {len(mission.uos)}"),
         ("mission duration [s]", f"{mission.duration_s:.1f}"),
         ("UOs reacted to", f"{len(reacted)}"),
         ("topology_add events", f"{n_add}"),
+        ("last-resort evasions / vehicles", f"{n_ev} / {len(evaders)}"),
         ("sim time [s]", f"{s.sim_time_s:.2f}"),
         ("wall time [s]", f"{wall:.1f}"),
         ("real-time factor", f"{s.sim_time_s / wall:.2f}"),
