@@ -164,7 +164,9 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
     vbar = v[rows].mean(axis=0)
     s_veh = np.hypot(v[:, 0] - vbar[0], v[:, 1] - vbar[1])
     s_obj = np.hypot(v_obj[:, 0] - vbar[0], v_obj[:, 1] - vbar[1])
-    ra = ((s_veh + max_accel * H) * H + danger_radius + EVADE_MARGIN_M + EVADE_HOLD_M)
+    # (a candidate's own displacement is at most 0.5 max_accel H^2: limiting the speed is a
+    # projection onto a disc, which never lengthens the change of velocity)
+    ra = ((s_veh + 0.5 * max_accel * H) * H + danger_radius + EVADE_MARGIN_M + EVADE_HOLD_M)
     rb = s_obj * H + obj_radius
     cap = (np.full(n, np.inf) if sensing_range is None
            else np.ascontiguousarray(np.broadcast_to(np.asarray(sensing_range, float), (n,))))
@@ -183,35 +185,44 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         a, j = a[keep], j[keep]
     if not len(a):
         return out
-    d = p_obj[j] - p[a]
-    w = v_obj[j] - v[a]
-    _, dmin = closest_approach(d, w, H)
-    bound = danger_radius[a] + obj_radius[j]
-    # a new evasion needs an object closing in; one under way holds, in the wider band,
-    # also past the closest approach (else it flickers there, every other step)
-    held = (np.zeros(len(a), bool) if evading is None else np.asarray(evading, bool)[a])
-    band = np.where(held, EVADE_MARGIN_M + EVADE_HOLD_M, EVADE_MARGIN_M)
-    closing = (d * w).sum(axis=1) < 0.0
-    threat = (closing | held) & (dmin < bound + band)
-    if not threat.any():
-        return out
+    was = (np.zeros(n, bool) if evading is None else np.asarray(evading, bool)).copy()
+    kern = _kernels()
+    if kern is not None:
+        vehicles, starts, d, w, bound, dmin = kern.threatened(
+            np.ascontiguousarray(a, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64),
+            np.ascontiguousarray(p), np.ascontiguousarray(v), np.ascontiguousarray(p_obj),
+            np.ascontiguousarray(v_obj), np.ascontiguousarray(danger_radius, dtype=float),
+            np.ascontiguousarray(obj_radius, dtype=float), was, float(H), EVADE_MARGIN_M,
+            EVADE_MARGIN_M + EVADE_HOLD_M)
+        if not len(vehicles):
+            return out
+    else:
+        d = p_obj[j] - p[a]
+        w = v_obj[j] - v[a]
+        _, dmin = closest_approach(d, w, H)
+        bound = danger_radius[a] + obj_radius[j]
+        # a new evasion needs an object closing in; one under way holds, in the wider band,
+        # also past the closest approach (else it flickers there, every other step)
+        held = was[a]
+        band = np.where(held, EVADE_MARGIN_M + EVADE_HOLD_M, EVADE_MARGIN_M)
+        closing = (d * w).sum(axis=1) < 0.0
+        threat = (closing | held) & (dmin < bound + band)
+        if not threat.any():
+            return out
+        vehicles = np.unique(a[threat]).astype(np.int64)
+        sel = np.isin(a, vehicles)                               # a is sorted by vehicle
+        a, d, w, bound, dmin = a[sel], d[sel], w[sel], bound[sel], dmin[sel]
+        starts = np.r_[np.searchsorted(a, vehicles), len(a)].astype(np.int64)
     dirs = np.linspace(0.0, 2.0 * np.pi, EVADE_DIRS, endpoint=False)
     unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
     levels = np.r_[0.0, np.repeat(np.asarray(EVADE_LEVELS, float), EVADE_DIRS)]
     units = np.vstack([np.zeros((1, 2))] + [unit] * len(EVADE_LEVELS))
     A0 = np.ascontiguousarray(units * levels[:, None])           # (C0, 2) per unit max_accel
-    vehicles = np.unique(a[threat]).astype(np.int64)
-    sel = np.isin(a, vehicles)                                   # a is sorted by vehicle
-    a, d, w, bound, dmin = a[sel], d[sel], w[sel], bound[sel], dmin[sel]
-    starts = np.searchsorted(a, vehicles).astype(np.int64)
-    starts = np.r_[starts, len(a)].astype(np.int64)
-    was = (np.zeros(n, bool) if evading is None else np.asarray(evading, bool)).copy()
     args = (vehicles, starts, np.ascontiguousarray(d), np.ascontiguousarray(w),
             np.ascontiguousarray(bound, dtype=float), np.ascontiguousarray(dmin, dtype=float),
             np.ascontiguousarray(v), np.ascontiguousarray(an),
             np.ascontiguousarray(max_accel, dtype=float),
             np.ascontiguousarray(max_speed, dtype=float), was, float(dt), A0, float(H),
             EVADE_MARGIN_M, EVADE_SAMPLE_STEP_M, EVADE_SAMPLES, EVADE_MAX_SAMPLES, out)
-    k = _kernels()
-    (k.choose if k is not None else _choose_numpy)(*args)
+    (kern.choose if kern is not None else _choose_numpy)(*args)
     return out

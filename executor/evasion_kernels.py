@@ -101,3 +101,56 @@ def choose(vehicles: np.ndarray, starts: np.ndarray, d: np.ndarray, w: np.ndarra
                 bc = c
         out[i, 0] = A[bc, 0]
         out[i, 1] = A[bc, 1]
+
+
+@njit(cache=True)
+def threatened(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
+               v_obj: np.ndarray, danger: np.ndarray, orad: np.ndarray, evading: np.ndarray,
+               H: float, margin: float, band_held: float):
+    """The trigger of ``evasion.evasion_accel`` over the candidate pairs (a, j) sorted by a:
+    returns (vehicles, starts, d, w, bound, dmin) for the vehicles with a threat, their
+    pairs only, in pair order (numpy's operations, in its order)."""
+    P = a.shape[0]
+    d = np.empty((P, 2))
+    w = np.empty((P, 2))
+    bound = np.empty(P)
+    dmin = np.empty(P)
+    thr = np.zeros(P, np.bool_)
+    for q in range(P):
+        i, k = a[q], j[q]
+        dx, dy = p_obj[k, 0] - p[i, 0], p_obj[k, 1] - p[i, 1]
+        wx, wy = v_obj[k, 0] - v[i, 0], v_obj[k, 1] - v[i, 1]
+        d[q, 0], d[q, 1], w[q, 0], w[q, 1] = dx, dy, wx, wy
+        dot = dx * wx + dy * wy
+        ts = -dot / max(wx * wx + wy * wy, 1e-12)
+        ts = min(max(ts, 0.0), H)
+        dmin[q] = math.hypot(dx + wx * ts, dy + wy * ts)
+        bound[q] = danger[i] + orad[k]
+        held = evading[i]
+        band = band_held if held else margin
+        thr[q] = (dot < 0.0 or held) and dmin[q] < bound[q] + band
+    # keep every pair of each vehicle with a threat (a is sorted)
+    keep = np.zeros(P, np.bool_)
+    nv = 0
+    q = 0
+    while q < P:
+        e = q
+        hit = False
+        while e < P and a[e] == a[q]:
+            hit = hit or thr[e]
+            e += 1
+        if hit:
+            keep[q:e] = True
+            nv += 1
+        q = e
+    vehicles = np.empty(nv, np.int64)
+    starts = np.empty(nv + 1, np.int64)
+    idx = np.flatnonzero(keep)
+    c = 0
+    for r in range(idx.shape[0]):
+        if r == 0 or a[idx[r]] != a[idx[r - 1]]:
+            vehicles[c] = a[idx[r]]
+            starts[c] = r
+            c += 1
+    starts[nv] = idx.shape[0]
+    return vehicles, starts, d[idx], w[idx], bound[idx], dmin[idx]
