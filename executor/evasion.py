@@ -18,9 +18,9 @@ one closest to the current acceleration wins. The evasion lasts while the threat
 ``EVADE_HOLD_M`` and no longer requiring the object to close in (no chatter at the edge or
 past the closest approach); the controller is reset when it ends.
 
-numpy, with two compiled (numba) kernels loaded on first use: the pair search of
-executor/avoid_kernels.py and the candidate choice of executor/evasion_kernels.py (numpy
-references kept; tests compare the bytes). No PyBullet. Map obstacles are not part of it
+numpy, with compiled (numba) kernels loaded on first use: the pair search of
+executor/avoid_kernels.py, the trigger and the candidate choice of
+executor/evasion_kernels.py (numpy references kept; tests compare the bytes). No PyBullet. Map obstacles are not part of it
 (they are Level 1's: the schedule keeps the formation clear of them).
 """
 

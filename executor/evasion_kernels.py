@@ -1,9 +1,10 @@
-"""Compiled (numba) kernel of the last-resort evasion's candidate choice (executor/evasion.py).
+"""Compiled (numba) kernels of the last-resort evasion (executor/evasion.py): the trigger
+over the candidate pairs (``threatened``) and the candidate choice (``choose``).
 
-Imported lazily by executor/evasion.py. ``choose`` repeats ``evasion._choose_numpy``'s
-floating-point operations in the same order (no fastmath), so its choices are
-bit-identical to it (tests/level2/test_evasion.py, random scenes). It differs only in
-stopping a candidate's evaluation as soon as it can no longer beat the best one so far.
+Imported lazily by executor/evasion.py. Both repeat the numpy code's floating-point
+operations in the same order (no fastmath), so the results are bit-identical to it
+(tests/level2/test_evasion.py, random scenes). ``choose`` differs only in stopping a
+candidate's evaluation as soon as it can no longer beat the best one so far.
 Inputs: float64 / int64 / bool C-contiguous arrays.
 """
 
