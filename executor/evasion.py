@@ -26,6 +26,7 @@ executor/evasion_kernels.py (numpy references kept; tests compare the bytes). No
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -45,9 +46,22 @@ EVADE_DIRS = 16
 EVADE_SAMPLES = 10
 EVADE_SAMPLE_STEP_M = 0.05
 EVADE_MAX_SAMPLES = 2000
-#: choose among the candidates with the compiled kernel (executor/evasion_kernels.py);
-#: False: the numpy reference (``_choose_numpy``), identical choices, slower
+#: run the trigger and the candidate choice in the compiled kernels
+#: (executor/evasion_kernels.py); False: the numpy references, identical results, slower
 USE_KERNELS = True
+
+
+@functools.lru_cache(maxsize=4)
+def _unit_candidates(levels: tuple, dirs: int) -> np.ndarray:
+    """(C0, 2) candidate accelerations per unit max_accel: none, then each level in ``dirs``
+    directions (built once per setting, not every step)."""
+    ang = np.linspace(0.0, 2.0 * np.pi, dirs, endpoint=False)
+    unit = np.column_stack([np.cos(ang), np.sin(ang)])
+    lv = np.r_[0.0, np.repeat(np.asarray(levels, float), dirs)]
+    units = np.vstack([np.zeros((1, 2))] + [unit] * len(levels))
+    A0 = np.ascontiguousarray(units * lv[:, None])
+    A0.flags.writeable = False
+    return A0
 
 
 def closest_approach(d: np.ndarray, w: np.ndarray, horizon: float) -> tuple[np.ndarray,
@@ -213,11 +227,7 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         sel = np.isin(a, vehicles)                               # a is sorted by vehicle
         a, d, w, bound, dmin = a[sel], d[sel], w[sel], bound[sel], dmin[sel]
         starts = np.r_[np.searchsorted(a, vehicles), len(a)].astype(np.int64)
-    dirs = np.linspace(0.0, 2.0 * np.pi, EVADE_DIRS, endpoint=False)
-    unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
-    levels = np.r_[0.0, np.repeat(np.asarray(EVADE_LEVELS, float), EVADE_DIRS)]
-    units = np.vstack([np.zeros((1, 2))] + [unit] * len(EVADE_LEVELS))
-    A0 = np.ascontiguousarray(units * levels[:, None])           # (C0, 2) per unit max_accel
+    A0 = _unit_candidates(tuple(EVADE_LEVELS), int(EVADE_DIRS))
     args = (vehicles, starts, np.ascontiguousarray(d), np.ascontiguousarray(w),
             np.ascontiguousarray(bound, dtype=float), np.ascontiguousarray(dmin, dtype=float),
             np.ascontiguousarray(v), np.ascontiguousarray(an),

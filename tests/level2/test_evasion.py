@@ -21,11 +21,14 @@ def _call(p, v, p_obj, v_obj, obj_radius, obj_vehicle, controlled=None, evading=
                          evading=evading, dt=DT)
 
 
-def _fly(p, v, uo_p, uo_v, steps):
-    """Vehicles + UOs at constant velocity; the evasion re-evaluated every step (vehicles
-    that do not evade keep their velocity). Returns the smallest vehicle-UO and
-    vehicle-vehicle centre distances [m], the steps spent evading and the evasions started."""
+def _fly(p, v, uo_p, uo_v, steps, pull=0.0):
+    """Vehicles + UOs at constant velocity; the evasion re-evaluated every step. Vehicles
+    that do not evade keep their velocity, or with ``pull`` > 0 are pulled back to where they
+    started by a PD law (gains ``pull``, per axis within max_accel). Returns the smallest
+    vehicle-UO and vehicle-vehicle centre distances [m], the steps spent evading and the
+    evasions started."""
     p, v = np.array(p, float), np.array(v, float)
+    home = p.copy()
     uo_p, uo_v = np.array(uo_p, float), np.array(uo_v, float)
     n, m = len(p), len(uo_p)
     dmin_uo = dmin_vv = np.inf
@@ -38,7 +41,8 @@ def _fly(p, v, uo_p, uo_v, steps):
         starts += int((~np.isnan(a[:, 0]) & ~evading).sum())
         evading = ~np.isnan(a[:, 0])
         n_ev += int(evading.sum())
-        a = np.where(evading[:, None], a, 0.0)
+        a = np.where(evading[:, None], a,
+                     np.clip(-pull * (p - home) - pull * v, -AMAX, AMAX) if pull else 0.0)
         p = p + v * DT + 0.5 * a * DT * DT
         v = v + a * DT
         uo_p = uo_p + uo_v * DT
@@ -133,20 +137,8 @@ def test_evasion_does_not_flicker_against_a_controller_pulling_back(speed: float
     0.3-1.0 m/s; requiring the object to close in also when holding: 50-200, one every
     few steps) and the margin holds within 0.01 m."""
     bound = DANGER + UO_R
-    p, v = np.zeros((1, 2)), np.zeros((1, 2))
-    up, uv = np.array([[6.0, 0.8]]), np.array([[-speed, 0.0]])
-    evading = np.zeros(1, bool)
-    starts, dmin = 0, np.inf
-    for _ in range(int(14.0 / speed / DT)):
-        a = _call(p, v, np.vstack([p, up]), np.vstack([v, uv]), [RADIUS, UO_R], [0, -1],
-                  evading=evading)
-        now = ~np.isnan(a[:, 0])
-        starts += int((now & ~evading).sum())
-        evading = now
-        a = np.where(now[:, None], a, np.clip(-4.0 * p - 4.0 * v, -AMAX, AMAX))
-        p, v = p + v * DT + 0.5 * a * DT * DT, v + a * DT
-        up = up + uv * DT
-        dmin = min(dmin, float(np.linalg.norm(p - up)))
+    dmin, _, _, starts = _fly([[0.0, 0.0]], [[0.0, 0.0]], [[6.0, 0.8]], [[-speed, 0.0]],
+                              int(14.0 / speed / DT), pull=4.0)
     assert 1 <= starts <= 8
     assert dmin >= bound + EVADE_MARGIN_M - 0.01
 
