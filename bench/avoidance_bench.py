@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from executor.level2.reactions import fleet_reactions
 from executor.level2.certificate import stabilise_reactions
-from executor.level2.events import ReactionTracker
 from executor.level2.estimation import AlphaBetaEstimator
+from executor.level2.events import ReactionTracker
+from executor.level2.reactions import fleet_reactions
 from executor.level2.zones import danger_entries
 
 
@@ -50,10 +50,10 @@ def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random
     = total certificate time / steps, largest single certificate us). Danger-entry counting
     is the runtime's safety counter, timed separately (``time_danger``).
     """
-    from executor.control.linear import PAPER_GAINS
     from executor.control.coupling import Coupling
-    from executor.level2.stage import CERT_MIN_INTERVAL_S, WEIGHT_BINS_PER_OCTAVE, spanning_tree
+    from executor.control.linear import PAPER_GAINS
     from executor.control.stability import certify
+    from executor.level2.stage import CERT_MIN_INTERVAL_S, WEIGHT_BINS_PER_OCTAVE, spanning_tree
 
     pv, uo, uv = scene(n_objects, rng)
     n = pv.shape[0]
@@ -110,10 +110,10 @@ def time_one_certificate(n: int, reps: int = 5) -> dict:
     the grid's spanning tree with UO reactions on 20 % of the vehicles ('tree + UOs'), the
     same plus 10 mutual vehicle-vehicle reactions of weight 4 ('+ mutual'), and the
     two-way grid itself, one strongly connected graph ('two-way grid', dense N x N)."""
-    from executor.control.linear import PAPER_GAINS
     from executor.control.coupling import Coupling
-    from executor.level2.stage import spanning_tree
+    from executor.control.linear import PAPER_GAINS
     from executor.control.stability import certify
+    from executor.level2.stage import spanning_tree
 
     rng = np.random.default_rng(1)
     side = int(np.ceil(np.sqrt(n)))

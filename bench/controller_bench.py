@@ -14,8 +14,8 @@ import timeit
 import numpy as np
 
 from executor.control.controller import FleetController
-from executor.control.linear import PAPER_GAINS, controller_state_space, discretize_zoh
 from executor.control.coupling import Coupling, formation_error
+from executor.control.linear import PAPER_GAINS, controller_state_space, discretize_zoh
 
 
 def _median_us(fn, number: int, repeat: int = 7) -> float:

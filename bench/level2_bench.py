@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from level2_scale_bench import build
 
 #: size -> (rows, cols, UOs, seconds between UO hits)

@@ -163,8 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
     a = ap.parse_args(argv)
 
-    from executor.sim.outputs import read_events, read_trajectory
     from executor.runtime import run
+    from executor.sim.outputs import read_events, read_trajectory
     from executor.sim.safety import recount
 
     mission, sch, uos = build(a.rows, a.cols, a.uos, a.seed, a.every, a.duration,

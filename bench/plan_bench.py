@@ -30,7 +30,8 @@ def exact_shortest_length(mp, clearance_m: float, quad_segs: int = 16) -> tuple[
     import shapely
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
-    from shapely.geometry import LineString, Point, Polygon as SPolygon, box
+    from shapely.geometry import LineString, Point, box
+    from shapely.geometry import Polygon as SPolygon
     from shapely.ops import unary_union
     from shapely.prepared import prep
 
@@ -93,14 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--planners", default="", help="comma-separated subset (default: all offered)")
     args = ap.parse_args(argv)
 
-    from planner.collision import CollisionWorld
     from formats.maps import load_map
+    from planner.collision import CollisionWorld
     from planner.route import DEFAULT_PLANNER, PLANNERS, plan_route
 
     mp = load_map(args.map)
     if args.clearance is None:
-        from planner.api import route_clearance_m
         from formats.mission import paper_mission
+        from planner.api import route_clearance_m
 
         args.clearance = route_clearance_m(paper_mission(mp))
     t0 = time.perf_counter()

@@ -15,12 +15,13 @@ port. Speeds are [m/s], times [s] from the start of the run.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
-from campaign.spec import (Campaign, ImazuSpec, MissionsSpec, RandomSpec, imazu_id, random_id)
+from campaign.spec import Campaign, ImazuSpec, MissionsSpec, RandomSpec, imazu_id, random_id
 
 #: The 22 Imazu (1987) situations: per target (course [deg, clockwise, relative to the own
 #: course], speed / own speed). Targets in this order are aimed at the members of

@@ -17,9 +17,10 @@ import sys
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from formats.errors import FormcaError, InputError
 
@@ -33,7 +34,7 @@ POLL_S = 0.05
 class SweepInterrupted(FormcaError):
     """The sweep was stopped by a signal; ``signum`` says which (exit code 128 + signum)."""
 
-    def __init__(self, signum: int, result: "SweepResult") -> None:
+    def __init__(self, signum: int, result: SweepResult) -> None:
         self.signum = int(signum)
         self.result = result
         self.exit_code = 128 + self.signum
@@ -123,7 +124,8 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
     SweepInterrupted
         SIGINT / SIGTERM; every finished row is recorded first.
     """
-    from campaign.encounters import expand, tasks as make_tasks
+    from campaign.encounters import expand
+    from campaign.encounters import tasks as make_tasks
     from campaign.results import ResultStore
     from campaign.spec import load_campaign
 

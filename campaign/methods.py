@@ -12,7 +12,8 @@ changes still apply.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 MethodFn = Callable[[Any], tuple[Any, dict]]
 

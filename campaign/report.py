@@ -11,9 +11,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from formats.errors import InputError
-
 from campaign.stats import wilson_interval
+from formats.errors import InputError
 
 REPORT = "report.md"
 FIG_SPEED = "p_danger_vs_speed.png"

@@ -12,8 +12,9 @@ import json
 import math
 import os
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from campaign.encounters import PARAM_COLUMNS
 

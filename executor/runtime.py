@@ -42,13 +42,13 @@ Documented choices (the paper is silent):
 
 from __future__ import annotations
 
-import math
 import signal
 import threading
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -162,7 +162,7 @@ def plan_schedule(mission, seed: int):
     return plan(mission.map, mission, seed=seed)
 
 
-def nominal_plan(mission, schedule, duration_s: float, config: "RuntimeConfig" = RuntimeConfig()):
+def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = RuntimeConfig()):
     """The nominal formation motion a run of ``mission`` follows (planner.nominal.Plan on the
     control grid, with the assembly phase of vehicles that have starts)."""
     ids = mission.ids
@@ -278,7 +278,7 @@ class _signals:
         self.sig: int | None = None
         self._old: dict = {}
 
-    def __enter__(self) -> "_signals":
+    def __enter__(self) -> _signals:
         if threading.current_thread() is threading.main_thread():
             def handler(signum, frame):  # noqa: ARG001
                 self.sig = signum
@@ -304,7 +304,7 @@ class _Fleet:
     uo_radius: np.ndarray
 
     @classmethod
-    def of(cls, mission) -> "_Fleet":
+    def of(cls, mission) -> _Fleet:
         vs, us = mission.vehicles, mission.uos
         return cls(tuple(mission.ids), np.array([v.radius for v in vs], float),
                    np.array([v.danger_radius for v in vs], float),

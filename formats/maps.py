@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-from formats.errors import InputError
 from formats.yamlio import Node, read_yaml
 
 Point = tuple[float, float]

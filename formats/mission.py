@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Mapping
 
 from formats.errors import InputError
-from formats.yamlio import Node, read_yaml
 from formats.maps import Map, load_map
+from formats.yamlio import Node, read_yaml
 
 Point = tuple[float, float]
 

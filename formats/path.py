@@ -46,7 +46,7 @@ class RoutePath:
     route_length: float
 
     @classmethod
-    def build(cls, route, corner_radius_m: float = DEFAULT_CORNER_RADIUS_M) -> "RoutePath":
+    def build(cls, route, corner_radius_m: float = DEFAULT_CORNER_RADIUS_M) -> RoutePath:
         pts = np.asarray(route, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
             raise ValueError("route must be a (K>=2, 2) array")

@@ -7,7 +7,8 @@ mission, docs/formats.md); nothing else.
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 Edge = tuple[int, int]
 

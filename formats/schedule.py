@@ -6,15 +6,14 @@ Only the format and its semantics; building a schedule is planner/api.py's job.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
-from formats.errors import InputError
-from formats.yamlio import Node, read_yaml
 from formats.path import DEFAULT_CORNER_RADIUS_M, RoutePath
+from formats.yamlio import Node, read_yaml
 
 Point = tuple[float, float]
 

@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # pragma: no cover
 LOCATE_QUAD_SEGS = 64
 
 
-def _path(u: "UOSpec", duration_s: float, bounds):
+def _path(u: UOSpec, duration_s: float, bounds):
     """The UO's swept centre path during the mission: (full, clipped) shapely geometries,
     ``clipped`` = ``full`` within ``bounds`` (xmin, ymin, xmax, ymax), possibly empty."""
     from shapely.geometry import LineString, Point, box
@@ -114,7 +114,7 @@ def _first_point(full, path, shape, reach: float, circle: bool) -> tuple[float, 
     return s, (float(c[0]), float(c[1]))
 
 
-def uo_crossings(mission: "Mission") -> list[tuple[int, list[tuple[int, str, tuple[float, float]]]]]:
+def uo_crossings(mission: Mission) -> list[tuple[int, list[tuple[int, str, tuple[float, float]]]]]:
     """Obstacles the UOs' paths cross (see the module docstring).
 
     Parameters
@@ -148,7 +148,7 @@ def uo_crossings(mission: "Mission") -> list[tuple[int, list[tuple[int, str, tup
     return out
 
 
-def uo_path_warnings(mission: "Mission") -> tuple[str, ...]:
+def uo_path_warnings(mission: Mission) -> tuple[str, ...]:
     """One warning line per UO whose path crosses a map obstacle, e.g. ``missions/x.yaml:
     uos[1]: path crosses obstacle 2 (box) at (12.3, 4.0); UO contacts are reported, not
     counted as collisions`` (further obstacles of the same path are listed after the first).

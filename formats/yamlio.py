@@ -7,8 +7,9 @@ formats/mission.py and formats/schedule.py.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from formats.errors import InputError
 
@@ -112,7 +113,7 @@ class Node:
     def fail(self, message: str) -> InputError:
         return InputError(self.file, self.path or "<top level>", message)
 
-    def child(self, key: Any, value: Any) -> "Node":
+    def child(self, key: Any, value: Any) -> Node:
         if isinstance(key, int) and not isinstance(self.value, Mapping):
             sub = f"{self.path}[{key}]"
         else:
@@ -122,7 +123,7 @@ class Node:
             sub = f"{self.path}.{text}" if self.path else text
         return Node(value, self.file, sub)
 
-    def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, "Node"]:
+    def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, Node]:
         """Check this is a mapping with exactly the allowed keys; return child nodes."""
         if not isinstance(self.value, Mapping):
             raise self.fail(f"expected a mapping, got {_kind(self.value)}")
@@ -137,12 +138,12 @@ class Node:
                 raise self.child(key, None).fail("missing required key")
         return {k: self.child(k, v) for k, v in self.value.items()}
 
-    def items(self) -> list[tuple[Any, "Node"]]:
+    def items(self) -> list[tuple[Any, Node]]:
         if not isinstance(self.value, Mapping):
             raise self.fail(f"expected a mapping, got {_kind(self.value)}")
         return [(k, self.child(k, v)) for k, v in self.value.items()]
 
-    def seq(self, min_len: int = 0, max_len: int | None = None) -> list["Node"]:
+    def seq(self, min_len: int = 0, max_len: int | None = None) -> list[Node]:
         if not isinstance(self.value, (list, tuple)):
             raise self.fail(f"expected a list, got {_kind(self.value)}")
         n = len(self.value)

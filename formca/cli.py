@@ -12,8 +12,8 @@ import importlib
 import signal
 import sys
 
-from formca import __version__
 from formats.errors import EXIT_BAD_INPUT, EXIT_FAILED, FormcaError
+from formca import __version__
 
 #: Sub-commands, in help order: (name, module providing add_parser(subparsers) and run(args)).
 COMMANDS = (

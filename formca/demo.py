@@ -19,9 +19,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mission", default=str(MISSION), help="mission file (default: the paper's)")
     args = ap.parse_args(argv)
 
+    from executor.runtime import plan_schedule, run
     from formats.errors import FormcaError
     from formats.mission import load_mission
-    from executor.runtime import plan_schedule, run
 
     try:
         mission = load_mission(args.mission)

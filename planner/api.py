@@ -13,14 +13,19 @@ from typing import Any
 import numpy as np
 
 from formats.errors import PlanningError
-from planner.clearance import ClearanceProfile
 from formats.maps import Map
 from formats.mission import Mission, paper_mission
 from formats.path import DEFAULT_CORNER_RADIUS_M
-from formats.schedule import DEFAULT_TRANSITION_M, Schedule
 from formats.roles import resolve_reference_vehicle
-from planner.scheduling import (TRACKING_MARGIN_M, ScheduleParams, ScheduleResult, analytic_clearance,
-                                build_schedule)
+from formats.schedule import DEFAULT_TRANSITION_M, Schedule
+from planner.clearance import ClearanceProfile
+from planner.scheduling import (
+    TRACKING_MARGIN_M,
+    ScheduleParams,
+    ScheduleResult,
+    analytic_clearance,
+    build_schedule,
+)
 
 #: Fillet radii [m] tried in turn when ``corner_radius_m`` is not given: the smooth path cuts
 #: each route corner by up to r (1/cos(turn/2) - 1), which can take a corner-hugging route
@@ -155,8 +160,7 @@ def plan_report(mp: Map, mission: Mission | None = None, *, planner: str | None 
 def _check_assembly(sch, mission: Mission) -> None:
     """Raise PlanningError when vehicles with explicit starts cannot assemble into the
     schedule's first shape without a danger-area entry (the executor's assembly phase)."""
-    from planner.nominal import (CONTROL_DT_S, EASE_S, assembly_conflict, build_plan,
-                                 vehicle_starts)
+    from planner.nominal import CONTROL_DT_S, EASE_S, assembly_conflict, build_plan, vehicle_starts
 
     ids = tuple(mission.ids)
     starts = vehicle_starts(mission, ids)

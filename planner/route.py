@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from formats.errors import PlanningError
-from planner.collision import SEGMENT_TOLERANCE_M, CollisionWorld
 from formats.maps import Map
+from planner.collision import SEGMENT_TOLERANCE_M, CollisionWorld
 
 #: Planners offered (OMPL 2.0.1 wheel class names). PRM* is left out: its roadmap thread
 #: calls the Python termination condition off the main thread and deadlocks; ABIT*/AIT*

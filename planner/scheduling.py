@@ -7,19 +7,19 @@ Works on a given route, a clearance function and the mission; no route planning,
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence
 
 import numpy as np
 
 from formats.errors import PlanningError
-from formats.roles import resolve_reference_vehicle
-from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
 from formats.maps import Map
 from formats.mission import Mission
-from planner.nominal import CONTROL_DT_S, EASE_S, nominal_positions
 from formats.path import DEFAULT_CORNER_RADIUS_M, RoutePath
+from formats.roles import resolve_reference_vehicle
 from formats.schedule import DEFAULT_TRANSITION_M, Schedule, Segment, Validation
+from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
+from planner.nominal import CONTROL_DT_S, EASE_S, nominal_positions
 from planner.shapes import LATERAL_STEP_M, SPACING_MARGIN_M, Shape, candidate_shapes, min_spacing_m
 
 #: Margin added to every side-wise fit and to the danger radius before/after a narrow part,
@@ -91,7 +91,7 @@ class NominalSpec:
     ease_s: float = EASE_S
 
     @classmethod
-    def for_mission(cls, mission: Mission, ids: Sequence[int]) -> "NominalSpec":
+    def for_mission(cls, mission: Mission, ids: Sequence[int]) -> NominalSpec:
         return cls(float(mission.reference_speed),
                    tuple(float(mission.vehicle(i).max_accel) for i in ids),
                    tuple(float(mission.vehicle(i).max_speed) for i in ids))

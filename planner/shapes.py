@@ -6,8 +6,8 @@ Pure functions over offsets (id -> (x fwd, y left) [m]); no map, no route, no sc
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 

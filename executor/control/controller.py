@@ -29,8 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from executor.control.linear import (PAPER_GAINS, ControllerGains, command_peaks,
-                                     controller_state_space, discretize_zoh)
+from executor.control.linear import (
+    PAPER_GAINS,
+    ControllerGains,
+    command_peaks,
+    controller_state_space,
+    discretize_zoh,
+)
 
 __all__ = ["GovernorParams", "FleetController", "gains_for"]
 

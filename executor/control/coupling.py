@@ -13,9 +13,9 @@ left with no reaction node at all tracks the virtual reference point (weight 1).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Iterable, Mapping
 
 import numpy as np
 
@@ -86,7 +86,7 @@ class Coupling:
     def from_topology(cls, ids: Iterable[int], edges: Iterable[tuple[int, int]],
                       reference_vehicle: int,
                       weights: Mapping[tuple[int, int], float] | None = None,
-                      ref_weight: float = 1.0) -> "Coupling":
+                      ref_weight: float = 1.0) -> Coupling:
         """Build from (src, dst) edges meaning dst reacts to src ("a->b": b reacts to a).
 
         Parameters
@@ -123,7 +123,7 @@ class Coupling:
         w_ref[rv] = ref_weight
         return cls(ids, W, _orphans_track_reference(W, w_ref), rv)
 
-    def without(self, index: int | Iterable[int] | np.ndarray) -> "Coupling":
+    def without(self, index: int | Iterable[int] | np.ndarray) -> Coupling:
         """The coupling with vehicle row(s) ``index`` removed from the graph.
 
         Rows and columns are zeroed (array shapes and row order are kept); a vehicle that
@@ -141,7 +141,7 @@ class Coupling:
         w_ref = np.where(keep, _orphans_track_reference(W, w_ref), 0.0)
         return Coupling(self.ids, W, w_ref, self.rv)
 
-    def with_reference_vehicle(self, index: int, ref_weight: float = 1.0) -> "Coupling":
+    def with_reference_vehicle(self, index: int, ref_weight: float = 1.0) -> Coupling:
         """The same graph with row ``index`` as the RV (tracking the reference point)."""
         w_ref = np.zeros(self.n)
         w_ref[index] = ref_weight

@@ -12,13 +12,14 @@ eigenvalues lam of M of the single-vehicle loop with plant gain lam (controller.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from executor.control.coupling import Coupling, coupling_matrix
-from executor.control.linear import ControllerGains, controller_state_space, loop_matrix
+from executor.control.linear import ControllerGains, controller_state_space
 from formats.roles import resolve_reference_vehicle
 
 __all__ = ["Certificate", "STABLE_TOL", "closed_loop_matrix", "slowest_eigenvalue",
@@ -113,7 +114,7 @@ class _Graph:
     mods: dict
 
     @classmethod
-    def of(cls, c: Coupling, mods: dict | None = None) -> "_Graph":
+    def of(cls, c: Coupling, mods: dict | None = None) -> _Graph:
         mods = mods or {}
         if _BASE and _BASE[0][0] is c:
             a, b = _BASE[0][1], _BASE[0][2]         # cached: couplings are immutable

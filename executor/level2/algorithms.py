@@ -10,8 +10,8 @@ test compares the two on random scenes).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -36,7 +36,7 @@ class FR:
 
     @classmethod
     def build(cls, geometry: Mapping[int, Sequence[float]], topology: Iterable[Edge],
-              desired: Iterable[int] = ()) -> "FR":
+              desired: Iterable[int] = ()) -> FR:
         """Build from a mapping id -> position and (src, dst) edges."""
         geo = tuple(sorted((int(k), tuple(float(x) for x in v)) for k, v in geometry.items()))
         return cls(geo, frozenset((int(a), int(b)) for a, b in topology), frozenset(desired))
@@ -57,14 +57,14 @@ class FR:
                 return np.asarray(v, dtype=float)
         raise KeyError(node)
 
-    def with_position(self, node: int, p: np.ndarray, *, desired: bool = True) -> "FR":
+    def with_position(self, node: int, p: np.ndarray, *, desired: bool = True) -> FR:
         """Copy with ``node`` placed at ``p`` (added if absent), marked desired."""
         geo = dict(self.geometry)
         geo[int(node)] = tuple(float(x) for x in np.asarray(p, dtype=float))
         des = self.desired | {int(node)} if desired else self.desired - {int(node)}
         return FR(tuple(sorted(geo.items())), self.topology, frozenset(des))
 
-    def with_edge(self, edge: Edge) -> "FR":
+    def with_edge(self, edge: Edge) -> FR:
         """Copy with one more (src, dst) edge."""
         return FR(self.geometry, self.topology | {(int(edge[0]), int(edge[1]))}, self.desired)
 

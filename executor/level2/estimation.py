@@ -7,7 +7,8 @@ The update of every object is one compiled call (executor/level2/kernels.py
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ class AlphaBetaEstimator:
         self._rows = np.zeros(0, dtype=np.int64)     # rows of an unchanged id list
 
     @classmethod
-    def for_noise(cls, sensor_noise_m: float, dt: float) -> "AlphaBetaEstimator":
+    def for_noise(cls, sensor_noise_m: float, dt: float) -> AlphaBetaEstimator:
         """Gains from Kalata's tracking index for noise std ``sensor_noise_m`` [m] at ``dt`` [s].
 
         The manoeuvre (process) std assumed is 1 m/s^2; with no noise it returns fast gains.

@@ -7,7 +7,8 @@ The set differences run on int64 pair keys in one compiled call
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

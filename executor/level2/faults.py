@@ -20,8 +20,9 @@ Semantics (docs/formats.md; the physical details are ours, docs/design.md):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -61,7 +61,7 @@ class ObstacleField:
     _inner: tuple = field(default=(), repr=False, compare=False)
 
     @classmethod
-    def from_map(cls, mp: Any) -> "ObstacleField":
+    def from_map(cls, mp: Any) -> ObstacleField:
         """From a ``formats.maps.Map``: its obstacles (circles; polygon and box edges) and
         its bounds."""
         from executor.sim.safety import ObstacleGeometry

@@ -17,11 +17,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from executor.level2.obstacles import (SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps,
-                                       path_deficits)
+from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps, path_deficits
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
-from executor.level2.reactions import (DEFAULT_PREDICTIVE, PredictiveParams, Reactions, concat,
-                                       fleet_reactions)
+from executor.level2.reactions import DEFAULT_PREDICTIVE, PredictiveParams, Reactions, concat, fleet_reactions
 
 __all__ = ["PredictivePolicy", "prediction_velocity", "resolve_squeezes"]
 

@@ -57,14 +57,14 @@ class Reactions:
         return int(self.i.shape[0])
 
     @classmethod
-    def empty(cls, dim: int = 2) -> "Reactions":
+    def empty(cls, dim: int = 2) -> Reactions:
         z = np.zeros(0)
         zi = np.zeros(0, dtype=np.intp)
         zd = np.zeros((0, dim))
         return cls(zi, zi.copy(), zd, zd.copy(), z, np.zeros(0, bool), zd.copy(), z.copy(),
                    np.zeros(0, bool), z.copy(), z.copy())
 
-    def select(self, mask: np.ndarray) -> "Reactions":
+    def select(self, mask: np.ndarray) -> Reactions:
         """Subset of the entries where ``mask`` (K,) is True."""
         m = np.asarray(mask)
         return Reactions(*(getattr(self, f)[m] for f in _FIELDS))

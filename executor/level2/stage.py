@@ -9,20 +9,21 @@ the control stage's inputs.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
+from executor.control.coupling import Coupling
+from executor.control.linear import PAPER_GAINS, ControllerGains
+from executor.control.stability import certify
+from executor.level2.certificate import stabilise_reactions
+from executor.level2.estimation import AlphaBetaEstimator
+from executor.level2.events import ReactionTracker
+from executor.level2.faults import FaultSchedule, FaultStatus, coast_accel, runaway_accel
 from executor.level2.policy import FleetView, PolicyContext, SensedObjects, make_policy
 from executor.level2.reactions import Reactions
-from executor.level2.certificate import stabilise_reactions
-from executor.level2.events import ReactionTracker
-from executor.level2.estimation import AlphaBetaEstimator
-from executor.control.linear import PAPER_GAINS, ControllerGains
-from executor.level2.faults import FaultSchedule, FaultStatus, coast_accel, runaway_accel
-from executor.control.coupling import Coupling
-from executor.control.stability import certify
 from executor.level2.topology import TopologyState, discard, join, leave, link_down
 from formats.roles import edge_text, select_reference_vehicle
 

@@ -8,8 +8,8 @@ PyBullet. Edges are (src, dst) pairs: T^F_{src->dst}, dst reacts to src ("a->b")
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,7 +39,7 @@ class TopologyState:
     @classmethod
     def create(cls, vehicles: Iterable[int], edges: Iterable[Edge],
                reference_vehicle: int | str = "auto", *, file: str = "",
-               key_path: str = "formation.reference_vehicle") -> "TopologyState":
+               key_path: str = "formation.reference_vehicle") -> TopologyState:
         """Initial state; ``reference_vehicle`` an id or "auto" (``select_reference_vehicle``).
 
         Raises InputError when a given RV is not a member or is a sink.
@@ -169,8 +169,8 @@ def discard(state: TopologyState, vehicle: int, t: float, reason: str,
     return _discard_unreached(new, ev, t, positions, comm_range)
 
 
-def _discard_unreached(new: "TopologyState", ev: list[dict], t: float, positions,
-                       comm_range: float | None) -> tuple["TopologyState", list[dict]]:
+def _discard_unreached(new: TopologyState, ev: list[dict], t: float, positions,
+                       comm_range: float | None) -> tuple[TopologyState, list[dict]]:
     """Discard every member the rebuilt graph cannot reach from the RV; events appended."""
     unreached = set(new.vehicles) - reachable(new.edges, new.rv, new.vehicles)
     for v in sorted(unreached):

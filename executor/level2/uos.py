@@ -6,8 +6,8 @@ UO bodies kinematically to these states) nor tell vehicles a UO's velocity (they
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

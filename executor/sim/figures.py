@@ -7,9 +7,8 @@ and pillow are imported lazily. Must not run or change a simulation.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -56,7 +55,8 @@ def switch_windows(events: Sequence[dict], t_end: float) -> list[tuple[float, fl
 
 
 def _draw_map(ax, mp, schedule) -> None:
-    from matplotlib.patches import Circle as MCircle, Polygon as MPolygon
+    from matplotlib.patches import Circle as MCircle
+    from matplotlib.patches import Polygon as MPolygon
 
     for ob in mp.obstacles:
         if ob.kind == "circle":

@@ -38,7 +38,6 @@ from numba import njit
 from executor.control.kernels import controller_step, formation_error, mix_feed_forward
 from executor.packing import _v1, _v2, _v3
 
-
 # ====================================================================== safety
 
 @njit(cache=True)

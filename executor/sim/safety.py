@@ -25,11 +25,10 @@ A *vehicle* here is an object with a danger radius > 0: every vehicle body of a 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
-
 
 #: With speed bounds, the minimum obstacle clearance is tracked exactly below this value [m]
 #: (above it, obstacle queries are skipped and the reported minimum is a sampled one).
@@ -61,7 +60,7 @@ class ObstacleGeometry:
     n: int
 
     @classmethod
-    def from_obstacles(cls, obstacles: Sequence) -> "ObstacleGeometry":
+    def from_obstacles(cls, obstacles: Sequence) -> ObstacleGeometry:
         circ, cob, ea, eb, eob = [], [], [], [], []
         for k, ob in enumerate(obstacles):
             if getattr(ob, "kind", "") == "circle":

@@ -54,9 +54,9 @@ def format_table(rows: list[Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     """Print the certificate table; 0 when every row is stable, 1 otherwise."""
     from executor.control.controller import gains_for
-    from formca.commands.common import print_mission_warnings
-    from formats.mission import load_mission
     from executor.control.stability import certificate_table
+    from formats.mission import load_mission
+    from formca.commands.common import print_mission_warnings
 
     mission = load_mission(args.mission)
     print_mission_warnings(mission)

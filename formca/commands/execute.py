@@ -91,8 +91,8 @@ def safety_figures(summary: Any, has_uos: bool, has_obstacles: bool) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the mission; returns the exit code."""
-    from formca.commands.common import print_mission_warnings
     from formats.mission import load_mission
+    from formca.commands.common import print_mission_warnings
 
     mission = load_mission(args.mission)
     print_mission_warnings(mission)
@@ -101,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         from formats.schedule import load_schedule
 
         schedule = load_schedule(args.schedule)
-    from executor.runtime import check_inputs, plan_schedule, run as run_mission
+    from executor.runtime import check_inputs, plan_schedule
+    from executor.runtime import run as run_mission
 
     out = Path(args.out) if args.out else Path("runs") / mission.name
     if out.exists() and not out.is_dir():

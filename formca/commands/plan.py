@@ -146,8 +146,8 @@ def run(args: argparse.Namespace) -> int:
         from formca.commands.common import print_mission_warnings
 
         print_mission_warnings(mission)
-    from planner.api import plan_report
     from formats.schedule import dump_schedule
+    from planner.api import plan_report
 
     report = plan_report(mp, mission, planner=args.planner, time_limit_s=args.time_limit,
                          seed=args.seed)

@@ -10,7 +10,8 @@ Test helpers only: not imported by the library.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

@@ -7,11 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from executor.level2.reactions import Reactions
-from executor.level2.certificate import stabilise_reactions
-from executor.control.linear import PAPER_GAINS
 from executor.control.coupling import Coupling
+from executor.control.linear import PAPER_GAINS
 from executor.control.stability import certify
+from executor.level2.certificate import stabilise_reactions
+from executor.level2.reactions import Reactions
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executor.control.linear import PAPER_GAINS, loop_matrix
 from executor.control.coupling import Coupling, coupling_matrix
-from executor.control.stability import (_external_vector, certify, certify_augmented,
-                                closed_loop_matrix, coupling_eigenvalues, loop_matrices,
-                                slowest_eigenvalue, topology_text)
+from executor.control.linear import PAPER_GAINS, loop_matrix
+from executor.control.stability import (
+    _external_vector,
+    certify,
+    certify_augmented,
+    closed_loop_matrix,
+    coupling_eigenvalues,
+    loop_matrices,
+    slowest_eigenvalue,
+    topology_text,
+)
 
 
 def _random_coupling(rng: np.random.Generator, n: int, p_edge: float) -> Coupling:
@@ -189,8 +196,8 @@ def test_certify_augmented_equals_certify_of_the_dense_augmented_coupling(seed: 
 def test_stabilise_reactions_fast_path_equals_dense_path() -> None:
     # the same decisions and events through certify.augmented and through a plain callable
     # (which makes stabilise_reactions build each augmented coupling)
-    from executor.level2.reactions import Reactions
     from executor.level2.certificate import stabilise_reactions
+    from executor.level2.reactions import Reactions
 
     rng = np.random.default_rng(5)
     n = 12

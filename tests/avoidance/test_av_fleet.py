@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executor.level2.reactions import PredictiveParams, fleet_reactions
-from executor.level2.events import ReactionTracker
-from executor.level2.estimation import AlphaBetaEstimator
 from executor.level2.algorithms import crossing_point
+from executor.level2.estimation import AlphaBetaEstimator
+from executor.level2.events import ReactionTracker
+from executor.level2.reactions import PredictiveParams, fleet_reactions
 
 R = 1.5   # alert radius [m], documented default
 

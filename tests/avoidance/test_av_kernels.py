@@ -215,8 +215,8 @@ class _SetTracker:
 def test_reaction_tracker_equals_set_reference(seed: int) -> None:
     # random reaction sequences, repeated steps, unsorted and duplicate-free pairs, id lists
     # that change (vehicles discarded, UOs appearing): the same events in the same order
-    from executor.level2.reactions import Reactions
     from executor.level2.events import ReactionTracker
+    from executor.level2.reactions import Reactions
 
     rng = np.random.default_rng(500 + seed)
     tr, want = ReactionTracker(), _SetTracker()

@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executor.level2.algorithms import (FR, algorithm1, algorithm2, crossing_point, local_representation, merge_local, react_global, react_local)
+from executor.level2.algorithms import (
+    FR,
+    algorithm1,
+    algorithm2,
+    crossing_point,
+    local_representation,
+    merge_local,
+    react_global,
+    react_local,
+)
 from formats.mission import parse_edges
 
 TOL = 1e-9

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from executor.level2.topology import (TopologyState, discard, join, leave, link_down, out_of_range)
-from formats.roles import (NON_REACTION, RELAY, SINK, edge_text, reachable, roles, select_reference_vehicle)
+from executor.level2.topology import TopologyState, discard, join, leave, link_down, out_of_range
 from formats.errors import InputError
 from formats.mission import parse_edges
+from formats.roles import NON_REACTION, RELAY, SINK, edge_text, reachable, roles, select_reference_vehicle
 
 # Fig. 1 / eq. (2). The extracted eq. (2) prints T_1<->3, which would make vehicle 1 a
 # relay; the text says vehicle 1 is the sink, so the arrow is read as T_3->1 (README).

@@ -7,8 +7,16 @@ import numpy as np
 import pytest
 
 import tests.avoidance.av_reference as ref
-from executor.level2.zones import (ALERT, DANGER, SAFE, classify, danger_entries, drop_self,
-                                   overlap_counts, pairs_within)
+from executor.level2.zones import (
+    ALERT,
+    DANGER,
+    SAFE,
+    classify,
+    danger_entries,
+    drop_self,
+    overlap_counts,
+    pairs_within,
+)
 
 # Fig. 3: alert areas of vehicles i, j, k (radii may differ, Sec. II-B) and points A..F
 CENTRES = np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 1.7]])

@@ -13,11 +13,18 @@ import numpy as np
 import pytest
 
 from campaign import adapters
-from campaign.encounters import (IMAZU, TARGET_GAP_M, BaseContexts, imazu_encounters,
-                                 mission_from_description, random_encounters, uo_positions)
+from campaign.encounters import (
+    IMAZU,
+    TARGET_GAP_M,
+    BaseContexts,
+    imazu_encounters,
+    mission_from_description,
+    random_encounters,
+    uo_positions,
+)
 from campaign.spec import ImazuSpec, RandomSpec
-from executor.runtime import RuntimeConfig
 from executor.level2.uos import UOSet
+from executor.runtime import RuntimeConfig
 from planner.nominal import build_plan
 
 

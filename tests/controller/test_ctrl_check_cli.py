@@ -95,8 +95,8 @@ def test_schedule_with_other_vehicles_is_bad_input(tmp_path, capsys):
 
 def test_certificate_table_without_schedule_adds_algorithm1_edges(tmp_path):
     # chain 2->1, 2->3 (RV 2): Level 2 may add 1->3, 3->1 (Algorithm 1) and UO edges
-    from formats.mission import load_mission
     from executor.control.stability import certificate_table
+    from formats.mission import load_mission
 
     m = _mission(tmp_path, TRI_REF, '["2->1", "2->3"]', "2")
     rows = certificate_table(load_mission(m))
@@ -118,8 +118,8 @@ def test_paper_mission_exits_0(capsys):
 
 def test_auto_reference_vehicle_in_certificates(tmp_path):
     # reference_vehicle: auto in a leader-follower tree 1->2, 1->3: the leader is the RV
-    from formats.mission import load_mission
     from executor.control.stability import certificate_table
+    from formats.mission import load_mission
 
     m = _mission(tmp_path, TRI_REF, '["1->2", "1->3"]', "auto")
     rows = certificate_table(load_mission(m))

@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 
 from executor.control.controller import FleetController, GovernorParams
-from executor.control.linear import (PAPER_GAINS, controller_state_space, discretize_zoh, ias_matrices, loop_matrix)
-from executor.control.linear import hinf_norm, paper_hinf_loop
+from executor.control.linear import (
+    PAPER_GAINS,
+    controller_state_space,
+    discretize_zoh,
+    hinf_norm,
+    ias_matrices,
+    loop_matrix,
+    paper_hinf_loop,
+)
 
 DT = 1 / 60
 

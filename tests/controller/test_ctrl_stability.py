@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executor.control.linear import PAPER_GAINS, loop_matrix
 from executor.control.coupling import Coupling
-from executor.control.stability import (certify, closed_loop_matrix,
-                                slowest_eigenvalue)
+from executor.control.linear import PAPER_GAINS, loop_matrix
+from executor.control.stability import certify, closed_loop_matrix, slowest_eigenvalue
 
 TRI = [(1, 2), (2, 1), (2, 3), (3, 2), (1, 3), (3, 1)]
 RING5 = [(i, i % 5 + 1) for i in range(1, 6)]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -14,8 +13,8 @@ pytest.importorskip("control")
 pytest.importorskip("slycot")
 
 from executor.control.controller import FleetController, gains_for  # noqa: E402
-from executor.control.linear import PAPER_GAINS, loop_matrix
 from executor.control.coupling import Coupling  # noqa: E402
+from executor.control.linear import PAPER_GAINS, loop_matrix
 from executor.control.stability import certify  # noqa: E402
 
 DT = 1 / 60

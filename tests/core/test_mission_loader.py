@@ -8,8 +8,7 @@ from pathlib import Path
 import pytest
 
 from formats.errors import InputError
-from formats.mission import (PAPER_REFERENCE, VEHICLE_DEFAULTS, load_mission, paper_mission,
-                             parse_edges)
+from formats.mission import PAPER_REFERENCE, VEHICLE_DEFAULTS, load_mission, paper_mission, parse_edges
 
 ROOT = Path(__file__).resolve().parents[2]
 

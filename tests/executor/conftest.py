@@ -40,8 +40,8 @@ class Run:
     """A finished run: its mission, schedule, summary and output directory."""
 
     def __init__(self, name: str, out: Path, **kw) -> None:  # name: file under missions/
-        from executor.sim.outputs import read_events, read_trajectory
         from executor.runtime import run
+        from executor.sim.outputs import read_events, read_trajectory
         from formats.mission import load_mission
 
         path = Path(name) if Path(name).is_absolute() else MISSIONS / f"{name}.yaml"

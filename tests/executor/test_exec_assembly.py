@@ -16,7 +16,6 @@ from executor.sim.safety import recount
 from formats.errors import PlanningError
 from formats.mission import load_mission
 from planner.nominal import build_plan, vehicle_starts
-
 from tests.executor.conftest import MISSIONS, Run, schedule_for
 
 pytestmark = pytest.mark.scenario

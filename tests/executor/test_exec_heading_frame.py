@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from executor.sim.outputs import read_trajectory
 from executor.level2.policy import PolicyOutput
 from executor.level2.reactions import Reactions
 from executor.runtime import RuntimeConfig, run
-from planner.nominal import build_plan, reference_profile
+from executor.sim.outputs import read_trajectory
 from formats.maps import Map
 from formats.mission import Formation, Mission, VehicleSpec
 from formats.schedule import Schedule, Segment, Validation
+from planner.nominal import build_plan, reference_profile
 
 ROUTE_M = 40.0
 SPEED = 2.058

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from executor.control.controller import FleetController, GovernorParams
+from executor.control.linear import PAPER_GAINS, command_peaks, controller_state_space, discretize_zoh
 from executor.packing import pack
 from executor.sim import kernels
-from executor.control.controller import FleetController, GovernorParams
-from executor.control.linear import (PAPER_GAINS, command_peaks, controller_state_space, discretize_zoh)
 from executor.sim.safety import ObstacleGeometry, SafetyMonitor
 from formats.maps import load_map
 from tests.executor.conftest import ROOT

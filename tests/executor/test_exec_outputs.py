@@ -8,8 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from executor.sim.outputs import (TRAJECTORY_HEADER, EventWriter, TrajectoryWriter, read_events,
-                              read_trajectory, write_summary)
+from executor.sim.outputs import (
+    TRAJECTORY_HEADER,
+    EventWriter,
+    TrajectoryWriter,
+    read_events,
+    read_trajectory,
+    write_summary,
+)
 
 
 def test_trajectory_format_is_fixed(tmp_path):

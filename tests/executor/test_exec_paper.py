@@ -94,8 +94,8 @@ def test_speeds_return_to_the_reference_speed_once_each_shape_is_reached(paper_r
     # What remains must cover at least 40 % of the mission (the five turns and four changes take
     # the rest); there every speed is within 10 %.
     from executor.runtime import RuntimeConfig
-    from planner.nominal import build_plan
     from formats.roles import resolve_reference_vehicle
+    from planner.nominal import build_plan
 
     run = paper_run
     cfg = RuntimeConfig()

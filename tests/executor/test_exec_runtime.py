@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.nominal import build_plan, reference_profile
 from formats.schedule import Schedule, Segment, Validation
+from planner.nominal import build_plan, reference_profile
 
 
 def test_reference_profile_ramps_and_arrives():

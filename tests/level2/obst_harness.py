@@ -44,8 +44,8 @@ MOUTH_HIT = (34.0, 16.5)
 def island_mission(speed: float, seed: int):
     """tests/data/island.yaml with one UO (id 101) at ``speed`` [m/s], aimed at vehicle 3's
     nominal slot when it is beside the island's centre, spawned 25 m (relative motion) out."""
-    from planner.nominal import reference_profile
     from formats.mission import UOSpec, load_mission
+    from planner.nominal import reference_profile
 
     m = load_mission(ISLAND)
     v = float(m.reference_speed)
@@ -105,8 +105,8 @@ def run_case(key: str, out_dir: str) -> dict[str, Any]:
     ids with a topology_add for the UO), ``blocked`` (sidestep_blocked / evasion_blocked
     events), ``wall_s``.
     """
-    from executor.sim.outputs import read_events, read_trajectory
     from executor.runtime import run
+    from executor.sim.outputs import read_events, read_trajectory
     from executor.sim.safety import ObstacleGeometry, recount
 
     m = mission_for(key)

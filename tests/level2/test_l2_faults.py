@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from executor.level2.faults import (DRAG_TIME_CONSTANT_S, FaultSchedule, coast_accel, runaway_accel)
+from executor.level2.faults import DRAG_TIME_CONSTANT_S, FaultSchedule, coast_accel, runaway_accel
 from formats.mission import FaultSpec
 
 TOL = 1e-12

@@ -17,11 +17,15 @@ import executor.level2.obstacles as ob
 import tests.level2.l2_reference as ref
 from executor.level2 import obstacle_kernels
 from executor.level2.evasion import EVADE_MARGIN_M, evasion_accel
-from executor.level2.obstacles import (SIDESTEP_MARGIN_M, SIDESTEP_RAY_STEP_M, ObstacleField,
-                                       limit_sidesteps, path_deficits)
-from tests.level2.l2_reference import clearance, obstacle_clearance
+from executor.level2.obstacles import (
+    SIDESTEP_MARGIN_M,
+    SIDESTEP_RAY_STEP_M,
+    ObstacleField,
+    limit_sidesteps,
+    path_deficits,
+)
 from formats.maps import Box, Circle, Map, Polygon
-
+from tests.level2.l2_reference import clearance, obstacle_clearance
 
 DANGER, RADIUS, UO_R, AMAX, VMAX, DT = 0.8, 0.3, 0.5, 3.0, 4.0, 1 / 60
 GAP = 1.5 * 1.25          # alert radius x (1 + margin + hold margin): a held reaction's gap [m]
@@ -337,8 +341,8 @@ def test_squeeze_keeps_off_the_wall() -> None:
     face is 1.6 m to starboard, the chosen change keeps its path (relative to the
     formation's motion) outside the wall's margin, 0.9 m from the face, and nothing is
     reported blocked."""
-    from executor.level2.reactions import PredictiveParams, fleet_reactions
     from executor.level2.predictive import resolve_squeezes
+    from executor.level2.reactions import PredictiveParams, fleet_reactions
 
     p, v = np.array([[0.0, 0.0]]), np.array([[2.058, 0.0]])
     po = np.vstack([p, [[8.88, 0.79], [9.81, -1.15]]])

@@ -14,14 +14,13 @@ coupled mode of -0.096 1/s (tests/controller), so its limit is 30 s; leader-foll
 from __future__ import annotations
 
 from dataclasses import replace
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from tests.harness import Flight, fly
 from formats.mission import FaultSpec, VehicleSpec, load_mission
+from tests.harness import Flight, fly
 
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "missions" / "scenarios"
@@ -45,7 +44,7 @@ CASES = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def result(stem: str, avoidance: str | None = None, t_end: float | None = None) -> Flight:
     m = load_mission(SCEN / f"{stem}.yaml")
     if avoidance is not None:

@@ -12,10 +12,10 @@ import yaml
 
 from executor.control.linear import PAPER_GAINS
 from executor.level2.stage import Level2Stage, spanning_tree
-from formats.roles import reachable
-from formats.yamlio import Node
 from formats.maps import load_map
 from formats.mission import FaultSpec, UOSpec, parse_mission
+from formats.roles import reachable
+from formats.yamlio import Node
 
 ROOT = Path(__file__).resolve().parents[2]
 OPEN = load_map(ROOT / "maps" / "scenarios" / "open.yaml")
@@ -273,8 +273,8 @@ def _squeeze_scene():
 
 
 def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
-    from executor.level2.reactions import DEFAULT_PREDICTIVE
     from executor.level2.predictive import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
+    from executor.level2.reactions import DEFAULT_PREDICTIVE
 
     p, v, p_obj, v_obj, r = _squeeze_scene()
     assert len(r) == 2
@@ -297,8 +297,8 @@ def test_resolve_squeezes_one_common_point_for_opposite_side_steps() -> None:
 
 
 def test_resolve_squeezes_hold_keeps_the_squeeze_until_one_reaction_is_left() -> None:
-    from executor.level2.reactions import DEFAULT_PREDICTIVE
     from executor.level2.predictive import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
+    from executor.level2.reactions import DEFAULT_PREDICTIVE
 
     p, v, p_obj, v_obj, r = _squeeze_scene()
     held: dict[int, np.ndarray] = {}
@@ -339,8 +339,8 @@ def test_resolve_squeezes_hold_keeps_the_squeeze_until_one_reaction_is_left() ->
 def test_resolve_squeezes_chooses_a_velocity_near_the_formation_velocity() -> None:
     """With v_ref the candidates are v_ref + dv: a vehicle already 1.8 m/s slower than its
     formation is never asked to brake further than max(SQUEEZE_SPEEDS_MPS) off v_ref."""
-    from executor.level2.reactions import DEFAULT_PREDICTIVE
     from executor.level2.predictive import SQUEEZE_LEAD_S, SQUEEZE_SPEEDS_MPS, resolve_squeezes
+    from executor.level2.reactions import DEFAULT_PREDICTIVE
 
     p, v, p_obj, v_obj, r = _squeeze_scene()
     v_ref = np.array([[1.8, 0.0]])                      # the vehicle (at rest) lags 1.8 m/s

@@ -7,10 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from planner.clearance import (clearance_profile, formation_width, longitudinal_extents,
-                               ray_distances, side_extents)
 from formats.maps import Box, Circle, Map, Polygon
 from formats.path import RoutePath
+from planner.clearance import (
+    clearance_profile,
+    formation_width,
+    longitudinal_extents,
+    ray_distances,
+    side_extents,
+)
 
 
 def _map(obstacles, bounds=(-10.0, -30.0, 60.0, 30.0)) -> Map:

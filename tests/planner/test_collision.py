@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from planner.collision import SEGMENT_TOLERANCE_M, CollisionWorld, triangulate
 from formats.maps import Box, Circle, Map, Polygon
+from planner.collision import SEGMENT_TOLERANCE_M, CollisionWorld, triangulate
 
 # A map with every obstacle kind: a non-convex polygon, rotated and axis-aligned boxes, circles.
 MIXED = Map(

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.api import plan_report
 from formats.maps import load_map
 from formats.mission import paper_mission
-from planner.nominal import nominal_positions
 from formats.path import RoutePath
 from formats.schedule import dump_schedule, load_schedule
+from planner.api import plan_report
+from planner.nominal import nominal_positions
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 TABLE_V = np.array([(6, 6), (22, 45), (45, 80), (81, 80), (81, 24), (56, 6)], dtype=float)

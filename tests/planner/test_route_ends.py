@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from formats.errors import PlanningError
-from planner.api import plan_report
-from planner.collision import CollisionWorld
-from formats.maps import Box, Circle, Map, load_map
+from formats.maps import Box, Circle, Map
 from formats.mission import load_mission
 from formats.roles import resolve_reference_vehicle
+from planner.api import plan_report
+from planner.collision import CollisionWorld
 from planner.scheduling import NominalSpec, sweep_schedule
 from planner.shapes import formation_width
 

@@ -13,8 +13,13 @@ from formats.errors import PlanningError
 from formats.maps import Box, Circle, Map
 from formats.mission import Formation, Mission, VehicleSpec, paper_mission, parse_edges
 from formats.schedule import dump_schedule
-from planner.scheduling import (ScheduleParams, analytic_clearance, build_schedule,
-                                scheduled_positions, sweep_schedule)
+from planner.scheduling import (
+    ScheduleParams,
+    analytic_clearance,
+    build_schedule,
+    scheduled_positions,
+    sweep_schedule,
+)
 
 STRAIGHT = np.array([[0.0, 0.0], [60.0, 0.0]])
 

@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.shapes import (candidate_shapes, lane_shape, lane_values, lateral_shapes,
-                            min_spacing_m, pairwise_min_distance)
+from planner.shapes import (
+    candidate_shapes,
+    lane_shape,
+    lane_values,
+    lateral_shapes,
+    min_spacing_m,
+    pairwise_min_distance,
+)
 
 # paper Fig. 7 (A): the reference triangle, 3 m spacings, robot 2 the RV
 PAPER = {1: (-3.0, 3.0), 2: (0.0, 0.0), 3: (-3.0, -3.0)}

@@ -8,9 +8,9 @@ FORMCA_SCENARIO_WORKERS=1 runs them lazily in this process instead (debugging).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
-from typing import Callable, Iterator
 
 import pytest
 
