@@ -237,7 +237,8 @@ def time_certificate(stem: str, mode: str, t_end: float) -> dict:
     """Whole ``Level2Stage.step`` and its certificate calls over a Level 2 run of a scenario.
 
     Runs the production runtime on the numpy double-integrator simulator
-    (executor/sim/simulator.py) on missions/scenarios/<stem>.yaml and wraps ``executor.level2.certify`` and its
+    (executor/sim/simulator.py) on missions/scenarios/<stem>.yaml and wraps
+    ``executor.level2.certify`` and its
     ``augmented`` form (topology and augmented certificates, cached / rate-limited inside
     level2.py) with a timer; "certify calls" counts every certificate (a fallback makes
     several per decision).

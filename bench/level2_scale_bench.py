@@ -49,7 +49,8 @@ TRAFFIC_NEAR_M = 5.0
 SETTLE_S = 15.0
 
 
-def grid(rows: int, cols: int, spacing: float = SPACING_M) -> tuple[list[int], dict[int, tuple[float, float]], int]:
+def grid(rows: int, cols: int, spacing: float = SPACING_M
+         ) -> tuple[list[int], dict[int, tuple[float, float]], int]:
     """Vehicle ids, reference offsets (x forward, y left) [m] and the RV (front row)."""
     ids = list(range(1, rows * cols + 1))
     c0 = (cols - 1) // 2

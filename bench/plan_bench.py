@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in planners:
         times, lengths = [], []
         for seed in range(args.seeds):
-            r = plan_route(mp, args.clearance, planner=name, time_limit_s=args.time_limit, seed=seed, world=world)
+            r = plan_route(mp, args.clearance, planner=name, time_limit_s=args.time_limit, seed=seed,
+                           world=world)
             times.append(r.planning_time_s)
             lengths.append(r.length_m)
         ratios = [L / exact for L in lengths]

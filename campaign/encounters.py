@@ -227,7 +227,8 @@ def uo_positions(uo: dict, t: np.ndarray) -> np.ndarray:
     """(T, 2) positions of a constant-velocity target at times ``t`` (its spawn point before
     ``t_spawn``, as executor.level2.uos.UOSet reports) [m]."""
     tau = np.maximum(np.asarray(t, float) - uo["t_spawn"], 0.0)
-    return np.asarray(uo["position"], float)[None, :] + np.asarray(uo["velocity"], float)[None, :] * tau[:, None]
+    p0, v = np.asarray(uo["position"], float), np.asarray(uo["velocity"], float)
+    return p0[None, :] + v[None, :] * tau[:, None]
 
 
 def min_gap_to_map(uo: dict, mp, t_end: float, step_m: float = 0.2) -> float:

@@ -87,7 +87,8 @@ def _start_client(workers: int | None, scheduler: str | None):
         try:
             client = Client(scheduler, timeout="20s")
         except (OSError, TimeoutError) as exc:
-            raise InputError("--scheduler", "", f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
+            raise InputError("--scheduler", "",
+                             f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
         return client, None, f"scheduler {scheduler}"
     n = int(workers or os.cpu_count() or 1)
     main = threading.current_thread() is threading.main_thread()

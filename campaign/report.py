@@ -92,7 +92,8 @@ def summary_rows(df) -> list[dict[str, Any]]:
                 fin = finished(dm)
                 n = len(fin)
                 danger = int((fin["danger_violations"].fillna(0).astype(float) > 0).sum()) if n else 0
-                coll = int((fin["fleet_collisions"].fillna(0).astype(float) > 0).sum()) if n and "fleet_collisions" in fin else 0
+                coll = (int((fin["fleet_collisions"].fillna(0).astype(float) > 0).sum())
+                        if n and "fleet_collisions" in fin else 0)
                 goal = fin["goal_reached"].fillna(False).astype(bool) if n else None
                 row = {"generator": gen, "class": klass, "method": method, "rows": len(dm),
                        "runs": n, "errors": int(len(dm) - n), "danger": danger, "collision": coll,
@@ -104,7 +105,8 @@ def summary_rows(df) -> list[dict[str, Any]]:
                 row["final_error"] = _fmt_pair(fin["final_formation_error_m"], "max") if n else "-"
                 if n and goal.any():
                     row["time_to_goal"] = f"{fin.loc[goal, 'sim_time_s'].astype(float).median():.1f}"
-                    ex = fin.loc[goal, "extra_path_m"].dropna().astype(float) if "extra_path_m" in fin else None
+                    ex = (fin.loc[goal, "extra_path_m"].dropna().astype(float)
+                          if "extra_path_m" in fin else None)
                     row["extra_path"] = f"{ex.median():.2f}" if ex is not None and not ex.empty else "-"
                 else:
                     row["time_to_goal"] = row["extra_path"] = "-"

@@ -259,7 +259,8 @@ def _parse_random(body: Node, duration: float) -> RandomSpec:
     if fault_t[1] >= eff:
         raise keys["fault_t"].fail(
             f"fault times (up to {fault_t[1]:g} s) must be before the end of the run ({eff:g} s)")
-    island_r = _range(keys["island_radius"], positive=True, hi=50.0) if "island_radius" in keys else d["island_radius"]
+    island_r = (_range(keys["island_radius"], positive=True, hi=50.0) if "island_radius" in keys
+                else d["island_radius"])
     faults = keys["faults"].number(lo=0.0, hi=1.0) if "faults" in keys else 0.0
     islands = keys["islands"].number(lo=0.0, hi=1.0) if "islands" in keys else 0.0
     lead = keys["spawn_lead_s"].number(positive=True) if "spawn_lead_s" in keys else DEFAULT_SPAWN_LEAD_S

@@ -178,7 +178,8 @@ def parse_map(root: Node, sha256: str = "", danger_radius_m: float = DEFAULT_DAN
             obstacles.append(_parse_obstacle(node))
 
     m = Map(name=name, bounds=bounds, start=_point(keys["start"]), goal=_point(keys["goal"]),
-            via=tuple(_point(n) for n in keys["via"].seq()) if "via" in keys and keys["via"].value is not None else (),
+            via=(tuple(_point(n) for n in keys["via"].seq())
+                 if "via" in keys and keys["via"].value is not None else ()),
             obstacles=tuple(obstacles), source=root.file, sha256=sha256)
 
     # placement of start / via / goal

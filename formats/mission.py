@@ -238,7 +238,8 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
             raise
         map_path = str(map_file)
 
-    uos = tuple(_parse_uo(n) for n in keys["uos"].seq()) if "uos" in keys and keys["uos"].value is not None else ()
+    uos = (tuple(_parse_uo(n) for n in keys["uos"].seq())
+           if "uos" in keys and keys["uos"].value is not None else ())
     uo_ids = [u.id for u in uos]
     for k, u in enumerate(uos):
         if u.id in seen or uo_ids.count(u.id) > 1:
@@ -304,7 +305,7 @@ def _parse_formation(node: Node, ids: list[int]) -> Formation:
     tnode = keys["topology"]
     texts = [n.string() for n in tnode.seq(min_len=1 if len(ids) > 1 else 0)]
     edges = parse_edges(texts, tnode)
-    for k, (a, b) in enumerate(edges):
+    for a, b in edges:
         for v in (a, b):
             if v not in ids:
                 raise tnode.fail(f"edge {a}->{b} names vehicle {v}, which is not in vehicles")
@@ -355,7 +356,8 @@ def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
     if kind == "link_down":
         keys = node.mapping(required=("t", "kind", "link"))
         ln = keys["link"]
-        edges = parse_edges([ln.string()], Node([ln.value], ln.file, ln.path)) if isinstance(ln.value, str) else None
+        edges = (parse_edges([ln.string()], Node([ln.value], ln.file, ln.path))
+                 if isinstance(ln.value, str) else None)
         if not edges:
             raise ln.fail("expected a link like \"1<->3\"")
         a, b = edges[0]

@@ -15,6 +15,12 @@ import numpy as np
 DEFAULT_CORNER_RADIUS_M = 2.5
 
 
+def _append_row(cols: tuple[list, ...], *row) -> None:
+    """Append one value to each column of ``cols`` (``len(row) == len(cols)``)."""
+    for col, x in zip(cols, row):
+        col.append(x)
+
+
 @dataclass(frozen=True)
 class RoutePath:
     """Polyline ``route`` (K, 2) [m] with each corner replaced by a circular arc.
@@ -79,7 +85,10 @@ class RoutePath:
                 scale = L[k] / (a + b)
                 t[k] = min(t[k], a * scale)
                 t[k + 1] = min(t[k + 1], b * scale)
-        kinds, sig0, s0, ratio, p0, dirs, h0, turn, rad = [], [], [], [], [], [], [], [], []
+        # one column per piece attribute: kind, sigma and s at its start, ds/dsigma, start
+        # point, direction, heading, turn side, radius
+        cols: tuple[list, ...] = tuple([] for _ in range(9))
+        kinds, sig0, s0, ratio, p0, dirs, h0, turn, rad = cols
         sigma = 0.0
         for k in range(len(L)):
             # straight part of leg k
@@ -88,9 +97,8 @@ class RoutePath:
             start = pts[k] + d[k] * a
             ln = L[k] - a - b
             if ln > 1e-12:
-                kinds.append(0); sig0.append(sigma); s0.append(S[k] + a); ratio.append(1.0)
-                p0.append(start); dirs.append(d[k]); h0.append(math.atan2(d[k, 1], d[k, 0]))
-                turn.append(0.0); rad.append(0.0)
+                _append_row(cols, 0, sigma, S[k] + a, 1.0, start, d[k], math.atan2(d[k, 1], d[k, 0]),
+                            0.0, 0.0)
                 sigma += ln
             # fillet at vertex k+1
             v = k + 1
@@ -102,10 +110,8 @@ class RoutePath:
                 tin = pts[v] - d[k] * t[v]
                 centre = tin + normal * r
                 arc = r * th
-                kinds.append(1); sig0.append(sigma); s0.append(S[v] - t[v])
-                ratio.append(2.0 * t[v] / arc)
-                p0.append(centre); dirs.append(d[k]); h0.append(math.atan2(d[k, 1], d[k, 0]))
-                turn.append(side); rad.append(r)
+                _append_row(cols, 1, sigma, S[v] - t[v], 2.0 * t[v] / arc, centre, d[k],
+                            math.atan2(d[k, 1], d[k, 0]), side, r)
                 sigma += arc
         return cls(route=pts, corner_radius_m=float(corner_radius_m),
                    _kind=np.array(kinds, dtype=int), _sig0=np.array(sig0), _s0=np.array(s0),

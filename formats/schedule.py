@@ -180,6 +180,8 @@ def parse_schedule(root: Node) -> Schedule:
         map_name=keys["map"].string(),
         map_sha256=keys["map_sha256"].string() if "map_sha256" in keys else "",
         route=route, length_m=length, segments=tuple(segs), validation=val,  # type: ignore[arg-type]
-        transition_m=keys["transition_m"].number(nonneg=True) if "transition_m" in keys else DEFAULT_TRANSITION_M,
-        corner_radius_m=keys["corner_radius_m"].number(nonneg=True) if "corner_radius_m" in keys else DEFAULT_CORNER_RADIUS_M,
+        transition_m=(keys["transition_m"].number(nonneg=True) if "transition_m" in keys
+                      else DEFAULT_TRANSITION_M),
+        corner_radius_m=(keys["corner_radius_m"].number(nonneg=True) if "corner_radius_m" in keys
+                         else DEFAULT_CORNER_RADIUS_M),
         source=root.file)

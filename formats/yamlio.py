@@ -193,7 +193,8 @@ class Node:
     def point(self, dim: int = 2) -> tuple[float, ...]:
         items = self.seq()
         if len(items) != dim:
-            raise self.fail(f"expected a point [x, y]{'' if dim == 2 else ' of ' + str(dim)}, got {len(items)} values")
+            of = "" if dim == 2 else " of " + str(dim)
+            raise self.fail(f"expected a point [x, y]{of}, got {len(items)} values")
         return tuple(item.number() for item in items)
 
 

@@ -54,7 +54,8 @@ class ClearanceProfile:
         on each side fits at each sample — compared side-wise, since the route need not be
         centred in the gap."""
         tol = FIT_TOLERANCE_M
-        return (left_extent_m + margin_m <= self.left_m + tol) & (right_extent_m + margin_m <= self.right_m + tol)
+        return ((left_extent_m + margin_m <= self.left_m + tol)
+                & (right_extent_m + margin_m <= self.right_m + tol))
 
 
 def ray_distances(mp: Map, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:

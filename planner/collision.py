@@ -135,7 +135,7 @@ class CollisionWorld:
         sx0, sx1 = (ax, bx) if ax <= bx else (bx, ax)
         sy0, sy1 = (ay, by) if ay <= by else (by, ay)
         order = []
-        for k, (x0, y0, x1, y1, obj) in enumerate(self._items):
+        for k, (x0, y0, x1, y1, _obj) in enumerate(self._items):
             gx = x0 - sx1 if x0 > sx1 else (sx0 - x1 if sx0 > x1 else 0.0)
             gy = y0 - sy1 if y0 > sy1 else (sy0 - y1 if sy0 > y1 else 0.0)
             order.append((math.hypot(gx, gy), k))
@@ -261,6 +261,8 @@ def _aabb_point_distance(aabbs: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 def _aabb_aabb_distance(aabbs: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """(M, n) distance [m] between query boxes (M, 4) and obstacle AABBs (n, 4)."""
-    dx = np.maximum(np.maximum(aabbs[None, :, 0] - boxes[:, None, 2], boxes[:, None, 0] - aabbs[None, :, 2]), 0.0)
-    dy = np.maximum(np.maximum(aabbs[None, :, 1] - boxes[:, None, 3], boxes[:, None, 1] - aabbs[None, :, 3]), 0.0)
+    dx = np.maximum(np.maximum(aabbs[None, :, 0] - boxes[:, None, 2],
+                               boxes[:, None, 0] - aabbs[None, :, 2]), 0.0)
+    dy = np.maximum(np.maximum(aabbs[None, :, 1] - boxes[:, None, 3],
+                               boxes[:, None, 1] - aabbs[None, :, 3]), 0.0)
     return np.hypot(dx, dy)

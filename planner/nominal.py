@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["reference_profile", "curvature_limited_profile", "Plan", "build_plan",
-           "nominal_positions", "with_assembly", "assembly_time", "LATERAL_ACCEL_FRAC", "FF_CLIP_FRAC", "OFFSET_SIGMAS_S",
-           "HEADING_SIGMAS_S", "CONTROL_DT_S", "EASE_S"]
+           "nominal_positions", "with_assembly", "assembly_time", "LATERAL_ACCEL_FRAC", "FF_CLIP_FRAC",
+           "OFFSET_SIGMAS_S", "HEADING_SIGMAS_S", "CONTROL_DT_S", "EASE_S"]
 
 #: The executor's default control period [s] (60 Hz) and speed ramp [s]; the planner
 #: validates the nominal plan built with these (executor RuntimeConfig defaults).
@@ -153,7 +153,8 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
     heading width, then the smallest offset width, that keep every nominal acceleration
     <= ``accel_frac`` x min(max_accel) and speed <= ``speed_frac`` x min(max_speed) are
     chosen (small widths stay close to the schedule's rigid positions, which the planner
-    validated); ``heading_sigma_s`` / ``offset_sigma_s`` force a width. The feed-forward is finally clipped to :data:`FF_CLIP_FRAC` x max_accel.
+    validated); ``heading_sigma_s`` / ``offset_sigma_s`` force a width. The feed-forward is
+    finally clipped to :data:`FF_CLIP_FRAC` x max_accel.
 
     ``starts`` (N, 2) [m], NaN rows for vehicles that start on their slot: vehicles placed
     elsewhere first *assemble* into the schedule's first shape while the reference point
@@ -259,9 +260,9 @@ def with_assembly(plan: Plan, starts: np.ndarray, rv: int, dt: float, *,
                   ) -> Plan:
     """Prepend an assembly phase to ``plan``: the reference point waits at the route's start
     while every vehicle with a start (``starts`` (N, 2) [m], NaN rows: on its slot; ``rv``
-    the RV's row) moves to its first slot on a straight line with a quintic profile; the rest of the plan follows,
-    shifted by the assembly time (rounded up to the control grid; the grid keeps its length).
-    Unchanged when every start is within :data:`ASSEMBLY_MIN_M` of its slot.
+    the RV's row) moves to its first slot on a straight line with a quintic profile; the rest
+    of the plan follows, shifted by the assembly time (rounded up to the control grid; the
+    grid keeps its length). Unchanged when every start is within :data:`ASSEMBLY_MIN_M` of its slot.
     """
     starts = np.asarray(starts, float).reshape(plan.slot.shape[1], 2)
     n = starts.shape[0]

@@ -140,7 +140,8 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
             ap.text(0.5 * (seg.s_start + seg.s_end), cap * 0.93, f"{seg.formation}\n"
                     f"t = {t0:.0f}-{t1:.0f} s", ha="center", va="top", fontsize=7,
                     bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
-    ap.plot(prof.s, wc, c="#1d3557", lw=1.6, label=f"w_C (free width across the route, shown up to {cap:.0f} m)")
+    ap.plot(prof.s, wc, c="#1d3557", lw=1.6,
+            label=f"w_C (free width across the route, shown up to {cap:.0f} m)")
     ap.axhline(wf_ref, c="#e63946", lw=0.8, ls=":", label=f"w_F of the reference ({wf_ref:.1f} m)")
     ap.plot(prof.s, report.w_f, c="#e63946", lw=2.0, label="w_F of the scheduled shape")
     ap.set_xlim(0, sch.length_m)

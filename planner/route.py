@@ -218,7 +218,8 @@ def _plan_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, clea
             return preferred
         raise _no_route(a, b, budget_s, planner)
     plain = _shorten(world, raw, clearance_m)
-    if preferred is not None and polyline_length(preferred) <= PREFERRED_LENGTH_RATIO * polyline_length(plain):
+    if (preferred is not None
+            and polyline_length(preferred) <= PREFERRED_LENGTH_RATIO * polyline_length(plain)):
         return preferred
     return plain
 

@@ -442,7 +442,7 @@ class _Ctx:
             return windows, self._fix_start_shape(s_f, what)
         best = None
         eff = self.spans(windows)
-        for n, w in enumerate(windows):
+        for n in range(len(windows)):
             s_on, s_off = eff[n]
             if s_on - self.reach <= s_f <= s_off + self.reach:
                 dist = max(s_on - s_f, s_f - s_off, 0.0)

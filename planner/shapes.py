@@ -54,7 +54,8 @@ class Shape:
         """w_F [m] with the vehicles' danger radii (N,) in ``ids`` order."""
         return formation_width(self.array(ids), danger_radii)
 
-    def extents(self, ids: Sequence[int], danger_radii: np.ndarray, rv: int) -> tuple[float, float, float, float]:
+    def extents(self, ids: Sequence[int], danger_radii: np.ndarray, rv: int
+                ) -> tuple[float, float, float, float]:
         """(left, right, front, rear) [m] relative to the RV; left/right include danger radii."""
         a = self.array(ids)
         k = list(ids).index(rv)

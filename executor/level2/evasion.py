@@ -14,8 +14,8 @@ not prevent it, the vehicle leaves its controller for that step. It takes the ac
 from none, the current one and ``EVADE_LEVELS`` x max_accel in ``EVADE_DIRS`` directions,
 that keeps the largest clearance to every object in reach over the horizon (other vehicles
 included, so it does not dodge into a neighbour). Among candidates that keep the margin, the
-one closest to the current acceleration wins. The evasion lasts while the threat does, with the trigger widened by
-``EVADE_HOLD_M`` and no longer requiring the object to close in (no chatter at the edge or
+one closest to the current acceleration wins. The evasion lasts while the threat does, with the
+trigger widened by ``EVADE_HOLD_M`` and no longer requiring the object to close in (no chatter at the edge or
 past the closest approach); the controller is reset when it ends.
 
 The map's obstacles and bounds (executor/level2/obstacles.py) are static objects here: a vehicle

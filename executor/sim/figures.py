@@ -149,7 +149,7 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
     a1.axhline(mission.reference_speed, color="k", ls="--", lw=0.8,
                label=f"reference {mission.reference_speed:g} m/s")
     for a in (a1, a2):
-        for t0, t1, name in windows:
+        for t0, t1, _name in windows:
             a.axvspan(t0, t1, color="0.9", zorder=0)
         a.grid(alpha=0.3)
     a1.set_ylabel("speed [m/s]")

@@ -57,7 +57,7 @@ class TrajectoryWriter:
                    formation_error: np.ndarray, roles: Iterable[str]) -> None:
         """One logged step. p, v : (N, 2) [m], [m/s]; speed, heading, formation_error : (N,)
         [m/s], [rad], [m] (nan for objects without one, e.g. UOs)."""
-        ts = "%.3f" % t
+        ts = f"{t:.3f}"
         tmpl = self._template
         p = np.asarray(p, float).tolist()
         v = np.asarray(v, float).tolist()

@@ -90,8 +90,8 @@ class ObstacleGeometry:
         circles = np.column_stack([self.circles, self.circle_ob.astype(float)])
         object.__setattr__(self, "_k_circles", np.ascontiguousarray(circles, float).reshape(-1, 4))
         object.__setattr__(self, "_k_edges", np.ascontiguousarray(edges, float).reshape(-1, 7))
-        object.__setattr__(self, "_k_polys",
-                           np.ascontiguousarray(np.column_stack([obs, starts, ends]), np.int64).reshape(-1, 3))
+        polys = np.column_stack([obs, starts, ends])
+        object.__setattr__(self, "_k_polys", np.ascontiguousarray(polys, np.int64).reshape(-1, 3))
 
     def distances(self, p: np.ndarray) -> np.ndarray:
         """Signed distance (N, n_obstacles) [m] from points ``p`` (N, 2) to each obstacle

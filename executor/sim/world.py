@@ -141,7 +141,8 @@ class World:
         their body ids (appended to the array order used by :meth:`read_states` and
         :meth:`step`)."""
         p, cid = self._p, self.cid
-        mass = float(mass_kg if mass_kg is not None else (VEHICLE_MASS_KG if kind == "vehicle" else UO_MASS_KG))
+        default_mass = VEHICLE_MASS_KG if kind == "vehicle" else UO_MASS_KG
+        mass = float(mass_kg if mass_kg is not None else default_mass)
         colour = (0.1, 0.4, 0.9, 1) if kind == "vehicle" else (0.9, 0.2, 0.1, 1)
         ids = []
         for (x, y), r in zip(np.asarray(positions, float), np.asarray(radii, float)):

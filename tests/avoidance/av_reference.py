@@ -33,7 +33,7 @@ def pairs(pv: np.ndarray, po: np.ndarray, reach_a: np.ndarray,
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(i, j, dist) sorted by (i, j): active vehicle i, object j that is not i itself, with
     |p_j - p_i| <= min(reach_a[i] + reach_b[j], cap[i])."""
-    n, m = len(pv), len(po)
+    n = len(pv)
     D = _norm(po[None, :, :] - pv[:, None, :])
     R = np.asarray(reach_a, float)[:, None] + (0.0 if reach_b is None
                                                else np.asarray(reach_b, float)[None, :])

@@ -116,8 +116,8 @@ def test_qp_result_satisfies_every_row_and_matches_an_independent_solver() -> No
             ang_p = (2 * np.arange(16) + 1) * np.pi / 16
             G = np.vstack([ra[ks], np.column_stack([np.cos(ang_p), np.sin(ang_p)])])
             h = np.r_[rb[ks], np.full(16, AMAX * np.cos(np.pi / 16))]
-            ref = minimize(lambda x: np.sum((x - u_nom[i]) ** 2), np.zeros(2), method="SLSQP",
-                           constraints=[{"type": "ineq", "fun": lambda x: h - G @ x}],
+            ref = minimize(lambda x, u0=u_nom[i]: np.sum((x - u0) ** 2), np.zeros(2), method="SLSQP",
+                           constraints=[{"type": "ineq", "fun": lambda x, h=h, G=G: h - G @ x}],
                            options={"ftol": 1e-12, "maxiter": 200})
             if ref.success and np.all(G @ ref.x <= h + 1e-7):
                 # SLSQP's own tolerance: 1e-5 on the minimiser

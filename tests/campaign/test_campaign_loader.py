@@ -117,7 +117,8 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("path,value,where,words", BAD, ids=[".".join(map(str, b[0])) + f"={b[1]!r}"[:30] for b in BAD])
+@pytest.mark.parametrize("path,value,where,words", BAD,
+                         ids=[".".join(map(str, b[0])) + f"={b[1]!r}"[:30] for b in BAD])
 def test_every_error_is_one_line_with_key_path(tmp_path, path, value, where, words):
     p = _write(tmp_path, _set(GOOD, path, value))
     with pytest.raises(InputError) as ei:
@@ -132,7 +133,8 @@ def test_duplicate_encounters_rejected(tmp_path):
     doc = copy.deepcopy(GOOD)
     doc["encounters"].append({"standard": "imazu"})          # imazu-01 / imazu-22 again
     p = _write(tmp_path, doc)
-    with pytest.raises(InputError, match=r"encounters\[3\]: encounter 'imazu-01' is also produced by encounters\[0\]"):
+    with pytest.raises(InputError, match=r"encounters\[3\]: encounter 'imazu-01' is also produced "
+                                         r"by encounters\[0\]"):
         load_campaign(p)
 
 

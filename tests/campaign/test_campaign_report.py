@@ -25,7 +25,8 @@ from campaign.stats import wilson_interval
 ])
 def test_wilson_known_values(k, n, lo, hi):
     got = wilson_interval(k, n)
-    assert got[0] == pytest.approx(lo, abs=5e-5) and got[1] == pytest.approx(hi, abs=5e-5)  # 4 decimals published
+    # 4 decimals published
+    assert got[0] == pytest.approx(lo, abs=5e-5) and got[1] == pytest.approx(hi, abs=5e-5)
 
 
 def test_wilson_edges():

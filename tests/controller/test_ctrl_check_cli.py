@@ -29,9 +29,10 @@ validation: {collision_free: true, min_clearance_m: 1.0}
 def _mission(tmp: Path, reference: str, topology: str, rv: str) -> Path:
     (tmp / "open.yaml").write_text(MAP)
     m = tmp / "m.yaml"
+    vehicles = ", ".join(f"{{id: {i}}}" for i in range(1, reference.count(":") + 1))
     m.write_text(f"""name: t
 map: open.yaml
-vehicles: [{', '.join('{id: %d}' % i for i in range(1, reference.count(':') + 1))}]
+vehicles: [{vehicles}]
 formation:
   reference: {reference}
   topology: {topology}

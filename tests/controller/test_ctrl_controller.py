@@ -128,8 +128,12 @@ def test_fleet_controller_matches_continuous_step_response():
     assert worst < 0.002          # 2 % of the step, sampled every 1/3 s over 10 s
 
 
+#: The governor's documented defaults (the default of ``_simulate_step``).
+DEFAULT_GOVERNOR = GovernorParams()
+
+
 def _simulate_step(e0: np.ndarray, amax: float = 3.0, vmax: float = 4.0, T: float = 12.0,
-                   governor: GovernorParams | None = GovernorParams()):
+                   governor: GovernorParams | None = DEFAULT_GOVERNOR):
     n, dim = e0.shape
     fc = FleetController(n, dim, DT, max_accel=amax, max_speed=vmax, governor=governor)
     p, v = e0.astype(float).copy(), np.zeros_like(e0, dtype=float)

@@ -1,4 +1,5 @@
-"""Formation-stability certificates (executor/control/stability.py) against the numbers of docs/validation.md."""
+"""Formation-stability certificates (executor/control/stability.py) against the numbers of
+docs/validation.md."""
 
 from __future__ import annotations
 

@@ -35,16 +35,18 @@ MISSION = {
 }
 SCHEDULE = {
     "map": "fz", "map_sha256": "0" * 64, "route": [[0, 0], [10, 0], [10, 10]], "length_m": 20.0,
-    "segments": [{"s_start": 0.0, "s_end": 8.0, "formation": "reference", "offsets": {1: [0, 0], 2: [-3, 3]}},
-                 {"s_start": 8.0, "s_end": 20.0, "formation": "single-file", "offsets": {1: [0, 0], 2: [-2, 0]},
-                  "reason": "narrow"}],
+    "segments": [{"s_start": 0.0, "s_end": 8.0, "formation": "reference",
+                  "offsets": {1: [0, 0], 2: [-3, 3]}},
+                 {"s_start": 8.0, "s_end": 20.0, "formation": "single-file",
+                  "offsets": {1: [0, 0], 2: [-2, 0]}, "reason": "narrow"}],
     "validation": {"collision_free": True, "min_clearance_m": 0.4},
 }
 
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+dict_keys = st.one_of(st.text(max_size=6), st.integers(-3, 5))
 values = st.recursive(scalars, lambda ch: st.one_of(st.lists(ch, max_size=4),
-                                                    st.dictionaries(st.one_of(st.text(max_size=6), st.integers(-3, 5)), ch, max_size=4)),
+                                                    st.dictionaries(dict_keys, ch, max_size=4)),
                       max_leaves=8)
 
 

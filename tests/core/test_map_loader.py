@@ -56,46 +56,50 @@ def test_signed_distance_exact():
     assert tri.distance(np.array([1.0, 1.0])) == pytest.approx(-1.0, abs=1e-12)
 
 
+#: A valid map without obstacles; the cases append to it.
+HEAD = "name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\n"
+
 CASES = [
     # (yaml text, expected key path fragment, expected message fragment)
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nextra: 1\n", "extra", "unknown key"),
+    (HEAD + "extra: 1\n", "extra", "unknown key"),
     ("bounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\n", "name", "missing required key"),
     ("name: t\nbounds: [0, 0, 10]\nstart: [1, 1]\ngoal: [9, 9]\n", "bounds", "at least 4"),
     ("name: t\nbounds: [10, 0, 0, 10]\nstart: [1, 1]\ngoal: [9, 9]\n", "bounds", "xmin must be < xmax"),
     ("name: t\nbounds: [0, 10, 10, 0]\nstart: [1, 1]\ngoal: [9, 9]\n", "bounds", "ymin must be < ymax"),
     ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [19, 9]\n", "goal", "outside the bounds"),
     ("name: t\nbounds: [0, 0, 10, 10]\nstart: [-1, 1]\ngoal: [9, 9]\n", "start", "outside the bounds"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nvia: [[5, 50]]\n", "via[0]", "outside the bounds"),
+    (HEAD + "via: [[5, 50]]\n", "via[0]", "outside the bounds"),
     ("name: t\nbounds: [0, 0, 10, 10]\nstart: ['a', 1]\ngoal: [9, 9]\n", "start[0]", "expected a number"),
     ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1, 1]\ngoal: [9, 9]\n", "start", "expected a point"),
     ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: 5\n", "goal", "expected a list"),
     ("name: 3\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\n", "name", "non-empty string"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{circle: {center: [5, 5], radius: -1}}]\n",
+    (HEAD + "obstacles: [{circle: {center: [5, 5], radius: -1}}]\n",
      "obstacles[0].circle.radius", "must be > 0"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{circle: {center: [5, 5], radius: 0}}]\n",
+    (HEAD + "obstacles: [{circle: {center: [5, 5], radius: 0}}]\n",
      "obstacles[0].circle.radius", "must be > 0"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{box: {center: [5, 5], size: [1, 0]}}]\n",
+    (HEAD + "obstacles: [{box: {center: [5, 5], size: [1, 0]}}]\n",
      "obstacles[0].box.size[1]", "must be > 0"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{box: {center: [5, 5], size: [1, 1], yaw: 3}}]\n",
+    (HEAD + "obstacles: [{box: {center: [5, 5], size: [1, 1], yaw: 3}}]\n",
      "obstacles[0].box.yaw", "unknown key"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{polygon: {points: [[4, 4], [6, 4]]}}]\n",
+    (HEAD + "obstacles: [{polygon: {points: [[4, 4], [6, 4]]}}]\n",
      "obstacles[0].polygon.points", "at least 3 points"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{polygon: {points: [[4, 4], [6, 6], [6, 4], [4, 6]]}}]\n",
+    (HEAD + "obstacles: [{polygon: {points: [[4, 4], [6, 6], [6, 4], [4, 6]]}}]\n",
      "obstacles[0].polygon.points", "self-intersecting"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{polygon: {points: [[4, 4], [5, 5], [6, 6]]}}]\n",
+    (HEAD + "obstacles: [{polygon: {points: [[4, 4], [5, 5], [6, 6]]}}]\n",
      "obstacles[0].polygon.points", "zero area"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{triangle: {}}]\n",
+    (HEAD + "obstacles: [{triangle: {}}]\n",
      "obstacles[0].triangle", "unknown obstacle kind"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{circle: {center: [5, 5], radius: 1}, box: {}}]\n",
+    (HEAD + "obstacles: [{circle: {center: [5, 5], radius: 1}, box: {}}]\n",
      "obstacles[0]", "exactly one key"),
     # start / goal / via inside an obstacle inflated by the danger radius (0.8 m)
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [5, 5]\ngoal: [9, 9]\nobstacles: [{circle: {center: [5, 5], radius: 1}}]\n",
+    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [5, 5]\ngoal: [9, 9]\n"
+     "obstacles: [{circle: {center: [5, 5], radius: 1}}]\n",
      "start", "inside obstacles[0]"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{box: {center: [9, 7.5], size: [2, 2]}}]\n",
+    (HEAD + "obstacles: [{box: {center: [9, 7.5], size: [2, 2]}}]\n",
      "goal", "0.50 m from obstacles[0]"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nvia: [[5, 5.5]]\nobstacles: [{polygon: {points: [[4, 4], [6, 4], [5, 5]]}}]\n",
+    (HEAD + "via: [[5, 5.5]]\nobstacles: [{polygon: {points: [[4, 4], [6, 4], [5, 5]]}}]\n",
      "via[0]", "from obstacles[0]"),
-    ("name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: 5\n", "obstacles", "expected a list"),
+    (HEAD + "obstacles: 5\n", "obstacles", "expected a list"),
     ("name: t\nbounds: [0, 0, .inf, 10]\nstart: [1, 1]\ngoal: [9, 9]\n", "bounds[2]", "finite"),
     ("name: t\nbounds: [0, 0, 10, 10]\nstart: [true, 1]\ngoal: [9, 9]\n", "start[0]", "expected a number"),
     ("name: t\nname: u\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\n", "line 2", "duplicate key"),
@@ -138,7 +142,7 @@ def test_missing_file_and_directory(tmp_path):
 
 
 def test_danger_radius_parameter(tmp_path):
-    text = "name: t\nbounds: [0, 0, 10, 10]\nstart: [1, 1]\ngoal: [9, 9]\nobstacles: [{circle: {center: [3, 1], radius: 1}}]\n"
+    text = HEAD + "obstacles: [{circle: {center: [3, 1], radius: 1}}]\n"
     path = write(tmp_path, text)
     assert isinstance(load_map(path, danger_radius_m=0.8), Map)  # 1.0 m away
     with pytest.raises(InputError, match="1.00 m from obstacles"):

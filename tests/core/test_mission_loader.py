@@ -45,7 +45,8 @@ def test_defaults_and_overrides(tmp_path):
     assert m.vehicle(3).alert_radius == VEHICLE_DEFAULTS["alert_radius"] == 1.5
     assert m.formation.edges == ((1, 2), (2, 1), (2, 3), (1, 3), (3, 1))
     assert m.formation.reference_vehicle == 2
-    assert (m.controller, m.avoidance, m.duration_s, m.reference_speed) == ("paper", "predictive", 120.0, 2.058)
+    assert (m.controller, m.avoidance, m.duration_s, m.reference_speed) == \
+        ("paper", "predictive", 120.0, 2.058)
     assert m.map.name == "open"
 
 
@@ -91,7 +92,8 @@ BAD = [
     (BASE.replace("{id: 3}", "{id: 3, colour: red}"), "vehicles[2].colour", "unknown key"),
     (BASE.replace('"2->3"', '"2-3"'), "formation.topology[1]", "expected an edge"),
     (BASE.replace('"2->3"', '"2->7"'), "formation.topology", "not in vehicles"),
-    (BASE.replace("reference_vehicle: 2", "reference_vehicle: 9"), "formation.reference_vehicle", "not in vehicles"),
+    (BASE.replace("reference_vehicle: 2", "reference_vehicle: 9"), "formation.reference_vehicle",
+     "not in vehicles"),
     (BASE.replace("3: [-3, -3]", "3: [-3, 3]"), "formation.reference", "share the same slot"),
     (BASE.replace(", 3: [-3, -3]", ""), "formation.reference", "no slot for vehicle(s) 3"),
     (BASE + "controller: magic\n", "controller", "must be one of paper, synthesized"),

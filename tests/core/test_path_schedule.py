@@ -67,7 +67,8 @@ def make_schedule(transition=4.0):
     ref = {1: (0.0, 0.0), 2: (-3.0, 3.0), 3: (-3.0, -3.0)}
     lat = {1: (0.0, 0.0), 2: (-3.0, 1.0), 3: (-3.0, -1.0)}
     return Schedule("t", "ab" * 32, ((0.0, 0.0), (30.0, 0.0)), 30.0,
-                    (Segment(0, 10, "reference", ref), Segment(10, 20, "lateral-2.0", lat, "w_F 7.6 m >= w_C 5 m at s = 15 m"),
+                    (Segment(0, 10, "reference", ref),
+                     Segment(10, 20, "lateral-2.0", lat, "w_F 7.6 m >= w_C 5 m at s = 15 m"),
                      Segment(20, 30, "reference", ref, None)),
                     Validation(True, 0.5), transition_m=transition)
 

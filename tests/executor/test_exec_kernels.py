@@ -88,7 +88,7 @@ def test_controller_kernel_equals_numpy_law(dim, governed, err_m):
     fc = FleetController(n, dim, DT, max_accel=amax, max_speed=vmax, governor=gov)
     ref = ReferenceController(n, dim, amax, vmax, gov)
     n_sat = 0
-    for k in range(60):
+    for _ in range(60):
         e = rng.normal(0, err_m, (n, dim))
         ed = rng.normal(0, 0.4 * err_m, (n, dim))
         v = rng.normal(0, 2.0, (n, dim))

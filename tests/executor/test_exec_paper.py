@@ -75,7 +75,8 @@ def test_vehicles_1_and_3_settle_before_each_switch_and_at_the_end(paper_run):
     for ts in switches:
         k = int(np.searchsorted(t, ts - 1e-9)) - 1
         for vid in (1, 3):
-            assert err[vid][k] < 0.1, f"vehicle {vid} error {err[vid][k]:.3f} m at t = {t[k]:.2f} before switch {ts}"
+            assert err[vid][k] < 0.1, \
+                f"vehicle {vid} error {err[vid][k]:.3f} m at t = {t[k]:.2f} before switch {ts}"
     for vid in (1, 3):
         assert err[vid][-1] < 0.1
     assert paper_run.summary.final_formation_error_m < 0.1

@@ -46,8 +46,7 @@ def test_obstacle_entries_and_skipping_keeps_exact_minimum():
     ys = 20.0 + 0.8 * np.sin(xs)  # wobbles inside the 3 m canal: comes within 0.7 m of a bank
     full = SafetyMonitor(np.array([1]), np.array([0.3]), np.array([0.8]), g)
     fast = SafetyMonitor(np.array([1]), np.array([0.3]), np.array([0.8]), g, max_speed=np.array([4.0]))
-    for k, (x, y) in enumerate(zip(xs, ys)):
-        t = k * 0.034 / 4.0 * 4.0 / 4.0  # 0.034 m per step at 4 m/s -> 8.5 ms
+    for k, (x, y) in enumerate(zip(xs, ys)):  # 0.034 m per step at 4 m/s -> 8.5 ms
         full.update(k * 0.0085, np.array([[x, y]]))
         fast.update(k * 0.0085, np.array([[x, y]]))
     assert full.count > 0

@@ -22,7 +22,8 @@ def test_force_gives_commanded_acceleration_exactly():
         p, v = w.read_states()
         n, dt = 240, 1 / 240
         assert v == pytest.approx(u * n * dt, abs=1e-9)
-        assert p - np.array([[0.0, 0.0], [5.0, 5.0]]) == pytest.approx(u * dt * dt * n * (n + 1) / 2, abs=1e-9)
+        p0 = np.array([[0.0, 0.0], [5.0, 5.0]])
+        assert p - p0 == pytest.approx(u * dt * dt * n * (n + 1) / 2, abs=1e-9)
 
 
 @pytest.mark.parametrize("ob", [Circle((5.0, 0.0), 1.0),

@@ -59,7 +59,8 @@ def test_point_clearance_matches_analytic(world: CollisionWorld) -> None:
 def test_point_clearance_per_obstacle_kind(world: CollisionWorld) -> None:
     pts = random_points(1000, 1)
     for ob in MIXED.obstacles:
-        single = CollisionWorld(Map(name="one", bounds=MIXED.bounds, start=(0, 0), goal=(1, 1), obstacles=(ob,)))
+        single = CollisionWorld(Map(name="one", bounds=MIXED.bounds, start=(0, 0), goal=(1, 1),
+                                    obstacles=(ob,)))
         err = np.abs(single.clearance(pts) - np.maximum(ob.distance(pts), 0.0))
         assert err.max() < 1e-6, ob.kind
 
@@ -133,7 +134,8 @@ def test_crossing_segment_and_inside_point_are_zero(world: CollisionWorld) -> No
     assert world.segment_clearance(np.array([5.0, 10.0]), np.array([15.0, 10.0])) == 0.0  # through circle 0
     assert world.clearance(np.array([[10.0, 10.0], [30.0, 16.0]])).tolist() == [0.0, 0.0]
     # degenerate segment = point clearance; (10, 14.5) is 1.5 m above circle 0
-    assert world.segment_clearance(np.array([10.0, 14.5]), np.array([10.0, 14.5])) == pytest.approx(1.5, abs=1e-9)
+    p = np.array([10.0, 14.5])
+    assert world.segment_clearance(p, p.copy()) == pytest.approx(1.5, abs=1e-9)
 
 
 def test_nearest_obstacle_point(world: CollisionWorld) -> None:

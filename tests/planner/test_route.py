@@ -160,7 +160,8 @@ def test_deterministic_across_processes() -> None:
 def test_walled_off_goal_raises_one_line() -> None:
     ring = (Box((20.0, 24.0), (10.0, 2.0)), Box((20.0, 16.0), (10.0, 2.0)),
             Box((16.0, 20.0), (2.0, 10.0)), Box((24.0, 20.0), (2.0, 10.0)))
-    mp = Map(name="walled", bounds=(0.0, 0.0, 40.0, 40.0), start=(2.0, 2.0), goal=(20.0, 20.0), obstacles=ring)
+    mp = Map(name="walled", bounds=(0.0, 0.0, 40.0, 40.0), start=(2.0, 2.0), goal=(20.0, 20.0),
+             obstacles=ring)
     with pytest.raises(PlanningError) as err:
         plan_route(mp, 0.8, time_limit_s=0.2)
     msg = str(err.value)

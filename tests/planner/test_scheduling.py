@@ -104,7 +104,8 @@ def test_close_passages_merge_into_one_window():
     h = 6.0
     walls = []
     for x0, x1 in ((15.0, 22.0), (27.0, 34.0)):
-        walls += [Box(((x0 + x1) / 2, 3.2 + h / 2), (x1 - x0, h)), Box(((x0 + x1) / 2, -3.2 - h / 2), (x1 - x0, h))]
+        walls += [Box(((x0 + x1) / 2, 3.2 + h / 2), (x1 - x0, h)),
+                  Box(((x0 + x1) / 2, -3.2 - h / 2), (x1 - x0, h))]
     mp = Map(name="two", bounds=(-10.0, -30.0, 70.0, 30.0), start=(0.0, 0.0), goal=(60.0, 0.0),
              obstacles=tuple(walls))
     res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
