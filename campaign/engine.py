@@ -150,7 +150,7 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
                              encoding="utf-8")
 
     stop = {"sig": None}
-    old: dict[int, Any] = {}
+    old: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():
         def _handler(signum, frame):  # noqa: ARG001
             stop["sig"] = signum

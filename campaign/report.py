@@ -73,7 +73,7 @@ def _fmt_pair(series, worst: str = "min") -> str:
 def summary_rows(df) -> list[dict[str, Any]]:
     """One dict per (generator, class, method) of ``df`` (all rows, errors included), plus an
     ``all`` class per generator and method: the numbers of the report's tables."""
-    out = []
+    out: list[dict[str, Any]] = []
     if df.empty:
         return out
     for gen in sorted(df["generator"].dropna().unique(), key=lambda g: list(GENERATOR_TITLES).index(g)
@@ -97,13 +97,13 @@ def summary_rows(df) -> list[dict[str, Any]]:
                 goal = fin["goal_reached"].fillna(False).astype(bool) if n else None
                 row = {"generator": gen, "class": klass, "method": method, "rows": len(dm),
                        "runs": n, "errors": int(len(dm) - n), "danger": danger, "collision": coll,
-                       "goal": int(goal.sum()) if n else 0}
+                       "goal": int(goal.sum()) if goal is not None else 0}
                 for c in GAP_COLUMNS:
                     if c in fin.columns:
                         row[c] = _fmt_pair(fin[c], "min") if n else "-"
                 row["peak_error"] = _fmt_pair(fin["max_formation_error_m"], "max") if n else "-"
                 row["final_error"] = _fmt_pair(fin["final_formation_error_m"], "max") if n else "-"
-                if n and goal.any():
+                if goal is not None and goal.any():
                     row["time_to_goal"] = f"{fin.loc[goal, 'sim_time_s'].astype(float).median():.1f}"
                     ex = (fin.loc[goal, "extra_path_m"].dropna().astype(float)
                           if "extra_path_m" in fin else None)

@@ -14,7 +14,7 @@ import os
 import time
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from campaign.encounters import PARAM_COLUMNS
 
@@ -67,7 +67,8 @@ def read_table(path: str | Path) -> dict[str, dict]:
 
     out: dict[str, dict] = {}
     for row in pq.read_table(p).to_pylist():
-        clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+        clean: dict[str, Any] = {k: (None if isinstance(v, float) and math.isnan(v) else v)
+                                 for k, v in row.items()}
         out[clean["task"]] = clean
     return out
 
@@ -80,7 +81,7 @@ class ResultStore:
         self.journal_path = self.dir / JOURNAL
         self.table_path = self.dir / TABLE
         self.rows: dict[str, dict] = {}
-        self._journal = None
+        self._journal: TextIO | None = None
         self._last_write = time.monotonic()
         self._dirty = False
 

@@ -25,7 +25,7 @@ DEFAULT_DURATION_S = 90.0
 DEFAULT_ROUTE_M = 120.0
 DEFAULT_IMAZU_T_CA_S = 30.0
 DEFAULT_SPAWN_LEAD_S = 20.0
-DEFAULT_RANDOM = {
+DEFAULT_RANDOM: dict[str, Any] = {
     "uos": (1, 3), "speed": (0.5, 2.0), "radius": (0.3, 0.7), "noise": (0.0, 0.0),
     "t_ca": (15.0, 45.0), "island_radius": (2.0, 6.0),
     "faults": 0.0, "islands": 0.0,
@@ -224,6 +224,8 @@ def _range(node: Node, *, integer: bool = False, positive: bool = False, nonneg:
     items = node.seq()
     if len(items) != 2:
         raise node.fail(f"expected a range [low, high], got {len(items)} values")
+    lo_: float
+    hi_: float
     if integer:
         lo_, hi_ = (n.integer(nonneg=True) for n in items)
     else:

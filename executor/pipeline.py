@@ -277,7 +277,7 @@ class RecordStage:
         self.progress_cb, self.summary = progress, summary
         self.p = Progress(next_summary=config.summary_every_s)
         self._key: tuple | None = None
-        self._uokey: tuple | None = None
+        self._uokey: tuple[tuple, tuple, tuple] = ((), (), ())   # set with _key
 
     def _objects(self, s: FleetState) -> tuple[tuple, tuple, tuple]:
         key = (s.roles, s.uo_present.tobytes())

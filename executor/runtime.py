@@ -460,11 +460,12 @@ class _Run:
         loop0 = time.perf_counter()
         self.steps = run_steps(self.stages, s, self.plan.t.tolist(), lambda: stop.sig is not None)
         self.loop_wall = time.perf_counter() - loop0
-        interrupted = stop.sig is not None
+        sig = stop.sig
+        interrupted = sig is not None
         done = self.record.p
         completed = (done.completed or self.steps == len(self.plan.t)) and not interrupted
-        if interrupted:
-            self.rec.event(s.t, "interrupted", signal=int(stop.sig))
+        if sig is not None:
+            self.rec.event(s.t, "interrupted", signal=int(sig))
         extra = {"loop_wall_time_s": self.loop_wall, "control_steps": self.steps,
                  "loop_us_per_control_step": 1e6 * self.loop_wall / max(1, self.steps),
                  "heading_smoothing_s": self.plan.heading_sigma_s,
@@ -472,8 +473,8 @@ class _Run:
                  "corner_slowdown": self.plan.corner_slowdown,
                  "offset_smoothing_s": self.plan.offset_sigma_s,
                  "planarity_corrections": done.plane_fixes}
-        if interrupted:
-            extra["signal"] = int(stop.sig)
+        if sig is not None:
+            extra["signal"] = int(sig)
         summ = self.summary(completed, interrupted, done.goal and completed, s.t, extra)
         if not summ.ok and not interrupted:
             summ = replace(summ, details={**summ.details, "failures": self._failures(summ)})

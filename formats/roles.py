@@ -86,7 +86,7 @@ def select_reference_vehicle(vehicles: Iterable[int], edges: Iterable[Edge]) -> 
     if not vs:
         raise ValueError("no vehicle left to be the reference vehicle")
     rl = roles(vs, es)
-    nbrs = {v: set() for v in vs}
+    nbrs: dict[int, set[int]] = {v: set() for v in vs}
     ndir = {v: 0 for v in vs}
     for a, b in es:
         nbrs[a].add(b)

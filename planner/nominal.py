@@ -167,7 +167,7 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
     a_lat = LATERAL_ACCEL_FRAC * float(np.min(max_accel))
     prof = curvature_limited_profile(path, speed, ease_s, t, a_lat)
     slowed = prof is not None
-    sig, sd, sdd, t_arr = prof if slowed else reference_profile(path.length, speed, ease_s, t)
+    sig, sd, sdd, t_arr = prof if prof is not None else reference_profile(path.length, speed, ease_s, t)
     s = path.route_s(sig)
     h = path.heading(sig)
     kap = path.curvature(sig)
@@ -203,6 +203,7 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
                 break
         if choice is not None:
             break
+    assert least is not None                 # hs and os_ are never empty
     chosen, offs_sigma = choice if choice is not None else least[1:]
     _, hf, rel, slot, slot_v, a_ff = candidate(chosen, offs_sigma, 1)
     # guard: the feed-forward alone never asks for more than FF_CLIP_FRAC x max_accel

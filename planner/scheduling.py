@@ -184,7 +184,8 @@ def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: C
     rv_idx = ids.index(rv)
     rd = np.array([mission.vehicle(i).danger_radius for i in ids], dtype=float)
     alert = [mission.vehicle(i).alert_radius for i in ids]
-    reference = {i: tuple(map(float, mission.formation.reference[i])) for i in ids}
+    ref_xy = mission.formation.reference
+    reference = {i: (float(ref_xy[i][0]), float(ref_xy[i][1])) for i in ids}
     shapes = tuple(candidate_shapes(reference, rv, min_spacing_m(alert, params.spacing_margin_m),
                                     params.lateral_step_m))
     route = np.asarray(route, dtype=float)
@@ -538,7 +539,7 @@ class _Ctx:
             k0, hold = self.start
             shp = self.shapes[k0]
             cur = max(hold, START_MIN_HOLD_M)
-            segs.append(Segment(0.0, cur, shp.name, dict(shp.offsets), self.start_reason(k0)))
+            segs.append(Segment(0.0, cur, shp.name, dict(shp.offsets), self.start_reason(k0, hold)))
         for w, (s_on, s_off) in zip(windows, self.spans(windows)):
             if s_on > cur + 1e-9:
                 segs.append(Segment(cur, s_on, ref.name, dict(ref.offsets)))
@@ -555,11 +556,12 @@ class _Ctx:
                         segments=tuple(segs), validation=val, transition_m=self.params.transition_m,
                         corner_radius_m=self.params.corner_radius_m)
 
-    def start_reason(self, k: int) -> str:
-        """Why the fleet starts in shape ``k``: the wider shapes that do not fit at s = 0."""
+    def start_reason(self, k: int, hold: float) -> str:
+        """Why the fleet starts in shape ``k`` (held ``hold`` [m]): the wider shapes that do
+        not fit at s = 0."""
         worse = [self.shapes[j] for j in range(k) if not self.start_clear(j)]
         if not worse:
-            return f"start: the next shape cannot be reached by s = {self.start[1]:.1f} m"
+            return f"start: the next shape cannot be reached by s = {hold:.1f} m"
         j = max(range(k), key=lambda q: self.start_margin(q))
         return (f"start: {len(worse)} wider shape(s) do not fit at s = 0.0 m (best "
                 f"{self.shapes[j].name}, {-self.start_margin(j):.2f} m inside a danger radius)")

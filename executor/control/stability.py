@@ -258,6 +258,7 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
         cand = ev[k][np.argmax(ev[k].real)]
         if best is None or cand.real > best.real:
             best = cand
+    assert best is not None                  # c.n > 0: some eigenvalue
     best = complex(best)
     return complex(best.real, abs(best.imag))
 

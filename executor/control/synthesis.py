@@ -26,6 +26,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -181,7 +182,8 @@ def synthesize(base: ControllerGains = PAPER_GAINS, weights: SynthesisWeights = 
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
-                np.savez(tmp, **{k: np.asarray(v) for k, v in data.items()})
+                arrays: dict[str, Any] = {k: np.asarray(v) for k, v in data.items()}
+                np.savez(tmp, **arrays)
                 tmp.replace(path)
             except OSError:
                 pass  # a read-only cache only costs time

@@ -35,7 +35,7 @@ class FR:
     desired: frozenset[int] = field(default_factory=frozenset)
 
     @classmethod
-    def build(cls, geometry: Mapping[int, Sequence[float]], topology: Iterable[Edge],
+    def build(cls, geometry: Mapping[int, Sequence[float] | np.ndarray], topology: Iterable[Edge],
               desired: Iterable[int] = ()) -> FR:
         """Build from a mapping id -> position and (src, dst) edges."""
         geo = tuple(sorted((int(k), tuple(float(x) for x in v)) for k, v in geometry.items()))

@@ -370,6 +370,7 @@ class CbfPolicy:
         return I, dp, dv, Ds, A, share, J.astype(np.intp), np.full(len(I), -1, np.intp)
 
     def _map_rows(self, fleet: FleetView, ctrl: np.ndarray):
+        assert self.obstacle_field is not None       # called with a map only
         c = self.ctx
         act = np.zeros(len(c.ids), bool)
         act[ctrl] = True

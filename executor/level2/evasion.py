@@ -155,6 +155,7 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
     danger = np.ascontiguousarray(danger_radius, dtype=float)
     othr = odmin_all = None
     if near is not None:
+        assert obstacles is not None
         odmin_all, othr = _map_threats(p, v, ctrl, danger, was, near, obstacles[0])
     a, j = _object_pairs(p, v, ctrl, danger, max_accel, p_obj, v_obj, obj_radius,
                          obj_vehicle, sensing_range)
@@ -253,6 +254,7 @@ def _map_elements(vehicles: np.ndarray, near: tuple | None, odmin_all: np.ndarra
     if near is None:
         return (np.zeros(len(vehicles) + 1, np.int64), np.zeros(0, np.int64), np.zeros(0),
                 np.zeros((0, 6)))
+    assert odmin_all is not None and obstacles is not None   # set with near
     ostart_all, oelem_all, _ = near
     o0 = ostart_all[vehicles]
     cnt = ostart_all[vehicles + 1] - o0

@@ -336,6 +336,7 @@ class PredictivePolicy:
             return True
         cap, eps = c.sensing_range, 1e-6
         po, ov, vo = objects.p, objects.vehicle, objects.v
+        assert vo is not None                    # objects sensed: their velocities are estimated
         if coop.any():
             if k.any_pair(p, po[coop], ov[coop], c.alert_radius * self.cooperative_radius + eps,
                           np.zeros(int(coop.sum())), cap, ctrl):
@@ -374,6 +375,7 @@ class PredictivePolicy:
     def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
                    coupled: np.ndarray, near, blocked: list) -> Reactions:
         """The fleet's reactions before the certificate."""
+        assert objects.v is not None
         c = self.ctx
         p, v, v_ref = fleet.p, fleet.v, fleet.v_ref
         kw = dict(active=fleet.controlled, dt=c.dt, v_vehicles=v, sensing_range=c.sensing_range)
@@ -401,7 +403,7 @@ class PredictivePolicy:
             # side-steps that would take a vehicle into the map: another step
             r = self._sidesteps_clear(r, p, v if v_pred is None else v_pred, pred, near, blocked)
         if self.resolve_squeezes and len(r):
-            followed = (fleet.W > 0).any(axis=0)     # some member reacts to it
+            followed = np.any(fleet.W > 0, axis=0)     # some member reacts to it
             r = resolve_squeezes(r, p, v, objects.p, objects.v, pred & ~followed[r.i],
                                  c.alert_radius, self.params, held=self._squeezes, v_ref=v_ref,
                                  obstacles=None if near is None else
@@ -415,6 +417,7 @@ class PredictivePolicy:
         ``cooperative_weight``) or predicted (with hysteresis: a new reaction needs the
         normal trigger, miss < r (1 + margin) or inside; an active one holds to the wider
         gap); object rows in ``objects`` numbering."""
+        assert objects.v is not None
         c = self.ctx
         ra = c.alert_radius * (self.cooperative_radius if mode == "paper" else 1.0)
         rr = fleet_reactions(fleet.p, ra, objects.p[sel], objects.is_vehicle[sel], fleet.W,
@@ -450,6 +453,7 @@ class PredictivePolicy:
         evasion ended (their controller restarts); evasion_start / _end / _blocked events."""
         from executor.level2.evasion import evasion_accel
 
+        assert objects.v is not None
         c, t, v, n = self.ctx, fleet.t, fleet.v, len(self.ctx.ids)
         # each vehicle's current acceleration, from its velocity one step ago
         a_now = (np.zeros_like(v) if self._v_prev is None
@@ -466,6 +470,7 @@ class PredictivePolicy:
         # evasion_blocked: once per evasion, when the map first stands in its way
         eb = now & (info[:, 0] == 1) if info is not None else np.zeros(n, bool)
         for k in np.flatnonzero(eb & ~self._evasion_blocked):
+            assert info is not None and self.obstacle_field is not None   # eb: map in play
             jo = int(info[k, 1])
             events.append({"t": t, "type": "evasion_blocked", "vehicle": c.ids[k],
                            "object": int(objects.ids[jo]) if jo >= 0 else None,
@@ -495,12 +500,14 @@ class PredictivePolicy:
         reach = (self.ctx.danger_radius + SIDESTEP_MARGIN_M + 2.0 * gap
                  + (2.0 * sp + max(SQUEEZE_SPEEDS_MPS)) * H)
         reach = np.maximum(reach, evasion_reach(v, self.ctx.danger_radius, self.ctx.max_accel))
+        assert self.obstacle_field is not None
         return self.obstacle_field.near(p, controlled, reach)
 
     def _sidesteps_clear(self, r: Reactions, p: np.ndarray, v_move: np.ndarray,
                          pred: np.ndarray, near, blocked: list) -> Reactions:
         """Predictive side-steps kept clear of the map (``obstacles.limit_sidesteps``);
         the reactions it changes get a new desired point, the others keep their bytes."""
+        assert self.obstacle_field is not None   # near: the map's elements
         starts = near[0]
         sv = r.target + r.disp - p[r.i]
         has = starts[r.i + 1] > starts[r.i]
@@ -529,7 +536,8 @@ class PredictivePolicy:
                         events: list[dict]) -> None:
         """``sidestep_blocked`` once per reaction: for (vehicle, object) pairs whose
         side-step (or squeeze) the map blocks now and had not since their reaction began."""
-        now = {}
+        assert self.obstacle_field is not None   # only the map blocks
+        now: dict[tuple[int, int], int] = {}
         for i, k, e in blocked:
             key = (self.ctx.ids[i], int(oids[r.j[k]]))
             now.setdefault(key, e)

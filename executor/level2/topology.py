@@ -90,7 +90,7 @@ def _edge_events(t: float, before: frozenset[Edge], after: frozenset[Edge],
     return ev
 
 
-def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float]] | None = None,
+def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float] | np.ndarray] | None = None,
             *, comm_range: float | None = None) -> TopologyState:
     """Reconnect every member to the RV (our self-construction protocol; the paper leaves it open).
 
@@ -130,7 +130,7 @@ def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float]] | Non
 
 
 def discard(state: TopologyState, vehicle: int, t: float, reason: str,
-            positions: Mapping[int, Sequence[float]] | None = None, *,
+            positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
             comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Active discard (breakdown, beyond comm_range, failed comms) or a granted leave.
 
@@ -180,7 +180,7 @@ def _discard_unreached(new: TopologyState, ev: list[dict], t: float, positions,
 
 
 def link_down(state: TopologyState, link: Iterable[Edge], t: float,
-              positions: Mapping[int, Sequence[float]] | None = None, *,
+              positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
               comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """A link stops carrying messages: drop its edges (both directions of "a<->b" if given),
     remember it as down (never re-added) and rebuild so every member still follows the RV."""
@@ -195,7 +195,7 @@ def link_down(state: TopologyState, link: Iterable[Edge], t: float,
 
 
 def join(state: TopologyState, vehicle: int, t: float,
-         positions: Mapping[int, Sequence[float]] | None = None, *, links: int = 2,
+         positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *, links: int = 2,
          comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Positive accept of a join request: the newcomer gets bidirectional edges to its
     ``links`` nearest members (without positions: the lowest ids), so it is a relay and
@@ -226,13 +226,13 @@ def join(state: TopologyState, vehicle: int, t: float,
 
 
 def leave(state: TopologyState, vehicle: int, t: float,
-          positions: Mapping[int, Sequence[float]] | None = None, *,
+          positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
           comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Positive accept of a leave request: the same removal and rebuild as ``discard``."""
     return discard(state, vehicle, t, "leave", positions, comm_range=comm_range)
 
 
-def out_of_range(state: TopologyState, positions: Mapping[int, Sequence[float]],
+def out_of_range(state: TopologyState, positions: Mapping[int, Sequence[float] | np.ndarray],
                  comm_range: float | Mapping[int, float]) -> tuple[frozenset[Edge], list[int]]:
     """Links longer than the radio range, and members with no member in range at all.
 

@@ -39,8 +39,9 @@ def _colours(n: int) -> list:
 def switch_windows(events: Sequence[dict], t_end: float) -> list[tuple[float, float, str]]:
     """Intervals (t0, t1, formation) during which a non-reference shape was scheduled, from
     the formation_switch events."""
-    out = []
-    cur, t0 = None, None
+    out: list[tuple[float, float, str]] = []
+    cur: str | None = None
+    t0 = 0.0
     for ev in events:
         if ev.get("type") != "formation_switch":
             continue

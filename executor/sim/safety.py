@@ -58,10 +58,18 @@ class ObstacleGeometry:
     edges_b: np.ndarray
     edge_ob: np.ndarray
     n: int
+    # the kernel layouts, set by __post_init__
+    _k_circles: np.ndarray = field(init=False, repr=False, compare=False)
+    _k_edges: np.ndarray = field(init=False, repr=False, compare=False)
+    _k_polys: np.ndarray = field(init=False, repr=False, compare=False)
 
     @classmethod
     def from_obstacles(cls, obstacles: Sequence) -> ObstacleGeometry:
-        circ, cob, ea, eb, eob = [], [], [], [], []
+        circ: list[tuple[float, float, float]] = []
+        ea: list[np.ndarray] = []
+        eb: list[np.ndarray] = []
+        cob: list[int] = []
+        eob: list[int] = []
         for k, ob in enumerate(obstacles):
             if getattr(ob, "kind", "") == "circle":
                 circ.append((ob.center[0], ob.center[1], ob.radius))

@@ -202,7 +202,7 @@ class World:
             return self._flatten(A[:, 0:3], A[:, 3:6])
         return 0
 
-    def _flatten(self, P: np.ndarray, V: np.ndarray) -> None:
+    def _flatten(self, P: np.ndarray, V: np.ndarray) -> int:
         """Put drifting bodies back into the plane z = 0 (keeps x, y and the planar velocity)."""
         p, cid = self._p, self.cid
         bad = np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M))
