@@ -1,12 +1,12 @@
-# formca — the two commands: `make demo` and `make test`. Both build .venv from
-# requirements.lock (pinned) on first use, then run.
+# formca — the commands: `make demo`, `make test` and `make lint`. Each builds .venv from
+# requirements.lock (pinned) on first use, then runs.
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.formca-installed
 OUT    ?= out/demo
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test lint bench clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider
+
+# ruff and mypy with the settings of pyproject.toml ([tool.ruff], [tool.mypy])
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m mypy
 
 bench: $(STAMP)
 	$(PY) bench/plan_bench.py
