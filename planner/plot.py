@@ -33,17 +33,6 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
     from matplotlib.gridspec import GridSpec
 
     sch = report.schedule
-    res = report.result
-    path = res.path
-    mission = report.mission
-    ids = list(sch.ids)
-    rv_idx = ids.index(res.reference_vehicle)
-    rd = np.array([mission.vehicle(i).danger_radius for i in ids], dtype=float)
-    names = sorted({g.formation for g in sch.segments if g.formation != "reference"})
-    colour = {n: _SEG_COLOURS[k % len(_SEG_COLOURS)] for k, n in enumerate(names)}
-    colour["reference"] = "#bbbbbb"
-    veh_col = plt.get_cmap("tab10")
-
     windows = [g for g in sch.segments if g.formation != "reference"][:_MAX_ZOOMS]
     nz = len(windows)
     fig = plt.figure(figsize=(12, 15 if nz else 12), dpi=110)
@@ -51,10 +40,51 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
                   height_ratios=[3.2, 1.6, 1.3, 1.1] if nz else [3.2, 1.3, 1.1], hspace=0.36,
                   wspace=0.25)
     ax = fig.add_subplot(gs[0, :])
-    sig = np.linspace(0.0, path.length, max(200, int(path.length * 4)))
-    smooth = path.position(sig)
+    pen = _Pen(report, mp)
+    _draw_overview(ax, pen, report)
+    for z, seg in enumerate(windows):
+        _draw_zoom(fig.add_subplot(gs[1, z]), pen, seg)
+    ap = fig.add_subplot(gs[-2, :])
+    cap = _draw_widths(ap, pen, report)
+    # side-wise view: free distance left (+) and right (-) of the route vs the shape's extents
+    _draw_sideways(fig.add_subplot(gs[-1, :], sharex=ap), pen, report, cap)
+    ap.set_xlabel("")
+    ap.grid(alpha=0.3)
 
-    def draw_world(a: Any) -> None:
+    out = Path(path_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+class _Pen:
+    """What every panel of :func:`plot_plan` draws from: the schedule, its smooth path
+    (sampled), the fleet and the segment colours; draws the world and the formation."""
+
+    def __init__(self, report: Any, mp: Map) -> None:
+        import matplotlib.pyplot as plt
+
+        self.mp = mp
+        self.sch = sch = report.schedule
+        res = report.result
+        self.path = path = res.path
+        self.mission = mission = report.mission
+        self.ids = ids = list(sch.ids)
+        self.rv_idx = ids.index(res.reference_vehicle)
+        self.rd = np.array([mission.vehicle(i).danger_radius for i in ids], dtype=float)
+        names = sorted({g.formation for g in sch.segments if g.formation != "reference"})
+        self.colour = {n: _SEG_COLOURS[k % len(_SEG_COLOURS)] for k, n in enumerate(names)}
+        self.colour["reference"] = "#bbbbbb"
+        self.veh_col = plt.get_cmap("tab10")
+        self.sig = np.linspace(0.0, path.length, max(200, int(path.length * 4)))
+        self.smooth = path.position(self.sig)
+
+    def world(self, a: Any) -> None:
+        """Bounds, obstacles, the route and the smooth path coloured by segment."""
+        import matplotlib.pyplot as plt
+
+        mp, sch, smooth = self.mp, self.sch, self.smooth
         xmin, ymin, xmax, ymax = mp.bounds
         a.add_patch(plt.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False, lw=1.5,
                                   ec="k"))
@@ -66,32 +96,43 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
         route = np.asarray(sch.route)
         a.plot(route[:, 0], route[:, 1], ls="--", lw=0.8, c="#1d3557", alpha=0.6)
         # the smooth path coloured by segment
-        s_of = path.route_s(sig)
+        s_of = self.path.route_s(self.sig)
         gidx = sch.segment_index(s_of)
         for g, seg in enumerate(sch.segments):
             m = gidx == g
             if m.any():
                 k = np.flatnonzero(m)
                 k = np.arange(max(k[0] - 1, 0), k[-1] + 1)
-                a.plot(smooth[k, 0], smooth[k, 1], c=colour[seg.formation] if seg.formation != "reference"
-                       else "#1d3557", lw=2.2 if seg.formation != "reference" else 1.4)
+                ref = seg.formation == "reference"
+                a.plot(smooth[k, 0], smooth[k, 1], c="#1d3557" if ref else self.colour[seg.formation],
+                       lw=1.4 if ref else 2.2)
         a.set_aspect("equal")
 
-    def draw_formation(a: Any, sigma: float, label_ids: bool = True, alpha: float = 0.9) -> None:
-        pos = scheduled_positions(sch, path, np.array([sigma]), rv_idx)[0]
-        for n, vid in enumerate(ids):
-            c = veh_col(n % 10)
-            a.add_patch(plt.Circle(pos[n], rd[n], fc=c, ec=c, alpha=0.25 * alpha, lw=0.8))
-            a.add_patch(plt.Circle(pos[n], mission.vehicle(vid).radius, fc=c, ec="k", lw=0.4, alpha=alpha))
+    def formation(self, a: Any, sigma: float, label_ids: bool = True, alpha: float = 0.9) -> None:
+        """The scheduled formation at smooth-path arc length ``sigma`` [m]: danger discs and
+        bodies, optionally labelled with the vehicle ids."""
+        import matplotlib.pyplot as plt
+
+        pos = scheduled_positions(self.sch, self.path, np.array([sigma]), self.rv_idx)[0]
+        for n, vid in enumerate(self.ids):
+            c = self.veh_col(n % 10)
+            a.add_patch(plt.Circle(pos[n], self.rd[n], fc=c, ec=c, alpha=0.25 * alpha, lw=0.8))
+            a.add_patch(plt.Circle(pos[n], self.mission.vehicle(vid).radius, fc=c, ec="k", lw=0.4,
+                                   alpha=alpha))
             if label_ids:
                 a.annotate(str(vid), pos[n], fontsize=7, ha="center", va="center", color="k",
                            xytext=(0, 0), textcoords="offset points")
 
-    draw_world(ax)
+
+def _draw_overview(ax: Any, pen: _Pen, report: Any) -> None:
+    """The whole map: the formation where each switch completes, the switches, start, goal
+    and via points, the validation in the title."""
+    sch, path, mp = pen.sch, pen.path, pen.mp
+    pen.world(ax)
     T = sch.transition_m
     marks = [0.0] + [min(sw.s + T, sch.length_m) for sw in report.switches]
     for s_mark in marks:
-        draw_formation(ax, float(path.sigma_at(s_mark)), label_ids=False)
+        pen.formation(ax, float(path.sigma_at(s_mark)), label_ids=False)
     for sw in report.switches:
         ax.plot(*sw.xy, marker="|", ms=10, mew=2, c="k")
         ax.annotate(f"{sw.to_formation}\nt={sw.t:.0f} s", sw.xy, fontsize=7, xytext=(6, 6),
@@ -112,29 +153,35 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
     ax.set_title(f"{sch.map_name}: route {sch.length_m:.1f} m, {len(report.switches)} switches, "
                  f"collision-free {v.collision_free}, min clearance {v.min_clearance_m:.2f} m")
 
-    for z, seg in enumerate(windows):
-        az = fig.add_subplot(gs[1, z])
-        draw_world(az)
-        s0, s1 = seg.s_start, seg.s_end
-        for s_mark in np.linspace(s0, s1, 5):
-            draw_formation(az, float(path.sigma_at(s_mark)), label_ids=(s_mark == s0 + (s1 - s0) / 2))
-        pts = path.position(path.sigma_at(np.linspace(max(0.0, s0 - 4), min(sch.length_m, s1 + 4), 50)))
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1]) + 4.0
-        cx, cy = 0.5 * (lo + hi)
-        az.set_xlim(cx - half, cx + half)
-        az.set_ylim(cy - half, cy + half)
-        az.set_title(f"{seg.formation}, s = {s0:.0f}-{s1:.0f} m", fontsize=9)
-        az.tick_params(labelsize=7)
 
-    ap = fig.add_subplot(gs[-2, :])
+def _draw_zoom(az: Any, pen: _Pen, seg: Any) -> None:
+    """Close-up of one non-reference segment ``seg``: the formation at five points along it."""
+    sch, path = pen.sch, pen.path
+    pen.world(az)
+    s0, s1 = seg.s_start, seg.s_end
+    for s_mark in np.linspace(s0, s1, 5):
+        pen.formation(az, float(path.sigma_at(s_mark)), label_ids=(s_mark == s0 + (s1 - s0) / 2))
+    pts = path.position(path.sigma_at(np.linspace(max(0.0, s0 - 4), min(sch.length_m, s1 + 4), 50)))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1]) + 4.0
+    cx, cy = 0.5 * (lo + hi)
+    az.set_xlim(cx - half, cx + half)
+    az.set_ylim(cy - half, cy + half)
+    az.set_title(f"{seg.formation}, s = {s0:.0f}-{s1:.0f} m", fontsize=9)
+    az.tick_params(labelsize=7)
+
+
+def _draw_widths(ap: Any, pen: _Pen, report: Any) -> float:
+    """w_C and w_F along the route, the non-reference segments shaded and timed; returns the
+    width shown at most [m]."""
+    sch, path, mission = pen.sch, pen.path, pen.mission
     prof = report.profile
     wf_ref = float(report.w_f.max()) if len(report.w_f) else 1.0
     cap = max(2.0 * wf_ref, 8.0)
     wc = np.minimum(prof.w_c, cap)
     for seg in sch.segments:
         if seg.formation != "reference":
-            ap.axvspan(seg.s_start, seg.s_end, color=colour[seg.formation], alpha=0.3, lw=0)
+            ap.axvspan(seg.s_start, seg.s_end, color=pen.colour[seg.formation], alpha=0.3, lw=0)
             t0 = float(path.sigma_at(seg.s_start)) / mission.reference_speed
             t1 = float(path.sigma_at(seg.s_end)) / mission.reference_speed
             ap.text(0.5 * (seg.s_start + seg.s_end), cap * 0.93, f"{seg.formation}\n"
@@ -149,13 +196,17 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
     ap.set_xlabel("s along the route [m]")
     ap.set_ylabel("width [m]")
     ap.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=3, fontsize=8, frameon=False)
+    return cap
 
-    # side-wise view: free distance left (+) and right (-) of the route vs the shape's extents
-    aside = fig.add_subplot(gs[-1, :], sharex=ap)
+
+def _draw_sideways(aside: Any, pen: _Pen, report: Any, cap: float) -> None:
+    """Free water left (+) and right (-) of the route against the scheduled shape's side
+    extents (danger radii included), both shown up to ``cap`` / 2 [m]."""
+    prof, rv_idx, rd = report.profile, pen.rv_idx, pen.rd
     half = cap / 2
     aside.fill_between(prof.s, -np.minimum(prof.right_m, half), np.minimum(prof.left_m, half),
                        color="#a8dadc", alpha=0.6, lw=0, label="free water left (+) / right (-)")
-    offs = sch.offsets_at(prof.s)
+    offs = pen.sch.offsets_at(prof.s)
     rel_y = offs[..., 1] - offs[:, rv_idx:rv_idx + 1, 1]
     left_ext = (rel_y + rd[None]).max(axis=1)
     right_ext = (-rel_y + rd[None]).max(axis=1)
@@ -167,11 +218,3 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
     aside.set_ylabel("lateral [m]")
     aside.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=2, fontsize=8, frameon=False)
     aside.grid(alpha=0.3)
-    ap.set_xlabel("")
-    ap.grid(alpha=0.3)
-
-    out = Path(path_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return out
