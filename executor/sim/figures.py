@@ -8,6 +8,7 @@ and pillow are imported lazily. Must not run or change a simulation.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -82,29 +83,62 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
                  snapshots: int = 8) -> list[Path]:
     """Draw Figs. 8-10 (and the GIF if asked) from ``out_dir``'s trajectory.csv and
     events.jsonl; returns the written paths."""
-    from executor.sim.outputs import per_object, read_events, read_trajectory
+    from executor.sim.outputs import read_events, read_trajectory
 
-    plt = _plt()
     out = Path(out_dir)
     traj = read_trajectory(out / "trajectory.csv")
     events = read_events(out / "events.jsonl") if (out / "events.jsonl").exists() else []
-    veh = traj["kind"] == "vehicle"
-    sub = {k: v[veh] for k, v in traj.items()}
-    t, X = per_object(sub, "x")
-    _, Y = per_object(sub, "y")
-    _, S = per_object(sub, "speed")
-    _, H = per_object(sub, "heading")
-    _, E = per_object(sub, "formation_error")
-    ids = list(X)
-    rv_rows = sub["id"][sub["role"] == "rv"]
-    rv = int(rv_rows[0]) if len(rv_rows) else ids[0]
-    cols = dict(zip(ids, _colours(len(ids))))
-    t_end = float(t[-1]) if len(t) else 0.0
-    windows = switch_windows(events, t_end)
-    paths = []
-    big = len(ids) > 10
+    run = _RunSeries.of(traj, events)
+    paths = [_fig8(out / FIG8, mission, schedule, traj, run, snapshots),
+             _fig9(out / FIG9, mission, run), _fig10(out / FIG10, run)]
+    if replay_gif is not None:
+        paths.append(make_gif(Path(replay_gif), mission, schedule, run.t, run.X, run.Y, run.cols))
+    return paths
 
-    # ---------------------------------------------------------------- Fig. 8
+
+@dataclass(frozen=True)
+class _RunSeries:
+    """The vehicles' logged series (id -> (T,) arrays on the common time axis ``t`` [s]):
+    x, y [m], speed [m/s], heading [rad], formation error [m]; the RV, the colours, the
+    intermediate-formation windows and whether the fleet is too big for per-vehicle labels."""
+
+    t: np.ndarray
+    X: dict
+    Y: dict
+    S: dict
+    H: dict
+    E: dict
+    ids: list
+    rv: int
+    cols: dict
+    t_end: float
+    windows: list
+    big: bool
+
+    @classmethod
+    def of(cls, traj: dict, events: Sequence[dict]) -> _RunSeries:
+        from executor.sim.outputs import per_object
+
+        veh = traj["kind"] == "vehicle"
+        sub = {k: v[veh] for k, v in traj.items()}
+        t, X = per_object(sub, "x")
+        _, Y = per_object(sub, "y")
+        _, S = per_object(sub, "speed")
+        _, H = per_object(sub, "heading")
+        _, E = per_object(sub, "formation_error")
+        ids = list(X)
+        rv_rows = sub["id"][sub["role"] == "rv"]
+        rv = int(rv_rows[0]) if len(rv_rows) else ids[0]
+        t_end = float(t[-1]) if len(t) else 0.0
+        return cls(t, X, Y, S, H, E, ids, rv, dict(zip(ids, _colours(len(ids)))), t_end,
+                   switch_windows(events, t_end), len(ids) > 10)
+
+
+def _fig8(path: Path, mission, schedule, traj: dict, run: _RunSeries, snapshots: int) -> Path:
+    """Fig. 8: the trajectories over the map, the UOs' paths and ``snapshots`` formation
+    outlines."""
+    plt = _plt()
+    t, X, Y, ids, cols, rv, big = run.t, run.X, run.Y, run.ids, run.cols, run.rv, run.big
     bw = mission.map.bounds[2] - mission.map.bounds[0]
     bh = mission.map.bounds[3] - mission.map.bounds[1]
     fig, ax = plt.subplots(figsize=(9, float(np.clip(9 * bh / bw + 0.8, 3.5, 9.5))))
@@ -119,38 +153,42 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
                 label="UOs" if j == 0 else None)
         ax.plot(traj["x"][sel][-1:], traj["y"][sel][-1:], "kx", ms=6, zorder=6)
     if len(t):
-        snap_t = np.linspace(0.0, t_end, snapshots)
-        for ts in snap_t:
-            k = int(np.argmin(np.abs(t - ts)))
-            px = np.array([X[i][k] for i in ids])
-            py = np.array([Y[i][k] for i in ids])
-            ok = np.isfinite(px)
-            if ok.sum() >= 2:
-                # the formation as a closed polygon through the vehicles, in angular order
-                cx, cy = px[ok].mean(), py[ok].mean()
-                order = np.argsort(np.arctan2(py[ok] - cy, px[ok] - cx))
-                ax.fill(px[ok][order], py[ok][order], facecolor="none", edgecolor="k", lw=0.7, zorder=4)
-            ax.scatter(px[ok], py[ok], c=[cols[i] for i, o in zip(ids, ok) if o], s=14, zorder=6,
-                       edgecolors="k", linewidths=0.4)
-            ax.annotate(f"{t[k]:.0f} s", (px[ok].max() + 1.0, py[ok].max() + 1.0), fontsize=7, zorder=7)
+        for ts in np.linspace(0.0, run.t_end, snapshots):
+            _snapshot(ax, run, int(np.argmin(np.abs(t - ts))))
     ax.set_title(f"{mission.name}: trajectories of the formation (cf. paper Fig. 8)")
     ax.legend(loc="best", fontsize=8, framealpha=0.85)
-    fig.tight_layout()
-    p8 = out / FIG8
-    fig.savefig(p8, dpi=120)
-    plt.close(fig)
-    paths.append(p8)
+    return _save(plt, fig, path)
 
-    # ---------------------------------------------------------------- Fig. 9
+
+def _snapshot(ax, run: _RunSeries, k: int) -> None:
+    """The formation at log row ``k``: a closed outline through the vehicles (in angular
+    order about their centre), the vehicles, and the time."""
+    ids, cols = run.ids, run.cols
+    px = np.array([run.X[i][k] for i in ids])
+    py = np.array([run.Y[i][k] for i in ids])
+    ok = np.isfinite(px)
+    if ok.sum() >= 2:
+        cx, cy = px[ok].mean(), py[ok].mean()
+        order = np.argsort(np.arctan2(py[ok] - cy, px[ok] - cx))
+        ax.fill(px[ok][order], py[ok][order], facecolor="none", edgecolor="k", lw=0.7, zorder=4)
+    ax.scatter(px[ok], py[ok], c=[cols[i] for i, o in zip(ids, ok) if o], s=14, zorder=6,
+               edgecolors="k", linewidths=0.4)
+    ax.annotate(f"{run.t[k]:.0f} s", (px[ok].max() + 1.0, py[ok].max() + 1.0), fontsize=7, zorder=7)
+
+
+def _fig9(path: Path, mission, run: _RunSeries) -> Path:
+    """Fig. 9: speed and heading of every vehicle, intermediate formations shaded."""
+    plt = _plt()
+    t, cols, rv, big = run.t, run.cols, run.rv, run.big
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    for i in ids:
+    for i in run.ids:
         lab = None if big else f"vehicle {i}" + (" (RV)" if i == rv else "")
-        a1.plot(t, S[i], color=cols[i], lw=1.0, label=lab)
-        a2.plot(t, np.degrees(np.unwrap(np.nan_to_num(H[i]))), color=cols[i], lw=1.0, label=lab)
+        a1.plot(t, run.S[i], color=cols[i], lw=1.0, label=lab)
+        a2.plot(t, np.degrees(np.unwrap(np.nan_to_num(run.H[i]))), color=cols[i], lw=1.0, label=lab)
     a1.axhline(mission.reference_speed, color="k", ls="--", lw=0.8,
                label=f"reference {mission.reference_speed:g} m/s")
     for a in (a1, a2):
-        for t0, t1, _name in windows:
+        for t0, t1, _name in run.windows:
             a.axvspan(t0, t1, color="0.9", zorder=0)
         a.grid(alpha=0.3)
     a1.set_ylabel("speed [m/s]")
@@ -158,20 +196,22 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
     a2.set_xlabel("t [s]")
     a1.set_title("speed and heading of every vehicle (cf. paper Fig. 9); shaded: intermediate formations")
     a1.legend(loc="lower right", fontsize=8, ncol=2 if not big else 1)
-    fig.tight_layout()
-    p9 = out / FIG9
-    fig.savefig(p9, dpi=120)
-    plt.close(fig)
-    paths.append(p9)
+    return _save(plt, fig, path)
 
-    # ---------------------------------------------------------------- Fig. 10
+
+def _fig10(path: Path, run: _RunSeries) -> Path:
+    """Fig. 10: every vehicle's formation error (the RV's: to the reference point), the
+    intermediate formations shaded and named."""
+    plt = _plt()
+    rv, big = run.rv, run.big
     fig, ax = plt.subplots(figsize=(9, 4.2))
-    for t0, t1, name in windows:
+    for t0, t1, name in run.windows:
         ax.axvspan(t0, t1, color="0.88", zorder=0)
         ax.text((t0 + t1) / 2, 1.0, name, transform=ax.get_xaxis_transform(), ha="center",
                 va="bottom", fontsize=8)
-    for i in ids:
-        ax.plot(t, E[i], color=cols[i], lw=1.0 if i != rv else 0.8, ls="-" if i != rv else ":",
+    for i in run.ids:
+        ax.plot(run.t, run.E[i], color=run.cols[i], lw=1.0 if i != rv else 0.8,
+                ls="-" if i != rv else ":",
                 label=None if big else (f"vehicle {i}" + (" (RV: to reference point)" if i == rv else "")))
     ax.set_xlabel("t [s]")
     ax.set_ylabel("formation error [m]")
@@ -180,15 +220,15 @@ def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str
     ax.set_ylim(bottom=0.0)
     if not big:
         ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    p10 = out / FIG10
-    fig.savefig(p10, dpi=120)
-    plt.close(fig)
-    paths.append(p10)
+    return _save(plt, fig, path)
 
-    if replay_gif is not None:
-        paths.append(make_gif(Path(replay_gif), mission, schedule, t, X, Y, cols))
-    return paths
+
+def _save(plt, fig, path: Path) -> Path:
+    """Lay out, write at 120 dpi and close ``fig``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def make_gif(path: Path, mission, schedule, t: np.ndarray, X: dict, Y: dict, cols: dict,
