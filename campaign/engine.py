@@ -142,21 +142,10 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
     pending = [t for t in all_tasks if t["task"] not in done or done[t["task"]].get("error_kind") == "lost"]
     result = SweepResult(campaign=str(campaign_path), out_dir=str(out), tasks=len(all_tasks),
                          skipped=len(all_tasks) - len(pending))
-    out.mkdir(parents=True, exist_ok=True)
-    (out / STATE).write_text(json.dumps({"campaign": str(campaign_path), "name": campaign.name,
-                                         "sha256": campaign.sha256, "tasks": len(all_tasks),
-                                         "methods": list(campaign.methods),
-                                         "seeds": list(campaign.seeds)}, indent=2) + "\n",
-                             encoding="utf-8")
+    _write_state(out, campaign_path, campaign, len(all_tasks))
 
-    stop = {"sig": None}
-    old: dict[signal.Signals, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-        def _handler(signum, frame):  # noqa: ARG001
-            stop["sig"] = signum
-        for sg in (signal.SIGINT, signal.SIGTERM):
-            old[sg] = signal.signal(sg, _handler)
-
+    stop: dict[str, Any] = {"sig": None}
+    old = _catch_signals(stop)
     client = cluster = None
     try:
         if pending and stop["sig"] is None:
@@ -171,16 +160,7 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
         store.close()
         for sg, h in old.items():
             signal.signal(sg, h)
-        if client is not None:
-            try:
-                client.close(timeout=10)
-            except Exception:  # noqa: BLE001 - shutting down anyway
-                pass
-        if cluster is not None:
-            try:
-                cluster.close(timeout=10)
-            except Exception:  # noqa: BLE001
-                pass
+        _close(client, cluster)
         result.wall_s = time.perf_counter() - t_start
         for row in store.rows.values():
             if row.get("error_kind"):
@@ -188,6 +168,42 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
     if stop["sig"] is not None:
         raise SweepInterrupted(stop["sig"], result)
     return result
+
+
+def _write_state(out: Path, campaign_path: str | Path, campaign: Any, n_tasks: int) -> None:
+    """Create ``out`` and write its state file: the campaign, its hash, tasks, methods, seeds."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / STATE).write_text(json.dumps({"campaign": str(campaign_path), "name": campaign.name,
+                                         "sha256": campaign.sha256, "tasks": n_tasks,
+                                         "methods": list(campaign.methods),
+                                         "seeds": list(campaign.seeds)}, indent=2) + "\n",
+                             encoding="utf-8")
+
+
+def _catch_signals(stop: dict[str, Any]) -> dict[signal.Signals, Any]:
+    """On the main thread, record SIGINT / SIGTERM in ``stop["sig"]`` instead of stopping;
+    returns the handlers replaced (to be restored), none off the main thread."""
+    old: dict[signal.Signals, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        def _handler(signum, frame):  # noqa: ARG001
+            stop["sig"] = signum
+        for sg in (signal.SIGINT, signal.SIGTERM):
+            old[sg] = signal.signal(sg, _handler)
+    return old
+
+
+def _close(client: Any, cluster: Any) -> None:
+    """Close the Dask client and the local cluster (either may be None), errors ignored."""
+    if client is not None:
+        try:
+            client.close(timeout=10)
+        except Exception:  # noqa: BLE001 - shutting down anyway
+            pass
+    if cluster is not None:
+        try:
+            cluster.close(timeout=10)
+        except Exception:  # noqa: BLE001
+            pass
 
 
 def _run_pending(client, pending: list[dict], bases: dict, store, keep_runs: bool, out: Path,
