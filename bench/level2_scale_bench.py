@@ -49,7 +49,8 @@ TRAFFIC_NEAR_M = 5.0
 SETTLE_S = 15.0
 
 
-def grid(rows: int, cols: int, spacing: float = SPACING_M) -> tuple[list[int], dict[int, tuple[float, float]], int]:
+def grid(rows: int, cols: int, spacing: float = SPACING_M
+         ) -> tuple[list[int], dict[int, tuple[float, float]], int]:
     """Vehicle ids, reference offsets (x forward, y left) [m] and the RV (front row)."""
     ids = list(range(1, rows * cols + 1))
     c0 = (cols - 1) // 2
@@ -163,8 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
     a = ap.parse_args(argv)
 
-    from executor.sim.outputs import read_events, read_trajectory
     from executor.runtime import run
+    from executor.sim.outputs import read_events, read_trajectory
     from executor.sim.safety import recount
 
     mission, sch, uos = build(a.rows, a.cols, a.uos, a.seed, a.every, a.duration,

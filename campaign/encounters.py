@@ -15,12 +15,13 @@ port. Speeds are [m/s], times [s] from the start of the run.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
-from campaign.spec import (Campaign, ImazuSpec, MissionsSpec, RandomSpec, imazu_id, random_id)
+from campaign.spec import Campaign, ImazuSpec, MissionsSpec, RandomSpec, imazu_id, random_id
 
 #: The 22 Imazu (1987) situations: per target (course [deg, clockwise, relative to the own
 #: course], speed / own speed). Targets in this order are aimed at the members of
@@ -226,7 +227,8 @@ def uo_positions(uo: dict, t: np.ndarray) -> np.ndarray:
     """(T, 2) positions of a constant-velocity target at times ``t`` (its spawn point before
     ``t_spawn``, as executor.level2.uos.UOSet reports) [m]."""
     tau = np.maximum(np.asarray(t, float) - uo["t_spawn"], 0.0)
-    return np.asarray(uo["position"], float)[None, :] + np.asarray(uo["velocity"], float)[None, :] * tau[:, None]
+    p0, v = np.asarray(uo["position"], float), np.asarray(uo["velocity"], float)
+    return p0[None, :] + v[None, :] * tau[:, None]
 
 
 def min_gap_to_map(uo: dict, mp, t_end: float, step_m: float = 0.2) -> float:

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -276,7 +277,7 @@ class RecordStage:
         self.progress_cb, self.summary = progress, summary
         self.p = Progress(next_summary=config.summary_every_s)
         self._key: tuple | None = None
-        self._uokey: tuple | None = None
+        self._uokey: tuple[tuple, tuple, tuple] = ((), (), ())   # set with _key
 
     def _objects(self, s: FleetState) -> tuple[tuple, tuple, tuple]:
         key = (s.roles, s.uo_present.tobytes())

@@ -42,13 +42,13 @@ Documented choices (the paper is silent):
 
 from __future__ import annotations
 
-import math
 import signal
 import threading
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -162,7 +162,7 @@ def plan_schedule(mission, seed: int):
     return plan(mission.map, mission, seed=seed)
 
 
-def nominal_plan(mission, schedule, duration_s: float, config: "RuntimeConfig" = RuntimeConfig()):
+def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = RuntimeConfig()):
     """The nominal formation motion a run of ``mission`` follows (planner.nominal.Plan on the
     control grid, with the assembly phase of vehicles that have starts)."""
     ids = mission.ids
@@ -278,7 +278,7 @@ class _signals:
         self.sig: int | None = None
         self._old: dict = {}
 
-    def __enter__(self) -> "_signals":
+    def __enter__(self) -> _signals:
         if threading.current_thread() is threading.main_thread():
             def handler(signum, frame):  # noqa: ARG001
                 self.sig = signum
@@ -304,7 +304,7 @@ class _Fleet:
     uo_radius: np.ndarray
 
     @classmethod
-    def of(cls, mission) -> "_Fleet":
+    def of(cls, mission) -> _Fleet:
         vs, us = mission.vehicles, mission.uos
         return cls(tuple(mission.ids), np.array([v.radius for v in vs], float),
                    np.array([v.danger_radius for v in vs], float),
@@ -460,11 +460,12 @@ class _Run:
         loop0 = time.perf_counter()
         self.steps = run_steps(self.stages, s, self.plan.t.tolist(), lambda: stop.sig is not None)
         self.loop_wall = time.perf_counter() - loop0
-        interrupted = stop.sig is not None
+        sig = stop.sig
+        interrupted = sig is not None
         done = self.record.p
         completed = (done.completed or self.steps == len(self.plan.t)) and not interrupted
-        if interrupted:
-            self.rec.event(s.t, "interrupted", signal=int(stop.sig))
+        if sig is not None:
+            self.rec.event(s.t, "interrupted", signal=int(sig))
         extra = {"loop_wall_time_s": self.loop_wall, "control_steps": self.steps,
                  "loop_us_per_control_step": 1e6 * self.loop_wall / max(1, self.steps),
                  "heading_smoothing_s": self.plan.heading_sigma_s,
@@ -472,8 +473,8 @@ class _Run:
                  "corner_slowdown": self.plan.corner_slowdown,
                  "offset_smoothing_s": self.plan.offset_sigma_s,
                  "planarity_corrections": done.plane_fixes}
-        if interrupted:
-            extra["signal"] = int(stop.sig)
+        if sig is not None:
+            extra["signal"] = int(sig)
         summ = self.summary(completed, interrupted, done.goal and completed, s.t, extra)
         if not summ.ok and not interrupted:
             summ = replace(summ, details={**summ.details, "failures": self._failures(summ)})

@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from formats.errors import PlanningError
-from planner.collision import SEGMENT_TOLERANCE_M, CollisionWorld
 from formats.maps import Map
+from planner.collision import SEGMENT_TOLERANCE_M, CollisionWorld
 
 #: Planners offered (OMPL 2.0.1 wheel class names). PRM* is left out: its roadmap thread
 #: calls the Python termination condition off the main thread and deadlocks; ABIT*/AIT*
@@ -218,7 +218,8 @@ def _plan_leg(mp: Map, world: CollisionWorld, a: np.ndarray, b: np.ndarray, clea
             return preferred
         raise _no_route(a, b, budget_s, planner)
     plain = _shorten(world, raw, clearance_m)
-    if preferred is not None and polyline_length(preferred) <= PREFERRED_LENGTH_RATIO * polyline_length(plain):
+    if (preferred is not None
+            and polyline_length(preferred) <= PREFERRED_LENGTH_RATIO * polyline_length(plain)):
         return preferred
     return plain
 

@@ -14,8 +14,8 @@ not prevent it, the vehicle leaves its controller for that step. It takes the ac
 from none, the current one and ``EVADE_LEVELS`` x max_accel in ``EVADE_DIRS`` directions,
 that keeps the largest clearance to every object in reach over the horizon (other vehicles
 included, so it does not dodge into a neighbour). Among candidates that keep the margin, the
-one closest to the current acceleration wins. The evasion lasts while the threat does, with the trigger widened by
-``EVADE_HOLD_M`` and no longer requiring the object to close in (no chatter at the edge or
+one closest to the current acceleration wins. The evasion lasts while the threat does, with the
+trigger widened by ``EVADE_HOLD_M`` and no longer requiring the object to close in (no chatter at the edge or
 past the closest approach); the controller is reset when it ends.
 
 The map's obstacles and bounds (executor/level2/obstacles.py) are static objects here: a vehicle
@@ -155,6 +155,7 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
     danger = np.ascontiguousarray(danger_radius, dtype=float)
     othr = odmin_all = None
     if near is not None:
+        assert obstacles is not None
         odmin_all, othr = _map_threats(p, v, ctrl, danger, was, near, obstacles[0])
     a, j = _object_pairs(p, v, ctrl, danger, max_accel, p_obj, v_obj, obj_radius,
                          obj_vehicle, sensing_range)
@@ -253,6 +254,7 @@ def _map_elements(vehicles: np.ndarray, near: tuple | None, odmin_all: np.ndarra
     if near is None:
         return (np.zeros(len(vehicles) + 1, np.int64), np.zeros(0, np.int64), np.zeros(0),
                 np.zeros((0, 6)))
+    assert odmin_all is not None and obstacles is not None   # set with near
     ostart_all, oelem_all, _ = near
     o0 = ostart_all[vehicles]
     cnt = ostart_all[vehicles + 1] - o0

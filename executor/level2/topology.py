@@ -8,8 +8,8 @@ PyBullet. Edges are (src, dst) pairs: T^F_{src->dst}, dst reacts to src ("a->b")
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,7 +39,7 @@ class TopologyState:
     @classmethod
     def create(cls, vehicles: Iterable[int], edges: Iterable[Edge],
                reference_vehicle: int | str = "auto", *, file: str = "",
-               key_path: str = "formation.reference_vehicle") -> "TopologyState":
+               key_path: str = "formation.reference_vehicle") -> TopologyState:
         """Initial state; ``reference_vehicle`` an id or "auto" (``select_reference_vehicle``).
 
         Raises InputError when a given RV is not a member or is a sink.
@@ -90,7 +90,7 @@ def _edge_events(t: float, before: frozenset[Edge], after: frozenset[Edge],
     return ev
 
 
-def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float]] | None = None,
+def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float] | np.ndarray] | None = None,
             *, comm_range: float | None = None) -> TopologyState:
     """Reconnect every member to the RV (our self-construction protocol; the paper leaves it open).
 
@@ -130,7 +130,7 @@ def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float]] | Non
 
 
 def discard(state: TopologyState, vehicle: int, t: float, reason: str,
-            positions: Mapping[int, Sequence[float]] | None = None, *,
+            positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
             comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Active discard (breakdown, beyond comm_range, failed comms) or a granted leave.
 
@@ -169,8 +169,8 @@ def discard(state: TopologyState, vehicle: int, t: float, reason: str,
     return _discard_unreached(new, ev, t, positions, comm_range)
 
 
-def _discard_unreached(new: "TopologyState", ev: list[dict], t: float, positions,
-                       comm_range: float | None) -> tuple["TopologyState", list[dict]]:
+def _discard_unreached(new: TopologyState, ev: list[dict], t: float, positions,
+                       comm_range: float | None) -> tuple[TopologyState, list[dict]]:
     """Discard every member the rebuilt graph cannot reach from the RV; events appended."""
     unreached = set(new.vehicles) - reachable(new.edges, new.rv, new.vehicles)
     for v in sorted(unreached):
@@ -180,7 +180,7 @@ def _discard_unreached(new: "TopologyState", ev: list[dict], t: float, positions
 
 
 def link_down(state: TopologyState, link: Iterable[Edge], t: float,
-              positions: Mapping[int, Sequence[float]] | None = None, *,
+              positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
               comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """A link stops carrying messages: drop its edges (both directions of "a<->b" if given),
     remember it as down (never re-added) and rebuild so every member still follows the RV."""
@@ -195,7 +195,7 @@ def link_down(state: TopologyState, link: Iterable[Edge], t: float,
 
 
 def join(state: TopologyState, vehicle: int, t: float,
-         positions: Mapping[int, Sequence[float]] | None = None, *, links: int = 2,
+         positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *, links: int = 2,
          comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Positive accept of a join request: the newcomer gets bidirectional edges to its
     ``links`` nearest members (without positions: the lowest ids), so it is a relay and
@@ -226,13 +226,13 @@ def join(state: TopologyState, vehicle: int, t: float,
 
 
 def leave(state: TopologyState, vehicle: int, t: float,
-          positions: Mapping[int, Sequence[float]] | None = None, *,
+          positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
           comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Positive accept of a leave request: the same removal and rebuild as ``discard``."""
     return discard(state, vehicle, t, "leave", positions, comm_range=comm_range)
 
 
-def out_of_range(state: TopologyState, positions: Mapping[int, Sequence[float]],
+def out_of_range(state: TopologyState, positions: Mapping[int, Sequence[float] | np.ndarray],
                  comm_range: float | Mapping[int, float]) -> tuple[frozenset[Edge], list[int]]:
     """Links longer than the radio range, and members with no member in range at all.
 

@@ -25,11 +25,10 @@ A *vehicle* here is an object with a danger radius > 0: every vehicle body of a 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
-
 
 #: With speed bounds, the minimum obstacle clearance is tracked exactly below this value [m]
 #: (above it, obstacle queries are skipped and the reported minimum is a sampled one).
@@ -59,10 +58,18 @@ class ObstacleGeometry:
     edges_b: np.ndarray
     edge_ob: np.ndarray
     n: int
+    # the kernel layouts, set by __post_init__
+    _k_circles: np.ndarray = field(init=False, repr=False, compare=False)
+    _k_edges: np.ndarray = field(init=False, repr=False, compare=False)
+    _k_polys: np.ndarray = field(init=False, repr=False, compare=False)
 
     @classmethod
-    def from_obstacles(cls, obstacles: Sequence) -> "ObstacleGeometry":
-        circ, cob, ea, eb, eob = [], [], [], [], []
+    def from_obstacles(cls, obstacles: Sequence) -> ObstacleGeometry:
+        circ: list[tuple[float, float, float]] = []
+        ea: list[np.ndarray] = []
+        eb: list[np.ndarray] = []
+        cob: list[int] = []
+        eob: list[int] = []
         for k, ob in enumerate(obstacles):
             if getattr(ob, "kind", "") == "circle":
                 circ.append((ob.center[0], ob.center[1], ob.radius))
@@ -91,8 +98,8 @@ class ObstacleGeometry:
         circles = np.column_stack([self.circles, self.circle_ob.astype(float)])
         object.__setattr__(self, "_k_circles", np.ascontiguousarray(circles, float).reshape(-1, 4))
         object.__setattr__(self, "_k_edges", np.ascontiguousarray(edges, float).reshape(-1, 7))
-        object.__setattr__(self, "_k_polys",
-                           np.ascontiguousarray(np.column_stack([obs, starts, ends]), np.int64).reshape(-1, 3))
+        polys = np.column_stack([obs, starts, ends])
+        object.__setattr__(self, "_k_polys", np.ascontiguousarray(polys, np.int64).reshape(-1, 3))
 
     def distances(self, p: np.ndarray) -> np.ndarray:
         """Signed distance (N, n_obstacles) [m] from points ``p`` (N, 2) to each obstacle

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -141,7 +141,8 @@ class World:
         their body ids (appended to the array order used by :meth:`read_states` and
         :meth:`step`)."""
         p, cid = self._p, self.cid
-        mass = float(mass_kg if mass_kg is not None else (VEHICLE_MASS_KG if kind == "vehicle" else UO_MASS_KG))
+        default_mass = VEHICLE_MASS_KG if kind == "vehicle" else UO_MASS_KG
+        mass = float(mass_kg if mass_kg is not None else default_mass)
         colour = (0.1, 0.4, 0.9, 1) if kind == "vehicle" else (0.9, 0.2, 0.1, 1)
         ids = []
         for (x, y), r in zip(np.asarray(positions, float), np.asarray(radii, float)):
@@ -201,7 +202,7 @@ class World:
             return self._flatten(A[:, 0:3], A[:, 3:6])
         return 0
 
-    def _flatten(self, P: np.ndarray, V: np.ndarray) -> None:
+    def _flatten(self, P: np.ndarray, V: np.ndarray) -> int:
         """Put drifting bodies back into the plane z = 0 (keeps x, y and the planar velocity)."""
         p, cid = self._p, self.cid
         bad = np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M))
@@ -262,7 +263,7 @@ class World:
                 pass
             self.cid = -1
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> World:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -75,7 +75,8 @@ def test_vehicles_1_and_3_settle_before_each_switch_and_at_the_end(paper_run):
     for ts in switches:
         k = int(np.searchsorted(t, ts - 1e-9)) - 1
         for vid in (1, 3):
-            assert err[vid][k] < 0.1, f"vehicle {vid} error {err[vid][k]:.3f} m at t = {t[k]:.2f} before switch {ts}"
+            assert err[vid][k] < 0.1, \
+                f"vehicle {vid} error {err[vid][k]:.3f} m at t = {t[k]:.2f} before switch {ts}"
     for vid in (1, 3):
         assert err[vid][-1] < 0.1
     assert paper_run.summary.final_formation_error_m < 0.1
@@ -94,8 +95,8 @@ def test_speeds_return_to_the_reference_speed_once_each_shape_is_reached(paper_r
     # What remains must cover at least 40 % of the mission (the five turns and four changes take
     # the rest); there every speed is within 10 %.
     from executor.runtime import RuntimeConfig
-    from planner.nominal import build_plan
     from formats.roles import resolve_reference_vehicle
+    from planner.nominal import build_plan
 
     run = paper_run
     cfg = RuntimeConfig()

@@ -13,8 +13,13 @@ from formats.errors import PlanningError
 from formats.maps import Box, Circle, Map
 from formats.mission import Formation, Mission, VehicleSpec, paper_mission, parse_edges
 from formats.schedule import dump_schedule
-from planner.scheduling import (ScheduleParams, analytic_clearance, build_schedule,
-                                scheduled_positions, sweep_schedule)
+from planner.scheduling import (
+    ScheduleParams,
+    analytic_clearance,
+    build_schedule,
+    scheduled_positions,
+    sweep_schedule,
+)
 
 STRAIGHT = np.array([[0.0, 0.0], [60.0, 0.0]])
 
@@ -99,7 +104,8 @@ def test_close_passages_merge_into_one_window():
     h = 6.0
     walls = []
     for x0, x1 in ((15.0, 22.0), (27.0, 34.0)):
-        walls += [Box(((x0 + x1) / 2, 3.2 + h / 2), (x1 - x0, h)), Box(((x0 + x1) / 2, -3.2 - h / 2), (x1 - x0, h))]
+        walls += [Box(((x0 + x1) / 2, 3.2 + h / 2), (x1 - x0, h)),
+                  Box(((x0 + x1) / 2, -3.2 - h / 2), (x1 - x0, h))]
     mp = Map(name="two", bounds=(-10.0, -30.0, 70.0, 30.0), start=(0.0, 0.0), goal=(60.0, 0.0),
              obstacles=tuple(walls))
     res = build_schedule(mp, paper_mission(mp), STRAIGHT, analytic_clearance(mp))
