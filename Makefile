@@ -12,6 +12,7 @@ $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.lock
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(PY) -m formca warmup
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -31,6 +32,7 @@ bench: $(STAMP)
 	$(PY) bench/plan_bench.py
 	$(PY) bench/controller_bench.py
 	$(PY) bench/exec_bench.py
+	$(PY) bench/level2_bench.py
 	$(PY) bench/avoidance_bench.py
 	-$(PY) bench/level2_scale_bench.py   # exits 1 while the 100-vehicle run has danger entries
 	$(PY) bench/sweep_bench.py

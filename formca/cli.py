@@ -1,5 +1,5 @@
 """formca command line: `formca plan`, `formca check`, `formca execute`, `formca sweep`,
-`formca report`.
+`formca report`, `formca warmup`.
 
 Parses arguments and maps errors to one stderr line and an exit code; the work is done by
 the planner and executor packages (imported lazily so `formca --help` is instant).
@@ -22,6 +22,7 @@ COMMANDS = (
     ("execute", "formca.commands.execute"),
     ("sweep", "formca.commands.sweep"),
     ("report", "formca.commands.report"),
+    ("warmup", "formca.commands.warmup"),
 )
 
 

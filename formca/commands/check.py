@@ -20,7 +20,7 @@ def add_parser(subparsers: Any) -> None:
     """Register the ``check`` sub-command."""
     p = subparsers.add_parser("check", help="formation-stability certificates",
                               description=HELP)
-    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file (format: docs/formats.md)")
     p.add_argument("--schedule", metavar="FILE", default=None,
                    help="geometry schedule YAML (from `formca plan`); default: plan the "
                         "mission's map now")

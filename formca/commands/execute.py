@@ -48,7 +48,7 @@ def add_parser(subparsers: Any) -> None:
     """Register the ``execute`` sub-command."""
     p = subparsers.add_parser("execute", help="run a mission in PyBullet (Level 2 runtime)",
                               description=HELP)
-    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file (format: docs/formats.md)")
     p.add_argument("--schedule", metavar="FILE", default=None,
                    help="geometry schedule from `formca plan` (default: plan now)")
     p.add_argument("--out", metavar="DIR", default=None,
@@ -92,7 +92,7 @@ def safety_figures(summary: Any, has_uos: bool, has_obstacles: bool) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run the mission; returns the exit code."""
     from formats.mission import load_mission
-    from formca.commands.common import print_mission_warnings
+    from formca.commands.common import ensure_kernels, print_mission_warnings
 
     mission = load_mission(args.mission)
     print_mission_warnings(mission)
@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"formca execute: planning {mission.map.name} ...", file=sys.stderr)
         schedule = plan_schedule(mission, seed)
 
+    ensure_kernels()
     duration = args.duration if args.duration is not None else mission.duration_s
     bar = None
     progress = None

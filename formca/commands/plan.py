@@ -23,7 +23,7 @@ def add_parser(subparsers: Any) -> None:
     """Register the ``plan`` sub-command."""
     p = subparsers.add_parser("plan", help="plan the route and the geometry schedule",
                               description=HELP)
-    p.add_argument("map", metavar="MAP", help="map YAML file (see README: map format)")
+    p.add_argument("map", metavar="MAP", help="map YAML file (format: docs/formats.md)")
     p.add_argument("-o", "--output", metavar="FILE", default=None,
                    help="schedule YAML to write (default: <MAP stem>.schedule.yaml in the "
                         "current directory)")

@@ -51,6 +51,11 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep and the report; returns the exit code."""
     from campaign.engine import SweepInterrupted, run_sweep
+    from campaign.spec import load_campaign
+    from formca.commands.common import ensure_kernels
+
+    load_campaign(args.campaign)     # bad input fails here, before any compiling
+    ensure_kernels()                 # once, here, rather than in every worker
 
     def log(msg: str) -> None:
         print(f"formca sweep: {msg}", file=sys.stderr)

@@ -25,7 +25,7 @@ def test_help_lists_commands():
     out = run("--help")
     assert out.returncode == 0
     listed = [line.split()[0] for line in out.stdout.splitlines() if line.startswith("    ")]
-    assert listed == ["plan", "check", "execute", "sweep", "report"], out.stdout
+    assert listed == ["plan", "check", "execute", "sweep", "report", "warmup"], out.stdout
 
 
 def test_no_command_and_unknown_command_exit_2():

@@ -1,0 +1,186 @@
+"""Compiled kernels, ready before first use.
+
+numba compiles each kernel on its first call and keeps the machine code in its on-disk
+cache (``cache=True``: a ``__pycache__`` beside the sources, or numba's user cache when
+that is read-only). Compiling all of Level 2 takes about a minute on two cores, so
+:func:`warm` runs short built-in scenes through the production runtime — every kernel is
+then called with the argument types a real run uses — and later processes load the cache.
+``make venv`` runs it once; ``formca warmup`` runs it by hand. :func:`is_warm` tells
+whether it has run for the installed sources (otherwise the CLI says, in one line, that
+kernels compile once).
+
+The scenes cover: Level 2 off and on; the predictive, paper, ORCA, CBF and no-avoidance
+policies; map obstacles beside the route (side-steps, squeezes, evasion against the map);
+a fast head-on UO (the last-resort evasion); sensor noise (the tracker); faults (runaway,
+breakdown, leave, join, link down); and a 100-vehicle fleet among 50 UOs (the grid pair
+search). tests/executor/test_exec_warmup.py checks that a warmed process compiles nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+#: Modules holding formca's compiled kernels.
+KERNEL_MODULES = (
+    "executor.packing",
+    "executor.control.kernels",
+    "executor.control.graph_kernels",
+    "executor.sim.kernels",
+    "executor.level2.kernels",
+    "executor.level2.evasion_kernels",
+    "executor.level2.obstacle_kernels",
+)
+
+
+def kernels() -> Iterator[tuple[str, Any]]:
+    """(qualified name, numba dispatcher) of every kernel defined in :data:`KERNEL_MODULES`."""
+    from numba.core.registry import CPUDispatcher
+
+    for mn in KERNEL_MODULES:
+        mod = importlib.import_module(mn)
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mn:
+                yield f"{mn}.{name}", obj
+
+
+def _digest() -> str:
+    """What the compiled code depends on: the kernel sources (their bytes, and the size and
+    modification time numba's cache index checks), numba, Python, the CPU type."""
+    import platform
+    import sys
+
+    import numba
+
+    h = hashlib.sha256(f"{numba.__version__} {sys.version} {platform.machine()}".encode())
+    for mn in KERNEL_MODULES:
+        spec = importlib.util.find_spec(mn)
+        if spec is not None and spec.origin:
+            src = Path(spec.origin)
+            st = src.stat()
+            h.update(src.read_bytes())
+            h.update(f"{st.st_size} {st.st_mtime}".encode())
+    return h.hexdigest()
+
+
+def stamp_path() -> Path:
+    """The file :func:`warm` writes when done: in numba's cache directory of the Level 2
+    kernels (beside the sources, or numba's user cache when they are read-only)."""
+    from executor.level2 import kernels as k
+
+    cache: Any = k.any_pair._cache  # type: ignore[attr-defined]  # numba's per-kernel cache
+    return Path(cache._cache_path) / "formca-warm.txt"
+
+
+def is_warm() -> bool:
+    """True when :func:`warm` has run for these kernel sources and this numba / Python."""
+    try:
+        return stamp_path().read_text().strip() == _digest()
+    except (OSError, AttributeError):
+        return False
+
+
+def cache_misses() -> int:
+    """Kernel compilations this process did not load from the cache (all signatures)."""
+    return sum(sum(d._cache_misses.values()) for _, d in kernels())
+
+
+# ------------------------------------------------------------------------- the scenes
+
+def _fleet(n: int, rows: int = 1, spacing: float = 4.0):
+    """Ids 1..n in ``rows`` rows abreast (x forward, y left), vehicle 1 the RV, a
+    leader-follower star."""
+    ids = list(range(1, n + 1))
+    cols = -(-n // rows)
+    ref = {i: (-spacing * (k // cols), spacing * ((cols - 1) / 2.0 - k % cols))
+           for k, i in enumerate(ids)}
+    return ids, ref, tuple((1, i) for i in ids if i != 1)
+
+
+def _scene(name: str, n: int, *, rows=1, spacing=4.0, obstacles=(), uos=(), faults=(),
+           avoidance="predictive", noise=0.0, duration=12.0, length=80.0, half=40.0):
+    """(mission, schedule) of ``n`` vehicles on a straight route of ``length`` [m], the RV
+    (vehicle 1) from (0, 0), the others to its right; ``uos`` are (t_spawn, position,
+    velocity) triples."""
+    from formats.maps import Map
+    from formats.mission import Formation, Mission, UOSpec, VehicleSpec
+    from formats.schedule import Schedule, Segment, Validation
+
+    ids, ref, edges = _fleet(n, rows, spacing)
+    mp = Map(name, (-half, -half, length + half, half), (0.0, 0.0), (length, 0.0),
+             obstacles=tuple(obstacles))
+    mission = Mission(name=name, map=mp, vehicles=tuple(VehicleSpec(id=i) for i in ids),
+                      formation=Formation(ref, edges, 1), duration_s=duration,
+                      uos=tuple(UOSpec(id=1000 + k, t_spawn=t, radius=0.5, position=p,
+                                       velocity=v) for k, (t, p, v) in enumerate(uos)),
+                      faults=tuple(faults), avoidance=avoidance, sensor_noise_m=noise)
+    sch = Schedule(name, "", ((0.0, 0.0), (length, 0.0)), length,
+                   (Segment(0.0, length, "reference", ref),), Validation(True, 0.0))
+    return mission, sch
+
+
+def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
+    """(label, builder -> (mission, schedule, level2)) of the warm-up runs, in order."""
+    import numpy as np
+
+    from formats.maps import Box, Circle
+    from formats.mission import FaultSpec
+
+    # map elements beside the route (side-steps, squeezes and evasions see them); the fleet
+    # moves at ~2 m/s along y = 0 (RV), -4, -8, ...: a UO crossing onto vehicle 2, one
+    # head-on at the RV, one overtaken by it, one closing on vehicle 4 too fast to side-step
+    # (the evasion), two converging on vehicle 3 (a squeeze)
+    walls = (Box(center=(20.0, 5.0), size=(12.0, 3.0)), Circle(center=(30.0, -17.0), radius=2.0))
+    traffic = ((0.0, (20.0, -18.6), (0.0, 1.5)), (0.0, (60.0, 0.0), (-6.0, 0.0)),
+               (0.0, (14.0, 0.0), (0.5, 0.0)), (5.0, (16.3, -12.0), (-6.0, 0.0)),
+               (0.0, (26.0, -2.0), (-1.0, -1.0)), (0.0, (26.0, -14.0), (-1.0, 1.0)))
+    faults = (FaultSpec(t=2.0, kind="runaway", vehicle=3, velocity=(0.0, 1.0), duration_s=2.0),
+              FaultSpec(t=4.0, kind="link_down", link=(1, 2)),
+              FaultSpec(t=6.0, kind="breakdown", vehicle=4),
+              FaultSpec(t=7.0, kind="leave", vehicle=2, velocity=(0.0, -1.0)))
+    rng = np.random.default_rng(0)
+    crowd = [(0.0, (float(x), float(y)), (float(vx), float(vy))) for x, y, vx, vy in
+             zip(rng.uniform(0, 60, 50), rng.uniform(-40, 40, 50), rng.uniform(-1, 1, 50),
+                 rng.uniform(-1, 1, 50))]
+
+    out: list[tuple[str, Callable[[], tuple[Any, Any, str]]]] = [
+        ("Level 2 off", lambda: (*_scene("warmup-off", 3, obstacles=walls, duration=4.0), "off")),
+    ]
+
+    def policy_scene(pol: str) -> Callable[[], tuple[Any, Any, str]]:
+        return lambda: (*_scene(f"warmup-{pol}", 4, obstacles=walls, uos=traffic, avoidance=pol,
+                                noise=0.05 if pol == "predictive" else 0.0), "on")
+
+    for pol in ("predictive", "paper", "orca", "cbf", "none"):
+        out.append((f"{pol} policy", policy_scene(pol)))
+    out.append(("faults", lambda: (*_scene("warmup-faults", 5, uos=traffic[:1], faults=faults,
+                                           obstacles=walls), "on")))
+    out.append(("100 vehicles, 50 UOs", lambda: (*_scene(
+        "warmup-scale", 100, rows=10, spacing=8.0, uos=crowd, duration=2.0, half=120.0), "on")))
+    return out
+
+
+def warm(report: Callable[[str, float], None] | None = None) -> float:
+    """Run every scene of :func:`scenes` (no files kept); ``report(label, seconds)`` after
+    each. Returns the total wall time [s]."""
+    from executor.runtime import run
+
+    t_all = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="formca-warmup-") as d:
+        for k, (label, build) in enumerate(scenes()):
+            t0 = time.perf_counter()
+            mission, sch, level2 = build()
+            run(mission, sch, out_dir=Path(d) / str(k), plots=False, level2=level2)
+            if report is not None:
+                report(label, time.perf_counter() - t0)
+    try:
+        stamp_path().write_text(_digest() + "\n")
+    except OSError:
+        pass                   # a read-only cache: every process compiles what it uses
+    return time.perf_counter() - t_all
