@@ -1,6 +1,6 @@
 # A tiny campaign for the docs and the tests: two Imazu situations and two random
-# encounters, short runs, three methods (orca is a known name without an implementation
-# in this build: its rows carry that error). 4 encounters x 3 methods = 12 tasks.
+# encounters, short runs, three methods (formca's predictive and paper policies, the ORCA
+# baseline). 4 encounters x 3 methods = 12 tasks.
 name: smoke
 duration_s: 14                 # short runs: the targets pass at t = 8 s, the goal is not reached
 encounters:

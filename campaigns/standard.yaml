@@ -1,7 +1,8 @@
 # The standard campaign: the 22 Imazu (1987) situations and 1,000 seeded random encounters,
 # flown by every avoidance method, on the paper's fleet in open water (120 m straight route,
-# 90 s runs). 1,022 encounters x 5 methods = 5,110 tasks; `none`, `orca` and `cbf` are known
-# names without an implementation in this build (their rows carry that error).
+# 90 s runs). 1,022 encounters x 5 methods = 5,110 tasks. Methods: formca's `predictive` and
+# `paper` policies, the `orca` and `cbf` baselines, and `none` (formation keeping only, the
+# control group). campaigns/evidence.yaml is its first 200 random encounters (docs/validation.md).
 #   formca sweep campaigns/standard.yaml --out runs/standard            # LocalCluster
 #   formca sweep campaigns/standard.yaml --out runs/standard --scheduler tcp://HOST:8786
 # Format, generators, results schema: docs/campaigns.md.
