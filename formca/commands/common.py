@@ -25,6 +25,9 @@ def ensure_kernels() -> None:
 
     if warmup.is_warm():
         return
+    cache = warmup.stamp_path().parent
+    if cache.exists() and not os.access(cache, os.W_OK):
+        return                 # a read-only cache: numba compiles what each process uses
     steps = warmup.scenes()
     print("formca: compiling kernels (once per install, about a minute; "
           "`formca warmup` does it ahead) ...", file=sys.stderr)
@@ -40,3 +43,6 @@ def ensure_kernels() -> None:
         if bar is not None:
             bar.close()
     print(f"formca: kernels compiled in {total:.0f} s", file=sys.stderr)
+    if not warmup.is_warm():
+        print(f"formca: warning: could not record the warm-up in {cache}; later runs will "
+              f"compile again", file=sys.stderr)

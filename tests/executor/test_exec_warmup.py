@@ -61,3 +61,28 @@ def test_kernel_list_covers_every_module():
     for mod in warmup.KERNEL_MODULES:
         assert any(n.startswith(mod + ".") for n in names), mod
     assert len(warmup._digest()) == 64 and len(warmup.scenes()) == 8
+
+
+def test_execute_warms_up_first_when_not_done(tmp_path):
+    # without the warm-up stamp (a fresh install), `formca execute` runs the warm-up first,
+    # says so in one line each before and after, and records it for the next process
+    from executor import warmup
+
+    if not warmup.is_warm():
+        assert _warmup().returncode == 0
+    stamp = warmup.stamp_path()
+    saved = stamp.read_text()
+    stamp.unlink()
+    try:
+        r = subprocess.run([sys.executable, "-m", "formca", "execute",
+                            str(MISSIONS / "scenarios" / "uo_head_on.yaml"), "--duration", "5",
+                            "--no-plots", "--out", str(tmp_path / "o")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=900)
+        assert r.returncode in (0, 1), r.stderr[-2000:]      # 5 s: the goal is not reached
+        lines = [ln for ln in r.stderr.splitlines() if ln.startswith("formca: ")]
+        assert lines[0].startswith("formca: compiling kernels (once per install")
+        assert any(ln.startswith("formca: kernels compiled in ") for ln in lines)
+        assert warmup.is_warm() and (tmp_path / "o" / "summary.json").exists()
+    finally:
+        if not stamp.exists():
+            stamp.write_text(saved)
