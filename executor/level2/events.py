@@ -49,6 +49,8 @@ class ReactionTracker:
         ids : N vehicle ids (row i of the vehicle arrays); object_ids : M object ids (row j
         of the object arrays), default ``ids`` (objects = vehicles, then nothing).
         """
+        if not len(reactions.i) and not self._in_keys.size and not self._ed_keys.size:
+            return []                   # nothing reacted before or now: nothing changed
         ids_l = list(ids)
         oids_l = ids_l if object_ids is None else list(object_ids)
         m = max(len(oids_l), 1)

@@ -204,10 +204,16 @@ class Level2Stage:
         self._sense_key: tuple | None = None
         self._members_of: TopologyState | None = None
         self._members: tuple = ()
+        self._reach_of: TopologyState | None = None
+        self._reach = 0.0
         self._roles_key: tuple | None = None
         self._roles_val: tuple = ()
         self._sense_layout: tuple = ()
         self._sensed_ids: list = []
+        # the last _topology result and what it depended on: the fault status object, the
+        # topology object and the vehicles in the world (a steady step reuses it)
+        self._topo_in: tuple | None = None
+        self._topo_out: tuple = ()
 
     # ------------------------------------------------------------------ topology helpers
 
@@ -230,6 +236,15 @@ class Level2Stage:
             self._members_of, self._members = self.topology, (members, rows)
         return self._members
 
+    def _member_rows_reach(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`_member_rows` and the smallest comm_range of the members [m] (cached per
+        topology)."""
+        members, rows = self._member_rows()
+        if self._reach_of is not self.topology:
+            cr = float(self.comm_range[rows].min()) if len(rows) else 0.0
+            self._reach_of, self._reach = self.topology, cr
+        return members, rows, self._reach
+
     def _roles(self, members: np.ndarray) -> tuple:
         """trajectory.csv roles (cached while the topology and the members stay the same)."""
         key = (self.topology.rv, members.tobytes())
@@ -242,14 +257,14 @@ class Level2Stage:
 
     def _comm_range_discards(self, t: float, p: np.ndarray, events: list[dict]) -> None:
         """Discard members with no other member within their comm_range (active discard)."""
-        members, rows = self._member_rows()
+        members, rows, reach = self._member_rows_reach()
         if len(rows) < 2:
             return
-        mem = [self.ids[k] for k in rows.tolist()]
         pm = p[rows]
-        lo, hi = pm.min(axis=0), pm.max(axis=0)
-        if float(np.hypot(*(hi - lo))) <= float(self.comm_range[rows].min()):
+        d = pm.max(axis=0) - pm.min(axis=0)
+        if float(np.hypot(d[0], d[1])) <= reach:
             return                              # every pair within range: nobody is alone
+        mem = [self.ids[k] for k in rows.tolist()]
         if len(mem) <= 200:
             d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
             np.fill_diagonal(d, np.inf)
@@ -454,6 +469,30 @@ class Level2Stage:
         range), the RV handover, and the coupling of the controlled members."""
         st = self.faults.step(t)
         self.last_status = st
+        prev = self._topo_in
+        steady = (prev is not None and st is prev[0] and self.topology is prev[1]
+                  and np.array_equal(inworld, prev[2]))
+        if not steady:
+            self._apply_faults(t, p, st, events)
+        self._comm_range_discards(t, p, events)
+        if steady and prev is not None and self.topology is prev[1]:
+            # the same fault status (no fault event now), topology and world as the last
+            # step: its members, controlled rows and coupling hold
+            return self._topo_out
+
+        members = self._member_rows()[0]
+        uncontrolled_member = members & (st.runaway | st.broken | ~inworld)
+        self._hand_over_rv(t, uncontrolled_member, events)
+        controlled = members & ~st.runaway & ~st.broken & ~st.departed & ~st.waiting & inworld
+        controlled.setflags(write=False)
+        coupling = self._coupling_for(t, ~controlled & members, events)
+        self._topo_in = (st, self.topology, inworld.copy())
+        self._topo_out = (st, members, controlled, coupling)
+        return self._topo_out
+
+    def _apply_faults(self, t: float, p: np.ndarray, st: FaultStatus, events: list[dict]) -> None:
+        """The topology changes of this step's fault events (breakdown, leave, join,
+        link_down)."""
         events.extend(st.events)
         for k in np.flatnonzero(st.broke_now):
             self._apply(discard(self.topology, self.ids[k], t, "breakdown", self._positions(p),
@@ -478,15 +517,6 @@ class Level2Stage:
             links = [e for e in st.new_down_links if e[0] < e[1]]
             self._apply(link_down(self.topology, links, t, self._positions(p),
                                   comm_range=float(self.comm_range.min())), events)
-        self._comm_range_discards(t, p, events)
-
-        members = self._member_rows()[0]
-        uncontrolled_member = members & (st.runaway | st.broken | ~inworld)
-        self._hand_over_rv(t, uncontrolled_member, events)
-        controlled = members & ~st.runaway & ~st.broken & ~st.departed & ~st.waiting & inworld
-        coupling = self._coupling_for(t, ~controlled & members, events)
-
-        return st, members, controlled, coupling
 
     def _uncontrolled(self, v: np.ndarray, st: FaultStatus, controlled: np.ndarray):
         """Accelerations of the uncontrolled vehicles (coast to rest when broken down,
