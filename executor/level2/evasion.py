@@ -88,9 +88,12 @@ def evasion_reach(v: np.ndarray, danger_radius: np.ndarray, max_accel: np.ndarra
     """(N,) distance [m] within which a map element can matter to the evasion: the vehicle's
     own path over the horizon (constant velocity plus any candidate's displacement), its
     danger radius, the margin and the hold band."""
-    H = EVADE_HORIZON_S
-    sp = np.hypot(v[:, 0], v[:, 1])
-    return (sp + 0.5 * max_accel * H) * H + danger_radius + EVADE_MARGIN_M + EVADE_HOLD_M
+    from executor.level2 import evasion_kernels as k
+    from executor.level2.kernels import as_f64 as _f64
+
+    n = len(v)
+    return k.evasion_reach(_f64(v, (n, 2)), _f64(danger_radius, (n,)), _f64(max_accel, (n,)),
+                           EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
 
 
 def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
@@ -226,13 +229,15 @@ def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel:
                  v_obj: np.ndarray, obj_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The evasion's pair-search reach: vehicle i's (N,) and object j's (M,) [m] over the
     horizon, speeds relative to the controlled vehicles' mean velocity."""
-    H = EVADE_HORIZON_S
-    vbar = v[ctrl].mean(axis=0)
-    s_veh = np.hypot(v[:, 0] - vbar[0], v[:, 1] - vbar[1])
-    s_obj = np.hypot(v_obj[:, 0] - vbar[0], v_obj[:, 1] - vbar[1])
-    ra = (s_veh + 0.5 * max_accel * H) * H + danger + EVADE_MARGIN_M + EVADE_HOLD_M
-    rb = s_obj * H + obj_radius
-    return ra, rb
+    from executor.level2 import evasion_kernels as k
+    from executor.level2.kernels import as_f64 as _f64
+
+    n, m = len(v), len(v_obj)
+    return k.object_reach(_f64(v, (n, 2)), np.ascontiguousarray(ctrl, bool),
+                          _f64(danger, (n,)), _f64(max_accel, (n,)), _f64(v_obj, (m, 2)),
+                          _f64(obj_radius, (m,)), EVADE_HORIZON_S, EVADE_MARGIN_M,
+                          EVADE_HOLD_M)
+
 
 
 def _with_map_only(vehicles: np.ndarray, starts: np.ndarray, othr: np.ndarray

@@ -19,6 +19,47 @@ from numba import njit
 from executor.level2.obstacle_kernels import elem_dist
 
 
+@njit(cache=True)
+def evasion_reach(v: np.ndarray, danger: np.ndarray, max_accel: np.ndarray, H: float,
+                  margin: float, hold: float) -> np.ndarray:
+    """(N,) reach [m] of each vehicle's evasion over the horizon H: (|v_i| + max_accel_i H / 2)
+    H + danger_i + margin + hold (executor/level2/evasion.py, ``evasion_reach``)."""
+    n = v.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        sp = np.hypot(v[i, 0], v[i, 1])
+        out[i] = (sp + 0.5 * max_accel[i] * H) * H + danger[i] + margin + hold
+    return out
+
+
+@njit(cache=True)
+def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel: np.ndarray,
+                 v_obj: np.ndarray, obj_radius: np.ndarray, H: float, margin: float,
+                 hold: float) -> tuple[np.ndarray, np.ndarray]:
+    """The evasion's pair-search reach (executor/level2/evasion.py, ``object_reach``): speeds
+    relative to the controlled vehicles' mean velocity (NaN without one)."""
+    n = v.shape[0]
+    s0 = 0.0
+    s1 = 0.0
+    cnt = 0
+    for i in range(n):
+        if ctrl[i]:
+            s0 += v[i, 0]
+            s1 += v[i, 1]
+            cnt += 1
+    b0 = s0 / cnt if cnt else np.nan
+    b1 = s1 / cnt if cnt else np.nan
+    ra = np.empty(n)
+    for i in range(n):
+        s = np.hypot(v[i, 0] - b0, v[i, 1] - b1)
+        ra[i] = (s + 0.5 * max_accel[i] * H) * H + danger[i] + margin + hold
+    m = v_obj.shape[0]
+    rb = np.empty(m)
+    for j in range(m):
+        rb[j] = np.hypot(v_obj[j, 0] - b0, v_obj[j, 1] - b1) * H + obj_radius[j]
+    return ra, rb
+
+
 @njit(cache=True, inline="always")
 def _clear(d: np.ndarray, w: np.ndarray, bound: np.ndarray, ks: np.ndarray, nk: int,
            ns: int, H: float, ax: float, ay: float, margin: float, pen: float,

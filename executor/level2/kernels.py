@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
+
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
 #: objects on two uniform grids above; both cost the same near 6000 pairs
 #: (bench/avoidance_bench.py, pair-search table)
@@ -387,6 +389,52 @@ def paper_reactions(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, ra: np.ndarr
 
 
 # ============================================================ the predictive extension
+
+
+@njit(cache=True)
+def prediction_velocity(v: np.ndarray, vr: np.ndarray, moving_speed: float,
+                        stopped_deviation: float) -> np.ndarray:
+    """(N, 2) velocities the predictive extension assumes for the vehicles
+    (executor/level2/predictive.py, ``prediction_velocity``): the nominal velocity vr_i plus
+    the deviation v_i - vr_i across vr_i's direction while |vr_i| > ``moving_speed``, else
+    the deviation capped at ``stopped_deviation`` [m/s]."""
+    n = v.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        rx = vr[i, 0]
+        ry = vr[i, 1]
+        dx = v[i, 0] - rx
+        dy = v[i, 1] - ry
+        sp = np.hypot(rx, ry)
+        if sp > moving_speed:
+            s = max(sp, 1e-12)
+            hx = rx / s
+            hy = ry / s
+            along = dx * hx + dy * hy
+            out[i, 0] = rx + (dx - along * hx)
+            out[i, 1] = ry + (dy - along * hy)
+        else:
+            f = min(1.0, stopped_deviation / max(np.hypot(dx, dy), 1e-12))
+            out[i, 0] = rx + dx * f
+            out[i, 1] = ry + dy * f
+    return out
+
+
+@njit(cache=True)
+def map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.ndarray,
+              sidestep_margin: float, squeeze_speed: float, H: float, evade_h: float,
+              evade_margin: float, evade_hold: float) -> np.ndarray:
+    """(N,) distance [m] within which a map element can matter to vehicle i's side-step,
+    squeeze or evasion (executor/level2/predictive.py, ``_near_map``): the longest side-step,
+    danger_i + margin + 2 gap_i + (2 |v_i| + the fastest squeeze speed) H, or the evasion's
+    reach (evasion_kernels.evasion_reach) when larger."""
+    e = _evasion_reach(v, danger, max_accel, evade_h, evade_margin, evade_hold)
+    out = np.empty(v.shape[0])
+    for i in range(v.shape[0]):
+        sp = np.hypot(v[i, 0], v[i, 1])
+        r = danger[i] + sidestep_margin + 2.0 * gap[i] + (2.0 * sp + squeeze_speed) * H
+        out[i] = np.nan if (np.isnan(r) or np.isnan(e[i])) else max(r, e[i])
+    return out
 
 
 @njit(cache=True)

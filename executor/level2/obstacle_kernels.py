@@ -72,6 +72,27 @@ def path_deficits(E: np.ndarray, elems: np.ndarray, limit: np.ndarray, path: np.
 
 
 @njit(cache=True)
+def inside_bounds(p: np.ndarray, act: np.ndarray, reach: np.ndarray, x0: float, y0: float,
+                  x1: float, y1: float) -> bool:
+    """Every active vehicle's reach lies strictly inside the bounds (x0, y0, x1, y1): the
+    bounding box of the active positions, grown by the largest active reach (at least one
+    vehicle active)."""
+    lo0 = np.inf
+    lo1 = np.inf
+    hi0 = -np.inf
+    hi1 = -np.inf
+    ra = -np.inf
+    for i in range(p.shape[0]):
+        if act[i]:
+            lo0 = min(lo0, p[i, 0])
+            lo1 = min(lo1, p[i, 1])
+            hi0 = max(hi0, p[i, 0])
+            hi1 = max(hi1, p[i, 1])
+            ra = max(ra, reach[i])
+    return lo0 - ra > x0 and lo1 - ra > y0 and hi0 + ra < x1 and hi1 + ra < y1
+
+
+@njit(cache=True)
 def near_elements(p: np.ndarray, act: np.ndarray, reach: np.ndarray, E: np.ndarray):
     """Elements within reach[i] of each active vehicle i (f_e(p_i) <= reach_i).
 

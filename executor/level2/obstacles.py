@@ -100,16 +100,16 @@ class ObstacleField:
         first (the usual case costs nothing else)."""
         p = np.ascontiguousarray(p, float)
         act = np.ascontiguousarray(act, bool)
-        reach = np.ascontiguousarray(np.broadcast_to(np.asarray(reach, float), act.shape))
+        reach = np.asarray(reach, float)
+        if reach.shape != act.shape:
+            reach = np.broadcast_to(reach, act.shape)
+        reach = np.ascontiguousarray(reach)
         if not act.any():
             return None
-        if self.n_obstacles == 0:
-            pa, ra = p[act], float(reach[act].max())
-            lo, hi = pa.min(axis=0), pa.max(axis=0)
-            x0, y0, x1, y1 = self.bounds
-            if lo[0] - ra > x0 and lo[1] - ra > y0 and hi[0] + ra < x1 and hi[1] + ra < y1:
-                return None
-        starts, elem, dist = _kernels().near_elements(p, act, reach, self.E)
+        k = _kernels()
+        if self.n_obstacles == 0 and k.inside_bounds(p, act, reach, *self.bounds):
+            return None
+        starts, elem, dist = k.near_elements(p, act, reach, self.E)
         if not len(elem):
             return None
         return starts, elem, dist

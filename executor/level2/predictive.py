@@ -84,15 +84,14 @@ def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
     dodge. While the formation is stopped (|v_ref| <=
     ``MOVING_SPEED_MPS``) the deviation is kept up to ``STOPPED_DEVIATION_MPS``.
     """
-    vr = np.array(np.broadcast_to(np.asarray(v_ref, float), v.shape))
-    dv = v - vr
-    sp = np.hypot(vr[:, 0], vr[:, 1])
-    moving = sp > MOVING_SPEED_MPS
-    h = vr / np.maximum(sp, 1e-12)[:, None]
-    along = dv[:, 0] * h[:, 0] + dv[:, 1] * h[:, 1]
-    nd = np.hypot(dv[:, 0], dv[:, 1])
-    capped = dv * np.minimum(1.0, STOPPED_DEVIATION_MPS / np.maximum(nd, 1e-12))[:, None]
-    return vr + np.where(moving[:, None], dv - along[:, None] * h, capped)
+    from executor.level2 import kernels as k
+
+    v = np.ascontiguousarray(v, float)
+    vr = np.asarray(v_ref, float)
+    if vr.shape != v.shape:
+        vr = np.array(np.broadcast_to(vr, v.shape))
+    return k.prediction_velocity(v, np.ascontiguousarray(vr), MOVING_SPEED_MPS,
+                                 STOPPED_DEVIATION_MPS)
 
 
 def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
@@ -289,6 +288,7 @@ class PredictivePolicy:
                                else None)
         self._sidestep_blocked: set = set()   # (vehicle id, object id) reported this reaction
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
+        self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
         """The step's reactions: members by the paper's rule (unless dodging), everything
@@ -492,14 +492,18 @@ class PredictivePolicy:
 
         Reach: the longest side-step (two hold gaps, from any point of the predicted path
         up to the horizon), a squeeze's path over the horizon, and the evasion's reach."""
-        from executor.level2.evasion import evasion_reach
+        from executor.level2 import kernels as k
+        from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
+        from executor.level2.kernels import as_f64 as _f64
 
-        H = float(self.params.horizon_s)
-        sp = np.hypot(v[:, 0], v[:, 1])
-        gap = self.ctx.alert_radius * (1.0 + self._params_hold.margin)
-        reach = (self.ctx.danger_radius + SIDESTEP_MARGIN_M + 2.0 * gap
-                 + (2.0 * sp + max(SQUEEZE_SPEEDS_MPS)) * H)
-        reach = np.maximum(reach, evasion_reach(v, self.ctx.danger_radius, self.ctx.max_accel))
+        c = self.ctx
+        n = len(v)
+        if self._map_gap is None:
+            self._map_gap = _f64(c.alert_radius * (1.0 + self._params_hold.margin), (n,))
+        reach = k.map_reach(_f64(v, (n, 2)), _f64(c.danger_radius, (n,)), self._map_gap,
+                            _f64(c.max_accel, (n,)), SIDESTEP_MARGIN_M,
+                            max(SQUEEZE_SPEEDS_MPS), float(self.params.horizon_s),
+                            EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
         assert self.obstacle_field is not None
         return self.obstacle_field.near(p, controlled, reach)
 

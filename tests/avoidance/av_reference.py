@@ -147,3 +147,17 @@ class AlphaBeta:
         xs = np.array([new[o][0] for o in ids]).reshape(-1, d)
         vs = np.array([new[o][1] for o in ids]).reshape(-1, d)
         return xs, vs
+
+
+def prediction_velocity(v: np.ndarray, v_ref: np.ndarray, moving_speed: float,
+                        stopped_deviation: float) -> np.ndarray:
+    """The velocities the predictive extension assumes: v_ref plus the deviation v - v_ref
+    with its component along v_ref dropped while |v_ref| > moving_speed, else the deviation
+    capped at stopped_deviation."""
+    vr = np.array(np.broadcast_to(np.asarray(v_ref, float), v.shape))
+    dv = v - vr
+    sp = np.hypot(vr[:, 0], vr[:, 1])
+    h = vr / np.maximum(sp, 1e-12)[:, None]
+    along = np.sum(dv * h, axis=1)
+    capped = dv * np.minimum(1.0, stopped_deviation / np.maximum(_norm(dv), 1e-12))[:, None]
+    return vr + np.where((sp > moving_speed)[:, None], dv - along[:, None] * h, capped)

@@ -186,6 +186,22 @@ def test_alpha_beta_matches_the_reference() -> None:
         assert x.tobytes() == x2.tobytes() and vx.tobytes() == vx2.tobytes()
 
 
+def test_prediction_velocity_matches_the_reference() -> None:
+    # moving, stopped and in-between nominal velocities; a fleet-wide (2,) v_ref too
+    from executor.level2.predictive import MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS, prediction_velocity
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        n = int(rng.integers(1, 40))
+        v = rng.normal(0, 2.0, (n, 2))
+        vr = rng.normal(0, 1.0, (n, 2)) * rng.choice([0.0, 0.1, 0.2, 1.0], (n, 1))
+        for v_ref in (vr, vr[0]):
+            got = prediction_velocity(v, v_ref)
+            want = ref.prediction_velocity(v, v_ref, MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS)
+            np.testing.assert_allclose(got, want, rtol=ref.RTOL, atol=ref.ATOL)
+            assert got.tobytes() == prediction_velocity(v, v_ref).tobytes()
+
+
 class _SetTracker:
     """The straightforward reference: events from Python sets of (vehicle id, object id)."""
 

@@ -317,3 +317,22 @@ def evasion_scene(rng: np.random.Generator, shift: float = 0.0, danger: float = 
             p_obj, v_obj, np.full(n + m, 0.5), np.r_[np.arange(n), -np.ones(m, int)])
     kw = dict(evading=rng.random(n) < 0.3, dt=dt, a_now=rng.normal(0.0, 2.0, (n, 2)))
     return args, kw
+
+
+def evasion_reach(v: np.ndarray, danger: np.ndarray, max_accel: np.ndarray, H: float,
+                  margin: float, hold: float) -> np.ndarray:
+    """Each vehicle's evasion reach: its path over H at its speed plus half max_accel, its
+    danger radius, the margin and the hold band."""
+    sp = np.hypot(v[:, 0], v[:, 1])
+    return (sp + 0.5 * max_accel * H) * H + danger + margin + hold
+
+
+def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel: np.ndarray,
+                 v_obj: np.ndarray, obj_radius: np.ndarray, H: float, margin: float,
+                 hold: float) -> tuple[np.ndarray, np.ndarray]:
+    """The evasion's pair-search reach with speeds relative to the controlled vehicles'
+    mean velocity."""
+    vbar = v[ctrl].mean(axis=0)
+    ra = evasion_reach(v - vbar, danger, max_accel, H, margin, hold)
+    rb = np.hypot(v_obj[:, 0] - vbar[0], v_obj[:, 1] - vbar[1]) * H + obj_radius
+    return ra, rb

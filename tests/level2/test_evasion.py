@@ -195,3 +195,24 @@ def test_compiled_choice_matches_the_reference(seed: int) -> None:
     assert len(want) >= 3                                  # the scene has evasions
     ref.assert_evasion_matches(out, want)
     assert evasion_accel(*args, **kw).tobytes() == out.tobytes()
+
+
+def test_reaches_match_the_reference() -> None:
+    # the evasion's map reach and pair-search reach on random fleets (1-120 vehicles, some
+    # uncontrolled, 0-60 objects)
+    from executor.level2.evasion import EVADE_HOLD_M, evasion_reach, object_reach
+
+    rng = np.random.default_rng(3)
+    consts = (EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
+    for _ in range(300):
+        n, m = int(rng.integers(1, 120)), int(rng.integers(0, 60))
+        v = rng.normal(0, 2.0, (n, 2))
+        ctrl = rng.random(n) < 0.8
+        ctrl[0] = True
+        d, a = rng.uniform(0.5, 1.0, n), rng.uniform(1.0, 4.0, n)
+        vo, ro = rng.normal(0, 2.0, (m, 2)), rng.uniform(0.3, 0.7, m)
+        np.testing.assert_allclose(evasion_reach(v, d, a), ref.evasion_reach(v, d, a, *consts),
+                                   rtol=ref.RTOL, atol=ref.ATOL)
+        for got, want in zip(object_reach(v, ctrl, d, a, vo, ro),
+                             ref.object_reach(v, ctrl, d, a, vo, ro, *consts)):
+            np.testing.assert_allclose(got, want, rtol=ref.RTOL, atol=ref.ATOL)
