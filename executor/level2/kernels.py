@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
+from executor.level2.evasion_kernels import object_reach as _object_reach
 
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
 #: objects on two uniform grids above; both cost the same near 6000 pairs
@@ -735,3 +736,72 @@ def any_pair(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray, b: n
             if ov[j] != i and _dist_within(po[j, 0] - xi, po[j, 1] - yi, R) >= 0.0:
                 return True
     return False
+
+
+@njit(cache=True)
+def _rows(x: np.ndarray, sel: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` rows of x (M, 2) where sel."""
+    out = np.empty((k, 2))
+    q = 0
+    for j in range(x.shape[0]):
+        if sel[j]:
+            out[q, 0] = x[j, 0]
+            out[q, 1] = x[j, 1]
+            q += 1
+    return out
+
+
+@njit(cache=True)
+def _ints(x: np.ndarray, sel: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` entries of x (M,) where sel."""
+    out = np.empty(k, np.int64)
+    q = 0
+    for j in range(x.shape[0]):
+        if sel[j]:
+            out[q] = x[j]
+            q += 1
+    return out
+
+
+@njit(cache=True)
+def quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov: np.ndarray,
+               vo: np.ndarray, orad: np.ndarray, coop: np.ndarray, ctrl: np.ndarray,
+               alert: np.ndarray, coop_radius: float, cap: np.ndarray, danger: np.ndarray,
+               max_accel: np.ndarray, H: float, gap_factor: float, eps: float, evasion: bool,
+               evade_h: float, evade_margin: float, evade_hold: float) -> bool:
+    """No pair is within reach of the paper rule's search (cooperative objects, reach
+    alert_i coop_radius), the predictive extension's (the others, ``_predictive_reach`` over
+    the prediction velocities vv) or the evasion's (every object, ``object_reach``), each
+    reach ``eps`` wider (executor/level2/predictive.py, ``_quiet``)."""
+    n = p.shape[0]
+    m = po.shape[0]
+    nc = 0
+    for j in range(m):
+        if coop[j]:
+            nc += 1
+    if nc:
+        a = np.empty(n)
+        for i in range(n):
+            a[i] = alert[i] * coop_radius + eps
+        if any_pair(p, _rows(po, coop, nc), _ints(ov, coop, nc), a, np.zeros(nc), cap, ctrl):
+            return False
+    if nc < m:
+        sel = ~coop
+        masked = False
+        for i in range(n):
+            if not ctrl[i]:
+                masked = True
+        a, b = _predictive_reach(vv, _rows(vo, sel, m - nc), alert, ctrl, masked, H,
+                                 gap_factor)
+        for i in range(n):
+            a[i] = a[i] + eps
+        if any_pair(p, _rows(po, sel, m - nc), _ints(ov, sel, m - nc), a, b, cap, ctrl):
+            return False
+    if evasion:
+        ra, rb = _object_reach(v, ctrl, danger, max_accel, vo, orad, evade_h, evade_margin,
+                               evade_hold)
+        for i in range(n):
+            ra[i] = ra[i] + eps
+        if any_pair(p, po, ov, ra, rb, cap, ctrl):
+            return False
+    return True

@@ -328,33 +328,26 @@ class PredictivePolicy:
         if (self._active_pairs or self._squeezes or self._sidestep_blocked
                 or self._evading.any() or self._evasion_blocked.any()):
             return False
-        from executor.level2 import evasion
         from executor.level2 import kernels as k
+        from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
 
         c, ctrl, p, v = self.ctx, fleet.controlled, fleet.p, fleet.v
         if not ctrl.any() or not len(objects.ids):
             return True
-        cap, eps = c.sensing_range, 1e-6
-        po, ov, vo = objects.p, objects.vehicle, objects.v
+        vo = objects.v
         assert vo is not None                    # objects sensed: their velocities are estimated
-        if coop.any():
-            if k.any_pair(p, po[coop], ov[coop], c.alert_radius * self.cooperative_radius + eps,
-                          np.zeros(int(coop.sum())), cap, ctrl):
-                return False
-        sel = ~coop
-        if sel.any():
-            vv = prediction_velocity(v, fleet.v_ref) if fleet.v_ref is not None else v
-            a, b = k._predictive_reach(np.ascontiguousarray(vv), np.ascontiguousarray(vo[sel]),
-                                       c.alert_radius, ctrl, not ctrl.all(),
-                                       float(self.params.horizon_s),
-                                       1.0 + self._params_hold.margin)
-            if k.any_pair(p, po[sel], ov[sel], a + eps, b, cap, ctrl):
-                return False
-        if self.evasion:
-            ra, rb = evasion.object_reach(v, ctrl, c.danger_radius, c.max_accel, vo, objects.radius)
-            if k.any_pair(p, po, ov, ra + eps, rb, cap, ctrl):
-                return False
-        return True
+        n, m = len(p), len(objects.ids)
+        f64 = k.as_f64
+        vv = prediction_velocity(v, fleet.v_ref) if fleet.v_ref is not None else v
+        return k.quiet_step(f64(p, (n, 2)), f64(v, (n, 2)), f64(vv, (n, 2)),
+                            f64(objects.p, (m, 2)),
+                            np.ascontiguousarray(objects.vehicle, np.int64), f64(vo, (m, 2)),
+                            f64(objects.radius, (m,)), np.ascontiguousarray(coop, bool),
+                            np.ascontiguousarray(ctrl, bool), f64(c.alert_radius, (n,)),
+                            float(self.cooperative_radius), f64(c.sensing_range, (n,)),
+                            f64(c.danger_radius, (n,)), f64(c.max_accel, (n,)),
+                            float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
+                            bool(self.evasion), EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
 
     def _cooperative(self, fleet: FleetView, objects: SensedObjects) -> tuple[np.ndarray, np.ndarray]:
         """Which objects are reacted to by the paper's rule (controlled members: both react

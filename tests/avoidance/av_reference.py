@@ -161,3 +161,31 @@ def prediction_velocity(v: np.ndarray, v_ref: np.ndarray, moving_speed: float,
     along = np.sum(dv * h, axis=1)
     capped = dv * np.minimum(1.0, stopped_deviation / np.maximum(_norm(dv), 1e-12))[:, None]
     return vr + np.where((sp > moving_speed)[:, None], dv - along[:, None] * h, capped)
+
+
+def quiet(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, coop_radius, cap, danger, max_accel,
+          H, gap_factor, eps, evasion, evade_h, evade_margin, evade_hold) -> bool:
+    """No pair within reach of any of the three searches of the predictive policy: the
+    paper rule's over the cooperative objects (alert coop_radius), the predictive
+    extension's over the others (alert gap_factor + H |vv_i - vbar| and H |vo_j - vbar|,
+    vbar the controlled vehicles' mean prediction velocity, or every vehicle's when all are
+    controlled) and the evasion's over every object (speeds relative to the controlled
+    vehicles' mean velocity); every reach eps wider."""
+    def none_within(sel, a, b):
+        return not len(pairs(p, po[sel], a, b, cap, ctrl, ov[sel])[0])
+
+    if coop.any() and not none_within(coop, alert * coop_radius + eps, np.zeros(coop.sum())):
+        return False
+    sel = ~coop
+    if sel.any():
+        vbar = vv[ctrl].mean(axis=0) if not ctrl.all() else vv.mean(axis=0)
+        a = alert * gap_factor + H * _norm(vv - vbar) + eps
+        if not none_within(sel, a, H * _norm(vo[sel] - vbar)):
+            return False
+    if evasion:
+        vbar = v[ctrl].mean(axis=0)
+        ra = (_norm(v - vbar) + 0.5 * max_accel * evade_h) * evade_h + danger + evade_margin
+        ra = ra + evade_hold + eps
+        if not none_within(np.ones(len(po), bool), ra, _norm(vo - vbar) * evade_h + orad):
+            return False
+    return True

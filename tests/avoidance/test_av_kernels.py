@@ -202,6 +202,31 @@ def test_prediction_velocity_matches_the_reference() -> None:
             assert got.tobytes() == prediction_velocity(v, v_ref).tobytes()
 
 
+def test_quiet_step_matches_the_reference() -> None:
+    # scenes from empty of threats to crowded: the compiled quiet test agrees with the three
+    # numpy pair searches, and both outcomes occur
+    rng = np.random.default_rng(9)
+    seen = set()
+    for _ in range(400):
+        n, m = int(rng.integers(1, 12)), int(rng.integers(1, 12))
+        spread = float(rng.choice([5.0, 30.0, 200.0]))
+        p = rng.uniform(0, spread, (n, 2))
+        v, vv = rng.normal(0, 1.0, (n, 2)), rng.normal(0, 1.0, (n, 2))
+        po, vo = rng.uniform(-10, spread + 10, (m, 2)), rng.normal(0, 1.5, (m, 2))
+        ov = np.where(rng.random(m) < 0.3, rng.integers(0, n, m), -1).astype(np.int64)
+        coop = (ov >= 0) & (rng.random(m) < 0.7)
+        ctrl = rng.random(n) < 0.85
+        ctrl[0] = True
+        args = (p, v, vv, po, ov, vo, rng.uniform(0.3, 0.7, m), coop, ctrl,
+                rng.uniform(1.0, 2.0, n), 1.0, rng.uniform(10.0, 30.0, n),
+                rng.uniform(0.5, 1.0, n), rng.uniform(1.0, 4.0, n), 3.0, 1.3, 1e-6,
+                bool(rng.random() < 0.8), 1.0, 0.1, 0.1)
+        got = kernels.quiet_step(*args)
+        assert got == ref.quiet(*args)
+        seen.add(got)
+    assert seen == {True, False}
+
+
 class _SetTracker:
     """The straightforward reference: events from Python sets of (vehicle id, object id)."""
 
