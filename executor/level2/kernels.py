@@ -439,6 +439,46 @@ def map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.
 
 
 @njit(cache=True)
+def bbox_diagonal(p: np.ndarray, rows: np.ndarray) -> float:
+    """Length [m] of the diagonal of the bounding box of positions p[rows] (at least one)."""
+    lo0 = np.inf
+    lo1 = np.inf
+    hi0 = -np.inf
+    hi1 = -np.inf
+    for r in rows:
+        lo0 = min(lo0, p[r, 0])
+        lo1 = min(lo1, p[r, 1])
+        hi0 = max(hi0, p[r, 0])
+        hi1 = max(hi1, p[r, 1])
+    return np.hypot(hi0 - lo0, hi1 - lo1)
+
+
+@njit(cache=True)
+def cooperative(coupled: np.ndarray, vehicle: np.ndarray, v: np.ndarray, v_ref: np.ndarray,
+                paper: bool, dodging_mps: float) -> tuple[np.ndarray, np.ndarray]:
+    """(coop (M,) bool, coupled (M,) int64) of the predictive policy's objects
+    (executor/level2/predictive.py, ``_cooperative``): an object coupled to a controlled
+    member is reacted to by the paper's rule (when ``paper``), unless that member is
+    dodging, |v - v_ref| > dodging_mps (> 0; v_ref with one row per vehicle, or no rows to
+    skip the test); a dodging member is uncoupled (-1)."""
+    m = coupled.shape[0]
+    coop = np.zeros(m, np.bool_)
+    out = coupled.copy()
+    if not paper:
+        return coop, out
+    test = v_ref.shape[0] > 0 and dodging_mps > 0.0
+    for j in range(m):
+        if coupled[j] >= 0:
+            coop[j] = True
+            if test:
+                k = max(vehicle[j], 0)
+                if np.hypot(v[k, 0] - v_ref[k, 0], v[k, 1] - v_ref[k, 1]) > dodging_mps:
+                    coop[j] = False
+                    out[j] = -1
+    return coop, out
+
+
+@njit(cache=True)
 def _predictive_reach(vv: np.ndarray, vo: np.ndarray, ra: np.ndarray, act: np.ndarray,
                       masked: bool, H: float, gap_factor: float):
     """The pair search's reach: (a, b), a_i = r_Vi gap_factor + H |v_i - vbar|, b_j =

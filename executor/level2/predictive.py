@@ -355,15 +355,15 @@ class PredictivePolicy:
         cascade through a formation), and the coupling of each object: a member far off its
         formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
         non-cooperative object, its reactions anchored at i's own gap point (exogenous)."""
-        coupled = np.array(objects.coupled, np.intp)
-        coop = (coupled >= 0) if self.cooperative_rule == "paper" else np.zeros(len(coupled), bool)
-        if fleet.v_ref is not None and DODGING_MPS > 0 and coop.any():
-            dev = fleet.v - fleet.v_ref
-            fast = np.hypot(dev[:, 0], dev[:, 1]) > DODGING_MPS
-            dodging = coop & fast[np.maximum(objects.vehicle, 0)]
-            coop &= ~dodging
-            coupled = np.where(dodging, -1, coupled)
-        return coop, coupled
+        from executor.level2 import kernels as k
+
+        n = len(fleet.v)
+        v_ref = (k.as_f64(fleet.v_ref, (n, 2)) if fleet.v_ref is not None
+                 else np.zeros((0, 2)))
+        return k.cooperative(np.ascontiguousarray(objects.coupled, np.int64),
+                             np.ascontiguousarray(objects.vehicle, np.int64),
+                             k.as_f64(fleet.v, (n, 2)), v_ref,
+                             self.cooperative_rule == "paper", float(DODGING_MPS))
 
     def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
                    coupled: np.ndarray, near, blocked: list) -> Reactions:

@@ -260,11 +260,12 @@ class Level2Stage:
         members, rows, reach = self._member_rows_reach()
         if len(rows) < 2:
             return
-        pm = p[rows]
-        d = pm.max(axis=0) - pm.min(axis=0)
-        if float(np.hypot(d[0], d[1])) <= reach:
+        from executor.level2 import kernels as l2k
+
+        if l2k.bbox_diagonal(np.ascontiguousarray(p, float), rows) <= reach:
             return                              # every pair within range: nobody is alone
         mem = [self.ids[k] for k in rows.tolist()]
+        pm = p[rows]
         if len(mem) <= 200:
             d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
             np.fill_diagonal(d, np.inf)

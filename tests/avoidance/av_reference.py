@@ -189,3 +189,16 @@ def quiet(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, coop_radius, cap, dange
         if not none_within(np.ones(len(po), bool), ra, _norm(vo - vbar) * evade_h + orad):
             return False
     return True
+
+
+def cooperative(coupled, vehicle, v, v_ref, paper: bool, dodging_mps: float):
+    """Objects coupled to a member are reacted to by the paper's rule (when ``paper``),
+    unless the member's speed relative to v_ref exceeds dodging_mps; those are uncoupled."""
+    coupled = np.array(coupled, np.intp)
+    coop = (coupled >= 0) if paper else np.zeros(len(coupled), bool)
+    if v_ref is not None and coop.any():
+        fast = _norm(v - v_ref) > dodging_mps
+        dodging = coop & fast[np.maximum(vehicle, 0)]
+        coop &= ~dodging
+        coupled = np.where(dodging, -1, coupled)
+    return coop, coupled

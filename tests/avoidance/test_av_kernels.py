@@ -202,6 +202,21 @@ def test_prediction_velocity_matches_the_reference() -> None:
             assert got.tobytes() == prediction_velocity(v, v_ref).tobytes()
 
 
+def test_cooperative_objects_match_the_reference() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        n, m = int(rng.integers(1, 10)), int(rng.integers(0, 14))
+        vehicle = np.where(rng.random(m) < 0.6, rng.integers(0, n, m), -1).astype(np.int64)
+        coupled = np.where((vehicle >= 0) & (rng.random(m) < 0.8), vehicle, -1).astype(np.int64)
+        v, v_ref = rng.normal(0, 1.0, (n, 2)), rng.normal(0, 1.0, (n, 2))
+        for paper in (True, False):
+            for vr in (v_ref, None):
+                got = kernels.cooperative(coupled, vehicle, v,
+                                          np.zeros((0, 2)) if vr is None else vr, paper, 0.5)
+                want = ref.cooperative(coupled, vehicle, v, vr, paper, 0.5)
+                assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
 def test_quiet_step_matches_the_reference() -> None:
     # scenes from empty of threats to crowded: the compiled quiet test agrees with the three
     # numpy pair searches, and both outcomes occur
