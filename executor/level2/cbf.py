@@ -87,7 +87,7 @@ import math
 
 import numpy as np
 
-from executor.level2.deadlock import COURSE_HORIZON_S, collision_course, starboard_push
+from executor.level2.deadlock import COURSE_HORIZON_S, collision_course, sensed_rows, starboard_push
 from executor.level2.obstacles import ObstacleField
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import Reactions
@@ -346,18 +346,9 @@ class CbfPolicy:
 
     def _object_rows(self, fleet: FleetView, objects: SensedObjects, ctrl: np.ndarray):
         c = self.ctx
-        m = len(objects.ids)
-        I = np.repeat(ctrl, m)
-        J = np.tile(np.arange(m), len(ctrl))
-        ov = np.asarray(objects.vehicle, np.intp)
-        dp = fleet.p[I] - objects.p[J]
-        vj = np.zeros((m, 2)) if objects.v is None else objects.v
-        dv = fleet.v[I] - vj[J]
-        dist = np.hypot(dp[:, 0], dp[:, 1])
-        keep = (ov[J] != I) & (dist <= c.sensing_range[I])
-        I, J, dp, dv = I[keep], J[keep], dp[keep], dv[keep]
-        isv = ov[J] >= 0
-        jv = np.maximum(ov[J], 0)
+        I, J, ovj, dp, dv = sensed_rows(fleet.p, fleet.v, ctrl, objects, c.sensing_range)
+        isv = ovj >= 0
+        jv = np.maximum(ovj, 0)
         rj = np.asarray(objects.radius, float)[J]
         Ds = np.where(isv, np.maximum(c.danger_radius[I] + rj,
                                       c.danger_radius[jv] + c.radius[I]),

@@ -29,6 +29,23 @@ DEADLOCK_ACCEL_FRAC = 0.2
 COURSE_HORIZON_S = 3.0
 
 
+def sensed_rows(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, objects,
+                sensing_range: np.ndarray):
+    """Every (controlled vehicle, sensed object) pair within the vehicle's sensing range,
+    the vehicle itself excluded: (I, J, the vehicle row of object J or -1, dp = p_I - p_J,
+    dv = v_I - v_J), in (I, J) order. ctrl : vehicle rows; objects :
+    executor/level2/policy.py ``SensedObjects`` (without velocities: at rest)."""
+    m = len(objects.ids)
+    I = np.repeat(ctrl, m)
+    J = np.tile(np.arange(m), len(ctrl))
+    ov = np.asarray(objects.vehicle, np.intp)[J]
+    dp = p[I] - objects.p[J]
+    vj = np.zeros((m, 2)) if objects.v is None else objects.v
+    dv = v[I] - vj[J]
+    keep = (ov != I) & (np.hypot(dp[:, 0], dp[:, 1]) <= sensing_range[I])
+    return I[keep], J[keep], ov[keep], dp[keep], dv[keep]
+
+
 def collision_course(dp: np.ndarray, dv: np.ndarray, R: np.ndarray,
                      horizon: float) -> np.ndarray:
     """(K,) bool: pairs whose constant-velocity closest approach comes within ``R`` (K,)

@@ -65,7 +65,7 @@ import math
 
 import numpy as np
 
-from executor.level2.deadlock import collision_course, starboard_push
+from executor.level2.deadlock import collision_course, sensed_rows, starboard_push
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import Reactions
 
@@ -197,17 +197,11 @@ class OrcaPolicy:
         m = len(objects.ids)
         if not m:
             return u
-        I = np.repeat(ctrl, m)
-        J = np.tile(np.arange(m), len(ctrl))
-        ov = np.asarray(objects.vehicle, np.intp)
-        dp = fleet.p[I] - objects.p[J]
-        vj = np.zeros((m, 2)) if objects.v is None else objects.v
-        dv = fleet.v[I] - vj[J]
-        rj = np.where(ov[J] >= 0, c.danger_radius[np.maximum(ov[J], 0)] + self.margin,
+        I, J, ovj, dp, dv = sensed_rows(fleet.p, fleet.v, ctrl, objects, c.sensing_range)
+        rj = np.where(ovj >= 0, c.danger_radius[np.maximum(ovj, 0)] + self.margin,
                       np.asarray(objects.radius, float)[J])
         R = c.danger_radius[I] + self.margin + rj
-        near = (ov[J] != I) & (np.hypot(dp[:, 0], dp[:, 1]) <= c.sensing_range[I])
-        on = near & collision_course(dp, dv, R, self.time_horizon)
+        on = collision_course(dp, dv, R, self.time_horizon)
         if not on.any():
             return u
         self.last["starboard"] = int(np.unique(I[on]).size)
