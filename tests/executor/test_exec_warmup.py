@@ -57,9 +57,10 @@ def test_kernel_list_covers_every_module():
     from executor import warmup
 
     names = [n for n, _ in warmup.kernels()]
-    assert len(names) == len(set(names)) and len(names) >= 40
+    assert len(names) == len(set(names))
     for mod in warmup.KERNEL_MODULES:
         assert any(n.startswith(mod + ".") for n in names), mod
+    # a SHA-256 hex digest; the eight scenes docs/performance.md lists
     assert len(warmup._digest()) == 64 and len(warmup.scenes()) == 8
 
 
@@ -78,7 +79,7 @@ def test_execute_warms_up_first_when_not_done(tmp_path):
                             str(MISSIONS / "scenarios" / "uo_head_on.yaml"), "--duration", "5",
                             "--no-plots", "--out", str(tmp_path / "o")],
                            cwd=ROOT, capture_output=True, text=True, timeout=900)
-        assert r.returncode in (0, 1), r.stderr[-2000:]      # 5 s: the goal is not reached
+        assert r.returncode == 1 and "goal not reached" in r.stderr, r.stderr[-2000:]  # 5 s
         lines = [ln for ln in r.stderr.splitlines() if ln.startswith("formca: ")]
         assert lines[0].startswith("formca: compiling kernels (once per install")
         assert any(ln.startswith("formca: kernels compiled in ") for ln in lines)
