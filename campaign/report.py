@@ -114,6 +114,32 @@ def summary_rows(df) -> list[dict[str, Any]]:
     return out
 
 
+def fault_rows(df) -> list[dict[str, Any]]:
+    """P(danger entry) and P(fleet collision) per (generator, method), split by whether the
+    encounter injects a fault (``p_n_faults > 0``): a runaway or broken-down vehicle is not
+    under avoidance, so the no-fault rows are the method's own record. Only generators whose
+    rows carry ``p_n_faults`` (the random generator) appear."""
+    out: list[dict[str, Any]] = []
+    if df.empty or "p_n_faults" not in df:
+        return out
+    fin = finished(df)
+    fin = fin[fin["p_n_faults"].notna()]
+    for gen in sorted(fin["generator"].dropna().unique()):
+        dg = fin[fin["generator"] == gen]
+        for faulted, label in ((False, "none"), (True, "one or more")):
+            dsel = dg[(dg["p_n_faults"].astype(float) > 0) == faulted]
+            for method in _methods(df):
+                dm = dsel[dsel["method"] == method]
+                if dm.empty:
+                    continue
+                out.append({"generator": gen, "faults": label, "method": method,
+                            "runs": len(dm),
+                            "danger": int((dm["danger_violations"].fillna(0).astype(float) > 0).sum()),
+                            "collision": int((dm["fleet_collisions"].fillna(0).astype(float) > 0).sum())
+                            if "fleet_collisions" in dm else 0})
+    return out
+
+
 def _methods(df) -> list[str]:
     seen: list[str] = []
     for m in df["method"].tolist():
@@ -159,6 +185,16 @@ def write_report(out_dir: str | Path) -> str:
             cells += [r.get(c, "-") for c in gap_cols]
             cells += [r["peak_error"], r["final_error"], r["time_to_goal"], r["extra_path"]]
             lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    frows = fault_rows(df)
+    if frows:
+        lines += ["## With and without a fault", "",
+                  "| generator | faults | method | runs | P(danger entry) | P(fleet collision) |",
+                  "|---|---|---|---|---|---|"]
+        for r in frows:
+            lines.append(f"| {GENERATOR_TITLES.get(r['generator'], r['generator'])} | {r['faults']} "
+                         f"| {r['method']} | {r['runs']} | {_fmt_p(r['danger'], r['runs'])} "
+                         f"| {_fmt_p(r['collision'], r['runs'])} |")
         lines.append("")
     if n_err:
         lines += ["## Errors", "", "| method | kind | error | rows |", "|---|---|---|---|"]

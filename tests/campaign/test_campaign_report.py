@@ -38,10 +38,11 @@ def test_wilson_edges():
 
 
 def _row(task, method, klass, gen="random", *, danger=0, coll=0, goal=True, gap=0.5, speed=1.0,
-         error=None, sit=None, t=60.0):
+         error=None, sit=None, t=60.0, faults=0):
     base = {"task": task, "encounter": task.split(".")[0], "generator": gen, "encounter_class": klass,
             "method": method, "seed": 0, "error": error, "error_kind": "task" if error else None,
-            "p_speed_max": speed, "p_situation": sit}
+            "p_speed_max": speed, "p_situation": sit,
+            "p_n_faults": faults if gen == "random" else None}
     if error:
         return base
     base.update(danger_violations=danger, fleet_collisions=coll, collisions=coll, goal_reached=goal,
@@ -57,7 +58,7 @@ def results_dir(tmp_path):
     for i in range(10):
         rows.append(_row(f"random-s1-{i:05d}.predictive.s0", "predictive", "crossing",
                          danger=int(i < 3), coll=int(i == 0), gap=0.1 * i, speed=0.5 + 0.1 * i,
-                         goal=i != 9, t=60.0 + i))
+                         goal=i != 9, t=60.0 + i, faults=int(i < 2)))
     # random crossing, paper: 4 runs all with entries, plus 2 errors
     for i in range(4):
         rows.append(_row(f"random-s1-{i:05d}.paper.s0", "paper", "crossing", danger=2, gap=-0.2))
@@ -103,6 +104,18 @@ def test_report_tables_counts_and_intervals(results_dir):
         data = (results_dir / fig).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, fig
         assert f"]({fig})" in md
+
+
+def test_report_splits_runs_with_and_without_a_fault(results_dir):
+    md = open(write_report(results_dir), encoding="utf-8").read()
+    rows = {(r[1], r[2]): r for r in _table(md, "With and without a fault")}
+    assert set(rows) == {("none", "predictive"), ("one or more", "predictive"), ("none", "paper")}
+    lo, hi = wilson_interval(1, 8)                  # predictive, runs 2-9: run 2 entered
+    assert rows[("none", "predictive")][3:] == ["8", f"1/8 = 0.125 [{lo:.3f}, {hi:.3f}]",
+                                                f"0/8 = 0.000 [0.000, {wilson_interval(0, 8)[1]:.3f}]"]
+    assert rows[("one or more", "predictive")][3:5] == ["2", "2/2 = 1.000 [0.342, 1.000]"]
+    assert rows[("none", "paper")][3] == "4"        # the paper's two errors are not runs
+    assert all(r[0] == "Random encounters" for r in rows.values())
 
 
 def test_imazu_grid_cells(results_dir):
