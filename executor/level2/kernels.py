@@ -845,3 +845,211 @@ def quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov:
         if any_pair(p, po, ov, ra, rb, cap, ctrl):
             return False
     return True
+
+
+# ============================================================ the predictive policy's step
+
+
+@njit(cache=True)
+def _idx(sel: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` indices where sel."""
+    out = np.empty(k, np.int64)
+    q = 0
+    for j in range(sel.shape[0]):
+        if sel[j]:
+            out[q] = j
+            q += 1
+    return out
+
+
+@njit(cache=True)
+def _held(keys: np.ndarray, key: int) -> bool:
+    """``key`` is in the sorted int64 array ``keys``."""
+    if keys.shape[0] == 0:
+        return False
+    q = np.searchsorted(keys, key)
+    return q < keys.shape[0] and keys[q] == key
+
+
+@njit(cache=True)
+def policy_reactions(pv: np.ndarray, v: np.ndarray, vv: np.ndarray, v_ref: np.ndarray,
+                     po: np.ndarray, vo: np.ndarray, ov: np.ndarray, oid: np.ndarray,
+                     coop: np.ndarray, coupled: np.ndarray, ra: np.ndarray, cap: np.ndarray,
+                     act: np.ndarray, W: np.ndarray, held_keys: np.ndarray, id_span: int,
+                     brute_max_pairs: int, coop_radius: float, coop_weight: float, H: float,
+                     hold_factor: float, trig_factor: float, full_depth: float, w_min: float,
+                     w_span: float, retreat: float, dodge_mps: float):
+    """The predictive policy's reactions before the map and the squeezes
+    (executor/level2/predictive.py, ``_reactions``), in one call.
+
+    1. Cooperative objects (``coop``) by the paper rule (``paper_reactions``) within
+       r_Vi ``coop_radius``, weight ``coop_weight``;
+    2. the others by the predictive extension (``predictive_reactions`` over the prediction
+       velocities vv, gap factor ``hold_factor``), kept where the pair was reacting at the
+       last step (key row ``id_span`` + object id in the sorted ``held_keys``) or where the
+       normal trigger holds: miss < r_Vi ``trig_factor`` or inside;
+    3. both sorted by (i, j) when both exist; ``added``: no formation edge W[i, j] > 0;
+    4. with ``v_ref`` rows: the target velocity of every reaction to an uncoupled object
+       (coupled[j] < 0) is v_ref_i plus i's velocity relative to it, damped to at most
+       ``dodge_mps``.
+
+    Returns the Reactions fields (i, j, target, disp, w, added, target_v, dist, inside, t_ca,
+    miss), their sorted keys (the next step's ``held_keys``) and whether some vehicle that
+    no member reacts to (no W[:, i] > 0) has two or more reactions to uncoupled objects
+    (a squeeze is possible).
+    """
+    n = pv.shape[0]
+    m = po.shape[0]
+    nc = 0
+    for j in range(m):
+        if coop[j]:
+            nc += 1
+    sc = _idx(coop, nc)
+    sp = _idx(~coop, m - nc)
+    # 1. the paper rule
+    if nc:
+        rc = np.empty(n)
+        for a in range(n):
+            rc[a] = ra[a] * coop_radius
+        ci, cjl, ctg, cdp, cdist = paper_reactions(pv, _rows(po, coop, nc), _ints(ov, coop, nc),
+                                                   rc, cap, act, brute_max_pairs)
+    else:
+        ci = np.zeros(0, np.int64)
+        cjl = np.zeros(0, np.int64)
+        ctg = np.zeros((0, 2))
+        cdp = np.zeros((0, 2))
+        cdist = np.zeros(0)
+    kc = ci.shape[0]
+    # 2. the predictive extension, with hysteresis
+    masked = False
+    for a in range(n):
+        if not act[a]:
+            masked = True
+    if m - nc:
+        sel = ~coop
+        (pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms) = predictive_reactions(
+            pv, vv, _rows(po, sel, m - nc), _rows(vo, sel, m - nc), _ints(ov, sel, m - nc),
+            ra, cap, act, masked, brute_max_pairs, H, max(H, 1e-9), hold_factor, full_depth,
+            w_min, w_span, retreat)
+    else:
+        pi = np.zeros(0, np.int64)
+        pjl = np.zeros(0, np.int64)
+        ptg = np.zeros((0, 2))
+        pdp = np.zeros((0, 2))
+        pw = np.zeros(0)
+        ptv = np.zeros((0, 2))
+        pdist = np.zeros(0)
+        pins = np.zeros(0, np.bool_)
+        ptf = np.zeros(0)
+        pms = np.zeros(0)
+    keep = np.empty(pi.shape[0], np.bool_)
+    kp = 0
+    for q in range(pi.shape[0]):
+        a = pi[q]
+        keep[q] = (_held(held_keys, a * id_span + oid[sp[pjl[q]]])
+                   or pms[q] < ra[a] * trig_factor or pins[q])
+        if keep[q]:
+            kp += 1
+    k = kc + kp
+    i = np.empty(k, np.int64)
+    j = np.empty(k, np.int64)
+    target = np.empty((k, 2))
+    disp = np.empty((k, 2))
+    w = np.empty(k)
+    tv = np.empty((k, 2))
+    dist = np.empty(k)
+    ins = np.empty(k, np.bool_)
+    tf = np.empty(k)
+    ms = np.empty(k)
+    for q in range(kc):
+        i[q] = ci[q]
+        j[q] = sc[cjl[q]]
+        target[q, 0], target[q, 1] = ctg[q, 0], ctg[q, 1]
+        disp[q, 0], disp[q, 1] = cdp[q, 0], cdp[q, 1]
+        w[q] = coop_weight
+        tv[q, 0] = 0.0
+        tv[q, 1] = 0.0
+        dist[q] = cdist[q]
+        ins[q] = True
+        tf[q] = 0.0
+        ms[q] = cdist[q]
+    q = kc
+    for s in range(pi.shape[0]):
+        if not keep[s]:
+            continue
+        i[q] = pi[s]
+        j[q] = sp[pjl[s]]
+        target[q, 0], target[q, 1] = ptg[s, 0], ptg[s, 1]
+        disp[q, 0], disp[q, 1] = pdp[s, 0], pdp[s, 1]
+        w[q] = pw[s]
+        tv[q, 0], tv[q, 1] = ptv[s, 0], ptv[s, 1]
+        dist[q] = pdist[s]
+        ins[q] = pins[s]
+        tf[q] = ptf[s]
+        ms[q] = pms[s]
+        q += 1
+    # 3. one order, the formation edges
+    key = np.empty(k, np.int64)
+    for q in range(k):
+        key[q] = i[q] * (m + 1) + j[q]
+    if kc and kp:
+        o = np.argsort(key)
+        i, j, target, disp, w = i[o], j[o], target[o], disp[o], w[o]
+        tv, dist, ins, tf, ms, key = tv[o], dist[o], ins[o], tf[o], ms[o], key[o]
+    added = np.empty(k, np.bool_)
+    for q in range(k):
+        jv = ov[j[q]]
+        added[q] = not (jv >= 0 and W[i[q], jv] > 0)
+    # 4. the gap point's velocity
+    if v_ref.shape[0] > 0:
+        for q in range(k):
+            if coupled[j[q]] < 0:
+                a = i[q]
+                rx = v[a, 0] - v_ref[a, 0]
+                ry = v[a, 1] - v_ref[a, 1]
+                f = min(1.0, dodge_mps / max(np.sqrt(rx * rx + ry * ry), 1e-12))
+                tv[q, 0] = v_ref[a, 0] + rx * f
+                tv[q, 1] = v_ref[a, 1] + ry * f
+    keys = np.empty(k, np.int64)
+    for q in range(k):
+        keys[q] = i[q] * id_span + oid[j[q]]
+    keys = np.sort(keys)
+    followed = np.zeros(n, np.bool_)
+    for a in range(n):
+        for b in range(n):
+            if W[a, b] > 0:
+                followed[b] = True
+    cnt = np.zeros(n, np.int64)
+    squeeze = False
+    for q in range(k):
+        if coupled[j[q]] < 0 and not followed[i[q]]:
+            cnt[i[q]] += 1
+            if cnt[i[q]] >= 2:
+                squeeze = True
+    return i, j, target, disp, w, added, tv, dist, ins, tf, ms, keys, squeeze
+
+
+@njit(cache=True)
+def feed_forward(pv: np.ndarray, i: np.ndarray, j: np.ndarray, target: np.ndarray,
+                 disp: np.ndarray, t_ca: np.ndarray, coupled: np.ndarray,
+                 max_accel: np.ndarray, accel_frac: float, t_frac: float,
+                 t_min: float) -> np.ndarray:
+    """(K, 2) the feed-forward of each reaction to an uncoupled object (coupled[j] < 0) with
+    side-step s = target + disp - p_i: min(accel_frac max_accel_i, 2 |s| / T^2) along s,
+    T = max(t_frac t_ca, t_min); zero rows for the others (executor/level2/predictive.py,
+    ``_feed_forward``)."""
+    k = i.shape[0]
+    out = np.zeros((k, 2))
+    for q in range(k):
+        if coupled[j[q]] >= 0:
+            continue
+        a = i[q]
+        sx = (target[q, 0] + disp[q, 0]) - pv[a, 0]
+        sy = (target[q, 1] + disp[q, 1]) - pv[a, 1]
+        sn = np.hypot(sx, sy)
+        T = max(t_ca[q] * t_frac, t_min)
+        mag = min(accel_frac * max_accel[a], 2.0 * sn / (T * T))
+        f = mag / max(sn, 1e-12)
+        out[q, 0] = sx * f
+        out[q, 1] = sy * f
+    return out

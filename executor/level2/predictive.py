@@ -19,7 +19,7 @@ import numpy as np
 
 from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps, path_deficits
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
-from executor.level2.reactions import DEFAULT_PREDICTIVE, PredictiveParams, Reactions, concat, fleet_reactions
+from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
 
 __all__ = ["PredictivePolicy", "prediction_velocity", "resolve_squeezes"]
 
@@ -72,6 +72,8 @@ REACT_T_MIN_S = 0.25
 #: intruders' gap deficits (10 per m^2): the map is kept first
 #: (tests/level2/test_l2_obstacles_unit.py ``test_squeeze_keeps_off_the_wall``).
 SQUEEZE_OBSTACLE_COST = 100.0
+
+_NO_KEYS = np.zeros(0, np.int64)
 
 
 def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
@@ -276,7 +278,7 @@ class PredictivePolicy:
         self.evasion = bool(evasion)
         n = len(ctx.ids)
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
-        self._active_pairs: set = set()
+        self._held_keys = _NO_KEYS      # the last step's reacting pairs (PAIR_ID_SPAN keys)
         self._squeezes: dict[int, np.ndarray] = {}  # vehicle row -> held squeeze velocity
         self._evading = np.zeros(n, bool)
         self._v_prev: np.ndarray | None = None     # velocities at the previous step
@@ -294,7 +296,6 @@ class PredictivePolicy:
         """The step's reactions: members by the paper's rule (unless dodging), everything
         else predicted; side-steps kept off the map; squeezes resolved; the feed-forward of
         each side-step; the last-resort evasion."""
-        c = self.ctx
         events: list[dict] = []
         coop, coupled = self._cooperative(fleet, objects)
         controlled = fleet.controlled
@@ -310,8 +311,7 @@ class PredictivePolicy:
             r = self._reactions(fleet, objects, coop, coupled, near, blocked)
         else:
             r = Reactions.empty(2)
-        self._active_pairs = {(c.ids[a], int(o)) for a, o in
-                              zip(r.i.tolist(), objects.ids[r.j].tolist())}
+            self._held_keys = _NO_KEYS
         if blocked or self._sidestep_blocked:
             self._blocked_events(fleet.t, blocked, r, objects.ids, events)
         accel = self._feed_forward(fleet.p, r, coupled)
@@ -325,7 +325,7 @@ class PredictivePolicy:
         """No reaction and no evasion can arise this step: nothing is held from the last
         one, and no object is within the reach of the paper rule's, the predictive
         extension's or the evasion's pair search (the same reaches, 1 um wider)."""
-        if (self._active_pairs or self._squeezes or self._sidestep_blocked
+        if (len(self._held_keys) or self._squeezes or self._sidestep_blocked
                 or self._evading.any() or self._evasion_blocked.any()):
             return False
         from executor.level2 import kernels as k
@@ -367,35 +367,48 @@ class PredictivePolicy:
 
     def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
                    coupled: np.ndarray, near, blocked: list) -> Reactions:
-        """The fleet's reactions before the certificate."""
+        """The fleet's reactions before the certificate: ``kernels.policy_reactions``
+        (controlled members by the paper rule with weight ``cooperative_weight`` within
+        r_Vi ``cooperative_radius``; the rest predicted over ``prediction_velocity``, with
+        hysteresis: a new reaction needs the normal trigger, miss < r (1 + margin) or
+        inside, an active one holds to the wider gap; the gap point of a predictive
+        reaction moves with i as long as i's speed relative to the formation is at most
+        ``DODGE_SPEED_MPS``, any excess damped so a dodging vehicle cannot run off), then
+        side-steps kept off the map and squeezes resolved."""
+        from executor.level2 import kernels as k
+
         assert objects.v is not None
         c = self.ctx
         p, v, v_ref = fleet.p, fleet.v, fleet.v_ref
-        kw = dict(active=fleet.controlled, dt=c.dt, v_vehicles=v, sensing_range=c.sensing_range)
+        n, m = len(p), len(objects.ids)
+        f64 = k.as_f64
         # predictive reactions see the vehicles' nominal motion plus their sideways
         # deviation from it (``prediction_velocity``); without v_ref, the actual velocity
         v_pred = prediction_velocity(v, v_ref) if v_ref is not None else None
-        parts = []
-        for sel, mode in ((np.flatnonzero(coop), "paper"), (np.flatnonzero(~coop), "predictive")):
-            if len(sel):
-                parts.append(self._reactions_to(fleet, objects, sel, mode,
-                                                kw if mode == "paper" or v_pred is None
-                                                else dict(kw, v_vehicles=v_pred)))
-        r = concat(parts)
+        hp = self._params_hold
+        (i, j, target, disp, w, added, tv, dist, inside, t_ca, miss, self._held_keys,
+         squeeze) = k.policy_reactions(
+            f64(p, (n, 2)), f64(v, (n, 2)), f64(v if v_pred is None else v_pred, (n, 2)),
+            f64(v_ref, (n, 2)) if v_ref is not None else np.zeros((0, 2)),
+            f64(objects.p, (m, 2)), f64(objects.v, (m, 2)),
+            np.ascontiguousarray(objects.vehicle, np.int64),
+            np.ascontiguousarray(objects.ids, np.int64), np.ascontiguousarray(coop, bool),
+            np.ascontiguousarray(coupled, np.int64), f64(c.alert_radius, (n,)),
+            f64(c.sensing_range, (n,)), np.ascontiguousarray(fleet.controlled, bool),
+            f64(fleet.W, (n, n)), self._held_keys, PAIR_ID_SPAN, k.BRUTE_MAX_PAIRS,
+            self.cooperative_radius, self.cooperative_weight, float(hp.horizon_s),
+            1.0 + hp.margin, 1.0 + self.params.margin, float(hp.full_depth), float(hp.w_min),
+            float(hp.w_max - hp.w_min), float(hp.retreat), float(DODGE_SPEED_MPS))
+        r = Reactions(i, j, target, disp, w, added, tv, dist, inside, t_ca, miss)
+        if not len(r):
+            return r
         pred = coupled[r.j] < 0
-        if v_ref is not None and len(r):
-            # the gap point moves with i as long as i's speed relative to the formation is
-            # at most DODGE_SPEED_MPS; any excess is damped (a dodging vehicle cannot run
-            # off). A squeeze sets its own (resolve_squeezes).
-            vr = v_ref[r.i]
-            rel = v[r.i] - vr
-            nr = np.linalg.norm(rel, axis=1, keepdims=True)
-            tv = vr + rel * np.minimum(1.0, DODGE_SPEED_MPS / np.maximum(nr, 1e-12))
-            r = replace(r, target_v=np.where(pred[:, None], tv, r.target_v))
-        if near is not None and len(r):
+        if near is not None:
             # side-steps that would take a vehicle into the map: another step
             r = self._sidesteps_clear(r, p, v if v_pred is None else v_pred, pred, near, blocked)
-        if self.resolve_squeezes and len(r):
+        if self.resolve_squeezes and not squeeze:
+            self._squeezes.clear()          # no vehicle has two side-steps: nothing held
+        elif self.resolve_squeezes:
             followed = np.any(fleet.W > 0, axis=0)     # some member reacts to it
             r = resolve_squeezes(r, p, v, objects.p, objects.v, pred & ~followed[r.i],
                                  c.alert_radius, self.params, held=self._squeezes, v_ref=v_ref,
@@ -404,42 +417,19 @@ class PredictivePolicy:
                                  blocked=blocked)
         return r
 
-    def _reactions_to(self, fleet: FleetView, objects: SensedObjects, sel: np.ndarray,
-                      mode: str, kw: dict) -> Reactions:
-        """Reactions to the objects ``sel`` by the paper's rule (weight
-        ``cooperative_weight``) or predicted (with hysteresis: a new reaction needs the
-        normal trigger, miss < r (1 + margin) or inside; an active one holds to the wider
-        gap); object rows in ``objects`` numbering."""
-        assert objects.v is not None
-        c = self.ctx
-        ra = c.alert_radius * (self.cooperative_radius if mode == "paper" else 1.0)
-        rr = fleet_reactions(fleet.p, ra, objects.p[sel], objects.is_vehicle[sel], fleet.W,
-                             mode=mode, v_objects_est=objects.v[sel],
-                             object_vehicle_index=objects.vehicle[sel],
-                             params=self._params_hold if mode == "predictive" else self.params,
-                             **kw)
-        if mode == "predictive" and len(rr):
-            jid = objects.ids[sel[rr.j]]
-            held = np.array([(c.ids[a], o) in self._active_pairs
-                             for a, o in zip(rr.i.tolist(), jid.tolist())], bool)
-            trig = (rr.miss < c.alert_radius[rr.i] * (1.0 + self.params.margin)) | rr.inside
-            rr = rr.select(held | trig)
-        if mode == "paper" and len(rr):
-            rr = replace(rr, w=np.full(len(rr), self.cooperative_weight))
-        return replace(rr, j=sel[rr.j].astype(np.intp))
-
     def _feed_forward(self, p: np.ndarray, r: Reactions, coupled: np.ndarray) -> np.ndarray:
         """(K, 2) the feed-forward of each predictive side-step s (desired point - p_i):
         min(REACT_ACCEL_FRAC max_accel, 2 |s| / T^2) along s, T = max(REACT_T_FRAC t_ca,
-        REACT_T_MIN_S); zero for the paper rule's reactions."""
+        REACT_T_MIN_S); zero for the paper rule's reactions (``kernels.feed_forward``)."""
         if not len(r) or REACT_ACCEL_FRAC <= 0:
             return np.zeros((len(r), 2))
-        pred = coupled[r.j] < 0
-        sv = r.target + r.disp - p[r.i]
-        sn = np.hypot(sv[:, 0], sv[:, 1])
-        T = np.maximum(r.t_ca * REACT_T_FRAC, REACT_T_MIN_S)
-        mag = np.minimum(REACT_ACCEL_FRAC * self.ctx.max_accel[r.i], 2.0 * sn / (T * T))
-        return np.where(pred[:, None], sv * (mag / np.maximum(sn, 1e-12))[:, None], 0.0)
+        from executor.level2 import kernels as k
+
+        n = len(p)
+        return k.feed_forward(k.as_f64(p, (n, 2)), r.i, r.j, r.target, r.disp, r.t_ca,
+                              np.ascontiguousarray(coupled, np.int64),
+                              k.as_f64(self.ctx.max_accel, (n,)), REACT_ACCEL_FRAC,
+                              REACT_T_FRAC, REACT_T_MIN_S)
 
     def _evade(self, fleet: FleetView, objects: SensedObjects, near, events: list[dict]):
         """The last-resort evasion: (N, 2) overrides (NaN rows: none) and the vehicles whose
@@ -542,7 +532,9 @@ class PredictivePolicy:
             events.append({"t": t, "type": "sidestep_blocked", "vehicle": key[0],
                            "object": key[1],
                            "obstacle": self.obstacle_field.label_text(now[key])})
-        self._sidestep_blocked = (self._sidestep_blocked & self._active_pairs) | set(now)
+        active = {(self.ctx.ids[int(key) // PAIR_ID_SPAN], int(key) % PAIR_ID_SPAN)
+                  for key in self._held_keys.tolist()}
+        self._sidestep_blocked = (self._sidestep_blocked & active) | set(now)
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
         return None

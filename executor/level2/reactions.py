@@ -15,6 +15,9 @@ import numpy as np
 
 Edge = tuple[int, int]  # (src, dst): T^F_{src->dst}, dst reacts to src ("a->b" in a mission)
 
+#: Keys of (vehicle row, object id) pairs: row * PAIR_ID_SPAN + object id (ids < 2^31).
+PAIR_ID_SPAN = 1 << 31
+
 @dataclass(frozen=True)
 class Reactions:
     """Per-step reactions of the whole fleet, K entries (one per reacting pair).

@@ -23,7 +23,7 @@ from executor.level2.estimation import AlphaBetaEstimator
 from executor.level2.events import ReactionTracker
 from executor.level2.faults import FaultSchedule, FaultStatus, coast_accel, runaway_accel
 from executor.level2.policy import FleetView, PolicyContext, SensedObjects, make_policy
-from executor.level2.reactions import Reactions
+from executor.level2.reactions import PAIR_ID_SPAN, Reactions
 from executor.level2.topology import TopologyState, discard, join, leave, link_down
 from formats.roles import edge_text, select_reference_vehicle
 
@@ -31,8 +31,8 @@ __all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM", 
 
 #: The stage's noise generator is ``default_rng([mission.seed, LEVEL2_RNG_STREAM])``.
 LEVEL2_RNG_STREAM = 2
-#: Pair keys of the certificate cache: vehicle row * _ID_SPAN + object id (ids < 2^31).
-_ID_SPAN = 1 << 31
+#: Pair keys of the certificate cache: vehicle row * _ID_SPAN + object id.
+_ID_SPAN = PAIR_ID_SPAN
 #: The augmented-topology certificate is recomputed when the reacting pairs change or a
 #: reaction weight moves to another 1/WEIGHT_BINS_PER_OCTAVE-octave bin (cache key).
 WEIGHT_BINS_PER_OCTAVE = 2

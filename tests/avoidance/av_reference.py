@@ -202,3 +202,63 @@ def cooperative(coupled, vehicle, v, v_ref, paper: bool, dodging_mps: float):
         coop &= ~dodging
         coupled = np.where(dodging, -1, coupled)
     return coop, coupled
+
+
+def policy_reactions(pv, v, vv, v_ref, po, vo, ov, oid, coop, coupled, ra, cap, act, W,
+                     held_keys, id_span, coop_radius, coop_weight, params_hold, trig_margin,
+                     dodge_mps):
+    """The predictive policy's reactions before the map and the squeezes: the paper rule
+    over the cooperative objects within r_Vi coop_radius (weight coop_weight, target
+    velocity 0, inside, t_ca 0, miss = dist), the predictive extension (``params_hold``)
+    over the others kept where held (pair key in held_keys) or triggered (miss < r_Vi (1 +
+    trig_margin) or inside), sorted by (i, j); added where W[i, vehicle of j] is not > 0;
+    with v_ref rows the target velocity of reactions to uncoupled objects is v_ref_i + (v_i -
+    v_ref_i) min(1, dodge_mps / |v_i - v_ref_i|). Returns (dict of the fields, sorted keys,
+    squeeze: a vehicle nobody follows has two reactions to uncoupled objects)."""
+    n = len(pv)
+    fields = ("i", "j", "target", "disp", "w", "target_v", "dist", "inside", "t_ca", "miss")
+    parts = []
+    sc, sp = np.flatnonzero(coop), np.flatnonzero(~coop)
+    if len(sc):
+        c = paper_reactions(pv, ra * coop_radius, po[sc], ov[sc], act, cap)
+        k = len(c["i"])
+        c.update(j=sc[c["j"]], w=np.full(k, coop_weight), target_v=np.zeros((k, 2)),
+                 inside=np.ones(k, bool), t_ca=np.zeros(k), miss=c["dist"].copy())
+        parts.append(c)
+    if len(sp):
+        p = predictive_reactions(pv, vv, po[sp], vo[sp], ov[sp], ra, params_hold,
+                                 params_hold.horizon_s, act, cap)
+        held = np.isin(p["i"] * id_span + oid[sp[p["j"]]], held_keys)
+        keep = held | (p["miss"] < ra[p["i"]] * (1.0 + trig_margin)) | p["inside"]
+        p = {f: p[f][keep] for f in fields}
+        p["j"] = sp[p["j"]]
+        parts.append(p)
+    out = {f: np.concatenate([q[f] for q in parts]) if parts else np.zeros(0) for f in fields}
+    if not parts:
+        out = {f: np.zeros((0, 2)) if f in ("target", "disp", "target_v") else
+               np.zeros(0, np.int64 if f in "ij" else float) for f in fields}
+    order = np.lexsort((out["j"], out["i"]))
+    out = {f: x[order] for f, x in out.items()}
+    i, j = out["i"].astype(np.int64), out["j"].astype(np.int64)
+    jv = ov[j]
+    out["added"] = ~((jv >= 0) & (W[i, np.maximum(jv, 0)] > 0))
+    unc = coupled[j] < 0
+    if len(v_ref):
+        rel = v[i] - v_ref[i]
+        f = np.minimum(1.0, dodge_mps / np.maximum(_norm(rel), 1e-12))
+        out["target_v"] = np.where(unc[:, None], v_ref[i] + rel * f[:, None], out["target_v"])
+    followed = (W > 0).any(axis=0)
+    ii = i[unc & ~followed[i]]
+    squeeze = bool(len(ii)) and int(np.bincount(ii, minlength=n).max()) >= 2
+    return out, np.sort(i * id_span + oid[j]), squeeze
+
+
+def feed_forward(pv, i, j, target, disp, t_ca, coupled, max_accel, accel_frac, t_frac, t_min):
+    """The feed-forward of each reaction to an uncoupled object: side-step s = target + disp
+    - p_i, min(accel_frac max_accel_i, 2 |s| / T^2) along s, T = max(t_frac t_ca, t_min);
+    zero for the others."""
+    s = target + disp - pv[i]
+    sn = _norm(s)
+    T = np.maximum(t_ca * t_frac, t_min)
+    mag = np.minimum(accel_frac * max_accel[i], 2.0 * sn / (T * T))
+    return np.where((coupled[j] < 0)[:, None], s * (mag / np.maximum(sn, 1e-12))[:, None], 0.0)

@@ -329,3 +329,54 @@ def test_non_finite_inputs_leave_only_those_pairs_out() -> None:
         _assert_close(out, want, None, n, ov)
         assert len(out) > 0 and 7 not in out.i.tolist()
         assert not set(out.j.tolist()) & set(bad)
+
+
+def test_policy_reactions_match_the_reference() -> None:
+    # the predictive policy's fused step: cooperative members by the paper rule, the rest
+    # predicted with hysteresis, one order, the formation edges, the damped gap velocity,
+    # the squeeze flag and the next step's keys; then its feed-forward
+    from executor.level2.reactions import PAIR_ID_SPAN
+
+    rng = np.random.default_rng(21)
+    hold = PredictiveParams(margin=0.25)
+    seen = set()
+    for trial in range(300):
+        n = int(rng.choice([1, 3, 6, 20, 90]))
+        n_uo = int(rng.integers(0, 8))
+        pv, vv, po, vo, _ = _scene(rng, n, n_uo, float(rng.uniform(3, 4 * np.sqrt(n) + 4)))
+        m = len(po)
+        v = vv + rng.normal(0, 0.3, (n, 2))
+        v_ref = rng.normal(0, 1.0, (n, 2)) if trial % 3 else np.zeros((0, 2))
+        ov = np.r_[np.arange(n), -np.ones(n_uo, np.int64)].astype(np.int64)
+        oid = np.r_[np.arange(n) * 3 + 1, 1000 + np.arange(n_uo)].astype(np.int64)
+        coop = (ov >= 0) & (rng.random(m) < 0.6)
+        coupled = np.where(coop, ov, -1).astype(np.int64)
+        ra = rng.uniform(1.0, 2.0, n)
+        cap = np.full(n, float(rng.uniform(4.0, 40.0)))
+        act = rng.random(n) < 0.9
+        W = np.where(rng.random((n, n)) < 0.3, 1.0, 0.0)
+        np.fill_diagonal(W, 0.0)
+        held = np.sort(rng.integers(0, n, 6) * PAIR_ID_SPAN + rng.choice(oid, 6))
+        args = (pv, v, vv, v_ref, po, vo, ov, oid, coop, coupled, ra, cap, act, W, held,
+                PAIR_ID_SPAN)
+        got = kernels.policy_reactions(*args, kernels.BRUTE_MAX_PAIRS, 1.5, 4.0, 3.0, 1.25,
+                                       1.15, hold.full_depth, hold.w_min,
+                                       hold.w_max - hold.w_min, 0.0, 2.0)
+        want, keys, squeeze = ref.policy_reactions(*args, 1.5, 4.0, hold, 0.15, 2.0)
+        names = ("i", "j", "target", "disp", "w", "added", "target_v", "dist", "inside",
+                 "t_ca", "miss")
+        for f, g in zip(names, got[:11]):
+            if f in ("i", "j", "added", "inside"):
+                assert np.array_equal(g, want[f]), (trial, f)
+            else:
+                np.testing.assert_allclose(g, want[f], rtol=ref.RTOL, atol=ref.ATOL,
+                                           err_msg=f"{trial} {f}")
+        assert np.array_equal(got[11], keys) and got[12] == squeeze, trial
+        seen.add((len(got[0]) > 0, bool(got[12])))
+        i, j, target, disp, t_ca = got[0], got[1], got[2], got[3], got[9]
+        amax = rng.uniform(0.5, 2.0, n)
+        ff = kernels.feed_forward(pv, i, j, target, disp, t_ca, coupled, amax, 0.6, 0.7, 0.25)
+        np.testing.assert_allclose(ff, ref.feed_forward(pv, i, j, target, disp, t_ca, coupled,
+                                                        amax, 0.6, 0.7, 0.25),
+                                   rtol=ref.RTOL, atol=ref.ATOL)
+    assert seen == {(False, False), (True, False), (True, True)}
