@@ -901,8 +901,8 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, vv: np.ndarray, v_ref: np.nd
     n = pv.shape[0]
     m = po.shape[0]
     nc = 0
-    for j in range(m):
-        if coop[j]:
+    for q in range(m):
+        if coop[q]:
             nc += 1
     sc = _idx(coop, nc)
     sp = _idx(~coop, m - nc)
