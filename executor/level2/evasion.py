@@ -143,39 +143,38 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         the map cuts into some candidate's), object row of the closest object or -1, map
         element of the closest approach]; the others are left as they are.
     """
+    from executor.level2 import evasion_kernels
+    from executor.level2 import kernels as k
+
     p = np.ascontiguousarray(p, dtype=float)
     v = np.ascontiguousarray(v, dtype=float)
-    n = len(p)
+    n, m = len(p), len(p_obj)
     out = np.full((n, 2), np.nan)
     ctrl = np.ascontiguousarray(controlled, dtype=bool)
     near = obstacles[1] if obstacles is not None else None
-    if not ctrl.any() or (not len(p_obj) and near is None):
+    if not ctrl.any() or (not m and near is None):
         return out
-    an = np.zeros((n, 2)) if a_now is None else np.asarray(a_now, float)
-    an_n = np.hypot(an[:, 0], an[:, 1])
-    an = np.ascontiguousarray(an * np.minimum(1.0, max_accel / np.maximum(an_n, 1e-12))[:, None])
     was = np.zeros(n, bool) if evading is None else np.array(evading, dtype=bool)
     danger = np.ascontiguousarray(danger_radius, dtype=float)
     othr = odmin_all = None
     if near is not None:
         assert obstacles is not None
         odmin_all, othr = _map_threats(p, v, ctrl, danger, was, near, obstacles[0])
-    a, j = _object_pairs(p, v, ctrl, danger, max_accel, p_obj, v_obj, obj_radius,
-                         obj_vehicle, sensing_range)
     extra = othr if othr is not None else np.zeros(n, bool)
-    if not len(a) and not extra.any():
-        return out
-    from executor.level2 import evasion_kernels
-
-    p_obj = np.ascontiguousarray(p_obj, dtype=float)
-    v_obj = np.ascontiguousarray(v_obj, dtype=float)
-    vehicles, starts, d, w, bound, dmin, pidx = evasion_kernels.threatened(
-        a, j, p, v, p_obj, v_obj, danger, np.ascontiguousarray(obj_radius, dtype=float),
-        was, float(EVADE_HORIZON_S), EVADE_MARGIN_M, EVADE_MARGIN_M + EVADE_HOLD_M, extra)
+    p_obj = k.as_f64(p_obj, (m, 2))
+    v_obj = k.as_f64(v_obj, (m, 2))
+    _, j, vehicles, starts, d, w, bound, dmin, pidx = k.evasion_threats(
+        p, v, ctrl, danger, k.as_f64(max_accel, (n,)), p_obj, v_obj,
+        k.as_f64(obj_radius, (m,)), np.ascontiguousarray(obj_vehicle, np.int64),
+        np.full(n, np.inf) if sensing_range is None else k.as_f64(sensing_range, (n,)), was,
+        extra, float(EVADE_HORIZON_S), EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
     if othr is not None and othr.any():
         vehicles, starts = _with_map_only(vehicles, starts, othr)
     if not len(vehicles):
         return out
+    an = np.zeros((n, 2)) if a_now is None else np.asarray(a_now, float)
+    an_n = np.hypot(an[:, 0], an[:, 1])
+    an = np.ascontiguousarray(an * np.minimum(1.0, max_accel / np.maximum(an_n, 1e-12))[:, None])
     ostarts, oelem, odmin, E = _map_elements(vehicles, near, odmin_all, obstacles)
     inf_ = np.full((n, 3), -1, np.int64)
     evasion_kernels.choose(
@@ -204,31 +203,14 @@ def _map_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndar
     return odmin_all, othr & ctrl
 
 
-def _object_pairs(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
-                  max_accel: np.ndarray, p_obj: np.ndarray, v_obj: np.ndarray,
-                  obj_radius: np.ndarray, obj_vehicle: np.ndarray,
-                  sensing_range: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """(vehicle, object) pairs (P,) int64 sorted by vehicle, controlled vehicles only: what
-    can come within reach over the horizon.
-
-    Speeds are taken relative to the fleet's mean velocity (|v_i - v_j| <= |v_i - vbar| +
-    |v_j - vbar|), as in the reactions' pair search; a candidate's own displacement is at
-    most 0.5 max_accel H^2 (limiting the speed is a projection onto a disc, which never
-    lengthens the change of velocity)."""
-    from executor.level2.kernels import find_pairs
-
-    if not len(p_obj):
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ra, rb = object_reach(v, ctrl, danger, max_accel, v_obj, obj_radius)
-    a, j, _ = find_pairs(p, p_obj, ra, rb, cap=sensing_range, active=ctrl,
-                         object_vehicle=obj_vehicle)
-    return a, j
-
-
 def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel: np.ndarray,
                  v_obj: np.ndarray, obj_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The evasion's pair-search reach: vehicle i's (N,) and object j's (M,) [m] over the
-    horizon, speeds relative to the controlled vehicles' mean velocity."""
+    horizon, speeds relative to the controlled vehicles' mean velocity (|v_i - v_j| <=
+    |v_i - vbar| + |v_j - vbar|, as in the reactions' pair search); a candidate's own
+    displacement is at most 0.5 max_accel H^2 (limiting the speed is a projection onto a
+    disc, which never lengthens the change of velocity). ``kernels.evasion_threats`` uses it
+    for the trigger's pair search."""
     from executor.level2 import evasion_kernels as k
     from executor.level2.kernels import as_f64 as _f64
 

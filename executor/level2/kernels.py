@@ -16,6 +16,7 @@ from numba import njit
 
 from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
 from executor.level2.evasion_kernels import object_reach as _object_reach
+from executor.level2.evasion_kernels import threatened as _threatened
 
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
 #: objects on two uniform grids above; both cost the same near 6000 pairs
@@ -1053,3 +1054,25 @@ def feed_forward(pv: np.ndarray, i: np.ndarray, j: np.ndarray, target: np.ndarra
         out[q, 0] = sx * f
         out[q, 1] = sy * f
     return out
+
+
+@njit(cache=True)
+def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
+                    max_accel: np.ndarray, po: np.ndarray, vo: np.ndarray, orad: np.ndarray,
+                    ov: np.ndarray, cap: np.ndarray, was: np.ndarray, extra: np.ndarray,
+                    H: float, margin: float, hold: float, brute_max_pairs: int):
+    """The last-resort evasion's trigger in one call (executor/level2/evasion.py,
+    ``evasion_accel``): the pairs within the evasion's reach (``object_reach``,
+    ``candidate_pairs`` over the controlled vehicles) and ``threatened`` over them (hold
+    band ``margin + hold`` while evading). Returns (a, j, vehicles, starts, d, w, bound,
+    dmin, idx): the pairs, then ``threatened``'s arrays."""
+    if po.shape[0] == 0:
+        a = np.zeros(0, np.int64)
+        j = np.zeros(0, np.int64)
+    else:
+        ra, rb = _object_reach(v, ctrl, danger, max_accel, vo, orad, H, margin, hold)
+        a, j, _ = candidate_pairs(p, po, ov, ra, rb, cap, ctrl, brute_max_pairs)
+    vehicles, starts, d, w, bound, dmin, idx = _threatened(a, j, p, v, po, vo, danger, orad,
+                                                           was, H, margin, margin + hold,
+                                                           extra)
+    return a, j, vehicles, starts, d, w, bound, dmin, idx

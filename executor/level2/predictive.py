@@ -450,6 +450,10 @@ class PredictivePolicy:
                               obstacles=None if near is None else (self.obstacle_field, near),
                               info=info)
         now = ~np.isnan(evade[:, 0])
+        if not now.any() and not self._evading.any():
+            # nobody evades now or did: no event, nothing to reset
+            self._evasion_blocked[:] = False
+            return evade, None
         # evasion_blocked: once per evasion, when the map first stands in its way
         eb = now & (info[:, 0] == 1) if info is not None else np.zeros(n, bool)
         for k in np.flatnonzero(eb & ~self._evasion_blocked):
