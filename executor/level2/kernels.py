@@ -17,6 +17,7 @@ from numba import njit
 from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
 from executor.level2.evasion_kernels import object_reach as _object_reach
 from executor.level2.evasion_kernels import threatened as _threatened
+from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
 
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
 #: objects on two uniform grids above; both cost the same near 6000 pairs
@@ -1076,3 +1077,47 @@ def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.n
                                                            was, H, margin, margin + hold,
                                                            extra)
     return a, j, vehicles, starts, d, w, bound, dmin, idx
+
+
+@njit(cache=True)
+def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
+                   ov: np.ndarray, vo: np.ndarray, orad: np.ndarray, coupled: np.ndarray,
+                   ctrl: np.ndarray, paper: bool, dodging_mps: float, map_kind: int,
+                   bounds: np.ndarray, danger: np.ndarray, map_gap: np.ndarray,
+                   max_accel: np.ndarray, sidestep_margin: float, squeeze_speed: float,
+                   check_quiet: bool, alert: np.ndarray, coop_radius: float, cap: np.ndarray,
+                   H: float, gap_factor: float, eps: float, evasion: bool, moving_speed: float,
+                   stopped_deviation: float, evade_h: float, evade_margin: float,
+                   evade_hold: float):
+    """The predictive policy's first questions of a step in one call
+    (executor/level2/predictive.py, ``react``): the cooperative objects and their coupling
+    (``cooperative``); whether the map's elements must be searched (``map_kind`` 0: no map,
+    1: bounds only, searched unless every controlled vehicle's ``map_reach`` lies inside
+    ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); and, with ``check_quiet`` and no
+    search needed, whether the step is quiet (no controlled vehicle or no object, or
+    ``quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows).
+    Returns (coop, coupled, search the map, quiet)."""
+    coop, cpl = cooperative(coupled, ov, v, v_ref, paper, dodging_mps)
+    n = p.shape[0]
+    any_ctrl = False
+    for i in range(n):
+        if ctrl[i]:
+            any_ctrl = True
+    search = False
+    if map_kind == 2 and any_ctrl:
+        search = True
+    elif map_kind == 1 and any_ctrl:
+        reach = map_reach(v, danger, map_gap, max_accel, sidestep_margin, squeeze_speed, H,
+                          evade_h, evade_margin, evade_hold)
+        search = not _inside_bounds(p, ctrl, reach, bounds[0], bounds[1], bounds[2], bounds[3])
+    quiet = False
+    if check_quiet and not search:
+        if not any_ctrl or po.shape[0] == 0:
+            quiet = True
+        else:
+            vv = (prediction_velocity(v, v_ref, moving_speed, stopped_deviation)
+                  if v_ref.shape[0] > 0 else v)
+            quiet = quiet_step(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, coop_radius, cap,
+                               danger, max_accel, H, gap_factor, eps, evasion, evade_h,
+                               evade_margin, evade_hold)
+    return coop, cpl, search, quiet

@@ -291,17 +291,17 @@ class PredictivePolicy:
         self._sidestep_blocked: set = set()   # (vehicle id, object id) reported this reaction
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
         self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
+        self._bounds: np.ndarray | None = None        # the map's (x0, y0, x1, y1) [m]
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
         """The step's reactions: members by the paper's rule (unless dodging), everything
         else predicted; side-steps kept off the map; squeezes resolved; the feed-forward of
         each side-step; the last-resort evasion."""
         events: list[dict] = []
-        coop, coupled = self._cooperative(fleet, objects)
+        coop, coupled, search, quiet = self._prelude(fleet, objects)
         controlled = fleet.controlled
-        near = (self._near_map(fleet.p, fleet.v, controlled)
-                if self.obstacle_field is not None and controlled.any() else None)
-        if near is None and self._quiet(fleet, objects, coop):
+        near = self._near_map(fleet.p, fleet.v, controlled) if search else None
+        if near is None and (quiet or (search and self._quiet(fleet, objects, coop))):
             # nothing within any reach, nothing held: the reactions are empty and the
             # evasion idle, as the full step below would find (its pair searches are empty)
             self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
@@ -321,12 +321,53 @@ class PredictivePolicy:
         return PolicyOutput(r, coupled=coupled, accel=accel, override=evade, reset=reset,
                             events=events)
 
+    def _holds(self) -> bool:
+        """Something is held from the last step: a reaction, a squeeze, a blocked side-step,
+        an evasion."""
+        return bool(len(self._held_keys) or self._squeezes or self._sidestep_blocked
+                    or self._evading.any() or self._evasion_blocked.any())
+
+    def _prelude(self, fleet: FleetView, objects: SensedObjects):
+        """(coop, coupled, search the map, quiet) of ``kernels.policy_prelude``.
+
+        coop: the objects reacted to by the paper's rule (controlled members: both react and
+        both follow the formation; predicting neighbours 3 m apart makes reactions cascade
+        through a formation); coupled: the coupling of each object, where a member far off
+        its formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
+        non-cooperative object, its reactions anchored at i's own gap point (exogenous);
+        search: the map's elements can be within reach (``_near_map``); quiet: when they
+        cannot, the step is quiet (``_quiet``)."""
+        from executor.level2 import kernels as k
+        from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
+
+        c, p, v = self.ctx, fleet.p, fleet.v
+        n, m = len(p), len(objects.ids)
+        f64 = k.as_f64
+        fld = self.obstacle_field
+        if self._map_gap is None:
+            self._map_gap = f64(c.alert_radius * (1.0 + self._params_hold.margin), (n,))
+        if self._bounds is None:
+            self._bounds = np.array(fld.bounds if fld is not None else (0.0,) * 4, float)
+        return k.policy_prelude(
+            f64(p, (n, 2)), f64(v, (n, 2)),
+            f64(fleet.v_ref, (n, 2)) if fleet.v_ref is not None else np.zeros((0, 2)),
+            f64(objects.p, (m, 2)), np.ascontiguousarray(objects.vehicle, np.int64),
+            f64(objects.v, (m, 2)) if objects.v is not None else np.zeros((m, 2)),
+            f64(objects.radius, (m,)), np.ascontiguousarray(objects.coupled, np.int64),
+            np.ascontiguousarray(fleet.controlled, bool), self.cooperative_rule == "paper",
+            float(DODGING_MPS), 0 if fld is None else (2 if fld.n_obstacles else 1),
+            self._bounds, f64(c.danger_radius, (n,)), self._map_gap, f64(c.max_accel, (n,)),
+            SIDESTEP_MARGIN_M, max(SQUEEZE_SPEEDS_MPS), not self._holds(),
+            f64(c.alert_radius, (n,)), float(self.cooperative_radius),
+            f64(c.sensing_range, (n,)), float(self.params.horizon_s),
+            1.0 + self._params_hold.margin, 1e-6, bool(self.evasion), MOVING_SPEED_MPS,
+            STOPPED_DEVIATION_MPS, EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
+
     def _quiet(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray) -> bool:
         """No reaction and no evasion can arise this step: nothing is held from the last
         one, and no object is within the reach of the paper rule's, the predictive
         extension's or the evasion's pair search (the same reaches, 1 um wider)."""
-        if (len(self._held_keys) or self._squeezes or self._sidestep_blocked
-                or self._evading.any() or self._evasion_blocked.any()):
+        if self._holds():
             return False
         from executor.level2 import kernels as k
         from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
@@ -348,22 +389,6 @@ class PredictivePolicy:
                             f64(c.danger_radius, (n,)), f64(c.max_accel, (n,)),
                             float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
                             bool(self.evasion), EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
-
-    def _cooperative(self, fleet: FleetView, objects: SensedObjects) -> tuple[np.ndarray, np.ndarray]:
-        """Which objects are reacted to by the paper's rule (controlled members: both react
-        and both follow the formation; predicting neighbours 3 m apart makes reactions
-        cascade through a formation), and the coupling of each object: a member far off its
-        formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
-        non-cooperative object, its reactions anchored at i's own gap point (exogenous)."""
-        from executor.level2 import kernels as k
-
-        n = len(fleet.v)
-        v_ref = (k.as_f64(fleet.v_ref, (n, 2)) if fleet.v_ref is not None
-                 else np.zeros((0, 2)))
-        return k.cooperative(np.ascontiguousarray(objects.coupled, np.int64),
-                             np.ascontiguousarray(objects.vehicle, np.int64),
-                             k.as_f64(fleet.v, (n, 2)), v_ref,
-                             self.cooperative_rule == "paper", float(DODGING_MPS))
 
     def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
                    coupled: np.ndarray, near, blocked: list) -> Reactions:
@@ -485,8 +510,7 @@ class PredictivePolicy:
 
         c = self.ctx
         n = len(v)
-        if self._map_gap is None:
-            self._map_gap = _f64(c.alert_radius * (1.0 + self._params_hold.margin), (n,))
+        assert self._map_gap is not None          # set by _prelude
         reach = k.map_reach(_f64(v, (n, 2)), _f64(c.danger_radius, (n,)), self._map_gap,
                             _f64(c.max_accel, (n,)), SIDESTEP_MARGIN_M,
                             max(SQUEEZE_SPEEDS_MPS), float(self.params.horizon_s),

@@ -336,3 +336,21 @@ def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel:
     ra = evasion_reach(v - vbar, danger, max_accel, H, margin, hold)
     rb = np.hypot(v_obj[:, 0] - vbar[0], v_obj[:, 1] - vbar[1]) * H + obj_radius
     return ra, rb
+
+
+def map_reach(v, danger, gap, max_accel, sidestep_margin, squeeze_speed, H, evade_h,
+              evade_margin, evade_hold) -> np.ndarray:
+    """How far a map element can matter to a vehicle: the longest side-step (danger +
+    margin + two gaps + (2 |v| + the fastest squeeze speed) H) or the evasion's reach."""
+    side = danger + sidestep_margin + 2.0 * gap + (2.0 * np.hypot(v[:, 0], v[:, 1])
+                                                    + squeeze_speed) * H
+    return np.maximum(side, evasion_reach(v, danger, max_accel, evade_h, evade_margin,
+                                          evade_hold))
+
+
+def inside_bounds(p, act, reach, x0, y0, x1, y1) -> bool:
+    """Every active vehicle's disc of radius reach_i lies strictly inside the bounds, tested
+    on the active positions' bounding box grown by the largest active reach."""
+    q, r = p[act], reach[act].max()
+    return bool(q[:, 0].min() - r > x0 and q[:, 1].min() - r > y0
+                and q[:, 0].max() + r < x1 and q[:, 1].max() + r < y1)

@@ -1,0 +1,75 @@
+"""The predictive policy's per-step prelude (executor/level2/kernels.py ``policy_prelude``:
+the cooperative objects, whether the map must be searched, the quiet-step test) against the
+numpy definitions of tests/avoidance/av_reference.py and tests/level2/l2_reference.py on
+random scenes: flags exactly, every outcome seen."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import tests.avoidance.av_reference as avref
+import tests.level2.l2_reference as ref
+from executor.level2 import kernels, obstacle_kernels
+
+
+def test_map_reach_and_bounds_test_match_the_reference() -> None:
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(300):
+        n = int(rng.integers(1, 12))
+        v = rng.normal(0, 1.5, (n, 2))
+        danger, gap, amax = rng.uniform(0.3, 1.0, n), rng.uniform(1.0, 2.5, n), rng.uniform(0.5, 3, n)
+        reach = kernels.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1)
+        np.testing.assert_allclose(reach, ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0,
+                                                        1.0, 0.1, 0.1),
+                                   rtol=ref.RTOL, atol=ref.ATOL)
+        p = rng.uniform(-30, 30, (n, 2))
+        act = rng.random(n) < 0.8
+        act[0] = True
+        b = (-float(rng.uniform(20, 60)), -float(rng.uniform(20, 60)),
+             float(rng.uniform(20, 60)), float(rng.uniform(20, 60)))
+        got = obstacle_kernels.inside_bounds(p, act, reach, *b)
+        assert got == ref.inside_bounds(p, act, reach, *b)
+        seen.add(got)
+    assert seen == {True, False}
+
+
+def test_policy_prelude_matches_the_reference() -> None:
+    rng = np.random.default_rng(17)
+    seen = set()
+    for trial in range(400):
+        n, m = int(rng.integers(1, 10)), int(rng.integers(0, 10))
+        spread = float(rng.choice([5.0, 30.0, 150.0]))
+        p = rng.uniform(0, spread, (n, 2))
+        v = rng.normal(0, 1.0, (n, 2))
+        v_ref = rng.normal(0, 1.0, (n, 2)) if trial % 3 else np.zeros((0, 2))
+        po, vo = rng.uniform(-10, spread + 10, (m, 2)), rng.normal(0, 1.5, (m, 2))
+        ov = np.where(rng.random(m) < 0.4, rng.integers(0, n, m), -1).astype(np.int64)
+        coupled = np.where((ov >= 0) & (rng.random(m) < 0.8), ov, -1).astype(np.int64)
+        ctrl = rng.random(n) < 0.85
+        orad = rng.uniform(0.3, 0.7, m)
+        alert, cap = rng.uniform(1.0, 2.0, n), rng.uniform(10.0, 30.0, n)
+        danger, amax = rng.uniform(0.5, 1.0, n), rng.uniform(1.0, 4.0, n)
+        gap = alert * 1.25
+        map_kind = int(rng.integers(0, 3))
+        bounds = np.array([-20.0, -20.0, spread + float(rng.uniform(0, 40)), spread + 20.0])
+        check, paper, evasion = bool(rng.random() < 0.8), bool(rng.random() < 0.8), True
+        consts = (0.2, 0.5, 1.0, 0.1, 0.1)       # moving, stopped deviation, evasion H, margin, hold
+        coop, cpl, search, quiet = kernels.policy_prelude(
+            p, v, v_ref, po, ov, vo, orad, coupled, ctrl, paper, 0.5, map_kind, bounds,
+            danger, gap, amax, 0.3, 2.0, check, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
+            *consts)
+        wc, wcpl = avref.cooperative(coupled, ov, v, v_ref if len(v_ref) else None, paper, 0.5)
+        assert np.array_equal(coop, wc) and np.array_equal(cpl, wcpl), trial
+        want_search = bool(ctrl.any()) and (map_kind == 2 or (map_kind == 1 and not ref.inside_bounds(
+            p, ctrl, ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1), *bounds)))
+        assert search == want_search, trial
+        want_quiet = False
+        if check and not want_search:
+            vv = avref.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
+            want_quiet = (not ctrl.any() or m == 0 or avref.quiet(
+                p, v, vv, po, ov, vo, orad, wc, ctrl, alert, 1.0, cap, danger, amax, 3.0, 1.25,
+                1e-6, evasion, 1.0, 0.1, 0.1))
+        assert quiet == want_quiet, trial
+        seen.add((search, quiet))
+    assert seen == {(False, False), (False, True), (True, False)}
