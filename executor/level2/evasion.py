@@ -163,11 +163,15 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
     extra = othr if othr is not None else np.zeros(n, bool)
     p_obj = k.as_f64(p_obj, (m, 2))
     v_obj = k.as_f64(v_obj, (m, 2))
+    amax, orad = k.as_f64(max_accel, (n,)), k.as_f64(obj_radius, (m,))
+    ov = np.ascontiguousarray(obj_vehicle, np.int64)
+    cap = np.full(n, np.inf) if sensing_range is None else k.as_f64(sensing_range, (n,))
+    consts = (float(EVADE_HORIZON_S), EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
+    if not extra.any() and not k.evasion_any_threat(p, v, ctrl, danger, amax, p_obj, v_obj,
+                                                    orad, ov, cap, was, *consts):
+        return out
     _, j, vehicles, starts, d, w, bound, dmin, pidx = k.evasion_threats(
-        p, v, ctrl, danger, k.as_f64(max_accel, (n,)), p_obj, v_obj,
-        k.as_f64(obj_radius, (m,)), np.ascontiguousarray(obj_vehicle, np.int64),
-        np.full(n, np.inf) if sensing_range is None else k.as_f64(sensing_range, (n,)), was,
-        extra, float(EVADE_HORIZON_S), EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
+        p, v, ctrl, danger, amax, p_obj, v_obj, orad, ov, cap, was, extra, *consts)
     if othr is not None and othr.any():
         vehicles, starts = _with_map_only(vehicles, starts, othr)
     if not len(vehicles):

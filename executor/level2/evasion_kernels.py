@@ -275,15 +275,12 @@ def _choose_map(i: int, A: np.ndarray, nc: int, d: np.ndarray, w: np.ndarray,
 
 
 @njit(cache=True)
-def threatened(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
-               v_obj: np.ndarray, danger: np.ndarray, orad: np.ndarray, evading: np.ndarray,
-               H: float, margin: float, band_held: float, extra: np.ndarray):
-    """The trigger of ``evasion.evasion_accel`` over the candidate pairs (a, j) sorted by a:
-    returns (vehicles, starts, d, w, bound, dmin, idx) for the vehicles with a threat (from
-    an object, or ``extra[i]``: from the map), their pairs only (idx: their rows in a / j),
-    in pair order. A pair threatens when j closes in (d.w < 0) or i evades already, and its
-    constant-velocity closest approach over [0, H] comes within bound + margin (+ the hold
-    band while evading)."""
+def threat_flags(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
+                 v_obj: np.ndarray, danger: np.ndarray, orad: np.ndarray, evading: np.ndarray,
+                 H: float, margin: float, band_held: float):
+    """Per candidate pair (a, j) (see ``threatened``): the offset d = p_j - p_i, the
+    relative velocity w = v_j - v_i, the bound danger_i + radius_j, the constant-velocity
+    closest approach dmin over [0, H], and whether the pair threatens."""
     P = a.shape[0]
     d = np.empty((P, 2))
     w = np.empty((P, 2))
@@ -303,6 +300,22 @@ def threatened(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_obj
         held = evading[i]
         band = band_held if held else margin
         thr[q] = (dot < 0.0 or held) and dmin[q] < bound[q] + band
+    return d, w, bound, dmin, thr
+
+
+@njit(cache=True)
+def threatened(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
+               v_obj: np.ndarray, danger: np.ndarray, orad: np.ndarray, evading: np.ndarray,
+               H: float, margin: float, band_held: float, extra: np.ndarray):
+    """The trigger of ``evasion.evasion_accel`` over the candidate pairs (a, j) sorted by a:
+    returns (vehicles, starts, d, w, bound, dmin, idx) for the vehicles with a threat (from
+    an object, or ``extra[i]``: from the map), their pairs only (idx: their rows in a / j),
+    in pair order. A pair threatens when j closes in (d.w < 0) or i evades already, and its
+    constant-velocity closest approach over [0, H] comes within bound + margin (+ the hold
+    band while evading)."""
+    P = a.shape[0]
+    d, w, bound, dmin, thr = threat_flags(a, j, p, v, p_obj, v_obj, danger, orad, evading, H,
+                                          margin, band_held)
     # keep every pair of each vehicle with a threat (a is sorted)
     keep = np.zeros(P, np.bool_)
     nv = 0

@@ -16,6 +16,7 @@ from numba import njit
 
 from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
 from executor.level2.evasion_kernels import object_reach as _object_reach
+from executor.level2.evasion_kernels import threat_flags as _threat_flags
 from executor.level2.evasion_kernels import threatened as _threatened
 from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
 
@@ -24,10 +25,14 @@ from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
 #: (bench/avoidance_bench.py, pair-search table)
 BRUTE_MAX_PAIRS = 6000
 
+_F64 = np.dtype(np.float64)
+
 
 def as_f64(x: object, shape: tuple[int, ...]) -> np.ndarray:
     """x as a C-contiguous float64 array of ``shape``: a scalar repeated, an array of that
     shape as it is (no copy when it already is one), anything else broadcast."""
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == shape and x.flags.c_contiguous:
+        return x                                   # the usual case, checked first
     a = np.asarray(x, dtype=float)
     if a.shape == shape:
         return a if a.flags.c_contiguous else np.ascontiguousarray(a)
@@ -1058,21 +1063,46 @@ def feed_forward(pv: np.ndarray, i: np.ndarray, j: np.ndarray, target: np.ndarra
 
 
 @njit(cache=True)
+def _evasion_pairs(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
+                   max_accel: np.ndarray, po: np.ndarray, vo: np.ndarray, orad: np.ndarray,
+                   ov: np.ndarray, cap: np.ndarray, H: float, margin: float, hold: float,
+                   brute_max_pairs: int):
+    """The pairs within the evasion's reach (``object_reach``, ``candidate_pairs`` over the
+    controlled vehicles)."""
+    if po.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ra, rb = _object_reach(v, ctrl, danger, max_accel, vo, orad, H, margin, hold)
+    a, j, _ = candidate_pairs(p, po, ov, ra, rb, cap, ctrl, brute_max_pairs)
+    return a, j
+
+
+@njit(cache=True)
+def evasion_any_threat(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
+                       max_accel: np.ndarray, po: np.ndarray, vo: np.ndarray,
+                       orad: np.ndarray, ov: np.ndarray, cap: np.ndarray, was: np.ndarray,
+                       H: float, margin: float, hold: float, brute_max_pairs: int) -> bool:
+    """Some pair of ``evasion_threats`` threatens (``threat_flags``): the question of most
+    steps, answered without building the threatened vehicles' arrays."""
+    a, j = _evasion_pairs(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap, H, margin,
+                          hold, brute_max_pairs)
+    thr = _threat_flags(a, j, p, v, po, vo, danger, orad, was, H, margin, margin + hold)[4]
+    for q in range(thr.shape[0]):
+        if thr[q]:
+            return True
+    return False
+
+
+@njit(cache=True)
 def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
                     max_accel: np.ndarray, po: np.ndarray, vo: np.ndarray, orad: np.ndarray,
                     ov: np.ndarray, cap: np.ndarray, was: np.ndarray, extra: np.ndarray,
                     H: float, margin: float, hold: float, brute_max_pairs: int):
     """The last-resort evasion's trigger in one call (executor/level2/evasion.py,
-    ``evasion_accel``): the pairs within the evasion's reach (``object_reach``,
-    ``candidate_pairs`` over the controlled vehicles) and ``threatened`` over them (hold
-    band ``margin + hold`` while evading). Returns (a, j, vehicles, starts, d, w, bound,
-    dmin, idx): the pairs, then ``threatened``'s arrays."""
-    if po.shape[0] == 0:
-        a = np.zeros(0, np.int64)
-        j = np.zeros(0, np.int64)
-    else:
-        ra, rb = _object_reach(v, ctrl, danger, max_accel, vo, orad, H, margin, hold)
-        a, j, _ = candidate_pairs(p, po, ov, ra, rb, cap, ctrl, brute_max_pairs)
+    ``evasion_accel``): the pairs within the evasion's reach (``_evasion_pairs``) and
+    ``threatened`` over them (hold band ``margin + hold`` while evading). Returns (a, j,
+    vehicles, starts, d, w, bound, dmin, idx): the pairs, then ``threatened``'s arrays."""
+    a, j = _evasion_pairs(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap, H, margin,
+                          hold, brute_max_pairs)
     vehicles, starts, d, w, bound, dmin, idx = _threatened(a, j, p, v, po, vo, danger, orad,
                                                            was, H, margin, margin + hold,
                                                            extra)

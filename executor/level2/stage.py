@@ -416,8 +416,8 @@ class Level2Stage:
         """
         t = float(t)
         n = self.n
-        p = np.asarray(p, float)
-        v = np.asarray(v, float)
+        p = np.ascontiguousarray(p, float)         # one copy here, none in the kernels
+        v = np.ascontiguousarray(v, float)
         inworld = np.ones(n, bool) if active is None else np.asarray(active, bool)
         m = 0 if uo_p is None else int(np.asarray(uo_p).shape[0])
         uo_p = np.zeros((0, 2)) if uo_p is None else np.asarray(uo_p, float)
@@ -429,7 +429,11 @@ class Level2Stage:
         st, members, controlled, coupling = self._topology(t, p, inworld, events)
         override, reset = self._uncontrolled(v, st, controlled)
         objects = self._sense(t, p, v, inworld, upres, uo_p, members, controlled, st)
-        vr = None if v_ref is None else np.array(np.broadcast_to(np.asarray(v_ref, float), (n, 2)))
+        vr = None
+        if v_ref is not None:
+            vr = np.array(v_ref, float)
+            if vr.shape != (n, 2):
+                vr = np.array(np.broadcast_to(vr, (n, 2)))
         fleet = FleetView(t, p, v, vr, controlled, members, self._row.get(self.topology.rv, 0),
                           self._topo_W)
         out = self.policy.react(fleet, objects)

@@ -1,6 +1,7 @@
 """The predictive policy's per-step prelude (executor/level2/kernels.py ``policy_prelude``:
-the cooperative objects, whether the map must be searched, the quiet-step test) against the
-numpy definitions of tests/avoidance/av_reference.py and tests/level2/l2_reference.py on
+the cooperative objects, whether the map must be searched, the quiet-step test) and the
+evasion's cheap trigger (``evasion_any_threat``) against the numpy definitions of
+tests/avoidance/av_reference.py and tests/level2/l2_reference.py, or the full trigger, on
 random scenes: flags exactly, every outcome seen."""
 
 from __future__ import annotations
@@ -73,3 +74,27 @@ def test_policy_prelude_matches_the_reference() -> None:
         assert quiet == want_quiet, trial
         seen.add((search, quiet))
     assert seen == {(False, False), (False, True), (True, False)}
+
+
+def test_evasion_any_threat_answers_what_evasion_threats_finds() -> None:
+    # the cheap question and the full trigger agree on random scenes, both outcomes seen
+    rng = np.random.default_rng(5)
+    seen = set()
+    for _ in range(400):
+        n, m = int(rng.integers(1, 8)), int(rng.integers(0, 8))
+        spread = float(rng.choice([4.0, 20.0, 80.0]))
+        p, v = rng.uniform(0, spread, (n, 2)), rng.normal(0, 1.0, (n, 2))
+        po, vo = rng.uniform(-5, spread + 5, (m, 2)), rng.normal(0, 1.5, (m, 2))
+        ov = np.where(rng.random(m) < 0.3, rng.integers(0, n, m), -1).astype(np.int64)
+        ctrl = rng.random(n) < 0.85
+        ctrl[0] = True
+        danger, amax, orad = rng.uniform(0.5, 1.0, n), rng.uniform(1.0, 4.0, n), rng.uniform(0.3, 0.7, m)
+        cap, was = rng.uniform(10.0, 30.0, n), rng.random(n) < 0.2
+        consts = (1.0, 0.1, 0.1, kernels.BRUTE_MAX_PAIRS)
+        got = kernels.evasion_any_threat(p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was,
+                                         *consts)
+        full = kernels.evasion_threats(p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was,
+                                       np.zeros(n, bool), *consts)
+        assert got == (len(full[2]) > 0)
+        seen.add(got)
+    assert seen == {True, False}
