@@ -36,6 +36,7 @@ class AlphaBetaEstimator:
         self._t = np.zeros(0)
         self._n = np.zeros(0, dtype=np.int64)
         self._rows = np.zeros(0, dtype=np.int64)     # rows of an unchanged id list
+        self._src: Any = None                          # the id sequence of the last update
 
     @classmethod
     def for_noise(cls, sensor_noise_m: float, dt: float) -> AlphaBetaEstimator:
@@ -62,6 +63,7 @@ class AlphaBetaEstimator:
         from executor.level2.kernels import alpha_beta_update
 
         pos = np.ascontiguousarray(positions, dtype=float)
+        self._src = ids
         ids = list(ids)
         if ids == self._ids:
             rows = self._rows
@@ -75,3 +77,11 @@ class AlphaBetaEstimator:
         self._x, self._v, self._t, self._n = alpha_beta_update(
             self._x, self._v, self._t, self._n, rows, pos, float(t), self.alpha, self.beta)
         return self._x.copy(), self._v.copy()
+
+    def state_for(self, ids: Sequence[Any]) -> tuple[np.ndarray, ...] | None:
+        """The filter's state (x, v, tl, cnt), one row per object of ``ids`` in order, to be
+        updated in place (executor/level2/kernels.py ``sense_step``), when ``ids`` is the
+        very sequence object of the last update and its objects are 2-D; None otherwise."""
+        if ids is not self._src or self._x.shape != (len(self._ids), 2):
+            return None
+        return self._x, self._v, self._t, self._n

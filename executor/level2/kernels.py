@@ -674,35 +674,81 @@ def alpha_beta_update(x: np.ndarray, v: np.ndarray, tl: np.ndarray, cnt: np.ndar
     tn = np.empty(m)
     nn = np.empty(m, np.int64)
     for k in range(m):
-        r0 = rows[k]
-        if r0 < 0:
-            for c in range(d):
-                xn[k, c] = pos[k, c]
-                vn[k, c] = 0.0
-            tn[k] = t
-            nn[k] = 1
-            continue
-        dt = t - tl[r0]
-        tn[k] = tl[r0]
-        nn[k] = cnt[r0]
-        if not dt > 0:
-            for c in range(d):
-                xn[k, c] = x[r0, c]
-                vn[k, c] = v[r0, c]
-            continue
-        g = beta / dt
-        for c in range(d):
-            if cnt[r0] == 1:
-                vn[k, c] = (pos[k, c] - x[r0, c]) / dt
-                xn[k, c] = pos[k, c]
-            else:
-                xp = v[r0, c] * dt + x[r0, c]
-                r = pos[k, c] - xp
-                vn[k, c] = v[r0, c] + g * r
-                xn[k, c] = xp + alpha * r
-        tn[k] = t
-        nn[k] = cnt[r0] + 1
+        _alpha_beta_one(x, v, tl, cnt, rows[k], pos, k, xn, vn, tn, nn, k, t, alpha, beta)
     return xn, vn, tn, nn
+
+
+@njit(cache=True, inline="always")
+def _alpha_beta_one(x: np.ndarray, v: np.ndarray, tl: np.ndarray, cnt: np.ndarray, r0: int,
+                    pos: np.ndarray, kp: int, xn: np.ndarray, vn: np.ndarray, tn: np.ndarray,
+                    nn: np.ndarray, k: int, t: float, alpha: float, beta: float) -> None:
+    """``alpha_beta_update`` of one object: previous row r0 (-1: new) of (x, v, tl, cnt),
+    sensed position pos[kp], new state into row k of (xn, vn, tn, nn); the new arrays may
+    be the old ones when k == r0 (every old value is read before its row is written)."""
+    d = pos.shape[1]
+    if r0 < 0:
+        for c in range(d):
+            xn[k, c] = pos[kp, c]
+            vn[k, c] = 0.0
+        tn[k] = t
+        nn[k] = 1
+        return
+    dt = t - tl[r0]
+    tn[k] = tl[r0]
+    nn[k] = cnt[r0]
+    if not dt > 0:
+        for c in range(d):
+            xn[k, c] = x[r0, c]
+            vn[k, c] = v[r0, c]
+        return
+    g = beta / dt
+    for c in range(d):
+        if cnt[r0] == 1:
+            vn[k, c] = (pos[kp, c] - x[r0, c]) / dt
+            xn[k, c] = pos[kp, c]
+        else:
+            xp = v[r0, c] * dt + x[r0, c]
+            r = pos[kp, c] - xp
+            vn[k, c] = v[r0, c] + g * r
+            xn[k, c] = xp + alpha * r
+    tn[k] = t
+    nn[k] = cnt[r0] + 1
+
+
+@njit(cache=True)
+def sense_step(p: np.ndarray, uo_p: np.ndarray, vrow: np.ndarray, urow: np.ndarray,
+               draws: np.ndarray, v: np.ndarray, ov: np.ndarray, comms: np.ndarray,
+               sensed: np.ndarray, x: np.ndarray, ve: np.ndarray, tl: np.ndarray,
+               cnt: np.ndarray, t: float, alpha: float, beta: float, uses_v: bool):
+    """The Level 2 stage's sensing of one step in one call (executor/level2/stage.py,
+    ``_sense``) for an unchanged set of sensed objects: the sensed positions (vehicles
+    ``vrow`` then UOs ``urow``, plus the noise ``draws`` (M, 2), or none when it has no
+    rows) and, with ``uses_v``, the velocities: broadcast by the members (``comms``: v of
+    vehicle ov), estimated for the objects ``sensed`` by the alpha-beta filter whose state
+    (x, ve, tl, cnt), one row per sensed object in order, is updated in place
+    (``alpha_beta_update`` with rows 0..S-1). Returns (p_obj (M, 2), v_est (M, 2) or (0, 2))."""
+    nv, nu = vrow.shape[0], urow.shape[0]
+    m = nv + nu
+    po = np.empty((m, 2))
+    for k in range(nv):
+        po[k, 0], po[k, 1] = p[vrow[k], 0], p[vrow[k], 1]
+    for k in range(nu):
+        po[nv + k, 0], po[nv + k, 1] = uo_p[urow[k], 0], uo_p[urow[k], 1]
+    if draws.shape[0]:
+        for k in range(m):
+            po[k, 0] = po[k, 0] + draws[k, 0]
+            po[k, 1] = po[k, 1] + draws[k, 1]
+    if not uses_v or m == 0:
+        return po, np.zeros((0, 2))
+    vest = np.zeros((m, 2))
+    for k in range(m):
+        if comms[k]:
+            vest[k, 0], vest[k, 1] = v[ov[k], 0], v[ov[k], 1]
+    for s in range(sensed.shape[0]):
+        kp = sensed[s]
+        _alpha_beta_one(x, ve, tl, cnt, s, po, kp, x, ve, tl, cnt, s, t, alpha, beta)
+        vest[kp, 0], vest[kp, 1] = ve[s, 0], ve[s, 1]
+    return po, vest
 
 
 # ============================================================ reaction events

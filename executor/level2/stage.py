@@ -29,6 +29,9 @@ from formats.roles import edge_text, select_reference_vehicle
 
 __all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM", "WEIGHT_BINS_PER_OCTAVE"]
 
+_NO_ROWS = np.zeros((0, 2))
+_NO_FILTER = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
+
 #: The stage's noise generator is ``default_rng([mission.seed, LEVEL2_RNG_STREAM])``.
 LEVEL2_RNG_STREAM = 2
 #: Pair keys of the certificate cache: vehicle row * _ID_SPAN + object id.
@@ -420,7 +423,7 @@ class Level2Stage:
         v = np.ascontiguousarray(v, float)
         inworld = np.ones(n, bool) if active is None else np.asarray(active, bool)
         m = 0 if uo_p is None else int(np.asarray(uo_p).shape[0])
-        uo_p = np.zeros((0, 2)) if uo_p is None else np.asarray(uo_p, float)
+        uo_p = np.zeros((0, 2)) if uo_p is None else np.ascontiguousarray(uo_p, float)
         upres = np.ones(m, bool) if uo_present is None else np.asarray(uo_present, bool)
         if m != len(self.uo_ids) or upres.shape != (m,):
             raise ValueError(f"uo_p / uo_present must have one row per mission UO "
@@ -550,6 +553,22 @@ class Level2Stage:
             self._sense_key, self._sense_layout = key, self._layout(inworld, upres, members,
                                                                     controlled, st)
         vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = self._sense_layout
+        uses_v = self.policy.uses_velocities
+        est = self.estimator.state_for(self._sensed_ids) if uses_v else None
+        if est is not None or not uses_v:
+            # the same objects as the last step: one compiled call
+            from executor.level2.kernels import sense_step
+
+            mo = len(vrow) + len(urow)
+            draws = (self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 and mo
+                     else _NO_ROWS)
+            x, xv, tl, cnt = est if est is not None else _NO_FILTER
+            p_obj, ve = sense_step(p, uo_p, self._vrow64, self._urow64, draws, v, self._ov64,
+                                   comms, self._sensed64, x, xv, tl, cnt, t,
+                                   self.estimator.alpha, self.estimator.beta,
+                                   uses_v and est is not None)
+            return SensedObjects(oids, p_obj, ve if len(ve) else None, orad, isveh, ov,
+                                 coupled)
         p_obj = np.concatenate([p[vrow], uo_p[urow]]) if len(urow) else p[vrow]
         if self.noise > 0 and len(p_obj):
             p_obj = p_obj + self.rng.normal(0.0, self.noise, p_obj.shape)
@@ -576,6 +595,8 @@ class Level2Stage:
         comms = np.r_[members[vrow] & ~st.broken[vrow], np.zeros(len(urow), bool)]
         sensed = np.flatnonzero(~comms)
         self._sensed_ids = oids[sensed].tolist()
+        self._vrow64, self._urow64 = vrow.astype(np.int64), urow.astype(np.int64)
+        self._ov64, self._sensed64 = ov.astype(np.int64), sensed.astype(np.int64)
         return vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed
 
 

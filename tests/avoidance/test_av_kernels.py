@@ -380,3 +380,40 @@ def test_policy_reactions_match_the_reference() -> None:
                                                         amax, 0.6, 0.7, 0.25),
                                    rtol=ref.RTOL, atol=ref.ATOL)
     assert seen == {(False, False), (True, False), (True, True)}
+
+
+def test_sense_step_matches_gather_noise_and_the_filter() -> None:
+    # the stage's one-call sensing over 40 steps of moving objects: positions gathered and
+    # noised, member velocities broadcast, the others filtered in place; against the numpy
+    # gather and the reference filter
+    rng = np.random.default_rng(8)
+    n, mu = 5, 4
+    vrow, urow = np.array([0, 1, 3, 4]), np.array([0, 2, 3])
+    ov = np.r_[vrow, -np.ones(len(urow), np.int64)].astype(np.int64)
+    comms = np.r_[True, True, False, True, np.zeros(len(urow), bool)]
+    sensed = np.flatnonzero(~comms).astype(np.int64)
+    est = AlphaBetaEstimator(0.6, 0.25)
+    want_f = ref.AlphaBeta(0.6, 0.25)
+    ids = [10 + int(k) for k in sensed]
+    for step in range(40):
+        t = 0.02 * step
+        p, v = rng.uniform(0, 20, (n, 2)), rng.normal(0, 1, (n, 2))
+        uo_p = rng.uniform(0, 20, (mu, 2))
+        draws = rng.normal(0, 0.05, (len(vrow) + len(urow), 2))
+        if step == 0:                            # the first sample by the estimator itself
+            est.update(t, ids, (np.r_[p[vrow], uo_p[urow]] + draws)[sensed])
+            state = est.state_for(ids)
+            assert state is not None and est.state_for(list(ids)) is None
+            x, xv, tl, cnt = state
+            want_f.update(t, ids, (np.r_[p[vrow], uo_p[urow]] + draws)[sensed])
+            continue
+        po, ve = kernels.sense_step(p, uo_p, vrow, urow, draws, v, ov, comms, sensed, x, xv, tl,
+                                    cnt, t, 0.6, 0.25, True)
+        want_p = np.r_[p[vrow], uo_p[urow]] + draws
+        assert np.array_equal(po, want_p)
+        _, wv = want_f.update(t, ids, want_p[sensed])
+        assert np.array_equal(ve[comms], v[ov[comms]])
+        np.testing.assert_allclose(ve[sensed], wv, rtol=ref.RTOL, atol=ref.ATOL)
+    po, ve = kernels.sense_step(p, uo_p, vrow, urow, np.zeros((0, 2)), v, ov, comms, sensed, x,
+                                xv, tl, cnt, 1.0, 0.6, 0.25, False)
+    assert np.array_equal(po, np.r_[p[vrow], uo_p[urow]]) and ve.shape == (0, 2)
