@@ -1197,3 +1197,47 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
                                danger, max_accel, H, gap_factor, eps, evasion, evade_h,
                                evade_margin, evade_hold)
     return coop, cpl, search, quiet
+
+
+# ============================================================ the certificate cache
+
+
+@njit(cache=True)
+def cert_key(i: np.ndarray, j: np.ndarray, oids: np.ndarray, added: np.ndarray,
+             wbin: np.ndarray, id_span: int, prev: np.ndarray, has_prev: bool):
+    """The certificate cache's key of K reactions (executor/level2/stage.py, ``_stabilise``):
+    their pair keys i id_span + oids[j] (sorted, as the reactions are), then ``added`` and
+    the weight bins ``wbin``, as one (3K,) int64 array; and whether it equals ``prev`` (when
+    ``has_prev``)."""
+    k = i.shape[0]
+    key = np.empty(3 * k, np.int64)
+    for q in range(k):
+        key[q] = i[q] * id_span + oids[j[q]]
+        key[k + q] = 1 if added[q] else 0
+        key[2 * k + q] = wbin[q]
+    same = has_prev and prev.shape[0] == 3 * k
+    if same:
+        for q in range(3 * k):
+            if key[q] != prev[q]:
+                same = False
+                break
+    return key, same
+
+
+@njit(cache=True)
+def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, unseen: float):
+    """The weight factor of each pair key in ``pair``: the decided one where the pair is
+    among the sorted ``known`` keys, ``unseen`` elsewhere; and whether every factor is 1."""
+    k = pair.shape[0]
+    fac = np.empty(k)
+    one = True
+    for q in range(k):
+        f = unseen
+        if known.shape[0]:
+            r = np.searchsorted(known, pair[q])
+            if r < known.shape[0] and known[r] == pair[q]:
+                f = fac_known[r]
+        fac[q] = f
+        if f != 1.0:
+            one = False
+    return fac, one

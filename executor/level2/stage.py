@@ -30,6 +30,7 @@ from formats.roles import edge_text, select_reference_vehicle
 __all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM", "WEIGHT_BINS_PER_OCTAVE"]
 
 _NO_ROWS = np.zeros((0, 2))
+_NO_KEY = np.zeros(0, np.int64)
 _NO_FILTER = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
 
 #: The stage's noise generator is ``default_rng([mission.seed, LEVEL2_RNG_STREAM])``.
@@ -193,7 +194,7 @@ class Level2Stage:
             rv = "auto"
         self.topology = TopologyState.create(mids, edges, rv, file=str(mission.source))
         self._prev_controlled = np.zeros(n, bool)
-        self._cert_key: bytes | None = None
+        self._cert_key: np.ndarray | None = None     # the key of the last decision
         self._cert_pairs = np.zeros(0, np.int64)      # decided pairs (i * _ID_SPAN + id), sorted
         self._cert_fac = np.zeros(0)                  # their weight factors
         self._cert_action = "as_requested"
@@ -354,16 +355,19 @@ class Level2Stage:
         computed when the reacting pairs (or their weights' bins) change, at most every
         CERT_MIN_INTERVAL_S; otherwise the last decision (a factor per pair) applies: one
         comparison of the pair keys, no per-pair Python."""
+        from executor.level2 import kernels as k
+
         if len(r) == 0:
-            self._cert_key = b""
+            self._cert_key = _NO_KEY
             self._cert_pairs, self._cert_fac = np.zeros(0, np.int64), np.zeros(0)
             return r
         wbin = np.floor(np.log2(np.maximum(r.w, 1e-12)) * WEIGHT_BINS_PER_OCTAVE).astype(np.int64)
-        jid = oids[r.j].astype(np.int64)
-        pair = r.i.astype(np.int64) * _ID_SPAN + jid           # sorted: r is sorted by (i, j)
-        key = np.concatenate([pair, r.added.astype(np.int64), wbin]).tobytes()
-        due = t - self._cert_t >= CERT_MIN_INTERVAL_S or self._cert_key is None
-        if key != self._cert_key and due:
+        prev = self._cert_key
+        key, same = k.cert_key(r.i, r.j, np.ascontiguousarray(oids, np.int64), r.added, wbin,
+                               _ID_SPAN, _NO_KEY if prev is None else prev, prev is not None)
+        pair = key[:len(r)]                                      # sorted: r is sorted by (i, j)
+        due = t - self._cert_t >= CERT_MIN_INTERVAL_S or prev is None
+        if not same and due:
             self._cert_t = t
             out, ev = stabilise_reactions(r, certify, coupling, self.gains,
                                           object_vehicle_index=ov_ctrl, t=t, ids=self.ids)
@@ -380,19 +384,15 @@ class Level2Stage:
             self._cert_pairs = kept[order]
             self._cert_fac = out.w[order] / np.maximum(w_in, 1e-300)
             self._cert_key = key
+            same = True
             if not ev:
                 return r
         # the decided factor of each pair; pairs the last decision did not see are applied
         # as requested between certificates (safety first), dropped right after one
-        unseen = 1.0 if key != self._cert_key else 0.0
-        pos = np.searchsorted(self._cert_pairs, pair)
-        known = pos < len(self._cert_pairs)
-        known[known] = self._cert_pairs[pos[known]] == pair[known]
-        fac = np.where(known, self._cert_fac[np.minimum(pos, max(len(self._cert_fac) - 1, 0))]
-                       if len(self._cert_fac) else unseen, unseen)
-        keep = fac > 0
-        if keep.all() and np.all(fac == 1.0):
+        fac, one = k.cert_factors(pair, self._cert_pairs, self._cert_fac, 0.0 if same else 1.0)
+        if one:
             return r
+        keep = fac > 0
         return replace(r, w=r.w * fac).select(keep)
 
     # ------------------------------------------------------------------ the step

@@ -417,3 +417,35 @@ def test_sense_step_matches_gather_noise_and_the_filter() -> None:
     po, ve = kernels.sense_step(p, uo_p, vrow, urow, np.zeros((0, 2)), v, ov, comms, sensed, x,
                                 xv, tl, cnt, 1.0, 0.6, 0.25, False)
     assert np.array_equal(po, np.r_[p[vrow], uo_p[urow]]) and ve.shape == (0, 2)
+
+
+def test_certificate_cache_key_and_factors_match_their_definitions() -> None:
+    # the key: pair keys, added flags, weight bins concatenated; equal to the previous key
+    # exactly when the bytes are; the factors: the decided factor of a known pair, else the
+    # unseen one
+    from executor.level2.reactions import PAIR_ID_SPAN
+
+    rng = np.random.default_rng(12)
+    prev = None
+    for trial in range(300):
+        k = int(rng.integers(0, 6))
+        cells = np.sort(rng.choice(24, k, replace=False))   # unique (i, j), sorted
+        i, j = (cells // 6).astype(np.int64), (cells % 6).astype(np.int64)
+        oids = (np.arange(6) * 7 + 3).astype(np.int64)
+        added = rng.random(k) < 0.5
+        wbin = rng.integers(-3, 3, k).astype(np.int64)
+        want = np.concatenate([i * PAIR_ID_SPAN + oids[j], added.astype(np.int64), wbin])
+        key, same = kernels.cert_key(i, j, oids, added, wbin, PAIR_ID_SPAN,
+                                     np.zeros(0, np.int64) if prev is None else prev,
+                                     prev is not None)
+        assert np.array_equal(key, want)
+        assert same == (prev is not None and prev.tobytes() == want.tobytes())
+        prev = want if trial % 3 else prev             # repeats, changes and a fresh start
+        known = np.sort(rng.choice(want[:k], int(rng.integers(0, k + 1)), replace=False)) \
+            if k else np.zeros(0, np.int64)
+        fk = rng.choice([0.0, 0.5, 1.0], len(known))
+        unseen = float(rng.choice([0.0, 1.0]))
+        fac, one = kernels.cert_factors(key[:k], known, fk, unseen)
+        lut = dict(zip(known.tolist(), fk.tolist()))
+        wf = np.array([lut.get(q, unseen) for q in key[:k].tolist()])
+        assert np.array_equal(fac, wf) and one == bool(np.all(wf == 1.0))
