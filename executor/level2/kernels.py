@@ -1164,15 +1164,17 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
                    check_quiet: bool, alert: np.ndarray, coop_radius: float, cap: np.ndarray,
                    H: float, gap_factor: float, eps: float, evasion: bool, moving_speed: float,
                    stopped_deviation: float, evade_h: float, evade_margin: float,
-                   evade_hold: float):
+                   evade_hold: float, evading: np.ndarray, brute_max_pairs: int):
     """The predictive policy's first questions of a step in one call
     (executor/level2/predictive.py, ``react``): the cooperative objects and their coupling
     (``cooperative``); whether the map's elements must be searched (``map_kind`` 0: no map,
     1: bounds only, searched unless every controlled vehicle's ``map_reach`` lies inside
-    ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); and, with ``check_quiet`` and no
+    ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); with ``check_quiet`` and no
     search needed, whether the step is quiet (no controlled vehicle or no object, or
-    ``quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows).
-    Returns (coop, coupled, search the map, quiet)."""
+    ``quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows); and,
+    with ``evasion`` on a step that is not quiet, whether an object threatens a controlled
+    vehicle (``evasion_any_threat``; ``evading``: the vehicles evading at the last step).
+    Returns (coop, coupled, search the map, quiet, threat)."""
     coop, cpl = cooperative(coupled, ov, v, v_ref, paper, dodging_mps)
     n = p.shape[0]
     any_ctrl = False
@@ -1196,7 +1198,11 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
             quiet = quiet_step(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, coop_radius, cap,
                                danger, max_accel, H, gap_factor, eps, evasion, evade_h,
                                evade_margin, evade_hold)
-    return coop, cpl, search, quiet
+    threat = False
+    if evasion and not quiet and any_ctrl:
+        threat = evasion_any_threat(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap,
+                                    evading, evade_h, evade_margin, evade_hold, brute_max_pairs)
+    return coop, cpl, search, quiet, threat
 
 
 # ============================================================ the certificate cache

@@ -298,7 +298,7 @@ class PredictivePolicy:
         else predicted; side-steps kept off the map; squeezes resolved; the feed-forward of
         each side-step; the last-resort evasion."""
         events: list[dict] = []
-        coop, coupled, search, quiet = self._prelude(fleet, objects)
+        coop, coupled, search, quiet, threat = self._prelude(fleet, objects)
         controlled = fleet.controlled
         near = self._near_map(fleet.p, fleet.v, controlled) if search else None
         if near is None and (quiet or (search and self._quiet(fleet, objects, coop))):
@@ -316,7 +316,11 @@ class PredictivePolicy:
             self._blocked_events(fleet.t, blocked, r, objects.ids, events)
         accel = self._feed_forward(fleet.p, r, coupled)
         evade = reset = None
-        if self.evasion and objects.v is not None:
+        if (self.evasion and objects.v is not None and near is None and not threat
+                and not self._evading.any()):
+            # no object threatens, nobody evades: the evasion would find nothing to do
+            self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
+        elif self.evasion and objects.v is not None:
             evade, reset = self._evade(fleet, objects, near, events)
         return PolicyOutput(r, coupled=coupled, accel=accel, override=evade, reset=reset,
                             events=events)
@@ -328,7 +332,7 @@ class PredictivePolicy:
                     or self._evading.any() or self._evasion_blocked.any())
 
     def _prelude(self, fleet: FleetView, objects: SensedObjects):
-        """(coop, coupled, search the map, quiet) of ``kernels.policy_prelude``.
+        """(coop, coupled, search the map, quiet, threat) of ``kernels.policy_prelude``.
 
         coop: the objects reacted to by the paper's rule (controlled members: both react and
         both follow the formation; predicting neighbours 3 m apart makes reactions cascade
@@ -336,7 +340,8 @@ class PredictivePolicy:
         its formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
         non-cooperative object, its reactions anchored at i's own gap point (exogenous);
         search: the map's elements can be within reach (``_near_map``); quiet: when they
-        cannot, the step is quiet (``_quiet``)."""
+        cannot, the step is quiet (``_quiet``); threat: on a step that is not quiet, an
+        object threatens a controlled vehicle (the evasion's trigger, ``_evade``)."""
         from executor.level2 import kernels as k
         from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
 
@@ -361,7 +366,8 @@ class PredictivePolicy:
             f64(c.alert_radius, (n,)), float(self.cooperative_radius),
             f64(c.sensing_range, (n,)), float(self.params.horizon_s),
             1.0 + self._params_hold.margin, 1e-6, bool(self.evasion), MOVING_SPEED_MPS,
-            STOPPED_DEVIATION_MPS, EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
+            STOPPED_DEVIATION_MPS, EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M,
+            self._evading, k.BRUTE_MAX_PAIRS)
 
     def _quiet(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray) -> bool:
         """No reaction and no evasion can arise this step: nothing is held from the last

@@ -56,10 +56,11 @@ def test_policy_prelude_matches_the_reference() -> None:
         bounds = np.array([-20.0, -20.0, spread + float(rng.uniform(0, 40)), spread + 20.0])
         check, paper, evasion = bool(rng.random() < 0.8), bool(rng.random() < 0.8), True
         consts = (0.2, 0.5, 1.0, 0.1, 0.1)       # moving, stopped deviation, evasion H, margin, hold
-        coop, cpl, search, quiet = kernels.policy_prelude(
+        was = rng.random(n) < 0.2
+        coop, cpl, search, quiet, threat = kernels.policy_prelude(
             p, v, v_ref, po, ov, vo, orad, coupled, ctrl, paper, 0.5, map_kind, bounds,
             danger, gap, amax, 0.3, 2.0, check, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
-            *consts)
+            *consts, was, kernels.BRUTE_MAX_PAIRS)
         wc, wcpl = avref.cooperative(coupled, ov, v, v_ref if len(v_ref) else None, paper, 0.5)
         assert np.array_equal(coop, wc) and np.array_equal(cpl, wcpl), trial
         want_search = bool(ctrl.any()) and (map_kind == 2 or (map_kind == 1 and not ref.inside_bounds(
@@ -72,8 +73,13 @@ def test_policy_prelude_matches_the_reference() -> None:
                 p, v, vv, po, ov, vo, orad, wc, ctrl, alert, 1.0, cap, danger, amax, 3.0, 1.25,
                 1e-6, evasion, 1.0, 0.1, 0.1))
         assert quiet == want_quiet, trial
-        seen.add((search, quiet))
-    assert seen == {(False, False), (False, True), (True, False)}
+        want_threat = (not want_quiet and bool(ctrl.any()) and kernels.evasion_any_threat(
+            p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was, 1.0, 0.1, 0.1,
+            kernels.BRUTE_MAX_PAIRS))
+        assert threat == want_threat, trial
+        seen.add((search, quiet, threat))
+    assert seen >= {(False, False, False), (False, True, False), (True, False, False),
+                    (False, False, True)}
 
 
 def test_evasion_any_threat_answers_what_evasion_threats_finds() -> None:
