@@ -194,6 +194,11 @@ class Level2Stage:
             rv = "auto"
         self.topology = TopologyState.create(mids, edges, rv, file=str(mission.source))
         self._prev_controlled = np.zeros(n, bool)
+        self._prev_controlled_src: np.ndarray | None = None   # the array it was copied from
+        self._no_override = np.full((n, 2), np.nan)
+        self._no_override.setflags(write=False)
+        self._no_reset = np.zeros(n, bool)
+        self._no_reset.setflags(write=False)
         self._cert_key: np.ndarray | None = None     # the key of the last decision
         self._cert_pairs = np.zeros(0, np.int64)      # decided pairs (i * _ID_SPAN + id), sorted
         self._cert_fac = np.zeros(0)                  # their weight factors
@@ -530,16 +535,20 @@ class Level2Stage:
         """Accelerations of the uncontrolled vehicles (coast to rest when broken down,
         driven when running away, leaving or waiting) and the rows that regained control."""
         n = self.n
-        override = np.full((n, 2), np.nan)
         unc = ~controlled
+        override = self._no_override                 # read-only: nobody overridden
         if unc.any():
+            override = np.full((n, 2), np.nan)
             drive = unc & ~st.broken
             c = self.context
             a_drive = runaway_accel(v, st.drive_velocity, c.max_accel, c.max_speed, self.dt)
             a_coast = coast_accel(v, c.max_accel, self.dt)
             override[unc] = np.where(drive[unc, None], a_drive[unc], a_coast[unc])
+        if controlled is self._prev_controlled_src:
+            return override, self._no_reset         # the topology's same (read-only) rows
         reset = controlled & ~self._prev_controlled
         self._prev_controlled = controlled.copy()
+        self._prev_controlled_src = controlled if not controlled.flags.writeable else None
         return override, reset
 
     def _sense(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
