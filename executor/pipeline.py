@@ -174,11 +174,13 @@ class AvoidanceStage:
         self.l2, self.plan, self.ctrl, self.rec, self.rv0 = level2, plan, ctrl, rec, rv0
         self.mixes = bool(level2.policy.mixes_feed_forward)
         self._coupling: Any = None
+        # the formation's desired velocity of each vehicle at every control step
+        self.v_ref = np.asarray(plan.ref_v, float)[:, None, :] + np.asarray(plan.slot_v, float)
 
     def step(self, s: FleetState) -> None:
         n, k = s.n, s.k
         o = self.l2.step(s.t, s.A[:n, 0:2], s.A[:n, 3:5], None, s.uo_present, s.uo_p,
-                         v_ref=self.plan.ref_v[k] + self.plan.slot_v[k])
+                         v_ref=self.v_ref[k])
         if o.events:
             self.rec.write_events(s.t, o.events)
         if o.reset_controller.any():

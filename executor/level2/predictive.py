@@ -14,9 +14,11 @@ controller of a vehicle in imminent danger. docs/design.md explains each choice.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
+from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
 from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps, path_deficits
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
@@ -74,6 +76,7 @@ REACT_T_MIN_S = 0.25
 SQUEEZE_OBSTACLE_COST = 100.0
 
 _NO_KEYS = np.zeros(0, np.int64)
+_NO_ACCEL = np.zeros((0, 2))
 
 
 def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
@@ -292,6 +295,7 @@ class PredictivePolicy:
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
         self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
         self._bounds: np.ndarray | None = None        # the map's (x0, y0, x1, y1) [m]
+        self._kernels: Any = None                     # executor.level2.kernels, once imported
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
         """The step's reactions: members by the paper's rule (unless dodging), everything
@@ -305,7 +309,7 @@ class PredictivePolicy:
             # nothing within any reach, nothing held: the reactions are empty and the
             # evasion idle, as the full step below would find (its pair searches are empty)
             self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
-            return PolicyOutput(Reactions.empty(2), coupled=coupled, accel=np.zeros((0, 2)))
+            return PolicyOutput(Reactions.empty(2), coupled=coupled, accel=_NO_ACCEL)
         blocked: list = []
         if len(objects.ids) and controlled.any():
             r = self._reactions(fleet, objects, coop, coupled, near, blocked)
@@ -342,9 +346,11 @@ class PredictivePolicy:
         search: the map's elements can be within reach (``_near_map``); quiet: when they
         cannot, the step is quiet (``_quiet``); threat: on a step that is not quiet, an
         object threatens a controlled vehicle (the evasion's trigger, ``_evade``)."""
-        from executor.level2 import kernels as k
-        from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
+        k = self._kernels
+        if k is None:
+            from executor.level2 import kernels as k
 
+            self._kernels = k
         c, p, v = self.ctx, fleet.p, fleet.v
         n, m = len(p), len(objects.ids)
         f64 = k.as_f64
@@ -376,7 +382,6 @@ class PredictivePolicy:
         if self._holds():
             return False
         from executor.level2 import kernels as k
-        from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
 
         c, ctrl, p, v = self.ctx, fleet.controlled, fleet.p, fleet.v
         if not ctrl.any() or not len(objects.ids):
@@ -511,7 +516,6 @@ class PredictivePolicy:
         Reach: the longest side-step (two hold gaps, from any point of the predicted path
         up to the horizon), a squeeze's path over the horizon, and the evasion's reach."""
         from executor.level2 import kernels as k
-        from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
         from executor.level2.kernels import as_f64 as _f64
 
         c = self.ctx

@@ -61,6 +61,14 @@ class Reactions:
 
     @classmethod
     def empty(cls, dim: int = 2) -> Reactions:
+        """No reactions (one shared instance per dimension: its arrays are empty)."""
+        e = _EMPTY.get(dim)
+        if e is None:
+            e = _EMPTY[dim] = cls._empty(dim)
+        return e
+
+    @classmethod
+    def _empty(cls, dim: int) -> Reactions:
         z = np.zeros(0)
         zi = np.zeros(0, dtype=np.intp)
         zd = np.zeros((0, dim))
@@ -82,6 +90,8 @@ class Reactions:
         m = ~self.added & (ov[self.j] >= 0)
         return np.stack([self.i[m], ov[self.j[m]]], axis=1)
 
+
+_EMPTY: dict[int, Reactions] = {}
 
 _FIELDS = ("i", "j", "target", "disp", "w", "added", "target_v", "dist", "inside", "t_ca",
            "miss")

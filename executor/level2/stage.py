@@ -31,6 +31,8 @@ __all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM", 
 
 _NO_ROWS = np.zeros((0, 2))
 _NO_KEY = np.zeros(0, np.int64)
+#: per fleet size, the read-only (N, 2) NaN overrides of a step that overrides nobody
+_NO_OVERRIDE: dict[int, np.ndarray] = {}
 _NO_FILTER = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
 
 #: The stage's noise generator is ``default_rng([mission.seed, LEVEL2_RNG_STREAM])``.
@@ -89,7 +91,10 @@ class Level2Output:
     def overrides(self) -> np.ndarray:
         """(N, 2) commands that bypass the controller this step [m/s^2]: ``override_accel``
         for the uncontrolled vehicles, ``evade_accel`` where a controlled vehicle evades;
-        NaN rows where the controller's command is applied."""
+        NaN rows where the controller's command is applied (read-only when nobody is)."""
+        if self.override_accel is _NO_OVERRIDE.get(len(self.controlled)) and (
+                self.evade_accel is None):
+            return self.override_accel               # read-only NaN rows: nobody overridden
         over = np.where(self.controlled[:, None], np.nan, self.override_accel)
         if self.evade_accel is not None:
             ev = ~np.isnan(self.evade_accel[:, 0])
@@ -195,10 +200,12 @@ class Level2Stage:
         self.topology = TopologyState.create(mids, edges, rv, file=str(mission.source))
         self._prev_controlled = np.zeros(n, bool)
         self._prev_controlled_src: np.ndarray | None = None   # the array it was copied from
-        self._no_override = np.full((n, 2), np.nan)
+        self._no_override = _NO_OVERRIDE.setdefault(n, np.full((n, 2), np.nan))
         self._no_override.setflags(write=False)
         self._no_reset = np.zeros(n, bool)
         self._no_reset.setflags(write=False)
+        self._all_in = np.ones(n, bool)               # every vehicle in the world
+        self._all_in.setflags(write=False)
         self._cert_key: np.ndarray | None = None     # the key of the last decision
         self._cert_pairs = np.zeros(0, np.int64)      # decided pairs (i * _ID_SPAN + id), sorted
         self._cert_fac = np.zeros(0)                  # their weight factors
@@ -426,7 +433,7 @@ class Level2Stage:
         n = self.n
         p = np.ascontiguousarray(p, float)         # one copy here, none in the kernels
         v = np.ascontiguousarray(v, float)
-        inworld = np.ones(n, bool) if active is None else np.asarray(active, bool)
+        inworld = self._all_in if active is None else np.asarray(active, bool)
         m = 0 if uo_p is None else int(np.asarray(uo_p).shape[0])
         uo_p = np.zeros((0, 2)) if uo_p is None else np.ascontiguousarray(uo_p, float)
         upres = np.ones(m, bool) if uo_present is None else np.asarray(uo_present, bool)
@@ -455,7 +462,7 @@ class Level2Stage:
         r = self._stabilise(t, r0, coupling, coupled, oids, events)
         accel = _rows_of(r0, r, out.accel)
         events.extend(self.tracker.update(t, r, self.ids, oids.tolist()))
-        if len(r):
+        if len(r) and not r.added.all():
             rp = r.replaced_pairs(coupled)
             if len(rp):
                 W = np.array(coupling.W)
