@@ -461,7 +461,7 @@ class Level2Stage:
         r0 = out.reactions
         r = self._stabilise(t, r0, coupling, coupled, oids, events)
         accel = _rows_of(r0, r, out.accel)
-        events.extend(self.tracker.update(t, r, self.ids, oids.tolist()))
+        events.extend(self.tracker.update(t, r, self.ids, self._oids_list))
         if len(r) and not r.added.all():
             rp = r.replaced_pairs(coupled)
             if len(rp):
@@ -491,7 +491,7 @@ class Level2Stage:
         self.last_status = st
         prev = self._topo_in
         steady = (prev is not None and st is prev[0] and self.topology is prev[1]
-                  and np.array_equal(inworld, prev[2]))
+                  and (inworld is prev[2] or np.array_equal(inworld, prev[2])))
         if not steady:
             self._apply_faults(t, p, st, events)
         self._comm_range_discards(t, p, events)
@@ -506,7 +506,8 @@ class Level2Stage:
         controlled = members & ~st.runaway & ~st.broken & ~st.departed & ~st.waiting & inworld
         controlled.setflags(write=False)
         coupling = self._coupling_for(t, ~controlled & members, events)
-        self._topo_in = (st, self.topology, inworld.copy())
+        self._topo_in = (st, self.topology,
+                         inworld if not inworld.flags.writeable else inworld.copy())
         self._topo_out = (st, members, controlled, coupling)
         return self._topo_out
 
@@ -611,6 +612,7 @@ class Level2Stage:
         comms = np.r_[members[vrow] & ~st.broken[vrow], np.zeros(len(urow), bool)]
         sensed = np.flatnonzero(~comms)
         self._sensed_ids = oids[sensed].tolist()
+        self._oids_list = oids.tolist()
         self._vrow64, self._urow64 = vrow.astype(np.int64), urow.astype(np.int64)
         self._ov64, self._sensed64 = ov.astype(np.int64), sensed.astype(np.int64)
         return vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed
