@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(PY) bench/controller_bench.py
 	$(PY) bench/exec_bench.py
 	$(PY) bench/level2_bench.py
+	$(PY) bench/level2_breakdown.py
 	$(PY) bench/avoidance_bench.py
 	-$(PY) bench/level2_scale_bench.py   # exits 1 while the 100-vehicle run has danger entries
 	$(PY) bench/sweep_bench.py

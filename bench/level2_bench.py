@@ -117,9 +117,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--duration", type=float, default=40.0, help="simulated seconds per run")
-    ap.add_argument("--sizes", default="a,b,c,d")
+    ap.add_argument("--sizes", default="a,b,c,d", help="comma-separated, of a, b, c, d")
     a = ap.parse_args(argv)
-    rows = [measure(s, a.duration, a.repeat if s in "ab" else 1) for s in a.sizes.split(",")]
+    sizes = a.sizes.split(",")
+    if not sizes or any(s not in SIZES for s in sizes):
+        ap.error(f"--sizes: {a.sizes!r} is not a comma-separated list of a, b, c, d")
+    rows = [measure(s, a.duration, a.repeat if s in "ab" else 1) for s in sizes]
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"\nLevel 2 bench: {a.duration:g} s simulated per run, median of {a.repeat} runs "
           f"(sizes c, d: one run); machine load at the end {load}\n")

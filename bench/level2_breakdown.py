@@ -1,0 +1,112 @@
+"""Where a Level 2 control step goes: wall time per part of the step, per control step, for
+one size of bench/level2_bench.py (predictive policy), measured with perf_counter wrappers
+around the parts (about 0.3 us added to each wrapped call; no profiler).
+
+Usage: python bench/level2_breakdown.py [--size a|b|c|d] [--duration S]
+
+Prints, for each part, us per control step, its calls, us per call and its share of the
+pipeline's avoidance stage; "own" rows are a part's time outside the parts listed under it.
+One run first compiles and warms everything; the second is measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+#: (label, class path, method, parent label): the parts, in print order
+_ST, _PR = "executor.level2.stage.Level2Stage", "executor.level2.predictive.PredictivePolicy"
+_L2, _POL = "  Level2Stage.step", "    policy (predictive.react)"
+PARTS = (
+    ("avoidance stage", "executor.pipeline.AvoidanceStage", "step", None),
+    (_L2, _ST, "step", "avoidance stage"),
+    ("    topology and faults", _ST, "_topology", _L2),
+    ("    uncontrolled vehicles", _ST, "_uncontrolled", _L2),
+    ("    sensing and estimation", _ST, "_sense", _L2),
+    (_POL, _PR, "react", _L2),
+    ("      prelude (one kernel)", _PR, "_prelude", _POL),
+    ("      reactions", _PR, "_reactions", _POL),
+    ("      feed-forward", _PR, "_feed_forward", _POL),
+    ("      evasion", _PR, "_evade", _POL),
+    ("    certificate cache", _ST, "_stabilise", _L2),
+    ("    reaction events", "executor.level2.events.ReactionTracker", "update", _L2),
+)
+#: the pipeline's other stages, for comparison (they run with Level 2 off too)
+OTHERS = (("UO placement", "executor.pipeline.UOStage"),
+          ("state read", "executor.pipeline.SenseStage"),
+          ("controller", "executor.pipeline.ControlStage"),
+          ("recording", "executor.pipeline.RecordStage"),
+          ("physics (actuate + step)", "executor.pipeline.ActuateStage"))
+
+
+def _cls(path: str):
+    mod, name = path.rsplit(".", 1)
+    __import__(mod)
+    return getattr(sys.modules[mod], name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", choices=["a", "b", "c", "d"], default="a")
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds")
+    a = ap.parse_args(argv)
+    from level2_bench import SIZES
+    from level2_scale_bench import build
+
+    from executor.runtime import run
+
+    acc: dict[str, float] = collections.defaultdict(float)
+    cnt: dict[str, int] = collections.defaultdict(int)
+
+    def wrap(cls, meth: str, label: str) -> None:
+        f = getattr(cls, meth)
+
+        def timed(*args, **kw):
+            t0 = time.perf_counter()
+            try:
+                return f(*args, **kw)
+            finally:
+                acc[label] += time.perf_counter() - t0
+                cnt[label] += 1
+        setattr(cls, meth, timed)
+
+    for label, path, meth, _ in PARTS:
+        wrap(_cls(path), meth, label)
+    for label, path in OTHERS:
+        wrap(_cls(path), "step", label)
+    rows, cols, n_uo, every = SIZES[a.size]
+    mission, sch, _ = build(rows, cols, n_uo, 0, every, a.duration, spacing=8.0)
+    with tempfile.TemporaryDirectory() as d:
+        run(mission, sch, out_dir=d, plots=False, level2="on")
+        acc.clear()
+        cnt.clear()
+        s = run(mission, sch, out_dir=d, plots=False, level2="on")
+    k = int(s.details["control_steps"])
+    top = acc["avoidance stage"]
+    print(f"size ({a.size}): {len(mission.vehicles)} vehicles + {len(mission.uos)} UOs, {k} control "
+          f"steps, loop {s.details['loop_us_per_control_step']:.0f} us/step (with the wrappers)")
+    print("\n| part | us / step | calls | us / call | share of the avoidance stage |")
+    print("|---|---:|---:|---:|---:|")
+    for label, _, _, _ in PARTS:
+        kids = [lab for lab, _, _, par in PARTS if par == label]
+        own = acc[label] - sum(acc[c] for c in kids)
+        print(f"| {label.strip()} | {acc[label] / k * 1e6:.1f} | {cnt[label]} | "
+              f"{acc[label] / max(cnt[label], 1) * 1e6:.1f} | {acc[label] / top:.0%} |")
+        if kids:
+            print(f"| {label.strip()}: own | {own / k * 1e6:.1f} | | | {own / top:.0%} |")
+    print("\n| other stage (also with Level 2 off) | us / step |")
+    print("|---|---:|")
+    for label, _ in OTHERS:
+        print(f"| {label} | {acc[label] / k * 1e6:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
