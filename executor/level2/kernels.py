@@ -925,20 +925,23 @@ def _held(keys: np.ndarray, key: int) -> bool:
 
 
 @njit(cache=True)
-def policy_reactions(pv: np.ndarray, v: np.ndarray, vv: np.ndarray, v_ref: np.ndarray,
-                     po: np.ndarray, vo: np.ndarray, ov: np.ndarray, oid: np.ndarray,
-                     coop: np.ndarray, coupled: np.ndarray, ra: np.ndarray, cap: np.ndarray,
-                     act: np.ndarray, W: np.ndarray, held_keys: np.ndarray, id_span: int,
+def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
+                     vo: np.ndarray, ov: np.ndarray, oid: np.ndarray, coop: np.ndarray,
+                     coupled: np.ndarray, act: np.ndarray, W: np.ndarray,
+                     held_keys: np.ndarray, ra: np.ndarray, cap: np.ndarray, id_span: int,
                      brute_max_pairs: int, coop_radius: float, coop_weight: float, H: float,
                      hold_factor: float, trig_factor: float, full_depth: float, w_min: float,
-                     w_span: float, retreat: float, dodge_mps: float):
+                     w_span: float, retreat: float, dodge_mps: float, moving_speed: float,
+                     stopped_deviation: float):
     """The predictive policy's reactions before the map and the squeezes
-    (executor/level2/predictive.py, ``_reactions``), in one call.
+    (executor/level2/predictive.py, ``_reactions``), in one call (the step's arrays first,
+    then the run's constants from ``ra`` on).
 
     1. Cooperative objects (``coop``) by the paper rule (``paper_reactions``) within
        r_Vi ``coop_radius``, weight ``coop_weight``;
     2. the others by the predictive extension (``predictive_reactions`` over the prediction
-       velocities vv, gap factor ``hold_factor``), kept where the pair was reacting at the
+       velocities vv: ``prediction_velocity`` about the v_ref rows, or v itself without
+       them; gap factor ``hold_factor``), kept where the pair was reacting at the
        last step (key row ``id_span`` + object id in the sorted ``held_keys``) or where the
        normal trigger holds: miss < r_Vi ``trig_factor`` or inside;
     3. both sorted by (i, j) when both exist; ``added``: no formation edge W[i, j] > 0;
@@ -953,6 +956,8 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, vv: np.ndarray, v_ref: np.nd
     """
     n = pv.shape[0]
     m = po.shape[0]
+    vv = (prediction_velocity(v, v_ref, moving_speed, stopped_deviation)
+          if v_ref.shape[0] > 0 else v)
     nc = 0
     for q in range(m):
         if coop[q]:
@@ -1158,15 +1163,16 @@ def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.n
 @njit(cache=True)
 def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
                    ov: np.ndarray, vo: np.ndarray, orad: np.ndarray, coupled: np.ndarray,
-                   ctrl: np.ndarray, paper: bool, dodging_mps: float, map_kind: int,
-                   bounds: np.ndarray, danger: np.ndarray, map_gap: np.ndarray,
-                   max_accel: np.ndarray, sidestep_margin: float, squeeze_speed: float,
-                   check_quiet: bool, alert: np.ndarray, coop_radius: float, cap: np.ndarray,
-                   H: float, gap_factor: float, eps: float, evasion: bool, moving_speed: float,
-                   stopped_deviation: float, evade_h: float, evade_margin: float,
-                   evade_hold: float, evading: np.ndarray, brute_max_pairs: int):
+                   ctrl: np.ndarray, check_quiet: bool, evading: np.ndarray, paper: bool,
+                   dodging_mps: float, map_kind: int, bounds: np.ndarray, danger: np.ndarray,
+                   map_gap: np.ndarray, max_accel: np.ndarray, sidestep_margin: float,
+                   squeeze_speed: float, alert: np.ndarray, coop_radius: float,
+                   cap: np.ndarray, H: float, gap_factor: float, eps: float, evasion: bool,
+                   moving_speed: float, stopped_deviation: float, evade_h: float,
+                   evade_margin: float, evade_hold: float, brute_max_pairs: int):
     """The predictive policy's first questions of a step in one call
-    (executor/level2/predictive.py, ``react``): the cooperative objects and their coupling
+    (executor/level2/predictive.py, ``react``; the step's arrays first, then the run's
+    constants from ``paper`` on): the cooperative objects and their coupling
     (``cooperative``); whether the map's elements must be searched (``map_kind`` 0: no map,
     1: bounds only, searched unless every controlled vehicle's ``map_reach`` lies inside
     ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); with ``check_quiet`` and no

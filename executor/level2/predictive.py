@@ -294,7 +294,8 @@ class PredictivePolicy:
         self._sidestep_blocked: set = set()   # (vehicle id, object id) reported this reaction
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
         self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
-        self._bounds: np.ndarray | None = None        # the map's (x0, y0, x1, y1) [m]
+        self._prelude_consts: tuple | None = None     # the prelude's run constants
+        self._reaction_consts: tuple | None = None    # the reactions' run constants
         self._kernels: Any = None                     # executor.level2.kernels, once imported
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
@@ -351,29 +352,33 @@ class PredictivePolicy:
             from executor.level2 import kernels as k
 
             self._kernels = k
-        c, p, v = self.ctx, fleet.p, fleet.v
+        p, v = fleet.p, fleet.v
         n, m = len(p), len(objects.ids)
         f64 = k.as_f64
-        fld = self.obstacle_field
-        if self._map_gap is None:
-            self._map_gap = f64(c.alert_radius * (1.0 + self._params_hold.margin), (n,))
-        if self._bounds is None:
-            self._bounds = np.array(fld.bounds if fld is not None else (0.0,) * 4, float)
+        if self._prelude_consts is None:
+            self._prelude_consts = self._run_constants(k, n)
         return k.policy_prelude(
             f64(p, (n, 2)), f64(v, (n, 2)),
             f64(fleet.v_ref, (n, 2)) if fleet.v_ref is not None else np.zeros((0, 2)),
             f64(objects.p, (m, 2)), np.ascontiguousarray(objects.vehicle, np.int64),
             f64(objects.v, (m, 2)) if objects.v is not None else np.zeros((m, 2)),
             f64(objects.radius, (m,)), np.ascontiguousarray(objects.coupled, np.int64),
-            np.ascontiguousarray(fleet.controlled, bool), self.cooperative_rule == "paper",
-            float(DODGING_MPS), 0 if fld is None else (2 if fld.n_obstacles else 1),
-            self._bounds, f64(c.danger_radius, (n,)), self._map_gap, f64(c.max_accel, (n,)),
-            SIDESTEP_MARGIN_M, max(SQUEEZE_SPEEDS_MPS), not self._holds(),
-            f64(c.alert_radius, (n,)), float(self.cooperative_radius),
-            f64(c.sensing_range, (n,)), float(self.params.horizon_s),
-            1.0 + self._params_hold.margin, 1e-6, bool(self.evasion), MOVING_SPEED_MPS,
-            STOPPED_DEVIATION_MPS, EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M,
-            self._evading, k.BRUTE_MAX_PAIRS)
+            np.ascontiguousarray(fleet.controlled, bool), not self._holds(), self._evading,
+            *self._prelude_consts)
+
+    def _run_constants(self, k: Any, n: int) -> tuple:
+        """The prelude's constant arguments (``kernels.policy_prelude`` from ``paper`` on)."""
+        c, f64, fld = self.ctx, k.as_f64, self.obstacle_field
+        self._map_gap = f64(c.alert_radius * (1.0 + self._params_hold.margin), (n,))
+        bounds = np.array(fld.bounds if fld is not None else (0.0,) * 4, float)
+        return (self.cooperative_rule == "paper", float(DODGING_MPS),
+                0 if fld is None else (2 if fld.n_obstacles else 1), bounds,
+                f64(c.danger_radius, (n,)).copy(), self._map_gap, f64(c.max_accel, (n,)).copy(),
+                SIDESTEP_MARGIN_M, max(SQUEEZE_SPEEDS_MPS), f64(c.alert_radius, (n,)).copy(),
+                float(self.cooperative_radius), f64(c.sensing_range, (n,)).copy(),
+                float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
+                bool(self.evasion), MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS, EVADE_HORIZON_S,
+                EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
 
     def _quiet(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray) -> bool:
         """No reaction and no evasion can arise this step: nothing is held from the last
@@ -411,37 +416,42 @@ class PredictivePolicy:
         reaction moves with i as long as i's speed relative to the formation is at most
         ``DODGE_SPEED_MPS``, any excess damped so a dodging vehicle cannot run off), then
         side-steps kept off the map and squeezes resolved."""
-        from executor.level2 import kernels as k
-
-        assert objects.v is not None
+        k = self._kernels
+        assert objects.v is not None and k is not None        # the prelude imported them
         c = self.ctx
         p, v, v_ref = fleet.p, fleet.v, fleet.v_ref
         n, m = len(p), len(objects.ids)
         f64 = k.as_f64
+        if self._reaction_consts is None:
+            hp = self._params_hold
+            self._reaction_consts = (
+                f64(c.alert_radius, (n,)).copy(), f64(c.sensing_range, (n,)).copy(),
+                PAIR_ID_SPAN, k.BRUTE_MAX_PAIRS, self.cooperative_radius,
+                self.cooperative_weight, float(hp.horizon_s), 1.0 + hp.margin,
+                1.0 + self.params.margin, float(hp.full_depth), float(hp.w_min),
+                float(hp.w_max - hp.w_min), float(hp.retreat), float(DODGE_SPEED_MPS),
+                MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS)
         # predictive reactions see the vehicles' nominal motion plus their sideways
-        # deviation from it (``prediction_velocity``); without v_ref, the actual velocity
-        v_pred = prediction_velocity(v, v_ref) if v_ref is not None else None
-        hp = self._params_hold
+        # deviation from it (``prediction_velocity``, in the kernel); without v_ref, the
+        # actual velocity
         (i, j, target, disp, w, added, tv, dist, inside, t_ca, miss, self._held_keys,
          squeeze) = k.policy_reactions(
-            f64(p, (n, 2)), f64(v, (n, 2)), f64(v if v_pred is None else v_pred, (n, 2)),
+            f64(p, (n, 2)), f64(v, (n, 2)),
             f64(v_ref, (n, 2)) if v_ref is not None else np.zeros((0, 2)),
             f64(objects.p, (m, 2)), f64(objects.v, (m, 2)),
             np.ascontiguousarray(objects.vehicle, np.int64),
             np.ascontiguousarray(objects.ids, np.int64), np.ascontiguousarray(coop, bool),
-            np.ascontiguousarray(coupled, np.int64), f64(c.alert_radius, (n,)),
-            f64(c.sensing_range, (n,)), np.ascontiguousarray(fleet.controlled, bool),
-            f64(fleet.W, (n, n)), self._held_keys, PAIR_ID_SPAN, k.BRUTE_MAX_PAIRS,
-            self.cooperative_radius, self.cooperative_weight, float(hp.horizon_s),
-            1.0 + hp.margin, 1.0 + self.params.margin, float(hp.full_depth), float(hp.w_min),
-            float(hp.w_max - hp.w_min), float(hp.retreat), float(DODGE_SPEED_MPS))
+            np.ascontiguousarray(coupled, np.int64),
+            np.ascontiguousarray(fleet.controlled, bool), f64(fleet.W, (n, n)),
+            self._held_keys, *self._reaction_consts)
         r = Reactions(i, j, target, disp, w, added, tv, dist, inside, t_ca, miss)
         if not len(r):
             return r
         pred = coupled[r.j] < 0
         if near is not None:
             # side-steps that would take a vehicle into the map: another step
-            r = self._sidesteps_clear(r, p, v if v_pred is None else v_pred, pred, near, blocked)
+            v_move = prediction_velocity(v, v_ref) if v_ref is not None else v
+            r = self._sidesteps_clear(r, p, v_move, pred, near, blocked)
         if self.resolve_squeezes and not squeeze:
             self._squeezes.clear()          # no vehicle has two side-steps: nothing held
         elif self.resolve_squeezes:

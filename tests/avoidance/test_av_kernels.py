@@ -357,12 +357,14 @@ def test_policy_reactions_match_the_reference() -> None:
         W = np.where(rng.random((n, n)) < 0.3, 1.0, 0.0)
         np.fill_diagonal(W, 0.0)
         held = np.sort(rng.integers(0, n, 6) * PAIR_ID_SPAN + rng.choice(oid, 6))
-        args = (pv, v, vv, v_ref, po, vo, ov, oid, coop, coupled, ra, cap, act, W, held,
-                PAIR_ID_SPAN)
-        got = kernels.policy_reactions(*args, kernels.BRUTE_MAX_PAIRS, 1.5, 4.0, 3.0, 1.25,
-                                       1.15, hold.full_depth, hold.w_min,
-                                       hold.w_max - hold.w_min, 0.0, 2.0)
-        want, keys, squeeze = ref.policy_reactions(*args, 1.5, 4.0, hold, 0.15, 2.0)
+        got = kernels.policy_reactions(pv, v, v_ref, po, vo, ov, oid, coop, coupled, act, W,
+                                       held, ra, cap, PAIR_ID_SPAN, kernels.BRUTE_MAX_PAIRS,
+                                       1.5, 4.0, 3.0, 1.25, 1.15, hold.full_depth, hold.w_min,
+                                       hold.w_max - hold.w_min, 0.0, 2.0, 0.2, 0.5)
+        vv = ref.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
+        want, keys, squeeze = ref.policy_reactions(pv, v, vv, v_ref, po, vo, ov, oid, coop,
+                                                   coupled, ra, cap, act, W, held, PAIR_ID_SPAN,
+                                                   1.5, 4.0, hold, 0.15, 2.0)
         names = ("i", "j", "target", "disp", "w", "added", "target_v", "dist", "inside",
                  "t_ca", "miss")
         for f, g in zip(names, got[:11]):

@@ -58,9 +58,9 @@ def test_policy_prelude_matches_the_reference() -> None:
         consts = (0.2, 0.5, 1.0, 0.1, 0.1)       # moving, stopped deviation, evasion H, margin, hold
         was = rng.random(n) < 0.2
         coop, cpl, search, quiet, threat = kernels.policy_prelude(
-            p, v, v_ref, po, ov, vo, orad, coupled, ctrl, paper, 0.5, map_kind, bounds,
-            danger, gap, amax, 0.3, 2.0, check, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
-            *consts, was, kernels.BRUTE_MAX_PAIRS)
+            p, v, v_ref, po, ov, vo, orad, coupled, ctrl, check, was, paper, 0.5, map_kind,
+            bounds, danger, gap, amax, 0.3, 2.0, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
+            *consts, kernels.BRUTE_MAX_PAIRS)
         wc, wcpl = avref.cooperative(coupled, ov, v, v_ref if len(v_ref) else None, paper, 0.5)
         assert np.array_equal(coop, wc) and np.array_equal(cpl, wcpl), trial
         want_search = bool(ctrl.any()) and (map_kind == 2 or (map_kind == 1 and not ref.inside_bounds(
