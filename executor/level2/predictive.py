@@ -284,6 +284,7 @@ class PredictivePolicy:
         self._held_keys = _NO_KEYS      # the last step's reacting pairs (PAIR_ID_SPAN keys)
         self._squeezes: dict[int, np.ndarray] = {}  # vehicle row -> held squeeze velocity
         self._evading = np.zeros(n, bool)
+        self._evading_any = False                    # self._evading.any()
         self._v_prev: np.ndarray | None = None     # velocities at the previous step
         self._t_prev = 0.0
         # the map as static objects for the side-step, the squeezes and the evasion
@@ -322,7 +323,7 @@ class PredictivePolicy:
         accel = self._feed_forward(fleet.p, r, coupled)
         evade = reset = None
         if (self.evasion and objects.v is not None and near is None and not threat
-                and not self._evading.any()):
+                and not self._evading_any):
             # no object threatens, nobody evades: the evasion would find nothing to do
             self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
         elif self.evasion and objects.v is not None:
@@ -334,7 +335,7 @@ class PredictivePolicy:
         """Something is held from the last step: a reaction, a squeeze, a blocked side-step,
         an evasion."""
         return bool(len(self._held_keys) or self._squeezes or self._sidestep_blocked
-                    or self._evading.any() or self._evasion_blocked.any())
+                    or self._evading_any)          # blocked evasions are evasions
 
     def _prelude(self, fleet: FleetView, objects: SensedObjects):
         """(coop, coupled, search the map, quiet, threat) of ``kernels.policy_prelude``.
@@ -496,7 +497,8 @@ class PredictivePolicy:
                               obstacles=None if near is None else (self.obstacle_field, near),
                               info=info)
         now = ~np.isnan(evade[:, 0])
-        if not now.any() and not self._evading.any():
+        now_any = bool(now.any())
+        if not now_any and not self._evading_any:
             # nobody evades now or did: no event, nothing to reset
             self._evasion_blocked[:] = False
             return evade, None
@@ -515,7 +517,7 @@ class PredictivePolicy:
             events.append({"t": t, "type": "evasion_end", "vehicle": c.ids[k]})
         # back under its controller: start it afresh from where the evasion left it
         reset = self._evading & ~now & fleet.controlled
-        self._evading = now
+        self._evading, self._evading_any = now, now_any
         return evade, reset
 
     # ------------------------------------------------------------------ the map

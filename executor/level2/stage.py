@@ -200,6 +200,7 @@ class Level2Stage:
         self.topology = TopologyState.create(mids, edges, rv, file=str(mission.source))
         self._prev_controlled = np.zeros(n, bool)
         self._prev_controlled_src: np.ndarray | None = None   # the array it was copied from
+        self._prev_unc = True                          # some vehicle was uncontrolled
         self._no_override = _NO_OVERRIDE.setdefault(n, np.full((n, 2), np.nan))
         self._no_override.setflags(write=False)
         self._no_reset = np.zeros(n, bool)
@@ -542,10 +543,13 @@ class Level2Stage:
     def _uncontrolled(self, v: np.ndarray, st: FaultStatus, controlled: np.ndarray):
         """Accelerations of the uncontrolled vehicles (coast to rest when broken down,
         driven when running away, leaving or waiting) and the rows that regained control."""
+        if controlled is self._prev_controlled_src and not self._prev_unc:
+            return self._no_override, self._no_reset  # the same rows, every vehicle controlled
         n = self.n
         unc = ~controlled
+        self._prev_unc = bool(unc.any())
         override = self._no_override                 # read-only: nobody overridden
-        if unc.any():
+        if self._prev_unc:
             override = np.full((n, 2), np.nan)
             drive = unc & ~st.broken
             c = self.context
