@@ -474,8 +474,8 @@ class Level2Stage:
             reset = reset | out.reset
         rv_index = self._row[self.topology.rv] if self.topology.rv in self._row else 0
         roles = self._roles(members)
-        return Level2Output(coupling, rv_index, controlled, override, r.i.copy(),
-                            r.target.copy(), r.target_v.copy(), r.disp.copy(), r.w.copy(),
+        return Level2Output(coupling, rv_index, controlled, override, r.i, r.target,
+                            r.target_v, r.disp, r.w,
                             events, roles, reset, members, r, accel, out.override)
 
     def filter(self, u: np.ndarray) -> np.ndarray | None:
