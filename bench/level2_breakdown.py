@@ -1,18 +1,21 @@
 """Where a Level 2 control step goes: wall time per part of the step, per control step, for
-one size of bench/level2_bench.py (predictive policy), measured with perf_counter wrappers
-around the parts (about 0.3 us added to each wrapped call; no profiler).
+one size of bench/level2_bench.py and one avoidance policy (default predictive), measured
+with perf_counter wrappers around the parts (about 1 us added to each wrapped call; no
+profiler).
 
-Usage: python bench/level2_breakdown.py [--size a|b|c|d] [--duration S]
+Usage: python bench/level2_breakdown.py [--size a|b|c|d] [--duration S] [--policy NAME]
 
 Prints, for each part, us per control step, its calls, us per call and its share of the
 pipeline's avoidance stage; "own" rows are a part's time outside the parts listed under it.
-One run first compiles and warms everything; the second is measured.
+Parts a policy does not have are left out. One run first compiles and warms everything; the
+second is measured.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import os
 import sys
 import tempfile
@@ -39,7 +42,8 @@ PARTS = (
     ("    reaction events", "executor.level2.events.ReactionTracker", "update", _L2),
 )
 #: the pipeline's other stages, for comparison (they run with Level 2 off too)
-OTHERS = (("UO placement", "executor.pipeline.UOStage"),
+OTHERS = (("policy filter (orca, cbf)", "executor.pipeline.FilterStage"),
+          ("UO placement", "executor.pipeline.UOStage"),
           ("state read", "executor.pipeline.SenseStage"),
           ("controller", "executor.pipeline.ControlStage"),
           ("recording", "executor.pipeline.RecordStage"),
@@ -56,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", choices=["a", "b", "c", "d"], default="a")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds")
+    ap.add_argument("--policy", choices=["predictive", "paper", "orca", "cbf", "none"],
+                    default="predictive")
     a = ap.parse_args(argv)
     from level2_bench import SIZES
     from level2_scale_bench import build
@@ -83,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         wrap(_cls(path), "step", label)
     rows, cols, n_uo, every = SIZES[a.size]
     mission, sch, _ = build(rows, cols, n_uo, 0, every, a.duration, spacing=8.0)
+    mission = dataclasses.replace(mission, avoidance=a.policy)
     with tempfile.TemporaryDirectory() as d:
         run(mission, sch, out_dir=d, plots=False, level2="on")
         acc.clear()
@@ -90,12 +97,15 @@ def main(argv: list[str] | None = None) -> int:
         s = run(mission, sch, out_dir=d, plots=False, level2="on")
     k = int(s.details["control_steps"])
     top = acc["avoidance stage"]
-    print(f"size ({a.size}): {len(mission.vehicles)} vehicles + {len(mission.uos)} UOs, {k} control "
-          f"steps, loop {s.details['loop_us_per_control_step']:.0f} us/step (with the wrappers)")
+    print(f"size ({a.size}), policy {a.policy}: {len(mission.vehicles)} vehicles + "
+          f"{len(mission.uos)} UOs, {k} control steps, loop "
+          f"{s.details['loop_us_per_control_step']:.0f} us/step (with the wrappers)")
     print("\n| part | us / step | calls | us / call | share of the avoidance stage |")
     print("|---|---:|---:|---:|---:|")
     for label, _, _, _ in PARTS:
-        kids = [lab for lab, _, _, par in PARTS if par == label]
+        if not cnt[label]:
+            continue
+        kids = [lab for lab, _, _, par in PARTS if par == label and cnt[lab]]
         own = acc[label] - sum(acc[c] for c in kids)
         print(f"| {label.strip()} | {acc[label] / k * 1e6:.1f} | {cnt[label]} | "
               f"{acc[label] / max(cnt[label], 1) * 1e6:.1f} | {acc[label] / top:.0%} |")
