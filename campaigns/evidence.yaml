@@ -1,5 +1,5 @@
-# The campaign whose report docs/validation.md shows ("Campaigns: how safe, compared with
-# what"): campaigns/standard.yaml with `count: 200`, every other parameter unchanged. Random
+# A quicker look at campaigns/standard.yaml (whose report docs/validation.md shows, "Campaigns:
+# how safe, compared with what"): the same with `count: 200`, every other parameter unchanged. Random
 # encounter i draws from its own generator seeded [seed, i], so these are exactly the
 # standard campaign's first 200 random encounters (random-s1-00000 .. random-s1-00199), plus
 # the 22 Imazu situations: 222 encounters x 5 methods = 1,110 tasks of 90 s.
