@@ -93,6 +93,9 @@ def run_steps(stages: list, s: FleetState, times: list[float],
 
 # ---------------------------------------------------------------------- sense
 
+_NO_EXTRA = np.zeros((0, 9))      # no reaction terms (writable: the kernels take it as is)
+
+
 class UOStage:
     """Places the kinematic UOs on their specified motion, precomputed on the control grid
     (executor/level2/uos.py ``UOSet.track``; parked far away until they spawn)."""
@@ -176,6 +179,8 @@ class AvoidanceStage:
         self._coupling: Any = None
         # the formation's desired velocity of each vehicle at every control step
         self.v_ref = np.asarray(plan.ref_v, float)[:, None, :] + np.asarray(plan.slot_v, float)
+        # the stage's read-only "nobody regains control" rows (compared by identity)
+        self._no_reset = getattr(level2, "no_reset", None)
 
     def step(self, s: FleetState) -> None:
         n, k = s.n, s.k
@@ -183,7 +188,7 @@ class AvoidanceStage:
                          v_ref=self.v_ref[k])
         if o.events:
             self.rec.write_events(s.t, o.events)
-        if o.reset_controller.any():
+        if o.reset_controller is not self._no_reset and o.reset_controller.any():
             self.ctrl.reset(np.flatnonzero(o.reset_controller))
         s.rv = rv = int(o.rv_index)
         s.roles = o.roles
@@ -196,10 +201,15 @@ class AvoidanceStage:
         nx = len(o.extra_i)
         s.ex_i = np.ascontiguousarray(o.extra_i, np.int64)
         if nx:
-            s.ex_f = np.column_stack([o.extra_target, o.extra_target_v, o.extra_disp, o.extra_w,
-                                      o.extra_accel if len(o.extra_accel) else np.zeros((nx, 2))])
+            ex = np.empty((nx, 9))                    # target, target_v, disp, w, accel
+            ex[:, 0:2] = o.extra_target
+            ex[:, 2:4] = o.extra_target_v
+            ex[:, 4:6] = o.extra_disp
+            ex[:, 6] = o.extra_w
+            ex[:, 7:9] = o.extra_accel if len(o.extra_accel) else 0.0
+            s.ex_f = ex
         else:
-            s.ex_f = np.zeros((0, 9))
+            s.ex_f = _NO_EXTRA
         s.mix = self.mixes and nx > 0
         s.active[:] = o.controlled
         s.override[:] = o.overrides()

@@ -205,6 +205,7 @@ class Level2Stage:
         self._no_override.setflags(write=False)
         self._no_reset = np.zeros(n, bool)
         self._no_reset.setflags(write=False)
+        self.no_reset = self._no_reset                # Level2Output.reset_controller when nobody
         self._all_in = np.ones(n, bool)               # every vehicle in the world
         self._all_in.setflags(write=False)
         self._cert_key: np.ndarray | None = None     # the key of the last decision
