@@ -572,6 +572,15 @@ def _weight(tfull: float, miss: float, gap: float, rai: float, H_safe: float,
 
 
 @njit(cache=True)
+def _reaction_buffers(k: int):
+    """Uninitialised fields of k reactions: (i, j, target, disp, w, target_v, dist, inside,
+    t_ca, miss)."""
+    return (np.empty(k, np.int64), np.empty(k, np.int64), np.empty((k, 2)), np.empty((k, 2)),
+            np.empty(k), np.empty((k, 2)), np.empty(k), np.empty(k, np.bool_), np.empty(k),
+            np.empty(k))
+
+
+@njit(cache=True)
 def predictive_reactions(pv: np.ndarray, vv: np.ndarray, po: np.ndarray, vo: np.ndarray,
                          ov: np.ndarray, ra: np.ndarray, cap: np.ndarray, act: np.ndarray,
                          masked: bool, brute_max_pairs: int, H: float, H_safe: float,
@@ -596,16 +605,7 @@ def predictive_reactions(pv: np.ndarray, vv: np.ndarray, po: np.ndarray, vo: np.
     a, b = _predictive_reach(vv, vo, ra, act, masked, H, gap_factor)
     ci, cj, cd = candidate_pairs(pv, po, ov, a, b, cap, act, brute_max_pairs)
     kc = ci.shape[0]
-    i_out = np.empty(kc, np.int64)
-    j_out = np.empty(kc, np.int64)
-    target = np.empty((kc, 2))
-    disp = np.empty((kc, 2))
-    w = np.empty(kc)
-    tv = np.empty((kc, 2))
-    dist = np.empty(kc)
-    ins = np.empty(kc, np.bool_)
-    tf = np.empty(kc)
-    ms = np.empty(kc)
+    i_out, j_out, target, disp, w, tv, dist, ins, tf, ms = _reaction_buffers(kc)
     k = 0
     for q in range(kc):
         i, j = ci[q], cj[q]
@@ -865,7 +865,7 @@ def quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov:
     """No pair is within reach of the paper rule's search (cooperative objects, reach
     alert_i coop_radius), the predictive extension's (the others, ``_predictive_reach`` over
     the prediction velocities vv) or the evasion's (every object, ``object_reach``), each
-    reach ``eps`` wider (executor/level2/predictive.py, ``_quiet``)."""
+    reach ``eps`` wider (executor/level2/predictive.py, ``_prelude``)."""
     n = p.shape[0]
     m = po.shape[0]
     nc = 0
@@ -972,11 +972,7 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.nd
         ci, cjl, ctg, cdp, cdist = paper_reactions(pv, _rows(po, coop, nc), _ints(ov, coop, nc),
                                                    rc, cap, act, brute_max_pairs)
     else:
-        ci = np.zeros(0, np.int64)
-        cjl = np.zeros(0, np.int64)
-        ctg = np.zeros((0, 2))
-        cdp = np.zeros((0, 2))
-        cdist = np.zeros(0)
+        ci, cjl, ctg, cdp, _, _, cdist, _, _, _ = _reaction_buffers(0)
     kc = ci.shape[0]
     # 2. the predictive extension, with hysteresis
     masked = False
@@ -990,16 +986,7 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.nd
             ra, cap, act, masked, brute_max_pairs, H, max(H, 1e-9), hold_factor, full_depth,
             w_min, w_span, retreat)
     else:
-        pi = np.zeros(0, np.int64)
-        pjl = np.zeros(0, np.int64)
-        ptg = np.zeros((0, 2))
-        pdp = np.zeros((0, 2))
-        pw = np.zeros(0)
-        ptv = np.zeros((0, 2))
-        pdist = np.zeros(0)
-        pins = np.zeros(0, np.bool_)
-        ptf = np.zeros(0)
-        pms = np.zeros(0)
+        pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms = _reaction_buffers(0)
     keep = np.empty(pi.shape[0], np.bool_)
     kp = 0
     for q in range(pi.shape[0]):
@@ -1009,16 +996,7 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.nd
         if keep[q]:
             kp += 1
     k = kc + kp
-    i = np.empty(k, np.int64)
-    j = np.empty(k, np.int64)
-    target = np.empty((k, 2))
-    disp = np.empty((k, 2))
-    w = np.empty(k)
-    tv = np.empty((k, 2))
-    dist = np.empty(k)
-    ins = np.empty(k, np.bool_)
-    tf = np.empty(k)
-    ms = np.empty(k)
+    i, j, target, disp, w, tv, dist, ins, tf, ms = _reaction_buffers(k)
     for q in range(kc):
         i[q] = ci[q]
         j[q] = sc[cjl[q]]
@@ -1053,7 +1031,7 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.nd
     if kc and kp:
         o = np.argsort(key)
         i, j, target, disp, w = i[o], j[o], target[o], disp[o], w[o]
-        tv, dist, ins, tf, ms, key = tv[o], dist[o], ins[o], tf[o], ms[o], key[o]
+        tv, dist, ins, tf, ms = tv[o], dist[o], ins[o], tf[o], ms[o]
     added = np.empty(k, np.bool_)
     for q in range(k):
         jv = ov[j[q]]
@@ -1175,9 +1153,10 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
     constants from ``paper`` on): the cooperative objects and their coupling
     (``cooperative``); whether the map's elements must be searched (``map_kind`` 0: no map,
     1: bounds only, searched unless every controlled vehicle's ``map_reach`` lies inside
-    ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); with ``check_quiet`` and no
-    search needed, whether the step is quiet (no controlled vehicle or no object, or
-    ``quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows); and,
+    ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); with ``check_quiet``, whether
+    no object is within reach (no controlled vehicle or no object, or ``quiet_step`` over
+    the prediction velocities, v itself without ``v_ref`` rows; the step is quiet when no
+    map element is near either); and,
     with ``evasion`` on a step that is not quiet, whether an object threatens a controlled
     vehicle (``evasion_any_threat``; ``evading``: the vehicles evading at the last step).
     Returns (coop, coupled, search the map, quiet, threat)."""
@@ -1195,7 +1174,7 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
                           evade_h, evade_margin, evade_hold)
         search = not _inside_bounds(p, ctrl, reach, bounds[0], bounds[1], bounds[2], bounds[3])
     quiet = False
-    if check_quiet and not search:
+    if check_quiet:
         if not any_ctrl or po.shape[0] == 0:
             quiet = True
         else:

@@ -307,7 +307,7 @@ class PredictivePolicy:
         coop, coupled, search, quiet, threat = self._prelude(fleet, objects)
         controlled = fleet.controlled
         near = self._near_map(fleet.p, fleet.v, controlled) if search else None
-        if near is None and (quiet or (search and self._quiet(fleet, objects, coop))):
+        if near is None and quiet:
             # nothing within any reach, nothing held: the reactions are empty and the
             # evasion idle, as the full step below would find (its pair searches are empty)
             self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
@@ -345,9 +345,12 @@ class PredictivePolicy:
         through a formation); coupled: the coupling of each object, where a member far off
         its formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
         non-cooperative object, its reactions anchored at i's own gap point (exogenous);
-        search: the map's elements can be within reach (``_near_map``); quiet: when they
-        cannot, the step is quiet (``_quiet``); threat: on a step that is not quiet, an
-        object threatens a controlled vehicle (the evasion's trigger, ``_evade``)."""
+        search: the map's elements can be within reach (``_near_map``); quiet: nothing is
+        held from the last step, and no object is within the reach of the paper rule's, the
+        predictive extension's or the evasion's pair search (the same reaches, 1 um wider),
+        so with no map element near no reaction and no evasion can arise; threat: on a step
+        that is not quiet, an object threatens a controlled vehicle (the evasion's trigger,
+        ``_evade``)."""
         k = self._kernels
         if k is None:
             from executor.level2 import kernels as k
@@ -380,32 +383,6 @@ class PredictivePolicy:
                 float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
                 bool(self.evasion), MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS, EVADE_HORIZON_S,
                 EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
-
-    def _quiet(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray) -> bool:
-        """No reaction and no evasion can arise this step: nothing is held from the last
-        one, and no object is within the reach of the paper rule's, the predictive
-        extension's or the evasion's pair search (the same reaches, 1 um wider)."""
-        if self._holds():
-            return False
-        from executor.level2 import kernels as k
-
-        c, ctrl, p, v = self.ctx, fleet.controlled, fleet.p, fleet.v
-        if not ctrl.any() or not len(objects.ids):
-            return True
-        vo = objects.v
-        assert vo is not None                    # objects sensed: their velocities are estimated
-        n, m = len(p), len(objects.ids)
-        f64 = k.as_f64
-        vv = prediction_velocity(v, fleet.v_ref) if fleet.v_ref is not None else v
-        return k.quiet_step(f64(p, (n, 2)), f64(v, (n, 2)), f64(vv, (n, 2)),
-                            f64(objects.p, (m, 2)),
-                            np.ascontiguousarray(objects.vehicle, np.int64), f64(vo, (m, 2)),
-                            f64(objects.radius, (m,)), np.ascontiguousarray(coop, bool),
-                            np.ascontiguousarray(ctrl, bool), f64(c.alert_radius, (n,)),
-                            float(self.cooperative_radius), f64(c.sensing_range, (n,)),
-                            f64(c.danger_radius, (n,)), f64(c.max_accel, (n,)),
-                            float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
-                            bool(self.evasion), EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
 
     def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
                    coupled: np.ndarray, near, blocked: list) -> Reactions:

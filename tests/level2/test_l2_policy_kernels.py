@@ -67,7 +67,7 @@ def test_policy_prelude_matches_the_reference() -> None:
             p, ctrl, ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1), *bounds)))
         assert search == want_search, trial
         want_quiet = False
-        if check and not want_search:
+        if check:
             vv = avref.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
             want_quiet = (not ctrl.any() or m == 0 or avref.quiet(
                 p, v, vv, po, ov, vo, orad, wc, ctrl, alert, 1.0, cap, danger, amax, 3.0, 1.25,
@@ -79,7 +79,7 @@ def test_policy_prelude_matches_the_reference() -> None:
         assert threat == want_threat, trial
         seen.add((search, quiet, threat))
     assert seen >= {(False, False, False), (False, True, False), (True, False, False),
-                    (False, False, True)}
+                    (True, True, False), (False, False, True)}
 
 
 def test_evasion_any_threat_answers_what_evasion_threats_finds() -> None:
