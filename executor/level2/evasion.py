@@ -207,25 +207,6 @@ def _map_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndar
     return odmin_all, othr & ctrl
 
 
-def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel: np.ndarray,
-                 v_obj: np.ndarray, obj_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The evasion's pair-search reach: vehicle i's (N,) and object j's (M,) [m] over the
-    horizon, speeds relative to the controlled vehicles' mean velocity (|v_i - v_j| <=
-    |v_i - vbar| + |v_j - vbar|, as in the reactions' pair search); a candidate's own
-    displacement is at most 0.5 max_accel H^2 (limiting the speed is a projection onto a
-    disc, which never lengthens the change of velocity). ``kernels.evasion_threats`` uses it
-    for the trigger's pair search."""
-    from executor.level2 import evasion_kernels as k
-    from executor.level2.kernels import as_f64 as _f64
-
-    n, m = len(v), len(v_obj)
-    return k.object_reach(_f64(v, (n, 2)), np.ascontiguousarray(ctrl, bool),
-                          _f64(danger, (n,)), _f64(max_accel, (n,)), _f64(v_obj, (m, 2)),
-                          _f64(obj_radius, (m,)), EVADE_HORIZON_S, EVADE_MARGIN_M,
-                          EVADE_HOLD_M)
-
-
-
 def _with_map_only(vehicles: np.ndarray, starts: np.ndarray, othr: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """The threatened vehicles and their pair ranges, plus the vehicles threatened by the

@@ -36,8 +36,11 @@ def evasion_reach(v: np.ndarray, danger: np.ndarray, max_accel: np.ndarray, H: f
 def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel: np.ndarray,
                  v_obj: np.ndarray, obj_radius: np.ndarray, H: float, margin: float,
                  hold: float) -> tuple[np.ndarray, np.ndarray]:
-    """The evasion's pair-search reach (executor/level2/evasion.py, ``object_reach``): speeds
-    relative to the controlled vehicles' mean velocity (NaN without one)."""
+    """The evasion's pair-search reach: vehicle i's (N,) and object j's (M,) [m] over the
+    horizon H, speeds relative to the controlled vehicles' mean velocity vbar (NaN without
+    one; |v_i - v_j| <= |v_i - vbar| + |v_j - vbar|, as in the reactions' pair search); a
+    candidate's own displacement is at most 0.5 max_accel H^2 (limiting the speed is a
+    projection onto a disc, which never lengthens the change of velocity)."""
     n = v.shape[0]
     s0 = 0.0
     s1 = 0.0

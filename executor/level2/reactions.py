@@ -262,16 +262,3 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         float(params.w_max - params.w_min), float(params.retreat))
     added = ~_existing_mask(existing_edges, n, ov, i, j)
     return Reactions(i, j, pj, disp, w, added, tv, dist, inside, tfull, miss_h)
-
-
-def concat(parts: list[Reactions]) -> Reactions:
-    """One Reactions from several (same D), sorted by (i, j)."""
-    parts = [p for p in parts if len(p)]
-    if not parts:
-        return Reactions.empty(2)
-    if len(parts) == 1:
-        return parts[0]
-    fields = {f: np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS}
-    r = Reactions(**fields)
-    order = np.lexsort((r.j, r.i))
-    return r.select(order)

@@ -203,9 +203,8 @@ class Level2Stage:
         self._prev_unc = True                          # some vehicle was uncontrolled
         self._no_override = _NO_OVERRIDE.setdefault(n, np.full((n, 2), np.nan))
         self._no_override.setflags(write=False)
-        self._no_reset = np.zeros(n, bool)
-        self._no_reset.setflags(write=False)
-        self.no_reset = self._no_reset                # Level2Output.reset_controller when nobody
+        self.no_reset = np.zeros(n, bool)            # Level2Output.reset_controller when nobody
+        self.no_reset.setflags(write=False)
         self._all_in = np.ones(n, bool)               # every vehicle in the world
         self._all_in.setflags(write=False)
         self._cert_key: np.ndarray | None = None     # the key of the last decision
@@ -545,7 +544,7 @@ class Level2Stage:
         """Accelerations of the uncontrolled vehicles (coast to rest when broken down,
         driven when running away, leaving or waiting) and the rows that regained control."""
         if controlled is self._prev_controlled_src and not self._prev_unc:
-            return self._no_override, self._no_reset  # the same rows, every vehicle controlled
+            return self._no_override, self.no_reset  # the same rows, every vehicle controlled
         n = self.n
         unc = ~controlled
         self._prev_unc = bool(unc.any())
@@ -558,7 +557,7 @@ class Level2Stage:
             a_coast = coast_accel(v, c.max_accel, self.dt)
             override[unc] = np.where(drive[unc, None], a_drive[unc], a_coast[unc])
         if controlled is self._prev_controlled_src:
-            return override, self._no_reset         # the topology's same (read-only) rows
+            return override, self.no_reset         # the topology's same (read-only) rows
         reset = controlled & ~self._prev_controlled
         self._prev_controlled = controlled.copy()
         self._prev_controlled_src = controlled if not controlled.flags.writeable else None

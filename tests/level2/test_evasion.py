@@ -200,7 +200,8 @@ def test_compiled_choice_matches_the_reference(seed: int) -> None:
 def test_reaches_match_the_reference() -> None:
     # the evasion's map reach and pair-search reach on random fleets (1-120 vehicles, some
     # uncontrolled, 0-60 objects)
-    from executor.level2.evasion import EVADE_HOLD_M, evasion_reach, object_reach
+    from executor.level2.evasion import EVADE_HOLD_M, evasion_reach
+    from executor.level2.evasion_kernels import object_reach
 
     rng = np.random.default_rng(3)
     consts = (EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
@@ -213,6 +214,6 @@ def test_reaches_match_the_reference() -> None:
         vo, ro = rng.normal(0, 2.0, (m, 2)), rng.uniform(0.3, 0.7, m)
         np.testing.assert_allclose(evasion_reach(v, d, a), ref.evasion_reach(v, d, a, *consts),
                                    rtol=ref.RTOL, atol=ref.ATOL)
-        for got, want in zip(object_reach(v, ctrl, d, a, vo, ro),
+        for got, want in zip(object_reach(v, ctrl, d, a, vo, ro, *consts),
                              ref.object_reach(v, ctrl, d, a, vo, ro, *consts)):
             np.testing.assert_allclose(got, want, rtol=ref.RTOL, atol=ref.ATOL)
