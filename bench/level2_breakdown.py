@@ -26,12 +26,15 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 #: (label, class path, method, parent label): the parts, in print order
 _ST, _PR = "executor.level2.stage.Level2Stage", "executor.level2.predictive.PredictivePolicy"
-_L2, _POL = "  Level2Stage.step", "    policy (predictive.react)"
+_L2, _POL = "  Level2Stage (step_steady / step)", "    policy (predictive.react)"
+_SS = "    steady step"
 PARTS = (
     ("avoidance stage", "executor.pipeline.AvoidanceStage", "step", None),
-    (_L2, _ST, "step", "avoidance stage"),
+    (_L2, _ST, "_step", "avoidance stage"),
     ("    topology and faults", _ST, "_topology", _L2),
     ("    uncontrolled vehicles", _ST, "_uncontrolled", _L2),
+    (_SS, _ST, "_steady", _L2),
+    ("      kernel (steady_step)", "executor.level2.kernels", "steady_step", _SS),
     ("    sensing and estimation", _ST, "_sense", _L2),
     (_POL, _PR, "react", _L2),
     ("      prelude (one kernel)", _PR, "_prelude", _POL),
@@ -51,9 +54,14 @@ OTHERS = (("policy filter (orca, cbf)", "executor.pipeline.FilterStage"),
 
 
 def _cls(path: str):
-    mod, name = path.rsplit(".", 1)
-    __import__(mod)
-    return getattr(sys.modules[mod], name)
+    """The class (or module) at the dotted ``path``."""
+    import importlib
+
+    try:
+        return importlib.import_module(path)
+    except ImportError:
+        mod, name = path.rsplit(".", 1)
+        return getattr(importlib.import_module(mod), name)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -181,11 +181,22 @@ class AvoidanceStage:
         self.v_ref = np.asarray(plan.ref_v, float)[:, None, :] + np.asarray(plan.slot_v, float)
         # the stage's read-only "nobody regains control" rows (compared by identity)
         self._no_reset = getattr(level2, "no_reset", None)
+        self._no_override = getattr(level2, "no_override", None)
+        # the controlled rows the last steady step wrote with no override, or None
+        self._nominal: Any = None
+        from executor.level2.stage import SteadyStep
+
+        self._steady_type = SteadyStep
+        self._no_skip = np.zeros(0, bool)             # no formation term replaced
 
     def step(self, s: FleetState) -> None:
         n, k = s.n, s.k
-        o = self.l2.step(s.t, s.A[:n, 0:2], s.A[:n, 3:5], None, s.uo_present, s.uo_p,
-                         v_ref=self.v_ref[k])
+        o = self.l2.step_steady(s.t, s.A[:n, 0:2], s.A[:n, 3:5], s.uo_present, s.uo_p,
+                                self.v_ref[k])
+        if type(o) is self._steady_type:
+            self._steady(s, o)
+            return
+        self._nominal = None
         if o.events:
             self.rec.write_events(s.t, o.events)
         if o.reset_controller is not self._no_reset and o.reset_controller.any():
@@ -193,10 +204,8 @@ class AvoidanceStage:
         s.rv = rv = int(o.rv_index)
         s.roles = o.roles
         s.members = np.asarray(o.members, bool)
-        if o.coupling is not self._coupling:
-            self._coupling = c = o.coupling
-            s.coupling = (*c.csr, np.ascontiguousarray(c.w_ref, float))
-            s.skip = np.zeros(len(s.coupling[1]), bool)
+        self._set_coupling(s, o.coupling)
+        s.skip = self._no_skip
         s.rvs = rv if rv != self.rv0 else -1
         nx = len(o.extra_i)
         s.ex_i = np.ascontiguousarray(o.extra_i, np.int64)
@@ -213,6 +222,26 @@ class AvoidanceStage:
         s.mix = self.mixes and nx > 0
         s.active[:] = o.controlled
         s.override[:] = o.overrides()
+
+    def _set_coupling(self, s: FleetState, c: Any) -> None:
+        """The control stage's CSR of the coupling ``c`` (converted when it changes)."""
+        if c is not self._coupling:
+            self._coupling = c
+            s.coupling = (*c.csr, np.ascontiguousarray(c.w_ref, float))
+            self._no_skip = np.zeros(len(s.coupling[1]), bool)
+
+    def _steady(self, s: FleetState, o: Any) -> None:
+        """A steady step (``Level2Stage.step_steady``): the roles, the RV and the members
+        stay; the reaction terms and the formation terms they replace change."""
+        self._set_coupling(s, o.coupling)
+        s.skip = o.skip
+        s.ex_i = o.ex_i
+        s.ex_f = o.ex_f if len(o.ex_i) else _NO_EXTRA
+        s.mix = self.mixes and len(o.ex_i) > 0
+        if self._nominal is not o.controlled or o.override is not self._no_override:
+            s.active[:] = o.controlled
+            s.override[:] = o.override
+            self._nominal = o.controlled if o.override is self._no_override else None
 
 
 # ---------------------------------------------------------------------- control

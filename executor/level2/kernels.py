@@ -1232,3 +1232,127 @@ def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, uns
         if f != 1.0:
             one = False
     return fac, one
+
+
+# ============================================================ the steady step
+
+
+#: ``steady_step``'s status: why Python finishes a step (0: it does not)
+STEADY_STATUS = ("steady", "map in reach", "evasion threat", "squeeze", "certificate due",
+                 "reaction event")
+
+
+@njit(cache=True)
+def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
+                draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
+                W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
+                reaction_c: tuple, ff_c: tuple, cert: tuple, track: tuple, ptr: np.ndarray,
+                idx: np.ndarray):
+    """One Level 2 step of the predictive policy in one call, for a step on which nothing
+    needs Python (executor/level2/stage.py, ``step_steady``): the composition of
+    ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``feed_forward``,
+    ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the order the stage and
+    the policy call them.
+
+    sense : (vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta) of ``sense_step``
+        (the filter state is updated in place); objects : (oids, orad, coupled) of the
+        sensed objects; held : the last step's reacting pair keys (the policy holds nothing
+        else); prelude_c, reaction_c : the run constants of ``policy_prelude`` (from
+        ``paper``) and ``policy_reactions`` (from ``ra``); ff_c : (max_accel, accel_frac,
+        t_frac, t_min, resolve_squeezes); cert : (prev_key, has_prev, due, known_pairs,
+        known_fac, id_span, bins_per_octave) of the certificate cache; track : the reaction
+        tracker's (prev_in, prev_ed) keys; ptr, idx : the coupling in CSR.
+
+    Returns (status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre): status 0 when the step is
+    complete; otherwise Python finishes it, with only the sensing done (the filter state
+    updated, p_obj and v_est set), because of (``STEADY_STATUS``) 1 the map within reach,
+    2 a threat for the evasion, 3 a squeeze, 4 a certificate due, 5 a reaction event;
+    ex_i (K,), ex_f (K, 9) the reaction terms of the control stage [target, target
+    velocity, displacement, weight, acceleration]; skip (E,) the formation terms they
+    replace; keys the next held keys; k_pre the number
+    of reactions before the certificate.
+    """
+    vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta = sense
+    oids, orad, coupled0 = objects
+    po, vo = sense_step(p, uo_p, vrow, urow, draws, v, ov, comms, sensed, x, xv, tl, cnt, t,
+                        alpha, beta, True)
+    ex_i = np.zeros(0, np.int64)
+    ex_f = np.zeros((0, 9))
+    skip = np.zeros(idx.shape[0], np.bool_)
+    coop, cpl, search, quiet, threat = policy_prelude(
+        p, v, v_ref, po, ov, vo, orad, coupled0, ctrl, held.shape[0] == 0, evading,
+        *prelude_c)
+    if search or threat:
+        return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0
+    i, j, w, tf = ex_i, ex_i, np.zeros(0), np.zeros(0)
+    target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
+    added, ins = np.zeros(0, np.bool_), np.zeros(0, np.bool_)
+    keys = held
+    if not quiet:
+        any_ctrl = False
+        for a in range(ctrl.shape[0]):
+            if ctrl[a]:
+                any_ctrl = True
+        if not any_ctrl:
+            keys = np.zeros(0, np.int64)
+        else:
+            (i, j, target, disp, w, added, tv, dist, ins, tf, ms, keys,
+             squeeze) = policy_reactions(p, v, v_ref, po, vo, ov, oids, coop, cpl, ctrl, W,
+                                         held, *reaction_c)
+            if squeeze and ff_c[4] and i.shape[0]:
+                return 3, po, vo, ex_i, ex_f, skip, held, 0
+    k_pre = i.shape[0]
+    if k_pre == 0:
+        prev_in, prev_ed = track
+        if prev_in.shape[0] or prev_ed.shape[0]:
+            return 5, po, vo, ex_i, ex_f, skip, held, 0
+        return 0, po, vo, ex_i, ex_f, skip, keys, 0
+    max_accel, accel_frac, t_frac, t_min, _ = ff_c
+    if accel_frac > 0:
+        acc = feed_forward(p, i, j, target, disp, tf, cpl, max_accel, accel_frac, t_frac,
+                           t_min)
+    else:
+        acc = np.zeros((k_pre, 2))
+    prev_key, has_prev, due, known, known_fac, id_span, bins = cert
+    wbin = np.empty(k_pre, np.int64)
+    for q in range(k_pre):
+        wbin[q] = np.int64(np.floor(np.log2(max(w[q], 1e-12)) * bins))
+    key, same = cert_key(i, j, oids, added, wbin, id_span, prev_key, has_prev)
+    if not same and (due or not has_prev):
+        return 4, po, vo, ex_i, ex_f, skip, held, 0
+    fac, one = cert_factors(key[:k_pre], known, known_fac, 0.0 if same else 1.0)
+    kept = np.empty(k_pre, np.int64)
+    nk = 0
+    for q in range(k_pre):
+        if one or fac[q] > 0:
+            kept[nk] = q
+            nk += 1
+    m_t = max(oids.shape[0], 1)
+    tkey = np.empty(nk, np.int64)
+    tin = np.empty(nk, np.bool_)
+    tad = np.empty(nk, np.bool_)
+    for r in range(nk):
+        q = kept[r]
+        tkey[r] = i[q] * m_t + j[q]
+        tin[r] = ins[q]
+        tad[r] = added[q]
+    _, counts = reaction_key_changes(tkey, tin, tad, track[0], track[1])
+    if counts[2] or counts[3] or counts[4] or counts[5]:
+        return 5, po, vo, ex_i, ex_f, skip, held, 0
+    ex_i = np.empty(nk, np.int64)
+    ex_f = np.empty((nk, 9))
+    for r in range(nk):
+        q = kept[r]
+        a = i[q]
+        ex_i[r] = a
+        ex_f[r, 0], ex_f[r, 1] = target[q, 0], target[q, 1]
+        ex_f[r, 2], ex_f[r, 3] = tv[q, 0], tv[q, 1]
+        ex_f[r, 4], ex_f[r, 5] = disp[q, 0], disp[q, 1]
+        ex_f[r, 6] = w[q] if one else w[q] * fac[q]
+        ex_f[r, 7], ex_f[r, 8] = acc[q, 0], acc[q, 1]
+        b = cpl[j[q]]
+        if not added[q] and b >= 0:
+            for c in range(ptr[a], ptr[a + 1]):
+                if idx[c] == b:
+                    skip[c] = True
+    return 0, po, vo, ex_i, ex_f, skip, keys, k_pre

@@ -297,6 +297,7 @@ class PredictivePolicy:
         self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
         self._prelude_consts: tuple | None = None     # the prelude's run constants
         self._reaction_consts: tuple | None = None    # the reactions' run constants
+        self._ff_consts: tuple | None = None          # the steady step's feed-forward's
         self._kernels: Any = None                     # executor.level2.kernels, once imported
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
@@ -330,6 +331,34 @@ class PredictivePolicy:
             evade, reset = self._evade(fleet, objects, near, events)
         return PolicyOutput(r, coupled=coupled, accel=accel, override=evade, reset=reset,
                             events=events)
+
+    def steady(self, n: int) -> tuple | None:
+        """The policy's arguments of ``kernels.steady_step`` (held keys, the evading rows,
+        the prelude's, the reactions' and the feed-forward's run constants), or None when
+        the policy holds a squeeze, a blocked side-step or an evasion (Python's steps)."""
+        if self._squeezes or self._sidestep_blocked or self._evading_any:
+            return None
+        k = self._kernels
+        if k is None:
+            from executor.level2 import kernels as k
+
+            self._kernels = k
+        if self._prelude_consts is None:
+            self._prelude_consts = self._run_constants(k, n)
+        if self._reaction_consts is None:
+            self._reaction_consts = self._reaction_constants(k, n)
+        if self._ff_consts is None:
+            self._ff_consts = (k.as_f64(self.ctx.max_accel, (n,)).copy(), REACT_ACCEL_FRAC,
+                               REACT_T_FRAC, REACT_T_MIN_S, self.resolve_squeezes)
+        return (self._held_keys, self._evading, self._prelude_consts, self._reaction_consts,
+                self._ff_consts)
+
+    def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray) -> None:
+        """The state a completed ``kernels.steady_step`` leaves: the held reaction keys and
+        the velocities the evasion differentiates next step."""
+        self._held_keys = keys
+        if self.evasion:
+            self._v_prev, self._t_prev = v.copy(), t
 
     def _holds(self) -> bool:
         """Something is held from the last step: a reaction, a squeeze, a blocked side-step,
@@ -384,6 +413,16 @@ class PredictivePolicy:
                 bool(self.evasion), MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS, EVADE_HORIZON_S,
                 EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
 
+    def _reaction_constants(self, k: Any, n: int) -> tuple:
+        """The reactions' constant arguments (``kernels.policy_reactions`` from ``ra`` on)."""
+        c, f64, hp = self.ctx, k.as_f64, self._params_hold
+        return (f64(c.alert_radius, (n,)).copy(), f64(c.sensing_range, (n,)).copy(),
+                PAIR_ID_SPAN, k.BRUTE_MAX_PAIRS, self.cooperative_radius,
+                self.cooperative_weight, float(hp.horizon_s), 1.0 + hp.margin,
+                1.0 + self.params.margin, float(hp.full_depth), float(hp.w_min),
+                float(hp.w_max - hp.w_min), float(hp.retreat), float(DODGE_SPEED_MPS),
+                MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS)
+
     def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
                    coupled: np.ndarray, near, blocked: list) -> Reactions:
         """The fleet's reactions before the certificate: ``kernels.policy_reactions``
@@ -401,14 +440,7 @@ class PredictivePolicy:
         n, m = len(p), len(objects.ids)
         f64 = k.as_f64
         if self._reaction_consts is None:
-            hp = self._params_hold
-            self._reaction_consts = (
-                f64(c.alert_radius, (n,)).copy(), f64(c.sensing_range, (n,)).copy(),
-                PAIR_ID_SPAN, k.BRUTE_MAX_PAIRS, self.cooperative_radius,
-                self.cooperative_weight, float(hp.horizon_s), 1.0 + hp.margin,
-                1.0 + self.params.margin, float(hp.full_depth), float(hp.w_min),
-                float(hp.w_max - hp.w_min), float(hp.retreat), float(DODGE_SPEED_MPS),
-                MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS)
+            self._reaction_consts = self._reaction_constants(k, n)
         # predictive reactions see the vehicles' nominal motion plus their sideways
         # deviation from it (``prediction_velocity``, in the kernel); without v_ref, the
         # actual velocity

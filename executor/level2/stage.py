@@ -27,7 +27,8 @@ from executor.level2.reactions import PAIR_ID_SPAN, Reactions
 from executor.level2.topology import TopologyState, discard, join, leave, link_down
 from formats.roles import edge_text, select_reference_vehicle
 
-__all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM", "WEIGHT_BINS_PER_OCTAVE"]
+__all__ = ["Level2Output", "Level2Stage", "SteadyStep", "spanning_tree", "LEVEL2_RNG_STREAM",
+           "WEIGHT_BINS_PER_OCTAVE"]
 
 _NO_ROWS = np.zeros((0, 2))
 _NO_KEY = np.zeros(0, np.int64)
@@ -101,6 +102,27 @@ class Level2Output:
             if ev.any():
                 over[ev] = self.evade_accel[ev]
         return over
+
+
+@dataclass(frozen=True)
+class SteadyStep:
+    """What a steady Level 2 step (``Level2Stage.step_steady``) gives the runtime: the
+    topology and the roles are those of the last step (no reset, no event, no evasion).
+
+    coupling : the topology's Coupling (formation terms a reaction replaces: ``skip``).
+    controlled : (N,) bool. override : (N, 2) the uncontrolled vehicles' accelerations
+    [m/s^2], NaN rows for the controlled (``Level2Output.overrides``, no evasion).
+    ex_i : (K,) int64 reacting rows, ascending; ex_f : (K, 9) their terms [target, target
+    velocity, displacement, weight, feed-forward acceleration]; skip : (E,) bool over
+    ``coupling.csr``'s entries.
+    """
+
+    coupling: Coupling
+    controlled: np.ndarray
+    override: np.ndarray
+    ex_i: np.ndarray
+    ex_f: np.ndarray
+    skip: np.ndarray
 
 
 def spanning_tree(edges: Iterable[tuple[int, int]], root: int,
@@ -203,6 +225,7 @@ class Level2Stage:
         self._prev_unc = True                          # some vehicle was uncontrolled
         self._no_override = _NO_OVERRIDE.setdefault(n, np.full((n, 2), np.nan))
         self._no_override.setflags(write=False)
+        self.no_override = self._no_override         # ... as the runtime compares them
         self.no_reset = np.zeros(n, bool)            # Level2Output.reset_controller when nobody
         self.no_reset.setflags(write=False)
         self._all_in = np.ones(n, bool)               # every vehicle in the world
@@ -227,6 +250,11 @@ class Level2Stage:
         self._roles_val: tuple = ()
         self._sense_layout: tuple = ()
         self._sensed_ids: list = []
+        self._ids_list = list(self.ids)
+        self._steady_of: tuple | None = None        # the layout _steady_objects belong to
+        self._steady_objects: tuple = ()
+        self._csr_of: Coupling | None = None
+        self._csr_val: tuple = ()
         # the last _topology result and what it depended on: the fault status object, the
         # topology object and the vehicles in the world (a steady step reuses it)
         self._topo_in: tuple | None = None
@@ -431,7 +459,6 @@ class Level2Stage:
         Level2Output.
         """
         t = float(t)
-        n = self.n
         p = np.ascontiguousarray(p, float)         # one copy here, none in the kernels
         v = np.ascontiguousarray(v, float)
         inworld = self._all_in if active is None else np.asarray(active, bool)
@@ -441,10 +468,34 @@ class Level2Stage:
         if m != len(self.uo_ids) or upres.shape != (m,):
             raise ValueError(f"uo_p / uo_present must have one row per mission UO "
                              f"({len(self.uo_ids)}), got {m} and {upres.shape}")
+        return self._step(t, p, v, inworld, upres, uo_p, v_ref, False)
+
+    def step_steady(self, t: float, p: np.ndarray, v: np.ndarray, uo_present: np.ndarray,
+                    uo_p: np.ndarray, v_ref: np.ndarray) -> Level2Output | SteadyStep:
+        """:meth:`step` for the runtime's pipeline (every vehicle in the world; p, v (N, 2)
+        and uo_p (M, 2) float64, C-contiguous; v_ref (N, 2)): on a step where nothing
+        changes — the same topology, faults, sensed objects and policy state, no event, no
+        certificate due — one compiled call (``kernels.steady_step``) and a
+        :class:`SteadyStep`; otherwise the :class:`Level2Output` of :meth:`step`. Both give
+        the control stage the same inputs (tests/level2/test_l2_steady.py)."""
+        return self._step(float(t), np.ascontiguousarray(p), np.ascontiguousarray(v),
+                          self._all_in, uo_present, np.ascontiguousarray(uo_p), v_ref, True)
+
+    def _step(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
+              upres: np.ndarray, uo_p: np.ndarray, v_ref: np.ndarray | None,
+              steady: bool) -> Any:
+        n = self.n
         events: list[dict] = []
         st, members, controlled, coupling = self._topology(t, p, inworld, events)
         override, reset = self._uncontrolled(v, st, controlled)
-        objects = self._sense(t, p, v, inworld, upres, uo_p, members, controlled, st)
+        objects = None
+        if steady and not events and reset is self.no_reset:
+            objects = self._steady(t, p, v, v_ref, upres, uo_p, members, controlled,
+                                   coupling, st, override)
+            if type(objects) is SteadyStep:
+                return objects
+        if objects is None:
+            objects = self._sense(t, p, v, inworld, upres, uo_p, members, controlled, st)
         vr = None
         if v_ref is not None:
             vr = np.array(v_ref, float)
@@ -568,12 +619,8 @@ class Level2Stage:
                controlled: np.ndarray, st: FaultStatus) -> SensedObjects:
         """Every body in the world, positions only (+ noise); velocities broadcast by the
         members and estimated for everything else, when the policy uses them."""
-        key = (inworld.tobytes(), upres.tobytes(), members.tobytes(), controlled.tobytes(),
-               st.broken.tobytes())
-        if key != self._sense_key:
-            self._sense_key, self._sense_layout = key, self._layout(inworld, upres, members,
-                                                                    controlled, st)
-        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = self._sense_layout
+        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = self._sense_rows(
+            inworld, upres, members, controlled, st)
         uses_v = self.policy.uses_velocities
         est = self.estimator.state_for(self._sensed_ids) if uses_v else None
         if est is not None or not uses_v:
@@ -601,6 +648,66 @@ class Level2Stage:
                 _, v_est[sensed] = self.estimator.update(t, self._sensed_ids, p_obj[sensed])
         return SensedObjects(oids, p_obj, v_est, orad, isveh, ov, coupled)
 
+    def _sense_rows(self, inworld, upres, members, controlled, st) -> tuple:
+        """The sensing layout (``_layout``) of this composition of the world, cached."""
+        key = (inworld.tobytes(), upres.tobytes(), members.tobytes(), controlled.tobytes(),
+               st.broken.tobytes())
+        if key != self._sense_key:
+            self._sense_key, self._sense_layout = key, self._layout(inworld, upres, members,
+                                                                    controlled, st)
+        return self._sense_layout
+
+    def _steady(self, t, p, v, v_ref, upres, uo_p, members, controlled, coupling, st,
+                override):
+        """The steady step (see :meth:`step_steady`): a SteadyStep; the SensedObjects of
+        this step when the kernel leaves the rest to Python; None when the step cannot be
+        steady (nothing done)."""
+        pol = self.policy.steady(self.n) if hasattr(self.policy, "steady") else None
+        if pol is None:
+            return None
+        lay = self._sense_rows(self._all_in, upres, members, controlled, st)
+        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
+        mo = len(oids)
+        est = self.estimator.state_for(self._sensed_ids) if len(sensed) else _NO_FILTER
+        tr = self.tracker
+        if est is None or not mo or not (
+                (not tr._in_keys.size and not tr._ed_keys.size)
+                or (tr._oids == self._oids_list and tr._ids == self._ids_list)):
+            return None
+        from executor.level2 import kernels as k
+
+        held, evading, prelude_c, reaction_c, ff_c = pol
+        draws = self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 else _NO_ROWS
+        prev = self._cert_key
+        due = prev is None or t - self._cert_t >= CERT_MIN_INTERVAL_S
+        if self._steady_of is not lay:
+            self._steady_of = lay
+            self._steady_objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
+        ptr, idx = self._csr(coupling)
+        status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre = k.steady_step(
+            p, v, v_ref, uo_p, draws, t,
+            (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
+             self.estimator.alpha, self.estimator.beta),
+            self._steady_objects, controlled, self._topo_W, held, evading, prelude_c,
+            reaction_c, ff_c, (_NO_KEY if prev is None else prev, prev is not None, due,
+                               self._cert_pairs, self._cert_fac, _ID_SPAN,
+                               WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys), ptr, idx)
+        if status:
+            return SensedObjects(oids, p_obj, v_est, orad, isveh, ov, coupled)
+        self.policy.steady_done(t, v, keys)
+        if not k_pre:
+            self._cert_key = _NO_KEY
+            self._cert_pairs, self._cert_fac = np.zeros(0, np.int64), np.zeros(0)
+        self._last = None
+        return SteadyStep(coupling, controlled, override, ex_i, ex_f, skip)
+
+    def _csr(self, coupling: Coupling) -> tuple[np.ndarray, np.ndarray]:
+        """(ptr, idx) of ``coupling.csr`` (cached per coupling)."""
+        if self._csr_of is not coupling:
+            ptr, idx, _ = coupling.csr
+            self._csr_of, self._csr_val = coupling, (ptr, idx)
+        return self._csr_val
+
     def _layout(self, inworld, upres, members, controlled, st):
         """The sensed objects' rows, ids and kinds for one composition of the world (cached
         while it stays the same): vehicles in the world, then the UOs present."""
@@ -619,6 +726,7 @@ class Level2Stage:
         self._oids_list = oids.tolist()
         self._vrow64, self._urow64 = vrow.astype(np.int64), urow.astype(np.int64)
         self._ov64, self._sensed64 = ov.astype(np.int64), sensed.astype(np.int64)
+        self._oids64 = np.ascontiguousarray(oids, np.int64)
         return vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed
 
 
