@@ -19,6 +19,7 @@ from executor.level2.evasion_kernels import object_reach as _object_reach
 from executor.level2.evasion_kernels import threat_flags as _threat_flags
 from executor.level2.evasion_kernels import threatened as _threatened
 from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
+from executor.level2.obstacle_kernels import path_deficits as _path_deficits
 
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
 #: objects on two uniform grids above; both cost the same near 6000 pairs
@@ -1238,7 +1239,7 @@ def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, uns
 
 
 #: ``steady_step``'s status: why Python finishes a step (0: it does not)
-STEADY_STATUS = ("steady", "map in reach", "evasion threat", "squeeze", "certificate due",
+STEADY_STATUS = ("steady", "map in reach", "evasion threat", "certificate due",
                  "reaction event")
 
 
@@ -1246,27 +1247,30 @@ STEADY_STATUS = ("steady", "map in reach", "evasion threat", "squeeze", "certifi
 def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
                 draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
                 W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
-                reaction_c: tuple, ff_c: tuple, cert: tuple, track: tuple, ptr: np.ndarray,
-                idx: np.ndarray):
+                reaction_c: tuple, ff_c: tuple, sq: tuple, cert: tuple, track: tuple,
+                ptr: np.ndarray, idx: np.ndarray):
     """One Level 2 step of the predictive policy in one call, for a step on which nothing
     needs Python (executor/level2/stage.py, ``step_steady``): the composition of
-    ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``feed_forward``,
-    ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the order the stage and
-    the policy call them.
+    ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``squeeze_points``,
+    ``feed_forward``, ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the
+    order the stage and the policy call them.
 
     sense : (vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta) of ``sense_step``
         (the filter state is updated in place); objects : (oids, orad, coupled) of the
-        sensed objects; held : the last step's reacting pair keys (the policy holds nothing
-        else); prelude_c, reaction_c : the run constants of ``policy_prelude`` (from
-        ``paper``) and ``policy_reactions`` (from ``ra``); ff_c : (max_accel, accel_frac,
-        t_frac, t_min, resolve_squeezes); cert : (prev_key, has_prev, due, known_pairs,
-        known_fac, id_span, bins_per_octave) of the certificate cache; track : the reaction
-        tracker's (prev_in, prev_ed) keys; ptr, idx : the coupling in CSR.
+        sensed objects; held : the last step's reacting pair keys; prelude_c, reaction_c :
+        the run constants of ``policy_prelude`` (from ``paper``) and ``policy_reactions``
+        (from ``ra``); ff_c : (max_accel, accel_frac, t_frac, t_min, resolve_squeezes);
+        sq : the held squeezes (rows, velocities) and the constants of ``squeeze_points``
+        (tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs, cancel);
+        cert : (prev_key, has_prev, due, known_pairs, known_fac, id_span, bins_per_octave)
+        of the certificate cache; track : the reaction tracker's (prev_in, prev_ed) keys;
+        ptr, idx : the coupling in CSR.
 
-    Returns (status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre): status 0 when the step is
-    complete; otherwise Python finishes it, with only the sensing done (the filter state
-    updated, p_obj and v_est set), because of (``STEADY_STATUS``) 1 the map within reach,
-    2 a threat for the evasion, 3 a squeeze, 4 a certificate due, 5 a reaction event;
+    Returns (status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre, held squeeze rows,
+    their velocities): status 0 when the step is complete; otherwise Python finishes it,
+    with only the sensing done (the filter state updated, p_obj and v_est set), because of
+    (``STEADY_STATUS``) 1 the map within reach, 2 a threat for the evasion, 3 a certificate
+    due, 4 a reaction event;
     ex_i (K,), ex_f (K, 9) the reaction terms of the control stage [target, target
     velocity, displacement, weight, acceleration]; skip (E,) the formation terms they
     replace; keys the next held keys; k_pre the number
@@ -1279,11 +1283,13 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
     ex_i = np.zeros(0, np.int64)
     ex_f = np.zeros((0, 9))
     skip = np.zeros(idx.shape[0], np.bool_)
+    (hrows, hu, tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs,
+     cancel) = sq
     coop, cpl, search, quiet, threat = policy_prelude(
-        p, v, v_ref, po, ov, vo, orad, coupled0, ctrl, held.shape[0] == 0, evading,
-        *prelude_c)
+        p, v, v_ref, po, ov, vo, orad, coupled0, ctrl,
+        held.shape[0] == 0 and hrows.shape[0] == 0, evading, *prelude_c)
     if search or threat:
-        return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0
+        return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
     i, j, w, tf = ex_i, ex_i, np.zeros(0), np.zeros(0)
     target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
     added, ins = np.zeros(0, np.bool_), np.zeros(0, np.bool_)
@@ -1299,14 +1305,30 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
             (i, j, target, disp, w, added, tv, dist, ins, tf, ms, keys,
              squeeze) = policy_reactions(p, v, v_ref, po, vo, ov, oids, coop, cpl, ctrl, W,
                                          held, *reaction_c)
-            if squeeze and ff_c[4] and i.shape[0]:
-                return 3, po, vo, ex_i, ex_f, skip, held, 0
+            if ff_c[4] and i.shape[0] and not squeeze:
+                hrows, hu = hrows[:0], hu[:0]         # no vehicle has two side-steps
+            elif ff_c[4] and i.shape[0]:
+                n = p.shape[0]
+                followed = np.zeros(n, np.bool_)      # some member reacts to it
+                for a in range(n):
+                    for b in range(n):
+                        if W[a, b] > 0:
+                            followed[b] = True
+                pred = np.empty(i.shape[0], np.bool_)
+                for q in range(i.shape[0]):
+                    pred[q] = cpl[j[q]] < 0 and not followed[i[q]]
+                base = v_ref if v_ref.shape[0] > 0 else v
+                disp, tv, _, hrows, hu, _ = squeeze_points(
+                    i, j, target, disp, w, tv, pred, p, v, po, vo, base, alert, margin, tg,
+                    cand, hrows, hu, False, np.zeros((0, 6)), np.zeros(n + 1, np.int64),
+                    np.zeros(0, np.int64), np.zeros(0), np.zeros(n), 0.0, lead, accel,
+                    speed_cost, switch, switch_abs, cancel, 0.0)
     k_pre = i.shape[0]
     if k_pre == 0:
         prev_in, prev_ed = track
         if prev_in.shape[0] or prev_ed.shape[0]:
-            return 5, po, vo, ex_i, ex_f, skip, held, 0
-        return 0, po, vo, ex_i, ex_f, skip, keys, 0
+            return 4, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
+        return 0, po, vo, ex_i, ex_f, skip, keys, 0, hrows, hu
     max_accel, accel_frac, t_frac, t_min, _ = ff_c
     if accel_frac > 0:
         acc = feed_forward(p, i, j, target, disp, tf, cpl, max_accel, accel_frac, t_frac,
@@ -1319,7 +1341,7 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
         wbin[q] = np.int64(np.floor(np.log2(max(w[q], 1e-12)) * bins))
     key, same = cert_key(i, j, oids, added, wbin, id_span, prev_key, has_prev)
     if not same and (due or not has_prev):
-        return 4, po, vo, ex_i, ex_f, skip, held, 0
+        return 3, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
     fac, one = cert_factors(key[:k_pre], known, known_fac, 0.0 if same else 1.0)
     kept = np.empty(k_pre, np.int64)
     nk = 0
@@ -1338,7 +1360,7 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
         tad[r] = added[q]
     _, counts = reaction_key_changes(tkey, tin, tad, track[0], track[1])
     if counts[2] or counts[3] or counts[4] or counts[5]:
-        return 5, po, vo, ex_i, ex_f, skip, held, 0
+        return 4, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
     ex_i = np.empty(nk, np.int64)
     ex_f = np.empty((nk, 9))
     for r in range(nk):
@@ -1355,4 +1377,248 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
             for c in range(ptr[a], ptr[a + 1]):
                 if idx[c] == b:
                     skip[c] = True
-    return 0, po, vo, ex_i, ex_f, skip, keys, k_pre
+    return 0, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu
+
+
+# ============================================================ squeezes
+
+
+@njit(cache=True)
+def _reduce_sum(x: np.ndarray) -> float:
+    """sum(x) in numpy's order for a 1-D float64 reduction (x[0] + the pairwise sum of
+    x[1:]: 8 interleaved partial sums from 8 elements on; up to 129 elements)."""
+    n = x.shape[0] - 1
+    if n < 0:
+        return 0.0
+    if n < 8:
+        res = 0.0
+        for q in range(n):
+            res += x[1 + q]
+        return x[0] + res
+    r = np.empty(8)
+    for c in range(8):
+        r[c] = x[1 + c]
+    q = 8
+    while q < n - n % 8:
+        for c in range(8):
+            r[c] += x[1 + q + c]
+        q += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while q < n:
+        res += x[1 + q]
+        q += 1
+    return x[0] + res
+
+
+@njit(cache=True)
+def _is_squeeze(target: np.ndarray, disp: np.ndarray, w: np.ndarray, ks: np.ndarray,
+                px: float, py: float, cancel: float) -> bool:
+    """The side-steps ``ks`` of one vehicle at (px, py) point apart (a negative dot product
+    of two directions) and cancel in their weighted mean: |sum_k w_k s_k| < cancel
+    sum_k w_k |s_k|."""
+    nk = ks.shape[0]
+    sx, sy, sn = np.empty(nk), np.empty(nk), np.empty(nk)
+    for a in range(nk):
+        k = ks[a]
+        sx[a] = (target[k, 0] + disp[k, 0]) - px
+        sy[a] = (target[k, 1] + disp[k, 1]) - py
+        sn[a] = np.hypot(sx[a], sy[a])
+    apart = False
+    for a in range(nk):
+        na = max(sn[a], 1e-12)
+        for b in range(nk):
+            nb = max(sn[b], 1e-12)
+            if (sx[a] / na) * (sx[b] / nb) + (sy[a] / na) * (sy[b] / nb) < 0.0:
+                apart = True
+    if not apart:
+        return False
+    mx = my = 0.0
+    wl = np.empty(nk)
+    for a in range(nk):
+        wk = w[ks[a]]
+        if a == 0:
+            mx, my = wk * sx[a], wk * sy[a]
+        else:
+            mx += wk * sx[a]
+            my += wk * sy[a]
+        wl[a] = wk * sn[a]
+    return np.hypot(mx, my) < cancel * _reduce_sum(wl)
+
+
+@njit(cache=True)
+def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.ndarray,
+                   w: np.ndarray, target_v: np.ndarray, pred: np.ndarray, p: np.ndarray,
+                   v: np.ndarray, po: np.ndarray, vo: np.ndarray, base: np.ndarray,
+                   alert: np.ndarray, margin: float, tg: np.ndarray, cand: np.ndarray,
+                   held_rows: np.ndarray, held_u: np.ndarray, map_near: bool, E: np.ndarray,
+                   ost: np.ndarray, oel: np.ndarray, odist: np.ndarray, danger: np.ndarray,
+                   sidestep_margin: float, lead: float, accel: float, speed_cost: float,
+                   switch: float, switch_abs: float, cancel: float, map_cost: float):
+    """The squeeze resolution of executor/level2/predictive.py (``resolve_squeezes``
+    documents the rule) over the reactions (i, j, target, disp, w, target_v; ``pred`` the
+    predictive ones) in one call.
+
+    base (N, 2): the formation velocity of each vehicle (or v); tg (T,) the sample times;
+    cand (C, 2) the candidate velocity changes about it (row 0: none); held_rows (H,)
+    sorted, held_u (H, 2): the held squeezes; with ``map_near`` the map's elements near
+    each vehicle (ost, oel, odist of ``ObstacleField.near``; E the field's elements).
+
+    Returns (disp, target_v, changed, held_rows, held_u, blocked (B, 3) int64 rows
+    (vehicle, reaction, element)): new arrays where ``changed``, the inputs otherwise.
+    """
+    K = i.shape[0]
+    n = p.shape[0]
+    cnt = np.zeros(n, np.int64)
+    for k in range(K):
+        if pred[k]:
+            cnt[i[k]] += 1
+    multi = np.zeros(n, np.bool_)
+    for a in range(n):
+        multi[a] = cnt[a] >= 2
+    # held squeezes of vehicles that no longer have two predictive reactions end
+    hr = np.empty(n, np.int64)
+    hu = np.empty((n, 2))
+    hn = 0
+    for q in range(held_rows.shape[0]):
+        a = held_rows[q]
+        if multi[a]:
+            hr[hn] = a
+            hu[hn, 0], hu[hn, 1] = held_u[q, 0], held_u[q, 1]
+            hn += 1
+    blocked = np.empty((0, 3), np.int64)
+    nb = 0
+    nc = cand.shape[0]
+    nt = tg.shape[0]
+    disp2 = disp
+    tv2 = target_v
+    changed = False
+    for a in range(n):
+        if not multi[a]:
+            continue
+        ks = np.empty(cnt[a], np.int64)
+        q = 0
+        for k in range(K):
+            if i[k] == a and pred[k]:
+                ks[q] = k
+                q += 1
+        hq = -1
+        for r in range(hn):
+            if hr[r] == a:
+                hq = r
+        if hq < 0 and not _is_squeeze(target, disp, w, ks, p[a, 0], p[a, 1], cancel):
+            continue
+        nu = nc + 1 if hq >= 0 else nc
+        U = np.empty((nu, 2))
+        for c in range(nc):
+            U[c, 0] = base[a, 0] + cand[c, 0]
+            U[c, 1] = base[a, 1] + cand[c, 1]
+        if hq >= 0:
+            U[nc, 0], U[nc, 1] = hu[hq, 0], hu[hq, 1]
+        dv = np.empty((nu, 2))
+        for c in range(nu):
+            dv[c, 0] = U[c, 0] - v[a, 0]
+            dv[c, 1] = U[c, 1] - v[a, 1]
+        gap = alert[a] * (1.0 + margin)
+        # the own extra displacement along each candidate, and its speed cost
+        own = np.empty((nu, nt, 2))
+        cost = np.empty(nu)
+        for c in range(nu):
+            tau = np.hypot(dv[c, 0], dv[c, 1]) / accel
+            for s in range(nt):
+                tt = tg[s]
+                if tt >= tau:
+                    fr = tt - 0.5 * tau
+                else:
+                    fr = 0.5 * tt * tt / max(tau, 1e-9)
+                own[c, s, 0] = dv[c, 0] * fr
+                own[c, s, 1] = dv[c, 1] * fr
+            ox, oy = U[c, 0] - base[a, 0], U[c, 1] - base[a, 1]
+            cost[c] = speed_cost * (ox * ox + oy * oy)
+        deficits = np.empty((ks.shape[0], nu))
+        for r in range(ks.shape[0]):
+            jj = j[ks[r]]
+            rx, ry = po[jj, 0] - p[a, 0], po[jj, 1] - p[a, 1]
+            wx, wy = vo[jj, 0] - v[a, 0], vo[jj, 1] - v[a, 1]
+            for c in range(nu):
+                dmin = np.inf
+                for s in range(nt):
+                    ex = (rx + wx * tg[s]) - own[c, s, 0]
+                    ey = (ry + wy * tg[s]) - own[c, s, 1]
+                    d = np.sqrt(ex * ex + ey * ey)
+                    if d < dmin:
+                        dmin = d
+                df = max(gap - dmin, 0.0)
+                deficits[r, c] = df
+                cost[c] = cost[c] + 10.0 * (df * df)
+        odef = np.zeros(0)
+        near_el = -1
+        if map_near and ost[a + 1] > ost[a]:
+            s0, s1 = ost[a], ost[a + 1]
+            els = oel[s0:s1].copy()
+            lim = np.empty(s1 - s0)
+            best = 0
+            for e in range(s1 - s0):
+                lim[e] = min(odist[s0 + e], danger[a] + sidestep_margin)
+                if odist[s0 + e] < odist[s0 + best]:
+                    best = e
+            path = np.empty((nu, nt, 2))
+            bx, by = v[a, 0] - base[a, 0], v[a, 1] - base[a, 1]
+            for c in range(nu):
+                for s in range(nt):
+                    path[c, s, 0] = (p[a, 0] + bx * tg[s]) + own[c, s, 0]
+                    path[c, s, 1] = (p[a, 1] + by * tg[s]) + own[c, s, 1]
+            odef = _path_deficits(E, els, lim, path)
+            for c in range(nu):
+                cost[c] = cost[c] + map_cost * (odef[c] * odef[c])
+            near_el = oel[s0 + best]
+        c = 0
+        for q in range(1, nc):
+            if cost[q] < cost[c]:
+                c = q
+        if hq >= 0 and cost[nu - 1] <= switch * cost[c] + switch_abs:
+            c = nc
+        elif c == 0:
+            if hq >= 0:
+                for r in range(hq, hn - 1):
+                    hr[r] = hr[r + 1]
+                    hu[r, 0], hu[r, 1] = hu[r + 1, 0], hu[r + 1, 1]
+                hn -= 1
+            continue
+        if hq >= 0:
+            hu[hq, 0], hu[hq, 1] = U[c, 0], U[c, 1]
+        else:                                   # insert, keeping the rows sorted
+            r = hn
+            while r > 0 and hr[r - 1] > a:
+                hr[r] = hr[r - 1]
+                hu[r, 0], hu[r, 1] = hu[r - 1, 0], hu[r - 1, 1]
+                r -= 1
+            hr[r] = a
+            hu[r, 0], hu[r, 1] = U[c, 0], U[c, 1]
+            hn += 1
+        if odef.shape[0]:
+            omax = 0.0
+            for q in range(nu):
+                omax = max(omax, odef[q])
+            if omax > 0.0:
+                rb = 0
+                for r in range(1, ks.shape[0]):
+                    if deficits[r, c] > deficits[rb, c]:
+                        rb = r
+                if odef[c] > 0.0 or deficits[rb, c] > 0.0:
+                    b2 = np.empty((nb + 1, 3), np.int64)
+                    b2[:nb] = blocked[:nb]
+                    b2[nb, 0], b2[nb, 1], b2[nb, 2] = a, ks[rb], near_el
+                    blocked = b2
+                    nb += 1
+        if not changed:
+            disp2 = disp.copy()
+            tv2 = target_v.copy()
+            changed = True
+        gx = p[a, 0] + dv[c, 0] * lead
+        gy = p[a, 1] + dv[c, 1] * lead
+        for r in range(ks.shape[0]):
+            k = ks[r]
+            disp2[k, 0] = gx - target[k, 0]
+            disp2[k, 1] = gy - target[k, 1]
+            tv2[k, 0], tv2[k, 1] = U[c, 0], U[c, 1]
+    return disp2, tv2, changed, hr[:hn].copy(), hu[:hn].copy(), blocked

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
-from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps, path_deficits
+from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
 
@@ -108,7 +108,7 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
 
     A weighted mean of two side-steps pointing apart (two intruders passing on opposite
     sides) cancels, and the vehicle would stay in the squeeze. For every vehicle with at
-    least two ``predictive`` reactions that point apart and cancel (``_is_squeeze``), a
+    least two ``predictive`` reactions that point apart and cancel (``kernels._is_squeeze``), a
     velocity u is chosen: the formation velocity ``v_ref`` ("none") or ``v_ref`` plus one of
     ``SQUEEZE_SPEEDS_MPS`` x 16 directions, reached from the current velocity at
     ``SQUEEZE_ACCEL``, each intruder keeping its estimated velocity; cost = 10 x the squared
@@ -141,99 +141,51 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
         margin, or keeps a gap deficit while the map costs some candidate, appends (i, k, e):
         the reaction k with the largest deficit and the nearest element e.
     """
-    ii = r.i[predictive]
-    uniq, cnt = np.unique(ii, return_counts=True)
-    multi = uniq[cnt >= 2]
-    if held is not None:
-        for i in set(held) - set(multi.tolist()):
-            del held[i]
-    if not len(multi):
-        return r
-    tg = np.linspace(0.0, float(params.horizon_s), 31)
-    dirs = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
-    unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
-    cand = np.vstack([np.zeros((1, 2))] + [s * unit for s in SQUEEZE_SPEEDS_MPS])
-    nc = len(cand)
+    from executor.level2 import kernels as k
+
+    f64 = k.as_f64
+    n, K, m = len(p), len(r), len(p_obj)
+    rows = np.array(sorted(held), np.int64) if held else _NO_KEYS
+    held_u = (np.array([held[int(a)] for a in rows], float).reshape(-1, 2) if held
+              else _NO_ACCEL)
     base = v if v_ref is None else np.broadcast_to(np.asarray(v_ref, float), v.shape)
-    disp = r.disp.copy()
-    target_v = r.target_v.copy()
-    changed = False
-    for i in multi.tolist():
-        ks = np.flatnonzero((r.i == i) & predictive)
-        keep = held.get(i) if held is not None else None
-        if keep is None and not _is_squeeze(r, ks, p[i]):
-            continue
-        # candidate velocities about the base (formation) velocity, and the held one
-        U = base[i] + cand
-        if keep is not None:
-            U = np.vstack([U, np.asarray(keep, float)[None, :]])
-        dv = U - v[i]                                  # change still needed [m/s]
-        gap = float(alert_radius[i]) * (1.0 + params.margin)
-        cost, deficits, odef, near_el = _squeeze_costs(r, ks, i, p, v, p_obj, v_obj, U, dv,
-                                                       base[i], gap, tg, obstacles)
-        c = int(np.argmin(cost[:nc]))
-        if keep is not None and cost[-1] <= SQUEEZE_SWITCH * cost[c] + SQUEEZE_SWITCH_ABS:
-            c = nc
-        elif c == 0:
-            if held is not None:
-                held.pop(i, None)
-            continue
-        if held is not None:
-            held[i] = U[c].copy()
-        if blocked is not None and odef is not None and odef.max() > 0.0:
-            dk = np.array([dd[c] for dd in deficits])
-            if odef[c] > 0.0 or dk.max() > 0.0:
-                blocked.append((i, int(ks[int(np.argmax(dk))]), near_el))
-        disp[ks] = (p[i] + dv[c] * SQUEEZE_LEAD_S)[None, :] - r.target[ks]
-        target_v[ks] = U[c][None, :]
-        changed = True
+    if obstacles is not None:
+        fld, (ost, oel, odist), dang = obstacles
+        E, mp = fld.E, (np.ascontiguousarray(ost, np.int64), np.ascontiguousarray(oel, np.int64),
+                        f64(odist, (len(odist),)), f64(dang, (n,)))
+    else:
+        E, mp = np.zeros((0, 6)), (np.zeros(n + 1, np.int64), _NO_KEYS, np.zeros(0), np.zeros(n))
+    disp, target_v, changed, hr, hu, blk = k.squeeze_points(
+        np.ascontiguousarray(r.i, np.int64), np.ascontiguousarray(r.j, np.int64),
+        f64(r.target, (K, 2)), f64(r.disp, (K, 2)), f64(r.w, (K,)), f64(r.target_v, (K, 2)),
+        np.ascontiguousarray(predictive, bool), f64(p, (n, 2)), f64(v, (n, 2)),
+        f64(p_obj, (m, 2)), f64(v_obj, (m, 2)), f64(base, (n, 2)), f64(alert_radius, (n,)),
+        float(params.margin), _squeeze_times(float(params.horizon_s)), _SQUEEZE_CANDIDATES,
+        rows, held_u, obstacles is not None, np.ascontiguousarray(E, float), *mp,
+        SIDESTEP_MARGIN_M, SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
+        SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL, SQUEEZE_OBSTACLE_COST)
+    if held is not None:
+        held.clear()
+        held.update({int(a): hu[q].copy() for q, a in enumerate(hr.tolist())})
+    if blocked is not None:
+        blocked.extend((int(a), int(kk), int(e)) for a, kk, e in blk.tolist())
     return replace(r, disp=disp, target_v=target_v) if changed else r
 
 
-def _is_squeeze(r: Reactions, ks: np.ndarray, p_i: np.ndarray) -> bool:
-    """The side-steps ``ks`` of one vehicle point apart (a negative dot product) and cancel
-    in their weighted mean (|sum_k w_k s_k| < SQUEEZE_CANCEL sum_k w_k |s_k|)."""
-    sv = r.target[ks] + r.disp[ks] - p_i
-    un = sv / np.maximum(np.hypot(sv[:, 0], sv[:, 1]), 1e-12)[:, None]
-    if float((un @ un.T).min()) >= 0.0:
-        return False
-    wk = r.w[ks]
-    return (float(np.hypot(*(wk[:, None] * sv).sum(axis=0)))
-            < SQUEEZE_CANCEL * float((wk * np.hypot(sv[:, 0], sv[:, 1])).sum()))
+def _squeeze_times(horizon: float) -> np.ndarray:
+    """The squeeze's sample times over the horizon (31, 0 to ``horizon`` [s])."""
+    tg = _TIMES.get(horizon)
+    if tg is None:
+        tg = _TIMES.setdefault(horizon, np.linspace(0.0, horizon, 31))
+    return tg
 
 
-def _squeeze_costs(r: Reactions, ks: np.ndarray, i: int, p: np.ndarray, v: np.ndarray,
-                   p_obj: np.ndarray, v_obj: np.ndarray, U: np.ndarray, dv: np.ndarray,
-                   base_i: np.ndarray, gap: float, tg: np.ndarray, obstacles):
-    """The cost of every candidate velocity U (C, 2) of vehicle i (see resolve_squeezes),
-    the gap deficit of each of its reactions ``ks`` per candidate, the map deficit per
-    candidate (None without map elements near i) and the nearest map element (or -1)."""
-    tau = np.hypot(dv[:, 0], dv[:, 1]) / SQUEEZE_ACCEL
-    tt = tg[None, :]
-    frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
-                    0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
-    own = dv[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
-    off = U - base_i
-    cost = SQUEEZE_SPEED_COST * (off[:, 0] ** 2 + off[:, 1] ** 2)
-    deficits = []
-    for k in ks.tolist():
-        j = int(r.j[k])
-        rel = ((p_obj[j] - p[i])[None, None, :] + (v_obj[j] - v[i])[None, None, :]
-               * tg[None, :, None] - own)
-        dmin = np.sqrt((rel * rel).sum(axis=-1)).min(axis=1)
-        deficits.append(np.maximum(gap - dmin, 0.0))
-        cost = cost + 10.0 * deficits[-1] ** 2
-    odef, near_el = None, -1
-    if obstacles is not None and obstacles[1][0][i + 1] > obstacles[1][0][i]:
-        fld, (ost, oel, odist), dang = obstacles
-        els = oel[ost[i]:ost[i + 1]]
-        # the path relative to the formation's motion (Level 1 keeps the slots clear)
-        path = p[i][None, None, :] + (v[i] - base_i)[None, None, :] * tg[None, :, None] + own
-        lim = np.minimum(odist[ost[i]:ost[i + 1]], float(dang[i]) + SIDESTEP_MARGIN_M)
-        odef = path_deficits(fld, els, lim, path)
-        cost = cost + SQUEEZE_OBSTACLE_COST * odef ** 2
-        near_el = int(els[int(np.argmin(odist[ost[i]:ost[i + 1]]))])
-    return cost, deficits, odef, near_el
+_TIMES: dict[float, np.ndarray] = {}
+#: the squeeze's candidate velocity changes [m/s]: none, then SQUEEZE_SPEEDS_MPS x 16
+#: directions
+_SQUEEZE_CANDIDATES = np.ascontiguousarray(np.vstack(
+    [np.zeros((1, 2))] + [s * np.column_stack([np.cos(d), np.sin(d)]) for s in SQUEEZE_SPEEDS_MPS
+                          for d in [np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)]]))
 
 
 class PredictivePolicy:
@@ -298,6 +250,7 @@ class PredictivePolicy:
         self._prelude_consts: tuple | None = None     # the prelude's run constants
         self._reaction_consts: tuple | None = None    # the reactions' run constants
         self._ff_consts: tuple | None = None          # the steady step's feed-forward's
+        self._squeeze_consts: tuple | None = None     # ... and squeezes' constants
         self._kernels: Any = None                     # executor.level2.kernels, once imported
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
@@ -334,9 +287,10 @@ class PredictivePolicy:
 
     def steady(self, n: int) -> tuple | None:
         """The policy's arguments of ``kernels.steady_step`` (held keys, the evading rows,
-        the prelude's, the reactions' and the feed-forward's run constants), or None when
-        the policy holds a squeeze, a blocked side-step or an evasion (Python's steps)."""
-        if self._squeezes or self._sidestep_blocked or self._evading_any:
+        the prelude's, the reactions' and the feed-forward's run constants, the held
+        squeezes and the squeeze's constants), or None when the policy holds a blocked
+        side-step or an evasion (Python's steps)."""
+        if self._sidestep_blocked or self._evading_any:
             return None
         k = self._kernels
         if k is None:
@@ -350,13 +304,26 @@ class PredictivePolicy:
         if self._ff_consts is None:
             self._ff_consts = (k.as_f64(self.ctx.max_accel, (n,)).copy(), REACT_ACCEL_FRAC,
                                REACT_T_FRAC, REACT_T_MIN_S, self.resolve_squeezes)
+        if self._squeeze_consts is None:
+            self._squeeze_consts = (
+                _squeeze_times(float(self.params.horizon_s)), _SQUEEZE_CANDIDATES,
+                k.as_f64(self.ctx.alert_radius, (n,)).copy(), float(self.params.margin),
+                SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
+                SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL)
+        sq = self._squeezes
+        rows = np.array(sorted(sq), np.int64) if sq else _NO_KEYS
+        held_u = np.array([sq[int(a)] for a in rows], float).reshape(-1, 2) if sq else _NO_ACCEL
         return (self._held_keys, self._evading, self._prelude_consts, self._reaction_consts,
-                self._ff_consts)
+                self._ff_consts, (rows, held_u, *self._squeeze_consts))
 
-    def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray) -> None:
+    def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray, squeeze_rows: np.ndarray,
+                    squeeze_u: np.ndarray) -> None:
         """The state a completed ``kernels.steady_step`` leaves: the held reaction keys and
-        the velocities the evasion differentiates next step."""
+        squeezes, and the velocities the evasion differentiates next step."""
         self._held_keys = keys
+        if self._squeezes or len(squeeze_rows):
+            self._squeezes = {int(a): squeeze_u[q].copy()
+                              for q, a in enumerate(squeeze_rows.tolist())}
         if self.evasion:
             self._v_prev, self._t_prev = v.copy(), t
 

@@ -676,7 +676,7 @@ class Level2Stage:
             return None
         from executor.level2 import kernels as k
 
-        held, evading, prelude_c, reaction_c, ff_c = pol
+        held, evading, prelude_c, reaction_c, ff_c, sq = pol
         draws = self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 else _NO_ROWS
         prev = self._cert_key
         due = prev is None or t - self._cert_t >= CERT_MIN_INTERVAL_S
@@ -684,17 +684,17 @@ class Level2Stage:
             self._steady_of = lay
             self._steady_objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
         ptr, idx = self._csr(coupling)
-        status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre = k.steady_step(
+        status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre, sq_rows, sq_u = k.steady_step(
             p, v, v_ref, uo_p, draws, t,
             (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
              self.estimator.alpha, self.estimator.beta),
             self._steady_objects, controlled, self._topo_W, held, evading, prelude_c,
-            reaction_c, ff_c, (_NO_KEY if prev is None else prev, prev is not None, due,
+            reaction_c, ff_c, sq, (_NO_KEY if prev is None else prev, prev is not None, due,
                                self._cert_pairs, self._cert_fac, _ID_SPAN,
                                WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys), ptr, idx)
         if status:
             return SensedObjects(oids, p_obj, v_est, orad, isveh, ov, coupled)
-        self.policy.steady_done(t, v, keys)
+        self.policy.steady_done(t, v, keys, sq_rows, sq_u)
         if not k_pre:
             self._cert_key = _NO_KEY
             self._cert_pairs, self._cert_fac = np.zeros(0, np.int64), np.zeros(0)

@@ -1,5 +1,6 @@
-"""Plain numpy definitions of the map geometry (executor/level2/obstacle_kernels.py) and the
-last-resort evasion (executor/level2/evasion_kernels.py): the references the tests compare
+"""Plain numpy definitions of the map geometry (executor/level2/obstacle_kernels.py), the
+last-resort evasion (executor/level2/evasion_kernels.py) and the squeeze resolution
+(executor/level2/kernels.py ``squeeze_points``): the references the tests compare
 the compiled kernels with, and measuring tools (clearances over a horizon) for the tests.
 
 Written from the definitions (docs/design.md, the kernels' and ``evasion_accel``'s
@@ -11,9 +12,22 @@ only: not imported by the library.
 from __future__ import annotations
 
 import math
+from dataclasses import replace as _replace
 from typing import Any
 
 import numpy as np
+
+from executor.level2.obstacles import SIDESTEP_MARGIN_M, path_deficits
+from executor.level2.predictive import (
+    SQUEEZE_ACCEL,
+    SQUEEZE_CANCEL,
+    SQUEEZE_LEAD_S,
+    SQUEEZE_OBSTACLE_COST,
+    SQUEEZE_SPEED_COST,
+    SQUEEZE_SPEEDS_MPS,
+    SQUEEZE_SWITCH,
+    SQUEEZE_SWITCH_ABS,
+)
 
 #: relative tolerance of a kernel against these references: the same formulas in another
 #: operation order differ by a few ulps (about 1e-15 relative) per operation
@@ -354,3 +368,106 @@ def inside_bounds(p, act, reach, x0, y0, x1, y1) -> bool:
     q, r = p[act], reach[act].max()
     return bool(q[:, 0].min() - r > x0 and q[:, 1].min() - r > y0
                 and q[:, 0].max() + r < x1 and q[:, 1].max() + r < y1)
+
+
+# ------------------------------------------------------------------ squeezes
+
+def resolve_squeezes(r: Any, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
+                     v_obj: np.ndarray, predictive: np.ndarray, alert_radius: np.ndarray,
+                     params: Any, held: dict[int, np.ndarray] | None = None,
+                     v_ref: np.ndarray | None = None, obstacles: tuple | None = None,
+                     blocked: list | None = None) -> Any:
+    """``predictive.resolve_squeezes`` in numpy (the rule is documented there)."""
+    ii = r.i[predictive]
+    uniq, cnt = np.unique(ii, return_counts=True)
+    multi = uniq[cnt >= 2]
+    if held is not None:
+        for i in set(held) - set(multi.tolist()):
+            del held[i]
+    if not len(multi):
+        return r
+    tg = np.linspace(0.0, float(params.horizon_s), 31)
+    dirs = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
+    unit = np.column_stack([np.cos(dirs), np.sin(dirs)])
+    cand = np.vstack([np.zeros((1, 2))] + [s * unit for s in SQUEEZE_SPEEDS_MPS])
+    nc = len(cand)
+    base = v if v_ref is None else np.broadcast_to(np.asarray(v_ref, float), v.shape)
+    disp = r.disp.copy()
+    target_v = r.target_v.copy()
+    changed = False
+    for i in multi.tolist():
+        ks = np.flatnonzero((r.i == i) & predictive)
+        keep = held.get(i) if held is not None else None
+        if keep is None and not _is_squeeze(r, ks, p[i]):
+            continue
+        # candidate velocities about the base (formation) velocity, and the held one
+        U = base[i] + cand
+        if keep is not None:
+            U = np.vstack([U, np.asarray(keep, float)[None, :]])
+        dv = U - v[i]                                  # change still needed [m/s]
+        gap = float(alert_radius[i]) * (1.0 + params.margin)
+        cost, deficits, odef, near_el = _squeeze_costs(r, ks, i, p, v, p_obj, v_obj, U, dv,
+                                                       base[i], gap, tg, obstacles)
+        c = int(np.argmin(cost[:nc]))
+        if keep is not None and cost[-1] <= SQUEEZE_SWITCH * cost[c] + SQUEEZE_SWITCH_ABS:
+            c = nc
+        elif c == 0:
+            if held is not None:
+                held.pop(i, None)
+            continue
+        if held is not None:
+            held[i] = U[c].copy()
+        if blocked is not None and odef is not None and odef.max() > 0.0:
+            dk = np.array([dd[c] for dd in deficits])
+            if odef[c] > 0.0 or dk.max() > 0.0:
+                blocked.append((i, int(ks[int(np.argmax(dk))]), near_el))
+        disp[ks] = (p[i] + dv[c] * SQUEEZE_LEAD_S)[None, :] - r.target[ks]
+        target_v[ks] = U[c][None, :]
+        changed = True
+    return _replace(r, disp=disp, target_v=target_v) if changed else r
+
+
+def _is_squeeze(r: Any, ks: np.ndarray, p_i: np.ndarray) -> bool:
+    """The side-steps ``ks`` of one vehicle point apart (a negative dot product) and cancel
+    in their weighted mean (|sum_k w_k s_k| < SQUEEZE_CANCEL sum_k w_k |s_k|)."""
+    sv = r.target[ks] + r.disp[ks] - p_i
+    un = sv / np.maximum(np.hypot(sv[:, 0], sv[:, 1]), 1e-12)[:, None]
+    if float((un @ un.T).min()) >= 0.0:
+        return False
+    wk = r.w[ks]
+    return (float(np.hypot(*(wk[:, None] * sv).sum(axis=0)))
+            < SQUEEZE_CANCEL * float((wk * np.hypot(sv[:, 0], sv[:, 1])).sum()))
+
+
+def _squeeze_costs(r: Any, ks: np.ndarray, i: int, p: np.ndarray, v: np.ndarray,
+                   p_obj: np.ndarray, v_obj: np.ndarray, U: np.ndarray, dv: np.ndarray,
+                   base_i: np.ndarray, gap: float, tg: np.ndarray, obstacles):
+    """The cost of every candidate velocity U (C, 2) of vehicle i (see resolve_squeezes),
+    the gap deficit of each of its reactions ``ks`` per candidate, the map deficit per
+    candidate (None without map elements near i) and the nearest map element (or -1)."""
+    tau = np.hypot(dv[:, 0], dv[:, 1]) / SQUEEZE_ACCEL
+    tt = tg[None, :]
+    frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
+                    0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
+    own = dv[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
+    off = U - base_i
+    cost = SQUEEZE_SPEED_COST * (off[:, 0] ** 2 + off[:, 1] ** 2)
+    deficits = []
+    for k in ks.tolist():
+        j = int(r.j[k])
+        rel = ((p_obj[j] - p[i])[None, None, :] + (v_obj[j] - v[i])[None, None, :]
+               * tg[None, :, None] - own)
+        dmin = np.sqrt((rel * rel).sum(axis=-1)).min(axis=1)
+        deficits.append(np.maximum(gap - dmin, 0.0))
+        cost = cost + 10.0 * deficits[-1] ** 2
+    odef, near_el = None, -1
+    if obstacles is not None and obstacles[1][0][i + 1] > obstacles[1][0][i]:
+        fld, (ost, oel, odist), dang = obstacles
+        els = oel[ost[i]:ost[i + 1]]
+        # the path relative to the formation's motion (Level 1 keeps the slots clear)
+        path = p[i][None, None, :] + (v[i] - base_i)[None, None, :] * tg[None, :, None] + own
+        lim = np.minimum(odist[ost[i]:ost[i + 1]], float(dang[i]) + SIDESTEP_MARGIN_M)
+        odef = path_deficits(fld, els, lim, path)
+        cost = cost + SQUEEZE_OBSTACLE_COST * odef ** 2
+        near_el = int(els[int(np.argmin(odist[ost[i]:ost[i + 1]]))])
+    return cost, deficits, odef, near_el

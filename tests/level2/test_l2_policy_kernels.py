@@ -6,11 +6,15 @@ random scenes: flags exactly, every outcome seen."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 import tests.avoidance.av_reference as avref
 import tests.level2.l2_reference as ref
 from executor.level2 import kernels, obstacle_kernels
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_map_reach_and_bounds_test_match_the_reference() -> None:
@@ -104,3 +108,70 @@ def test_evasion_any_threat_answers_what_evasion_threats_finds() -> None:
         assert got == (len(full[2]) > 0)
         seen.add(got)
     assert seen == {True, False}
+
+
+def _squeeze_scene(rng: np.random.Generator):
+    """Random reactions of 4 vehicles to 6 objects passing them, predictive or not, the
+    object rows sorted per vehicle (as the policy gives them)."""
+    from executor.level2.reactions import Reactions
+
+    n, m = 4, 6
+    p = rng.uniform(-5, 5, (n, 2))
+    v = rng.normal(0, 1, (n, 2))
+    po = rng.uniform(-8, 8, (m, 2))
+    vo = rng.normal(0, 1.5, (m, 2))
+    pairs = sorted({(int(a), int(b)) for a, b in zip(rng.integers(0, n, 14),
+                                                      rng.integers(0, m, 14))})
+    i = np.array([a for a, _ in pairs], np.int64)
+    j = np.array([b for _, b in pairs], np.int64)
+    k = len(i)
+    target = po[j]
+    disp = rng.normal(0, 1.5, (k, 2))
+    r = Reactions(i, j, target, disp, rng.uniform(0.2, 30, k), np.ones(k, bool),
+                  rng.normal(0, 1, (k, 2)), np.ones(k), np.zeros(k, bool), np.ones(k),
+                  np.ones(k))
+    return r, p, v, po, vo, rng.random(k) < 0.8
+
+
+def test_squeeze_points_match_the_reference() -> None:
+    """``kernels.squeeze_points`` (through ``predictive.resolve_squeezes``) against the numpy
+    definition of tests/level2/l2_reference.py on random scenes, with and without held
+    squeezes and the map: the same vehicles squeezed and held, the same candidates chosen,
+    the same blocked reports; displacements and velocities at RTOL."""
+    from executor.level2.obstacles import ObstacleField
+    from executor.level2.predictive import resolve_squeezes
+    from executor.level2.reactions import PredictiveParams
+    from formats.maps import load_map
+
+    fld = ObstacleField.from_map(load_map(ROOT / "maps" / "harbour.yaml"))
+    params = PredictiveParams()
+    alert = np.full(4, 1.5)
+    rng = np.random.default_rng(7)
+    squeezed = blocked_seen = 0
+    for trial in range(300):
+        r, p, v, po, vo, pred = _squeeze_scene(rng)
+        v_ref = v + rng.normal(0, 0.3, v.shape) if trial % 2 else None
+        held = {int(a): rng.normal(0, 1, 2) for a in rng.integers(0, 4, trial % 3)}
+        obst = None
+        if trial % 4 == 3:
+            shift = np.asarray(fld.bounds[:2], float) + 2.0
+            p, po = p - p.min(axis=0) + shift, po - p.min(axis=0) + shift
+            near = fld.near(p, np.ones(4, bool), np.full(4, 12.0))
+            obst = None if near is None else (fld, near, np.full(4, 0.8))
+        hk, hr = dict(held), {a: u.copy() for a, u in held.items()}
+        bk: list = []
+        br: list = []
+        got = resolve_squeezes(r, p, v, po, vo, pred, alert, params, held=hk, v_ref=v_ref,
+                               obstacles=obst, blocked=bk)
+        want = ref.resolve_squeezes(r, p, v, po, vo, pred, alert, params, held=hr, v_ref=v_ref,
+                                    obstacles=obst, blocked=br)
+        assert (got is r) == (want is r), trial
+        np.testing.assert_allclose(got.disp, want.disp, rtol=ref.RTOL, atol=ref.ATOL)
+        np.testing.assert_allclose(got.target_v, want.target_v, rtol=ref.RTOL, atol=ref.ATOL)
+        assert sorted(hk) == sorted(hr), trial
+        for a in hk:
+            np.testing.assert_allclose(hk[a], hr[a], rtol=ref.RTOL, atol=ref.ATOL)
+        assert bk == br, trial
+        squeezed += got is not r
+        blocked_seen += bool(bk)
+    assert squeezed >= 30 and blocked_seen >= 1  # the scenes exercise the rule and the map
