@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -104,8 +104,7 @@ class Level2Output:
         return over
 
 
-@dataclass(frozen=True)
-class SteadyStep:
+class SteadyStep(NamedTuple):
     """What a steady Level 2 step (``Level2Stage.step_steady``) gives the runtime: the
     topology and the roles are those of the last step (no reset, no event, no evasion).
 
@@ -249,6 +248,7 @@ class Level2Stage:
         self._roles_key: tuple | None = None
         self._roles_val: tuple = ()
         self._sense_layout: tuple = ()
+        self._sense_arrays: tuple = (None,) * 5   # what the layout was last looked up for
         self._sensed_ids: list = []
         self._ids_list = list(self.ids)
         self._steady_of: tuple | None = None        # the layout _steady_objects belong to
@@ -277,6 +277,7 @@ class Level2Stage:
         per topology)."""
         if self._members_of is not self.topology:
             members = np.array([vid in self.topology.vehicles for vid in self.ids], bool)
+            members.setflags(write=False)
             rows = np.array([self._row[v] for v in sorted(self.topology.vehicles)], np.intp)
             self._members_of, self._members = self.topology, (members, rows)
         return self._members
@@ -649,9 +650,18 @@ class Level2Stage:
         return SensedObjects(oids, p_obj, v_est, orad, isveh, ov, coupled)
 
     def _sense_rows(self, inworld, upres, members, controlled, st) -> tuple:
-        """The sensing layout (``_layout``) of this composition of the world, cached."""
-        key = (inworld.tobytes(), upres.tobytes(), members.tobytes(), controlled.tobytes(),
+        """The sensing layout (``_layout``) of this composition of the world, cached (the
+        same arrays as the last call, the UOs present compared by value)."""
+        ub = upres.tobytes()
+        last = self._sense_arrays
+        if (inworld is last[0] and members is last[1] and controlled is last[2]
+                and st is last[3] and ub == last[4]):
+            return self._sense_layout
+        key = (inworld.tobytes(), ub, members.tobytes(), controlled.tobytes(),
                st.broken.tobytes())
+        self._sense_arrays = (inworld if not inworld.flags.writeable else None,
+                              members if not members.flags.writeable else None,
+                              controlled if not controlled.flags.writeable else None, st, ub)
         if key != self._sense_key:
             self._sense_key, self._sense_layout = key, self._layout(inworld, upres, members,
                                                                     controlled, st)
