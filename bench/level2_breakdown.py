@@ -5,8 +5,9 @@ profiler).
 
 Usage: python bench/level2_breakdown.py [--size a|b|c|d] [--duration S] [--policy NAME]
 
-Prints, for each part, us per control step, its calls, us per call and its share of the
-pipeline's avoidance stage; "own" rows are a part's time outside the parts listed under it.
+Prints how many steps the steady step completed in one compiled call (and why the others
+needed Python), then, for each part, us per control step, its calls, us per call and its
+share of the pipeline's avoidance stage; "own" rows are a part's time outside the parts listed under it.
 Parts a policy does not have are left out. One run first compiles and warms everything; the
 second is measured.
 """
@@ -91,6 +92,16 @@ def main(argv: list[str] | None = None) -> int:
                 cnt[label] += 1
         setattr(cls, meth, timed)
 
+    from executor.level2 import kernels
+
+    status: collections.Counter = collections.Counter()
+    steady = kernels.steady_step
+
+    def counted(*args):
+        out = steady(*args)
+        status[out[0]] += 1
+        return out
+    kernels.steady_step = counted
     for label, path, meth, _ in PARTS:
         wrap(_cls(path), meth, label)
     for label, path in OTHERS:
@@ -102,12 +113,20 @@ def main(argv: list[str] | None = None) -> int:
         run(mission, sch, out_dir=d, plots=False, level2="on")
         acc.clear()
         cnt.clear()
+        status.clear()
         s = run(mission, sch, out_dir=d, plots=False, level2="on")
     k = int(s.details["control_steps"])
     top = acc["avoidance stage"]
     print(f"size ({a.size}), policy {a.policy}: {len(mission.vehicles)} vehicles + "
           f"{len(mission.uos)} UOs, {k} control steps, loop "
           f"{s.details['loop_us_per_control_step']:.0f} us/step (with the wrappers)")
+    if status:
+        done = status[0]
+        rest = ", ".join(f"{kernels.STEADY_STATUS[c]} {x}" for c, x in sorted(status.items())
+                         if c)
+        print(f"steady steps (one compiled call): {done} of {k} ({done / k:.0%}); finished by "
+              f"Python after the kernel: {rest or 'none'}; general path from the start: "
+              f"{k - sum(status.values())}")
     print("\n| part | us / step | calls | us / call | share of the avoidance stage |")
     print("|---|---:|---:|---:|---:|")
     for label, _, _, _ in PARTS:

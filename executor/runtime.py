@@ -379,7 +379,7 @@ class _Run:
             level2 = Level2Stage(mission, fleet.ids, gains, self.dtc, policy=policy)
             stages.append(pl.AvoidanceStage(level2, plan, ctrl, rec, rv))
         stages.append(self.control)
-        if level2 is not None:
+        if level2 is not None and getattr(level2.policy, "filters", True):
             stages.append(pl.FilterStage(level2))
         stages += [self.record, self.actuate]
         self.stages = stages

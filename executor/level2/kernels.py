@@ -1240,7 +1240,7 @@ def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, uns
 
 #: ``steady_step``'s status: why Python finishes a step (0: it does not)
 STEADY_STATUS = ("steady", "map in reach", "evasion threat", "certificate due",
-                 "reaction event")
+                 "reaction event", "many reactions")
 
 
 @njit(cache=True)
@@ -1248,12 +1248,50 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
                 draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
                 W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
                 reaction_c: tuple, ff_c: tuple, sq: tuple, cert: tuple, track: tuple,
-                ptr: np.ndarray, idx: np.ndarray):
+                ptr: np.ndarray, idx: np.ndarray, out: tuple):
     """One Level 2 step of the predictive policy in one call, for a step on which nothing
     needs Python (executor/level2/stage.py, ``step_steady``): the composition of
     ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``squeeze_points``,
     ``feed_forward``, ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the
-    order the stage and the policy call them.
+    order the stage and the policy call them (``_steady_core``), written into the buffers
+    ``out`` = (p_obj (M, 2), v_est (M, 2), ex_i (C,), ex_f (C, 9), skip (E,), keys (C,),
+    squeeze rows (N,), squeeze velocities (N, 2)).
+
+    Returns (status, K, k_pre, number of keys, number of held squeezes): status 0 when the
+    step is complete (the reaction terms ex_i[:K], ex_f[:K] of the control stage, the
+    formation terms they replace ``skip``, the next held keys and squeezes written); otherwise
+    Python finishes it from the sensing (p_obj and v_est written, the filter state
+    updated), because of (``STEADY_STATUS``) 1 the map within reach, 2 a threat for the
+    evasion, 3 a certificate due, 4 a reaction event, 5 more reactions than the buffers
+    hold.
+    """
+    status, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu = _steady_core(
+        p, v, v_ref, uo_p, draws, t, sense, objects, ctrl, W, held, evading, prelude_c,
+        reaction_c, ff_c, sq, cert, track, ptr, idx)
+    po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b = out
+    nk, nkeys, nh = ex_i.shape[0], keys.shape[0], hrows.shape[0]
+    if status == 0 and (nk > ei_b.shape[0] or nkeys > keys_b.shape[0]):
+        status = 5
+    if status:
+        po_b[:] = po
+        vo_b[:] = vo
+        return status, 0, 0, 0, 0
+    ei_b[:nk] = ex_i
+    ef_b[:nk] = ex_f
+    skip_b[:] = skip
+    keys_b[:nkeys] = keys
+    hr_b[:nh] = hrows
+    hu_b[:nh] = hu
+    return 0, nk, k_pre, nkeys, nh
+
+
+@njit(cache=True)
+def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
+                 draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
+                 W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
+                 reaction_c: tuple, ff_c: tuple, sq: tuple, cert: tuple, track: tuple,
+                 ptr: np.ndarray, idx: np.ndarray):
+    """``steady_step``'s work, returning fresh arrays.
 
     sense : (vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta) of ``sense_step``
         (the filter state is updated in place); objects : (oids, orad, coupled) of the
@@ -1267,14 +1305,7 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
         ptr, idx : the coupling in CSR.
 
     Returns (status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre, held squeeze rows,
-    their velocities): status 0 when the step is complete; otherwise Python finishes it,
-    with only the sensing done (the filter state updated, p_obj and v_est set), because of
-    (``STEADY_STATUS``) 1 the map within reach, 2 a threat for the evasion, 3 a certificate
-    due, 4 a reaction event;
-    ex_i (K,), ex_f (K, 9) the reaction terms of the control stage [target, target
-    velocity, displacement, weight, acceleration]; skip (E,) the formation terms they
-    replace; keys the next held keys; k_pre the number
-    of reactions before the certificate.
+    their velocities).
     """
     vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta = sense
     oids, orad, coupled0 = objects

@@ -21,6 +21,7 @@ class PaperPolicy:
     name = "paper"
     uses_velocities = False
     mixes_feed_forward = False
+    filters = False
 
     def __init__(self, ctx: PolicyContext, params: PredictiveParams = DEFAULT_PREDICTIVE) -> None:
         self.ctx = ctx

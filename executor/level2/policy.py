@@ -126,6 +126,12 @@ class AvoidancePolicy(Protocol):
     uses_velocities : the stage estimates object velocities for it (``SensedObjects.v``).
     mixes_feed_forward : a reacting vehicle's feed-forward is the weighted mean of the
         plan's and its reactions' ``accel`` (else the plan's alone).
+    filters : optional, default True: ``filter`` may change commands (the runtime calls it
+        every step); False for a policy whose filter always returns None.
+
+    A policy may also provide ``steady(n)`` / ``steady_done(...)``: the arguments and the
+    state of the stage's compiled steady step (executor/level2/stage.py ``step_steady``;
+    the built-in predictive policy does).
     """
 
     name: str
@@ -149,6 +155,7 @@ class NoAvoidance:
     name = "none"
     uses_velocities = False
     mixes_feed_forward = False
+    filters = False
 
     def __init__(self, ctx: PolicyContext) -> None:
         self.ctx = ctx

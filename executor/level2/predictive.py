@@ -219,6 +219,7 @@ class PredictivePolicy:
     name = "predictive"
     uses_velocities = True
     mixes_feed_forward = True
+    filters = False
 
     def __init__(self, ctx: PolicyContext, params: PredictiveParams = DEFAULT_PREDICTIVE, *,
                  cooperative_rule: str = "paper", cooperative_weight: float = 4.0,

@@ -32,6 +32,7 @@ __all__ = ["Level2Output", "Level2Stage", "SteadyStep", "spanning_tree", "LEVEL2
 
 _NO_ROWS = np.zeros((0, 2))
 _NO_KEY = np.zeros(0, np.int64)
+_NO_FAC = np.zeros(0)
 #: per fleet size, the read-only (N, 2) NaN overrides of a step that overrides nobody
 _NO_OVERRIDE: dict[int, np.ndarray] = {}
 _NO_FILTER = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
@@ -48,6 +49,10 @@ WEIGHT_BINS_PER_OCTAVE = 2
 #: (~100 ms at N = 500); by strongly connected components it now costs ~1 ms at N = 800
 #: for trees with local cycles (README), so this limit could be lowered (not re-validated).
 CERT_MIN_INTERVAL_S = 0.25
+#: The steady step's reaction buffers hold at most this many reactions (vehicles x sensed
+#: objects, if fewer); a step with more is finished by Python (memory, not speed: 80 bytes
+#: per reaction).
+STEADY_MAX_REACTIONS = 1 << 18
 @dataclass(frozen=True)
 class Level2Output:
     """What the runtime needs from Level 2 for one control step (vehicles in ``ids`` order).
@@ -179,6 +184,9 @@ class Level2Stage:
                  gains: ControllerGains = PAPER_GAINS, dt: float = 1 / 60, *,
                  rng: np.random.Generator | None = None, policy: Any = None,
                  **policy_options: Any) -> None:
+        from executor.level2 import kernels
+
+        self._k = kernels                           # the compiled kernels (numba: lazily)
         self.mission = mission
         self.ids = tuple(int(i) for i in (mission.ids if ids is None else ids))
         self.n = n = len(self.ids)
@@ -253,6 +261,7 @@ class Level2Stage:
         self._ids_list = list(self.ids)
         self._steady_of: tuple | None = None        # the layout _steady_objects belong to
         self._steady_objects: tuple = ()
+        self._steady_out: tuple = ()                  # the steady step's output buffers
         self._csr_of: Coupling | None = None
         self._csr_val: tuple = ()
         # the last _topology result and what it depended on: the fault status object, the
@@ -306,9 +315,7 @@ class Level2Stage:
         members, rows, reach = self._member_rows_reach()
         if len(rows) < 2:
             return
-        from executor.level2 import kernels as l2k
-
-        if l2k.bbox_diagonal(np.ascontiguousarray(p, float), rows) <= reach:
+        if self._k.bbox_diagonal(p, rows) <= reach:
             return                              # every pair within range: nobody is alone
         mem = [self.ids[k] for k in rows.tolist()]
         pm = p[rows]
@@ -397,8 +404,7 @@ class Level2Stage:
         computed when the reacting pairs (or their weights' bins) change, at most every
         CERT_MIN_INTERVAL_S; otherwise the last decision (a factor per pair) applies: one
         comparison of the pair keys, no per-pair Python."""
-        from executor.level2 import kernels as k
-
+        k = self._k
         if len(r) == 0:
             self._cert_key = _NO_KEY
             self._cert_pairs, self._cert_fac = np.zeros(0, np.int64), np.zeros(0)
@@ -684,8 +690,7 @@ class Level2Stage:
                 (not tr._in_keys.size and not tr._ed_keys.size)
                 or (tr._oids == self._oids_list and tr._ids == self._ids_list)):
             return None
-        from executor.level2 import kernels as k
-
+        k = self._k
         held, evading, prelude_c, reaction_c, ff_c, sq = pol
         draws = self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 else _NO_ROWS
         prev = self._cert_key
@@ -693,23 +698,31 @@ class Level2Stage:
         if self._steady_of is not lay:
             self._steady_of = lay
             self._steady_objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
+            cap = min(self.n * mo, STEADY_MAX_REACTIONS)
+            self._steady_out = (np.zeros((mo, 2)), np.zeros((mo, 2)), np.zeros(cap, np.int64),
+                                np.zeros((cap, 9)), np.zeros(0, bool), np.zeros(cap, np.int64),
+                                np.zeros(self.n, np.int64), np.zeros((self.n, 2)))
         ptr, idx = self._csr(coupling)
-        status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre, sq_rows, sq_u = k.steady_step(
+        out = self._steady_out
+        if len(out[4]) != len(idx):
+            out = self._steady_out = (*out[:4], np.zeros(len(idx), bool), *out[5:])
+        status, nk, k_pre, nkeys, nh = k.steady_step(
             p, v, v_ref, uo_p, draws, t,
             (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
              self.estimator.alpha, self.estimator.beta),
             self._steady_objects, controlled, self._topo_W, held, evading, prelude_c,
             reaction_c, ff_c, sq, (_NO_KEY if prev is None else prev, prev is not None, due,
                                self._cert_pairs, self._cert_fac, _ID_SPAN,
-                               WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys), ptr, idx)
+                               WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys), ptr, idx,
+            out)
         if status:
-            return SensedObjects(oids, p_obj, v_est, orad, isveh, ov, coupled)
-        self.policy.steady_done(t, v, keys, sq_rows, sq_u)
+            return SensedObjects(oids, out[0].copy(), out[1].copy(), orad, isveh, ov, coupled)
+        self.policy.steady_done(t, v, out[5][:nkeys], out[6][:nh], out[7][:nh])
         if not k_pre:
             self._cert_key = _NO_KEY
-            self._cert_pairs, self._cert_fac = np.zeros(0, np.int64), np.zeros(0)
+            self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
         self._last = None
-        return SteadyStep(coupling, controlled, override, ex_i, ex_f, skip)
+        return SteadyStep(coupling, controlled, override, out[2][:nk], out[3][:nk], out[4])
 
     def _csr(self, coupling: Coupling) -> tuple[np.ndarray, np.ndarray]:
         """(ptr, idx) of ``coupling.csr`` (cached per coupling)."""
