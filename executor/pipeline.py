@@ -236,7 +236,7 @@ class AvoidanceStage:
         self._set_coupling(s, o.coupling)
         s.skip = o.skip
         s.ex_i = o.ex_i
-        s.ex_f = o.ex_f if len(o.ex_i) else _NO_EXTRA
+        s.ex_f = o.ex_f
         s.mix = self.mixes and len(o.ex_i) > 0
         if self._nominal is not o.controlled or o.override is not self._no_override:
             s.active[:] = o.controlled

@@ -1245,17 +1245,19 @@ STEADY_STATUS = ("steady", "map in reach", "evasion threat", "certificate due",
 
 @njit(cache=True)
 def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
-                draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
-                W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
-                reaction_c: tuple, ff_c: tuple, sq: tuple, cert: tuple, track: tuple,
-                ptr: np.ndarray, idx: np.ndarray, out: tuple):
+                draws: np.ndarray, t: float, ctrl: np.ndarray, held: np.ndarray,
+                evading: np.ndarray, sq_held: tuple, cert: tuple, track: tuple, fixed: tuple):
     """One Level 2 step of the predictive policy in one call, for a step on which nothing
     needs Python (executor/level2/stage.py, ``step_steady``): the composition of
     ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``squeeze_points``,
     ``feed_forward``, ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the
-    order the stage and the policy call them (``_steady_core``), written into the buffers
-    ``out`` = (p_obj (M, 2), v_est (M, 2), ex_i (C,), ex_f (C, 9), skip (E,), keys (C,),
-    squeeze rows (N,), squeeze velocities (N, 2)).
+    order the stage and the policy call them (``_steady_core``). The arguments that change
+    every step come first (sq_held: the held squeezes' rows and velocities); ``fixed`` =
+    (sense, objects, W, prelude_c, reaction_c, ff_c, the squeeze's constants, ptr, idx,
+    out) holds those of ``_steady_core`` that stay while the sensed objects, the coupling
+    and the filter's state arrays do, and the buffers ``out`` = (p_obj (M, 2), v_est
+    (M, 2), ex_i (C,), ex_f (C, 9), skip (E,), keys (C,), squeeze rows (N,), squeeze
+    velocities (N, 2)) the results are written into.
 
     Returns (status, K, k_pre, number of keys, number of held squeezes): status 0 when the
     step is complete (the reaction terms ex_i[:K], ex_f[:K] of the control stage, the
@@ -1265,9 +1267,10 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
     evasion, 3 a certificate due, 4 a reaction event, 5 more reactions than the buffers
     hold.
     """
+    sense, objects, W, prelude_c, reaction_c, ff_c, sq_c, ptr, idx, out = fixed
     status, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu = _steady_core(
         p, v, v_ref, uo_p, draws, t, sense, objects, ctrl, W, held, evading, prelude_c,
-        reaction_c, ff_c, sq, cert, track, ptr, idx)
+        reaction_c, ff_c, (sq_held[0], sq_held[1], *sq_c), cert, track, ptr, idx)
     po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b = out
     nk, nkeys, nh = ex_i.shape[0], keys.shape[0], hrows.shape[0]
     if status == 0 and (nk > ei_b.shape[0] or nkeys > keys_b.shape[0]):

@@ -77,6 +77,7 @@ SQUEEZE_OBSTACLE_COST = 100.0
 
 _NO_KEYS = np.zeros(0, np.int64)
 _NO_ACCEL = np.zeros((0, 2))
+_NO_SQUEEZES = (_NO_KEYS, _NO_ACCEL)       # no held squeeze (rows, velocities)
 
 
 def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
@@ -286,13 +287,22 @@ class PredictivePolicy:
         return PolicyOutput(r, coupled=coupled, accel=accel, override=evade, reset=reset,
                             events=events)
 
-    def steady(self, n: int) -> tuple | None:
-        """The policy's arguments of ``kernels.steady_step`` (held keys, the evading rows,
-        the prelude's, the reactions' and the feed-forward's run constants, the held
-        squeezes and the squeeze's constants), or None when the policy holds a blocked
+    def steady(self) -> tuple | None:
+        """The policy's state for ``kernels.steady_step``: (held keys, the evading rows, the
+        held squeezes' rows and velocities), or None when the policy holds a blocked
         side-step or an evasion (Python's steps)."""
         if self._sidestep_blocked or self._evading_any:
             return None
+        sq = self._squeezes
+        if not sq:
+            return self._held_keys, self._evading, _NO_SQUEEZES
+        rows = np.array(sorted(sq), np.int64)
+        return (self._held_keys, self._evading,
+                (rows, np.array([sq[int(a)] for a in rows], float).reshape(-1, 2)))
+
+    def steady_constants(self, n: int) -> tuple:
+        """The run constants of ``kernels.steady_step``: the prelude's, the reactions', the
+        feed-forward's and the squeezes'."""
         k = self._kernels
         if k is None:
             from executor.level2 import kernels as k
@@ -311,20 +321,18 @@ class PredictivePolicy:
                 k.as_f64(self.ctx.alert_radius, (n,)).copy(), float(self.params.margin),
                 SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
                 SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL)
-        sq = self._squeezes
-        rows = np.array(sorted(sq), np.int64) if sq else _NO_KEYS
-        held_u = np.array([sq[int(a)] for a in rows], float).reshape(-1, 2) if sq else _NO_ACCEL
-        return (self._held_keys, self._evading, self._prelude_consts, self._reaction_consts,
-                self._ff_consts, (rows, held_u, *self._squeeze_consts))
+        return (self._prelude_consts, self._reaction_consts, self._ff_consts,
+                self._squeeze_consts)
 
-    def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray, squeeze_rows: np.ndarray,
-                    squeeze_u: np.ndarray) -> None:
-        """The state a completed ``kernels.steady_step`` leaves: the held reaction keys and
-        squeezes, and the velocities the evasion differentiates next step."""
+    def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray, nh: int,
+                    squeeze_rows: np.ndarray, squeeze_u: np.ndarray) -> None:
+        """The state a completed ``kernels.steady_step`` leaves: the held reaction keys, the
+        held squeezes (the first ``nh`` rows of the buffers) and the velocities the evasion
+        differentiates next step."""
         self._held_keys = keys
-        if self._squeezes or len(squeeze_rows):
+        if self._squeezes or nh:
             self._squeezes = {int(a): squeeze_u[q].copy()
-                              for q, a in enumerate(squeeze_rows.tolist())}
+                              for q, a in enumerate(squeeze_rows[:nh].tolist())}
         if self.evasion:
             self._v_prev, self._t_prev = v.copy(), t
 

@@ -259,11 +259,9 @@ class Level2Stage:
         self._sense_arrays: tuple = (None,) * 5   # what the layout was last looked up for
         self._sensed_ids: list = []
         self._ids_list = list(self.ids)
-        self._steady_of: tuple | None = None        # the layout _steady_objects belong to
-        self._steady_objects: tuple = ()
-        self._steady_out: tuple = ()                  # the steady step's output buffers
-        self._csr_of: Coupling | None = None
-        self._csr_val: tuple = ()
+        # the steady step's fixed arguments: (layout, coupling, filter state, arguments)
+        self._steady_fixed: tuple = (None, None, None, ())
+        self._policy_steady = getattr(self.policy, "steady", None)
         # the last _topology result and what it depended on: the fault status object, the
         # topology object and the vehicles in the world (a steady step reuses it)
         self._topo_in: tuple | None = None
@@ -678,7 +676,7 @@ class Level2Stage:
         """The steady step (see :meth:`step_steady`): a SteadyStep; the SensedObjects of
         this step when the kernel leaves the rest to Python; None when the step cannot be
         steady (nothing done)."""
-        pol = self.policy.steady(self.n) if hasattr(self.policy, "steady") else None
+        pol = self._policy_steady() if self._policy_steady is not None else None
         if pol is None:
             return None
         lay = self._sense_rows(self._all_in, upres, members, controlled, st)
@@ -690,46 +688,43 @@ class Level2Stage:
                 (not tr._in_keys.size and not tr._ed_keys.size)
                 or (tr._oids == self._oids_list and tr._ids == self._ids_list)):
             return None
-        k = self._k
-        held, evading, prelude_c, reaction_c, ff_c, sq = pol
+        held, evading, sq_held = pol
         draws = self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 else _NO_ROWS
         prev = self._cert_key
         due = prev is None or t - self._cert_t >= CERT_MIN_INTERVAL_S
-        if self._steady_of is not lay:
-            self._steady_of = lay
-            self._steady_objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
-            cap = min(self.n * mo, STEADY_MAX_REACTIONS)
-            self._steady_out = (np.zeros((mo, 2)), np.zeros((mo, 2)), np.zeros(cap, np.int64),
-                                np.zeros((cap, 9)), np.zeros(0, bool), np.zeros(cap, np.int64),
-                                np.zeros(self.n, np.int64), np.zeros((self.n, 2)))
-        ptr, idx = self._csr(coupling)
-        out = self._steady_out
-        if len(out[4]) != len(idx):
-            out = self._steady_out = (*out[:4], np.zeros(len(idx), bool), *out[5:])
-        status, nk, k_pre, nkeys, nh = k.steady_step(
-            p, v, v_ref, uo_p, draws, t,
-            (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
-             self.estimator.alpha, self.estimator.beta),
-            self._steady_objects, controlled, self._topo_W, held, evading, prelude_c,
-            reaction_c, ff_c, sq, (_NO_KEY if prev is None else prev, prev is not None, due,
-                               self._cert_pairs, self._cert_fac, _ID_SPAN,
-                               WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys), ptr, idx,
-            out)
+        fixed = self._steady_fixed
+        if fixed[0] is not lay or fixed[1] is not coupling or fixed[2] is not est[0]:
+            fixed = self._steady_fixed = (lay, coupling, est[0],
+                                          self._steady_arguments(lay, coupling, est))
+        out = fixed[3][-1]
+        status, nk, k_pre, nkeys, nh = self._k.steady_step(
+            p, v, v_ref, uo_p, draws, t, controlled, held, evading, sq_held,
+            (_NO_KEY if prev is None else prev, prev is not None, due, self._cert_pairs,
+             self._cert_fac, _ID_SPAN, WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys),
+            fixed[3])
         if status:
             return SensedObjects(oids, out[0].copy(), out[1].copy(), orad, isveh, ov, coupled)
-        self.policy.steady_done(t, v, out[5][:nkeys], out[6][:nh], out[7][:nh])
+        self.policy.steady_done(t, v, out[5][:nkeys], nh, out[6], out[7])
         if not k_pre:
             self._cert_key = _NO_KEY
             self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
         self._last = None
         return SteadyStep(coupling, controlled, override, out[2][:nk], out[3][:nk], out[4])
 
-    def _csr(self, coupling: Coupling) -> tuple[np.ndarray, np.ndarray]:
-        """(ptr, idx) of ``coupling.csr`` (cached per coupling)."""
-        if self._csr_of is not coupling:
-            ptr, idx, _ = coupling.csr
-            self._csr_of, self._csr_val = coupling, (ptr, idx)
-        return self._csr_val
+    def _steady_arguments(self, lay: tuple, coupling: Coupling, est: tuple) -> tuple:
+        """``kernels.steady_step``'s ``fixed`` argument for this layout of the sensed
+        objects, coupling and filter state, with new output buffers."""
+        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
+        n, mo = self.n, len(oids)
+        cap = min(n * mo, STEADY_MAX_REACTIONS)
+        ptr, idx, _ = coupling.csr
+        out = (np.zeros((mo, 2)), np.zeros((mo, 2)), np.zeros(cap, np.int64), np.zeros((cap, 9)),
+               np.zeros(len(idx), bool), np.zeros(cap, np.int64), np.zeros(n, np.int64),
+               np.zeros((n, 2)))
+        sense = (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
+                 self.estimator.alpha, self.estimator.beta)
+        objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
+        return (sense, objects, self._topo_W, *self.policy.steady_constants(n), ptr, idx, out)
 
     def _layout(self, inworld, upres, members, controlled, st):
         """The sensed objects' rows, ids and kinds for one composition of the world (cached
