@@ -447,6 +447,31 @@ def map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.
 
 
 @njit(cache=True)
+def members_alone(p: np.ndarray, rows: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """(R,) bool: member rows[a] has no other member within reach[rows[a]] [m] (every
+    distance sqrt(dx^2 + dy^2) to p[rows[b]], b != a, above it; a NaN distance counts as
+    within). The others are searched outwards in row order from a (neighbours in a
+    formation are mostly neighbours in rows), stopping at the first within reach."""
+    nr = rows.shape[0]
+    out = np.ones(nr, np.bool_)
+    for a in range(nr):
+        ia = rows[a]
+        x, y, r = p[ia, 0], p[ia, 1], reach[ia]
+        for s in range(1, nr):
+            for b in (a + s, a - s):
+                if b < 0 or b >= nr:
+                    continue
+                ib = rows[b]
+                dx, dy = x - p[ib, 0], y - p[ib, 1]
+                if not np.sqrt(dx * dx + dy * dy) > r:
+                    out[a] = False
+                    break
+            if not out[a]:
+                break
+    return out
+
+
+@njit(cache=True)
 def bbox_diagonal(p: np.ndarray, rows: np.ndarray) -> float:
     """Length [m] of the diagonal of the bounding box of positions p[rows] (at least one)."""
     lo0 = np.inf

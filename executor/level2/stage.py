@@ -316,16 +316,7 @@ class Level2Stage:
         if self._k.bbox_diagonal(p, rows) <= reach:
             return                              # every pair within range: nobody is alone
         mem = [self.ids[k] for k in rows.tolist()]
-        pm = p[rows]
-        if len(mem) <= 200:
-            d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
-            np.fill_diagonal(d, np.inf)
-            nearest = d.min(axis=1)
-        else:
-            from scipy.spatial import cKDTree
-
-            nearest = cKDTree(pm).query(pm, k=2)[0][:, 1]
-        alone = nearest > self.comm_range[rows]
+        alone = self._k.members_alone(p, np.ascontiguousarray(rows, np.int64), self.comm_range)
         for k in np.flatnonzero(alone):
             vid = mem[int(k)]
             self._apply(discard(self.topology, vid, t, "comm_range", self._positions(p),

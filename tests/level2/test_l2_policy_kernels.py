@@ -175,3 +175,21 @@ def test_squeeze_points_match_the_reference() -> None:
         squeezed += got is not r
         blocked_seen += bool(bk)
     assert squeezed >= 30 and blocked_seen >= 1  # the scenes exercise the rule and the map
+
+
+def test_members_alone_matches_the_distance_matrix() -> None:
+    """``kernels.members_alone`` (the stage's comm-range discards) against the nearest other
+    member of the full distance matrix, on random fleets and member subsets."""
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        n = int(rng.integers(2, 60))
+        p = rng.uniform(0, 40 if trial % 2 else 120, (n, 2))
+        reach = rng.uniform(3, 20, n)
+        rows = np.flatnonzero(rng.random(n) < 0.8).astype(np.int64)
+        if len(rows) < 2:
+            continue
+        pm = p[rows]
+        d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        want = d.min(axis=1) > reach[rows]
+        np.testing.assert_array_equal(kernels.members_alone(p, rows, reach), want)
