@@ -178,7 +178,8 @@ class AvoidanceStage:
         self.mixes = bool(level2.policy.mixes_feed_forward)
         self._coupling: Any = None
         # the formation's desired velocity of each vehicle at every control step
-        self.v_ref = np.asarray(plan.ref_v, float)[:, None, :] + np.asarray(plan.slot_v, float)
+        self.v_ref = np.ascontiguousarray(np.asarray(plan.ref_v, float)[:, None, :]
+                                          + np.asarray(plan.slot_v, float))   # (K, N, 2)
         # the stage's read-only "nobody regains control" rows (compared by identity)
         self._no_reset = getattr(level2, "no_reset", None)
         self._no_override = getattr(level2, "no_override", None)
