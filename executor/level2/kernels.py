@@ -1282,27 +1282,38 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
     out) holds those of ``_steady_core`` that stay while the sensed objects, the coupling
     and the filter's state arrays do, and the buffers ``out`` = (p_obj (M, 2), v_est
     (M, 2), ex_i (C,), ex_f (C, 9), skip (E,), keys (C,), squeeze rows (N,), squeeze
-    velocities (N, 2)) the results are written into.
+    velocities (N, 2), then the reactions before the certificate on status 3 and 4: float
+    columns (C, 12), int columns (C, 4) and the objects' coupling (M,) of ``_hand_over``) the
+    results are written into.
 
     Returns (status, K, k_pre, number of keys, number of held squeezes): status 0 when the
     step is complete (the reaction terms ex_i[:K], ex_f[:K] of the control stage, the
-    formation terms they replace ``skip``, the next held keys and squeezes written); otherwise
-    Python finishes it from the sensing (p_obj and v_est written, the filter state
-    updated), because of (``STEADY_STATUS``) 1 the map within reach, 2 a threat for the
-    evasion, 3 a certificate due, 4 a reaction event, 5 more reactions than the buffers
-    hold.
+    formation terms they replace ``skip``, the next held keys and squeezes written);
+    otherwise Python finishes it (p_obj and v_est written, the filter state updated): from
+    the sensing on because of (``STEADY_STATUS``) 1 the map within reach, 2 a threat for
+    the evasion, 5 more reactions than the buffers hold; from the certificate on, with the
+    policy's K reactions, keys and squeezes written, because of 3 a certificate due or 4 a
+    reaction event.
     """
     sense, objects, W, prelude_c, reaction_c, ff_c, sq_c, ptr, idx, out = fixed
+    po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b, rx_f, rx_i, rx_c = out
     status, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu = _steady_core(
         p, v, v_ref, uo_p, draws, t, sense, objects, ctrl, W, held, evading, prelude_c,
-        reaction_c, ff_c, (sq_held[0], sq_held[1], *sq_c), cert, track, ptr, idx)
-    po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b = out
+        reaction_c, ff_c, (sq_held[0], sq_held[1], *sq_c), cert, track, ptr, idx,
+        (rx_f, rx_i, rx_c))
     nk, nkeys, nh = ex_i.shape[0], keys.shape[0], hrows.shape[0]
-    if status == 0 and (nk > ei_b.shape[0] or nkeys > keys_b.shape[0]):
+    if (status == 0 or status == 3 or status == 4) and nkeys > keys_b.shape[0]:
+        status = 5
+    if status == 0 and nk > ei_b.shape[0]:
         status = 5
     if status:
         po_b[:] = po
         vo_b[:] = vo
+        if status == 3 or status == 4:
+            keys_b[:nkeys] = keys
+            hr_b[:nh] = hrows
+            hu_b[:nh] = hu
+            return status, k_pre, k_pre, nkeys, nh
         return status, 0, 0, 0, 0
     ei_b[:nk] = ex_i
     ef_b[:nk] = ex_f
@@ -1314,12 +1325,41 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
 
 
 @njit(cache=True)
+def _hand_over(rx: tuple, i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.ndarray,
+               w: np.ndarray, added: np.ndarray, tv: np.ndarray, dist: np.ndarray,
+               ins: np.ndarray, tf: np.ndarray, ms: np.ndarray, acc: np.ndarray,
+               cpl: np.ndarray, status: int) -> int:
+    """The policy's reactions into the buffers rx = (float columns (C, 12): target, disp,
+    target_v, w, dist, t_ca, miss, accel; int columns (C, 4): i, j, added, inside; the
+    objects' coupling (M,)); ``status``, or 5 when they do not fit."""
+    rf, ri, rc = rx
+    k = i.shape[0]
+    if k > rf.shape[0]:
+        return 5
+    for q in range(k):
+        rf[q, 0], rf[q, 1] = target[q, 0], target[q, 1]
+        rf[q, 2], rf[q, 3] = disp[q, 0], disp[q, 1]
+        rf[q, 4], rf[q, 5] = tv[q, 0], tv[q, 1]
+        rf[q, 6], rf[q, 7], rf[q, 8], rf[q, 9] = w[q], dist[q], tf[q], ms[q]
+        if acc.shape[0]:
+            rf[q, 10], rf[q, 11] = acc[q, 0], acc[q, 1]
+        else:
+            rf[q, 10] = rf[q, 11] = 0.0
+        ri[q, 0], ri[q, 1] = i[q], j[q]
+        ri[q, 2] = 1 if added[q] else 0
+        ri[q, 3] = 1 if ins[q] else 0
+    rc[:] = cpl
+    return status
+
+
+@njit(cache=True)
 def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
                  draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
                  W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
                  reaction_c: tuple, ff_c: tuple, sq: tuple, cert: tuple, track: tuple,
-                 ptr: np.ndarray, idx: np.ndarray):
-    """``steady_step``'s work, returning fresh arrays.
+                 ptr: np.ndarray, idx: np.ndarray, rx: tuple):
+    """``steady_step``'s work, returning fresh arrays; on status 3 and 4 the reactions before
+    the certificate go to the buffers ``rx`` (``_hand_over``).
 
     sense : (vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta) of ``sense_step``
         (the filter state is updated in place); objects : (oids, orad, coupled) of the
@@ -1349,7 +1389,7 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
         held.shape[0] == 0 and hrows.shape[0] == 0, evading, *prelude_c)
     if search or threat:
         return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
-    i, j, w, tf = ex_i, ex_i, np.zeros(0), np.zeros(0)
+    i, j, w, tf, dist, ms = ex_i, ex_i, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
     added, ins = np.zeros(0, np.bool_), np.zeros(0, np.bool_)
     keys = held
@@ -1386,7 +1426,9 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
     if k_pre == 0:
         prev_in, prev_ed = track
         if prev_in.shape[0] or prev_ed.shape[0]:
-            return 4, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
+            st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms,
+                            np.zeros((0, 2)), cpl, 4)
+            return st, po, vo, ex_i, ex_f, skip, keys, 0, hrows, hu
         return 0, po, vo, ex_i, ex_f, skip, keys, 0, hrows, hu
     max_accel, accel_frac, t_frac, t_min, _ = ff_c
     if accel_frac > 0:
@@ -1400,7 +1442,8 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
         wbin[q] = np.int64(np.floor(np.log2(max(w[q], 1e-12)) * bins))
     key, same = cert_key(i, j, oids, added, wbin, id_span, prev_key, has_prev)
     if not same and (due or not has_prev):
-        return 3, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
+        st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms, acc, cpl, 3)
+        return st, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu
     fac, one = cert_factors(key[:k_pre], known, known_fac, 0.0 if same else 1.0)
     kept = np.empty(k_pre, np.int64)
     nk = 0
@@ -1419,7 +1462,8 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
         tad[r] = added[q]
     _, counts = reaction_key_changes(tkey, tin, tad, track[0], track[1])
     if counts[2] or counts[3] or counts[4] or counts[5]:
-        return 4, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
+        st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms, acc, cpl, 4)
+        return st, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu
     ex_i = np.empty(nk, np.int64)
     ex_f = np.empty((nk, 9))
     for r in range(nk):

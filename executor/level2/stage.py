@@ -22,7 +22,7 @@ from executor.level2.certificate import stabilise_reactions
 from executor.level2.estimation import AlphaBetaEstimator
 from executor.level2.events import ReactionTracker
 from executor.level2.faults import FaultSchedule, FaultStatus, coast_accel, runaway_accel
-from executor.level2.policy import FleetView, PolicyContext, SensedObjects, make_policy
+from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, make_policy
 from executor.level2.reactions import PAIR_ID_SPAN, Reactions
 from executor.level2.topology import TopologyState, discard, join, leave, link_down
 from formats.roles import edge_text, select_reference_vehicle
@@ -484,12 +484,14 @@ class Level2Stage:
         events: list[dict] = []
         st, members, controlled, coupling = self._topology(t, p, inworld, events)
         override, reset = self._uncontrolled(v, st, controlled)
-        objects = None
+        objects = out = None
         if steady and not events and reset is self.no_reset:
             objects = self._steady(t, p, v, v_ref, upres, uo_p, members, controlled,
                                    coupling, st, override)
             if type(objects) is SteadyStep:
                 return objects
+            if type(objects) is tuple:
+                objects, out = objects        # the policy's output of this step
         if objects is None:
             objects = self._sense(t, p, v, inworld, upres, uo_p, members, controlled, st)
         vr = None
@@ -499,7 +501,8 @@ class Level2Stage:
                 vr = np.array(np.broadcast_to(vr, (n, 2)))
         fleet = FleetView(t, p, v, vr, controlled, members, self._row.get(self.topology.rv, 0),
                           self._topo_W)
-        out = self.policy.react(fleet, objects)
+        if out is None:
+            out = self.policy.react(fleet, objects)
         self._last = (fleet, objects)
         coupled = objects.coupled if out.coupled is None else np.asarray(out.coupled, np.intp)
         oids = objects.ids
@@ -664,9 +667,10 @@ class Level2Stage:
 
     def _steady(self, t, p, v, v_ref, upres, uo_p, members, controlled, coupling, st,
                 override):
-        """The steady step (see :meth:`step_steady`): a SteadyStep; the SensedObjects of
-        this step when the kernel leaves the rest to Python; None when the step cannot be
-        steady (nothing done)."""
+        """The steady step (see :meth:`step_steady`): a SteadyStep; (SensedObjects,
+        PolicyOutput) of this step when the kernel leaves the certificate and the events to
+        Python; the SensedObjects alone when it leaves the policy too; None when the step
+        cannot be steady (nothing done)."""
         pol = self._policy_steady() if self._policy_steady is not None else None
         if pol is None:
             return None
@@ -693,8 +697,19 @@ class Level2Stage:
             (_NO_KEY if prev is None else prev, prev is not None, due, self._cert_pairs,
              self._cert_fac, _ID_SPAN, WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys),
             fixed[3])
+        objects = (SensedObjects(oids, out[0].copy(), out[1].copy(), orad, isveh, ov, coupled)
+                   if status else None)
+        if status == 3 or status == 4:
+            # the policy's step is done: the certificate and the events are Python's
+            self.policy.steady_done(t, v, out[5][:nkeys].copy(), nh, out[6], out[7])
+            f, q = out[8][:nk], out[9][:nk]
+            r0 = Reactions(q[:, 0].copy(), q[:, 1].copy(), f[:, 0:2].copy(), f[:, 2:4].copy(),
+                           f[:, 6].copy(), q[:, 2] != 0, f[:, 4:6].copy(), f[:, 7].copy(),
+                           q[:, 3] != 0, f[:, 8].copy(), f[:, 9].copy())
+            return objects, PolicyOutput(r0, coupled=out[10].astype(np.intp),
+                                         accel=f[:, 10:12].copy())
         if status:
-            return SensedObjects(oids, out[0].copy(), out[1].copy(), orad, isveh, ov, coupled)
+            return objects
         self.policy.steady_done(t, v, out[5][:nkeys], nh, out[6], out[7])
         if not k_pre:
             self._cert_key = _NO_KEY
@@ -711,7 +726,8 @@ class Level2Stage:
         ptr, idx, _ = coupling.csr
         out = (np.zeros((mo, 2)), np.zeros((mo, 2)), np.zeros(cap, np.int64), np.zeros((cap, 9)),
                np.zeros(len(idx), bool), np.zeros(cap, np.int64), np.zeros(n, np.int64),
-               np.zeros((n, 2)))
+               np.zeros((n, 2)), np.zeros((cap, 12)), np.zeros((cap, 4), np.int64),
+               np.zeros(mo, np.int64))
         sense = (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
                  self.estimator.alpha, self.estimator.beta)
         objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
