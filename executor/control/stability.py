@@ -232,6 +232,18 @@ def loop_matrices(gains: ControllerGains, lams: np.ndarray) -> np.ndarray:
     return M
 
 
+#: The slowest loop eigenvalue of a batch of distinct lam, per (gains, lam values): at most
+#: this many entries (then emptied); an entry is a few hundred bytes.
+LOOP_CACHE_SIZE = 4096
+_LOOP_CACHE: dict[tuple, Any] = {}
+
+
+def _gains_key(g: ControllerGains) -> tuple:
+    """What ``loop_matrices`` depends on in ``g`` (its matrices are read-only)."""
+    return (g.Ak.tobytes(), g.Bk.tobytes(), g.Ck.tobytes(), g.Dk.tobytes(), g.Ak.shape,
+            g.k1, g.k2, g.k3, g.kp, g.ki)
+
+
 def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
                        external_edges: Iterable[tuple[int, float]] = (),
                        _graph: _Graph | None = None) -> complex:
@@ -240,9 +252,11 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
     The loop's spectrum is the union over the eigenvalues lam of M (``coupling_eigenvalues``,
     block-triangular) of the single-vehicle loop with plant gain lam; the distinct lam
     (rounded to 12 digits, one of each conjugate pair) are solved in two batched calls
-    (real, complex). Cost: O(N + edges) plus the cycles' blocks, so a leader-follower tree
-    of any size costs one (nc + 2)^2 eigenproblem; one big strongly connected graph still
-    costs its dense N x N eigenproblem.
+    (real, complex), each remembered for its gains and lam values (``_LOOP_CACHE``: a
+    leader-follower tree's lam are all exactly 1, so its certificates repeat one answer).
+    Cost: O(N + edges) plus the cycles' blocks, so a leader-follower tree of any size costs
+    one (nc + 2)^2 eigenproblem; one big strongly connected graph still costs its dense
+    N x N eigenproblem.
     """
     lams = coupling_eigenvalues(c, external_edges, _graph=_graph)
     if c.n == 0:
@@ -250,12 +264,19 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
     # conjugate pairs give conjugate spectra: keep one of each
     lams = np.unique(np.round(lams.real, 12) + 1j * np.round(np.abs(lams.imag), 12))
     best = None
+    gkey = _gains_key(gains)
     for part in (lams[lams.imag == 0].real, lams[lams.imag != 0]):
         if part.size == 0:
             continue
-        ev = np.linalg.eigvals(loop_matrices(gains, part))        # (K, nc + 2)
-        k = np.argmax(ev.real.max(axis=1))
-        cand = ev[k][np.argmax(ev[k].real)]
+        key = (gkey, part.dtype.char, part.tobytes())
+        cand = _LOOP_CACHE.get(key)
+        if cand is None:
+            ev = np.linalg.eigvals(loop_matrices(gains, part))        # (K, nc + 2)
+            k = np.argmax(ev.real.max(axis=1))
+            cand = ev[k][np.argmax(ev[k].real)]
+            if len(_LOOP_CACHE) >= LOOP_CACHE_SIZE:
+                _LOOP_CACHE.clear()
+            _LOOP_CACHE[key] = cand
         if best is None or cand.real > best.real:
             best = cand
     assert best is not None                  # c.n > 0: some eigenvalue

@@ -132,3 +132,26 @@ def test_certificates_and_runtime_pick_the_same_rv():
         assert resolve_reference_vehicle(m) == rv
         assert mission_coupling(m).ids[mission_coupling(m).rv] == rv
         assert TopologyState.create(ids, es, "auto").rv == rv
+
+
+def test_remembered_loop_eigenvalues_equal_fresh_ones():
+    """slowest_eigenvalue remembers each batch of loop eigenproblems per gains and lam values:
+    the remembered answer is the fresh one, bit for bit, for trees (every lam exactly 1) and
+    cyclic graphs, and other gains do not share it."""
+    from dataclasses import replace
+
+    import executor.control.stability as st
+
+    cases = [Coupling.from_topology([1, 2, 3], [(2, 1), (2, 3)], 2),
+             Coupling.from_topology([1, 2, 3], [(1, 2), (2, 1), (2, 3), (3, 2), (1, 3), (3, 1)], 2),
+             Coupling.from_topology(range(1, 6), [(1, 2), (2, 3), (3, 4), (4, 5), (5, 1)], 1)]
+    slower = replace(PAPER_GAINS, kp=2.0)
+    for c in cases:
+        st._LOOP_CACHE.clear()
+        fresh = slowest_eigenvalue(c, PAPER_GAINS, external_edges=[(0, 2.5)])
+        again = slowest_eigenvalue(c, PAPER_GAINS, external_edges=[(0, 2.5)])
+        assert again == fresh and len(st._LOOP_CACHE) >= 1
+        st._LOOP_CACHE.clear()
+        other = slowest_eigenvalue(c, slower, external_edges=[(0, 2.5)])
+        slowest_eigenvalue(c, PAPER_GAINS, external_edges=[(0, 2.5)])
+        assert slowest_eigenvalue(c, slower, external_edges=[(0, 2.5)]) == other != fresh
