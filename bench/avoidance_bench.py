@@ -234,10 +234,13 @@ def time_pair_search(n_objects: int, reps: int, rng: np.random.Generator
 
 
 def time_certificate(stem: str, mode: str, t_end: float) -> dict:
-    """Whole ``Level2Stage.step`` and its certificate calls over a Level 2 run of a scenario.
+    """The whole Level 2 stage step (``Level2Stage._step``: the runtime's ``step_steady``,
+    one compiled call on most steps, or the general ``step``) and its certificate calls
+    over a Level 2 run of a scenario.
 
     Runs the production runtime on the numpy double-integrator simulator
-    (executor/sim/simulator.py) on missions/scenarios/<stem>.yaml and wraps
+    (executor/sim/simulator.py) on missions/scenarios/<stem>.yaml twice (the first loads the
+    compiled kernels) and, in the second, wraps
     ``executor.level2.certify`` and its
     ``augmented`` form (topology and augmented certificates, cached / rate-limited inside
     level2.py) with a timer; "certify calls" counts every certificate (a fallback makes
@@ -256,7 +259,7 @@ def time_certificate(stem: str, mode: str, t_end: float) -> dict:
 
     cert_t: list[float] = []
     step_t: list[float] = []
-    certify0, step0 = l2.certify, l2.Level2Stage.step
+    certify0, step0 = l2.certify, l2.Level2Stage._step
 
     def certify(*a, **k):
         t0 = time.perf_counter()
@@ -278,15 +281,16 @@ def time_certificate(stem: str, mode: str, t_end: float) -> dict:
         step_t.append(time.perf_counter() - t0)
         return out
 
-    l2.certify, l2.Level2Stage.step = certify, step
+    m = replace(load_mission(root / "missions" / "scenarios" / f"{stem}.yaml"), avoidance=mode)
+    with tempfile.TemporaryDirectory() as d:      # first run: the kernels load from the cache
+        run(m, out_dir=d, plots=False, level2="on", duration_s=t_end, simulator=DoubleIntegrator)
+    l2.certify, l2.Level2Stage._step = certify, step
     try:
-        m = replace(load_mission(root / "missions" / "scenarios" / f"{stem}.yaml"),
-                    avoidance=mode)
         with tempfile.TemporaryDirectory() as d:
             run(m, out_dir=d, plots=False, level2="on", duration_s=t_end,
                 simulator=DoubleIntegrator)
     finally:
-        l2.certify, l2.Level2Stage.step = certify0, step0
+        l2.certify, l2.Level2Stage._step = certify0, step0
     s = max(len(step_t), 1)
     return {"steps": len(step_t), "step_us": float(np.sum(step_t) / s * 1e6),
             "calls": len(cert_t), "cert_us": float(np.sum(cert_t) / s * 1e6),
@@ -348,7 +352,7 @@ def main() -> None:
                   f"{c['two-way grid']:.0f} |")
     if a.cert_scenarios:
         print()
-        print("| scenario | mode | vehicles + UOs | steps | Level2Stage.step mean [us] | "
+        print("| scenario | mode | vehicles + UOs | steps | Level 2 stage step mean [us] | "
               "certify calls | certify amortised [us/step] | largest certify [us] |")
         print("|---|---|---:|---:|---:|---:|---:|---:|")
         for stem in a.cert_scenarios:
