@@ -334,7 +334,12 @@ class PredictivePolicy:
             self._squeezes = {int(a): squeeze_u[q].copy()
                               for q, a in enumerate(squeeze_rows[:nh].tolist())}
         if self.evasion:
-            self._v_prev, self._t_prev = v.copy(), t
+            vp = self._v_prev
+            if vp is not None and vp.shape == v.shape:
+                vp[...] = v                     # the policy's own copy, refreshed
+                self._t_prev = t
+            else:
+                self._v_prev, self._t_prev = v.copy(), t
 
     def _holds(self) -> bool:
         """Something is held from the last step: a reaction, a squeeze, a blocked side-step,

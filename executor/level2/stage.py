@@ -252,6 +252,8 @@ class Level2Stage:
         self._members_of: TopologyState | None = None
         self._members: tuple = ()
         self._reach_of: TopologyState | None = None
+        self._crd_of: TopologyState | None = None     # the comm-range test's member rows
+        self._crd: tuple | None = None
         self._reach = 0.0
         self._roles_key: tuple | None = None
         self._roles_val: tuple = ()
@@ -310,13 +312,17 @@ class Level2Stage:
 
     def _comm_range_discards(self, t: float, p: np.ndarray, events: list[dict]) -> None:
         """Discard members with no other member within their comm_range (active discard)."""
-        members, rows, reach = self._member_rows_reach()
-        if len(rows) < 2:
-            return
+        if self._crd_of is not self.topology:
+            members, rows, reach = self._member_rows_reach()
+            self._crd_of = self.topology
+            self._crd = (np.ascontiguousarray(rows, np.int64), reach) if len(rows) >= 2 else None
+        if self._crd is None:
+            return                              # fewer than two members
+        rows, reach = self._crd
         if self._k.bbox_diagonal(p, rows) <= reach:
             return                              # every pair within range: nobody is alone
         mem = [self.ids[k] for k in rows.tolist()]
-        alone = self._k.members_alone(p, np.ascontiguousarray(rows, np.int64), self.comm_range)
+        alone = self._k.members_alone(p, rows, self.comm_range)
         for k in np.flatnonzero(alone):
             vid = mem[int(k)]
             self._apply(discard(self.topology, vid, t, "comm_range", self._positions(p),
