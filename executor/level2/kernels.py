@@ -1221,17 +1221,17 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
 
 @njit(cache=True)
 def cert_key(i: np.ndarray, j: np.ndarray, oids: np.ndarray, added: np.ndarray,
-             wbin: np.ndarray, id_span: int, prev: np.ndarray, has_prev: bool):
+             w: np.ndarray, bins: int, id_span: int, prev: np.ndarray, has_prev: bool):
     """The certificate cache's key of K reactions (executor/level2/stage.py, ``_stabilise``):
     their pair keys i id_span + oids[j] (sorted, as the reactions are), then ``added`` and
-    the weight bins ``wbin``, as one (3K,) int64 array; and whether it equals ``prev`` (when
-    ``has_prev``)."""
+    the weight bins floor(log2(max(w, 1e-12)) ``bins``) (``bins`` per octave), as one (3K,)
+    int64 array; and whether it equals ``prev`` (when ``has_prev``)."""
     k = i.shape[0]
     key = np.empty(3 * k, np.int64)
     for q in range(k):
         key[q] = i[q] * id_span + oids[j[q]]
         key[k + q] = 1 if added[q] else 0
-        key[2 * k + q] = wbin[q]
+        key[2 * k + q] = np.int64(np.floor(np.log2(max(w[q], 1e-12)) * bins))
     same = has_prev and prev.shape[0] == 3 * k
     if same:
         for q in range(3 * k):
@@ -1437,10 +1437,7 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
     else:
         acc = np.zeros((k_pre, 2))
     prev_key, has_prev, due, known, known_fac, id_span, bins = cert
-    wbin = np.empty(k_pre, np.int64)
-    for q in range(k_pre):
-        wbin[q] = np.int64(np.floor(np.log2(max(w[q], 1e-12)) * bins))
-    key, same = cert_key(i, j, oids, added, wbin, id_span, prev_key, has_prev)
+    key, same = cert_key(i, j, oids, added, w, bins, id_span, prev_key, has_prev)
     if not same and (due or not has_prev):
         st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms, acc, cpl, 3)
         return st, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu

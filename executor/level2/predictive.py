@@ -146,9 +146,7 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
 
     f64 = k.as_f64
     n, K, m = len(p), len(r), len(p_obj)
-    rows = np.array(sorted(held), np.int64) if held else _NO_KEYS
-    held_u = (np.array([held[int(a)] for a in rows], float).reshape(-1, 2) if held
-              else _NO_ACCEL)
+    rows, held_u = _held_arrays(held)
     base = v if v_ref is None else np.broadcast_to(np.asarray(v_ref, float), v.shape)
     if obstacles is not None:
         fld, (ost, oel, odist), dang = obstacles
@@ -171,6 +169,14 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     if blocked is not None:
         blocked.extend((int(a), int(kk), int(e)) for a, kk, e in blk.tolist())
     return replace(r, disp=disp, target_v=target_v) if changed else r
+
+
+def _held_arrays(held: dict[int, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Held squeezes (vehicle row -> velocity) as (rows (H,) int64 ascending, (H, 2))."""
+    if not held:
+        return _NO_SQUEEZES
+    rows = np.array(sorted(held), np.int64)
+    return rows, np.array([held[int(a)] for a in rows], float).reshape(-1, 2)
 
 
 def _squeeze_times(horizon: float) -> np.ndarray:
@@ -253,7 +259,9 @@ class PredictivePolicy:
         self._reaction_consts: tuple | None = None    # the reactions' run constants
         self._ff_consts: tuple | None = None          # the steady step's feed-forward's
         self._squeeze_consts: tuple | None = None     # ... and squeezes' constants
-        self._kernels: Any = None                     # executor.level2.kernels, once imported
+        from executor.level2 import kernels
+
+        self._kernels: Any = kernels                  # the compiled kernels (numba: lazily)
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
         """The step's reactions: members by the paper's rule (unless dodging), everything
@@ -293,21 +301,12 @@ class PredictivePolicy:
         side-step or an evasion (Python's steps)."""
         if self._sidestep_blocked or self._evading_any:
             return None
-        sq = self._squeezes
-        if not sq:
-            return self._held_keys, self._evading, _NO_SQUEEZES
-        rows = np.array(sorted(sq), np.int64)
-        return (self._held_keys, self._evading,
-                (rows, np.array([sq[int(a)] for a in rows], float).reshape(-1, 2)))
+        return self._held_keys, self._evading, _held_arrays(self._squeezes)
 
     def steady_constants(self, n: int) -> tuple:
         """The run constants of ``kernels.steady_step``: the prelude's, the reactions', the
         feed-forward's and the squeezes'."""
         k = self._kernels
-        if k is None:
-            from executor.level2 import kernels as k
-
-            self._kernels = k
         if self._prelude_consts is None:
             self._prelude_consts = self._run_constants(k, n)
         if self._reaction_consts is None:
@@ -362,10 +361,6 @@ class PredictivePolicy:
         that is not quiet, an object threatens a controlled vehicle (the evasion's trigger,
         ``_evade``)."""
         k = self._kernels
-        if k is None:
-            from executor.level2 import kernels as k
-
-            self._kernels = k
         p, v = fleet.p, fleet.v
         n, m = len(p), len(objects.ids)
         f64 = k.as_f64
@@ -415,7 +410,7 @@ class PredictivePolicy:
         ``DODGE_SPEED_MPS``, any excess damped so a dodging vehicle cannot run off), then
         side-steps kept off the map and squeezes resolved."""
         k = self._kernels
-        assert objects.v is not None and k is not None        # the prelude imported them
+        assert objects.v is not None
         c = self.ctx
         p, v, v_ref = fleet.p, fleet.v, fleet.v_ref
         n, m = len(p), len(objects.ids)
@@ -460,8 +455,7 @@ class PredictivePolicy:
         REACT_T_MIN_S); zero for the paper rule's reactions (``kernels.feed_forward``)."""
         if not len(r) or REACT_ACCEL_FRAC <= 0:
             return np.zeros((len(r), 2))
-        from executor.level2 import kernels as k
-
+        k = self._kernels
         n = len(p)
         return k.feed_forward(k.as_f64(p, (n, 2)), r.i, r.j, r.target, r.disp, r.t_ca,
                               np.ascontiguousarray(coupled, np.int64),
@@ -517,9 +511,8 @@ class PredictivePolicy:
 
         Reach: the longest side-step (two hold gaps, from any point of the predicted path
         up to the horizon), a squeeze's path over the horizon, and the evasion's reach."""
-        from executor.level2 import kernels as k
-        from executor.level2.kernels import as_f64 as _f64
-
+        k = self._kernels
+        _f64 = k.as_f64
         c = self.ctx
         n = len(v)
         assert self._map_gap is not None          # set by _prelude

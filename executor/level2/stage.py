@@ -251,10 +251,10 @@ class Level2Stage:
         self._sense_key: tuple | None = None
         self._members_of: TopologyState | None = None
         self._members: tuple = ()
-        self._reach_of: TopologyState | None = None
-        self._crd_of: TopologyState | None = None     # the comm-range test's member rows
+        # per topology: the comm-range test's member rows (int64) and their smallest
+        # comm_range [m], or None with fewer than two members
+        self._crd_of: TopologyState | None = None
         self._crd: tuple | None = None
-        self._reach = 0.0
         self._roles_key: tuple | None = None
         self._roles_val: tuple = ()
         self._sense_layout: tuple = ()
@@ -291,15 +291,6 @@ class Level2Stage:
             self._members_of, self._members = self.topology, (members, rows)
         return self._members
 
-    def _member_rows_reach(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """:meth:`_member_rows` and the smallest comm_range of the members [m] (cached per
-        topology)."""
-        members, rows = self._member_rows()
-        if self._reach_of is not self.topology:
-            cr = float(self.comm_range[rows].min()) if len(rows) else 0.0
-            self._reach_of, self._reach = self.topology, cr
-        return members, rows, self._reach
-
     def _roles(self, members: np.ndarray) -> tuple:
         """trajectory.csv roles (cached while the topology and the members stay the same)."""
         key = (self.topology.rv, members.tobytes())
@@ -313,9 +304,10 @@ class Level2Stage:
     def _comm_range_discards(self, t: float, p: np.ndarray, events: list[dict]) -> None:
         """Discard members with no other member within their comm_range (active discard)."""
         if self._crd_of is not self.topology:
-            members, rows, reach = self._member_rows_reach()
+            rows = self._member_rows()[1]
             self._crd_of = self.topology
-            self._crd = (np.ascontiguousarray(rows, np.int64), reach) if len(rows) >= 2 else None
+            self._crd = ((np.ascontiguousarray(rows, np.int64), float(self.comm_range[rows].min()))
+                         if len(rows) >= 2 else None)
         if self._crd is None:
             return                              # fewer than two members
         rows, reach = self._crd
@@ -402,11 +394,11 @@ class Level2Stage:
         k = self._k
         if len(r) == 0:
             self._cert_key = _NO_KEY
-            self._cert_pairs, self._cert_fac = np.zeros(0, np.int64), np.zeros(0)
+            self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
             return r
-        wbin = np.floor(np.log2(np.maximum(r.w, 1e-12)) * WEIGHT_BINS_PER_OCTAVE).astype(np.int64)
         prev = self._cert_key
-        key, same = k.cert_key(r.i, r.j, np.ascontiguousarray(oids, np.int64), r.added, wbin,
+        key, same = k.cert_key(r.i, r.j, np.ascontiguousarray(oids, np.int64), r.added,
+                               np.ascontiguousarray(r.w, float), WEIGHT_BINS_PER_OCTAVE,
                                _ID_SPAN, _NO_KEY if prev is None else prev, prev is not None)
         pair = key[:len(r)]                                      # sorted: r is sorted by (i, j)
         due = t - self._cert_t >= CERT_MIN_INTERVAL_S or prev is None
@@ -630,13 +622,11 @@ class Level2Stage:
         est = self.estimator.state_for(self._sensed_ids) if uses_v else None
         if est is not None or not uses_v:
             # the same objects as the last step: one compiled call
-            from executor.level2.kernels import sense_step
-
             mo = len(vrow) + len(urow)
             draws = (self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 and mo
                      else _NO_ROWS)
             x, xv, tl, cnt = est if est is not None else _NO_FILTER
-            p_obj, ve = sense_step(p, uo_p, self._vrow64, self._urow64, draws, v, self._ov64,
+            p_obj, ve = self._k.sense_step(p, uo_p, self._vrow64, self._urow64, draws, v, self._ov64,
                                    comms, self._sensed64, x, xv, tl, cnt, t,
                                    self.estimator.alpha, self.estimator.beta,
                                    uses_v and est is not None)

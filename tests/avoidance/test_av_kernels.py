@@ -435,9 +435,12 @@ def test_certificate_cache_key_and_factors_match_their_definitions() -> None:
         i, j = (cells // 6).astype(np.int64), (cells % 6).astype(np.int64)
         oids = (np.arange(6) * 7 + 3).astype(np.int64)
         added = rng.random(k) < 0.5
-        wbin = rng.integers(-3, 3, k).astype(np.int64)
+        # weights across bins, exact powers of two (bin edges) among them
+        w = np.where(rng.random(k) < 0.3, 2.0 ** rng.integers(-3, 4, k),
+                     2.0 ** rng.uniform(-3.0, 3.0, k))
+        wbin = np.floor(np.log2(np.maximum(w, 1e-12)) * 2).astype(np.int64)
         want = np.concatenate([i * PAIR_ID_SPAN + oids[j], added.astype(np.int64), wbin])
-        key, same = kernels.cert_key(i, j, oids, added, wbin, PAIR_ID_SPAN,
+        key, same = kernels.cert_key(i, j, oids, added, w, 2, PAIR_ID_SPAN,
                                      np.zeros(0, np.int64) if prev is None else prev,
                                      prev is not None)
         assert np.array_equal(key, want)

@@ -18,7 +18,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: (scenario, simulated seconds, sensor noise [m], least share of steady steps): UOs through
 #: a formation (squeezes, certificates, reaction events), sensor noise (the tracker), a
-#: breakdown with a UO (faults, the RV handover), 20 vehicles among 10 UOs
+#: breakdown with a UO (faults, the RV handover), 20 vehicles among 10 UOs. The shares
+#: measured are 0.85, 0.88 and 0.78 (steps near the map's bounds, certificates and events
+#: take the general path); the bounds leave room for tuning, not for losing the steady step.
 CASES = [("six_uos", 30.0, 0.05, 0.6), ("rv_breakdown", 25.0, 0.0, 0.6),
          ("scale_20v_10uo", 20.0, 0.0, 0.5)]
 
