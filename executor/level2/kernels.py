@@ -18,7 +18,9 @@ from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
 from executor.level2.evasion_kernels import object_reach as _object_reach
 from executor.level2.evasion_kernels import threat_flags as _threat_flags
 from executor.level2.evasion_kernels import threatened as _threatened
+from executor.level2.obstacle_kernels import any_near as _any_near
 from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
+from executor.level2.obstacle_kernels import map_threatened as _map_threatened
 from executor.level2.obstacle_kernels import path_deficits as _path_deficits
 
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
@@ -1168,23 +1170,28 @@ def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.n
 def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
                    ov: np.ndarray, vo: np.ndarray, orad: np.ndarray, coupled: np.ndarray,
                    ctrl: np.ndarray, check_quiet: bool, evading: np.ndarray, paper: bool,
-                   dodging_mps: float, map_kind: int, bounds: np.ndarray, danger: np.ndarray,
+                   dodging_mps: float, map_kind: int, bounds: np.ndarray, E: np.ndarray,
+                   danger: np.ndarray,
                    map_gap: np.ndarray, max_accel: np.ndarray, sidestep_margin: float,
                    squeeze_speed: float, alert: np.ndarray, coop_radius: float,
                    cap: np.ndarray, H: float, gap_factor: float, eps: float, evasion: bool,
                    moving_speed: float, stopped_deviation: float, evade_h: float,
-                   evade_margin: float, evade_hold: float, brute_max_pairs: int):
+                   evade_margin: float, evade_hold: float, map_trigger: float,
+                   brute_max_pairs: int):
     """The predictive policy's first questions of a step in one call
     (executor/level2/predictive.py, ``react``; the step's arrays first, then the run's
     constants from ``paper`` on): the cooperative objects and their coupling
-    (``cooperative``); whether the map's elements must be searched (``map_kind`` 0: no map,
-    1: bounds only, searched unless every controlled vehicle's ``map_reach`` lies inside
-    ``bounds`` (x0, y0, x1, y1), 2: map obstacles, always); with ``check_quiet``, whether
+    (``cooperative``); whether a map element is near: within ``map_reach`` of a controlled
+    vehicle (``map_kind`` 0: no map; 1: bounds only, none unless some controlled vehicle's
+    reach crosses ``bounds`` (x0, y0, x1, y1); 2: map obstacles; ``E`` the map's element
+    table, executor/level2/obstacles.py; the policy's ``near`` is None exactly when this is
+    False); with ``check_quiet``, whether
     no object is within reach (no controlled vehicle or no object, or ``quiet_step`` over
-    the prediction velocities, v itself without ``v_ref`` rows; the step is quiet when no
-    map element is near either); and,
-    with ``evasion`` on a step that is not quiet, whether an object threatens a controlled
-    vehicle (``evasion_any_threat``; ``evading``: the vehicles evading at the last step).
+    the prediction velocities, v itself without ``v_ref`` rows); and, with ``evasion``,
+    whether something threatens a controlled vehicle: on a step that is not quiet an object
+    (``evasion_any_threat``; ``evading``: the vehicles evading at the last step), with a
+    map element near the map (``map_threatened``, trigger ``map_trigger`` [m], the hold band
+    added while evading). A quiet step with no threat has no reaction and no evasion.
     Returns (coop, coupled, search the map, quiet, threat)."""
     coop, cpl = cooperative(coupled, ov, v, v_ref, paper, dodging_mps)
     n = p.shape[0]
@@ -1193,12 +1200,13 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
         if ctrl[i]:
             any_ctrl = True
     search = False
-    if map_kind == 2 and any_ctrl:
-        search = True
-    elif map_kind == 1 and any_ctrl:
+    reach = np.zeros(0)
+    if map_kind > 0 and any_ctrl:
         reach = map_reach(v, danger, map_gap, max_accel, sidestep_margin, squeeze_speed, H,
                           evade_h, evade_margin, evade_hold)
-        search = not _inside_bounds(p, ctrl, reach, bounds[0], bounds[1], bounds[2], bounds[3])
+        if map_kind == 2 or not _inside_bounds(p, ctrl, reach, bounds[0], bounds[1],
+                                               bounds[2], bounds[3]):
+            search = _any_near(p, ctrl, reach, E)
     quiet = False
     if check_quiet:
         if not any_ctrl or po.shape[0] == 0:
@@ -1213,6 +1221,9 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
     if evasion and not quiet and any_ctrl:
         threat = evasion_any_threat(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap,
                                     evading, evade_h, evade_margin, evade_hold, brute_max_pairs)
+    if evasion and search and not threat:
+        threat = _map_threatened(p, v, ctrl, reach, E, danger, evading, evade_h, map_trigger,
+                                 map_trigger + evade_hold)
     return coop, cpl, search, quiet, threat
 
 
@@ -1290,7 +1301,8 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
     step is complete (the reaction terms ex_i[:K], ex_f[:K] of the control stage, the
     formation terms they replace ``skip``, the next held keys and squeezes written);
     otherwise Python finishes it (p_obj and v_est written, the filter state updated): from
-    the sensing on because of (``STEADY_STATUS``) 1 the map within reach, 2 a threat for
+    the sensing on because of (``STEADY_STATUS``) 1 the map within reach (a step that is
+    not quiet, or a threat), 2 a threat for
     the evasion, 5 more reactions than the buffers hold; from the certificate on, with the
     policy's K reactions, keys and squeezes written, because of 3 a certificate due or 4 a
     reaction event.
@@ -1387,7 +1399,7 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
     coop, cpl, search, quiet, threat = policy_prelude(
         p, v, v_ref, po, ov, vo, orad, coupled0, ctrl,
         held.shape[0] == 0 and hrows.shape[0] == 0, evading, *prelude_c)
-    if search or threat:
+    if threat or (search and not quiet):
         return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
     i, j, w, tf, dist, ms = ex_i, ex_i, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MARGIN_M
+from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MAP_TRIGGER_M, EVADE_MARGIN_M
 from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
@@ -271,9 +271,10 @@ class PredictivePolicy:
         coop, coupled, search, quiet, threat = self._prelude(fleet, objects)
         controlled = fleet.controlled
         near = self._near_map(fleet.p, fleet.v, controlled) if search else None
-        if near is None and quiet:
-            # nothing within any reach, nothing held: the reactions are empty and the
-            # evasion idle, as the full step below would find (its pair searches are empty)
+        if quiet and not threat:
+            # nothing within any reach, nothing held, neither an object nor the map
+            # threatens: the reactions are empty and the evasion idle, as the full step
+            # below would find (its pair searches are empty, so no side-step meets the map)
             self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
             return PolicyOutput(Reactions.empty(2), coupled=coupled, accel=_NO_ACCEL)
         blocked: list = []
@@ -286,9 +287,9 @@ class PredictivePolicy:
             self._blocked_events(fleet.t, blocked, r, objects.ids, events)
         accel = self._feed_forward(fleet.p, r, coupled)
         evade = reset = None
-        if (self.evasion and objects.v is not None and near is None and not threat
-                and not self._evading_any):
-            # no object threatens, nobody evades: the evasion would find nothing to do
+        if self.evasion and objects.v is not None and not threat and not self._evading_any:
+            # neither an object nor the map threatens, nobody evades: the evasion would
+            # find nothing to do
             self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
         elif self.evasion and objects.v is not None:
             evade, reset = self._evade(fleet, objects, near, events)
@@ -354,11 +355,11 @@ class PredictivePolicy:
         through a formation); coupled: the coupling of each object, where a member far off
         its formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
         non-cooperative object, its reactions anchored at i's own gap point (exogenous);
-        search: the map's elements can be within reach (``_near_map``); quiet: nothing is
+        search: a map element is within reach (``_near_map`` finds one); quiet: nothing is
         held from the last step, and no object is within the reach of the paper rule's, the
         predictive extension's or the evasion's pair search (the same reaches, 1 um wider),
-        so with no map element near no reaction and no evasion can arise; threat: on a step
-        that is not quiet, an object threatens a controlled vehicle (the evasion's trigger,
+        so no reaction can arise; threat: on a step that is not quiet an object, with a map
+        element near the map, threatens a controlled vehicle (the evasion's trigger,
         ``_evade``)."""
         k = self._kernels
         p, v = fleet.p, fleet.v
@@ -382,12 +383,13 @@ class PredictivePolicy:
         bounds = np.array(fld.bounds if fld is not None else (0.0,) * 4, float)
         return (self.cooperative_rule == "paper", float(DODGING_MPS),
                 0 if fld is None else (2 if fld.n_obstacles else 1), bounds,
+                fld.E if fld is not None else np.zeros((0, 6)),
                 f64(c.danger_radius, (n,)).copy(), self._map_gap, f64(c.max_accel, (n,)).copy(),
                 SIDESTEP_MARGIN_M, max(SQUEEZE_SPEEDS_MPS), f64(c.alert_radius, (n,)).copy(),
                 float(self.cooperative_radius), f64(c.sensing_range, (n,)).copy(),
                 float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
                 bool(self.evasion), MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS, EVADE_HORIZON_S,
-                EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
+                EVADE_MARGIN_M, EVADE_HOLD_M, EVADE_MAP_TRIGGER_M, k.BRUTE_MAX_PAIRS)
 
     def _reaction_constants(self, k: Any, n: int) -> tuple:
         """The reactions' constant arguments (``kernels.policy_reactions`` from ``ra`` on)."""

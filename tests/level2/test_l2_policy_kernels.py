@@ -41,7 +41,7 @@ def test_map_reach_and_bounds_test_match_the_reference() -> None:
 
 def test_policy_prelude_matches_the_reference() -> None:
     rng = np.random.default_rng(17)
-    seen = set()
+    seen, kinds, maps = set(), set(), set()
     for trial in range(400):
         n, m = int(rng.integers(1, 10)), int(rng.integers(0, 10))
         spread = float(rng.choice([5.0, 30.0, 150.0]))
@@ -58,18 +58,24 @@ def test_policy_prelude_matches_the_reference() -> None:
         gap = alert * 1.25
         map_kind = int(rng.integers(0, 3))
         bounds = np.array([-20.0, -20.0, spread + float(rng.uniform(0, 40)), spread + 20.0])
+        E = _elements(rng, map_kind, bounds, spread)
         check, paper, evasion = bool(rng.random() < 0.8), bool(rng.random() < 0.8), True
-        consts = (0.2, 0.5, 1.0, 0.1, 0.1)       # moving, stopped deviation, evasion H, margin, hold
+        # moving, stopped deviation, evasion H, margin, hold, map trigger
+        consts = (0.2, 0.5, 1.0, 0.1, 0.1, 0.05)
         was = rng.random(n) < 0.2
         coop, cpl, search, quiet, threat = kernels.policy_prelude(
             p, v, v_ref, po, ov, vo, orad, coupled, ctrl, check, was, paper, 0.5, map_kind,
-            bounds, danger, gap, amax, 0.3, 2.0, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
+            bounds, E, danger, gap, amax, 0.3, 2.0, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
             *consts, kernels.BRUTE_MAX_PAIRS)
         wc, wcpl = avref.cooperative(coupled, ov, v, v_ref if len(v_ref) else None, paper, 0.5)
         assert np.array_equal(coop, wc) and np.array_equal(cpl, wcpl), trial
-        want_search = bool(ctrl.any()) and (map_kind == 2 or (map_kind == 1 and not ref.inside_bounds(
-            p, ctrl, ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1), *bounds)))
+        reach = ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1)
+        want_search = (bool(ctrl.any()) and map_kind > 0
+                       and len(ref.near_elements(p, ctrl, reach, E)[1]) > 0)
         assert search == want_search, trial
+        if map_kind == 1 and ctrl.any() and ref.inside_bounds(p, ctrl, reach, *bounds):
+            assert not search, trial             # the bounding-box test decides alone
+        kinds.add((map_kind, search))
         want_quiet = False
         if check:
             vv = avref.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
@@ -80,10 +86,36 @@ def test_policy_prelude_matches_the_reference() -> None:
         want_threat = (not want_quiet and bool(ctrl.any()) and kernels.evasion_any_threat(
             p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was, 1.0, 0.1, 0.1,
             kernels.BRUTE_MAX_PAIRS))
+        if want_search and not want_threat:
+            starts, elem, _ = ref.near_elements(p, ctrl, reach, E)
+            map_threat = ref.obstacle_threats(p, v, starts, elem, E, danger, was, 1.0, 0.05,
+                                              0.15)[1]
+            want_threat = bool((map_threat & ctrl).any())
+            maps.add((want_quiet, want_threat))
         assert threat == want_threat, trial
         seen.add((search, quiet, threat))
     assert seen >= {(False, False, False), (False, True, False), (True, False, False),
                     (True, True, False), (False, False, True)}
+    # a map with obstacles far from every vehicle leaves the step without the map
+    assert kinds == {(0, False), (1, False), (1, True), (2, False), (2, True)}
+    # with the map near: quiet or not, threatened by the map or not
+    assert maps == {(False, False), (False, True), (True, False), (True, True)}
+
+
+def _elements(rng: np.random.Generator, map_kind: int, bounds: np.ndarray,
+              spread: float) -> np.ndarray:
+    """An element table (executor/level2/obstacles.py): none (kind 0), the four bound
+    half-planes (1), or 1-4 islands of 1-6 m and the bounds (2)."""
+    if map_kind == 0:
+        return np.zeros((0, 6))
+    x0, y0, x1, y1 = bounds.tolist()
+    rows = [(2.0, 1.0, 0.0, x0, 0.0, 0.0), (2.0, 0.0, 1.0, y0, 0.0, 0.0),
+            (2.0, -1.0, 0.0, -x1, 0.0, 0.0), (2.0, 0.0, -1.0, -y1, 0.0, 0.0)]
+    if map_kind == 2:
+        for _ in range(int(rng.integers(1, 5))):
+            c = rng.uniform(-60.0, spread + 60.0, 2)
+            rows.insert(0, (0.0, float(c[0]), float(c[1]), float(rng.uniform(1.0, 6.0)), 0.0, 0.0))
+    return np.array(rows, float)
 
 
 def test_evasion_any_threat_answers_what_evasion_threats_finds() -> None:
