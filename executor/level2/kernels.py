@@ -21,7 +21,9 @@ from executor.level2.evasion_kernels import threatened as _threatened
 from executor.level2.obstacle_kernels import any_near as _any_near
 from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
 from executor.level2.obstacle_kernels import map_threatened as _map_threatened
+from executor.level2.obstacle_kernels import near_elements as _near_elements
 from executor.level2.obstacle_kernels import path_deficits as _path_deficits
+from executor.level2.obstacle_kernels import sidesteps as _sidesteps
 
 #: the pair search tests every vehicle x object pair below this many pairs and bins the
 #: objects on two uniform grids above; both cost the same near 6000 pairs
@@ -1365,6 +1367,76 @@ def _hand_over(rx: tuple, i: np.ndarray, j: np.ndarray, target: np.ndarray, disp
 
 
 @njit(cache=True)
+def _map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, prelude_c: tuple):
+    """The map's elements near each controlled vehicle (``near_elements`` within
+    ``map_reach``, the prelude's constants): (starts (N + 1,), elem, f_e(p_i))."""
+    E, danger, gap, amax = prelude_c[4], prelude_c[5], prelude_c[6], prelude_c[7]
+    reach = map_reach(v, danger, gap, amax, prelude_c[8], prelude_c[9], prelude_c[13],
+                      prelude_c[19], prelude_c[20], prelude_c[21])
+    return _near_elements(p, ctrl, reach, E)
+
+
+@njit(cache=True)
+def _sidesteps_blocked(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
+                       j: np.ndarray, target: np.ndarray, disp: np.ndarray, tf: np.ndarray,
+                       cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, prelude_c: tuple,
+                       ff_c: tuple, ray_step: float, length_cost: float) -> bool:
+    """The predictive side-steps kept clear of the map (executor/level2/predictive.py,
+    ``_sidesteps_clear``, with ``obstacles.limit_sidesteps``' kernel): the reactions whose
+    step the map shortens get their new desired point in ``disp`` (in place); True, with
+    ``disp`` left as it was, when the map blocks one (an event: Python's step)."""
+    E, danger, gap_all, sidestep_margin = prelude_c[4], prelude_c[5], prelude_c[6], prelude_c[8]
+    H, moving, stopped = prelude_c[13], prelude_c[17], prelude_c[18]
+    max_accel, accel_frac, t_frac, t_min = ff_c[0], ff_c[1], ff_c[2], ff_c[3]
+    K = i.shape[0]
+    ks = np.empty(K, np.int64)
+    nk = 0
+    sv = np.empty((K, 2))
+    for q in range(K):
+        a = i[q]
+        sv[q, 0] = target[q, 0] + disp[q, 0] - p[a, 0]
+        sv[q, 1] = target[q, 1] + disp[q, 1] - p[a, 1]
+        if cpl[j[q]] < 0 and ost[a + 1] > ost[a] and (sv[q, 0] != 0.0 or sv[q, 1] != 0.0):
+            ks[nk] = q
+            nk += 1
+    if nk == 0:
+        return False
+    ii = np.empty(nk, np.int64)
+    svk = np.empty((nk, 2))
+    gap = np.empty(nk)
+    tc = np.empty(nk)
+    s_time = np.empty(nk)
+    for r in range(nk):
+        q = ks[r]
+        a = i[q]
+        ii[r] = a
+        svk[r, 0], svk[r, 1] = sv[q, 0], sv[q, 1]
+        gap[r] = gap_all[a]
+        tca = tf[q]
+        T = tca * t_frac
+        T = T if (T >= t_min or np.isnan(T)) else t_min    # np.maximum's NaN
+        s_time[r] = 0.5 * accel_frac * max_accel[a] * T * T
+        tc[r] = tca if (tca <= H or np.isnan(tca)) else H   # np.minimum's NaN
+    vm = prediction_velocity(v, v_ref, moving, stopped) if v_ref.shape[0] > 0 else v
+    R = danger + sidestep_margin
+    out = np.zeros((nk, 2))
+    blocked = np.zeros(nk, np.bool_)
+    label = np.full(nk, -1, np.int64)
+    _sidesteps(p, vm, ii, svk, gap, tc, R, s_time, ost, oel, E, ray_step, length_cost, out,
+               blocked, label)
+    for r in range(nk):
+        if blocked[r]:
+            return True
+    for r in range(nk):
+        if out[r, 0] != svk[r, 0] or out[r, 1] != svk[r, 1]:
+            q = ks[r]
+            a = i[q]
+            disp[q, 0] = p[a, 0] + out[r, 0] - target[q, 0]
+            disp[q, 1] = p[a, 1] + out[r, 1] - target[q, 1]
+    return False
+
+
+@njit(cache=True)
 def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
                  draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
                  W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
@@ -1395,11 +1467,11 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
     ex_f = np.zeros((0, 9))
     skip = np.zeros(idx.shape[0], np.bool_)
     (hrows, hu, tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs,
-     cancel) = sq
+     cancel, map_cost, ray_step, length_cost) = sq
     coop, cpl, search, quiet, threat = policy_prelude(
         p, v, v_ref, po, ov, vo, orad, coupled0, ctrl,
         held.shape[0] == 0 and hrows.shape[0] == 0, evading, *prelude_c)
-    if threat or (search and not quiet):
+    if threat:
         return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
     i, j, w, tf, dist, ms = ex_i, ex_i, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
@@ -1416,10 +1488,16 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
             (i, j, target, disp, w, added, tv, dist, ins, tf, ms, keys,
              squeeze) = policy_reactions(p, v, v_ref, po, vo, ov, oids, coop, cpl, ctrl, W,
                                          held, *reaction_c)
+            n = p.shape[0]
+            ost, oel, odist = np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
+            if search and i.shape[0]:
+                ost, oel, odist = _map_near(p, v, ctrl, prelude_c)
+                if _sidesteps_blocked(p, v, v_ref, i, j, target, disp, tf, cpl, ost, oel,
+                                      prelude_c, ff_c, ray_step, length_cost):
+                    return 1, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
             if ff_c[4] and i.shape[0] and not squeeze:
                 hrows, hu = hrows[:0], hu[:0]         # no vehicle has two side-steps
             elif ff_c[4] and i.shape[0]:
-                n = p.shape[0]
                 followed = np.zeros(n, np.bool_)      # some member reacts to it
                 for a in range(n):
                     for b in range(n):
@@ -1429,11 +1507,14 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
                 for q in range(i.shape[0]):
                     pred[q] = cpl[j[q]] < 0 and not followed[i[q]]
                 base = v_ref if v_ref.shape[0] > 0 else v
-                disp, tv, _, hrows, hu, _ = squeeze_points(
+                E, danger, sidestep_margin = prelude_c[4], prelude_c[5], prelude_c[8]
+                disp, tv, _, hrows, hu, blk = squeeze_points(
                     i, j, target, disp, w, tv, pred, p, v, po, vo, base, alert, margin, tg,
-                    cand, hrows, hu, False, np.zeros((0, 6)), np.zeros(n + 1, np.int64),
-                    np.zeros(0, np.int64), np.zeros(0), np.zeros(n), 0.0, lead, accel,
-                    speed_cost, switch, switch_abs, cancel, 0.0)
+                    cand, hrows, hu, search, E, ost, oel, odist, danger, sidestep_margin,
+                    lead, accel, speed_cost, switch, switch_abs, cancel, map_cost)
+                if blk.shape[0]:
+                    # the map blocks a squeeze: an event, Python's
+                    return 1, po, vo, ex_i, ex_f, skip, held, 0, sq[0], sq[1]
     k_pre = i.shape[0]
     if k_pre == 0:
         prev_in, prev_ed = track

@@ -19,7 +19,13 @@ from typing import Any
 import numpy as np
 
 from executor.level2.evasion import EVADE_HOLD_M, EVADE_HORIZON_S, EVADE_MAP_TRIGGER_M, EVADE_MARGIN_M
-from executor.level2.obstacles import SIDESTEP_MARGIN_M, ObstacleField, limit_sidesteps
+from executor.level2.obstacles import (
+    SIDESTEP_LENGTH_COST,
+    SIDESTEP_MARGIN_M,
+    SIDESTEP_RAY_STEP_M,
+    ObstacleField,
+    limit_sidesteps,
+)
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
 
@@ -306,7 +312,8 @@ class PredictivePolicy:
 
     def steady_constants(self, n: int) -> tuple:
         """The run constants of ``kernels.steady_step``: the prelude's, the reactions', the
-        feed-forward's and the squeezes'."""
+        feed-forward's and the squeezes' (with the map's cost and the side-step's ray step
+        and length cost)."""
         k = self._kernels
         if self._prelude_consts is None:
             self._prelude_consts = self._run_constants(k, n)
@@ -320,7 +327,8 @@ class PredictivePolicy:
                 _squeeze_times(float(self.params.horizon_s)), _SQUEEZE_CANDIDATES,
                 k.as_f64(self.ctx.alert_radius, (n,)).copy(), float(self.params.margin),
                 SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
-                SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL)
+                SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL, SQUEEZE_OBSTACLE_COST, SIDESTEP_RAY_STEP_M,
+                SIDESTEP_LENGTH_COST)
         return (self._prelude_consts, self._reaction_consts, self._ff_consts,
                 self._squeeze_consts)
 
