@@ -18,11 +18,15 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: (scenario, simulated seconds, sensor noise [m], least share of steady steps): UOs through
 #: a formation (squeezes, certificates, reaction events), sensor noise (the tracker), a
-#: breakdown with a UO (faults, the RV handover), 20 vehicles among 10 UOs. The shares
-#: measured are 0.85, 0.88 and 0.78 (steps near the map's bounds, certificates and events
-#: take the general path); the bounds leave room for tuning, not for losing the steady step.
-CASES = [("six_uos", 30.0, 0.05, 0.6), ("rv_breakdown", 25.0, 0.0, 0.6),
-         ("scale_20v_10uo", 20.0, 0.0, 0.5)]
+#: breakdown with a UO (faults, the RV handover), 20 vehicles among 10 UOs; then the map
+#: (tests/level2/obst_harness.py): a UO past a formation beside an island, side-steps the
+#: island shortens (island:1.5:1, 2 in the general step's run) or blocks (island:2.0:2),
+#: and a canal whose banks block most side-steps. The shares measured are 0.94, 0.99, 0.98,
+#: 0.99, 0.89 and 0.53 (certificates, events and blocked side-steps take the general
+#: path); the bounds leave room for tuning, not for losing the steady step.
+CASES = [("six_uos", 30.0, 0.05, 0.8), ("rv_breakdown", 25.0, 0.0, 0.8),
+         ("scale_20v_10uo", 20.0, 0.0, 0.8), ("island:1.5:1", 30.0, 0.0, 0.85),
+         ("island:2.0:2", 30.0, 0.0, 0.75), ("canal:3.5:1:0.02", 30.0, 0.0, 0.4)]
 
 
 def _general(self, t, p, v, uo_present, uo_p, v_ref):
@@ -34,7 +38,12 @@ def _general(self, t, p, v, uo_present, uo_p, v_ref):
 def test_steady_step_gives_the_same_bytes(stem: str, t_end: float, noise: float, share: float,
                                           tmp_path: Path,
                                           monkeypatch: pytest.MonkeyPatch) -> None:
-    m = load_mission(ROOT / "missions" / "scenarios" / f"{stem}.yaml")
+    if ":" in stem:
+        from tests.level2.obst_harness import mission_for
+
+        m = mission_for(stem)
+    else:
+        m = load_mission(ROOT / "missions" / "scenarios" / f"{stem}.yaml")
     if noise:
         m = replace(m, sensor_noise_m=noise)
     counts = {"steady": 0, "steps": 0}
