@@ -1451,7 +1451,9 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
         the run constants of ``policy_prelude`` (from ``paper``) and ``policy_reactions``
         (from ``ra``); ff_c : (max_accel, accel_frac, t_frac, t_min, resolve_squeezes);
         sq : the held squeezes (rows, velocities) and the constants of ``squeeze_points``
-        (tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs, cancel);
+        (tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs, cancel,
+        map_cost), then the side-step's ray step and length cost (``obstacles.limit_sidesteps``;
+        the map's elements, near ones found within ``map_reach``, come with prelude_c);
         cert : (prev_key, has_prev, due, known_pairs, known_fac, id_span, bins_per_octave)
         of the certificate cache; track : the reaction tracker's (prev_in, prev_ed) keys;
         ptr, idx : the coupling in CSR.
