@@ -1377,18 +1377,27 @@ def _map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, prelude_c: tuple):
 
 
 @njit(cache=True)
-def _sidesteps_blocked(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
-                       j: np.ndarray, target: np.ndarray, disp: np.ndarray, tf: np.ndarray,
-                       cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, prelude_c: tuple,
-                       ff_c: tuple, ray_step: float, length_cost: float) -> bool:
+def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
+                    j: np.ndarray, target: np.ndarray, disp: np.ndarray, tf: np.ndarray,
+                    cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, prelude_c: tuple,
+                    ff_c: tuple, ray_step: float, length_cost: float):
     """The predictive side-steps kept clear of the map (executor/level2/predictive.py,
-    ``_sidesteps_clear``, with ``obstacles.limit_sidesteps``' kernel): the reactions whose
-    step the map shortens get their new desired point in ``disp`` (in place); True, with
-    ``disp`` left as it was, when the map blocks one (an event: Python's step)."""
+    ``_sidesteps_clear``): the reactions (i, j, target, disp, t_ca ``tf``) to objects
+    coupled to no controlled vehicle (``cpl`` -1) whose vehicle has map elements near
+    (``ost``, ``oel`` of ``near_elements``) and asks for a side-step s = target + disp - p_i
+    get the step of ``obstacle_kernels.sidesteps`` (``obstacles.limit_sidesteps`` documents
+    the rule): gap r_V (1 + margin) and danger from the prelude's constants ``prelude_c``,
+    the closest approach min(t_ca, H), the step the feed-forward (``ff_c``) delivers by
+    then, the prediction velocities (v itself without ``v_ref`` rows).
+
+    Returns (disp (K, 2), a new array with the changed steps' desired points, whether any
+    changed, blocked (B, 3) int64 rows (vehicle, reaction, element that stopped the plain
+    step or -1) of the steps the map blocks)."""
     E, danger, gap_all, sidestep_margin = prelude_c[4], prelude_c[5], prelude_c[6], prelude_c[8]
     H, moving, stopped = prelude_c[13], prelude_c[17], prelude_c[18]
     max_accel, accel_frac, t_frac, t_min = ff_c[0], ff_c[1], ff_c[2], ff_c[3]
     K = i.shape[0]
+    out_disp = disp.copy()
     ks = np.empty(K, np.int64)
     nk = 0
     sv = np.empty((K, 2))
@@ -1400,7 +1409,7 @@ def _sidesteps_blocked(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.nd
             ks[nk] = q
             nk += 1
     if nk == 0:
-        return False
+        return out_disp, False, np.zeros((0, 3), np.int64)
     ii = np.empty(nk, np.int64)
     svk = np.empty((nk, 2))
     gap = np.empty(nk)
@@ -1424,16 +1433,24 @@ def _sidesteps_blocked(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.nd
     label = np.full(nk, -1, np.int64)
     _sidesteps(p, vm, ii, svk, gap, tc, R, s_time, ost, oel, E, ray_step, length_cost, out,
                blocked, label)
+    nb = 0
     for r in range(nk):
         if blocked[r]:
-            return True
+            nb += 1
+    blk = np.empty((nb, 3), np.int64)
+    b = 0
+    changed = False
     for r in range(nk):
+        q = ks[r]
+        if blocked[r]:
+            blk[b, 0], blk[b, 1], blk[b, 2] = ii[r], q, label[r]
+            b += 1
         if out[r, 0] != svk[r, 0] or out[r, 1] != svk[r, 1]:
-            q = ks[r]
             a = i[q]
-            disp[q, 0] = p[a, 0] + out[r, 0] - target[q, 0]
-            disp[q, 1] = p[a, 1] + out[r, 1] - target[q, 1]
-    return False
+            out_disp[q, 0] = p[a, 0] + out[r, 0] - target[q, 0]
+            out_disp[q, 1] = p[a, 1] + out[r, 1] - target[q, 1]
+            changed = True
+    return out_disp, changed, blk
 
 
 @njit(cache=True)
@@ -1494,8 +1511,10 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
             ost, oel, odist = np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
             if search and i.shape[0]:
                 ost, oel, odist = _map_near(p, v, ctrl, prelude_c)
-                if _sidesteps_blocked(p, v, v_ref, i, j, target, disp, tf, cpl, ost, oel,
-                                      prelude_c, ff_c, ray_step, length_cost):
+                disp, _, sblk = sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl, ost,
+                                                oel, prelude_c, ff_c, ray_step, length_cost)
+                if sblk.shape[0]:
+                    # the map blocks a side-step: an event, Python's
                     return 1, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
             if ff_c[4] and i.shape[0] and not squeeze:
                 hrows, hu = hrows[:0], hu[:0]         # no vehicle has two side-steps

@@ -9,7 +9,8 @@ bounds as four half-planes. Elements never move and never react; a vehicle keeps
 ``danger_radius + margin`` from them, exactly like the safety monitor's obstacle entries
 (an obstacle within the danger radius of a controlled vehicle's centre).
 
-Used by executor/level2/predictive.py (``limit_sidesteps``, ``path_deficits`` in
+Used by executor/level2/predictive.py (the side-step rule of ``limit_sidesteps``, whose
+kernel the policy calls through ``kernels.sidesteps_clear``; ``path_deficits`` in
 ``resolve_squeezes``) and executor/level2/evasion.py. The geometry runs in the compiled
 kernels of executor/level2/obstacle_kernels.py (tests/level2/l2_reference.py holds plain numpy
 definitions the tests compare with). Only vehicles with an element within reach pay

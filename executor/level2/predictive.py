@@ -24,7 +24,6 @@ from executor.level2.obstacles import (
     SIDESTEP_MARGIN_M,
     SIDESTEP_RAY_STEP_M,
     ObstacleField,
-    limit_sidesteps,
 )
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
 from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
@@ -319,9 +318,6 @@ class PredictivePolicy:
             self._prelude_consts = self._run_constants(k, n)
         if self._reaction_consts is None:
             self._reaction_consts = self._reaction_constants(k, n)
-        if self._ff_consts is None:
-            self._ff_consts = (k.as_f64(self.ctx.max_accel, (n,)).copy(), REACT_ACCEL_FRAC,
-                               REACT_T_FRAC, REACT_T_MIN_S, self.resolve_squeezes)
         if self._squeeze_consts is None:
             self._squeeze_consts = (
                 _squeeze_times(float(self.params.horizon_s)), _SQUEEZE_CANDIDATES,
@@ -329,8 +325,17 @@ class PredictivePolicy:
                 SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
                 SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL, SQUEEZE_OBSTACLE_COST, SIDESTEP_RAY_STEP_M,
                 SIDESTEP_LENGTH_COST)
-        return (self._prelude_consts, self._reaction_consts, self._ff_consts,
+        return (self._prelude_consts, self._reaction_consts, self._feed_forward_constants(n),
                 self._squeeze_consts)
+
+    def _feed_forward_constants(self, n: int) -> tuple:
+        """(max_accel (N,), REACT_ACCEL_FRAC, REACT_T_FRAC, REACT_T_MIN_S, resolve_squeezes):
+        the feed-forward's constants in the compiled steps."""
+        if self._ff_consts is None:
+            self._ff_consts = (self._kernels.as_f64(self.ctx.max_accel, (n,)).copy(),
+                               REACT_ACCEL_FRAC, REACT_T_FRAC, REACT_T_MIN_S,
+                               self.resolve_squeezes)
+        return self._ff_consts
 
     def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray, nh: int,
                     squeeze_rows: np.ndarray, squeeze_u: np.ndarray) -> None:
@@ -446,8 +451,7 @@ class PredictivePolicy:
         pred = coupled[r.j] < 0
         if near is not None:
             # side-steps that would take a vehicle into the map: another step
-            v_move = prediction_velocity(v, v_ref) if v_ref is not None else v
-            r = self._sidesteps_clear(r, p, v_move, pred, near, blocked)
+            r = self._sidesteps_clear(r, p, v, v_ref, coupled, near, blocked)
         if self.resolve_squeezes and not squeeze:
             self._squeezes.clear()          # no vehicle has two side-steps: nothing held
         elif self.resolve_squeezes:
@@ -533,34 +537,27 @@ class PredictivePolicy:
         assert self.obstacle_field is not None
         return self.obstacle_field.near(p, controlled, reach)
 
-    def _sidesteps_clear(self, r: Reactions, p: np.ndarray, v_move: np.ndarray,
-                         pred: np.ndarray, near, blocked: list) -> Reactions:
-        """Predictive side-steps kept clear of the map (``obstacles.limit_sidesteps``);
-        the reactions it changes get a new desired point, the others keep their bytes."""
-        assert self.obstacle_field is not None   # near: the map's elements
-        starts = near[0]
-        sv = r.target + r.disp - p[r.i]
-        has = starts[r.i + 1] > starts[r.i]
-        ks = np.flatnonzero(pred & has & ((sv[:, 0] != 0.0) | (sv[:, 1] != 0.0)))
-        if not len(ks):
-            return r
-        ii = r.i[ks]
-        gap = self.ctx.alert_radius[ii] * (1.0 + self._params_hold.margin)
-        H = float(self.params.horizon_s)
-        tca = r.t_ca[ks]
-        T = np.maximum(tca * REACT_T_FRAC, REACT_T_MIN_S)
-        s_time = 0.5 * REACT_ACCEL_FRAC * self.ctx.max_accel[ii] * T * T
-        step, blk, lab = limit_sidesteps(p, v_move, ii, sv[ks], gap, np.minimum(tca, H),
-                                         self.ctx.danger_radius, s_time, near, self.obstacle_field)
-        for k in np.flatnonzero(blk):
-            blocked.append((int(ii[k]), int(ks[k]), int(lab[k])))
-        ch = np.flatnonzero((step[:, 0] != sv[ks, 0]) | (step[:, 1] != sv[ks, 1]))
-        if not len(ch):
-            return r
-        disp = r.disp.copy()
-        kc = ks[ch]
-        disp[kc] = p[r.i[kc]] + step[ch] - r.target[kc]
-        return replace(r, disp=disp)
+    def _sidesteps_clear(self, r: Reactions, p: np.ndarray, v: np.ndarray,
+                         v_ref: np.ndarray | None, coupled: np.ndarray, near,
+                         blocked: list) -> Reactions:
+        """Predictive side-steps kept clear of the map (``kernels.sidesteps_clear``, the
+        rule of ``obstacles.limit_sidesteps``): the reactions it changes get a new desired
+        point, the others keep their bytes; the blocked ones are appended to ``blocked``
+        as (vehicle row, reaction, element)."""
+        k = self._kernels
+        n, K = len(p), len(r)
+        f64 = k.as_f64
+        assert self._prelude_consts is not None    # set by _prelude
+        disp, changed, blk = k.sidesteps_clear(
+            f64(p, (n, 2)), f64(v, (n, 2)),
+            f64(v_ref, (n, 2)) if v_ref is not None else np.zeros((0, 2)),
+            np.ascontiguousarray(r.i, np.int64), np.ascontiguousarray(r.j, np.int64),
+            f64(r.target, (K, 2)), f64(r.disp, (K, 2)), f64(r.t_ca, (K,)),
+            np.ascontiguousarray(coupled, np.int64), near[0], near[1], self._prelude_consts,
+            self._feed_forward_constants(n), SIDESTEP_RAY_STEP_M, SIDESTEP_LENGTH_COST)
+        if len(blk):
+            blocked.extend((int(a), int(q), int(e)) for a, q, e in blk.tolist())
+        return replace(r, disp=disp) if changed else r
 
     def _blocked_events(self, t: float, blocked: list, r: Reactions, oids: np.ndarray,
                         events: list[dict]) -> None:

@@ -117,6 +117,29 @@ def sidesteps(p, vm, ki, sv, gap, tc, R, s_time, starts, elem, E, h, length_cost
     return out, blocked, label
 
 
+def sidesteps_clear(p, vm, i, j, target, disp, tf, cpl, starts, elem, E, danger, gap_all,
+                    sidestep_margin, H, amax, accel_frac, t_frac, t_min, h, length_cost):
+    """kernels.sidesteps_clear: the predictive side-steps (objects coupled to nobody) of
+    vehicles with map elements near kept clear of the map by the rule of :func:`sidesteps`
+    (vm: the prediction velocities). Returns (disp, changed, blocked rows (vehicle,
+    reaction, element))."""
+    sv = target + disp - p[i]
+    has = starts[i + 1] > starts[i]
+    ks = np.flatnonzero((cpl[j] < 0) & has & ((sv[:, 0] != 0.0) | (sv[:, 1] != 0.0)))
+    if not len(ks):
+        return disp, False, []
+    ii = i[ks]
+    T = np.maximum(tf[ks] * t_frac, t_min)
+    step, blk, lab = sidesteps(p, vm, ii, sv[ks], gap_all[ii], np.minimum(tf[ks], H),
+                               danger + sidestep_margin, 0.5 * accel_frac * amax[ii] * T * T,
+                               starts, elem, E, h, length_cost)
+    rows = [(int(ii[k]), int(ks[k]), int(lab[k])) for k in np.flatnonzero(blk)]
+    ch = np.flatnonzero((step[:, 0] != sv[ks, 0]) | (step[:, 1] != sv[ks, 1]))
+    out = disp.copy()
+    out[ks[ch]] = p[i[ks[ch]]] + step[ch] - target[ks[ch]]
+    return out, bool(len(ch)), rows
+
+
 def _segment_distance(q, a, e):
     """Distance from points q (..., 2) to the segments a -> a + e."""
     t = np.clip(((q - a) * e).sum(axis=-1) / np.maximum((e * e).sum(axis=-1), 1e-300), 0, 1)

@@ -146,6 +146,49 @@ def test_compiled_geometry_matches_the_reference(seed: int) -> None:
     np.testing.assert_array_equal(thr, w_thr)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_sidesteps_clear_matches_the_reference(seed: int) -> None:
+    """kernels.sidesteps_clear (both Level 2 paths) against the reference: which reactions
+    the map concerns (predictive, vehicle with elements near, a step asked), the steps it
+    changes and the ones it blocks (rows exactly, desired points within RTOL / ATOL)."""
+    from executor.level2 import kernels
+
+    rng = np.random.default_rng(100 + seed)
+    f = _random_field(rng)
+    n, m, K = 12, 10, 40
+    p = rng.uniform(-15.0, 15.0, (n, 2))
+    v = rng.normal(0.0, 1.5, (n, 2))
+    v_ref = rng.normal(0.0, 1.0, (n, 2)) if seed % 2 else np.zeros((0, 2))
+    ctrl = rng.random(n) < 0.9
+    starts, elem, _ = obstacle_kernels.near_elements(p, ctrl, rng.uniform(1.0, 8.0, n), f.E)
+    i = np.sort(rng.integers(0, n, K)).astype(np.int64)
+    j = rng.integers(0, m, K).astype(np.int64)
+    cpl = np.where(rng.random(m) < 0.3, rng.integers(0, n, m), -1).astype(np.int64)
+    target = p[i] + rng.normal(0.0, 0.5, (K, 2))
+    ang = rng.uniform(0, 2 * np.pi, K)
+    step = rng.uniform(0.05, GAP, K)[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    step[rng.random(K) < 0.1] = 0.0                            # no step asked
+    disp = p[i] + step - target
+    tf = rng.uniform(0.0, 5.0, K)
+    danger, gap_all, amax = np.full(n, DANGER), np.full(n, GAP), np.full(n, AMAX)
+    H = 3.0
+    # the prelude's constants as the policy packs them (only the map's are read)
+    prelude_c = (True, 0.5, 2, np.array(f.bounds), f.E, danger, gap_all, amax, SIDESTEP_MARGIN_M,
+                 2.0, np.full(n, 1.5), 1.0, np.full(n, 30.0), H, 1.25, 1e-6, True, 0.2, 0.5,
+                 1.0, 0.1, 0.1, 0.05, 64)
+    ff_c = (amax, 0.5, 0.4, 1.0, True)
+    got, changed, blk = kernels.sidesteps_clear(
+        p, v, v_ref, i, j, target, disp, tf, cpl, starts, elem, prelude_c, ff_c,
+        SIDESTEP_RAY_STEP_M, ob.SIDESTEP_LENGTH_COST)
+    vm = kernels.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
+    w_disp, w_changed, w_rows = ref.sidesteps_clear(
+        p, vm, i, j, target, disp, tf, cpl, starts, elem, f.E, danger, gap_all,
+        SIDESTEP_MARGIN_M, H, amax, 0.5, 0.4, 1.0, SIDESTEP_RAY_STEP_M, ob.SIDESTEP_LENGTH_COST)
+    assert changed == w_changed and [tuple(r) for r in blk.tolist()] == w_rows
+    np.testing.assert_allclose(got, w_disp, rtol=ref.RTOL, atol=ref.ATOL)
+    assert changed and len(w_rows) > 0                        # the scenes exercise both
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_evasion_with_the_map_matches_the_reference(seed: int) -> None:
     """Random dense scenes among obstacles (``l2_reference.evasion_scene`` moved into the
