@@ -1290,33 +1290,38 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
     ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``squeeze_points``,
     ``feed_forward``, ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the
     order the stage and the policy call them (``_steady_core``). The arguments that change
-    every step come first (sq_held: the held squeezes' rows and velocities); ``fixed`` =
+    every step come first (sq_held: the held squeezes' rows and velocities, and the keys
+    i * PAIR_ID_SPAN + object id of the pairs whose side-step or squeeze the map blocks,
+    sorted); ``fixed`` =
     (sense, objects, W, prelude_c, reaction_c, ff_c, the squeeze's constants, ptr, idx,
     out) holds those of ``_steady_core`` that stay while the sensed objects, the coupling
     and the filter's state arrays do, and the buffers ``out`` = (p_obj (M, 2), v_est
     (M, 2), ex_i (C,), ex_f (C, 9), skip (E,), keys (C,), squeeze rows (N,), squeeze
     velocities (N, 2), then the reactions before the certificate on status 3 and 4: float
-    columns (C, 12), int columns (C, 4) and the objects' coupling (M,) of ``_hand_over``) the
-    results are written into.
+    columns (C, 12), int columns (C, 4) and the objects' coupling (M,) of ``_hand_over``,
+    then the held blocked pairs (C,)) the results are written into.
 
-    Returns (status, K, k_pre, number of keys, number of held squeezes): status 0 when the
-    step is complete (the reaction terms ex_i[:K], ex_f[:K] of the control stage, the
-    formation terms they replace ``skip``, the next held keys and squeezes written);
+    Returns (status, K, k_pre, number of keys, number of held squeezes, number of held
+    blocked pairs): status 0 when the step is complete (the reaction terms ex_i[:K],
+    ex_f[:K] of the control stage, the formation terms they replace ``skip``, the next held
+    keys, squeezes and blocked pairs written);
     otherwise Python finishes it (p_obj and v_est written, the filter state updated): from
-    the sensing on because of (``STEADY_STATUS``) 1 the map within reach (a step that is
-    not quiet, or a threat), 2 a threat for
+    the sensing on because of (``STEADY_STATUS``) 1 the map (a side-step or squeeze it
+    blocks that was not blocked before: an event; or a threat with the map near), 2 a threat for
     the evasion, 5 more reactions than the buffers hold; from the certificate on, with the
     policy's K reactions, keys and squeezes written, because of 3 a certificate due or 4 a
     reaction event.
     """
     sense, objects, W, prelude_c, reaction_c, ff_c, sq_c, ptr, idx, out = fixed
-    po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b, rx_f, rx_i, rx_c = out
+    po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b, rx_f, rx_i, rx_c, sb_b = out
+    nsb = np.zeros(1, np.int64)
     status, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu = _steady_core(
         p, v, v_ref, uo_p, draws, t, sense, objects, ctrl, W, held, evading, prelude_c,
-        reaction_c, ff_c, (sq_held[0], sq_held[1], *sq_c), cert, track, ptr, idx,
-        (rx_f, rx_i, rx_c))
-    nk, nkeys, nh = ex_i.shape[0], keys.shape[0], hrows.shape[0]
-    if (status == 0 or status == 3 or status == 4) and nkeys > keys_b.shape[0]:
+        reaction_c, ff_c, (sq_held[0], sq_held[1], *sq_c), sq_held[2], sb_b, nsb, cert,
+        track, ptr, idx, (rx_f, rx_i, rx_c))
+    nk, nkeys, nh, nb = ex_i.shape[0], keys.shape[0], hrows.shape[0], nsb[0]
+    if (status == 0 or status == 3 or status == 4) and (nkeys > keys_b.shape[0]
+                                                        or nb > sb_b.shape[0]):
         status = 5
     if status == 0 and nk > ei_b.shape[0]:
         status = 5
@@ -1327,15 +1332,15 @@ def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarra
             keys_b[:nkeys] = keys
             hr_b[:nh] = hrows
             hu_b[:nh] = hu
-            return status, k_pre, k_pre, nkeys, nh
-        return status, 0, 0, 0, 0
+            return status, k_pre, k_pre, nkeys, nh, nb
+        return status, 0, 0, 0, 0, 0
     ei_b[:nk] = ex_i
     ef_b[:nk] = ex_f
     skip_b[:] = skip
     keys_b[:nkeys] = keys
     hr_b[:nh] = hrows
     hu_b[:nh] = hu
-    return 0, nk, k_pre, nkeys, nh
+    return 0, nk, k_pre, nkeys, nh, nb
 
 
 @njit(cache=True)
@@ -1454,11 +1459,50 @@ def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarr
 
 
 @njit(cache=True)
+def _held_blocked(sblk: np.ndarray, blk: np.ndarray, j: np.ndarray, oids: np.ndarray,
+                  keys: np.ndarray, sb: np.ndarray, span: int, sb_out: np.ndarray) -> int:
+    """The pairs whose side-step or squeeze the map blocks (executor/level2/predictive.py,
+    ``_blocked_events``): the rows (vehicle, reaction, element) of this step's side-steps
+    ``sblk`` and squeezes ``blk`` as keys vehicle * span + object id; -1 when one of them
+    was not blocked before (sorted ``sb``: an event), else the held pairs that still react
+    (``keys``, this step's reacting pairs) and this step's into ``sb_out`` (sorted, unique):
+    their number, or -1 when they do not fit."""
+    nb = sblk.shape[0] + blk.shape[0]
+    now = np.empty(nb, np.int64)
+    for q in range(sblk.shape[0]):
+        now[q] = sblk[q, 0] * span + oids[j[sblk[q, 1]]]
+    for q in range(blk.shape[0]):
+        now[sblk.shape[0] + q] = blk[q, 0] * span + oids[j[blk[q, 1]]]
+    for q in range(nb):
+        x = now[q]
+        r = np.searchsorted(sb, x)
+        if r >= sb.shape[0] or sb[r] != x:
+            return -1
+    keep = np.empty(sb.shape[0] + nb, np.int64)
+    c = 0
+    for q in range(sb.shape[0]):
+        for r in range(keys.shape[0]):
+            if keys[r] == sb[q]:
+                keep[c] = sb[q]
+                c += 1
+                break
+    for q in range(nb):
+        keep[c] = now[q]
+        c += 1
+    u = np.unique(keep[:c])
+    if u.shape[0] > sb_out.shape[0]:
+        return -1
+    sb_out[:u.shape[0]] = u
+    return u.shape[0]
+
+
+@njit(cache=True)
 def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
                  draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
                  W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
-                 reaction_c: tuple, ff_c: tuple, sq: tuple, cert: tuple, track: tuple,
-                 ptr: np.ndarray, idx: np.ndarray, rx: tuple):
+                 reaction_c: tuple, ff_c: tuple, sq: tuple, sb: np.ndarray, sb_out: np.ndarray,
+                 nsb: np.ndarray, cert: tuple, track: tuple, ptr: np.ndarray, idx: np.ndarray,
+                 rx: tuple):
     """``steady_step``'s work, returning fresh arrays; on status 3 and 4 the reactions before
     the certificate go to the buffers ``rx`` (``_hand_over``).
 
@@ -1471,6 +1515,7 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
         (tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs, cancel,
         map_cost), then the side-step's ray step and length cost (``obstacles.limit_sidesteps``;
         the map's elements, near ones found within ``map_reach``, come with prelude_c);
+        sb : the held blocked pairs (sorted keys), the next ones written to sb_out[:nsb[0]];
         cert : (prev_key, has_prev, due, known_pairs, known_fac, id_span, bins_per_octave)
         of the certificate cache; track : the reaction tracker's (prev_in, prev_ed) keys;
         ptr, idx : the coupling in CSR.
@@ -1489,13 +1534,16 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
      cancel, map_cost, ray_step, length_cost) = sq
     coop, cpl, search, quiet, threat = policy_prelude(
         p, v, v_ref, po, ov, vo, orad, coupled0, ctrl,
-        held.shape[0] == 0 and hrows.shape[0] == 0, evading, *prelude_c)
+        held.shape[0] == 0 and hrows.shape[0] == 0 and sb.shape[0] == 0, evading, *prelude_c)
     if threat:
         return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
     i, j, w, tf, dist, ms = ex_i, ex_i, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
     target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
     added, ins = np.zeros(0, np.bool_), np.zeros(0, np.bool_)
     keys = held
+    sblk = np.zeros((0, 3), np.int64)
+    blk = np.zeros((0, 3), np.int64)
+    nsb[0] = 0
     if not quiet:
         any_ctrl = False
         for a in range(ctrl.shape[0]):
@@ -1513,9 +1561,6 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
                 ost, oel, odist = _map_near(p, v, ctrl, prelude_c)
                 disp, _, sblk = sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl, ost,
                                                 oel, prelude_c, ff_c, ray_step, length_cost)
-                if sblk.shape[0]:
-                    # the map blocks a side-step: an event, Python's
-                    return 1, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
             if ff_c[4] and i.shape[0] and not squeeze:
                 hrows, hu = hrows[:0], hu[:0]         # no vehicle has two side-steps
             elif ff_c[4] and i.shape[0]:
@@ -1533,9 +1578,12 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
                     i, j, target, disp, w, tv, pred, p, v, po, vo, base, alert, margin, tg,
                     cand, hrows, hu, search, E, ost, oel, odist, danger, sidestep_margin,
                     lead, accel, speed_cost, switch, switch_abs, cancel, map_cost)
-                if blk.shape[0]:
-                    # the map blocks a squeeze: an event, Python's
-                    return 1, po, vo, ex_i, ex_f, skip, held, 0, sq[0], sq[1]
+        if sb.shape[0] or sblk.shape[0] or blk.shape[0]:
+            nb = _held_blocked(sblk, blk, j, oids, keys, sb, reaction_c[2], sb_out)
+            if nb < 0:
+                # a pair the map blocks now and did not before: an event, Python's
+                return 1, po, vo, ex_i, ex_f, skip, held, 0, sq[0], sq[1]
+            nsb[0] = nb
     k_pre = i.shape[0]
     if k_pre == 0:
         prev_in, prev_ed = track

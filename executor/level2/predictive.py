@@ -258,6 +258,9 @@ class PredictivePolicy:
                                if mp is not None and getattr(mp, "bounds", None) is not None
                                else None)
         self._sidestep_blocked: set = set()   # (vehicle id, object id) reported this reaction
+        self._sb_set: set | None = None       # the set _sb_keys was made of
+        self._sb_keys = _NO_KEYS              # its keys row * PAIR_ID_SPAN + object id, sorted
+        self._row_of = {vid: k for k, vid in enumerate(ctx.ids)}
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
         self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
         self._prelude_consts: tuple | None = None     # the prelude's run constants
@@ -302,12 +305,18 @@ class PredictivePolicy:
                             events=events)
 
     def steady(self) -> tuple | None:
-        """The policy's state for ``kernels.steady_step``: (held keys, the evading rows, the
-        held squeezes' rows and velocities), or None when the policy holds a blocked
-        side-step or an evasion (Python's steps)."""
-        if self._sidestep_blocked or self._evading_any:
+        """The policy's state for ``kernels.steady_step``: (held keys, the evading rows, (the
+        held squeezes' rows and velocities, the keys of the pairs whose side-step the map
+        blocks)), or None when the policy holds an evasion (Python's steps)."""
+        if self._evading_any:
             return None
-        return self._held_keys, self._evading, _held_arrays(self._squeezes)
+        sb = self._sidestep_blocked
+        if sb and sb is not self._sb_set:
+            row = self._row_of
+            self._sb_set, self._sb_keys = sb, np.array(
+                sorted(row[a] * PAIR_ID_SPAN + b for a, b in sb), np.int64)
+        return (self._held_keys, self._evading,
+                (*_held_arrays(self._squeezes), self._sb_keys if sb else _NO_KEYS))
 
     def steady_constants(self, n: int) -> tuple:
         """The run constants of ``kernels.steady_step``: the prelude's, the reactions', the
@@ -338,11 +347,16 @@ class PredictivePolicy:
         return self._ff_consts
 
     def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray, nh: int,
-                    squeeze_rows: np.ndarray, squeeze_u: np.ndarray) -> None:
+                    squeeze_rows: np.ndarray, squeeze_u: np.ndarray,
+                    blocked: np.ndarray) -> None:
         """The state a completed ``kernels.steady_step`` leaves: the held reaction keys, the
-        held squeezes (the first ``nh`` rows of the buffers) and the velocities the evasion
-        differentiates next step."""
+        held squeezes (the first ``nh`` rows of the buffers), the pairs the map blocks
+        (keys) and the velocities the evasion differentiates next step."""
         self._held_keys = keys
+        if self._sidestep_blocked or len(blocked):
+            ids = self.ctx.ids
+            self._sidestep_blocked = {(ids[k // PAIR_ID_SPAN], k % PAIR_ID_SPAN)
+                                      for k in blocked.tolist()}
         if self._squeezes or nh:
             self._squeezes = {int(a): squeeze_u[q].copy()
                               for q, a in enumerate(squeeze_rows[:nh].tolist())}

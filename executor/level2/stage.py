@@ -688,7 +688,7 @@ class Level2Stage:
             fixed = self._steady_fixed = (lay, coupling, est[0],
                                           self._steady_arguments(lay, coupling, est))
         out = fixed[3][-1]
-        status, nk, k_pre, nkeys, nh = self._k.steady_step(
+        status, nk, k_pre, nkeys, nh, nb = self._k.steady_step(
             p, v, v_ref, uo_p, draws, t, controlled, held, evading, sq_held,
             (_NO_KEY if prev is None else prev, prev is not None, due, self._cert_pairs,
              self._cert_fac, _ID_SPAN, WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys),
@@ -697,7 +697,8 @@ class Level2Stage:
                    if status else None)
         if status == 3 or status == 4:
             # the policy's step is done: the certificate and the events are Python's
-            self.policy.steady_done(t, v, out[5][:nkeys].copy(), nh, out[6], out[7])
+            self.policy.steady_done(t, v, out[5][:nkeys].copy(), nh, out[6], out[7],
+                                    out[11][:nb])
             f, q = out[8][:nk], out[9][:nk]
             r0 = Reactions(q[:, 0].copy(), q[:, 1].copy(), f[:, 0:2].copy(), f[:, 2:4].copy(),
                            f[:, 6].copy(), q[:, 2] != 0, f[:, 4:6].copy(), f[:, 7].copy(),
@@ -706,7 +707,7 @@ class Level2Stage:
                                          accel=f[:, 10:12].copy())
         if status:
             return objects
-        self.policy.steady_done(t, v, out[5][:nkeys], nh, out[6], out[7])
+        self.policy.steady_done(t, v, out[5][:nkeys], nh, out[6], out[7], out[11][:nb])
         if not k_pre:
             self._cert_key = _NO_KEY
             self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
@@ -723,7 +724,7 @@ class Level2Stage:
         out = (np.zeros((mo, 2)), np.zeros((mo, 2)), np.zeros(cap, np.int64), np.zeros((cap, 9)),
                np.zeros(len(idx), bool), np.zeros(cap, np.int64), np.zeros(n, np.int64),
                np.zeros((n, 2)), np.zeros((cap, 12)), np.zeros((cap, 4), np.int64),
-               np.zeros(mo, np.int64))
+               np.zeros(mo, np.int64), np.zeros(cap, np.int64))
         sense = (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
                  self.estimator.alpha, self.estimator.beta)
         objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))

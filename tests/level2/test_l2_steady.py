@@ -20,13 +20,14 @@ ROOT = Path(__file__).resolve().parents[2]
 #: a formation (squeezes, certificates, reaction events), sensor noise (the tracker), a
 #: breakdown with a UO (faults, the RV handover), 20 vehicles among 10 UOs; then the map
 #: (tests/level2/obst_harness.py): a UO past a formation beside an island, side-steps the
-#: island shortens (island:1.5:1, 2 in the general step's run) or blocks (island:2.0:2),
-#: and a canal whose banks block most side-steps. The shares measured are 0.94, 0.99, 0.98,
-#: 0.99, 0.89 and 0.53 (certificates, events and blocked side-steps take the general
-#: path); the bounds leave room for tuning, not for losing the steady step.
+#: island shortens (island:1.5:1, 2 in the general step's run) or blocks and holds blocked
+#: (island:2.0:2), and a canal whose banks block most side-steps and set off the evasion.
+#: The shares measured are 0.94, 0.99, 0.98, 0.99, 0.98 and 0.54 (certificates, events,
+#: newly blocked side-steps and evasions take the general path); the bounds leave room for
+#: tuning, not for losing the steady step.
 CASES = [("six_uos", 30.0, 0.05, 0.8), ("rv_breakdown", 25.0, 0.0, 0.8),
          ("scale_20v_10uo", 20.0, 0.0, 0.8), ("island:1.5:1", 30.0, 0.0, 0.85),
-         ("island:2.0:2", 30.0, 0.0, 0.75), ("canal:3.5:1:0.02", 30.0, 0.0, 0.4)]
+         ("island:2.0:2", 30.0, 0.0, 0.85), ("canal:3.5:1:0.02", 30.0, 0.0, 0.4)]
 
 
 def _general(self, t, p, v, uo_present, uo_p, v_ref):
