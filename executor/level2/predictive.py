@@ -248,6 +248,10 @@ class PredictivePolicy:
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
         self._held_keys = _NO_KEYS      # the last step's reacting pairs (PAIR_ID_SPAN keys)
         self._squeezes: dict[int, np.ndarray] = {}  # vehicle row -> held squeeze velocity
+        # the held squeezes as the steady step left them (rows ascending, velocities), which
+        # stand for _squeezes until Python's step needs the dict (``_squeeze_dict``); None:
+        # _squeezes holds them
+        self._sq_arrays: tuple | None = None
         self._evading = np.zeros(n, bool)
         self._evading_any = False                    # self._evading.any()
         self._v_prev: np.ndarray | None = None     # velocities at the previous step
@@ -316,7 +320,8 @@ class PredictivePolicy:
             self._sb_set, self._sb_keys = sb, np.array(
                 sorted(row[a] * PAIR_ID_SPAN + b for a, b in sb), np.int64)
         return (self._held_keys, self._evading,
-                (*_held_arrays(self._squeezes), self._sb_keys if sb else _NO_KEYS))
+                (*(self._sq_arrays if self._sq_arrays is not None
+                   else _held_arrays(self._squeezes)), self._sb_keys if sb else _NO_KEYS))
 
     def steady_constants(self, n: int) -> tuple:
         """The run constants of ``kernels.steady_step``: the prelude's, the reactions', the
@@ -357,9 +362,8 @@ class PredictivePolicy:
             ids = self.ctx.ids
             self._sidestep_blocked = {(ids[k // PAIR_ID_SPAN], k % PAIR_ID_SPAN)
                                       for k in blocked.tolist()}
-        if self._squeezes or nh:
-            self._squeezes = {int(a): squeeze_u[q].copy()
-                              for q, a in enumerate(squeeze_rows[:nh].tolist())}
+        self._sq_arrays = ((squeeze_rows[:nh].copy(), squeeze_u[:nh].copy()) if nh
+                           else _NO_SQUEEZES)
         if self.evasion:
             vp = self._v_prev
             if vp is not None and vp.shape == v.shape:
@@ -371,8 +375,18 @@ class PredictivePolicy:
     def _holds(self) -> bool:
         """Something is held from the last step: a reaction, a squeeze, a blocked side-step,
         an evasion."""
-        return bool(len(self._held_keys) or self._squeezes or self._sidestep_blocked
+        sq = len(self._sq_arrays[0]) if self._sq_arrays is not None else self._squeezes
+        return bool(len(self._held_keys) or sq or self._sidestep_blocked
                     or self._evading_any)          # blocked evasions are evasions
+
+    def _squeeze_dict(self) -> dict[int, np.ndarray]:
+        """The held squeezes as the dict Python's step updates (made from the steady
+        step's arrays when those stand for them)."""
+        if self._sq_arrays is not None:
+            rows, u = self._sq_arrays
+            self._squeezes = {int(a): u[q].copy() for q, a in enumerate(rows.tolist())}
+            self._sq_arrays = None
+        return self._squeezes
 
     def _prelude(self, fleet: FleetView, objects: SensedObjects):
         """(coop, coupled, search the map, quiet, threat) of ``kernels.policy_prelude``.
@@ -467,11 +481,12 @@ class PredictivePolicy:
             # side-steps that would take a vehicle into the map: another step
             r = self._sidesteps_clear(r, p, v, v_ref, coupled, near, blocked)
         if self.resolve_squeezes and not squeeze:
-            self._squeezes.clear()          # no vehicle has two side-steps: nothing held
+            self._squeeze_dict().clear()    # no vehicle has two side-steps: nothing held
         elif self.resolve_squeezes:
             followed = np.any(fleet.W > 0, axis=0)     # some member reacts to it
             r = resolve_squeezes(r, p, v, objects.p, objects.v, pred & ~followed[r.i],
-                                 c.alert_radius, self.params, held=self._squeezes, v_ref=v_ref,
+                                 c.alert_radius, self.params, held=self._squeeze_dict(),
+                                 v_ref=v_ref,
                                  obstacles=None if near is None else
                                  (self.obstacle_field, near, c.danger_radius),
                                  blocked=blocked)
