@@ -358,10 +358,13 @@ class PredictivePolicy:
         held squeezes (the first ``nh`` rows of the buffers), the pairs the map blocks
         (keys) and the velocities the evasion differentiates next step."""
         self._held_keys = keys
-        if self._sidestep_blocked or len(blocked):
+        sb = self._sidestep_blocked
+        if (sb or len(blocked)) and not (sb is self._sb_set
+                                         and np.array_equal(blocked, self._sb_keys)):
             ids = self.ctx.ids
             self._sidestep_blocked = {(ids[k // PAIR_ID_SPAN], k % PAIR_ID_SPAN)
                                       for k in blocked.tolist()}
+            self._sb_set, self._sb_keys = self._sidestep_blocked, blocked.copy()
         self._sq_arrays = ((squeeze_rows[:nh].copy(), squeeze_u[:nh].copy()) if nh
                            else _NO_SQUEEZES)
         if self.evasion:
