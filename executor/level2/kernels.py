@@ -18,7 +18,6 @@ from executor.level2.evasion_kernels import evasion_reach as _evasion_reach
 from executor.level2.evasion_kernels import object_reach as _object_reach
 from executor.level2.evasion_kernels import threat_flags as _threat_flags
 from executor.level2.evasion_kernels import threatened as _threatened
-from executor.level2.obstacle_kernels import any_near as _any_near
 from executor.level2.obstacle_kernels import inside_bounds as _inside_bounds
 from executor.level2.obstacle_kernels import map_threatened as _map_threatened
 from executor.level2.obstacle_kernels import near_elements as _near_elements
@@ -438,7 +437,7 @@ def map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.
               sidestep_margin: float, squeeze_speed: float, H: float, evade_h: float,
               evade_margin: float, evade_hold: float) -> np.ndarray:
     """(N,) distance [m] within which a map element can matter to vehicle i's side-step,
-    squeeze or evasion (executor/level2/predictive.py, ``_near_map``): the longest side-step,
+    squeeze or evasion (``policy_prelude``'s near elements): the longest side-step,
     danger_i + margin + 2 gap_i + (2 |v_i| + the fastest squeeze speed) H, or the evasion's
     reach (evasion_kernels.evasion_reach) when larger."""
     e = _evasion_reach(v, danger, max_accel, evade_h, evade_margin, evade_hold)
@@ -1183,32 +1182,34 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
     """The predictive policy's first questions of a step in one call
     (executor/level2/predictive.py, ``react``; the step's arrays first, then the run's
     constants from ``paper`` on): the cooperative objects and their coupling
-    (``cooperative``); whether a map element is near: within ``map_reach`` of a controlled
-    vehicle (``map_kind`` 0: no map; 1: bounds only, none unless some controlled vehicle's
-    reach crosses ``bounds`` (x0, y0, x1, y1); 2: map obstacles; ``E`` the map's element
-    table, executor/level2/obstacles.py; the policy's ``near`` is None exactly when this is
-    False); with ``check_quiet``, whether
+    (``cooperative``); the map's elements near each controlled vehicle, within its
+    ``map_reach`` (``near_elements``; ``map_kind`` 0: no map; 1: bounds only, none unless
+    some controlled vehicle's reach crosses ``bounds`` (x0, y0, x1, y1), as
+    ``ObstacleField.near`` decides; 2: map obstacles; ``E`` the map's element table,
+    executor/level2/obstacles.py), and whether there are any (search); with ``check_quiet``,
+    whether
     no object is within reach (no controlled vehicle or no object, or ``quiet_step`` over
     the prediction velocities, v itself without ``v_ref`` rows); and, with ``evasion``,
     whether something threatens a controlled vehicle: on a step that is not quiet an object
     (``evasion_any_threat``; ``evading``: the vehicles evading at the last step), with a
     map element near the map (``map_threatened``, trigger ``map_trigger`` [m], the hold band
     added while evading). A quiet step with no threat has no reaction and no evasion.
-    Returns (coop, coupled, search the map, quiet, threat)."""
+    Returns (coop, coupled, search the map, quiet, threat, near (starts (N + 1,), elem,
+    f_e(p_i)): empty without search)."""
     coop, cpl = cooperative(coupled, ov, v, v_ref, paper, dodging_mps)
     n = p.shape[0]
     any_ctrl = False
     for i in range(n):
         if ctrl[i]:
             any_ctrl = True
-    search = False
-    reach = np.zeros(0)
+    ost, oel, odist = np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
     if map_kind > 0 and any_ctrl:
         reach = map_reach(v, danger, map_gap, max_accel, sidestep_margin, squeeze_speed, H,
                           evade_h, evade_margin, evade_hold)
         if map_kind == 2 or not _inside_bounds(p, ctrl, reach, bounds[0], bounds[1],
                                                bounds[2], bounds[3]):
-            search = _any_near(p, ctrl, reach, E)
+            ost, oel, odist = _near_elements(p, ctrl, reach, E)
+    search = oel.shape[0] > 0
     quiet = False
     if check_quiet:
         if not any_ctrl or po.shape[0] == 0:
@@ -1224,9 +1225,9 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
         threat = evasion_any_threat(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap,
                                     evading, evade_h, evade_margin, evade_hold, brute_max_pairs)
     if evasion and search and not threat:
-        threat = _map_threatened(p, v, ctrl, reach, E, danger, evading, evade_h, map_trigger,
-                                 map_trigger + evade_hold)
-    return coop, cpl, search, quiet, threat
+        threat = _map_threatened(p, v, ctrl, ost, oel, E, danger, evading, evade_h,
+                                 map_trigger, map_trigger + evade_hold)
+    return coop, cpl, search, quiet, threat, (ost, oel, odist)
 
 
 # ============================================================ the certificate cache
@@ -1372,16 +1373,6 @@ def _hand_over(rx: tuple, i: np.ndarray, j: np.ndarray, target: np.ndarray, disp
 
 
 @njit(cache=True)
-def _map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, prelude_c: tuple):
-    """The map's elements near each controlled vehicle (``near_elements`` within
-    ``map_reach``, the prelude's constants): (starts (N + 1,), elem, f_e(p_i))."""
-    E, danger, gap, amax = prelude_c[4], prelude_c[5], prelude_c[6], prelude_c[7]
-    reach = map_reach(v, danger, gap, amax, prelude_c[8], prelude_c[9], prelude_c[13],
-                      prelude_c[19], prelude_c[20], prelude_c[21])
-    return _near_elements(p, ctrl, reach, E)
-
-
-@njit(cache=True)
 def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
                     j: np.ndarray, target: np.ndarray, disp: np.ndarray, tf: np.ndarray,
                     cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, prelude_c: tuple,
@@ -1514,7 +1505,7 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
         sq : the held squeezes (rows, velocities) and the constants of ``squeeze_points``
         (tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs, cancel,
         map_cost), then the side-step's ray step and length cost (``obstacles.limit_sidesteps``;
-        the map's elements, near ones found within ``map_reach``, come with prelude_c);
+        the map's element table comes with prelude_c, the near elements from the prelude);
         sb : the held blocked pairs (sorted keys), the next ones written to sb_out[:nsb[0]];
         cert : (prev_key, has_prev, due, known_pairs, known_fac, id_span, bins_per_octave)
         of the certificate cache; track : the reaction tracker's (prev_in, prev_ed) keys;
@@ -1532,7 +1523,7 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
     skip = np.zeros(idx.shape[0], np.bool_)
     (hrows, hu, tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs,
      cancel, map_cost, ray_step, length_cost) = sq
-    coop, cpl, search, quiet, threat = policy_prelude(
+    coop, cpl, search, quiet, threat, near = policy_prelude(
         p, v, v_ref, po, ov, vo, orad, coupled0, ctrl,
         held.shape[0] == 0 and hrows.shape[0] == 0 and sb.shape[0] == 0, evading, *prelude_c)
     if threat:
@@ -1556,9 +1547,8 @@ def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarr
              squeeze) = policy_reactions(p, v, v_ref, po, vo, ov, oids, coop, cpl, ctrl, W,
                                          held, *reaction_c)
             n = p.shape[0]
-            ost, oel, odist = np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
+            ost, oel, odist = near
             if search and i.shape[0]:
-                ost, oel, odist = _map_near(p, v, ctrl, prelude_c)
                 disp, _, sblk = sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl, ost,
                                                 oel, prelude_c, ff_c, ray_step, length_cost)
             if ff_c[4] and i.shape[0] and not squeeze:

@@ -93,23 +93,11 @@ def inside_bounds(p: np.ndarray, act: np.ndarray, reach: np.ndarray, x0: float, 
 
 
 @njit(cache=True)
-def any_near(p: np.ndarray, act: np.ndarray, reach: np.ndarray, E: np.ndarray) -> bool:
-    """Some active vehicle i has an element within reach[i] (``near_elements`` finds one)."""
-    for i in range(p.shape[0]):
-        if act[i]:
-            for e in range(E.shape[0]):
-                if elem_dist(E, e, p[i, 0], p[i, 1]) <= reach[i]:
-                    return True
-    return False
-
-
-@njit(cache=True)
-def map_threatened(p: np.ndarray, v: np.ndarray, act: np.ndarray, reach: np.ndarray,
-                   E: np.ndarray, danger: np.ndarray, evading: np.ndarray, H: float,
-                   margin: float, band_held: float) -> bool:
-    """Some active vehicle is threatened by an element within its reach
-    (``obstacle_threats`` over ``near_elements``: the evasion's map trigger)."""
-    starts, elem, _ = near_elements(p, act, reach, E)
+def map_threatened(p: np.ndarray, v: np.ndarray, act: np.ndarray, starts: np.ndarray,
+                   elem: np.ndarray, E: np.ndarray, danger: np.ndarray, evading: np.ndarray,
+                   H: float, margin: float, band_held: float) -> bool:
+    """Some active vehicle is threatened by one of its near elements (CSR ``starts`` /
+    ``elem`` of ``near_elements``): the evasion's map trigger, ``obstacle_threats``."""
     _, threat = obstacle_threats(p, v, starts, elem, E, danger, evading, H, margin, band_held)
     for i in range(p.shape[0]):
         if threat[i] and act[i]:

@@ -280,9 +280,10 @@ class PredictivePolicy:
         else predicted; side-steps kept off the map; squeezes resolved; the feed-forward of
         each side-step; the last-resort evasion."""
         events: list[dict] = []
-        coop, coupled, search, quiet, threat = self._prelude(fleet, objects)
+        coop, coupled, search, quiet, threat, near = self._prelude(fleet, objects)
         controlled = fleet.controlled
-        near = self._near_map(fleet.p, fleet.v, controlled) if search else None
+        if not search:
+            near = None
         if quiet and not threat:
             # nothing within any reach, nothing held, neither an object nor the map
             # threatens: the reactions are empty and the evasion idle, as the full step
@@ -392,14 +393,17 @@ class PredictivePolicy:
         return self._squeezes
 
     def _prelude(self, fleet: FleetView, objects: SensedObjects):
-        """(coop, coupled, search the map, quiet, threat) of ``kernels.policy_prelude``.
+        """(coop, coupled, search the map, quiet, threat, near) of ``kernels.policy_prelude``.
 
         coop: the objects reacted to by the paper's rule (controlled members: both react and
         both follow the formation; predicting neighbours 3 m apart makes reactions cascade
         through a formation); coupled: the coupling of each object, where a member far off
         its formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
         non-cooperative object, its reactions anchored at i's own gap point (exogenous);
-        search: a map element is within reach (``_near_map`` finds one); quiet: nothing is
+        search: a map element is within reach; near: the map's elements within reach of each
+        controlled vehicle (the longest side-step, two hold gaps from any point of the
+        predicted path up to the horizon, a squeeze's path over the horizon, the evasion's
+        reach: ``kernels.map_reach``), in ``ObstacleField.near``'s CSR form; quiet: nothing is
         held from the last step, and no object is within the reach of the paper rule's, the
         predictive extension's or the evasion's pair search (the same reaches, 1 um wider),
         so no reaction can arise; threat: on a step that is not quiet an object, with a map
@@ -551,23 +555,6 @@ class PredictivePolicy:
         return evade, reset
 
     # ------------------------------------------------------------------ the map
-
-    def _near_map(self, p: np.ndarray, v: np.ndarray, controlled: np.ndarray):
-        """The map elements near each controlled vehicle (executor/level2/obstacles.py), or None.
-
-        Reach: the longest side-step (two hold gaps, from any point of the predicted path
-        up to the horizon), a squeeze's path over the horizon, and the evasion's reach."""
-        k = self._kernels
-        _f64 = k.as_f64
-        c = self.ctx
-        n = len(v)
-        assert self._map_gap is not None          # set by _prelude
-        reach = k.map_reach(_f64(v, (n, 2)), _f64(c.danger_radius, (n,)), self._map_gap,
-                            _f64(c.max_accel, (n,)), SIDESTEP_MARGIN_M,
-                            max(SQUEEZE_SPEEDS_MPS), float(self.params.horizon_s),
-                            EVADE_HORIZON_S, EVADE_MARGIN_M, EVADE_HOLD_M)
-        assert self.obstacle_field is not None
-        return self.obstacle_field.near(p, controlled, reach)
 
     def _sidesteps_clear(self, r: Reactions, p: np.ndarray, v: np.ndarray,
                          v_ref: np.ndarray | None, coupled: np.ndarray, near,

@@ -63,7 +63,7 @@ def test_policy_prelude_matches_the_reference() -> None:
         # moving, stopped deviation, evasion H, margin, hold, map trigger
         consts = (0.2, 0.5, 1.0, 0.1, 0.1, 0.05)
         was = rng.random(n) < 0.2
-        coop, cpl, search, quiet, threat = kernels.policy_prelude(
+        coop, cpl, search, quiet, threat, near = kernels.policy_prelude(
             p, v, v_ref, po, ov, vo, orad, coupled, ctrl, check, was, paper, 0.5, map_kind,
             bounds, E, danger, gap, amax, 0.3, 2.0, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
             *consts, kernels.BRUTE_MAX_PAIRS)
@@ -73,6 +73,13 @@ def test_policy_prelude_matches_the_reference() -> None:
         want_search = (bool(ctrl.any()) and map_kind > 0
                        and len(ref.near_elements(p, ctrl, reach, E)[1]) > 0)
         assert search == want_search, trial
+        if want_search:                           # the near elements, as the reference finds them
+            w_near = ref.near_elements(p, ctrl, reach, E)
+            np.testing.assert_array_equal(near[0], w_near[0])
+            np.testing.assert_array_equal(near[1], w_near[1])
+            np.testing.assert_allclose(near[2], w_near[2], rtol=ref.RTOL, atol=ref.ATOL)
+        else:
+            assert len(near[1]) == 0 and len(near[0]) == n + 1, trial
         if map_kind == 1 and ctrl.any() and ref.inside_bounds(p, ctrl, reach, *bounds):
             assert not search, trial             # the bounding-box test decides alone
         kinds.add((map_kind, search))
