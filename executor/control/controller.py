@@ -37,7 +37,7 @@ from executor.control.linear import (
     discretize_zoh,
 )
 
-__all__ = ["GovernorParams", "FleetController", "gains_for"]
+__all__ = ["GovernorParams", "FleetController", "controller_arrays", "gains_for"]
 
 
 def gains_for(mission: Any) -> ControllerGains:
@@ -75,6 +75,63 @@ class GovernorParams:
     speed_frac: float = 0.5
 
 
+def controller_arrays(gains: ControllerGains, dt: float, max_accel: np.ndarray,
+                      max_speed: np.ndarray, governor: GovernorParams | None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The constant arrays of the compiled controller step (the layout of
+    executor/control/kernels.py ``controller_step``), for N vehicles.
+
+    Pure numpy and scipy (no numba): :class:`FleetController` and the planner's model of the
+    closed loop (planner/closed_loop.py) build their arrays here.
+
+    Parameters
+    ----------
+    gains : linear controller (PAPER_GAINS or a synthesised one).
+    dt : control period [s]; the controller is discretised by exact ZOH with it.
+    max_accel, max_speed : (N,) float arrays [m/s^2], [m/s], > 0.
+    governor : GovernorParams, or None (no reference governor).
+
+    Returns
+    -------
+    M : (nc + 2, nc + 1) float array; the row [X, e_c, e_c'] times M gives [X+ (nc), u_fb],
+        X+ assuming the applied feedback equals u_fb (a saturated step adds
+        (u_applied - u) bu afterwards: the same exact-ZOH update).
+    bu : (nc,) float array, Bd[:, 2] (the discrete input column of the command).
+    lim : (N, 8) float array [e_lin, v_lin, a_gov, v_gov, max_accel, max_speed, saturation
+        tolerance, 0].
+    par : (4,) float array [dt, -wn^2, -2 wn, 1 if governor else 0].
+    """
+    max_accel = np.asarray(max_accel, float).reshape(-1)
+    max_speed = np.asarray(max_speed, float).reshape(-1)
+    if max_accel.shape != max_speed.shape:
+        raise ValueError(f"max_accel {max_accel.shape} and max_speed {max_speed.shape} differ")
+    dt = float(dt)
+    Ac, Bc, Cc, Dc = controller_state_space(gains)
+    Ad, Bd = discretize_zoh(Ac, Bc, dt)
+    nc = Ac.shape[0]
+    dp, dv = float(Dc[0, 0]), float(Dc[0, 1])
+    bu = Bd[:, 2]
+    M = np.zeros((nc + 2, nc + 1))
+    M[:nc, :nc] = Ad.T + np.outer(Cc[0], bu)
+    M[nc, :nc] = Bd[:, 0] + dp * bu
+    M[nc + 1, :nc] = Bd[:, 1] + dv * bu
+    M[:nc, nc] = Cc[0]
+    M[nc, nc], M[nc + 1, nc] = dp, dv
+    lim = np.zeros((len(max_accel), 8))
+    lim[:, 4] = max_accel
+    lim[:, 5] = max_speed
+    lim[:, 6] = 1e-9 * (1.0 + max_accel)   # a clip smaller than this is rounding
+    par = np.array([dt, 0.0, 0.0, 0.0])
+    if governor is not None:
+        peak_p, peak_v = command_peaks(gains, dt)
+        lim[:, 0] = governor.lin_frac * max_accel / max(peak_p, 1e-9)
+        lim[:, 1] = governor.lin_frac * max_accel / max(peak_v, 1e-9)
+        lim[:, 2] = governor.accel_frac * max_accel
+        lim[:, 3] = governor.speed_frac * max_speed
+        par[1:] = (-governor.wn ** 2, -2.0 * governor.wn, 1.0)
+    return M, bu.copy(), lim, par
+
+
 class FleetController:
     """The controller of every vehicle and axis, one array step per control period.
 
@@ -96,43 +153,14 @@ class FleetController:
         if n < 0 or dim < 1 or not dt > 0:
             raise ValueError(f"need n >= 0, dim >= 1, dt > 0; got {n}, {dim}, {dt}")
         self.n, self.dim, self.dt, self.gains = int(n), int(dim), float(dt), gains
-        Ac, Bc, Cc, Dc = controller_state_space(gains)
-        Ad, Bd = discretize_zoh(Ac, Bc, self.dt)
-        self.nc = nc = Ac.shape[0]
-        dp, dv = float(Dc[0, 0]), float(Dc[0, 1])
-        # fused product: the row [X, e_c, e_c'] (nc + 2) times M (nc + 2, nc + 1) gives
-        # [X+ (nc), u_fb] where X+ assumes the applied feedback equals u_fb (unsaturated);
-        # a saturated step adds (u_applied - u) Bd[:, 2] afterwards (the same exact-ZOH update)
-        bu = Bd[:, 2]
-        M = np.zeros((nc + 2, nc + 1))
-        M[:nc, :nc] = Ad.T + np.outer(Cc[0], bu)
-        M[nc, :nc] = Bd[:, 0] + dp * bu
-        M[nc + 1, :nc] = Bd[:, 1] + dv * bu
-        M[:nc, nc] = Cc[0]
-        M[nc, nc], M[nc + 1, nc] = dp, dv
-        self._Mk = M
-        self._bu = bu.copy()
         self.max_accel = np.broadcast_to(np.asarray(max_accel, float), (self.n,)).copy()
         self.max_speed = np.broadcast_to(np.asarray(max_speed, float), (self.n,)).copy()
         if np.any(self.max_accel <= 0) or np.any(self.max_speed <= 0):
             raise ValueError("max_accel and max_speed must be > 0")
         self.governor = governor
-        # per-vehicle limits and scalars in the kernel layout (executor/sim/kernels.py):
-        # lim (N, 8) [e_lin, v_lin, a_gov, v_gov, max_accel, max_speed, sat tolerance, 0],
-        # par (4,) [dt, -wn^2, -2 wn, governor on]
-        lim = np.zeros((self.n, 8))
-        lim[:, 4] = self.max_accel
-        lim[:, 5] = self.max_speed
-        lim[:, 6] = 1e-9 * (1.0 + self.max_accel)   # a clip smaller than this is rounding
-        par = np.array([self.dt, 0.0, 0.0, 0.0])
-        if governor is not None:
-            peak_p, peak_v = command_peaks(gains, self.dt)
-            lim[:, 0] = governor.lin_frac * self.max_accel / max(peak_p, 1e-9)
-            lim[:, 1] = governor.lin_frac * self.max_accel / max(peak_v, 1e-9)
-            lim[:, 2] = governor.accel_frac * self.max_accel
-            lim[:, 3] = governor.speed_frac * self.max_speed
-            par[1:] = (-governor.wn ** 2, -2.0 * governor.wn, 1.0)
-        self._lim, self._par = lim, par
+        self._Mk, self._bu, self._lim, self._par = controller_arrays(
+            gains, self.dt, self.max_accel, self.max_speed, governor)
+        self.nc = nc = self._bu.shape[0]
         self._X = np.zeros((self.n, self.dim, nc))
         self.r = np.zeros((self.n, self.dim))
         self.rd = np.zeros((self.n, self.dim))
