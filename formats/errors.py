@@ -40,9 +40,28 @@ class InputError(FormcaError, ValueError):
 
 
 class PlanningError(FormcaError):
-    """No feasible route or schedule exists (exit code 1)."""
+    """No feasible route or schedule exists (exit code 1).
+
+    ``where`` : optional (x, y) [m] of the place that blocked planning; ``route`` : optional
+    ((x, y), ...) [m], the route found before it did. ``formca plan --plot`` draws both; the
+    message is the one line the CLI prints.
+    """
 
     exit_code = EXIT_FAILED
+
+    def __init__(self, message: str = "", *, where: tuple[float, float] | None = None,
+                 route: tuple[tuple[float, float], ...] | None = None) -> None:
+        super().__init__(message)
+        self.where = where
+        self.route = route
+
+    def __reduce__(self):  # picklable with its place
+        return (_planning_error, (str(self), self.where, self.route))
+
+
+def _planning_error(message: str, where: tuple[float, float] | None,
+                    route: tuple[tuple[float, float], ...] | None = None) -> PlanningError:
+    return PlanningError(message, where=where, route=route)
 
 
 class SafetyError(FormcaError):

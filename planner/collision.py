@@ -12,6 +12,14 @@ Representation (all in the plane z = 0):
   sphere-triangle routine is exact; capsule-triangle goes through GJK (libccd), measured
   within 1e-5 m of the analytic distance. FCL's ``Box`` primitive is *not* used: its
   capsule-box GJK distance was measured off by up to 5 cm.
+
+Segments (the continuous route check, :meth:`CollisionWorld.segment_clearance` and
+:meth:`CollisionWorld.segment_nearest`) are measured in closed form in the plane instead:
+segment-to-segment distances against every polygon edge, segment-to-centre distances for
+circles. FCL's capsule-triangle GJK agrees within 1e-5 m on random segments, but can be
+7.6 mm too large for a short segment grazing the corner of a long tilted box
+(tests/planner/test_route_narrow.py::test_segment_grazing_a_long_box_corner); the closed
+form has no such cases and is faster from Python.
 """
 
 from __future__ import annotations
@@ -25,11 +33,9 @@ from formats.maps import Box, Circle, Map, Polygon
 
 #: Radius [m] of the tiny sphere that stands for a point in FCL queries (added back).
 PROBE_RADIUS_M = 1e-9
-#: Radius [m] of the thin capsule that stands for a segment (added back).
-CAPSULE_RADIUS_M = 1e-6
 
-#: Measured worst-case error [m] of :meth:`CollisionWorld.segment_clearance` against the
-#: analytic distance (FCL capsule-triangle GJK); callers needing a strict bound add it.
+#: Bound [m] on the error of :meth:`CollisionWorld.segment_clearance` (closed form: rounding
+#: only, ~1e-12 m) kept as the margin callers add for a strict bound.
 SEGMENT_TOLERANCE_M = 1e-5
 
 
@@ -56,6 +62,8 @@ class CollisionWorld:
         #: (n, 4) float array [m]: xmin, ymin, xmax, ymax of every obstacle.
         self.aabbs = np.asarray(boxes, dtype=float).reshape(-1, 4)
         self._items = [(b[0], b[1], b[2], b[3], o) for b, o in zip(boxes, objs)]
+        # closed-form shapes for the segment queries (see _planar_shape)
+        self._shapes = [(b[0], b[1], b[2], b[3], _planar_shape(ob)) for b, ob in zip(boxes, mp.obstacles)]
         self._disc_probe: dict[float, Any] = {}
         self._xyz = np.zeros(3)
         self._creq = fcl.CollisionRequest()
@@ -118,43 +126,69 @@ class CollisionWorld:
     def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> float:
         """Minimum distance [m] from the segment ``a``-``b`` (each (2,) [m]) to the obstacles.
 
-        Continuous (the whole segment, not samples): an FCL capsule of radius
-        ``CAPSULE_RADIUS_M`` along the segment. 0 when the segment touches or crosses an
-        obstacle; accurate to ``SEGMENT_TOLERANCE_M``. Obstacles are visited in order of
+        Continuous (the whole segment, not samples), in closed form (see the module
+        docstring): 0 when the segment touches, crosses or lies inside an obstacle; exact to
+        rounding (well inside ``SEGMENT_TOLERANCE_M``). Obstacles are visited in order of
         their AABB distance (plain Python: this runs thousands of times per route).
         """
-        fcl = self._fcl
-        ax, ay = float(a[0]), float(a[1])
-        bx, by = float(b[0]), float(b[1])
-        if not self._items:
-            return math.inf
-        dx, dy = bx - ax, by - ay
-        length = math.hypot(dx, dy)
-        if length < 1e-9:
-            return float(self.clearance(np.array([[ax, ay]]))[0])
+        return self._nearest(float(a[0]), float(a[1]), float(b[0]), float(b[1]))[0]
+
+    def segment_nearest(self, a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Closest approach of the segment ``a``-``b`` (each (2,) [m]) to the obstacles.
+
+        Returns
+        -------
+        (distance [m], point on the segment (2,) [m], nearest obstacle point (2,) [m]);
+        distance 0 (both points where the segment meets the obstacle) when it touches,
+        crosses or lies inside one; (inf, a, a) on an empty map.
+        """
+        d, (px, py, qx, qy) = self._nearest(float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+        return d, np.array([px, py]), np.array([qx, qy])
+
+    def nearest_across(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """Distance [m] and nearest point (2,) [m] from ``q`` (2,) [m] -- a point on one
+        obstacle's surface -- to the obstacles that do not touch ``q``: the far side of the
+        gap at ``q``. (inf, q) when there is none."""
+        qx, qy = float(q[0]), float(q[1])
+        best, best_pt = math.inf, (qx, qy)
+        for x0, y0, x1, y1, (is_circle, shape) in self._shapes:
+            gx = x0 - qx if x0 > qx else (qx - x1 if qx > x1 else 0.0)
+            gy = y0 - qy if y0 > qy else (qy - y1 if qy > y1 else 0.0)
+            if math.hypot(gx, gy) >= best:
+                continue
+            fn = _segment_circle if is_circle else _segment_polygon
+            d, (_px, _py, ox, oy) = fn(qx, qy, qx, qy, shape)
+            if 1e-7 < d < best:
+                best, best_pt = d, (ox, oy)
+        return best, np.array(best_pt)
+
+    def _nearest(self, ax: float, ay: float, bx: float, by: float
+                 ) -> tuple[float, tuple[float, float, float, float]]:
+        """:meth:`segment_nearest` on plain floats: (distance, (px, py, qx, qy))."""
+        best, best_pts = math.inf, (ax, ay, ax, ay)
+        if not self._shapes:
+            return best, best_pts
         sx0, sx1 = (ax, bx) if ax <= bx else (bx, ax)
         sy0, sy1 = (ay, by) if ay <= by else (by, ay)
         order = []
-        for k, (x0, y0, x1, y1, _obj) in enumerate(self._items):
+        for k, (x0, y0, x1, y1, _shape) in enumerate(self._shapes):
             gx = x0 - sx1 if x0 > sx1 else (sx0 - x1 if sx0 > x1 else 0.0)
             gy = y0 - sy1 if y0 > sy1 else (sy0 - y1 if sy0 > y1 else 0.0)
             order.append((math.hypot(gx, gy), k))
         order.sort()
-        ux, uy = dx / length, dy / length
-        rot = np.array([[0.0, uy, ux], [0.0, -ux, uy], [1.0, 0.0, 0.0]])  # see _capsule_rotation
-        probe = fcl.CollisionObject(fcl.Capsule(CAPSULE_RADIUS_M, length),
-                                    fcl.Transform(rot, np.array([(ax + bx) / 2, (ay + by) / 2, 0.0])))
-        best = math.inf
-        distance, request, result = fcl.distance, fcl.DistanceRequest, fcl.DistanceResult
         for lb, k in order:
             if lb >= best:
                 break
-            d = distance(probe, self._items[k][4], request(), result())
-            if d <= CAPSULE_RADIUS_M:  # unsigned: -1 or ~0 when colliding
-                return 0.0
-            if d + CAPSULE_RADIUS_M < best:
-                best = d + CAPSULE_RADIUS_M
-        return best
+            is_circle, shape = self._shapes[k][4]
+            if is_circle:
+                d, pts = _segment_circle(ax, ay, bx, by, shape)
+            else:
+                d, pts = _segment_polygon(ax, ay, bx, by, shape)
+            if d < best:
+                best, best_pts = d, pts
+                if d <= 0.0:
+                    break
+        return best, best_pts
 
     def polyline_clearance(self, points: np.ndarray) -> np.ndarray:
         """Continuous clearance of every segment of a polyline.
@@ -210,6 +244,75 @@ class CollisionWorld:
         return max(best, 0.0)
 
 
+def _planar_shape(ob: Circle | Polygon | Box) -> tuple[bool, tuple[Any, ...]]:
+    """(True, (cx, cy, r)) for a circle, else (False, the polygon's (x, y) vertices)."""
+    if isinstance(ob, Circle):
+        return True, (float(ob.center[0]), float(ob.center[1]), float(ob.radius))
+    return False, tuple((float(x), float(y)) for x, y in np.asarray(ob.vertices, dtype=float))
+
+
+def _point_segment(px: float, py: float, ax: float, ay: float, dx: float, dy: float,
+                   dd: float) -> tuple[float, float, float]:
+    """Distance [m] from (px, py) to the segment from (ax, ay) along (dx, dy) (squared length
+    ``dd``), and the segment's nearest point."""
+    t = ((px - ax) * dx + (py - ay) * dy) / dd if dd > 0.0 else 0.0
+    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+    cx, cy = ax + t * dx, ay + t * dy
+    return math.hypot(px - cx, py - cy), cx, cy
+
+
+def _segment_circle(ax: float, ay: float, bx: float, by: float, circle: tuple[float, ...]
+                    ) -> tuple[float, tuple[float, float, float, float]]:
+    """Distance [m] from segment a-b to a disc (cx, cy, r), with (segment point, disc point)."""
+    cx, cy, r = circle
+    dx, dy = bx - ax, by - ay
+    d, px, py = _point_segment(cx, cy, ax, ay, dx, dy, dx * dx + dy * dy)
+    if d <= r:
+        return 0.0, (px, py, px, py)
+    f = r / d
+    return d - r, (px, py, cx + (px - cx) * f, cy + (py - cy) * f)
+
+
+def _segment_polygon(ax: float, ay: float, bx: float, by: float, verts: tuple[tuple[float, float], ...]
+                     ) -> tuple[float, tuple[float, float, float, float]]:
+    """Distance [m] from segment a-b to a filled simple polygon, with (segment point, polygon
+    point): 0 when the segment crosses an edge or lies inside; otherwise the least of the
+    endpoint-to-edge and vertex-to-segment distances (exact for non-crossing segments)."""
+    dx, dy = bx - ax, by - ay
+    dd = dx * dx + dy * dy
+    best, pts = math.inf, (ax, ay, ax, ay)
+    n = len(verts)
+    inside = False
+    for i in range(n):
+        cx, cy = verts[i]
+        ex, ey = verts[i + 1 if i + 1 < n else 0]
+        fx, fy = ex - cx, ey - cy
+        o1 = dx * (cy - ay) - dy * (cx - ax)
+        o2 = dx * (ey - ay) - dy * (ex - ax)
+        if (o1 < 0.0 < o2) or (o2 < 0.0 < o1):
+            o3 = fx * (ay - cy) - fy * (ax - cx)
+            o4 = fx * (by - cy) - fy * (bx - cx)
+            if (o3 < 0.0 < o4) or (o4 < 0.0 < o3):
+                t = o3 / (o3 - o4)
+                x, y = ax + t * dx, ay + t * dy
+                return 0.0, (x, y, x, y)
+        ff = fx * fx + fy * fy
+        d, qx, qy = _point_segment(ax, ay, cx, cy, fx, fy, ff)
+        if d < best:
+            best, pts = d, (ax, ay, qx, qy)
+        d, qx, qy = _point_segment(bx, by, cx, cy, fx, fy, ff)
+        if d < best:
+            best, pts = d, (bx, by, qx, qy)
+        d, px, py = _point_segment(cx, cy, ax, ay, dx, dy, dd)
+        if d < best:
+            best, pts = d, (px, py, cx, cy)
+        if (cy > ay) != (ey > ay) and ax < cx + (ay - cy) * fx / fy:  # even-odd test of a
+            inside = not inside
+    if inside or best <= 0.0:
+        return 0.0, (ax, ay, ax, ay) if inside else pts
+    return best, pts
+
+
 def _fcl_object(fcl: Any, ob: Circle | Polygon | Box) -> tuple[Any, tuple[float, float, float, float]]:
     """FCL collision object and 2-D AABB (xmin, ymin, xmax, ymax) [m] for one obstacle."""
     if isinstance(ob, Circle):
@@ -243,13 +346,6 @@ def triangulate(vertices: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     idx = np.asarray(earcut.triangulate_float64(v, np.array([len(v)], dtype=np.uint32)), dtype=np.int64)
     return idx.reshape(-1, 3)
-
-
-def _capsule_rotation(dx: float, dy: float, length: float) -> np.ndarray:
-    """Rotation (3, 3) taking the capsule's local z axis to the planar direction (dx, dy)."""
-    ux, uy = dx / length, dy / length
-    # columns: x' = (0, 0, 1), y' = z' x x' = (uy, -ux, 0), z' = (ux, uy, 0); det = +1
-    return np.array([[0.0, uy, ux], [0.0, -ux, uy], [1.0, 0.0, 0.0]])
 
 
 def _aabb_point_distance(aabbs: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ import pytest
 
 from formats.errors import PlanningError
 from formats.maps import Box, Circle, Map, load_map
-from planner.route import PLANNERS, RouteResult, plan_route, polyline_length
+from planner.route import PLANNERS, PREFERRED_LENGTH_RATIO, RouteResult, plan_route, polyline_length
 
 ROOT = Path(__file__).resolve().parents[2]
 MAZE = ROOT / "maps" / "maze.yaml"
@@ -69,6 +69,7 @@ def test_maze_route_keeps_clearance_and_budget() -> None:
     mp = load_map(MAZE)
     r = plan_route(mp, 0.8, seed=0)
     check_route(mp, r, 0.8)
+    assert r.escalations == 0 and r.budget_s == 1.0  # found at the default budget
     # default budget 1 s for OMPL (wall-clock cap 2 s on a loaded machine); the shortening
     # afterwards is bounded by fixed rounds (0.05-0.3 s): a loose guard, not a speed test
     assert r.planning_time_s < 3.5
@@ -118,13 +119,18 @@ def test_paper_map_route_is_table_v() -> None:
 def test_preferred_clearance_kept_when_cheap() -> None:
     plain = plan_route(DISC, 0.8, seed=0, time_limit_s=0.5)
     assert plain.min_clearance_m < 0.81  # the shortest route hugs the disc
-    # at 1.2 m the detour costs 1.2 % (< PREFERRED_LENGTH_RATIO 1.02): it is taken
+    # at 1.2 m the detour costs 1.2 % (< PREFERRED_LENGTH_RATIO 1.03): centring keeps it
+    # within 6 cm (its segments are ~1 m chords between vertices pushed out to 1.2 m:
+    # 4 cm sagitta, plus CENTRE_MERGE_TOL_M)
     pref = plan_route(DISC, 0.8, seed=0, time_limit_s=0.5, preferred_clearance_m=1.2)
-    check_route(DISC, pref, 1.2)
+    check_route(DISC, pref, 0.8)
+    assert pref.min_clearance_m >= 1.2 - 0.06
     assert pref.length_m <= 1.01 * around_disc_length(1.2)
-    # at 3 m it costs 8.5 %: the plain route is kept
+    # at 3 m it costs 8.5 %: centring stops at the length cap, with what room that buys
     far = plan_route(DISC, 0.8, seed=0, time_limit_s=0.5, preferred_clearance_m=3.0)
-    assert far.min_clearance_m < 0.81
+    check_route(DISC, far, 0.8)
+    assert far.length_m <= PREFERRED_LENGTH_RATIO * plain.length_m + 1e-6
+    assert 1.1 <= far.min_clearance_m < 3.0
 
 
 def test_deterministic_in_process() -> None:
@@ -166,8 +172,10 @@ def test_walled_off_goal_raises_one_line() -> None:
         plan_route(mp, 0.8, time_limit_s=0.2)
     msg = str(err.value)
     assert "\n" not in msg
-    assert msg.startswith("no collision-free route from (2,2) to (20,20) within")
-    assert "bitstar" in msg
+    # the raster proves it at once: no escalation, and no narrowest place to name
+    assert msg == ("no collision-free route from (2,2) to (20,20): obstacles close every way, "
+                   "the route needs 0.80 m (tried up to 0.2 s with planner bitstar)")
+    assert err.value.where is None
 
 
 def test_waypoint_too_close_for_the_clearance() -> None:
