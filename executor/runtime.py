@@ -140,7 +140,7 @@ class Summary:
         return d
 
 
-from planner.nominal import assembly_conflict, build_plan, vehicle_starts  # noqa: E402
+from planner.nominal import build_plan, vehicle_starts  # noqa: E402
 
 #: Safety margin on the speed bound used to skip obstacle queries (speeds are capped at
 #: max_speed by the controller; contacts could add a little).
@@ -162,9 +162,11 @@ def plan_schedule(mission, seed: int):
     return plan(mission.map, mission, seed=seed)
 
 
-def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = RuntimeConfig()):
+def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = RuntimeConfig(),
+                 assemble: bool = True):
     """The nominal formation motion a run of ``mission`` follows (planner.nominal.Plan on the
-    control grid, with the assembly phase of vehicles that have starts)."""
+    control grid, with the assembly phase of vehicles that have starts; without it when
+    ``assemble`` is False: every vehicle then begins on its slot)."""
     ids = mission.ids
     substeps = max(1, int(round(config.physics_hz / config.control_hz)))
     dtc = substeps / config.physics_hz
@@ -172,7 +174,7 @@ def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = R
                       float(mission.reference_speed), dtc, duration_s, config.ease_s,
                       max_accel=np.array([v.max_accel for v in mission.vehicles]),
                       max_speed=np.array([v.max_speed for v in mission.vehicles]),
-                      starts=vehicle_starts(mission, ids))
+                      starts=vehicle_starts(mission, ids) if assemble else None)
 
 
 def _level2_on(mission, level2: str) -> bool:
@@ -232,13 +234,8 @@ def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
     if schedule is None:
         schedule = plan_schedule(mission, seed)
     check_inputs(mission, schedule)
-    plan = nominal_plan(mission, schedule, duration, config)
+    plan = nominal_plan(mission, schedule, duration, config)   # PlanningError: no assembly
     fleet = _Fleet.of(mission)
-    conflict = assembly_conflict(plan, fleet.ids, fleet.radius, fleet.danger, mission.map)
-    if conflict is not None:
-        from formats.errors import PlanningError
-
-        raise PlanningError(conflict)
     sim = _simulator(mission, config, gui, simulator)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -433,11 +430,10 @@ class _Run:
 
         n = self.fleet.n
         c = np.ascontiguousarray
-        self.log_pack, views = pack((c(plan.rel, float), c(plan.heading, float), c(plan.ref_p, float),
-                                     c(plan.slot, float), c(self.waypoints, float),
+        self.log_pack, views = pack((c(plan.ref_p, float), c(plan.slot, float), c(self.waypoints, float),
                                      np.full(n, float(plan.heading[0])), np.zeros(n), np.zeros(n),
                                      np.full(len(self.waypoints), np.inf), np.zeros(n)))
-        self.hold, self.err_max, self.track_max, self.wp_min, self.err_last = views[5:10]
+        self.hold, self.err_max, self.track_max, self.wp_min, self.err_last = views[3:8]
         hold_speed = config.heading_hold_frac * float(self.mission.reference_speed)
         s = self.state
         preload(kernels.log_step, 0, 0.0, np.zeros((n + self.fleet.m, 6)), 0, -1, hold_speed,
@@ -468,7 +464,6 @@ class _Run:
             self.rec.event(s.t, "interrupted", signal=int(sig))
         extra = {"loop_wall_time_s": self.loop_wall, "control_steps": self.steps,
                  "loop_us_per_control_step": 1e6 * self.loop_wall / max(1, self.steps),
-                 "heading_smoothing_s": self.plan.heading_sigma_s,
                  "assembly_s": self.plan.t_assembled,
                  "corner_slowdown": self.plan.corner_slowdown,
                  "offset_smoothing_s": self.plan.offset_sigma_s,

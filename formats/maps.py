@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -106,12 +107,61 @@ class Map:
         return (self.start, *self.via, self.goal)
 
     def distance(self, p: np.ndarray) -> np.ndarray:
-        """Signed distance [m] from points ``p`` (..., 2) to the nearest obstacle (inf if none)."""
+        """Signed distance [m] from points ``p`` (..., 2) to the nearest obstacle (inf if none):
+        the minimum of every obstacle's own :meth:`distance`, computed for all of them at once."""
         p = np.asarray(p, dtype=float)
-        out = np.full(p.shape[:-1], np.inf)
-        for ob in self.obstacles:
-            out = np.minimum(out, ob.distance(p))
-        return out
+        shape = p.shape[:-1]
+        q = p.reshape(-1, 2)
+        out = np.full(len(q), np.inf)
+        circles, a, b, starts = self._stacked
+        for k0 in range(0, len(q), _DISTANCE_CHUNK):
+            blk = q[k0:k0 + _DISTANCE_CHUNK]
+            d = out[k0:k0 + _DISTANCE_CHUNK]
+            if len(circles):
+                dc = np.hypot(blk[:, None, 0] - circles[None, :, 0],
+                              blk[:, None, 1] - circles[None, :, 1]) - circles[None, :, 2]
+                d = np.minimum(d, dc.min(axis=1))
+            if len(starts):
+                d = np.minimum(d, _polygons_signed_distance(a, b, starts, blk).min(axis=1))
+            out[k0:k0 + _DISTANCE_CHUNK] = d
+        return out.reshape(shape)
+
+    @cached_property
+    def _stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Circles (C, 3) [x, y, r] and the polygon and box edges a, b (E, 2) [m] with each
+        polygon's first edge index (P,), computed once."""
+        circles = [(ob.center[0], ob.center[1], ob.radius) for ob in self.obstacles
+                   if isinstance(ob, Circle)]
+        polys = [ob.vertices for ob in self.obstacles if not isinstance(ob, Circle)]
+        starts = np.cumsum([0] + [len(v) for v in polys[:-1]]) if polys else np.zeros(0, int)
+        a = np.concatenate(polys) if polys else np.zeros((0, 2))
+        b = np.concatenate([np.roll(v, -1, axis=0) for v in polys]) if polys else np.zeros((0, 2))
+        return (np.array(circles, dtype=float).reshape(-1, 3), a, b, np.asarray(starts, int))
+
+
+#: Points per block of :meth:`Map.distance` (bounds its (points x edges) temporaries).
+_DISTANCE_CHUNK = 4096
+
+
+def _polygons_signed_distance(a: np.ndarray, b: np.ndarray, starts: np.ndarray,
+                              q: np.ndarray) -> np.ndarray:
+    """(M, P) signed distances from points ``q`` (M, 2) to every polygon whose edges a..b
+    (E, 2) start at ``starts`` (P,): the arithmetic of :func:`_polygon_signed_distance`, for
+    all polygons at once."""
+    ab = b - a
+    ap = q[:, None, :] - a[None, :, :]
+    denom = np.maximum((ab * ab).sum(-1), 1e-300)
+    t = np.clip((ap * ab[None]).sum(-1) / denom, 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    d = np.minimum.reduceat(np.sqrt(((q[:, None, :] - closest) ** 2).sum(-1)), starts, axis=1)
+    ay, by = a[:, 1][None], b[:, 1][None]
+    ax, bx = a[:, 0][None], b[:, 0][None]
+    py, px = q[:, 1][:, None], q[:, 0][:, None]
+    cond = (ay > py) != (by > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = ax + (py - ay) * (bx - ax) / (by - ay)
+    crossings = np.add.reduceat((cond & (px < xint)).astype(np.int64), starts, axis=1)
+    return np.where((crossings % 2) == 1, -d, d)
 
 
 def _polygon_signed_distance(v: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -36,14 +36,22 @@ class Segment:
 
 @dataclass(frozen=True)
 class Validation:
+    """What the planner's validation measured: ``min_clearance_m`` [m] is the smallest
+    obstacle clearance beyond the danger radii of the nominal slots; ``closed_loop_min_clearance_m``
+    [m] the same for the executor's closed loop flown without UOs (None: not validated,
+    e.g. a schedule written before closed-loop validation existed)."""
+
     collision_free: bool
     min_clearance_m: float
+    closed_loop_min_clearance_m: float | None = None
 
 
 @dataclass(frozen=True)
 class Schedule:
     """A geometry schedule. ``route`` (K, 2) planned waypoints [m]; ``length_m`` polyline
-    length [m]; ``segments`` cover [0, length_m] without gaps, in order."""
+    length [m]; ``segments`` cover [0, length_m] without gaps, in order; ``corners`` the
+    (radius, spiral length) [m] of every interior route point's corner (None: circular
+    fillets of ``corner_radius_m`` everywhere)."""
 
     map_name: str
     map_sha256: str
@@ -53,6 +61,7 @@ class Schedule:
     validation: Validation
     transition_m: float = DEFAULT_TRANSITION_M
     corner_radius_m: float = DEFAULT_CORNER_RADIUS_M
+    corners: tuple[tuple[float, float], ...] | None = None
     source: str = field(default="<memory>", compare=False)
 
     @property
@@ -61,7 +70,7 @@ class Schedule:
 
     def path(self) -> RoutePath:
         """The smooth reference path both planner and executor follow."""
-        return RoutePath.build(np.asarray(self.route), self.corner_radius_m)
+        return RoutePath.build(np.asarray(self.route), self.corner_radius_m, self.corners)
 
     def segment_index(self, s) -> np.ndarray:
         """Index of the segment holding polyline arc length ``s`` [m] (vectorised)."""
@@ -75,8 +84,15 @@ class Schedule:
         return np.array([[g.offsets[i] for i in ids] for g in self.segments], dtype=float)
 
     def offsets_at(self, s) -> np.ndarray:
-        """Formation offsets (..., N, 2) [m] at polyline arc length ``s`` [m], blended with a
-        smoothstep from the previous segment's shape over ``transition_m`` after a switch."""
+        """Formation offsets (..., N, 2) [m] at polyline arc length ``s`` [m], blended from the
+        previous segment's shape over ``transition_m`` after a switch with a smoothstep.
+
+        Where that blend would bring two vehicles much closer than they are in either shape
+        (a lane change across another lane), the along and the cross offsets move one after
+        the other instead, each over half of ``transition_m`` (e.g. in a merge to single
+        file, vehicles first fall back in their lanes, then close up): see
+        :func:`blend_orders`.
+        """
         s = np.asarray(s, dtype=float)
         g = self.segment_index(s)
         offs = self.offsets_array()
@@ -87,8 +103,52 @@ class Schedule:
             return cur
         u = np.clip((s - starts[g]) / self.transition_m, 0.0, 1.0)
         u = np.where(g == 0, 1.0, u)
-        w = u * u * (3.0 - 2.0 * u)
-        return prev + (cur - prev) * w[..., None, None]
+        order = np.asarray(blend_orders(offs))[g]          # 0 together, 1 along first, 2 cross first
+        first = np.clip(2.0 * u, 0.0, 1.0)
+        second = np.clip(2.0 * u - 1.0, 0.0, 1.0)
+        wa = np.select([order == 1, order == 2], [first, second], u)
+        wc = np.select([order == 1, order == 2], [second, first], u)
+        w = np.stack([_smoothstep(wa), _smoothstep(wc)], axis=-1)[..., None, :]
+        return prev + (cur - prev) * w
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    return u * u * (3.0 - 2.0 * u)
+
+
+#: Samples of a switch's blend at which the pair distances are compared (blend_orders).
+_BLEND_SAMPLES = 33
+#: A blend that brings a pair below this fraction of its distance in both shapes moves along
+#: and cross one after the other (tests/core/test_path_schedule.py: a two-lane merge to
+#: single file dips to 0.5, the paper triangle's squeeze to single file to 0.95).
+_BLEND_CUT = 0.75
+
+
+def blend_orders(offs: np.ndarray) -> tuple[int, ...]:
+    """How each segment's switch blends from the previous shape (offsets (G, N, 2) [m]): 0
+    along and cross together, 1 along first, 2 cross first (each over half the transition).
+    Together, unless that brings some pair closer than :data:`_BLEND_CUT` times its distance
+    in both shapes (a vehicle cutting across another's lane); then the order whose closest
+    pair keeps the largest share of that distance. The first segment is 0."""
+    out = [0]
+    n = offs.shape[1]
+    if n < 2:
+        return tuple(0 for _ in offs)
+    iu = np.triu_indices(n, 1)
+    u = np.linspace(0.0, 1.0, _BLEND_SAMPLES)
+    first, second = np.clip(2.0 * u, 0.0, 1.0), np.clip(2.0 * u - 1.0, 0.0, 1.0)
+    weights = ((u, u), (first, second), (second, first))       # (along, cross) per order
+    for k in range(1, len(offs)):
+        a, b = offs[k - 1], offs[k]
+        ends = np.minimum(np.hypot(*(a[iu[0]] - a[iu[1]]).T), np.hypot(*(b[iu[0]] - b[iu[1]]).T))
+        share = []
+        for wa, wc in weights:
+            w = np.stack([wa, wc], axis=-1)[:, None, :]
+            mid = a[None] + (b - a)[None] * w                  # (S, N, 2)
+            d = np.hypot(*(mid[:, iu[0]] - mid[:, iu[1]]).transpose(2, 0, 1))
+            share.append(float((d.min(axis=0) / np.maximum(ends, 1e-12)).min()))
+        out.append(0 if share[0] >= _BLEND_CUT else int(np.argmax(share)))
+    return tuple(out)
 
 
 # ------------------------------------------------------------------------ YAML I/O
@@ -104,17 +164,23 @@ def schedule_to_dict(sch: Schedule) -> dict:
         if g.reason:
             d["reason"] = g.reason
         segs.append(d)
-    return {
+    out = {
         "map": sch.map_name,
         "map_sha256": sch.map_sha256,
         "route": [[num(x), num(y)] for x, y in sch.route],
         "length_m": num(sch.length_m),
         "transition_m": num(sch.transition_m),
         "corner_radius_m": num(sch.corner_radius_m),
-        "segments": segs,
-        "validation": {"collision_free": bool(sch.validation.collision_free),
-                       "min_clearance_m": num(sch.validation.min_clearance_m)},
     }
+    if sch.corners is not None:
+        out["corners"] = [[num(r), num(q)] for r, q in sch.corners]
+    out["segments"] = segs
+    val = {"collision_free": bool(sch.validation.collision_free),
+           "min_clearance_m": num(sch.validation.min_clearance_m)}
+    if sch.validation.closed_loop_min_clearance_m is not None:
+        val["closed_loop_min_clearance_m"] = num(sch.validation.closed_loop_min_clearance_m)
+    out["validation"] = val
+    return out
 
 
 def dump_schedule(sch: Schedule, path: str | Path | None = None) -> str:
@@ -139,8 +205,20 @@ def load_schedule(path: str | Path) -> Schedule:
 
 def parse_schedule(root: Node) -> Schedule:
     keys = root.mapping(required=("map", "route", "length_m", "segments", "validation"),
-                        optional=("map_sha256", "transition_m", "corner_radius_m"))
+                        optional=("map_sha256", "transition_m", "corner_radius_m", "corners"))
     route = tuple(tuple(n.point(2)) for n in keys["route"].seq(min_len=2))
+    corners = None
+    if "corners" in keys:
+        cn = keys["corners"]
+        items = cn.seq()
+        if len(items) != len(route) - 2:
+            raise cn.fail(f"must list one [radius_m, spiral_m] per interior route point "
+                          f"({len(route) - 2}), got {len(items)}")
+        pairs = []
+        for it in items:
+            r, q = (x.number(nonneg=True) for x in it.seq(2, 2))
+            pairs.append((r, q))
+        corners = tuple(pairs)
     length = keys["length_m"].number(positive=True)
     poly = float(np.sum(np.linalg.norm(np.diff(np.asarray(route), axis=0), axis=1)))
     if abs(poly - length) > max(0.01, 1e-4 * length):
@@ -171,11 +249,14 @@ def parse_schedule(root: Node) -> Schedule:
         segs.append(Segment(s0, s1, formation, offs, reason))
     if not math.isclose(segs[-1].s_end, length, abs_tol=max(0.01, 1e-4 * length)):
         raise keys["segments"].fail(f"last segment ends at {segs[-1].s_end:g}, route length is {length:g}")
-    vk = keys["validation"].mapping(required=("collision_free", "min_clearance_m"))
+    vk = keys["validation"].mapping(required=("collision_free", "min_clearance_m"),
+                                    optional=("closed_loop_min_clearance_m",))
     cf = vk["collision_free"].value
     if not isinstance(cf, bool):
         raise vk["collision_free"].fail("expected true or false")
-    val = Validation(cf, vk["min_clearance_m"].number())
+    val = Validation(cf, vk["min_clearance_m"].number(),
+                     vk["closed_loop_min_clearance_m"].number()
+                     if "closed_loop_min_clearance_m" in vk else None)
     return Schedule(
         map_name=keys["map"].string(),
         map_sha256=keys["map_sha256"].string() if "map_sha256" in keys else "",
@@ -184,4 +265,4 @@ def parse_schedule(root: Node) -> Schedule:
                       else DEFAULT_TRANSITION_M),
         corner_radius_m=(keys["corner_radius_m"].number(nonneg=True) if "corner_radius_m" in keys
                          else DEFAULT_CORNER_RADIUS_M),
-        source=root.file)
+        corners=corners, source=root.file)

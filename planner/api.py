@@ -27,11 +27,6 @@ from planner.scheduling import (
     build_schedule,
 )
 
-#: Fillet radii [m] tried in turn when ``corner_radius_m`` is not given: the smooth path cuts
-#: each route corner by up to r (1/cos(turn/2) - 1), which can take a corner-hugging route
-#: below its clearance; a smaller radius is tried before the plan is rejected.
-CORNER_RADIUS_FALLBACK_M: tuple[float, ...] = (DEFAULT_CORNER_RADIUS_M, 1.25, 0.5, 0.0)
-
 
 @dataclass(frozen=True)
 class Switch:
@@ -106,9 +101,9 @@ def plan(mp: Map, mission: Mission | None = None, *, planner: str | None = None,
     time_limit_s : route planning budget for the whole route [s].
     seed : OMPL seed; same map + mission + seed give the same schedule bytes.
     transition_m : blending distance after each switch [m] (default 6).
-    corner_radius_m : fillet radius of the smooth path at route corners [m]; default 2.5,
-        falling back to 1.25, 0.5 and 0 when the smoothed route cannot be scheduled
-        (:data:`CORNER_RADIUS_FALLBACK_M`); an explicit value is used as given.
+    corner_radius_m : circular fillet radius at every route corner [m]; default: each corner
+        gets a spiral-arc-spiral as large as the map allows up to what the reference
+        formation needs (planner/corners.py).
 
     Raises
     ------
@@ -136,48 +131,46 @@ def plan_report(mp: Map, mission: Mission | None = None, *, planner: str | None 
     # the schedule file stores 4 decimals: plan and validate exactly what is written
     route = np.round(np.asarray(rr.points, dtype=float), 4)
     world = CollisionWorld(mp)
-    radii = CORNER_RADIUS_FALLBACK_M if corner_radius_m is None else (float(corner_radius_m),)
-    first: PlanningError | None = None
-    for radius in radii:
+    corners = None
+    try:
+        if corner_radius_m is None:
+            route, corners = _corners(mp, mission, route, clr, world)
         params = ScheduleParams(
             transition_m=DEFAULT_TRANSITION_M if transition_m is None else float(transition_m),
-            corner_radius_m=radius)
-        try:
-            res = build_schedule(mp, mission, route, world.clearance, params,
-                                 prescreen_fn=analytic_clearance(mp))
-            break
-        except PlanningError as exc:
-            first = first or exc
-    else:
-        assert first is not None
-        raise first
-    _check_assembly(res.schedule, mission)
+            corner_radius_m=DEFAULT_CORNER_RADIUS_M if corner_radius_m is None else float(corner_radius_m),
+            corners=corners)
+        res = build_schedule(mp, mission, route, world.clearance, params,
+                             prescreen_fn=analytic_clearance(mp))
+    except PlanningError as exc:       # the plot of the failure shows the route it had
+        exc.route = tuple((float(x), float(y)) for x, y in route)
+        raise
     t2 = time.perf_counter()
     return _report(res, rr, mission, {"route": t1 - t0, "schedule": t2 - t1, "total": t2 - t0},
                    clr, pref)
 
 
-def _check_assembly(sch, mission: Mission) -> None:
-    """Raise PlanningError when vehicles with explicit starts cannot assemble into the
-    schedule's first shape without a danger-area entry (the executor's assembly phase)."""
-    from planner.nominal import CONTROL_DT_S, EASE_S, assembly_conflict, build_plan, vehicle_starts
+def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, world: Any
+             ) -> tuple[np.ndarray, tuple[tuple[float, float], ...]]:
+    """The route (route points moved outward where a corner needs it) and its corners: as
+    large as the map allows up to what the reference formation needs at the reference speed
+    (planner/corners.py)."""
+    from planner.corners import choose_corners, formation_radius_m
+    from planner.route import CHECK_MARGIN_M
 
-    ids = tuple(mission.ids)
-    starts = vehicle_starts(mission, ids)
-    if starts is None:
-        return
-    rv = ids.index(resolve_reference_vehicle(mission))
-    am = np.array([mission.vehicle(i).max_accel for i in ids])
-    vm = np.array([mission.vehicle(i).max_speed for i in ids])
-    # the plan the executor builds (same grid and duration), so the check sees what is flown
-    plan = build_plan(sch, ids, rv, float(mission.reference_speed), CONTROL_DT_S,
-                      float(mission.duration_s), EASE_S, max_accel=am, max_speed=vm,
-                      starts=starts)
-    conflict = assembly_conflict(plan, ids, np.array([mission.vehicle(i).radius for i in ids]),
-                                 np.array([mission.vehicle(i).danger_radius for i in ids]),
-                                 mission.map)
-    if conflict is not None:
-        raise PlanningError(conflict)
+    ids = list(mission.ids)
+    rv = resolve_reference_vehicle(mission)
+    y = np.array([mission.formation.reference[i][1] for i in ids], dtype=float)
+    cross = float(np.max(np.abs(y - mission.formation.reference[rv][1])))
+    radius = formation_radius_m(cross, float(mission.reference_speed),
+                                min(v.max_speed for v in mission.vehicles),
+                                min(v.max_accel for v in mission.vehicles))
+    waypoints = {tuple(np.round(np.asarray(p, float), 4)) for p in mp.waypoints}
+    fixed = [tuple(p) in waypoints for p in route]
+
+    def segment_ok(a: np.ndarray, b: np.ndarray) -> bool:
+        return world.segment_clearance(a, b) >= clearance_m + CHECK_MARGIN_M
+
+    return choose_corners(route, mp, clearance_m, radius, segment_ok, fixed)
 
 
 def _report(res: ScheduleResult, rr: Any, mission: Mission, timings: dict[str, float],

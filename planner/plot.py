@@ -218,3 +218,70 @@ def _draw_sideways(aside: Any, pen: _Pen, report: Any, cap: float) -> None:
     aside.set_ylabel("lateral [m]")
     aside.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01), ncol=2, fontsize=8, frameon=False)
     aside.grid(alpha=0.3)
+
+
+def plot_failure(mp: Map, error: Any, path_png: str | Path, mission: Any = None) -> Path:
+    """Draw why planning failed into ``path_png`` (PNG): the map, its start, via points and
+    goal, the route found before planning failed (``error.route``, if any) with its smooth
+    path, and a mark at the place that blocked it (``error.where``, if known), with the
+    message as the title and the fleet's danger disc drawn there for scale."""
+    import textwrap
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(12, 8), dpi=110)
+    xmin, ymin, xmax, ymax = mp.bounds
+    ax.add_patch(plt.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False, lw=1.5, ec="k"))
+    for ob in mp.obstacles:
+        if isinstance(ob, Circle):
+            ax.add_patch(plt.Circle(ob.center, ob.radius, fc="#6c757d", ec="#343a40", lw=0.8))
+        elif isinstance(ob, (Polygon, Box)):
+            ax.add_patch(plt.Polygon(ob.vertices, closed=True, fc="#6c757d", ec="#343a40", lw=0.8))
+    route = getattr(error, "route", None)
+    if route is not None and len(route) >= 2:
+        r = np.asarray(route, float)
+        ax.plot(r[:, 0], r[:, 1], ls="--", lw=1.0, c="#1d3557", alpha=0.8, label="route found")
+    for p, mk, lab in [(mp.start, "o", "start"), (mp.goal, "*", "goal")]:
+        ax.plot(*p, marker=mk, ms=10, c="#2a9d8f", mec="k", zorder=5)
+        ax.annotate(lab, p, fontsize=8, xytext=(6, -10), textcoords="offset points")
+    for p in mp.via:
+        ax.plot(*p, marker="D", ms=5, c="#ffb703", mec="k", zorder=5)
+    where = getattr(error, "where", None)
+    if where is not None:
+        rd = float(mission.max_danger_radius) if mission is not None else 0.8
+        ax.add_patch(plt.Circle(where, rd, fc="#e63946", ec="#e63946", alpha=0.3))
+        ax.plot(*where, marker="x", ms=14, mew=3, c="#e63946", zorder=6, label="where planning failed")
+        half = max(12.0, 0.08 * max(xmax - xmin, ymax - ymin))
+        inset = ax.inset_axes((0.70, 0.02, 0.28, 0.40))
+        for ob in mp.obstacles:
+            if isinstance(ob, Circle):
+                inset.add_patch(plt.Circle(ob.center, ob.radius, fc="#6c757d", ec="#343a40", lw=0.6))
+            elif isinstance(ob, (Polygon, Box)):
+                inset.add_patch(plt.Polygon(ob.vertices, closed=True, fc="#6c757d", ec="#343a40", lw=0.6))
+        if route is not None and len(route) >= 2:
+            inset.plot(r[:, 0], r[:, 1], ls="--", lw=1.0, c="#1d3557")
+        inset.add_patch(plt.Circle(where, rd, fc="#e63946", ec="#e63946", alpha=0.3))
+        inset.plot(*where, marker="x", ms=10, mew=2, c="#e63946")
+        inset.set_xlim(where[0] - half / 3, where[0] + half / 3)
+        inset.set_ylim(where[1] - half / 3, where[1] + half / 3)
+        inset.set_aspect("equal")
+        inset.tick_params(labelsize=6)
+        inset.set_title("close-up", fontsize=7)
+    pad = 0.02 * max(xmax - xmin, ymax - ymin)
+    ax.set_xlim(xmin - pad, xmax + pad)
+    ax.set_ylim(ymin - pad, ymax + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("planning failed: " + "\n".join(textwrap.wrap(str(error), 110)), fontsize=9,
+                 loc="left", color="#9d0208")
+    if route is not None or where is not None:
+        ax.legend(loc="upper left", fontsize=8)
+    out = Path(path_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return out

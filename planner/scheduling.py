@@ -19,12 +19,25 @@ from formats.path import DEFAULT_CORNER_RADIUS_M, RoutePath
 from formats.roles import resolve_reference_vehicle
 from formats.schedule import DEFAULT_TRANSITION_M, Schedule, Segment, Validation
 from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
-from planner.nominal import CONTROL_DT_S, EASE_S, nominal_positions
+from planner.nominal import curvilinear_slots
 from planner.shapes import LATERAL_STEP_M, SPACING_MARGIN_M, Shape, candidate_shapes, min_spacing_m
 
 #: Margin added to every side-wise fit and to the danger radius before/after a narrow part,
 #: covering small tracking errors of the executor [m].
 TRACKING_MARGIN_M = 0.25
+
+#: The closed loop must keep this much [m] beyond every danger radius (from obstacles, the
+#: bounds and the other vehicles): the closed-loop tracking margin, which covers what the
+#: executor may differ from its numpy model by (tests/planner/test_closed_loop.py measures
+#: < 1 mm) and the property test's agreement with executed runs
+#: (tests/planner/test_corridors.py).
+CLOSED_LOOP_MARGIN_M = 0.05
+#: The nominal motion and the closed loop are checked until this long [s] after the
+#: reference point's arrival (the executor ends a run once the formation has settled).
+SETTLE_S = 5.0
+#: Rows of a sweep whose clearance is computed exactly first; the rows between are bounded
+#: from them by the vehicles' speed and computed only where the bound could matter.
+SWEEP_STRIDE = 8
 
 #: A start segment lasts at least this long [m] (a schedule segment has a positive
 #: length); the shortest trailing segment kept is as long (shorter ones join the previous).
@@ -40,6 +53,9 @@ class ScheduleParams:
 
     transition_m: float = DEFAULT_TRANSITION_M
     corner_radius_m: float = DEFAULT_CORNER_RADIUS_M
+    #: (radius, spiral) [m] per interior route point (planner/corners.py); None: circular
+    #: fillets of ``corner_radius_m``
+    corners: tuple[tuple[float, float], ...] | None = None
     tracking_margin_m: float = TRACKING_MARGIN_M
     spacing_margin_m: float = SPACING_MARGIN_M
     lateral_step_m: float = LATERAL_STEP_M
@@ -76,53 +92,42 @@ class Window:
 
 
 @dataclass(frozen=True)
-class NominalSpec:
-    """How the executor will move the formation (planner/nominal.py); the sweep validates
-    those nominal positions as well as the rigid schedule frame.
-
-    speed : reference speed [m/s]; max_accel, max_speed : float or (N,) [m/s^2], [m/s];
-    dt : control period [s]; ease_s : speed ramp at start and goal [s] (executor defaults).
-    """
-
-    speed: float
-    max_accel: float | tuple[float, ...] = 3.0
-    max_speed: float | tuple[float, ...] = 4.0
-    dt: float = CONTROL_DT_S
-    ease_s: float = EASE_S
-
-    @classmethod
-    def for_mission(cls, mission: Mission, ids: Sequence[int]) -> NominalSpec:
-        return cls(float(mission.reference_speed),
-                   tuple(float(mission.vehicle(i).max_accel) for i in ids),
-                   tuple(float(mission.vehicle(i).max_speed) for i in ids))
-
-
-@dataclass(frozen=True)
 class Sweep:
-    """Every vehicle's scheduled position along the smooth path and its clearance.
+    """The executor's motion at every control step and its clearances: the nominal positions
+    (rows < ``closed_from``) and the closed loop flown without UOs (rows >= ``closed_from``).
 
     Attributes
     ----------
-    sigma : (K,) smooth arc length of the reference point [m], <= ``sweep_step_m`` apart.
-    s : (K,) polyline arc length [m] at each sample.
-    positions : (K, N, 2) scheduled vehicle positions [m] (ids in mission order).
-    clearance : (K, N) obstacle/bound clearance minus each vehicle's danger radius [m].
-    pair_margin : (K,) smallest (distance - larger danger radius) over vehicle pairs [m].
-    nominal_from : samples from this index on are the executor's nominal positions
-        (planner/nominal.py, time-smoothed frame); before it the rigid schedule frame.
-        K when only the rigid frame was swept.
+    t : (K,) time of each row [s].
+    s : (K,) polyline arc length of the reference point at that time [m].
+    positions : (K, N, 2) vehicle positions [m] (ids in mission order).
+    clearance : (K, N) what a row must keep >= 0 [m]: obstacle / bound clearance minus the
+        danger radius (nominal rows), minus :data:`CLOSED_LOOP_MARGIN_M` more (closed-loop rows).
+    pair_margin : (K,) smallest (distance - danger-entry distance) over vehicle pairs [m]
+        (closed-loop rows: minus :data:`CLOSED_LOOP_MARGIN_M` as well).
+    pair : (K, 2) rows of the closest pair (relative to its danger-entry distance).
+    closed_from : index of the first closed-loop row (K: the closed loop was not flown).
     """
 
-    sigma: np.ndarray
+    t: np.ndarray
     s: np.ndarray
     positions: np.ndarray
     clearance: np.ndarray
     pair_margin: np.ndarray
-    nominal_from: int = -1
+    pair: np.ndarray
+    closed_from: int
 
     @property
     def min_clearance_m(self) -> float:
-        return float(self.clearance.min())
+        """Smallest nominal obstacle clearance beyond the danger radii [m]."""
+        return float(self.clearance[:self.closed_from].min())
+
+    @property
+    def closed_loop_min_clearance_m(self) -> float | None:
+        """Smallest closed-loop obstacle clearance beyond the danger radii [m] (None: not flown)."""
+        if self.closed_from >= len(self.t):
+            return None
+        return float(self.clearance[self.closed_from:].min()) + CLOSED_LOOP_MARGIN_M
 
     @property
     def ok(self) -> bool:
@@ -189,98 +194,153 @@ def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: C
     shapes = tuple(candidate_shapes(reference, rv, min_spacing_m(alert, params.spacing_margin_m),
                                     params.lateral_step_m))
     route = np.asarray(route, dtype=float)
-    path = RoutePath.build(route, params.corner_radius_m)
+    path = RoutePath.build(route, params.corner_radius_m, params.corners)
     length = path.route_length
     prof = clearance_profile(mp, path, params.profile_step_m)
     ctx = _Ctx(mp, mission, ids, rv, rv_idx, rd, shapes, path, prof, params, length)
 
     windows = ctx.initial_windows()
-    nominal = NominalSpec.for_mission(mission, ids) if params.validate_nominal else None
     fixes: list[str] = []
     fn = prescreen_fn if prescreen_fn is not None else clearance_fn
-    final = prescreen_fn is None
+    closed = False            # the nominal motion first; the closed loop once that passes
     for it in range(params.max_fixes + 1):
         sch = ctx.schedule(windows, route, Validation(True, 0.0))
-        sw = sweep_schedule(sch, path, fn, rd, rv_idx, mp.bounds, params.sweep_step_m,
-                            nominal=nominal)
-        if sw.pair_margin.min() < 0:
-            k = int(np.argmin(sw.pair_margin))
-            raise PlanningError(
-                f"vehicles would come within each other's danger radius at s = {sw.s[k]:.1f} m "
-                f"(transition too short for the shapes; increase transition_m)")
+        sw = sweep_schedule(sch, mission, fn, closed_loop=closed)
         if sw.ok:
-            if final:
-                sch = replace(sch, validation=Validation(True, float(round(sw.min_clearance_m, 4))))
-                return ScheduleResult(sch, path, prof, shapes, tuple(windows), sw, rv, it, tuple(fixes))
-            fn, final = clearance_fn, True
-            continue
+            if not closed:
+                closed = True
+                continue
+            if fn is not clearance_fn:
+                final = sweep_schedule(sch, mission, clearance_fn, closed_loop=True,
+                                       prescreened=sw)
+                if not final.ok:
+                    fn, sw = clearance_fn, final
+                    windows, note = ctx.fix(windows, sw)
+                    fixes.append(note)
+                    continue
+                sw = final
+            cl = sw.closed_loop_min_clearance_m
+            sch = replace(sch, validation=Validation(
+                True, float(round(sw.min_clearance_m, 4)),
+                None if cl is None else float(round(cl, 4))))
+            return ScheduleResult(sch, path, prof, shapes, tuple(windows), sw, rv, it, tuple(fixes))
         windows, note = ctx.fix(windows, sw)
         fixes.append(note)
     raise PlanningError(f"schedule validation did not converge after {params.max_fixes} fixes "
-                        f"(last: {fixes[-1] if fixes else 'none'})")
+                        f"(last: {fixes[-1] if fixes else 'none'})", where=ctx.where)
 
 
-def sweep_schedule(sch: Schedule, path: RoutePath, clearance_fn: ClearanceFn, danger_radii: np.ndarray,
-                   rv_index: int, bounds: Sequence[float] | None = None, step_m: float = 0.1,
-                   *, nominal: NominalSpec | None = None) -> Sweep:
-    """Sweep every vehicle's scheduled position (route point plus rotated offsets relative to
-    the RV, blended through transitions) at most ``step_m`` apart in smooth arc length and,
-    with ``nominal``, also the positions the executor will actually follow (the time-smoothed
-    nominal plan of planner/nominal.py, up to ~2 m off the rigid frame at corners); measure
-    clearances over both.
+def sweep_schedule(sch: Schedule, mission: Mission, clearance_fn: ClearanceFn, *,
+                   closed_loop: bool = True, prescreened: Sweep | None = None) -> Sweep:
+    """The executor's nominal motion for ``sch`` (executor.runtime.nominal_plan: curvilinear
+    slots, speed profile, transitions) at every control step until :data:`SETTLE_S` after
+    the reference point's arrival, and with ``closed_loop`` the assembly and the closed loop
+    that flies it all (planner/closed_loop.py, no UOs), with their clearances.
 
     Parameters
     ----------
-    sch : the schedule; path : ``sch.path()`` (passed to avoid rebuilding it).
-    clearance_fn : (P, 2) -> (P,) obstacle distance [m], 0 inside.
-    danger_radii : (N,) [m] in ``sch.ids`` order.
-    rv_index : row of the RV.
-    bounds : optional (xmin, ymin, xmax, ymax); the distance to them also counts.
-    nominal : the executor's motion parameters, or None (rigid frame only).
+    sch : the schedule; mission : the fleet (radii, limits, starts, topology).
+    clearance_fn : (P, 2) -> (P,) obstacle distance [m], 0 inside; the map bounds count too.
+    prescreened : a sweep of the same schedule with another exact clearance function: its
+        positions are reused and ``clearance_fn`` is evaluated only where that sweep came
+        within 0.5 m of failing (the FCL cross-check of the analytic sweep).
     """
-    k = max(2, int(math.ceil(path.length / step_m - 1e-9)) + 1)
-    sigma = np.linspace(0.0, path.length, k)
-    pos = scheduled_positions(sch, path, sigma, rv_index)
-    s_route = path.route_s(sigma)
-    k_rigid = k
-    if nominal is not None:
-        sg_n, s_n, pos_n = nominal_positions(sch, tuple(sch.ids), rv_index, nominal.speed,
-                                             max_accel=np.asarray(nominal.max_accel, float),
-                                             max_speed=np.asarray(nominal.max_speed, float),
-                                             dt=nominal.dt, ease_s=nominal.ease_s, step_m=step_m)
-        sigma = np.concatenate([sigma, sg_n])
-        s_route = np.concatenate([s_route, s_n])
-        pos = np.concatenate([pos, pos_n], axis=0)
-        k = len(sigma)
-    n = pos.shape[1]
-    flat = pos.reshape(-1, 2)
-    clr = np.asarray(clearance_fn(flat), dtype=float).reshape(k, n)
-    if bounds is not None:
-        xmin, ymin, xmax, ymax = bounds
-        db = np.minimum.reduce([flat[:, 0] - xmin, xmax - flat[:, 0], flat[:, 1] - ymin, ymax - flat[:, 1]])
-        clr = np.minimum(clr, np.maximum(db, 0.0).reshape(k, n))
-    rd = np.asarray(danger_radii, dtype=float)
-    margin = clr - rd[None, :]
+    from executor.runtime import nominal_plan
+    from planner.closed_loop import fly_mission
+
+    ids = list(mission.ids)
+    rd = np.array([mission.vehicle(i).danger_radius for i in ids], dtype=float)
+    r = np.array([mission.vehicle(i).radius for i in ids], dtype=float)
+    vmax = float(max(mission.vehicle(i).max_speed for i in ids))
+    if prescreened is not None:
+        sw = prescreened
+        bounds = mission.map.bounds
+        margin = np.where(np.arange(len(sw.t))[:, None] >= sw.closed_from, CLOSED_LOOP_MARGIN_M, 0.0)
+        near = sw.clearance < 0.5
+        clr = sw.clearance.copy()
+        if near.any():
+            pts = sw.positions[near]
+            exact = np.minimum(np.asarray(clearance_fn(pts), float), _bound_distance(pts, bounds))
+            clr[near] = (exact - np.broadcast_to(rd, clr.shape)[near]
+                         - np.broadcast_to(margin, clr.shape)[near])
+        return replace(sw, clearance=clr)
+    # the nominal motion alone is checked with every vehicle on its slot from the start (so
+    # a first shape that does not fit there is fixed like any other failure); the closed loop
+    # flies the executor's own plan, assembly included
+    plan = nominal_plan(mission, sch, float(mission.duration_s), assemble=closed_loop)
+    k_end = min(len(plan.t), int(np.searchsorted(plan.t, plan.t_assembled + plan.t_arrive + SETTLE_S)) + 1)
+    t = plan.t[:k_end]
+    s_rv = plan.s[:k_end]
+    rows = [plan.ref_p[:k_end, None, :] + plan.slot[:k_end]]
+    if closed_loop:
+        rows.append(fly_mission(mission, sch, plan, steps=k_end).p)
+    pos = np.concatenate(rows, axis=0)
+    dt = float(plan.t[1] - plan.t[0]) if len(plan.t) > 1 else 1.0
+    clr = np.concatenate([_row_clearance(p, clearance_fn, mission.map.bounds, 1.5 * vmax * dt,
+                                         float(rd.max()) + 1.0) for p in rows], axis=0) - rd[None, :]
+    need = np.maximum(rd[:, None] + r[None, :], rd[None, :] + r[:, None])
+    n = len(ids)
     if n > 1:
-        d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-        req = np.maximum(rd[:, None], rd[None, :])
         iu = np.triu_indices(n, 1)
-        pair = (d - req[None])[:, iu[0], iu[1]].min(axis=1)
+        d = np.hypot(*(pos[:, iu[0]] - pos[:, iu[1]]).transpose(2, 0, 1)) - need[iu][None, :]
+        q = np.argmin(d, axis=1)
+        pair = d[np.arange(len(d)), q]
+        who = np.stack([iu[0][q], iu[1][q]], axis=1)
     else:
-        pair = np.full(k, np.inf)
-    return Sweep(sigma=sigma, s=s_route, positions=pos, clearance=margin, pair_margin=pair,
-                 nominal_from=k_rigid)
+        pair = np.full(len(pos), np.inf)
+        who = np.zeros((len(pos), 2), int)
+    closed_from = k_end
+    if closed_loop:
+        clr[k_end:] -= CLOSED_LOOP_MARGIN_M
+        pair[k_end:] -= CLOSED_LOOP_MARGIN_M
+    return Sweep(t=np.concatenate([t] * len(rows)), s=np.concatenate([s_rv] * len(rows)),
+                 positions=pos, clearance=clr, pair_margin=pair, pair=who,
+                 closed_from=closed_from if closed_loop else len(pos))
+
+
+def _bound_distance(pts: np.ndarray, bounds: Sequence[float]) -> np.ndarray:
+    """(P,) distance [m] of points (P, 2) to the map bounds (0 outside)."""
+    xmin, ymin, xmax, ymax = bounds
+    db = np.minimum.reduce([pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]])
+    return np.maximum(db, 0.0)
+
+
+def _row_clearance(pos: np.ndarray, clearance_fn: ClearanceFn, bounds: Sequence[float],
+                   step_m: float, exact_below_m: float) -> np.ndarray:
+    """(K, N) clearance [m] of positions (K, N, 2) that move at most ``step_m`` [m] per row:
+    exact on every :data:`SWEEP_STRIDE`-th row and on every other row where the bound from
+    those rows (their value minus ``step_m`` per row between) is below ``exact_below_m`` or
+    below the smallest exact value (so the minimum is exact); elsewhere that lower bound."""
+    K, n = pos.shape[:2]
+
+    def exact(p: np.ndarray) -> np.ndarray:
+        flat = p.reshape(-1, 2)
+        d = np.minimum(np.asarray(clearance_fn(flat), float), _bound_distance(flat, bounds))
+        return d.reshape(p.shape[:-1])
+
+    coarse = np.arange(0, K, SWEEP_STRIDE)
+    c = exact(pos[coarse])                                          # (C, N)
+    k = np.arange(K)
+    j = np.clip(np.round(k / SWEEP_STRIDE).astype(int), 0, len(coarse) - 1)
+    lb = c[j] - step_m * np.abs(k - coarse[j])[:, None]
+    out = lb.copy()
+    out[coarse] = c
+    low = float(c.min())
+    todo = ((lb < exact_below_m) | (lb < low)) & ~np.isin(k, coarse)[:, None]
+    rows = np.flatnonzero(todo.any(axis=1))
+    if len(rows):
+        out[rows] = exact(pos[rows])
+    return out
 
 
 def scheduled_positions(sch: Schedule, path: RoutePath, sigma: np.ndarray, rv_index: int) -> np.ndarray:
-    """(K, N, 2) scheduled positions [m] at smooth arc lengths ``sigma`` (K,):
-    ``position(sigma) + R(heading(sigma)) @ (offset_i - offset_rv)`` with the blended
-    offsets at ``route_s(sigma)``."""
+    """(K, N, 2) scheduled positions [m] with the reference point at smooth arc lengths
+    ``sigma`` (K,): every vehicle's curvilinear slot (planner/nominal.py
+    ``curvilinear_slots``) of the blended offsets at ``route_s(sigma)``, relative to the RV."""
     sigma = np.asarray(sigma, dtype=float)
     offs = sch.offsets_at(path.route_s(sigma))  # (K, N, 2)
     rel = offs - offs[:, rv_index:rv_index + 1, :]
-    p, rot = path.frame(sigma)
-    return p[:, None, :] + np.einsum("kab,knb->kna", rot, rel)
+    return curvilinear_slots(path, sigma, rel)
 
 
 # --------------------------------------------------------------------------- internals
@@ -302,6 +362,8 @@ class _Ctx:
     #: ``hold`` metres of route before the schedule's next shape blends in; None while the
     #: first scheduled shape fits at the start
     start: tuple[int, float] | None = None
+    #: (x, y) [m] of the last failure the sweep found (the error's ``where``)
+    where: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         self.ext = [s.extents(self.ids, self.rd, self.rv) for s in self.shapes]
@@ -337,7 +399,7 @@ class _Ctx:
             f"no formation shape fits the passage at s = {s[j]:.1f} m: even {last.name} needs "
             f"w_F {self.widths[-1]:.1f} m + 2 x {self.params.tracking_margin_m:g} m margin, "
             f"w_C is {self.prof.w_c[j]:.2f} m (left {self.prof.left_m[j]:.2f}, right "
-            f"{self.prof.right_m[j]:.2f})")
+            f"{self.prof.right_m[j]:.2f})", where=_xy(self.prof.points[j]))
 
     def initial_windows(self) -> list[Window]:
         bad = ~self.fit[0]
@@ -421,8 +483,7 @@ class _Ctx:
         beyond the danger radii (N,) [m] (obstacles and map bounds)."""
         shp = self.shapes[k]
         rel = shp.array(self.ids) - shp.array(self.ids)[self.rv_idx]
-        p, rot = self.path.frame(np.zeros(1))
-        pos = p[0] + rel @ rot[0].T
+        pos = curvilinear_slots(self.path, np.zeros(1), rel[None])[0]
         clr = analytic_clearance(self.mp)(pos)
         xmin, ymin, xmax, ymax = self.mp.bounds
         db = np.minimum.reduce([pos[:, 0] - xmin, xmax - pos[:, 0], pos[:, 1] - ymin, ymax - pos[:, 1]])
@@ -430,15 +491,27 @@ class _Ctx:
 
     def fix(self, windows: list[Window], sw: Sweep) -> tuple[list[Window], str]:
         """Change one window (or add one) to remove the first failure of the sweep."""
-        bad = (sw.clearance < 0).any(axis=1)
+        bad = (sw.clearance < 0).any(axis=1) | (sw.pair_margin < 0)
         k = int(np.argmax(bad))
-        i = int(np.argmin(sw.clearance[k]))
         s_f = float(sw.s[k])
-        vid = self.ids[i]
-        depth = float(-sw.clearance[k, i])
         step = self.params.fix_step_m
         T = self.params.transition_m
-        what = f"vehicle {vid} {depth:.2f} m inside its danger radius at s = {s_f:.1f} m"
+        closed = k >= sw.closed_from
+        extra = CLOSED_LOOP_MARGIN_M if closed else 0.0
+        at = f"at s = {s_f:.1f} m" + (f" (closed loop, t = {sw.t[k]:.1f} s)" if closed else "")
+        if sw.clearance[k].min() < 0:
+            i = int(np.argmin(sw.clearance[k]))
+            self.where = _xy(sw.positions[k, i])
+            depth = float(-sw.clearance[k, i])
+            room = f" + {extra:g} m tracking margin" if closed else ""
+            what = f"vehicle {self.ids[i]} {depth:.2f} m inside its danger radius{room} {at}"
+        else:
+            a, b = (self.ids[int(j)] for j in sw.pair[k])
+            p = sw.positions[k][sw.pair[k]]
+            self.where = _xy(0.5 * (p[0] + p[1]))
+            what = (f"vehicles {a} and {b} {float(np.hypot(*(p[0] - p[1]))):.2f} m apart, "
+                    f"{float(-sw.pair_margin[k]):.2f} m inside their danger-entry distance"
+                    f"{f' + {extra:g} m' if closed else ''} {at}")
         if self.start is not None and s_f <= self.start[1] + T:
             return windows, self._fix_start_shape(s_f, what)
         best = None
@@ -457,12 +530,10 @@ class _Ctx:
         n = best[1]
         w = windows[n]
         s_on, s_off = eff[n]
-        nominal = 0 <= sw.nominal_from <= k
-        if nominal and s_on + T <= s_f <= s_off:
-            # a nominal-only failure inside the window: the executor's time smoothing (zero
-            # phase) starts the switch / restore before the schedule does, so move the
-            # nearer end away rather than narrow a shape the rigid sweep already passed
-            what += " (nominal, time-smoothed frame)"
+        if closed and s_on + T <= s_f <= s_off:
+            # a closed-loop failure inside the window: the vehicles still lag the switch or
+            # start the restore early, so move the nearer end away rather than narrow a
+            # shape whose nominal motion passed
             if s_f - s_on < s_off - s_f:
                 s_f = s_on
             else:
@@ -491,7 +562,7 @@ class _Ctx:
                 end = (" (the route starts there)" if s_f < s_on + T and s_on <= 1e-9 else
                        " (the route ends there)" if s_f > s_off else "")
                 raise PlanningError(f"no formation shape passes s = {s_f:.1f} m: {what} "
-                                    f"even in {self.shapes[w.shape].name}{end}")
+                                    f"even in {self.shapes[w.shape].name}{end}", where=self.where)
             old = self.shapes[w.shape].name
             w2 = self.choose(replace(w, shape=w.shape + 1), w.shape + 1)
             note = f"narrowed from {old} ({what})"
@@ -516,7 +587,7 @@ class _Ctx:
                     f"{len(self.shapes)} shapes, {self.shapes[0].name} to "
                     f"{self.shapes[last].name}; in {self.shapes[last].name} vehicle "
                     f"{self.ids[i]} at ({pos[i, 0]:.1f}, {pos[i, 1]:.1f}) is {-marg[i]:.2f} m "
-                    f"inside its danger radius")
+                    f"inside its danger radius", where=_xy(pos[i]))
             self.start = (cands[0], 0.0)
             return f"start in {self.shapes[cands[0]].name} ({what})"
         k0, hold = self.start
@@ -526,7 +597,7 @@ class _Ctx:
         later = [k for k in cands if k > k0]
         if not later:
             raise PlanningError(f"no formation shape passes the start: {what} even starting in "
-                                f"{self.shapes[k0].name} (the route starts there)")
+                                f"{self.shapes[k0].name} (the route starts there)", where=self.where)
         self.start = (later[0], 0.0)
         return f"start narrowed to {self.shapes[later[0]].name} ({what})"
 
@@ -554,7 +625,7 @@ class _Ctx:
         return Schedule(map_name=self.mp.name, map_sha256=self.mp.sha256,
                         route=tuple((float(x), float(y)) for x, y in route), length_m=self.length,
                         segments=tuple(segs), validation=val, transition_m=self.params.transition_m,
-                        corner_radius_m=self.params.corner_radius_m)
+                        corner_radius_m=self.params.corner_radius_m, corners=self.params.corners)
 
     def start_reason(self, k: int, hold: float) -> str:
         """Why the fleet starts in shape ``k`` (held ``hold`` [m]): the wider shapes that do
@@ -622,6 +693,10 @@ class _Ctx:
         j = int(np.argmin(np.abs(self.prof.s - s_val)))
         m = self.params.tracking_margin_m
         return float(min(self.prof.left_m[j] - self.ext[0][0] - m, self.prof.right_m[j] - self.ext[0][1] - m))
+
+
+def _xy(p: np.ndarray) -> tuple[float, float]:
+    return float(p[0]), float(p[1])
 
 
 def _r3(x: float) -> float:

@@ -216,30 +216,32 @@ def control_step(k, t, A, As, fb, ib, bb, lay, ptr, idx, wt, w_ref, skip, ex_i, 
 
 # ====================================================================== log-rate metrics
 
-#: :func:`log_step`'s packed arrays (float64), in :func:`executor.packing.pack` order: rel
-#: (K, N, 2) slot offsets in the formation frame relative to the initial RV; heading (K,)
-#: plan frame heading; ref_p (K, 2); slot (K, N, 2) world-frame slots; wp (W, 2) map
-#: waypoints; hold (N,), err_max (N,), track_max (N,), wp_min (W,), err_last (N,).
-LOG_SLOTS = 10
+#: :func:`log_step`'s packed arrays (float64), in :func:`executor.packing.pack` order: ref_p
+#: (K, 2); slot (K, N, 2) world-frame slots minus the reference point (relative to the
+#: initial RV); wp (W, 2) map waypoints; hold (N,), err_max (N,), track_max (N,), wp_min (W,),
+#: err_last (N,).
+LOG_SLOTS = 8
 
 
 @njit(cache=True)
 def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
-    """Trajectory rows and log-rate metrics of control step k (executor/runtime.py documents
-    the quantities): A (N + M, 6) states; rv the RV's row, rvs the same after a handover
-    (else -1: the plan's slots are relative to the initial RV); members (N,) bool (others
-    get a NaN formation error and leave the maxima alone); upres (M,) bool, UOs present.
-    (fb, lay) : the packed :data:`LOG_SLOTS` arrays, updated in place: hold (N,) course over
-    ground held below hold_speed, err_max / track_max (N,) running maxima (of the formation
-    error and of the distance to the nominal slot), wp_min (W,) RV distance minima, err_last
-    (N,) this step's formation errors. Writes row[:R] (R = N + present UOs) = the
-    trajectory.csv numbers [t, x, y, vx, vy, speed, heading, formation error], vehicles then
-    present UOs. Returns (largest member formation error now, largest |z| or |vz|, R)."""
-    rel, heading, ref_p, slot, wp = (_v3(fb, lay, 0), _v1(fb, lay, 1), _v2(fb, lay, 2),
-                                     _v3(fb, lay, 3), _v2(fb, lay, 4))
-    hold, err_max, track_max, wp_min = (_v1(fb, lay, 5), _v1(fb, lay, 6), _v1(fb, lay, 7),
-                                        _v1(fb, lay, 8))
-    err_last = _v1(fb, lay, 9)
+    """Trajectory rows and log-rate metrics of control step k (docs/formats.md defines the
+    quantities): A (N + M, 6) states; rv the RV's row, rvs the same after a handover (else
+    -1: the plan's slots are relative to the initial RV); members (N,) bool (others get a
+    NaN formation error and leave the maxima alone); upres (M,) bool, UOs present. The
+    formation error of a non-RV i is |(p_i - p_rv) - (slot_i - slot_rv)|, its distance to
+    where the nominal geometry puts it relative to the RV's actual position; the RV's is its
+    distance to its own nominal point. (fb, lay) : the packed :data:`LOG_SLOTS` arrays,
+    updated in place: hold (N,) course over ground held below hold_speed, err_max /
+    track_max (N,) running maxima (of the formation error and of the distance to the
+    nominal slot), wp_min (W,) RV distance minima, err_last (N,) this step's formation
+    errors. Writes row[:R] (R = N + present UOs) = the trajectory.csv numbers [t, x, y, vx,
+    vy, speed, heading, formation error], vehicles then present UOs. Returns (largest member
+    formation error now, largest |z| or |vz|, R)."""
+    ref_p, slot, wp = _v2(fb, lay, 0), _v3(fb, lay, 1), _v2(fb, lay, 2)
+    hold, err_max, track_max, wp_min = (_v1(fb, lay, 3), _v1(fb, lay, 4), _v1(fb, lay, 5),
+                                        _v1(fb, lay, 6))
+    err_last = _v1(fb, lay, 7)
     n = hold.shape[0]
     zmax = 0.0
     for i in range(n):
@@ -257,23 +259,19 @@ def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
         z = max(abs(A[i, 2]), abs(A[i, 5]))
         if z > zmax:
             zmax = z
-    # frame heading: the RV's course while it moves at least at hold_speed, else the plan's
-    h = hold[rv] if row[rv, 5] >= hold_speed else heading[k]
-    c, s = math.cos(h), math.sin(h)
     px, py = A[rv, 0], A[rv, 1]
-    r0x, r0y = rel[k, rv, 0], rel[k, rv, 1]
     sx = sy = 0.0
     if rvs >= 0:
         sx, sy = slot[k, rvs, 0], slot[k, rvs, 1]
+    r0x, r0y = slot[k, rv, 0], slot[k, rv, 1]
     emax = 0.0
     for i in range(n):
         if i == rv:
-            dx = px - ref_p[k, 0]
-            dy = py - ref_p[k, 1]
+            dx = px - (ref_p[k, 0] + r0x - sx)
+            dy = py - (ref_p[k, 1] + r0y - sy)
         else:
-            rx, ry = rel[k, i, 0] - r0x, rel[k, i, 1] - r0y
-            dx = (A[i, 0] - px) - (rx * c - ry * s)
-            dy = (A[i, 1] - py) - (rx * s + ry * c)
+            dx = (A[i, 0] - px) - (slot[k, i, 0] - r0x)
+            dy = (A[i, 1] - py) - (slot[k, i, 1] - r0y)
         if not members[i]:
             row[i, 7] = np.nan
             err_last[i] = np.nan

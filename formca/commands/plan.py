@@ -1,7 +1,8 @@
 """`formca plan MAP`: plan the route, build and validate the geometry schedule, write it (and a
 plot), and print a short human summary.
 
-Parses arguments and prints; the planning is planner.api's. Writes files only after success.
+Parses arguments and prints; the planning is planner.api's. Writes the schedule only after
+success; with ``--plot`` a failure is drawn instead (where and why planning stopped).
 """
 
 from __future__ import annotations
@@ -96,9 +97,12 @@ def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
         f"reference w_F {res.shapes[0].width(list(sch.ids), _danger(mission, sch)):.1f} m",
         f"route: {sch.length_m:.2f} m through {len(sch.route)} points, planner {rr.planner}, "
         f"clearance >= {report.route_clearance_m:.2f} m required, {rr.min_clearance_m:.2f} m kept; "
-        f"corners filleted with r = {sch.corner_radius_m:g} m"
+        f"{_corners(sch)}"
         + ("" if getattr(rr, "deterministic", True) else
            " (the clock ended OMPL: the route may differ between runs; raise --time-limit)"),
+        *([f"route budget raised to {rr.budget_s:g} s for a narrow passage "
+           f"({rr.escalations} doubling{'s' if rr.escalations > 1 else ''} of --time-limit)"]
+          if getattr(rr, "escalations", 0) else []),
         "segments (s along the route; t at the reference speed "
         f"{v:g} m/s):",
     ]
@@ -116,10 +120,14 @@ def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
         lines.append("switches: none (the reference formation fits everywhere)")
     val = sch.validation
     sweep = res.sweep
+    steps = sweep.closed_from
+    closed = ("" if val.closed_loop_min_clearance_m is None else
+              f", {val.closed_loop_min_clearance_m:.2f} m closed loop")
     lines.append(f"validation: collision_free {str(val.collision_free).lower()}, min clearance "
-                 f"{val.min_clearance_m:.2f} m beyond the danger radii (FCL sweep, "
-                 f"{sweep.positions.shape[1]} vehicles x {sweep.positions.shape[0]} samples"
-                 f"{f', {len(res.fixes)} fixed by the sweep' if res.fixes else ''})")
+                 f"{val.min_clearance_m:.2f} m nominal{closed} beyond the danger radii "
+                 f"({sweep.positions.shape[1]} vehicles x {steps} control steps, nominal and "
+                 f"closed loop; FCL near the limit"
+                 f"{f'; {len(res.fixes)} fixed by the sweep' if res.fixes else ''})")
     t = report.timings
     lines.append(f"planning time: {t['total']:.2f} s (route {t['route']:.2f} s, schedule and "
                  f"validation {t['schedule']:.2f} s)")
@@ -127,6 +135,18 @@ def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
     if plot is not None:
         lines.append(f"plot written to {plot}")
     return "\n".join(lines)
+
+
+def _corners(sch: Any) -> str:
+    """How the smooth path turns the route's corners, in a few words."""
+    if sch.corners is None:
+        return f"corners filleted with r = {sch.corner_radius_m:g} m"
+    radii = [r for r, _ in sch.corners]
+    if not radii:
+        return "no corners"
+    lo, hi = min(radii), max(radii)
+    span = f"r = {lo:.1f} m" if hi - lo < 0.05 else f"r = {lo:.1f}-{hi:.1f} m"
+    return f"{len(radii)} corners with spirals, {span}"
 
 
 def _danger(mission: Any, sch: Any) -> Any:
@@ -146,11 +166,23 @@ def run(args: argparse.Namespace) -> int:
         from formca.commands.common import print_mission_warnings
 
         print_mission_warnings(mission)
+    from formats.errors import PlanningError
     from formats.schedule import dump_schedule
     from planner.api import plan_report
 
-    report = plan_report(mp, mission, planner=args.planner, time_limit_s=args.time_limit,
-                         seed=args.seed)
+    try:
+        report = plan_report(mp, mission, planner=args.planner, time_limit_s=args.time_limit,
+                             seed=args.seed)
+    except PlanningError as exc:
+        if args.plot:                      # show where and why (the schedule is not written)
+            from planner.plot import plot_failure
+
+            try:
+                plot_failure(mp, exc, Path(args.plot), mission)
+            except OSError as err:
+                raise InputError(str(args.plot), "", f"cannot write the plot ({err.strerror})") from None
+            print(f"plot of the failure written to {args.plot}")
+        raise
     out = Path(args.output) if args.output else Path(f"{Path(args.map).stem}.schedule.yaml")
     plot = Path(args.plot) if args.plot else None
     tmp_plot = None

@@ -1,9 +1,8 @@
-"""Formation error while the RV is slow: the frame is the nominal plan's heading, not the
-RV's held course (docs/formats.md formation error; executor/runtime.py module doc)."""
+"""The logged formation error (docs/formats.md, trajectory.csv): the nominal geometry moved to
+the RV's actual position, recomputed from trajectory.csv and the plan; it does not depend on
+the RV's course, so an RV that stops off course leaves its far followers' errors near zero."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import pytest
@@ -61,9 +60,9 @@ class SkewedApproach:
         return None
 
 
-def _recomputed_errors(tr: dict, mission: Mission, sch: Schedule, use_plan_heading: bool
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """(logged, recomputed) errors of vehicles 2 and 3 from trajectory.csv, (T, 2) [m]."""
+def _recomputed_errors(tr: dict, mission: Mission, sch: Schedule) -> tuple[np.ndarray, np.ndarray]:
+    """(logged, recomputed) errors of vehicles 2 and 3 from trajectory.csv, (T, 2) [m]:
+    |(p_i - p_rv) - (slot_i - slot_rv)| with the plan's slots at that step."""
     cfg = RuntimeConfig()
     dtc = round(cfg.physics_hz / cfg.control_hz) / cfg.physics_hz
     ids = mission.ids
@@ -79,14 +78,10 @@ def _recomputed_errors(tr: dict, mission: Mission, sch: Schedule, use_plan_headi
         k = int(round(t / dtc))
         r1 = rows[1]
         p1 = np.array([tr["x"][r1], tr["y"][r1]])
-        slow = tr["speed"][r1] < cfg.heading_hold_frac * SPEED
-        h = plan.heading[k] if (slow and use_plan_heading) else tr["heading"][r1]
-        c, s = math.cos(h), math.sin(h)
         e_log, e_me = [], []
         for vid in (2, 3):
             rr = rows[vid]
-            rel = plan.rel[k, ids.index(vid)] - plan.rel[k, 0]
-            want = p1 + np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]])
+            want = p1 + plan.slot[k, ids.index(vid)] - plan.slot[k, 0]
             e_me.append(float(np.hypot(tr["x"][rr] - want[0], tr["y"][rr] - want[1])))
             e_log.append(float(tr["formation_error"][rr]))
         logged.append(e_log)
@@ -112,17 +107,16 @@ def test_rv_stopping_off_course_keeps_the_error_near_zero(skewed_run):
     assert s.completed and s.goal_reached
     assert s.sim_time_s < mission.duration_s - 5.0
     assert s.final_formation_error_m < RuntimeConfig().settle_tol_m
-    # the held course would have read 60 m x 0.02 rad ~ 1.2 m (> 0.8 m) at the far followers
-    _, held = _recomputed_errors(tr, mission, sch, use_plan_heading=False)
-    assert held[-1].max() > 0.8
+    # a frame turned with the RV's course would read 60 m x 0.02 rad ~ 1.2 m there
+    logged, _ = _recomputed_errors(tr, mission, sch)
+    assert logged[-1].max() < RuntimeConfig().settle_tol_m
 
 
-def test_logged_error_uses_the_plan_heading_while_the_rv_is_slow(skewed_run):
-    # docs/formats.md formula recomputed from trajectory.csv (4-decimal positions and course:
-    # 5e-5 rad x 61 m -> 5e-3 m)
+def test_logged_error_is_the_translated_nominal_geometry(skewed_run):
+    # docs/formats.md formula recomputed from trajectory.csv (4-decimal positions: 1e-4 m)
     mission, sch, _, tr = skewed_run
-    logged, mine = _recomputed_errors(tr, mission, sch, use_plan_heading=True)
-    np.testing.assert_allclose(logged, mine, atol=5e-3)
+    logged, mine = _recomputed_errors(tr, mission, sch)
+    np.testing.assert_allclose(logged, mine, atol=2e-4)
 
 
 def test_level2_on_and_off_write_the_same_trajectory(tmp_path):
@@ -133,7 +127,7 @@ def test_level2_on_and_off_write_the_same_trajectory(tmp_path):
     for mode in ("off", "on"):
         run(mission, sch, out_dir=tmp_path / mode, plots=False, level2=mode)
         tr[mode] = read_trajectory(tmp_path / mode / "trajectory.csv")
-        logged, mine = _recomputed_errors(tr[mode], mission, sch, use_plan_heading=True)
-        np.testing.assert_allclose(logged, mine, atol=5e-3)
+        logged, mine = _recomputed_errors(tr[mode], mission, sch)
+        np.testing.assert_allclose(logged, mine, atol=2e-4)
     assert (tmp_path / "off" / "trajectory.csv").read_bytes() == \
         (tmp_path / "on" / "trajectory.csv").read_bytes()

@@ -213,23 +213,19 @@ def test_safety_kernel_equals_definitions(name):
 
 
 def test_log_step_equals_the_definition():
-    # formation error of a non-RV: |p_i - (p_rv + R(h) (rel_i - rel_rv))|, h the RV's course
-    # when it moves at least at the hold speed, else the plan heading; RV: |p_rv - ref_p|;
-    # non-members NaN; the present UOs follow the vehicles; after a handover (rvs >= 0) the
-    # nominal slots are taken relative to the new RV
+    # formation error of a non-RV: |(p_i - p_rv) - (slot_i - slot_rv)| (the nominal geometry
+    # moved to the RV's actual position); RV: |p_rv - (ref_p + slot_rv)|, slots relative to
+    # the new RV after a handover (rvs >= 0); non-members NaN; the present UOs follow the
+    # vehicles; the heading column is the course over ground, held below the hold speed
     rng = np.random.default_rng(3)
     n, m, K, hold_speed = 5, 3, 8, 0.4
-    rel = rng.normal(0, 3, (K, n, 2))
-    rel -= rel[:, 2:3]
-    heading = rng.uniform(-3, 3, K)
     ref_p = rng.normal(0, 10, (K, 2))
     slot = rng.normal(0, 10, (K, n, 2))
     wp = rng.normal(0, 10, (4, 2))
     hold = rng.uniform(-3, 3, n)
     err_max, track_max, wp_min = np.zeros(n), np.zeros(n), np.full(4, np.inf)
-    (fb, _, _, lay), views = pack((rel, heading, ref_p, slot, wp, hold, err_max,
-                                   track_max, wp_min, np.zeros(n)))
-    hold, err_max, track_max, wp_min, err_last = views[5:10]   # the packed copies are updated
+    (fb, _, _, lay), views = pack((ref_p, slot, wp, hold, err_max, track_max, wp_min, np.zeros(n)))
+    hold, err_max, track_max, wp_min, err_last = views[3:8]   # the packed copies are updated
     for k in range(K):
         rv, rvs = (2, -1) if k < 4 else (0, 0)                   # a handover at k = 4
         members = np.ones(n, bool)
@@ -246,10 +242,9 @@ def test_log_step_equals_the_definition():
         assert count == n + int(upres.sum())
         spd = np.hypot(A[:n, 3], A[:n, 4])
         h_ref = np.where(spd >= hold_speed, np.arctan2(A[:n, 4], A[:n, 3]), hold0)
-        h = h_ref[rv] if spd[rv] >= hold_speed else heading[k]
-        R = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
-        want = A[:n, 0:2] - (A[rv, 0:2] + (rel[k] - rel[k, rv]) @ R.T)
-        want[rv] = A[rv, 0:2] - ref_p[k]
+        shift = slot[k, rvs] if rvs >= 0 else 0.0
+        want = (A[:n, 0:2] - A[rv, 0:2]) - (slot[k] - slot[k, rv])
+        want[rv] = A[rv, 0:2] - (ref_p[k] + slot[k, rv] - shift)
         err = np.where(members, np.hypot(want[:, 0], want[:, 1]), np.nan)
         np.testing.assert_allclose(row[:n, 7], err, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(err_last, row[:n, 7])
@@ -263,7 +258,6 @@ def test_log_step_equals_the_definition():
         assert np.isnan(row[n:count, 7]).all()
         assert emax == pytest.approx(np.nanmax(err), abs=1e-12)
         assert zmax == pytest.approx(np.abs(A[:n, [2, 5]]).max(), rel=1e-15)
-        shift = slot[k, rvs] if rvs >= 0 else 0.0
         q = np.hypot(*(A[:n, 0:2] - (ref_p[k] + slot[k] - shift)).T)
         np.testing.assert_allclose(err_max, np.fmax(em0, err), atol=1e-12)
         np.testing.assert_allclose(track_max, np.where(members, np.fmax(tm0, q), tm0), atol=1e-12)

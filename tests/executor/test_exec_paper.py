@@ -89,8 +89,9 @@ def test_speeds_return_to_the_reference_speed_once_each_shape_is_reached(paper_r
     # reached and steady; excluded, because the paper itself shows speed variation there:
     #  * the start and goal ramps of the reference point (t < ease_s + 2 s, t > arrival - ease_s),
     #  * formation changes: from each formation_switch until formation_reached + 2 s,
-    #  * turns: while the formation frame rotates faster than 0.02 rad/s (which alone moves a
-    #    slot 4.24 m from the RV by 0.085 m/s) and 2 s after,
+    #  * turns: while the path turns faster than 0.02 rad/s at the reference point (which
+    #    alone moves a slot 4.24 m from the RV by 0.085 m/s) and 2 s after, and where the plan
+    #    slows the reference point for a corner (docs/design.md) and 2 s after,
     #  * any sample where some vehicle's formation error was >= 0.1 m in the last 2 s.
     # What remains must cover at least 40 % of the mission (the five turns and four changes take
     # the rest); there every speed is within 10 %.
@@ -117,7 +118,8 @@ def test_speeds_return_to_the_reference_speed_once_each_shape_is_reached(paper_r
             out[k:] |= mask[:-k]
         return out
 
-    ok &= ~dilate(turning)
+    slowed = np.interp(t, plan.t, (np.hypot(*plan.ref_v.T) < 0.999 * V_REF).astype(float)) > 0
+    ok &= ~dilate(turning | slowed)
     emax = np.max(np.vstack([err[i] for i in ids]), axis=0)
     ok &= ~dilate(emax >= 0.1)
     evs = [e for e in run.events if e["type"] in ("formation_switch", "formation_reached")]

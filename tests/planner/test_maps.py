@@ -1,6 +1,7 @@
 """The shipped maps end to end (real OMPL route, real FCL validation): the paper reconstruction
 meets Table V and the Sec. IV-B switch windows, the canal is passed in single file, and every
-schedule is collision-free by an independent analytic check written here."""
+schedule is collision-free by an independent analytic check of its curvilinear slots and of
+the executor's closed loop, written here."""
 
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ from formats.mission import paper_mission
 from formats.path import RoutePath
 from formats.schedule import dump_schedule, load_schedule
 from planner.api import plan_report
-from planner.nominal import nominal_positions
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 TABLE_V = np.array([(6, 6), (22, 45), (45, 80), (81, 80), (81, 24), (56, 6)], dtype=float)
@@ -46,31 +46,37 @@ def _dist_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p[:, None, :] - c, axis=-1).min(axis=1)
 
 
-def executor_nominal(sch, rep):
-    """(K, N, 2) where the executor's time-smoothed nominal formation puts every vehicle
-    (planner/nominal.py, the executor's own plan builder), to be checked as well."""
+def executor_motion(sch, rep):
+    """(K, N, 2) where the executor puts every vehicle at every control step: its nominal plan
+    (executor.runtime.nominal_plan) and the closed loop that flies it (planner/closed_loop.py,
+    held to the executor by tests/planner/test_closed_loop.py)."""
+    from executor.runtime import nominal_plan
+    from planner.closed_loop import fly_mission
+
     m = rep.mission
-    _, _, nom = nominal_positions(sch, sch.ids, list(sch.ids).index(rep.result.reference_vehicle),
-                                  m.reference_speed,
-                                  max_accel=np.array([m.vehicle(i).max_accel for i in sch.ids]),
-                                  max_speed=np.array([m.vehicle(i).max_speed for i in sch.ids]))
-    return nom
+    plan = nominal_plan(m, sch, float(m.duration_s))
+    k = int(np.searchsorted(plan.t, plan.t_assembled + plan.t_arrive + 5.0)) + 1
+    nominal = plan.ref_p[:k, None, :] + plan.slot[:k]
+    return nominal, fly_mission(m, sch, plan, steps=k).p
 
 
 def independent_positions(sch, ids, rv, step=0.05):
-    """Scheduled positions recomputed from the file: smooth path + R(heading) (offset - offset_rv)."""
-    path = RoutePath.build(np.asarray(sch.route), sch.corner_radius_m)
+    """Scheduled positions recomputed from the file, by the definition of docs/design.md:
+    the smooth path's point at sigma + along, moved by cross along its left normal (straight
+    along the end tangents beyond the path), offsets blended at route_s(sigma)."""
+    path = RoutePath.build(np.asarray(sch.route), sch.corner_radius_m, sch.corners)
     sig = np.arange(0.0, path.length + step, step).clip(max=path.length)
     s = path.route_s(sig)
     offs = sch.offsets_at(s)  # (K, N, 2)
     k_rv = list(sch.ids).index(rv)
     rel = offs - offs[:, k_rv:k_rv + 1]
-    h = path.heading(sig)
-    c, si = np.cos(h)[:, None], np.sin(h)[:, None]
-    x = c * rel[..., 0] - si * rel[..., 1]
-    y = si * rel[..., 0] + c * rel[..., 1]
-    p = path.position(sig)
-    return path, sig, s, np.stack([p[:, None, 0] + x, p[:, None, 1] + y], axis=-1)
+    q = sig[:, None] + rel[..., 0]
+    qc = np.clip(q, 0.0, path.length)
+    h = path.heading(qc)
+    tang = np.stack([np.cos(h), np.sin(h)], -1)
+    norm = np.stack([-np.sin(h), np.cos(h)], -1)
+    pos = path.position(qc) + (q - qc)[..., None] * tang + rel[..., 1:2] * norm
+    return path, sig, s, pos
 
 
 @pytest.mark.parametrize("name", ["paper", "maze", "canal"])
@@ -84,22 +90,30 @@ def test_schedule_collision_free_by_independent_check(planned, name):
     assert all(g.reason for g in sch.segments if g.formation != "reference")
     mission = rep.mission
     rd = np.array([mission.vehicle(i).danger_radius for i in sch.ids])
+    r = np.array([mission.vehicle(i).radius for i in sch.ids])
     _, _, _, pos = independent_positions(sch, sch.ids, rep.result.reference_vehicle)
-    pos = np.concatenate([pos, executor_nominal(sch, rep)], axis=0)
-    clear = mp.distance(pos) - rd[None]  # exact analytic signed distance, not FCL
+    nominal, closed = executor_motion(sch, rep)
     xmin, ymin, xmax, ymax = mp.bounds
-    bound = np.minimum.reduce([pos[..., 0] - xmin, xmax - pos[..., 0], pos[..., 1] - ymin,
-                               ymax - pos[..., 1]]) - rd[None]
-    assert clear.min() >= -1e-6, f"danger disc overlaps an obstacle by {-clear.min():.3f} m"
-    assert bound.min() >= -1e-6
-    # the recorded minimum is the FCL sweep's (0.1 m samples): it agrees with this denser
-    # analytic sweep within 2 cm
-    assert sch.validation.min_clearance_m == pytest.approx(min(clear.min(), bound.min()), abs=0.02)
-    # no two vehicles within the larger danger radius, through every transition
+
+    def margin(p):                     # exact analytic signed distance, not FCL; and bounds
+        bound = np.minimum.reduce([p[..., 0] - xmin, xmax - p[..., 0], p[..., 1] - ymin,
+                                   ymax - p[..., 1]])
+        return np.minimum(mp.distance(p), bound) - rd[None]
+
+    for p in (pos, nominal):
+        assert margin(p).min() >= -1e-6, f"a danger disc overlaps an obstacle by {-margin(p).min():.3f} m"
+    # the closed loop keeps the tracking margin on top (planner/scheduling.py)
+    assert margin(closed).min() >= 0.05 - 1e-6
+    # the recorded minima are the sweep's, at every control step: exact
+    assert sch.validation.min_clearance_m == pytest.approx(margin(nominal).min(), abs=1e-4)
+    assert sch.validation.closed_loop_min_clearance_m == pytest.approx(margin(closed).min(), abs=1e-4)
+    # no two vehicles within their danger-entry distance, through every transition
     n = pos.shape[1]
-    d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
     iu = np.triu_indices(n, 1)
-    assert (d[:, iu[0], iu[1]] - np.maximum(rd[:, None], rd[None])[iu]).min() >= 0.0
+    need = np.maximum(rd[:, None] + r[None], rd[None] + r[:, None])[iu]
+    for p in (nominal, closed):
+        d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+        assert (d[:, iu[0], iu[1]] - need).min() >= 0.0
 
 
 def test_paper_route_is_table_v(planned):
@@ -120,6 +134,13 @@ def test_paper_switch_windows(planned):
     # paper Sec. IV-B: intermediate formations during t = 24-36 s and 80-92 s; each end within 3 s
     for (t0, t1), (p0, p1) in zip(t, [(24.0, 36.0), (80.0, 92.0)]):
         assert abs(t0 - p0) <= 3.0 and abs(t1 - p1) <= 3.0, t
+    # the windows in s (route arc length) are where the map's passages put them: s = 49.9-74.0
+    # and 165.8-190.9 m (docs/validation.md), within 0.5 m; in time within 1 s of 24.2-36.0 s
+    # and 79.9-92.0 s (the corners' spirals shorten the smooth path by ~1 m before the canal)
+    for g, (a, b) in zip(wins, [(49.9, 74.0), (165.8, 190.9)]):
+        assert abs(g.s_start - a) <= 0.5 and abs(g.s_end - b) <= 0.5
+    for (t0, t1), (p0, p1) in zip(t, [(24.2, 36.0), (79.9, 92.0)]):
+        assert abs(t0 - p0) <= 1.0 and abs(t1 - p1) <= 1.0, t
     # passage 1 needs only a lateral change (Fig. 7 B), passage 2 a longitudinal one (Fig. 7 C)
     assert wins[0].formation == "lateral-2.0"
     assert wins[1].formation == "single-file"
@@ -156,18 +177,22 @@ def test_same_seed_same_bytes(planned):
     assert dump_schedule(again.schedule) == dump_schedule(rep.schedule)
 
 
-def test_corner_radius_falls_back_when_the_fillet_cuts_too_close():
+def test_corners_keep_the_route_clearance():
     # a left turn around a block whose corner is 1.2 m from both legs: the route keeps the
-    # required 1.05 m, but a 2.5 m fillet would pass 0.66 m from the corner (less than the
-    # RV's danger radius); the planner retries with 1.25 m, whose arc passes 1.18 m from it
+    # required 1.05 m, a 2.5 m circular fillet would pass 0.66 m from the block's corner
+    # (less than the RV's danger radius); the planner's corner there is small enough for
+    # its curve to keep 1.05 m (tests/conftest.py checks every plan's path every 1 cm)
     from formats.maps import Box, Map
 
     mp = Map(name="turn", bounds=(-5.0, -10.0, 30.0, 30.0), start=(0.0, 0.0), goal=(20.0, 25.0),
              via=((20.0, 0.0),), obstacles=(Box((10.0, 13.1), (17.6, 23.8)),))
     rep = plan_report(mp, paper_mission(mp), seed=0)
     sch = rep.schedule
-    assert sch.corner_radius_m == pytest.approx(1.25, abs=1e-12)
+    assert sch.corners is not None and len(sch.corners) == len(sch.route) - 2
+    assert max(r for r, _ in sch.corners) < 2.5
+    from tests.path_check import path_clearance_m
+
+    assert path_clearance_m(sch, mp) >= rep.route_clearance_m - 1e-4
     assert sch.validation.collision_free and sch.validation.min_clearance_m >= 0.0
     _, _, _, pos = independent_positions(sch, sch.ids, rep.result.reference_vehicle)
-    pos = np.concatenate([pos, executor_nominal(sch, rep)], axis=0)
     assert (mp.distance(pos) - 0.8).min() >= -1e-6

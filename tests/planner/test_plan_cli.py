@@ -58,16 +58,38 @@ def test_bad_input_exit_2_and_nothing_written(tmp_path):
     assert "colour" in formca("plan", str(bad), cwd=tmp_path).stderr
 
 
-def test_no_path_exit_1_and_nothing_written(tmp_path):
+def test_no_path_exit_1_and_no_schedule_written(tmp_path):
+    # exit 1, one line; the schedule is not written; --plot draws the failure instead
     walled = tmp_path / "walled.yaml"
     walled.write_text(
         "name: walled\nbounds: [0, 0, 40, 20]\nstart: [5, 10]\ngoal: [35, 10]\n"
         "obstacles:\n  - box: {center: [20, 10], size: [2, 20]}\n")
-    out = formca("plan", str(walled), "-o", "w.yaml", "--plot", "w.png", "--time-limit", "0.2",
-                 cwd=tmp_path)
-    assert out.returncode == 1, out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
-    assert not (tmp_path / "w.yaml").exists() and not (tmp_path / "w.png").exists()
+    for plot in ((), ("--plot", "w.png")):
+        out = formca("plan", str(walled), "-o", "w.yaml", *plot, "--time-limit", "0.2",
+                     cwd=tmp_path)
+        assert out.returncode == 1, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+        assert not (tmp_path / "w.yaml").exists()
+        assert (tmp_path / "w.png").exists() == bool(plot)
+
+
+def test_plot_of_a_failure_marks_the_narrowest_place(tmp_path):
+    # a 2.0 m gap (the route needs 2 x 1.05 m): exit 1 naming the narrowest place, and the
+    # plot marks it (red) in the gap and shows the message
+    gap = tmp_path / "gap.yaml"
+    gap.write_text(
+        "name: gap\nbounds: [0, 0, 60, 40]\nstart: [5, 20]\ngoal: [55, 20]\nobstacles:\n"
+        "  - box: {center: [30, 9.5], size: [3, 19]}\n"
+        "  - box: {center: [30, 30.5], size: [3, 19]}\n")
+    out = formca("plan", str(gap), "-o", "g.yaml", "--plot", "g.png", cwd=tmp_path)
+    assert out.returncode == 1
+    assert "the widest way keeps 1.00 m" in out.stderr and "at (2" in out.stderr
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(tmp_path / "g.png")
+    red = (img[..., 0] > 0.8) & (img[..., 1] < 0.35) & (img[..., 2] < 0.35)
+    assert red.sum() > 50                                    # the mark is drawn
+    assert "plot of the failure written to g.png" in out.stdout
 
 
 def test_passage_too_narrow_exit_1(tmp_path):

@@ -15,10 +15,9 @@ import pytest
 from formats.errors import PlanningError
 from formats.maps import Box, Circle, Map
 from formats.mission import load_mission
-from formats.roles import resolve_reference_vehicle
 from planner.api import plan_report
 from planner.collision import CollisionWorld
-from planner.scheduling import NominalSpec, sweep_schedule
+from planner.scheduling import sweep_schedule
 from planner.shapes import formation_width
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,14 +30,9 @@ def _width(seg, mission) -> float:
 
 
 def _fcl_sweep(sch, mission):
-    """An independent FCL sweep of the written schedule (rigid frame and the executor's
-    nominal positions), every 0.1 m."""
-    ids = tuple(sch.ids)
-    rv = ids.index(resolve_reference_vehicle(mission))
-    rd = np.array([mission.vehicle(i).danger_radius for i in ids])
-    world = CollisionWorld(mission.map)
-    return sweep_schedule(sch, sch.path(), world.clearance, rd, rv, mission.map.bounds, 0.1,
-                          nominal=NominalSpec.for_mission(mission, ids))
+    """An FCL sweep of the written schedule at every control step: the executor's nominal
+    motion and its closed loop."""
+    return sweep_schedule(sch, mission, CollisionWorld(mission.map).clearance, closed_loop=True)
 
 
 def test_corner_start_starts_narrower_and_expands():
@@ -56,7 +50,7 @@ def test_corner_start_starts_narrower_and_expands():
     assert last.s_start < 0.6 * sch.length_m
     assert sch.validation.collision_free
     sw = _fcl_sweep(sch, mission)
-    # collision-free: every sampled position keeps its danger radius (FCL, 0.1 m samples)
+    # collision-free: every control step keeps the danger radius (FCL)
     assert sw.ok and sw.min_clearance_m >= 0.0
     assert sw.min_clearance_m == pytest.approx(sch.validation.min_clearance_m, abs=0.02)
 

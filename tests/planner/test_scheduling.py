@@ -4,8 +4,6 @@ uses the real FCL world."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -14,11 +12,11 @@ from formats.maps import Box, Circle, Map
 from formats.mission import Formation, Mission, VehicleSpec, paper_mission, parse_edges
 from formats.schedule import dump_schedule
 from planner.scheduling import (
+    CLOSED_LOOP_MARGIN_M,
     ScheduleParams,
     analytic_clearance,
     build_schedule,
     scheduled_positions,
-    sweep_schedule,
 )
 
 STRAIGHT = np.array([[0.0, 0.0], [60.0, 0.0]])
@@ -123,35 +121,59 @@ def test_too_narrow_raises_one_line():
 
 
 def test_sweep_fixes_what_the_profile_cannot_see():
-    # a buoy outside a left turn: the lateral rays never narrow below the triangle's needs, but
-    # vehicle 3 swings into it while the formation turns; the sweep adds a window
-    route = np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 30.0]])
-    mp = Map(name="buoy", bounds=(-10.0, -20.0, 50.0, 50.0), start=(0.0, 0.0), goal=(30.0, 30.0),
-             obstacles=(Circle((34.0, -2.0), 1.0),))
-    res = build_schedule(mp, paper_mission(mp), route, analytic_clearance(mp))
-    assert res.fixes and res.fixes[0].startswith("new window")
-    (g,) = non_ref(res.schedule)
-    assert g.reason.startswith("FCL sweep: vehicle 3")
+    # a buoy beside the straight extension behind the start: at s = 0 the triangle fits, but
+    # for its first 3 m the trailing vehicle 3 (3 m behind the RV, 3 m to its right) still
+    # runs behind the start and passes within its danger radius; the lateral rays begin at
+    # s = 0 and never see the buoy, the sweep does and starts the fleet narrower
+    mp = Map(name="buoy", bounds=(-10.0, -20.0, 50.0, 20.0), start=(0.0, 0.0), goal=(40.0, 0.0),
+             obstacles=(Circle((-1.5, -4.2), 0.5),))
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT[:, :] * [40 / 60, 1], analytic_clearance(mp))
+    assert res.fixes and "vehicle 3" in res.fixes[0]
+    first = res.schedule.segments[0]
+    assert first.formation != "reference" and first.reason.startswith("FCL sweep: vehicle 3")
     assert res.schedule.validation.collision_free
     assert res.sweep.clearance.min() >= 0.0
 
 
 def test_sweep_positions_follow_the_executor_formula():
-    # position(sigma) + R(heading) @ (offset_i - offset_rv), offsets blended at route_s(sigma)
+    # the sweep's nominal rows are the executor's plan at every control step: the path point
+    # at sigma + along moved by cross along its normal, written out here; away from switches
+    # (beyond the offsets' time smoothing) the offsets are the schedule's, blended at
+    # route_s(sigma); then the closed loop, never closer than the margin to failing
+    from executor.runtime import nominal_plan
+
     mp = corridor(6.4)
-    res = build_schedule(mp, paper_mission(mp), np.array([[0.0, 0.0], [42.0, 0.0], [60.0, 18.0]]),
-                         analytic_clearance(mp))
+    mission = paper_mission(mp)
+    res = build_schedule(mp, mission, np.array([[0.0, 0.0], [42.0, 0.0], [60.0, 18.0]]),
+                         analytic_clearance(mp), ScheduleParams(corners=((2.5, 2.5),)))
     sch, path = res.schedule, res.path
-    sig = np.linspace(0.0, path.length, 333)
-    pos = scheduled_positions(sch, path, sig, 1)
-    for k in (0, 50, 150, 200, 332):
-        h = float(path.heading(sig[k]))
-        rot = np.array([[math.cos(h), -math.sin(h)], [math.sin(h), math.cos(h)]])
-        offs = sch.offsets_at(float(path.route_s(sig[k])))
-        expect = path.position(sig[k]) + (offs - offs[1]) @ rot.T
-        assert np.allclose(pos[k], expect, atol=1e-12)
-    sw = sweep_schedule(sch, path, analytic_clearance(mp), np.full(3, 0.8), 1, mp.bounds, 0.1)
-    assert np.max(np.diff(sw.sigma)) <= 0.1 + 1e-12
+    sw = res.sweep
+    plan = nominal_plan(mission, sch, float(mission.duration_s), assemble=False)
+    assert 0 < sw.closed_from < len(sw.t)
+    assert np.allclose(np.diff(sw.t[:sw.closed_from]), 1 / 60)
+    switches = np.array([path.sigma_at(g.s_start) for g in sch.segments[1:]])
+    reach = (4.0 * plan.offset_sigma_s + 1.0) * mission.reference_speed + sch.transition_m
+    checked = 0
+    for k in range(0, sw.closed_from, 97):
+        rel = plan.rel[k]
+        q = plan.sigma[k] + rel[:, 0]
+        qc = np.clip(q, 0.0, path.length)
+        h = path.heading(qc)
+        base = path.position(qc) + (q - qc)[:, None] * np.stack([np.cos(h), np.sin(h)], -1)
+        expect = base + rel[:, 1:2] * np.stack([-np.sin(h), np.cos(h)], -1)
+        assert np.allclose(sw.positions[k], expect, atol=1e-9)
+        if np.all(np.abs(plan.sigma[k] - switches) > reach):
+            offs = sch.offsets_at(float(plan.s[k]))
+            assert np.allclose(rel, offs - offs[1], atol=1e-9)
+            checked += 1
+    assert checked > 10
+    # scheduled_positions is the same definition at any sigma
+    far = [k for k in range(0, sw.closed_from, 97) if np.all(np.abs(plan.sigma[k] - switches) > reach)]
+    assert np.allclose(scheduled_positions(sch, path, plan.sigma[far], 1), sw.positions[far], atol=1e-9)
+    assert sw.closed_loop_min_clearance_m is not None
+    assert sw.closed_loop_min_clearance_m >= CLOSED_LOOP_MARGIN_M
+    assert sch.validation.closed_loop_min_clearance_m == pytest.approx(
+        sw.closed_loop_min_clearance_m, abs=1e-4)
 
 
 @pytest.mark.parametrize("gap,expect", [(10.5, "lateral-2.0"), (6.5, "lanes-3"), (3.0, "single-file")])
