@@ -1,9 +1,14 @@
-"""Benchmark the route planners: planning time and route length against the exact shortest route.
+"""Benchmark Level 1: the route planners' time and route length against the exact shortest
+route, and ``formca plan``'s whole planning time (route, corners, schedule, nominal and
+closed-loop validation) on the paper map and on generated corridor maps.
 
 The exact route is a visibility graph over the obstacles inflated by the clearance (shapely
-buffers, finely approximated) solved with scipy's Dijkstra. Prints a table; writes nothing.
+buffers, finely approximated) solved with scipy's Dijkstra. The planning times are of a
+second ``plan_report`` of each map in the same process (a warm cache: imports done, the
+first call's one-off costs paid). Prints tables; writes nothing.
 
-Run: ``.venv/bin/python bench/plan_bench.py [--map maps/maze.yaml] [--seeds 5] [--time-limit 1]``
+Run: ``.venv/bin/python bench/plan_bench.py [--map maps/maze.yaml] [--seeds 5] [--time-limit 1]
+[--corridors 40]``
 """
 
 from __future__ import annotations
@@ -92,7 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, default=1.0, help="planning budget per route [s]")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--planners", default="", help="comma-separated subset (default: all offered)")
+    ap.add_argument("--corridors", type=int, default=40,
+                    help="corridor maps for the whole-plan timing (tests/planner/corridors.py "
+                         "seeds 0..N-1; 0: skip)")
     args = ap.parse_args(argv)
+    plan_times(args.corridors)
 
     from formats.maps import load_map
     from planner.collision import CollisionWorld
@@ -126,6 +135,51 @@ def main(argv: list[str] | None = None) -> int:
               f"{statistics.median(lengths):>17.3f} {max(ratios):>11.4f} {statistics.median(ratios):>12.4f}")
         sys.stdout.flush()
     return 0
+
+
+def plan_times(n_corridors: int) -> None:
+    """Whole-plan time (planner.api.plan_report) on the paper map and corridor maps: the
+    median / p90 / max of a second plan of each map, by fleet size, with its parts."""
+    import tempfile
+
+    sys.path.insert(0, str(ROOT))
+    from formats.mission import load_mission
+    from planner.api import plan_report
+    from tests.planner.corridors import generate
+
+    def timed(mission) -> dict[str, float]:
+        plan_report(mission.map, mission)
+        return dict(plan_report(mission.map, mission).timings)
+
+    paper = load_mission(ROOT / "missions" / "paper.yaml")
+    tp = [timed(paper)["total"] for _ in range(3)]
+    print(f"plan, paper map (missions/paper.yaml): {statistics.median(tp):.3f} s median of 3 "
+          f"(warm)")
+    if n_corridors <= 0:
+        return
+    rows: dict[int, list[dict[str, float]]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(n_corridors):
+            case = generate(seed)
+            _, ms = case.write(Path(tmp) / f"c{seed}")
+            try:
+                rows.setdefault(case.n_vehicles, []).append(timed(load_mission(ms)))
+            except Exception as exc:          # a failed plan is reported, not timed
+                print(f"corridor seed {seed}: {exc}")
+    print(f"plan, corridor maps 150 x 90 m (seeds 0..{n_corridors - 1}), warm, seconds:")
+    print(f"{'vehicles':>8} {'maps':>5} {'total median':>12} {'p90':>6} {'max':>6} "
+          f"{'route median':>12} {'schedule median':>15}")
+    everything = []
+    for n in sorted(rows):
+        tt = sorted(r["total"] for r in rows[n])
+        everything += tt
+        print(f"{n:>8} {len(tt):>5} {statistics.median(tt):>12.3f} {tt[int(0.9 * (len(tt) - 1))]:>6.3f} "
+              f"{tt[-1]:>6.3f} {statistics.median(r['route'] for r in rows[n]):>12.3f} "
+              f"{statistics.median(r['schedule'] for r in rows[n]):>15.3f}")
+    everything.sort()
+    print(f"{'all':>8} {len(everything):>5} {statistics.median(everything):>12.3f} "
+          f"{everything[int(0.9 * (len(everything) - 1))]:>6.3f} {everything[-1]:>6.3f}")
+    sys.stdout.flush()
 
 
 if __name__ == "__main__":

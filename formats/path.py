@@ -25,6 +25,12 @@ DEFAULT_CORNER_RADIUS_M = 2.5
 _LINE, _ARC, _SPIRAL_IN, _SPIRAL_OUT = 0, 1, 2, 3
 
 
+def polyline_length(points) -> float:
+    """Length [m] of a (K, 2) polyline [m]."""
+    p = np.asarray(points, dtype=float)
+    return float(np.hypot(*np.diff(p, axis=0).T).sum()) if len(p) > 1 else 0.0
+
+
 def _append_row(cols: tuple[list, ...], *row) -> None:
     """Append one value to each column of ``cols`` (``len(row) == len(cols)``)."""
     for col, x in zip(cols, row):

@@ -155,7 +155,6 @@ def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, w
     large as the map allows up to what the reference formation needs at the reference speed
     (planner/corners.py)."""
     from planner.corners import choose_corners, formation_radius_m
-    from planner.route import CHECK_MARGIN_M
 
     ids = list(mission.ids)
     rv = resolve_reference_vehicle(mission)
@@ -168,7 +167,7 @@ def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, w
     fixed = [tuple(p) in waypoints for p in route]
 
     def segment_ok(a: np.ndarray, b: np.ndarray) -> bool:
-        return world.segment_clearance(a, b) >= clearance_m + CHECK_MARGIN_M
+        return world.segment_keeps(a, b, clearance_m)
 
     return choose_corners(route, mp, clearance_m, radius, segment_ok, fixed)
 

@@ -37,6 +37,9 @@ PROBE_RADIUS_M = 1e-9
 #: Bound [m] on the error of :meth:`CollisionWorld.segment_clearance` (closed form: rounding
 #: only, ~1e-12 m) kept as the margin callers add for a strict bound.
 SEGMENT_TOLERANCE_M = 1e-5
+#: A route segment is accepted when it keeps ``clearance + CHECK_MARGIN_M`` by
+#: :meth:`CollisionWorld.segment_clearance` (covers its error, SEGMENT_TOLERANCE_M).
+CHECK_MARGIN_M = 10 * SEGMENT_TOLERANCE_M
 
 
 class CollisionWorld:
@@ -132,6 +135,11 @@ class CollisionWorld:
         their AABB distance (plain Python: this runs thousands of times per route).
         """
         return self._nearest(float(a[0]), float(a[1]), float(b[0]), float(b[1]))[0]
+
+    def segment_keeps(self, a: np.ndarray, b: np.ndarray, clearance_m: float) -> bool:
+        """Whether the segment ``a``-``b`` (each (2,) [m]) keeps ``clearance_m`` [m] (plus
+        :data:`CHECK_MARGIN_M`) from every obstacle, continuously."""
+        return self.segment_clearance(a, b) >= clearance_m + CHECK_MARGIN_M
 
     def segment_nearest(self, a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """Closest approach of the segment ``a``-``b`` (each (2,) [m]) to the obstacles.

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from formats.path import DEFAULT_CORNER_RADIUS_M, RoutePath
 from formats.roles import resolve_reference_vehicle
 from formats.schedule import DEFAULT_TRANSITION_M, Schedule, Segment, Validation
 from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
-from planner.nominal import curvilinear_slots
+from planner.nominal import CONTROL_DT_S, curvilinear_slots, vehicle_starts, with_assembly
 from planner.shapes import LATERAL_STEP_M, SPACING_MARGIN_M, Shape, candidate_shapes, min_spacing_m
 
 #: Margin added to every side-wise fit and to the danger radius before/after a narrow part,
@@ -36,8 +37,12 @@ CLOSED_LOOP_MARGIN_M = 0.05
 #: reference point's arrival (the executor ends a run once the formation has settled).
 SETTLE_S = 5.0
 #: Rows of a sweep whose clearance is computed exactly first; the rows between are bounded
-#: from them by the vehicles' speed and computed only where the bound could matter.
+#: from them by the vehicles' speed and computed only where the bound could matter: below
+#: the danger radius + EXACT_BELOW_M [m] (a failure, or one of the clearances the fixes
+#: compare), or below the smallest value (so the minimum is exact)
+#: (tests/planner/test_scheduling.py::test_sweep_positions_follow_the_executor_formula).
 SWEEP_STRIDE = 8
+EXACT_BELOW_M = 0.3
 
 #: A start segment lasts at least this long [m] (a schedule segment has a positive
 #: length); the shortest trailing segment kept is as long (shorter ones join the previous).
@@ -116,6 +121,8 @@ class Sweep:
     pair_margin: np.ndarray
     pair: np.ndarray
     closed_from: int
+    #: the nominal plan the rows come from (planner.nominal.Plan)
+    plan: Any = field(default=None, compare=False, repr=False)
 
     @property
     def min_clearance_m(self) -> float:
@@ -203,12 +210,14 @@ def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: C
     fixes: list[str] = []
     fn = prescreen_fn if prescreen_fn is not None else clearance_fn
     closed = False            # the nominal motion first; the closed loop once that passes
+    nominal: Sweep | None = None
     for it in range(params.max_fixes + 1):
         sch = ctx.schedule(windows, route, Validation(True, 0.0))
-        sw = sweep_schedule(sch, mission, fn, closed_loop=closed)
+        sw = sweep_schedule(sch, mission, fn, closed_loop=closed, nominal=nominal)
+        nominal = None
         if sw.ok:
             if not closed:
-                closed = True
+                closed, nominal = True, sw        # the same schedule, now with the closed loop
                 continue
             if fn is not clearance_fn:
                 final = sweep_schedule(sch, mission, clearance_fn, closed_loop=True,
@@ -231,7 +240,8 @@ def build_schedule(mp: Map, mission: Mission, route: np.ndarray, clearance_fn: C
 
 
 def sweep_schedule(sch: Schedule, mission: Mission, clearance_fn: ClearanceFn, *,
-                   closed_loop: bool = True, prescreened: Sweep | None = None) -> Sweep:
+                   closed_loop: bool = True, prescreened: Sweep | None = None,
+                   nominal: Sweep | None = None) -> Sweep:
     """The executor's nominal motion for ``sch`` (executor.runtime.nominal_plan: curvilinear
     slots, speed profile, transitions) at every control step until :data:`SETTLE_S` after
     the reference point's arrival, and with ``closed_loop`` the assembly and the closed loop
@@ -244,6 +254,8 @@ def sweep_schedule(sch: Schedule, mission: Mission, clearance_fn: ClearanceFn, *
     prescreened : a sweep of the same schedule with another exact clearance function: its
         positions are reused and ``clearance_fn`` is evaluated only where that sweep came
         within 0.5 m of failing (the FCL cross-check of the analytic sweep).
+    nominal : a nominal-only sweep of the same schedule (``closed_loop`` False) whose rows
+        are reused: only the assembly and the closed loop are swept then.
     """
     from executor.runtime import nominal_plan
     from planner.closed_loop import fly_mission
@@ -267,17 +279,36 @@ def sweep_schedule(sch: Schedule, mission: Mission, clearance_fn: ClearanceFn, *
     # the nominal motion alone is checked with every vehicle on its slot from the start (so
     # a first shape that does not fit there is fixed like any other failure); the closed loop
     # flies the executor's own plan, assembly included
-    plan = nominal_plan(mission, sch, float(mission.duration_s), assemble=closed_loop)
-    k_end = min(len(plan.t), int(np.searchsorted(plan.t, plan.t_assembled + plan.t_arrive + SETTLE_S)) + 1)
+    step = 1.5 * vmax * _grid_step(nominal.plan if nominal is not None else None)
+    thr = float(rd.max()) + EXACT_BELOW_M
+    if nominal is None:
+        plan = nominal_plan(mission, sch, float(mission.duration_s), assemble=closed_loop)
+        k_end = _end_row(plan)
+        rows = [plan.ref_p[:k_end, None, :] + plan.slot[:k_end]]
+        clrs = [_row_clearance(rows[0], clearance_fn, mission.map.bounds, step, thr)]
+    else:
+        # the nominal rows already swept, shifted by the assembly phase (when there is one),
+        # which is swept here
+        base = nominal.plan
+        starts = vehicle_starts(mission, tuple(ids))
+        plan = base if starts is None else with_assembly(
+            base, starts, ids.index(resolve_reference_vehicle(mission)), _grid_step(base),
+            max_accel=np.array([v.max_accel for v in mission.vehicles]),
+            max_speed=np.array([v.max_speed for v in mission.vehicles]))
+        m = int(round(plan.t_assembled / _grid_step(base))) if plan.t_assembled > 0 else 0
+        k_end = min(len(plan.t), m + nominal.closed_from)
+        head = plan.ref_p[:m, None, :] + plan.slot[:m]
+        rows = [np.concatenate([head, nominal.positions[:k_end - m]], axis=0)]
+        done = nominal.clearance[:k_end - m] + rd[None, :]
+        clrs = [np.concatenate([_row_clearance(head, clearance_fn, mission.map.bounds, step, thr),
+                                done], axis=0) if m else done]
     t = plan.t[:k_end]
     s_rv = plan.s[:k_end]
-    rows = [plan.ref_p[:k_end, None, :] + plan.slot[:k_end]]
     if closed_loop:
         rows.append(fly_mission(mission, sch, plan, steps=k_end).p)
+        clrs.append(_row_clearance(rows[1], clearance_fn, mission.map.bounds, step, thr))
     pos = np.concatenate(rows, axis=0)
-    dt = float(plan.t[1] - plan.t[0]) if len(plan.t) > 1 else 1.0
-    clr = np.concatenate([_row_clearance(p, clearance_fn, mission.map.bounds, 1.5 * vmax * dt,
-                                         float(rd.max()) + 1.0) for p in rows], axis=0) - rd[None, :]
+    clr = np.concatenate(clrs, axis=0) - rd[None, :]
     need = np.maximum(rd[:, None] + r[None, :], rd[None, :] + r[:, None])
     n = len(ids)
     if n > 1:
@@ -295,7 +326,20 @@ def sweep_schedule(sch: Schedule, mission: Mission, clearance_fn: ClearanceFn, *
         pair[k_end:] -= CLOSED_LOOP_MARGIN_M
     return Sweep(t=np.concatenate([t] * len(rows)), s=np.concatenate([s_rv] * len(rows)),
                  positions=pos, clearance=clr, pair_margin=pair, pair=who,
-                 closed_from=closed_from if closed_loop else len(pos))
+                 closed_from=closed_from if closed_loop else len(pos), plan=plan)
+
+
+def _grid_step(plan: Any) -> float:
+    """The control period [s] of a nominal plan (the executor's default without one)."""
+    if plan is None or len(plan.t) < 2:
+        return CONTROL_DT_S
+    return float(plan.t[1] - plan.t[0])
+
+
+def _end_row(plan: Any) -> int:
+    """Rows of ``plan`` a sweep covers: until :data:`SETTLE_S` after the reference point's
+    arrival."""
+    return min(len(plan.t), int(np.searchsorted(plan.t, plan.t_assembled + plan.t_arrive + SETTLE_S)) + 1)
 
 
 def _bound_distance(pts: np.ndarray, bounds: Sequence[float]) -> np.ndarray:

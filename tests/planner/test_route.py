@@ -14,7 +14,8 @@ import pytest
 
 from formats.errors import PlanningError
 from formats.maps import Box, Circle, Map, load_map
-from planner.route import PLANNERS, PREFERRED_LENGTH_RATIO, RouteResult, plan_route, polyline_length
+from planner.centring import PREFERRED_LENGTH_RATIO
+from planner.route import PLANNERS, RouteResult, plan_route, polyline_length
 
 ROOT = Path(__file__).resolve().parents[2]
 MAZE = ROOT / "maps" / "maze.yaml"

@@ -16,8 +16,9 @@ from formats.errors import PlanningError
 from formats.maps import Box, Map, load_map
 from formats.mission import Mission, load_mission
 from planner.api import preferred_clearance_m, route_clearance_m
+from planner.centring import PREFERRED_LENGTH_RATIO
 from planner.collision import CollisionWorld
-from planner.route import PREFERRED_LENGTH_RATIO, plan_route, polyline_length
+from planner.route import plan_route, polyline_length
 from tests.planner.corridors import generate, passable
 
 ROOT = Path(__file__).resolve().parents[2]
