@@ -35,11 +35,13 @@ MISSION = {
 }
 SCHEDULE = {
     "map": "fz", "map_sha256": "0" * 64, "route": [[0, 0], [10, 0], [10, 10]], "length_m": 20.0,
+    "corners": [[2.5, 2.5]],
     "segments": [{"s_start": 0.0, "s_end": 8.0, "formation": "reference",
                   "offsets": {1: [0, 0], 2: [-3, 3]}},
                  {"s_start": 8.0, "s_end": 20.0, "formation": "single-file",
                   "offsets": {1: [0, 0], 2: [-2, 0]}, "reason": "narrow"}],
-    "validation": {"collision_free": True, "min_clearance_m": 0.4},
+    "validation": {"collision_free": True, "min_clearance_m": 0.4,
+                   "closed_loop_min_clearance_m": 0.35},
 }
 
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),

@@ -99,3 +99,98 @@ def test_schedule_gaps_rejected(tmp_path):
     (tmp_path / "b.yaml").write_text(text)
     with pytest.raises(InputError, match=r"segments\[2\].s_start: segments must follow without gaps"):
         load_schedule(tmp_path / "b.yaml")
+
+
+# ------------------------------------------------------------------ spiral corners, extension
+
+def test_spiral_corners_are_continuous_to_the_second_derivative():
+    # clothoid-arc-clothoid at every Table V corner: unit speed in sigma, heading the integral
+    # of the curvature, curvature continuous (steps of at most its rate x the sample
+    # spacing), and the curve leaves each leg at the tangent length the formula gives
+    p = RoutePath.build(TABLE_V, 2.5, [(5.0, 5.0), (5.0, 5.0), (2.0, 2.0), (4.0, 4.0)])
+    sig = np.linspace(0, p.length, 200001)
+    h = sig[1] - sig[0]
+    pts = p.position(sig)
+    assert np.abs(np.linalg.norm(np.diff(pts, axis=0), axis=1) / h - 1.0).max() < 1e-6
+    k = p.curvature(sig)
+    dh = np.diff(np.unwrap(p.heading(sig))) / h
+    assert np.abs(dh - 0.5 * (k[1:] + k[:-1])).max() < 1e-4
+    assert np.abs(np.diff(k)).max() <= np.abs(p.curvature_rate(sig)).max() * h * 1.001 + 1e-12
+    # the corners built: the radii asked for; a spiral no longer than deflection x radius
+    # (the 11 deg corner at (22, 45): 0.19 rad x 5 m = 0.96 m)
+    d = np.diff(np.array(TABLE_V, float), axis=0)
+    hd = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * np.diff(hd))))
+    assert [r for r, _ in p.corners] == [5.0, 5.0, 2.0, 4.0]
+    assert [q for _, q in p.corners] == pytest.approx(np.minimum([5.0, 5.0, 2.0, 4.0],
+                                                                 turn * [5.0, 5.0, 2.0, 4.0]))
+    # the corner at (81, 80) (90 deg): its curve starts and ends on the two legs
+    a, b = p.corner_sigma(3)
+    start, end = p.position(np.array([a, b]))
+    assert abs(start[1] - 80.0) < 1e-9 and abs(end[0] - 81.0) < 1e-9
+    from formats.path import corner_tangent_m
+
+    T = corner_tangent_m(2.0, 2.0, math.pi / 2)
+    assert start[0] == pytest.approx(81.0 - T, abs=1e-9) and end[1] == pytest.approx(80.0 - T, abs=1e-9)
+
+
+def test_a_corner_without_spirals_is_the_circular_fillet():
+    # corners (r, 0) are the fillets of corner_radius_m: the same path to rounding
+    a = RoutePath.build(TABLE_V, 2.5)
+    b = RoutePath.build(TABLE_V, 1.0, [(2.5, 0.0)] * 4)
+    sig = np.linspace(0, a.length, 5001)
+    assert b.length == pytest.approx(a.length, abs=1e-9)
+    assert np.abs(a.position(sig) - b.position(sig)).max() < 1e-9
+
+
+def test_the_path_continues_straight_beyond_its_ends():
+    p = RoutePath.build([(0, 0), (10, 0), (10, 10)], 0.0, [(2.0, 2.0)])
+    pos, h, k = p.extended(np.array([-3.0, p.length + 4.0]))
+    assert np.allclose(pos, [[-3.0, 0.0], [10.0, 14.0]], atol=1e-9)
+    assert np.allclose(h, [0.0, math.pi / 2]) and np.all(k == 0.0)
+
+
+def test_schedule_corners_and_closed_loop_clearance_round_trip(tmp_path):
+    sch = make_schedule()
+    sch2 = Schedule(sch.map_name, sch.map_sha256, ((0.0, 0.0), (15.0, 0.0), (15.0, 15.0)), 30.0,
+                    sch.segments, Validation(True, 0.5, 0.42), corners=((3.0, 3.0),))
+    f = tmp_path / "s.yaml"
+    dump_schedule(sch2, f)
+    back = load_schedule(f)
+    assert back.corners == ((3.0, 3.0),)
+    assert back.validation.closed_loop_min_clearance_m == pytest.approx(0.42)
+    assert dump_schedule(back) == dump_schedule(sch2)
+    # a schedule without the new keys loads as before: circular fillets, no closed-loop figure
+    old = tmp_path / "old.yaml"
+    dump_schedule(make_schedule(), old)
+    text = old.read_text()
+    assert "corners" not in text and "closed_loop" not in text
+    assert load_schedule(old).corners is None
+    assert load_schedule(old).validation.closed_loop_min_clearance_m is None
+    # corners must match the route's interior points
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f.read_text().replace("corners:\n- [3.0, 3.0]", "corners:\n- [3.0, 3.0]\n- [1, 1]"))
+    with pytest.raises(InputError, match=r"corners: must list one \[radius_m, spiral_m\] per interior route point"):
+        load_schedule(bad)
+
+
+def test_lane_merges_blend_along_first_and_squeezes_together():
+    # two lanes merging into single file: blended together, vehicle 3 would pass 1.0 m from
+    # vehicle 2 (half its distance in both shapes); along first, then cross, keeps 2 m. The
+    # paper triangle's squeeze to single file dips to 0.95 of its distances: blended together
+    from formats.schedule import blend_orders
+
+    lanes = np.array([[0, 0], [-2, 0], [0, -2], [-2, -2]], float)
+    file_ = np.array([[0, 0], [-2, 0], [-4, 0], [-6, 0]], float)
+    assert blend_orders(np.stack([lanes, file_, lanes])) == (0, 1, 2)
+    tri = np.array([[0, 0], [-3, 3], [-3, -3]], float)
+    one = np.array([[0, 0], [-2, 0], [-4, 0]], float)
+    assert blend_orders(np.stack([tri, one, tri])) == (0, 0, 0)
+    seg = (Segment(0, 10, "lanes-2", dict(enumerate(map(tuple, lanes), 1))),
+           Segment(10, 30, "single-file", dict(enumerate(map(tuple, file_), 1)), "narrow"))
+    sch = Schedule("t", "", ((0.0, 0.0), (30.0, 0.0)), 30.0, seg, Validation(True, 0.5),
+                   transition_m=6.0)
+    o = sch.offsets_at(np.linspace(10.0, 16.0, 61))
+    d = np.hypot(*(o[:, 2] - o[:, 1]).T)
+    assert d.min() >= 2.0 - 1e-9
+    assert o[30, 2, 1] == pytest.approx(-2.0) and o[30, 2, 0] == pytest.approx(-4.0)   # half way
