@@ -170,7 +170,8 @@ def test_schedule_corners_and_closed_loop_clearance_round_trip(tmp_path):
     # corners must match the route's interior points
     bad = tmp_path / "bad.yaml"
     bad.write_text(f.read_text().replace("corners:\n- [3.0, 3.0]", "corners:\n- [3.0, 3.0]\n- [1, 1]"))
-    with pytest.raises(InputError, match=r"corners: must list one \[radius_m, spiral_m\] per interior route point"):
+    with pytest.raises(InputError, match=r"corners: must list one \[radius_m, spiral_m\] per "
+                                         r"interior route point"):
         load_schedule(bad)
 
 
