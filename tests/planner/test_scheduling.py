@@ -259,3 +259,18 @@ def test_close_passages_with_different_sides_are_chained():
     assert right.s_start + sch.transition_m + 0.8 <= 45.0
     assert sch.validation.collision_free and res.sweep.pair_margin.min() >= 0.0
     assert left.offsets == {1: (0.0, 2.0), 2: (0.0, 0.0), 3: (-2.0, 0.0)}
+
+
+def test_the_closed_loop_margin_repairs_what_the_nominal_passed():
+    # the buoy beside the start extension again, placed so that the trailing vehicle's nominal
+    # path passes 0.02 m beyond its danger radius: the nominal check passes, the closed loop
+    # (which must keep CLOSED_LOOP_MARGIN_M = 0.05 m) does not, and is repaired (the fleet
+    # starts narrower); the result keeps the margin in the closed loop
+    r = 0.5
+    mp = Map(name="buoy2", bounds=(-10.0, -20.0, 50.0, 20.0), start=(0.0, 0.0), goal=(40.0, 0.0),
+             obstacles=(Circle((-1.5, -3.0 - 0.8 - 0.02 - r), r),))
+    res = build_schedule(mp, paper_mission(mp), STRAIGHT * [40 / 60, 1], analytic_clearance(mp))
+    assert any("closed loop" in f for f in res.fixes), res.fixes
+    assert res.schedule.segments[0].formation != "reference"
+    v = res.schedule.validation
+    assert v.collision_free and v.closed_loop_min_clearance_m >= CLOSED_LOOP_MARGIN_M
