@@ -145,9 +145,9 @@ _DISTANCE_CHUNK = 4096
 
 def _polygons_signed_distance(a: np.ndarray, b: np.ndarray, starts: np.ndarray,
                               q: np.ndarray) -> np.ndarray:
-    """(M, P) signed distances from points ``q`` (M, 2) to every polygon whose edges a..b
-    (E, 2) start at ``starts`` (P,): the arithmetic of :func:`_polygon_signed_distance`, for
-    all polygons at once."""
+    """(M, P) exact signed distances (< 0 inside) from points ``q`` (M, 2) to every polygon
+    whose edges a..b (E, 2) start at ``starts`` (P,): the nearest edge, and inside by the
+    even-odd rule."""
     ab = b - a
     ap = q[:, None, :] - a[None, :, :]
     denom = np.maximum((ab * ab).sum(-1), 1e-300)
@@ -166,26 +166,9 @@ def _polygons_signed_distance(a: np.ndarray, b: np.ndarray, starts: np.ndarray,
 
 def _polygon_signed_distance(v: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Exact signed distance from points (..., 2) to the polygon with vertices (K, 2)."""
-    shape = p.shape[:-1]
     q = p.reshape(-1, 2)
-    a = v
-    b = np.roll(v, -1, axis=0)
-    ab = b - a  # (K, 2)
-    ap = q[:, None, :] - a[None, :, :]  # (M, K, 2)
-    denom = np.maximum((ab * ab).sum(-1), 1e-300)
-    t = np.clip((ap * ab[None]).sum(-1) / denom, 0.0, 1.0)
-    closest = a[None] + t[..., None] * ab[None]
-    d = np.sqrt(((q[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
-    # even-odd rule for inside
-    ay, by = a[:, 1][None], b[:, 1][None]
-    ax, bx = a[:, 0][None], b[:, 0][None]
-    py, px = q[:, 1][:, None], q[:, 0][:, None]
-    cond = (ay > py) != (by > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xint = ax + (py - ay) * (bx - ax) / (by - ay)
-    crossings = (cond & (px < xint)).sum(axis=1)
-    inside = (crossings % 2) == 1
-    return np.where(inside, -d, d).reshape(shape)
+    d = _polygons_signed_distance(v, np.roll(v, -1, axis=0), np.zeros(1, int), q)[:, 0]
+    return d.reshape(p.shape[:-1])
 
 
 # --------------------------------------------------------------------------- loading

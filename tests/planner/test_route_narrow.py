@@ -20,6 +20,7 @@ from planner.centring import PREFERRED_LENGTH_RATIO
 from planner.collision import CollisionWorld
 from planner.route import plan_route, polyline_length
 from tests.planner.corridors import generate, passable
+from tests.planner.test_route import dense_min_distance
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -29,14 +30,6 @@ ROOT = Path(__file__).resolve().parents[2]
 FORMER_FAILURES = (23, 28, 29, 31, 43, 56, 116, 189)
 
 
-def dense_min_distance(mp: Map, pts: np.ndarray, spacing_m: float = 0.01) -> float:
-    """Analytic minimum obstacle distance [m] over the polyline sampled every <= spacing_m."""
-    best = math.inf
-    for a, b in zip(pts[:-1], pts[1:]):
-        n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)) + 1)
-        s = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        best = min(best, float(mp.distance(s).min()))
-    return best
 
 
 def corridor(seed: int, tmp_path: Path) -> Mission:
