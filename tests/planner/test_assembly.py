@@ -277,7 +277,7 @@ def test_simultaneous_plan_reproduces_the_documented_assembly_time():
     assert plan.t_end == T
     assert list(plan.moving) == [True, False, True, True]
     assert np.all(plan.duration[plan.moving] == T) and np.all(plan.depart == 0.0)
-    # the motion of today: slot + (1 - g(u)) (start - slot), g the quintic, u = t / T
+    # the documented all-at-once motion: slot + (1 - g(u)) (start - slot), g the quintic, u = t / T
     t = np.linspace(0.0, T, 101)
     u = t / T
     g = 10 * u ** 3 - 15 * u ** 4 + 6 * u ** 5

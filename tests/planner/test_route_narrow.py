@@ -24,10 +24,10 @@ from tests.planner.test_route import dense_min_distance
 
 ROOT = Path(__file__).resolve().parents[2]
 
-#: Corridor seeds (of 0..199) that had no route at the default budget before the raster
-#: fallback: 23 and 29 are now found by BIT*, the others by the raster.
-#: (29 failed on a 7.6 mm GJK error of the segment check instead.)
-FORMER_FAILURES = (23, 28, 29, 31, 43, 56, 116, 189)
+#: Corridor seeds (of 0..199) whose narrow passages BIT* misses at its default share on some
+#: leg (the raster finds those), with 23 and 29, which BIT* routes, and a segment passing a
+#: wall end at the clearance to the millimetre (29): the hard cases of the generator.
+NARROW_SEEDS = (23, 28, 29, 31, 43, 56, 116, 189)
 
 
 
@@ -68,7 +68,7 @@ def point_to_polyline(p: np.ndarray, pts: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------- narrow passages
 
-@pytest.mark.parametrize("seed", FORMER_FAILURES)
+@pytest.mark.parametrize("seed", NARROW_SEEDS)
 def test_corridor_seed_routes_at_the_default_budget(seed: int, tmp_path: Path) -> None:
     mission = corridor(seed, tmp_path)
     mp = mission.map
