@@ -329,7 +329,8 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
                 steps: int | None = None) -> ClosedLoop:
     """:func:`fly` for ``mission`` as ``formca execute`` flies it with Level 2 off (no UOs,
     faults or sensor noise): the mission's vehicles (rows in ``mission.ids`` order),
-    topology, RV, controller, limits and starts (vehicles without one start on their slot).
+    topology, RV, controller, limits and the starts of the vehicles that assemble (the
+    others, a vehicle that joins later included, start on their slot).
 
     plan : the nominal plan (default executor.runtime.nominal_plan(mission, schedule,
         mission.duration_s, config), what the executor flies).
@@ -347,7 +348,12 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
     if plan is None:
         plan = nominal_plan(mission, schedule, float(mission.duration_s), cfg)
     vs = mission.vehicles
-    p0 = np.array([v.start if v.start is not None else (np.nan, np.nan) for v in vs], float)
+    # vehicles that assemble start where they are; the others (a vehicle that joins later
+    # included: Level 2 handles the join) start on their slots, as in the nominal plan
+    from planner.nominal import vehicle_starts
+
+    st = vehicle_starts(mission, ids)
+    p0 = np.full((len(ids), 2), np.nan) if st is None else np.asarray(st.positions, float)
     return fly(plan, ids, mission.formation.edges, ids.index(resolve_reference_vehicle(mission)),
                gains=gains_for(mission), max_accel=np.array([v.max_accel for v in vs], float),
                max_speed=np.array([v.max_speed for v in vs], float), p0=p0,
