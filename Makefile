@@ -35,7 +35,7 @@ bench: $(STAMP)
 	$(PY) bench/level2_bench.py
 	$(PY) bench/level2_breakdown.py
 	$(PY) bench/avoidance_bench.py
-	-$(PY) bench/level2_scale_bench.py   # exits 1 while the 100-vehicle run has danger entries
+	$(PY) bench/level2_scale_bench.py   # exits 1 on a danger entry, a collision or a missed goal
 	$(PY) bench/sweep_bench.py
 
 clean:

@@ -81,7 +81,7 @@ def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random
             _, vu = est.update(t, oids[n:], u)
             v_obj = np.vstack([vv, vu])
         r = fleet_reactions(pv, 1.5, p_obj, isv, edges, mode=mode, v_objects_est=v_obj,
-                            dt=dt, v_vehicles=vv)
+                            v_vehicles=vv)
         tr.update(t, r, ids, oids)
         t1 = time.perf_counter()
         out.append(t1 - t0)

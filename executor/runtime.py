@@ -58,7 +58,8 @@ from formats.roles import resolve_reference_vehicle
 
 @dataclass(frozen=True)
 class RuntimeConfig:
-    """Rates and tolerances of the runtime (all documented in the README).
+    """Rates and tolerances of the runtime (defaults: docs/formats.md, summary keys; the world
+    model: docs/design.md).
 
     physics_hz, control_hz, log_hz : physics, control and logging rates [Hz]
         (physics_hz / control_hz and control_hz / log_hz are rounded to integers).

@@ -48,7 +48,7 @@ class SynthesisError(FormcaError):
 
 @dataclass(frozen=True)
 class SynthesisWeights:
-    """Weights of the generalised plant (documented in the README).
+    """Weights of the generalised plant (docs/design.md, "Synthesis").
 
     q : weights on [p, p', th, th', z] in the performance output [-].
     rho : weight on the H-infinity command u_K.

@@ -2,7 +2,7 @@
 representations LFR_i = (LFG_i, LFT_i), the crossing point, intra-group (Algorithm 1) and
 external (Algorithm 2) avoidance, and the merge of the vehicles' local views (Tables I-III).
 
-Readable reference functions over frozen dataclasses; tests/avoidance/test_av_tables.py
+Readable reference functions over frozen dataclasses; tests/level2/test_tables.py
 reproduces Tables I-IV with them. The runtime's paper policy computes the same reactions
 for the whole fleet at once (executor/level2/reactions.py ``fleet_reactions``; a property
 test compares the two on random scenes).

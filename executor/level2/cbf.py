@@ -96,17 +96,17 @@ __all__ = ["CbfPolicy", "barrier", "limit_rows", "solve_filter", "GAMMA", "MARGI
            "BRAKE_SHARE", "LIMIT_SIDES"]
 
 #: Barrier gain gamma [s/m^2] of dh/dt >= -gamma h^3
-#: (tests/avoidance/test_baselines_runs.py: head-on and crossing UOs kept clear).
+#: (tests/level2/test_baselines_runs.py: head-on and crossing UOs kept clear).
 GAMMA = 1.0
-#: Ds = the pair's danger bound + this [m] (tests/avoidance/test_baselines_runs.py).
+#: Ds = the pair's danger bound + this [m] (tests/level2/test_baselines_runs.py).
 MARGIN_M = 0.10
 #: Braking deceleration the barrier counts on, a fraction of max_accel
-#: (tests/avoidance/test_baselines_runs.py: 0 danger entries against the slow UOs).
+#: (tests/level2/test_baselines_runs.py: 0 danger entries against the slow UOs).
 BRAKE_SHARE = 0.5
 #: Sides of the inscribed polygon that stands for |u| <= max_accel (16: 1.9 % lost at worst).
 LIMIT_SIDES = 16
 #: A vehicle of the slack QP counts as infeasible when its slack exceeds this [m/s^2]
-#: (DAQP's primal tolerance is 1e-6; tests/avoidance/test_baselines_unit.py).
+#: (DAQP's primal tolerance is 1e-6; tests/level2/test_baselines_unit.py).
 SLACK_TOL = 1e-6
 #: Cost of the slack in the slack QP, per m/s^2 (far above any row's multiplier, |u| <= 2
 #: max_accel: a feasible vehicle keeps slack 0 exactly).

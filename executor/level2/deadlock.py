@@ -6,7 +6,7 @@ obstacle's cut-off circle (braking), the barrier certificate's row n.u >= -b / d
 n. Against an object that never turns (a UO head-on, a broken-down vehicle on the route) and
 a formation controller that pulls the vehicle back onto its slot, that braking settles into
 a deadlock: the vehicle backs off in front of the object for as long as it comes (with
-``deadlock=False`` a 75 s head-on at 1 m/s, the setting of tests/avoidance/test_baselines_runs.py,
+``deadlock=False`` a 75 s head-on at 1 m/s, the setting of tests/level2/test_baselines_runs.py,
 ends 116 m behind the slot). A vehicle whose filter acts against an object on a collision course
 therefore also accelerates to starboard of its motion relative to that object (the
 collision regulations' head-on turn), ``DEADLOCK_ACCEL_FRAC`` x max_accel across the
@@ -22,7 +22,7 @@ import numpy as np
 __all__ = ["DEADLOCK_ACCEL_FRAC", "COURSE_HORIZON_S", "collision_course", "starboard_push"]
 
 #: Starboard acceleration on a collision course, a fraction of max_accel
-#: (tests/avoidance/test_baselines_runs.py: the head-on encounters end at the goal).
+#: (tests/level2/test_baselines_runs.py: the head-on encounters end at the goal).
 DEADLOCK_ACCEL_FRAC = 0.2
 #: A collision course is a closest approach inside the pair's separation within this
 #: horizon [s] (the ORCA time horizon and the predictive policy's).

@@ -27,7 +27,7 @@ against the objects' margin: the evasion does not dodge a UO into an island.
 The work is done by compiled (numba) kernels, loaded on first use: the pair search of
 executor/level2/kernels.py, the trigger and the candidate choice of
 executor/level2/evasion_kernels.py, the map's trigger in executor/level2/obstacle_kernels.py
-(tests/level2/l2_reference.py holds plain numpy definitions the tests compare with). No
+(tests/level2/reference_kernels.py holds plain numpy definitions the tests compare with). No
 PyBullet.
 """
 
@@ -49,11 +49,11 @@ EVADE_DIRS = 16
 #: a vehicle closing in on the map is threatened when its constant-velocity path comes
 #: within danger_radius + this [m] of an element over the horizon (+ EVADE_HOLD_M while it
 #: evades), half the side-step's margin SIDESTEP_MARGIN_M so a side-step does not set it
-#: off (tests/level2/test_l2_obstacle_runs.py, the canal runs)
+#: off (tests/level2/test_obstacle_runs.py, the canal runs)
 EVADE_MAP_TRIGGER_M = 0.05
 #: the levels of a vehicle with the map in play: next to a bank the free space is a few
 #: decimetres, and 0.5 max_accel held over the horizon moves a vehicle 0.75 m
-#: (tests/level2/test_l2_obstacle_runs.py, the canal mouth)
+#: (tests/level2/test_obstacle_runs.py, the canal mouth)
 EVADE_MAP_LEVELS = (1.0, 0.5, 0.25, 0.1)
 #: time samples of the candidate evaluation over (0, EVADE_HORIZON_S]: at least this many,
 #: and enough that no object moves more than EVADE_SAMPLE_STEP_M relative to the vehicle
@@ -66,7 +66,7 @@ EVADE_MAX_SAMPLES = 2000
 #: the map is known and static, an object's motion only estimated, so a candidate that
 #: keeps the objects' margin but cuts into the map's by e loses to one that keeps the map's
 #: unless that one falls short of the objects' by more than this x e
-#: (tests/level2/test_l2_obstacles_unit.py ``test_evasion_prefers_the_map_margin``)
+#: (tests/level2/test_obstacles.py ``test_evasion_prefers_the_map_margin``)
 EVADE_OBSTACLE_WEIGHT = 10.0
 
 
@@ -122,13 +122,11 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         further away are unknown to it.
     a_now : (N, 2) float [m/s^2], the vehicles' current acceleration (optional). A vehicle
         not yet evading whose current acceleration, held over the horizon, keeps the margin
-        is left to its controller: a side-step under way is not cut short (l2sim envelope:
-        margins at 20-26 m/s head-on fell from 0.16-0.44 m to the 0.10 m floor without
-        this). Among the candidates that keep the margin the one closest to it wins
-        (default: zero, i.e. the smallest). Triggering on it too (an object the vehicle
-        accelerates towards) made 70-90 of the 100-vehicle bench's vehicles evade 300-580
-        times per run (14 seeds; no entries either way): a held acceleration is too
-        pessimistic a prediction.
+        is left to its controller, so a side-step under way is not cut short
+        (tests/level2/test_evasion.py, "a side-step under way is left alone"). Among the
+        candidates that keep the margin, the one closest to it wins (default: zero, i.e. the
+        smallest). The held acceleration is not a trigger: it is too pessimistic a
+        prediction, and the 100-vehicle scale bench would evade hundreds of times per run.
     obstacles : (ObstacleField, near) or None: the map (executor/level2/obstacles.py) and its
         elements near each vehicle (``ObstacleField.near`` with a reach of at least
         ``evasion_reach``; None: none near). Elements are static objects: a trigger (the

@@ -2,8 +2,8 @@
 over the candidate pairs (``threatened``) and the candidate choice (``choose``).
 
 These kernels are the implementation, imported lazily by executor/level2/evasion.py.
-tests/level2/l2_reference.py defines the same trigger and choice in plain numpy; the tests
-compare them on random scenes (tests/level2/test_evasion.py, test_l2_obstacles_unit.py).
+tests/level2/reference_kernels.py defines the same trigger and choice in plain numpy; the tests
+compare them on random scenes (tests/level2/test_evasion.py, test_obstacles.py).
 ``choose`` stops a candidate's evaluation as soon as it can no longer beat the best one so
 far. Inputs: float64 / int64 / bool C-contiguous arrays; no fastmath (the same inputs give
 the same bytes).

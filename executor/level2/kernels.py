@@ -3,7 +3,7 @@ the paper rule, the predictive extension, the alpha-beta update and the reaction
 
 These kernels are the implementation (2-D only, the runtime's case). They are imported
 lazily by executor/level2/reactions.py, estimation.py, events.py, zones.py and evasion.py,
-never at ``formca --help`` time. tests/avoidance/av_reference.py holds plain numpy definitions
+never at ``formca --help`` time. tests/level2/reference_reactions.py holds plain numpy definitions
 of the same quantities, which the tests compare with a stated tolerance on random scenes.
 Inputs: float64 / int64 / bool C-contiguous arrays (one compiled signature per kernel); no
 fastmath, so the same inputs give the same bytes on every run.

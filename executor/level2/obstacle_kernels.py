@@ -4,8 +4,8 @@ side-step's free distances and its choice of step, a squeeze's map deficit and t
 evasion's obstacle trigger.
 
 These kernels are the implementation, imported lazily by executor/level2/obstacles.py and
-evasion_kernels.py. tests/level2/l2_reference.py holds plain numpy definitions that
-tests/level2/test_l2_obstacles_unit.py compares with on random scenes. Inputs: float64 /
+evasion_kernels.py. tests/level2/reference_kernels.py holds plain numpy definitions that
+tests/level2/test_obstacles.py compares with on random scenes. Inputs: float64 /
 int64 / bool C-contiguous arrays; no fastmath (the same inputs give the same bytes).
 
 Element table ``E`` (M, 6), one row per element (``obstacles.ObstacleField``):

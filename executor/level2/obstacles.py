@@ -12,7 +12,7 @@ bounds as four half-planes. Elements never move and never react; a vehicle keeps
 Used by executor/level2/predictive.py (the side-step rule of ``limit_sidesteps``, whose
 kernel the policy calls through ``kernels.sidesteps_clear``; ``path_deficits`` in
 ``resolve_squeezes``) and executor/level2/evasion.py. The geometry runs in the compiled
-kernels of executor/level2/obstacle_kernels.py (tests/level2/l2_reference.py holds plain numpy
+kernels of executor/level2/obstacle_kernels.py (tests/level2/reference_kernels.py holds plain numpy
 definitions the tests compare with). Only vehicles with an element within reach pay
 anything; a map whose bounds are far from the fleet costs one bounding-box test per step.
 """
@@ -31,7 +31,7 @@ SIDESTEP_MARGIN_M = 0.10
 SIDESTEP_RAY_STEP_M = 0.05
 #: cost of a step's length against the gap it leaves unopened [m per m]: the other side of
 #: the intruder's track, which needs a longer step, wins only when it opens clearly more of
-#: the gap (tests/level2/test_l2_obstacles_unit.py ``test_sidestep_keeps_a_small_deficit``)
+#: the gap (tests/level2/test_obstacles.py ``test_sidestep_keeps_a_small_deficit``)
 SIDESTEP_LENGTH_COST = 0.2
 
 #: labels of the four bound half-planes (element label -1 - k)

@@ -76,12 +76,12 @@ __all__ = ["OrcaPolicy", "map_polygons", "TAU_STEPS", "TIME_HORIZON_S", "TIME_HO
 #: TAU = TAU_STEPS dt (one period: the velocity the controller's command gives next).
 TAU_STEPS = 1
 #: ORCA time horizon for agents [s] (the predictive policy's 3 s;
-#: tests/avoidance/test_baselines_runs.py: head-on and crossing UOs kept clear).
+#: tests/level2/test_baselines_runs.py: head-on and crossing UOs kept clear).
 TIME_HORIZON_S = 3.0
 #: ORCA time horizon for the map's obstacles [s] (braking from max_speed at max_accel takes
 #: 1.3 s for the default vehicle).
 TIME_HORIZON_OBST_S = 2.0
-#: Agent radius of a vehicle = danger_radius + this [m] (tests/avoidance/test_baselines_runs.py).
+#: Agent radius of a vehicle = danger_radius + this [m] (tests/level2/test_baselines_runs.py).
 MARGIN_M = 0.10
 #: A circle obstacle becomes its circumscribed polygon of this many sides.
 CIRCLE_SIDES = 16

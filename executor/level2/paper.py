@@ -33,7 +33,7 @@ class PaperPolicy:
             return PolicyOutput(Reactions.empty(2))
         r = fleet_reactions(fleet.p, c.alert_radius, objects.p, objects.is_vehicle, fleet.W,
                             mode="paper", object_vehicle_index=objects.vehicle,
-                            params=self.params, active=fleet.controlled, dt=c.dt,
+                            params=self.params, active=fleet.controlled,
                             v_vehicles=fleet.v, sensing_range=c.sensing_range)
         return PolicyOutput(r)
 

@@ -77,7 +77,7 @@ REACT_T_MIN_S = 0.25
 #: Squeeze resolution near the map: cost of a candidate's map deficit (how far its predicted
 #: path cuts into danger_radius + SIDESTEP_MARGIN_M of an obstacle or bound) per m^2, 10x the
 #: intruders' gap deficits (10 per m^2): the map is kept first
-#: (tests/level2/test_l2_obstacles_unit.py ``test_squeeze_keeps_off_the_wall``).
+#: (tests/level2/test_obstacles.py ``test_squeeze_keeps_off_the_wall``).
 SQUEEZE_OBSTACLE_COST = 100.0
 
 _NO_KEYS = np.zeros(0, np.int64)

@@ -99,7 +99,8 @@ _FIELDS = ("i", "j", "target", "disp", "w", "added", "target_v", "dist", "inside
 
 @dataclass(frozen=True)
 class PredictiveParams:
-    """Tuning of the predictive extension (mode="predictive"); defaults documented in README.
+    """Tuning of the predictive extension (mode="predictive"); defaults in docs/design.md,
+    "The predictive extension".
 
     horizon_s : look-ahead for the closest approach [s].
     margin : the gap aimed at is r_Vi * (1 + margin).
@@ -113,7 +114,7 @@ class PredictiveParams:
         current position, by ``retreat`` x the side-step (several intruders whose
         side-steps cancel still push i out of the squeeze). Default 0 (what the runtime's
         Level 2 scenarios are validated with, cooperative members by the paper rule); 1.5
-        measured best in tests/avoidance's 20-vehicle / 10-UO harness where members also
+        measured best in tests/level2's 20-vehicle / 10-UO harness where members also
         react predictively (0 danger entries in 60 seeds, vs 2 in 30 with 0).
     w_paper : weight of a reaction in mode="paper" (a formation edge weighs 1).
     """
@@ -194,7 +195,7 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
                     p_objects: np.ndarray, object_is_vehicle: np.ndarray,
                     existing_edges: Any = None, *, active: np.ndarray | None = None,
                     mode: str = "paper", v_objects_est: np.ndarray | None = None,
-                    dt: float | None = None, horizon_s: float | None = None,
+                    horizon_s: float | None = None,
                     object_vehicle_index: np.ndarray | None = None,
                     v_vehicles: np.ndarray | None = None,
                     sensing_range: float | np.ndarray | None = None,
@@ -212,9 +213,8 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
         indices (dst reacts to src) or an (N, N) float/bool matrix W with W[i, j] > 0 when i
         reacts to j (``Coupling.W``). None: no edges.
     active : (N,) bool, vehicles that react (controlled: not discarded, not runaway).
-    mode : "paper" (Algorithms 1/2 exactly) or "predictive" (extension, README).
+    mode : "paper" (Algorithms 1/2 exactly) or "predictive" (extension, docs/design.md).
     v_objects_est : (M, 2) float [m/s], estimated object velocities (predictive mode).
-    dt : float [s], control period (kept for the callers; the reactions do not depend on it).
     horizon_s : float [s], look-ahead; default ``params.horizon_s``.
     object_vehicle_index : (M,) int, vehicle index of each object or -1 for a UO; default:
         object k is vehicle k where ``object_is_vehicle``.

@@ -47,7 +47,7 @@ WEIGHT_BINS_PER_OCTAVE = 2
 #: The augmented certificate is recomputed at most this often [s]; in between, new reaction
 #: pairs apply as requested. Chosen when one certificate was a dense N x N eigenproblem
 #: (~100 ms at N = 500); by strongly connected components it now costs ~1 ms at N = 800
-#: for trees with local cycles (README), so this limit could be lowered (not re-validated).
+#: for trees with local cycles (docs/performance.md), so this limit could be lowered (not re-validated).
 CERT_MIN_INTERVAL_S = 0.25
 #: The steady step's reaction buffers hold at most this many reactions (vehicles x sensed
 #: objects, if fewer); a step with more is finished by Python (memory, not speed: 80 bytes
@@ -471,7 +471,7 @@ class Level2Stage:
         changes — the same topology, faults, sensed objects and policy state, no event, no
         certificate due — one compiled call (``kernels.steady_step``) and a
         :class:`SteadyStep`; otherwise the :class:`Level2Output` of :meth:`step`. Both give
-        the control stage the same inputs (tests/level2/test_l2_steady.py)."""
+        the control stage the same inputs (tests/level2/test_steady.py)."""
         return self._step(float(t), np.ascontiguousarray(p), np.ascontiguousarray(v),
                           self._all_in, uo_present, np.ascontiguousarray(uo_p), v_ref, True)
 

@@ -1,14 +1,14 @@
 """Last-resort evasion (executor/level2/evasion.py): small scenes, and the compiled
-trigger and choice against the plain definitions of l2_reference.py. No PyBullet."""
+trigger and choice against the plain definitions of reference_kernels.py. No PyBullet."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-import tests.level2.l2_reference as ref
+import tests.level2.reference_kernels as ref
 from executor.level2.evasion import EVADE_HORIZON_S, EVADE_MARGIN_M, evasion_accel
-from tests.level2.l2_reference import clearance, closest_approach
+from tests.level2.reference_kernels import clearance, closest_approach
 
 DANGER, RADIUS, UO_R, AMAX, VMAX, DT = 0.8, 0.5, 0.5, 3.0, 4.0, 1 / 60
 
@@ -56,7 +56,7 @@ def _fly(p, v, uo_p, uo_v, steps, pull=0.0):
 
 
 def test_closest_approach_matches_the_formula() -> None:
-    # the measuring tool of these tests (l2_reference.closest_approach) on known cases
+    # the measuring tool of these tests (reference_kernels.closest_approach) on known cases
     d = np.array([[4.0, 0.3], [4.0, 0.3], [-1.0, 0.0]])
     w = np.array([[-2.0, 0.0], [-2.0, 0.0], [-1.0, 0.0]])          # closing, closing, receding
     ts, dm = closest_approach(d, w, 1.0)
@@ -187,7 +187,7 @@ def test_objects_beyond_the_sensing_range_are_unknown() -> None:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_choice_matches_the_reference(seed: int) -> None:
-    """Random dense scenes (``l2_reference.evasion_scene``): the compiled trigger and
+    """Random dense scenes (``reference_kernels.evasion_scene``): the compiled trigger and
     choice against the reference's; a second call returns the same bytes."""
     args, kw = ref.evasion_scene(np.random.default_rng(seed))
     out = evasion_accel(*args, **kw)

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: (scenario, simulated seconds, sensor noise [m], least share of steady steps): UOs through
 #: a formation (squeezes, certificates, reaction events), sensor noise (the tracker), a
 #: breakdown with a UO (faults, the RV handover), 20 vehicles among 10 UOs; then the map
-#: (tests/level2/obst_harness.py): a UO past a formation beside an island, side-steps the
+#: (tests/level2/obstacle_runs.py): a UO past a formation beside an island, side-steps the
 #: island shortens (island:1.5:1, 2 in the general step's run) or blocks and holds blocked
 #: (island:2.0:2), and a canal whose banks block most side-steps and set off the evasion.
 #: The shares measured are 0.94, 0.99, 0.98, 0.99, 0.98 and 0.54 (certificates, events,
@@ -40,7 +40,7 @@ def test_steady_step_gives_the_same_bytes(stem: str, t_end: float, noise: float,
                                           tmp_path: Path,
                                           monkeypatch: pytest.MonkeyPatch) -> None:
     if ":" in stem:
-        from tests.level2.obst_harness import mission_for
+        from tests.level2.obstacle_runs import mission_for
 
         m = mission_for(stem)
     else:

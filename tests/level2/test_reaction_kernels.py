@@ -1,7 +1,7 @@
 """The compiled 2-D kernels of executor/level2/kernels.py (the pair search, the paper rule,
 the predictive extension, the alpha-beta filter, the reaction events) against the plain
-numpy definitions of tests/avoidance/av_reference.py on random scenes, on both paths of the
-pair search (every pair / grids). Values within av_reference.RTOL / ATOL (the same formulas
+numpy definitions of tests/level2/reference_reactions.py on random scenes, on both paths of the
+pair search (every pair / grids). Values within reference_reactions.RTOL / ATOL (the same formulas
 in another operation order); pairs, flags and their order exactly. Runs repeat bytes."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import tests.avoidance.av_reference as ref
+import tests.level2.reference_reactions as ref
 from executor.level2 import kernels
 from executor.level2.estimation import AlphaBetaEstimator
 from executor.level2.reactions import _FIELDS, PredictiveParams, fleet_reactions
@@ -81,7 +81,7 @@ def test_reactions_match_the_reference(seed: int, mode: str) -> None:
     n_uo = int(rng.integers(0, max(2, n // 3)))
     pv, vv, po, vo, isv = _scene(rng, n, n_uo, float(rng.uniform(3, 4 * np.sqrt(n) + 4)))
     ra = np.full(n, rng.uniform(1.0, 2.0)) if seed % 2 else rng.uniform(1.0, 2.0, n)
-    kw: dict = {"mode": mode, "v_objects_est": vo, "v_vehicles": vv, "dt": 1 / 60}
+    kw: dict = {"mode": mode, "v_objects_est": vo, "v_vehicles": vv}
     if seed % 3 == 0:
         kw["active"] = rng.random(n) < 0.8
     if seed % 4 == 1:

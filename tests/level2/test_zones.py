@@ -1,12 +1,12 @@
 """Zones (paper Fig. 2), N-fold overlap counts (Fig. 3), pairs, danger entries; the
-compiled pair search under them against the dense definitions of av_reference.py."""
+compiled pair search under them against the dense definitions of reference_reactions.py."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-import tests.avoidance.av_reference as ref
+import tests.level2.reference_reactions as ref
 from executor.level2.zones import (
     ALERT,
     DANGER,

@@ -1,5 +1,5 @@
 """Runs of Level 2 next to the map in real PyBullet (executor.runtime.run), for
-test_l2_obstacle_runs.py: a triangle passing an island with UOs from the open side, and the
+test_obstacle_runs.py: a triangle passing an island with UOs from the open side, and the
 single-file canal with a UO overtaking the column inside it.
 
 Test support only: the missions are built from tests/data/island.yaml and

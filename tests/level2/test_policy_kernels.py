@@ -1,7 +1,7 @@
 """The predictive policy's per-step prelude (executor/level2/kernels.py ``policy_prelude``:
 the cooperative objects, whether the map must be searched, the quiet-step test) and the
 evasion's cheap trigger (``evasion_any_threat``) against the numpy definitions of
-tests/avoidance/av_reference.py and tests/level2/l2_reference.py, or the full trigger, on
+tests/level2/reference_reactions.py and tests/level2/reference_kernels.py, or the full trigger, on
 random scenes: flags exactly, every outcome seen."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-import tests.avoidance.av_reference as avref
-import tests.level2.l2_reference as ref
+import tests.level2.reference_reactions as avref
+import tests.level2.reference_kernels as ref
 from executor.level2 import kernels, obstacle_kernels
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -174,7 +174,7 @@ def _squeeze_scene(rng: np.random.Generator):
 
 def test_squeeze_points_match_the_reference() -> None:
     """``kernels.squeeze_points`` (through ``predictive.resolve_squeezes``) against the numpy
-    definition of tests/level2/l2_reference.py on random scenes, with and without held
+    definition of tests/level2/reference_kernels.py on random scenes, with and without held
     squeezes and the map: the same vehicles squeezed and held, the same candidates chosen,
     the same blocked reports; displacements and velocities at RTOL."""
     from executor.level2.obstacles import ObstacleField

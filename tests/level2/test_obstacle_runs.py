@@ -1,4 +1,4 @@
-"""Level 2 next to the map, in real PyBullet through executor.runtime.run (obst_harness.py):
+"""Level 2 next to the map, in real PyBullet through executor.runtime.run (obstacle_runs.py):
 no UO and no map obstacle inside a controlled vehicle's danger area, no contact.
 
 * Island: the triangle of tests/data/island.yaml passes a round island 2.5 m from vehicle
@@ -25,7 +25,7 @@ from multiprocessing import get_context
 
 import pytest
 
-from tests.level2.obst_harness import CANAL_CASES, ISLAND_SEEDS, ISLAND_SPEEDS, MOUTH_CASES, keys, run_case
+from tests.level2.obstacle_runs import CANAL_CASES, ISLAND_SEEDS, ISLAND_SPEEDS, MOUTH_CASES, keys, run_case
 
 pytestmark = pytest.mark.scenario
 

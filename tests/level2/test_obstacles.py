@@ -1,6 +1,6 @@
 """The map in Level 2 (executor/level2/obstacles.py): the obstacle-aware side-step, squeeze and
 evasion on small scenes, the compiled kernels against the plain definitions of
-l2_reference.py, and runs on maps whose obstacles no vehicle comes near, byte-identical to
+reference_kernels.py, and runs on maps whose obstacles no vehicle comes near, byte-identical to
 Level 2 without the map. No PyBullet.
 """
 
@@ -14,7 +14,7 @@ import pytest
 
 import executor.level2.evasion as ev
 import executor.level2.obstacles as ob
-import tests.level2.l2_reference as ref
+import tests.level2.reference_kernels as ref
 from executor.level2 import obstacle_kernels
 from executor.level2.evasion import EVADE_MARGIN_M, evasion_accel
 from executor.level2.obstacles import (
@@ -25,7 +25,7 @@ from executor.level2.obstacles import (
     path_deficits,
 )
 from formats.maps import Box, Circle, Map, Polygon
-from tests.level2.l2_reference import clearance, obstacle_clearance
+from tests.level2.reference_kernels import clearance, obstacle_clearance
 
 DANGER, RADIUS, UO_R, AMAX, VMAX, DT = 0.8, 0.3, 0.5, 3.0, 4.0, 1 / 60
 GAP = 1.5 * 1.25          # alert radius x (1 + margin + hold margin): a held reaction's gap [m]
@@ -191,7 +191,7 @@ def test_sidesteps_clear_matches_the_reference(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_evasion_with_the_map_matches_the_reference(seed: int) -> None:
-    """Random dense scenes among obstacles (``l2_reference.evasion_scene`` moved into the
+    """Random dense scenes among obstacles (``reference_kernels.evasion_scene`` moved into the
     field): the evasion's compiled trigger and choice, with the map in play, against the
     reference's, the blocked info included; a second call returns the same bytes."""
     rng = np.random.default_rng(100 + seed)
