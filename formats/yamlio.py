@@ -87,6 +87,10 @@ def _make_loader():
     return Loader
 
 
+#: Largest magnitude of any number in an input file: far beyond any map [m], speed or time,
+#: and small enough that squares and norms stay finite (tests/core/test_loader_fuzz.py).
+MAX_MAGNITUDE = 1e12
+
 class _LazyLoader:
     _cls = None
 
@@ -162,6 +166,8 @@ class Node:
         v = float(v)
         if not math.isfinite(v):
             raise self.fail(f"must be finite, got {v}")
+        if abs(v) > MAX_MAGNITUDE:
+            raise self.fail(f"must be within +-{MAX_MAGNITUDE:g}, got {v:g}")
         if positive and v <= 0:
             raise self.fail(f"must be > 0, got {_fmt(v)}")
         if nonneg and v < 0:

@@ -4,8 +4,10 @@ valid object or raise InputError (one line, exit code 2) — never another excep
 from __future__ import annotations
 
 import copy
+import warnings
 from pathlib import Path
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -152,3 +154,18 @@ def test_unmutated_documents_load(tmp_path):
     assert isinstance(load_mission(tmp_path / "mission.yaml"), Mission)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(SCHEDULE))
     assert isinstance(load_schedule(tmp_path / "s.yaml"), Schedule)
+
+
+@pytest.mark.parametrize("value", [1.7e308, -1e200, 1e13])
+def test_huge_numbers_are_refused_before_any_arithmetic(tmp_path, value):
+    # a norm of such a route would overflow: the loader refuses the number itself, with the
+    # usual one-line error naming the key path, and computes nothing
+    doc = copy.deepcopy(SCHEDULE)
+    doc["route"][1][0] = value
+    p = tmp_path / "schedule.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError) as exc:
+            load_schedule(p)
+    assert str(exc.value) == f"{p}: route[1][0]: must be within +-1e+12, got {value:g}"
