@@ -101,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="corridor maps for the whole-plan timing (tests/planner/corridors.py "
                          "seeds 0..N-1; 0: skip)")
     args = ap.parse_args(argv)
+    budget_times()
     plan_times(args.corridors)
 
     from formats.maps import load_map
@@ -135,6 +136,27 @@ def main(argv: list[str] | None = None) -> int:
               f"{statistics.median(lengths):>17.3f} {max(ratios):>11.4f} {statistics.median(ratios):>12.4f}")
         sys.stdout.flush()
     return 0
+
+
+def budget_times(seeds: int = 5) -> None:
+    """Route time against its budget: the default planner on maps/maze.yaml at the default
+    1 s and at 0.25 s, and a map whose legs are straight (no OMPL call); seeds 0..N-1."""
+    from formats.maps import Circle, Map, load_map
+    from planner.route import plan_route
+
+    maze = load_map(ROOT / "maps" / "maze.yaml")
+    open_map = Map(name="open", bounds=(0.0, 0.0, 50.0, 50.0), start=(5.0, 5.0),
+                   goal=(45.0, 5.0), via=((25.0, 40.0),), obstacles=(Circle((25.0, 10.0), 3.0),))
+    print(f"route time against its budget (default planner, seeds 0..{seeds - 1}):")
+    print(f"{'case':<28} {'budget [s]':>10} {'median [s]':>10} {'max [s]':>8} {'max / budget':>12}")
+    for label, mp, budget in (("maze.yaml, default budget", maze, 1.0),
+                              ("maze.yaml, --time-limit 0.25", maze, 0.25),
+                              ("straight legs", open_map, 1.0)):
+        times = [plan_route(mp, 0.8, seed=s, time_limit_s=budget).planning_time_s
+                 for s in range(seeds)]
+        print(f"{label:<28} {budget:>10.2f} {statistics.median(times):>10.3f} {max(times):>8.3f} "
+              f"{max(times) / budget:>12.2f}")
+    sys.stdout.flush()
 
 
 def plan_times(n_corridors: int) -> None:

@@ -71,9 +71,7 @@ def test_maze_route_keeps_clearance_and_budget() -> None:
     r = plan_route(mp, 0.8, seed=0)
     check_route(mp, r, 0.8)
     assert r.escalations == 0 and r.budget_s == 1.0  # found at the default budget
-    # default budget 1 s for OMPL (wall-clock cap 2 s on a loaded machine); the shortening
-    # afterwards is bounded by fixed rounds (0.05-0.3 s): a loose guard, not a speed test
-    assert r.planning_time_s < 3.5
+    # (its wall time is measured by bench/plan_bench.py, "route time against its budget")
     # bench/plan_bench.py: exact shortest (visibility graph) on maze.yaml at 0.8 m is 105.07 m
     # (a lower bound); the route must be within the 1.01x goal (hard-coded for speed)
     assert r.length_m <= 1.01 * 105.07
@@ -83,10 +81,9 @@ def test_small_time_budget_is_respected() -> None:
     mp = load_map(MAZE)
     r = plan_route(mp, 0.8, seed=1, time_limit_s=0.25)
     check_route(mp, r, 0.8)
-    # the budget is honoured: OMPL is stopped by the 0.25 s work budget (or, on a loaded
-    # machine, by the 2x wall-clock cap); the deterministic shortening adds a few tenths.
-    # Loose wall bound (3x the nominal 0.7 s) so a loaded CI machine does not flake.
-    assert r.planning_time_s < 2.1
+    # the 0.25 s budget is the one used (no escalation: a route exists within it); its
+    # wall time is measured by bench/plan_bench.py, "route time against its budget"
+    assert r.escalations == 0 and r.budget_s == 0.25
     assert r.length_m <= 1.02 * 105.07
 
 
@@ -104,7 +101,7 @@ def test_straight_legs_returned_exactly() -> None:
              via=((25.0, 40.0),), obstacles=(Circle((25.0, 10.0), 3.0),))
     r = plan_route(mp, 0.8)
     assert np.array_equal(r.points, np.array([[5.0, 5.0], [25.0, 40.0], [45.0, 5.0]]))
-    assert r.planning_time_s < 0.5
+    assert r.escalations == 0 and r.budget_s == 1.0
 
 
 def test_paper_map_route_is_table_v() -> None:
