@@ -6,8 +6,8 @@ that is read-only). Compiling all of Level 2 takes about a minute on two cores, 
 :func:`warm` runs short built-in scenes through the production runtime — every kernel is
 then called with the argument types a real run uses — and later processes load the cache.
 ``make venv`` runs it once; ``formca warmup`` runs it by hand. :func:`is_warm` tells
-whether it has run for the installed sources (otherwise the CLI says, in one line, that
-kernels compile once).
+whether it has run for the installed sources and its cache files are still on disk
+(otherwise the CLI says, in one line, that kernels compile once).
 
 The scenes cover: Level 2 off and on; the predictive, paper, ORCA, CBF and no-avoidance
 policies; map obstacles beside the route (side-steps, squeezes, evasion against the map);
@@ -19,6 +19,7 @@ search). tests/executor/test_exec_warmup.py checks that a warmed process compile
 from __future__ import annotations
 
 import hashlib
+import json
 import importlib
 import importlib.util
 import tempfile
@@ -78,12 +79,39 @@ def stamp_path() -> Path:
     return Path(cache._cache_path) / "formca-warm.txt"
 
 
-def is_warm() -> bool:
-    """True when :func:`warm` has run for these kernel sources and this numba / Python."""
+def cache_files() -> list[Path]:
+    """The on-disk cache files of every kernel compiled so far: its index (``.nbi``) and
+    its machine code (``.nbc``, one per signature)."""
+    out: list[Path] = []
+    for _, d in kernels():
+        index = Path(d._cache._cache_file._index_path)  # numba's per-kernel cache index
+        if index.exists():
+            out.append(index)
+            out += sorted(index.parent.glob(index.stem + ".*.nbc"))
+    return out
+
+
+def signatures() -> dict[str, list[str]]:
+    """{kernel: its signatures this process compiled or loaded}, kernels used so far only."""
+    return {n: sorted(str(s) for s in d.signatures) for n, d in kernels() if d.signatures}
+
+
+def read_stamp() -> dict[str, Any] | None:
+    """What the last :func:`warm` recorded ({"digest", "files", "signatures"}), or None."""
     try:
-        return stamp_path().read_text().strip() == _digest()
-    except (OSError, AttributeError):
+        stamp = json.loads(stamp_path().read_text())
+    except (OSError, AttributeError, ValueError):
+        return None
+    return stamp if isinstance(stamp, dict) else None
+
+
+def is_warm() -> bool:
+    """True when :func:`warm` has run for these kernel sources and this numba / Python, and
+    every cache file it left is still there (a cleared cache is not warm)."""
+    stamp = read_stamp()
+    if stamp is None or stamp.get("digest") != _digest() or not stamp.get("files"):
         return False
+    return all(Path(f).is_file() for f in stamp["files"])
 
 
 def cache_misses() -> int:
@@ -144,10 +172,16 @@ def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
               FaultSpec(t=4.0, kind="link_down", link=(1, 2)),
               FaultSpec(t=6.0, kind="breakdown", vehicle=4),
               FaultSpec(t=7.0, kind="leave", vehicle=2, velocity=(0.0, -1.0)))
+    # 100 vehicles (8 m grid): 25 pairs of UOs, each pair closing on one vehicle from
+    # opposite sides at 1.5 m/s over 3-8 s (squeezes, topology changes at scale)
     rng = np.random.default_rng(0)
-    crowd = [(0.0, (float(x), float(y)), (float(vx), float(vy))) for x, y, vx, vy in
-             zip(rng.uniform(0, 60, 50), rng.uniform(-40, 40, 50), rng.uniform(-1, 1, 50),
-                 rng.uniform(-1, 1, 50))]
+    crowd = []
+    for q in range(25):
+        k, t_hit, th = int(rng.integers(0, 100)), 3.0 + 0.2 * q, float(rng.uniform(0, 2 * np.pi))
+        slot = (2.058 * (t_hit - 1.0) - 8.0 * (k // 10), 8.0 * (4.5 - k % 10))
+        for a in (th, th + np.pi + float(rng.uniform(-0.4, 0.4))):
+            d = (1.5 * np.cos(a), 1.5 * np.sin(a))
+            crowd.append((0.0, (slot[0] - d[0] * t_hit, slot[1] - d[1] * t_hit), d))
 
     out: list[tuple[str, Callable[[], tuple[Any, Any, str]]]] = [
         ("Level 2 off", lambda: (*_scene("warmup-off", 3, obstacles=walls, duration=4.0), "off")),
@@ -162,7 +196,7 @@ def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
     out.append(("faults", lambda: (*_scene("warmup-faults", 5, uos=traffic[:1], faults=faults,
                                            obstacles=walls), "on")))
     out.append(("100 vehicles, 50 UOs", lambda: (*_scene(
-        "warmup-scale", 100, rows=10, spacing=8.0, uos=crowd, duration=2.0, half=120.0), "on")))
+        "warmup-scale", 100, rows=10, spacing=8.0, uos=crowd, duration=10.0, half=120.0), "on")))
     return out
 
 
@@ -180,7 +214,9 @@ def warm(report: Callable[[str, float], None] | None = None) -> float:
             if report is not None:
                 report(label, time.perf_counter() - t0)
     try:
-        stamp_path().write_text(_digest() + "\n")
+        stamp = {"digest": _digest(), "files": [str(f) for f in cache_files()],
+                 "signatures": signatures()}
+        stamp_path().write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
     except OSError:
         pass                   # a read-only cache: every process compiles what it uses
     return time.perf_counter() - t_all

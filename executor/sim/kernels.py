@@ -20,7 +20,7 @@ Array layouts (built by the owners, documented here once):
   below this, min vehicle-UO surface gap]; ``ep_i`` (cap, 2) int64 / ``ep_d`` (cap,)
   episode buffer: (row a, row b or -1 - obstacle) and distance.
 
-The per-step kernels of the runtime's default path (``fused_step``, ``log_metrics``) take
+The per-step kernels of the runtime's default path (``control_step``, ``log_step``) take
 their many arrays packed by :func:`pack` into one buffer per dtype plus a layout table and
 take views of them inside: the dispatcher's cost per call grows with the number of array
 arguments (~0.08 us each, here; ~2 us for the 28 arrays of the fused step unpacked).
