@@ -3,9 +3,10 @@ representations LFR_i = (LFG_i, LFT_i), the crossing point, intra-group (Algorit
 external (Algorithm 2) avoidance, and the merge of the vehicles' local views (Tables I-III).
 
 Readable reference functions over frozen dataclasses; tests/level2/test_tables.py
-reproduces Tables I-IV with them. The runtime's paper policy computes the same reactions
-for the whole fleet at once (executor/level2/reactions.py ``fleet_reactions``; a property
-test compares the two on random scenes).
+reproduces Tables I-IV with them. The runtime's paper policy (executor/level2/paper.py)
+computes the same reactions for the whole fleet at once (``kernels.paper_reactions``, whose
+lines carry these line numbers); tests/level2/test_paper_policy.py compares the two on 200
+random scenes.
 """
 
 from __future__ import annotations

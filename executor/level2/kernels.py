@@ -374,10 +374,15 @@ def _pairs_grid(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray,
 @njit(cache=True)
 def paper_reactions(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, ra: np.ndarray,
                     cap: np.ndarray, act: np.ndarray, brute_max_pairs: int):
-    """Runtime form of Algorithms 1/2 (reactions.fleet_reactions, mode="paper"): every
-    object within r_Vi (``candidate_pairs`` with reach r_Vi, capped at the sensing range);
-    returns (i, j, target = p_j, disp = r_Vi unit(p_i - p_j), -x when p_i = p_j, dist)."""
+    """Algorithms 1 and 2 (executor/level2/algorithms.py) for every controlled vehicle i and
+    every object j it senses, at once (reactions.fleet_reactions, mode="paper").
+
+    Returns (i, j, target = p_j, disp = r_Vi unit(p_i - p_j), dist) of every pair with
+    |p_i p_j| <= r_Vi. The reaction holds j at p_cross: i's desired position is
+    target + disp = p_j + (p_i - p_cross). Whether T_{j->i} is new (lines 7-8 / 12-14) is
+    decided by the caller from the formation's edges."""
     zb = np.zeros(po.shape[0])
+    # lines 1-5: p_Li, p_Lj and |p_Li p_Lj| <= r_Vi, for the objects within i's sensing range
     i, j, dist = candidate_pairs(pv, po, ov, ra, zb, cap, act, brute_max_pairs)
     k = i.shape[0]
     target = np.empty((k, 2))
@@ -385,8 +390,9 @@ def paper_reactions(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, ra: np.ndarr
     for q in range(k):
         a, o = i[q], j[q]
         px, py = po[o, 0], po[o, 1]
-        target[q, 0] = px
+        target[q, 0] = px                       # lines 9-11 / 15-17: p^d_Lj follows j
         target[q, 1] = py
+        # line 6: p_cross = p_Li + r_Vi (p_Lj - p_Li) / |p_Lj - p_Li|; disp = p_Li - p_cross
         ux = pv[a, 0] - px                      # from the intruder towards i
         uy = pv[a, 1] - py
         nn = np.sqrt(ux * ux + uy * uy)

@@ -1,5 +1,18 @@
 """``avoidance: paper``: Algorithms 1 and 2 exactly as the paper states them, for the whole
-fleet each control step (executor/level2/reactions.py ``fleet_reactions``, paper mode).
+fleet each control step.
+
+Where to read what:
+
+* **The algorithms, line by line:** executor/level2/algorithms.py (``algorithm1`` for a
+  formation member, ``algorithm2`` for a UO, ``react_local`` for one vehicle's step), over
+  the paper's local formation representations.
+* **What this policy runs:** ``kernels.paper_reactions`` (executor/level2/kernels.py), the
+  same lines for every vehicle at once, annotated with their line numbers, called through
+  ``fleet_reactions(mode="paper")`` (executor/level2/reactions.py), which also marks the
+  reactions whose edge T_{j->i} is new (lines 7-8 / 12-14).
+* **That the two agree:** tests/level2/test_paper_policy.py runs both on 200 random scenes
+  and requires the same intruders, the same desired positions (1e-9 m) and the same added
+  edges. tests/level2/test_tables.py reproduces the paper's Tables I-IV with algorithms.py.
 
 Vehicle i holds every object within its alert radius at the point where the ray from i
 through the object crosses i's alert circle (p_cross); an existing reaction edge only moves
