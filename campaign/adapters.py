@@ -25,16 +25,35 @@ OPEN_WATER_END_MARGIN_M = 60.0
 # ----------------------------------------------------------------------------- missions
 
 def load_mission(path: str | Path):
-    """A validated mission from a YAML file (formats.mission.load_mission)."""
+    """A validated mission from a YAML file (formats.mission.load_mission).
+
+    Parameters
+    ----------
+    path : str or Path, the mission file (the map it names is resolved relative to it).
+
+    Returns
+    -------
+    formats.mission.Mission.
+    """
     from formats.mission import load_mission as _load
 
     return _load(path)
 
 
 def open_water_map(route_m: float, name: str = "open-water"):
-    """A map without obstacles: a straight route of ``route_m`` [m] along +x from (0, 0),
-    bounds :data:`OPEN_WATER_END_MARGIN_M` beyond both ends and
-    :data:`OPEN_WATER_HALF_WIDTH_M` to either side."""
+    """A map without obstacles: a straight route along +x from (0, 0), bounds
+    :data:`OPEN_WATER_END_MARGIN_M` beyond both ends and :data:`OPEN_WATER_HALF_WIDTH_M` to
+    either side.
+
+    Parameters
+    ----------
+    route_m : float [m], length of the route (the goal is at (route_m, 0)).
+    name : str, the map's name (default "open-water").
+
+    Returns
+    -------
+    formats.maps.Map, start (0, 0), goal (route_m, 0), no obstacles.
+    """
     from formats.maps import Map
 
     L = float(route_m)
@@ -44,7 +63,16 @@ def open_water_map(route_m: float, name: str = "open-water"):
 
 
 def default_base(route_m: float):
-    """The paper's fleet (formats.mission.paper_mission) in open water (:func:`open_water_map`)."""
+    """The paper's fleet (formats.mission.paper_mission) in open water (:func:`open_water_map`).
+
+    Parameters
+    ----------
+    route_m : float [m], length of the open-water route.
+
+    Returns
+    -------
+    formats.mission.Mission named "open-water", source "<campaign default base>".
+    """
     from formats.mission import paper_mission
 
     m = paper_mission(open_water_map(route_m))
@@ -52,7 +80,17 @@ def default_base(route_m: float):
 
 
 def with_islands(mp, islands):
-    """A copy of map ``mp`` with extra circular obstacles ``islands`` [(x, y, r), ...] [m]."""
+    """A copy of map ``mp`` with extra circular obstacles ``islands``.
+
+    Parameters
+    ----------
+    mp : formats.maps.Map, the map to extend.
+    islands : sequence of (x, y, r) [m], circle centres and radii; may be empty.
+
+    Returns
+    -------
+    formats.maps.Map named ``<mp.name>+islands``; ``mp`` itself when ``islands`` is empty.
+    """
     from formats.maps import Circle
 
     if not islands:
@@ -66,9 +104,21 @@ def build_mission(base, name: str, *, duration_s: float | None = None, uos=None,
     """The mission of one encounter: ``base`` with the encounter's name, duration, UOs,
     faults, islands and sensor noise (None keeps the base's own value).
 
-    ``uos``: [{"id", "t_spawn", "position", "velocity", "radius"}, ...];
-    ``faults``: [{"t", "kind", "vehicle"?, "velocity"?, "duration_s"?, "link"?}, ...];
-    ``islands``: [(x, y, r), ...] added to the base map as circles.
+    Parameters
+    ----------
+    base : formats.mission.Mission, the base mission.
+    name : str, the mission's name (the encounter id).
+    duration_s : float [s] or None, simulated duration.
+    uos : list of dicts or None, constant-velocity UOs replacing the base's:
+        [{"id", "t_spawn" [s], "position" [m], "velocity" [m/s], "radius" [m]}, ...].
+    faults : list of dicts or None, faults replacing the base's:
+        [{"t" [s], "kind", "vehicle"?, "velocity"? [m/s], "duration_s"? [s], "link"? (a, b)}, ...].
+    islands : sequence of (x, y, r) [m], circles added to the base map (default none).
+    sensor_noise_m : float [m] or None, sensor noise.
+
+    Returns
+    -------
+    formats.mission.Mission.
     """
     from formats.mission import FaultSpec, UOSpec, with_map
 
@@ -100,7 +150,22 @@ def build_mission(base, name: str, *, duration_s: float | None = None, uos=None,
 
 
 def with_avoidance(mission, mode: str):
-    """``mission`` with its ``avoidance:`` mode replaced (formats.mission.AVOIDANCE_MODES)."""
+    """``mission`` with its ``avoidance:`` mode replaced.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+    mode : str, one of formats.mission.AVOIDANCE_MODES.
+
+    Returns
+    -------
+    formats.mission.Mission, a copy with ``avoidance = mode``.
+
+    Raises
+    ------
+    ValueError
+        For a mode not in AVOIDANCE_MODES.
+    """
     from formats.mission import AVOIDANCE_MODES
 
     if mode not in AVOIDANCE_MODES:
@@ -109,9 +174,24 @@ def with_avoidance(mission, mode: str):
 
 
 def fleet(mission) -> dict[str, Any]:
-    """What the generators need to know about a fleet: ``ids`` (array order), ``rv`` (index of
-    the reference vehicle), ``edges`` (undirected links, sorted), ``danger`` / ``radius`` (N,)
-    [m], ``reference`` (N, 2) slots relative to the RV [m], ``v_ref`` [m/s]."""
+    """What the generators need to know about a fleet.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    dict with the keys:
+    ids : tuple of int, vehicle ids in array order.
+    rv : int, index in ``ids`` of the reference vehicle ("auto" resolved by the roles rules).
+    edges : list of (a, b) int pairs, a < b, the undirected links, sorted.
+    danger, radius : (N,) float arrays [m], danger radii and body radii.
+    max_speed : (N,) float array [m/s], speed limits.
+    reference : (N, 2) float array [m], reference slots relative to the RV (formation frame,
+        x forward, y left).
+    v_ref : float [m/s], the reference speed.
+    """
     from formats.roles import select_reference_vehicle
 
     ids = tuple(mission.ids)
@@ -131,43 +211,66 @@ def fleet(mission) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- planning
 
 def plan(mission):
-    """The geometry schedule of ``mission`` (Level 1 planner, the mission's own seed)."""
+    """The geometry schedule of ``mission`` (Level 1 planner, the mission's own seed).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    formats.schedule.Schedule.
+    """
     from executor.runtime import plan_schedule
 
     return plan_schedule(mission, int(mission.seed))
 
 
 def route_length_m(schedule) -> float:
-    """Length of the smooth reference path the RV follows nominally [m]."""
+    """Length of the smooth reference path the RV follows nominally.
+
+    Parameters
+    ----------
+    schedule : formats.schedule.Schedule.
+
+    Returns
+    -------
+    float [m], the length of ``schedule.path()``.
+    """
     return float(schedule.path().length)
 
 
 def nominal_plan(mission, schedule, duration_s: float | None = None):
-    """The nominal formation the runtime flies for ``mission`` on ``schedule``: exactly the
-    ``planner.nominal.build_plan`` call of ``executor.runtime.run`` (its RuntimeConfig
-    defaults: control period, speed ramp, per-vehicle limits), on the control grid up to
-    ``duration_s`` (default the mission's).
+    """The nominal formation the runtime flies for ``mission`` on ``schedule``
+    (``executor.runtime.nominal_plan`` with its RuntimeConfig defaults, the assembly from
+    the vehicles' starts included), on the control grid up to ``duration_s``.
 
-    Returns (plan, rv_index): plan.t (K,), plan.ref_p (K, 2), plan.slot (K, N, 2),
-    plan.heading (K,); the nominal position of vehicle row i at step k is
-    ``plan.ref_p[k] + plan.slot[k, i]``.
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+    schedule : formats.schedule.Schedule of ``mission``.
+    duration_s : float [s] or None, end of the control grid (default the mission's duration).
+
+    Returns
+    -------
+    plan : planner.nominal.Plan, plan.t (K,) [s], plan.ref_p (K, 2) [m], plan.slot (K, N, 2)
+        [m], plan.heading (K,) [rad]; the nominal position of vehicle row i at step k is
+        ``plan.ref_p[k] + plan.slot[k, i]``.
+    rv_index : int, row of the reference vehicle.
     """
-    from executor.runtime import RuntimeConfig
-    from planner.nominal import build_plan
+    from executor.runtime import nominal_plan as runtime_plan
 
-    cfg = RuntimeConfig()
-    f = fleet(mission)
-    substeps = max(1, int(round(cfg.physics_hz / cfg.control_hz)))
-    dtc = substeps / cfg.physics_hz
     duration = float(mission.duration_s if duration_s is None else duration_s)
-    p = build_plan(schedule, f["ids"], f["rv"], f["v_ref"], dtc, duration, cfg.ease_s,
-                   max_accel=np.array([v.max_accel for v in mission.vehicles], float),
-                   max_speed=f["max_speed"])
-    return p, f["rv"]
+    return runtime_plan(mission, schedule, duration), fleet(mission)["rv"]
 
 
 def control_period_s() -> float:
-    """The runtime's control period [s] (RuntimeConfig: physics_hz / round(physics / control))."""
+    """The runtime's control period (RuntimeConfig: round(physics_hz / control_hz) physics steps).
+
+    Returns
+    -------
+    float [s], round(physics_hz / control_hz) / physics_hz.
+    """
     from executor.runtime import RuntimeConfig
 
     cfg = RuntimeConfig()
@@ -175,7 +278,12 @@ def control_period_s() -> float:
 
 
 def tracking_margin_m() -> float:
-    """The planner's tracking margin beside the danger radius [m] (planner.scheduling)."""
+    """The planner's tracking margin beside the danger radius (planner.scheduling).
+
+    Returns
+    -------
+    float [m], planner.scheduling.TRACKING_MARGIN_M.
+    """
     from planner.scheduling import TRACKING_MARGIN_M
 
     return float(TRACKING_MARGIN_M)
@@ -184,7 +292,20 @@ def tracking_margin_m() -> float:
 # ----------------------------------------------------------------------------- running
 
 def run(mission, schedule, out_dir: str | Path, **kwargs):
-    """One headless production run (executor.runtime.run, no plots); returns its Summary."""
+    """One headless production run (executor.runtime.run, no plots).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+    schedule : formats.schedule.Schedule of ``mission``.
+    out_dir : str or Path, the run's output directory (created).
+    **kwargs : further keyword arguments of executor.runtime.run (``seed``, ``level2``, ...);
+        ``plots`` defaults to False.
+
+    Returns
+    -------
+    executor.runtime.Summary, also written to out_dir/summary.json.
+    """
     from executor.runtime import run as _run
 
     kwargs.setdefault("plots", False)
@@ -192,8 +313,18 @@ def run(mission, schedule, out_dir: str | Path, **kwargs):
 
 
 def rv_track_length_m(trajectory_csv: str | Path, vehicle_id: int) -> float:
-    """Length of the logged path of ``vehicle_id`` in a trajectory.csv [m] (rows of other
-    objects and a torn last line are skipped)."""
+    """Length of the logged path of ``vehicle_id`` in a trajectory.csv (rows of other
+    objects, a torn last line and non-finite positions are skipped).
+
+    Parameters
+    ----------
+    trajectory_csv : str or Path, a run's trajectory.csv (columns ``id``, ``kind``, ``x``, ``y``).
+    vehicle_id : int, id of the vehicle.
+
+    Returns
+    -------
+    float [m], the length of the polyline through its logged positions (0.0 with fewer than two).
+    """
     xs: list[float] = []
     ys: list[float] = []
     key = str(int(vehicle_id))
