@@ -59,7 +59,7 @@ class VehicleSpec:
 class Formation:
     """Reference formation: ``reference`` maps vehicle id -> (x forward, y left) [m] in the
     formation frame; ``edges`` are (src, dst) pairs meaning dst reacts to src ("a->b");
-    ``reference_vehicle`` is an id or "auto" (roles rules, executor/level2/topology.py)."""
+    ``reference_vehicle`` is an id or "auto" (roles rules, formats/roles.py)."""
 
     reference: Mapping[int, Point]
     edges: tuple[tuple[int, int], ...]
@@ -130,6 +130,21 @@ class Mission:
         return tuple(v.id for v in self.vehicles)
 
     def vehicle(self, vid: int) -> VehicleSpec:
+        """The spec of one vehicle.
+
+        Parameters
+        ----------
+        vid : int, the vehicle's id.
+
+        Returns
+        -------
+        VehicleSpec.
+
+        Raises
+        ------
+        KeyError
+            If no vehicle has id ``vid``.
+        """
         for v in self.vehicles:
             if v.id == vid:
                 return v
@@ -150,7 +165,26 @@ class Mission:
 
 
 def parse_edges(texts: list[str] | tuple[str, ...], node: Node | None = None) -> tuple[tuple[int, int], ...]:
-    """``["1<->2", "2->3"]`` -> ``((1, 2), (2, 1), (2, 3))``; "a->b": b reacts to a."""
+    """``["1<->2", "2->3"]`` -> ``((1, 2), (2, 1), (2, 3))``; "a->b": b reacts to a.
+
+    Parameters
+    ----------
+    texts : list or tuple of str, edges "a->b", "a<-b" or "a<->b" between two different ids
+        (spaces allowed).
+    node : Node of the list, so that errors name the file and key path (default None:
+        errors are ValueError).
+
+    Returns
+    -------
+    tuple of (src, dst) int pairs, in order of first appearance, each once.
+
+    Raises
+    ------
+    InputError
+        With ``node``, for an edge that does not parse or joins a vehicle to itself.
+    ValueError
+        The same, without ``node``.
+    """
     edges: list[tuple[int, int]] = []
     for k, text in enumerate(texts):
         sub = node.child(k, text) if node is not None else None
@@ -178,6 +212,15 @@ def parse_edges(texts: list[str] | tuple[str, ...], node: Node | None = None) ->
 def load_mission(path: str | Path) -> Mission:
     """Load and validate a mission file and the map it names (relative to the mission file).
 
+    Parameters
+    ----------
+    path : str or Path, the mission YAML file.
+
+    Returns
+    -------
+    Mission, its ``sha256`` the hex SHA-256 of the file's bytes; the map is checked against
+        the fleet's largest danger radius.
+
     Raises
     ------
     InputError
@@ -191,7 +234,25 @@ def load_mission(path: str | Path) -> Mission:
 
 def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
                   map_override: Map | None = None) -> Mission:
-    """Validate a parsed mission document. ``map_override`` skips loading ``map:``."""
+    """Validate a parsed mission document.
+
+    Parameters
+    ----------
+    root : Node of the document's top level; its file becomes :attr:`Mission.source`.
+    base_dir : Path the ``map:`` file name is relative to (default the current directory).
+    sha256 : str, hex digest of the file stored as :attr:`Mission.sha256` (default "").
+    map_override : Map to use instead of loading ``map:`` (default None: load it, checking
+        start, goal and via against the fleet's largest danger radius).
+
+    Returns
+    -------
+    Mission.
+
+    Raises
+    ------
+    InputError
+        For anything wrong in the mission or its map, naming the file and key path.
+    """
     keys = root.mapping(
         required=("name", "map", "vehicles", "formation"),
         optional=("duration_s", "seed", "reference_speed", "vehicle_defaults", "uos",
@@ -356,10 +417,12 @@ def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
     if kind == "link_down":
         keys = node.mapping(required=("t", "kind", "link"))
         ln = keys["link"]
-        edges = (parse_edges([ln.string()], Node([ln.value], ln.file, ln.path))
-                 if isinstance(ln.value, str) else None)
+        try:
+            edges = parse_edges([ln.string()]) if isinstance(ln.value, str) else None
+        except ValueError:
+            edges = None
         if not edges:
-            raise ln.fail("expected a link like \"1<->3\"")
+            raise ln.fail(f"expected a link like \"1<->3\", got {ln.value!r}")
         a, b = edges[0]
         for v in (a, b):
             if v not in ids:
@@ -392,8 +455,18 @@ PAPER_TOPOLOGY: tuple[str, ...] = ("1<->2", "2<->3", "1<->3")
 
 
 def paper_mission(mp: Map) -> Mission:
-    """The paper's 3-vehicle fleet and formation on map ``mp`` (used by ``formca plan`` when
-    no ``--mission`` is given). Must equal ``missions/paper.yaml`` (a test checks it)."""
+    """The paper's 3-vehicle fleet and formation on a map (used by ``formca plan`` when
+    no ``--mission`` is given). Must equal ``missions/paper.yaml`` (a test checks it).
+
+    Parameters
+    ----------
+    mp : Map to fly on.
+
+    Returns
+    -------
+    Mission with the default vehicles 1, 2, 3, :data:`PAPER_REFERENCE` and
+        :data:`PAPER_TOPOLOGY`, RV 2.
+    """
     return Mission(
         name="paper", map=mp,
         vehicles=tuple(VehicleSpec(id=i) for i in (1, 2, 3)),
@@ -404,5 +477,15 @@ def paper_mission(mp: Map) -> Mission:
 
 
 def with_map(m: Mission, mp: Map) -> Mission:
-    """A copy of ``m`` on another map."""
+    """A copy of a mission on another map.
+
+    Parameters
+    ----------
+    m : Mission to copy.
+    mp : Map to put it on (its ``source`` becomes :attr:`Mission.map_path`).
+
+    Returns
+    -------
+    Mission.
+    """
     return replace(m, map=mp, map_path=mp.source)

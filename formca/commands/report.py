@@ -13,19 +13,38 @@ from formats.errors import EXIT_OK
 
 HELP = ("Write DIR/report.md and its figures from DIR/results.parquet (a `formca sweep` "
         "output): per method and encounter class the runs, P(danger entry) and P(fleet "
-        "collision) with 95 %% Wilson intervals, minimum gaps, formation errors, time to goal, "
+        "collision) with 95 % Wilson intervals, minimum gaps, formation errors, time to goal, "
         "extra path length; figures of P(danger entry) against UO speed, minimum-gap "
         "histograms and the Imazu pass/fail grid. Exit 0, or 2 when DIR holds no results.")
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register the ``report`` sub-command."""
+    """Register the ``report`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : the ``add_subparsers()`` action of the ``formca`` parser.
+    """
     p = subparsers.add_parser("report", help="write the report of a sweep directory", description=HELP)
     p.add_argument("dir", metavar="DIR", help="a `formca sweep --out` directory")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Write the report; returns the exit code."""
+    """Write the report and print its path.
+
+    Parameters
+    ----------
+    args : argparse.Namespace of the ``report`` sub-command (``dir``).
+
+    Returns
+    -------
+    int, the exit code: 0.
+
+    Raises
+    ------
+    InputError
+        When DIR holds no results.parquet (exit 2).
+    """
     from campaign.report import write_report
 
     path = write_report(args.dir)
