@@ -110,11 +110,25 @@ class BaseContext:
     duration_s: float
 
     def nominal(self, k: int) -> np.ndarray:
-        """(N, 2) nominal vehicle positions at control step ``k`` [m]."""
+        """Nominal vehicle positions at control step ``k``.
+
+        Parameters
+        ----------
+        k : int, index on the control grid, 0 <= k < K.
+
+        Returns
+        -------
+        (N, 2) float array [m], rows in ``fleet["ids"]`` order.
+        """
         return self.plan.ref_p[k][None, :] + self.plan.slot[k]
 
     def nominal_all(self) -> np.ndarray:
-        """(K, N, 2) nominal vehicle positions on the whole grid [m]."""
+        """Nominal vehicle positions on the whole grid.
+
+        Returns
+        -------
+        (K, N, 2) float array [m], step k, vehicle row i.
+        """
         return self.plan.ref_p[:, None, :] + self.plan.slot
 
 
@@ -127,6 +141,16 @@ class BaseContexts:
         self._by_duration: dict[float, BaseContext] = {}
 
     def get(self, duration_s: float) -> BaseContext:
+        """The context of the base flown for ``duration_s`` (planned on the first request).
+
+        Parameters
+        ----------
+        duration_s : float [s], simulated duration.
+
+        Returns
+        -------
+        BaseContext, its mission the base with that duration.
+        """
         from dataclasses import replace
 
         from campaign import adapters
@@ -149,11 +173,27 @@ def description(encounter: str, generator: str, klass: str, base: str, *, durati
                 params: dict | None = None) -> dict:
     """An encounter description (JSON-serialisable).
 
-    encounter : stable id (``imazu-05``, ``random-s1-00007``, ``mission-<stem>``);
-    generator : imazu | random | missions; klass : head-on | crossing | overtaking | multi |
-    none | mission; base : key of the base mission (``base`` or the encounter id of a mission
-    file); duration_s, uos, faults, sensor_noise_m : what replaces the base's (None keeps it);
-    islands : [[x, y, r], ...] circles added to the base map; params : the ``p_*`` columns.
+    Parameters
+    ----------
+    encounter : str, stable id (``imazu-05``, ``random-s1-00007``, ``mission-<stem>``).
+    generator : str, imazu | random | missions.
+    klass : str, head-on | crossing | overtaking | multi | none | mission.
+    base : str, key of the base mission (``base`` or the encounter id of a mission file).
+    duration_s, uos, faults, sensor_noise_m : what replaces the base's (None keeps it):
+        duration [s], UO and fault dicts (campaign.adapters.build_mission), noise [m].
+    islands : sequence of (x, y, r) [m], circles added to the base map (default none).
+    params : dict or None, values of the ``p_*`` columns (:data:`PARAM_COLUMNS`; the others None).
+
+    Returns
+    -------
+    dict with the keys "encounter", "generator", "class", "base", "duration_s", "uos",
+    "faults", "islands" ([[x, y, r], ...] floats), "sensor_noise_m" and "params" (every
+    column of :data:`PARAM_COLUMNS`).
+
+    Raises
+    ------
+    ValueError
+        For a ``params`` key that is not in :data:`PARAM_COLUMNS`.
     """
     p = {c: None for c in PARAM_COLUMNS}
     p.update(params or {})
@@ -167,7 +207,17 @@ def description(encounter: str, generator: str, klass: str, base: str, *, durati
 
 
 def mission_from_description(desc: dict, bases: dict) -> Any:
-    """Build the encounter's formats.mission.Mission from its description and the bases."""
+    """Build the encounter's formats.mission.Mission from its description and the bases.
+
+    Parameters
+    ----------
+    desc : dict, an encounter description (:func:`description`).
+    bases : dict, base missions by key (:func:`expand`).
+
+    Returns
+    -------
+    formats.mission.Mission named after the encounter.
+    """
     from campaign import adapters
 
     return adapters.build_mission(bases[desc["base"]], desc["encounter"],
@@ -184,7 +234,19 @@ def exposed_member(ctx: BaseContext, t_ca: float, course_deg: float, speed: floa
     the target comes from, i.e. with the largest projection of its nominal position (relative
     to the RV, at the step nearest ``t_ca``) onto the direction the target approaches from
     (minus its velocity relative to the nominal reference point). Ties within 1 mm: the RV,
-    then the lower id. A target without relative motion is aimed at the RV."""
+    then the lower id. A target without relative motion is aimed at the RV.
+
+    Parameters
+    ----------
+    ctx : BaseContext, the base's nominal plan.
+    t_ca : float [s], closest-approach time (the step nearest it, clipped to the grid).
+    course_deg : float [deg], target course, clockwise, relative to the nominal heading there.
+    speed : float [m/s], target speed.
+
+    Returns
+    -------
+    int, row of the member in ``ctx.fleet["ids"]``.
+    """
     K = len(ctx.plan.t)
     k = min(max(int(round(float(t_ca) / ctx.dt)), 0), K - 1)
     theta = float(ctx.plan.heading[k]) - math.radians(float(course_deg))
@@ -204,12 +266,23 @@ def exposed_member(ctx: BaseContext, t_ca: float, course_deg: float, speed: floa
 def aim(ctx: BaseContext, member: int, t_ca: float, course_deg: float, speed: float,
         lead_s: float) -> tuple[dict, float]:
     """A constant-velocity target through the nominal position of vehicle row ``member`` at
-    the control step nearest ``t_ca``.
+    the control step nearest ``t_ca``: it appears ``lead_s`` before that step (at t = 0 if
+    that is earlier) and passes through the aim point at that step's time (t_exact).
 
-    Returns (uo, t_exact): uo = {"t_spawn", "position", "velocity"} (no id / radius yet);
-    t_exact = that control step's time [s]. The target moves at ``speed`` [m/s] on the course
-    ``course_deg`` (clockwise, relative to the nominal frame heading at that step), appears
-    ``lead_s`` before (at t = 0 if that is earlier) and passes through the aim point at t_exact.
+    Parameters
+    ----------
+    ctx : BaseContext, the base's nominal plan.
+    member : int, row of the vehicle aimed at.
+    t_ca : float [s], closest-approach time (the step nearest it, clipped to the grid).
+    course_deg : float [deg], target course, clockwise, relative to the nominal frame heading
+        at that step.
+    speed : float [m/s], target speed.
+    lead_s : float [s], time from the target's appearance to the aim point.
+
+    Returns
+    -------
+    uo : dict {"t_spawn" [s], "position" [x, y] [m], "velocity" [vx, vy] [m/s]} (no id / radius yet).
+    t_exact : float [s], that control step's time.
     """
     K = len(ctx.plan.t)
     k = min(max(int(round(float(t_ca) / ctx.dt)), 0), K - 1)
@@ -224,8 +297,18 @@ def aim(ctx: BaseContext, member: int, t_ca: float, course_deg: float, speed: fl
 
 
 def uo_positions(uo: dict, t: np.ndarray) -> np.ndarray:
-    """(T, 2) positions of a constant-velocity target at times ``t`` (its spawn point before
-    ``t_spawn``, as executor.level2.uos.UOSet reports) [m]."""
+    """Positions of a constant-velocity target at times ``t`` (its spawn point before
+    ``t_spawn``, as executor.level2.uos.UOSet reports).
+
+    Parameters
+    ----------
+    uo : dict with "t_spawn" [s], "position" [m] and "velocity" [m/s].
+    t : (T,) float array [s], times.
+
+    Returns
+    -------
+    (T, 2) float array [m].
+    """
     tau = np.maximum(np.asarray(t, float) - uo["t_spawn"], 0.0)
     p0, v = np.asarray(uo["position"], float), np.asarray(uo["velocity"], float)
     return p0[None, :] + v[None, :] * tau[:, None]
@@ -233,7 +316,20 @@ def uo_positions(uo: dict, t: np.ndarray) -> np.ndarray:
 
 def min_gap_to_map(uo: dict, mp, t_end: float, step_m: float = 0.2) -> float:
     """Smallest surface gap between a target and the map's obstacles from its spawn to
-    ``t_end`` (path sampled every ``step_m`` [m]; inf without obstacles) [m]."""
+    ``t_end``.
+
+    Parameters
+    ----------
+    uo : dict with "t_spawn" [s], "position" [m], "velocity" [m/s] and "radius" [m].
+    mp : formats.maps.Map.
+    t_end : float [s], end of the checked interval.
+    step_m : float [m], sampling step along the path (default 0.2).
+
+    Returns
+    -------
+    float [m], the map's signed distance minus the target's radius (negative: overlap); inf
+    without obstacles.
+    """
     if not mp.obstacles:
         return math.inf
     speed = float(np.hypot(*uo["velocity"]))
@@ -244,14 +340,34 @@ def min_gap_to_map(uo: dict, mp, t_end: float, step_m: float = 0.2) -> float:
 
 
 def spawn_gap(ctx: BaseContext, uo: dict) -> float:
-    """Smallest gap between a target at its spawn and the nominal vehicles' danger discs [m]."""
+    """Smallest gap between a target at its spawn and the nominal vehicles' danger discs
+    (at the control step nearest ``t_spawn``).
+
+    Parameters
+    ----------
+    ctx : BaseContext, the base's nominal plan.
+    uo : dict with "t_spawn" [s], "position" [m] and "radius" [m].
+
+    Returns
+    -------
+    float [m], negative when the target overlaps a danger disc.
+    """
     k = min(max(int(round(uo["t_spawn"] / ctx.dt)), 0), len(ctx.plan.t) - 1)
     d = np.hypot(*(ctx.nominal(k) - np.asarray(uo["position"], float)[None, :]).T)
     return float(np.min(d - ctx.fleet["danger"])) - uo["radius"]
 
 
 def uo_id_base(fleet: dict) -> int:
-    """First UO id: the next multiple of 100 above every vehicle id, plus one."""
+    """First UO id: the next multiple of 100 above every vehicle id, plus one.
+
+    Parameters
+    ----------
+    fleet : dict of campaign.adapters.fleet (its "ids").
+
+    Returns
+    -------
+    int (101 for vehicle ids up to 99).
+    """
     return 100 * (max(fleet["ids"]) // 100 + 1) + 1
 
 
@@ -265,6 +381,16 @@ def imazu_encounters(spec: ImazuSpec, ctx: BaseContext, base_key: str = "base") 
     :data:`TARGET_GAP_M` of an obstacle or it would appear within :data:`SPAWN_GAP_M` of a
     danger disc, its closest approach is delayed by :data:`IMAZU_DELAY_STEP_S` (up to
     :data:`IMAZU_MAX_DELAYS` times; never needed in open water).
+
+    Parameters
+    ----------
+    spec : ImazuSpec, the situations, t_ca [s] and spawn_lead_s [s].
+    ctx : BaseContext of the base at the generator's duration.
+    base_key : str, key of the base mission in the bases (default "base").
+
+    Returns
+    -------
+    list of dict, one description (:func:`description`) per situation, in ``spec.situations`` order.
     """
     out = []
     ids = ctx.fleet["ids"]
@@ -306,7 +432,19 @@ def random_encounters(spec: RandomSpec, ctx: BaseContext, base_key: str = "base"
     """``spec.count`` random encounters (or those of ``indices``), each drawn from its own
     generator ``numpy.random.default_rng([spec.seed, index])`` so that changing ``count``
     does not change the earlier encounters. Draw order: number of targets, sensor noise,
-    islands, fault, targets (see docs/campaigns.md)."""
+    islands, fault, targets (see docs/campaigns.md).
+
+    Parameters
+    ----------
+    spec : RandomSpec, the generator's seed, count and ranges.
+    ctx : BaseContext of the base at the generator's duration.
+    base_key : str, key of the base mission in the bases (default "base").
+    indices : iterable of int or None, encounter indices to draw (default 0 .. count - 1).
+
+    Returns
+    -------
+    list of dict, one description (:func:`description`) per index, in order.
+    """
     idx = range(spec.count) if indices is None else indices
     return [_random_one(spec, ctx, base_key, int(i)) for i in idx]
 
@@ -398,7 +536,16 @@ def _random_class(courses: list[float], speeds: list[float], v_ref: float) -> st
 def island_lateral_min_m(fleet: dict) -> float:
     """Smallest distance from the reference path to an island's edge [m]: the formation's
     larger side extent (slot offset + danger radius), the tracking margin and
-    :data:`ISLAND_CLEARANCE_M`."""
+    :data:`ISLAND_CLEARANCE_M`.
+
+    Parameters
+    ----------
+    fleet : dict of campaign.adapters.fleet (its "reference" and "danger").
+
+    Returns
+    -------
+    float [m].
+    """
     from campaign import adapters
 
     y = fleet["reference"][:, 1]
@@ -488,7 +635,17 @@ def _draw_fault(rng, spec: RandomSpec, ctx: BaseContext) -> dict:
 # ============================================================================ mission files
 
 def mission_encounters(spec: MissionsSpec) -> list[dict]:
-    """One description per mission file (its own fleet, map, UOs, faults and duration)."""
+    """One description per mission file (its own fleet, map, UOs, faults and duration).
+
+    Parameters
+    ----------
+    spec : MissionsSpec, the loaded mission files.
+
+    Returns
+    -------
+    list of dict, descriptions (:func:`description`, class "mission", base = the encounter
+    id) in ``spec.missions`` order.
+    """
     out = []
     for enc_id, path, m in spec.missions:
         speeds = [float(np.hypot(*u.velocity)) if u.velocity is not None else float(u.speed or 0.0)
@@ -507,8 +664,17 @@ def mission_encounters(spec: MissionsSpec) -> list[dict]:
 # ============================================================================ a campaign
 
 def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
-    """Every encounter description of ``campaign`` (file order) and the base missions they
-    name (key -> formats.mission.Mission)."""
+    """Every encounter description of ``campaign`` and the base missions they name.
+
+    Parameters
+    ----------
+    campaign : Campaign.
+
+    Returns
+    -------
+    descriptions : list of dict, in file order (:func:`description`).
+    bases : dict, key -> formats.mission.Mission: "base" and one per mission file.
+    """
     bases: dict[str, Any] = {"base": campaign.base}
     contexts = BaseContexts(campaign.base)
     out: list[dict] = []
@@ -525,12 +691,34 @@ def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
 
 
 def task_key(encounter: str, method: str, seed: int) -> str:
-    """``<encounter>.<method>.s<seed>``: the stable key of one task."""
+    """``<encounter>.<method>.s<seed>``: the stable key of one task.
+
+    Parameters
+    ----------
+    encounter : str, encounter id.
+    method : str, method name (campaign.methods.METHODS).
+    seed : int, run seed.
+
+    Returns
+    -------
+    str.
+    """
     return f"{encounter}.{method}.s{int(seed)}"
 
 
 def tasks(campaign: Campaign, encounters: list[dict]) -> list[dict]:
-    """One task per (encounter, method, seed): {"task", "method", "seed", "encounter": desc}."""
+    """One task per (encounter, method, seed).
+
+    Parameters
+    ----------
+    campaign : Campaign, its methods and seeds.
+    encounters : list of dict, encounter descriptions (:func:`expand`).
+
+    Returns
+    -------
+    list of dict {"task": :func:`task_key`, "method", "seed": int, "encounter": desc}, by
+    encounter, then method, then seed.
+    """
     return [{"task": task_key(e["encounter"], m, s), "method": m, "seed": int(s), "encounter": e}
             for e in encounters for m in campaign.methods for s in campaign.seeds]
 

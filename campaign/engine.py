@@ -109,6 +109,8 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
 
     Parameters
     ----------
+    campaign_path : str or Path, the campaign file.
+    out_dir : str or Path, the sweep directory (created).
     workers : LocalCluster worker processes (default: the core count); ignored with
         ``scheduler``.
     scheduler : address of an existing Dask scheduler (``tcp://host:port``).
@@ -117,6 +119,10 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
     keep_runs : keep every task's run directory as out_dir/runs/<task>/.
     progress : progress bar on stderr (default: when stderr is a terminal).
     log : called with one-line status messages.
+
+    Returns
+    -------
+    SweepResult.
 
     Raises
     ------

@@ -42,7 +42,17 @@ METHODS: dict[str, MethodFn] = {
 
 
 def apply_method(name: str, mission) -> tuple[Any, dict]:
-    """Apply method ``name`` to ``mission``: (mission to fly, extra run keyword arguments).
+    """Apply method ``name`` to ``mission``.
+
+    Parameters
+    ----------
+    name : str, a key of :data:`METHODS`.
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    mission : formats.mission.Mission, the mission to fly.
+    run_kwargs : dict, extra keyword arguments of executor.runtime.run (a copy).
 
     Raises
     ------

@@ -31,7 +31,21 @@ CLASS_ORDER = ("head-on", "crossing", "overtaking", "multi", "none", "mission")
 
 
 def load_results(out_dir: str | Path):
-    """DIR/results.parquet as a pandas DataFrame (InputError when missing)."""
+    """DIR/results.parquet as a pandas DataFrame.
+
+    Parameters
+    ----------
+    out_dir : str or Path, the sweep directory DIR.
+
+    Returns
+    -------
+    pandas.DataFrame, one row per task.
+
+    Raises
+    ------
+    InputError
+        When DIR/results.parquet is missing.
+    """
     import pandas as pd
 
     p = Path(out_dir) / "results.parquet"
@@ -41,12 +55,30 @@ def load_results(out_dir: str | Path):
 
 
 def finished(df):
-    """Rows with a run (no error)."""
+    """Rows with a run (no error).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    pandas.DataFrame, the rows whose ``error`` is null (all of them without an ``error`` column).
+    """
     return df[df["error"].isna()] if "error" in df.columns else df
 
 
 def passed(df):
-    """Boolean Series over finished rows: no danger entry, no fleet collision, goal reached."""
+    """Boolean Series over finished rows: no danger entry, no fleet collision, goal reached.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, finished rows (:func:`finished`).
+
+    Returns
+    -------
+    (len(df),) bool Series; a missing value or column counts as not passed.
+    """
     import numpy as np
 
     dv = df["danger_violations"].fillna(1).astype(float) if "danger_violations" in df else np.ones(len(df))
@@ -71,8 +103,21 @@ def _fmt_pair(series, worst: str = "min") -> str:
 
 
 def summary_rows(df) -> list[dict[str, Any]]:
-    """One dict per (generator, class, method) of ``df`` (all rows, errors included), plus an
-    ``all`` class per generator and method: the numbers of the report's tables."""
+    """One dict per (generator, class, method) of ``df``, plus an ``all`` class per generator
+    and method when it has several classes: the numbers of the report's tables.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, all result rows, errors included.
+
+    Returns
+    -------
+    list of dict with "generator", "class", "method", "rows", "runs" (finished), "errors",
+    "danger" / "collision" / "goal" (runs with a danger entry / a fleet collision / the goal
+    reached), a "median / worst" text [m] per present :data:`GAP_COLUMNS` column,
+    "peak_error" and "final_error" (the same [m]), "time_to_goal" [s] and "extra_path" [m]
+    (medians over the runs that reached the goal, "-" without such runs).
+    """
     out: list[dict[str, Any]] = []
     if df.empty:
         return out
@@ -118,7 +163,17 @@ def fault_rows(df) -> list[dict[str, Any]]:
     """P(danger entry) and P(fleet collision) per (generator, method), split by whether the
     encounter injects a fault (``p_n_faults > 0``): a runaway or broken-down vehicle is not
     under avoidance, so the no-fault rows are the method's own record. Only generators whose
-    rows carry ``p_n_faults`` (the random generator) appear."""
+    rows carry ``p_n_faults`` (the random generator) appear.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, all result rows (only the finished ones are counted).
+
+    Returns
+    -------
+    list of dict with "generator", "faults" ("none" or "one or more"), "method", "runs",
+    "danger" (runs with a danger entry) and "collision" (runs with a fleet collision).
+    """
     out: list[dict[str, Any]] = []
     if df.empty or "p_n_faults" not in df:
         return out
@@ -149,7 +204,22 @@ def _methods(df) -> list[str]:
 
 
 def write_report(out_dir: str | Path) -> str:
-    """Write DIR/report.md and the figures; returns the report's path."""
+    """Write DIR/report.md and the figures.
+
+    Parameters
+    ----------
+    out_dir : str or Path, the sweep directory DIR (results.parquet; the campaign name from
+        sweep.json, "?" without it).
+
+    Returns
+    -------
+    str, the path of DIR/report.md.
+
+    Raises
+    ------
+    InputError
+        When DIR/results.parquet is missing.
+    """
     out = Path(out_dir)
     df = load_results(out)
     name = "?"
@@ -277,7 +347,16 @@ def _fig_speed(df, path: Path) -> str:
 
 
 def gap_series(df):
-    """Per finished row, the smallest of the available gap columns (:data:`GAP_COLUMNS`) [m]."""
+    """Per finished row, the smallest of the available gap columns (:data:`GAP_COLUMNS`).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    float Series [m], indexed like the finished rows (NaN where no gap column has a value).
+    """
     fin = finished(df)
     cols = [c for c in GAP_COLUMNS if c in fin.columns]
     return fin[cols].astype(float).min(axis=1, skipna=True)
@@ -312,7 +391,17 @@ def _fig_gap(df, path: Path) -> str:
 
 
 def imazu_grid(df) -> dict[tuple[int, str], tuple[int, int, int]]:
-    """(situation, method) -> (passed, runs, errors) over the Imazu rows (all seeds)."""
+    """(situation, method) -> (passed, runs, errors) over the Imazu rows (all seeds).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    dict, (situation : int, method : str) -> (passed :func:`passed` runs, finished runs,
+    rows with an error); {} without ``generator`` / ``p_situation`` columns.
+    """
     out: dict[tuple[int, str], tuple[int, int, int]] = {}
     if "generator" not in df or "p_situation" not in df:
         return out

@@ -42,7 +42,16 @@ REWRITE_EVERY_S = 10.0
 
 def read_journal(path: str | Path) -> dict[str, dict]:
     """Rows of a journal by task key (a later line for a key replaces an earlier one; a torn
-    or unreadable line is skipped)."""
+    or unreadable line is skipped).
+
+    Parameters
+    ----------
+    path : str or Path, a results.jsonl.
+
+    Returns
+    -------
+    dict, task key -> row dict ({} when the file is missing).
+    """
     rows: dict[str, dict] = {}
     p = Path(path)
     if not p.exists():
@@ -59,7 +68,16 @@ def read_journal(path: str | Path) -> dict[str, dict]:
 
 
 def read_table(path: str | Path) -> dict[str, dict]:
-    """Rows of a results.parquet by task key ({} when the file is missing)."""
+    """Rows of a results.parquet by task key.
+
+    Parameters
+    ----------
+    path : str or Path, a results.parquet.
+
+    Returns
+    -------
+    dict, task key -> row dict, NaN floats as None ({} when the file is missing).
+    """
     p = Path(path)
     if not p.exists():
         return {}
@@ -86,13 +104,23 @@ class ResultStore:
         self._dirty = False
 
     def load(self) -> dict[str, dict]:
-        """Rows already recorded (results.parquet, then the journal on top)."""
+        """Rows already recorded (results.parquet, then the journal on top).
+
+        Returns
+        -------
+        dict, task key -> row dict (``self.rows`` itself).
+        """
         self.rows = read_table(self.table_path)
         self.rows.update(read_journal(self.journal_path))
         return self.rows
 
     def append(self, row: dict) -> None:
-        """Record one finished row: journal line (flushed, fsynced) and the in-memory table."""
+        """Record one finished row: journal line (flushed, fsynced) and the in-memory table.
+
+        Parameters
+        ----------
+        row : dict, the task's row (JSON-serialisable, NaN allowed), keyed by its "task".
+        """
         if self._journal is None:
             self.dir.mkdir(parents=True, exist_ok=True)
             self._journal = open(self.journal_path, "a", encoding="utf-8")
@@ -103,7 +131,13 @@ class ResultStore:
         self._dirty = True
 
     def maybe_rewrite(self) -> bool:
-        """Rewrite results.parquet if rows arrived and :data:`REWRITE_EVERY_S` has passed."""
+        """Rewrite results.parquet if rows arrived and :data:`REWRITE_EVERY_S` has passed
+        since the last write.
+
+        Returns
+        -------
+        bool, True when this call rewrote the table.
+        """
         if self._dirty and time.monotonic() - self._last_write >= REWRITE_EVERY_S:
             self.write_table()
             return True
@@ -122,7 +156,16 @@ class ResultStore:
 
 
 def column_order(keys: Iterable[str]) -> list[str]:
-    """:data:`LEADING_COLUMNS` first (those present), then the rest sorted by name."""
+    """:data:`LEADING_COLUMNS` first (those present), then the rest sorted by name.
+
+    Parameters
+    ----------
+    keys : iterable of str, column names (repeats allowed).
+
+    Returns
+    -------
+    list of str, each name once.
+    """
     keys = set(keys)
     lead = [c for c in LEADING_COLUMNS if c in keys]
     return lead + sorted(keys - set(lead))
@@ -146,7 +189,14 @@ def _arrow_type(values: list[Any]):
 
 def write_table(rows: Iterable[dict], path: str | Path) -> None:
     """Write ``rows`` to a parquet file atomically, sorted by task key; column types from the
-    values (bool, int64, float64, else string; a column without values is null-typed)."""
+    values (bool, int64, float64, else string; a column without values is null-typed).
+
+    Parameters
+    ----------
+    rows : iterable of dict, rows with a "task" key; keys starting with "_" are left out, list
+        and dict values of string columns are JSON-encoded.
+    path : str or Path, the parquet file (written to ``<path>.tmp``, then replaced).
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -107,6 +107,14 @@ class Campaign:
 def load_campaign(path: str | Path) -> Campaign:
     """Load and validate a campaign file (and the missions it names).
 
+    Parameters
+    ----------
+    path : str or Path, the campaign YAML file (the paths in it are relative to its directory).
+
+    Returns
+    -------
+    Campaign, with the SHA-256 of the file's bytes.
+
     Raises
     ------
     InputError
@@ -120,7 +128,24 @@ def load_campaign(path: str | Path) -> Campaign:
 
 
 def parse_campaign(root: Node, base_dir: Path = Path("."), sha256: str = "") -> Campaign:
-    """Validate a parsed campaign document (see :func:`load_campaign`)."""
+    """Validate a parsed campaign document (see :func:`load_campaign`).
+
+    Parameters
+    ----------
+    root : formats.yamlio.Node, the parsed document (its file names the errors).
+    base_dir : Path, directory the ``base:`` and ``missions:`` paths are relative to
+        (default ".").
+    sha256 : str, hex digest recorded as ``Campaign.sha256`` (default "").
+
+    Returns
+    -------
+    Campaign.
+
+    Raises
+    ------
+    InputError
+        For anything wrong, naming the file and the key path.
+    """
     from campaign.methods import METHODS
 
     keys = root.mapping(required=("name", "encounters", "methods"),
@@ -302,17 +327,45 @@ def _path_text(node: Node) -> str:
 
 
 def encounter_id_for_mission(path: str | Path) -> str:
-    """``mission-<file stem>`` with every character outside [A-Za-z0-9_-] replaced by '_'."""
+    """``mission-<file stem>`` with every run of characters outside [A-Za-z0-9_-] replaced by '_'.
+
+    Parameters
+    ----------
+    path : str or Path, a mission file.
+
+    Returns
+    -------
+    str, the encounter id.
+    """
     return "mission-" + _NAME_RE.sub("_", Path(path).stem)
 
 
 def imazu_id(situation: int) -> str:
-    """``imazu-01`` .. ``imazu-22``."""
+    """``imazu-01`` .. ``imazu-22``.
+
+    Parameters
+    ----------
+    situation : int, Imazu situation number (1..22).
+
+    Returns
+    -------
+    str, the encounter id.
+    """
     return f"imazu-{int(situation):02d}"
 
 
 def random_id(seed: int, index: int) -> str:
-    """``random-s<seed>-<index, 5 digits>``: stable when ``count`` changes."""
+    """``random-s<seed>-<index, 5 digits>``: stable when ``count`` changes.
+
+    Parameters
+    ----------
+    seed : int, the random generator's seed.
+    index : int, the encounter's index in that generator.
+
+    Returns
+    -------
+    str, the encounter id.
+    """
     return f"random-s{int(seed)}-{int(index):05d}"
 
 

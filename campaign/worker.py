@@ -32,7 +32,17 @@ def _plan_key(mission) -> tuple:
 
 def cached_schedule(mission) -> tuple[Any, bool]:
     """The schedule of ``mission`` (campaign.adapters.plan) and whether it came from the
-    per-process cache."""
+    per-process cache (at most :data:`SCHEDULE_CACHE_SIZE` entries, oldest dropped first).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    schedule : formats.schedule.Schedule.
+    hit : bool, whether it came from the cache.
+    """
     from campaign import adapters
 
     key = _plan_key(mission)
@@ -45,7 +55,17 @@ def cached_schedule(mission) -> tuple[Any, bool]:
 
 
 def base_row(task: dict) -> dict:
-    """The columns every row has, failed or not: identity, error (None), parameters."""
+    """The columns every row has, failed or not: identity, error (None), parameters.
+
+    Parameters
+    ----------
+    task : dict, {"task", "method", "seed", "encounter": description} (campaign.encounters.tasks).
+
+    Returns
+    -------
+    dict with "task", "encounter", "generator", "encounter_class", "method", "seed",
+    "error", "error_kind" and the description's ``p_*`` columns.
+    """
     enc = task["encounter"]
     row = {"task": task["task"], "encounter": enc["encounter"], "generator": enc["generator"],
            "encounter_class": enc["class"], "method": task["method"], "seed": int(task["seed"]),
@@ -55,8 +75,19 @@ def base_row(task: dict) -> dict:
 
 
 def error_row(task: dict, message: str, kind: str) -> dict:
-    """A row for a task that produced no run: ``error`` = message, ``error_kind`` = kind
-    (``task``: the task itself failed; ``lost``: the infrastructure lost it)."""
+    """A row for a task that produced no run.
+
+    Parameters
+    ----------
+    task : dict, the task (campaign.encounters.tasks).
+    message : str, the row's ``error``.
+    kind : str, the row's ``error_kind``: ``task`` (the task itself failed) or ``lost`` (the
+        infrastructure lost it).
+
+    Returns
+    -------
+    dict, :func:`base_row` with the error set.
+    """
     row = base_row(task)
     row["error"] = message
     row["error_kind"] = kind
@@ -65,7 +96,16 @@ def error_row(task: dict, message: str, kind: str) -> dict:
 
 def flatten_summary(summary: dict) -> dict:
     """summary.json fields as row columns: scalars under their own names, lists and dicts
-    JSON-encoded (keys sorted)."""
+    JSON-encoded (keys sorted).
+
+    Parameters
+    ----------
+    summary : dict, a parsed summary.json.
+
+    Returns
+    -------
+    dict, column -> scalar or JSON text.
+    """
     out = {}
     for k, v in summary.items():
         if isinstance(v, (list, dict)):
@@ -76,8 +116,18 @@ def flatten_summary(summary: dict) -> dict:
 
 
 def count_collisions(events_jsonl: str | Path, vehicle_ids) -> tuple[int, int]:
-    """(collisions involving a vehicle, other collisions: UO-UO, UO-obstacle) recounted from
-    the run's events.jsonl (a torn last line is skipped)."""
+    """Collision events recounted from the run's events.jsonl (a torn last line is skipped).
+
+    Parameters
+    ----------
+    events_jsonl : str or Path, a run's events.jsonl.
+    vehicle_ids : iterable of int, the fleet's vehicle ids.
+
+    Returns
+    -------
+    fleet : int, collisions involving a vehicle (as ``a`` or ``b``).
+    other : int, other collisions: UO-UO, UO-obstacle.
+    """
     ids = {int(i) for i in vehicle_ids}
     fleet = other = 0
     with open(events_jsonl, encoding="utf-8") as f:
@@ -103,7 +153,15 @@ def run_task(task: dict, bases: dict, keep_runs: bool = False) -> dict:
     ----------
     task : {"task", "method", "seed", "encounter": description} (campaign.encounters.tasks).
     bases : base missions by key (campaign.encounters.expand).
-    keep_runs : also return the run's files under the row key ``_files`` ({name: bytes}).
+    keep_runs : also return the run's files under the row key ``_files`` ({name: bytes})
+        (default False).
+
+    Returns
+    -------
+    dict, the row: :func:`base_row`, the summary.json fields (:func:`flatten_summary`),
+    ``fleet_collisions``, ``uo_collisions``, ``rv_path_m``, ``route_m``, ``extra_path_m`` [m]
+    and the worker / timing columns. A failing task sets ``error`` (exception type and first
+    message line) and ``error_kind`` "task"; the columns filled before the failure stay.
     """
     from campaign import adapters
     from campaign.encounters import mission_from_description

@@ -130,6 +130,13 @@ class Summary:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
     def as_dict(self) -> dict[str, Any]:
+        """The summary.json object.
+
+        Returns
+        -------
+        dict, the fields in docs/formats.md order (``out_dir`` and ``details`` left out), then
+        ``real_time_factor``, then every ``details`` key.
+        """
         d = {k: getattr(self, k) for k in (
             "completed", "interrupted", "goal_reached", "sim_time_s", "wall_time_s",
             "min_separation_m", "min_vehicle_uo_gap_m", "min_vehicle_obstacle_gap_m",
@@ -149,7 +156,18 @@ SPEED_BOUND_FACTOR = 1.5
 
 
 def check_inputs(mission, schedule) -> None:
-    """Raise InputError if the schedule does not fit the mission (vehicle ids)."""
+    """Raise InputError if the schedule does not fit the mission (vehicle ids).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+    schedule : formats.schedule.Schedule; its vehicle ids must be the mission's, in any order.
+
+    Raises
+    ------
+    InputError
+        The two sets of vehicle ids differ.
+    """
     if sorted(schedule.ids) != sorted(mission.ids):
         raise InputError(schedule.source, "segments[0].offsets",
                          f"schedule vehicles {sorted(schedule.ids)} differ from the mission's "
@@ -157,7 +175,18 @@ def check_inputs(mission, schedule) -> None:
 
 
 def plan_schedule(mission, seed: int):
-    """Plan a schedule for ``mission`` with the Level 1 planner (planner.api.plan)."""
+    """Plan a schedule for ``mission`` with the Level 1 planner (planner.api.plan).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission; its map and fleet are planned for (the planner's other
+        options at their defaults).
+    seed : int, the planner's seed.
+
+    Returns
+    -------
+    formats.schedule.Schedule, validated (planner.api.plan raises PlanningError otherwise).
+    """
     from planner.api import plan
 
     return plan(mission.map, mission, seed=seed)
@@ -165,9 +194,22 @@ def plan_schedule(mission, seed: int):
 
 def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = RuntimeConfig(),
                  assemble: bool = True):
-    """The nominal formation motion a run of ``mission`` follows (planner.nominal.Plan on the
-    control grid, with the assembly phase of vehicles that have starts; without it when
-    ``assemble`` is False: every vehicle then begins on its slot)."""
+    """The nominal formation motion a run of ``mission`` follows.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission (fleet, reference vehicle and speed, vehicle starts).
+    schedule : formats.schedule.Schedule to follow.
+    duration_s : float [s], the length of the control grid.
+    config : rates and ``ease_s`` (default RuntimeConfig()); the control period is
+        round(physics_hz / control_hz) physics steps.
+    assemble : include the assembly phase of vehicles that have starts (default True;
+        False: every vehicle then begins on its slot).
+
+    Returns
+    -------
+    planner.nominal.Plan on the control grid.
+    """
     ids = mission.ids
     substeps = max(1, int(round(config.physics_hz / config.control_hz)))
     dtc = substeps / config.physics_hz

@@ -19,9 +19,9 @@ search). tests/executor/test_exec_warmup.py checks that a warmed process compile
 from __future__ import annotations
 
 import hashlib
-import json
 import importlib
 import importlib.util
+import json
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -41,7 +41,13 @@ KERNEL_MODULES = (
 
 
 def kernels() -> Iterator[tuple[str, Any]]:
-    """(qualified name, numba dispatcher) of every kernel defined in :data:`KERNEL_MODULES`."""
+    """Every kernel defined in :data:`KERNEL_MODULES` (importing those modules).
+
+    Yields
+    ------
+    name : str, the kernel's qualified name ("module.function").
+    dispatcher : numba CPUDispatcher, the kernel.
+    """
     from numba.core.registry import CPUDispatcher
 
     for mn in KERNEL_MODULES:
@@ -71,8 +77,13 @@ def _digest() -> str:
 
 
 def stamp_path() -> Path:
-    """The file :func:`warm` writes when done: in numba's cache directory of the Level 2
-    kernels (beside the sources, or numba's user cache when they are read-only)."""
+    """The file :func:`warm` writes when done.
+
+    Returns
+    -------
+    Path, formca-warm.txt in numba's cache directory of the Level 2 kernels (beside the
+    sources, or numba's user cache when they are read-only).
+    """
     from executor.level2 import kernels as k
 
     cache: Any = k.any_pair._cache  # type: ignore[attr-defined]  # numba's per-kernel cache
@@ -80,8 +91,13 @@ def stamp_path() -> Path:
 
 
 def cache_files() -> list[Path]:
-    """The on-disk cache files of every kernel compiled so far: its index (``.nbi``) and
-    its machine code (``.nbc``, one per signature)."""
+    """The on-disk cache files of every kernel compiled so far.
+
+    Returns
+    -------
+    list of Path, per kernel with a cache index: the index (``.nbi``), then its machine code
+    files (``.nbc``, one per signature, sorted).
+    """
     out: list[Path] = []
     for _, d in kernels():
         index = Path(d._cache._cache_file._index_path)  # numba's per-kernel cache index
@@ -92,12 +108,22 @@ def cache_files() -> list[Path]:
 
 
 def signatures() -> dict[str, list[str]]:
-    """{kernel: its signatures this process compiled or loaded}, kernels used so far only."""
+    """The signatures this process compiled or loaded, of the kernels used so far only.
+
+    Returns
+    -------
+    dict qualified kernel name -> sorted list of str, its signatures.
+    """
     return {n: sorted(str(s) for s in d.signatures) for n, d in kernels() if d.signatures}
 
 
 def read_stamp() -> dict[str, Any] | None:
-    """What the last :func:`warm` recorded ({"digest", "files", "signatures"}), or None."""
+    """What the last :func:`warm` recorded.
+
+    Returns
+    -------
+    dict with "digest", "files" and "signatures", or None when there is no readable stamp.
+    """
     try:
         stamp = json.loads(stamp_path().read_text())
     except (OSError, AttributeError, ValueError):
@@ -106,8 +132,13 @@ def read_stamp() -> dict[str, Any] | None:
 
 
 def is_warm() -> bool:
-    """True when :func:`warm` has run for these kernel sources and this numba / Python, and
-    every cache file it left is still there (a cleared cache is not warm)."""
+    """Whether the kernels are warm.
+
+    Returns
+    -------
+    bool, True when :func:`warm` has run for these kernel sources and this numba / Python,
+    and every cache file it left is still there (a cleared cache is not warm).
+    """
     stamp = read_stamp()
     if stamp is None or stamp.get("digest") != _digest() or not stamp.get("files"):
         return False
@@ -115,7 +146,12 @@ def is_warm() -> bool:
 
 
 def cache_misses() -> int:
-    """Kernel compilations this process did not load from the cache (all signatures)."""
+    """Kernel compilations this process did not load from the cache.
+
+    Returns
+    -------
+    int, the count over every kernel and signature.
+    """
     return sum(sum(d._cache_misses.values()) for _, d in kernels())
 
 
@@ -154,7 +190,13 @@ def _scene(name: str, n: int, *, rows=1, spacing=4.0, obstacles=(), uos=(), faul
 
 
 def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
-    """(label, builder -> (mission, schedule, level2)) of the warm-up runs, in order."""
+    """The warm-up runs, in order.
+
+    Returns
+    -------
+    list of (label, builder) : str, the run's name; a callable returning (mission, schedule,
+    level2) (formats.mission.Mission, formats.schedule.Schedule, "on" or "off").
+    """
     import numpy as np
 
     from formats.maps import Box, Circle
@@ -201,8 +243,18 @@ def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
 
 
 def warm(report: Callable[[str, float], None] | None = None) -> float:
-    """Run every scene of :func:`scenes` (no files kept); ``report(label, seconds)`` after
-    each. Returns the total wall time [s]."""
+    """Run every scene of :func:`scenes` (no files kept), then write the stamp
+    (:func:`stamp_path`; not when the cache is read-only).
+
+    Parameters
+    ----------
+    report : called as ``report(label, seconds)`` after each scene, with its wall time [s]
+        (default None: no report).
+
+    Returns
+    -------
+    float [s], the total wall time.
+    """
     from executor.runtime import run
 
     t_all = time.perf_counter()
@@ -217,6 +269,8 @@ def warm(report: Callable[[str, float], None] | None = None) -> float:
         stamp = {"digest": _digest(), "files": [str(f) for f in cache_files()],
                  "signatures": signatures()}
         stamp_path().write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
-    except OSError:
-        pass                   # a read-only cache: every process compiles what it uses
+    except (OSError, AttributeError):
+        # a read-only cache, or a numba whose cache internals differ: no stamp, so every
+        # process compiles what it uses (is_warm is False)
+        pass
     return time.perf_counter() - t_all

@@ -31,7 +31,16 @@ class Circle:
     kind = "circle"
 
     def distance(self, p: np.ndarray) -> np.ndarray:
-        """Signed distance [m] from points ``p`` (..., 2) to the disc (< 0 inside)."""
+        """Signed distance from points to the disc (< 0 inside).
+
+        Parameters
+        ----------
+        p : (..., 2) float array [m], the points.
+
+        Returns
+        -------
+        (...) float array [m], the signed distances.
+        """
         p = np.asarray(p, dtype=float)
         return np.hypot(p[..., 0] - self.center[0], p[..., 1] - self.center[1]) - self.radius
 
@@ -53,7 +62,16 @@ class Polygon:
         return v if area2 > 0 else v[::-1].copy()
 
     def distance(self, p: np.ndarray) -> np.ndarray:
-        """Signed distance [m] from points ``p`` (..., 2) to the polygon (< 0 inside)."""
+        """Signed distance from points to the polygon (< 0 inside).
+
+        Parameters
+        ----------
+        p : (..., 2) float array [m], the points.
+
+        Returns
+        -------
+        (...) float array [m], the signed distances.
+        """
         return _polygon_signed_distance(self.vertices, np.asarray(p, dtype=float))
 
 
@@ -78,10 +96,25 @@ class Box:
         return local @ rot.T + np.asarray(self.center)
 
     def as_polygon(self) -> Polygon:
+        """The box as a polygon.
+
+        Returns
+        -------
+        Polygon of the four :attr:`vertices`, counter-clockwise.
+        """
         return Polygon(tuple((float(x), float(y)) for x, y in self.vertices))
 
     def distance(self, p: np.ndarray) -> np.ndarray:
-        """Signed distance [m] from points ``p`` (..., 2) to the box (< 0 inside)."""
+        """Signed distance from points to the box (< 0 inside).
+
+        Parameters
+        ----------
+        p : (..., 2) float array [m], the points.
+
+        Returns
+        -------
+        (...) float array [m], the signed distances.
+        """
         return _polygon_signed_distance(self.vertices, np.asarray(p, dtype=float))
 
 
@@ -107,8 +140,18 @@ class Map:
         return (self.start, *self.via, self.goal)
 
     def distance(self, p: np.ndarray) -> np.ndarray:
-        """Signed distance [m] from points ``p`` (..., 2) to the nearest obstacle (inf if none):
-        the minimum of every obstacle's own :meth:`distance`, computed for all of them at once."""
+        """Signed distance from points to the nearest obstacle (< 0 inside one).
+
+        The minimum of every obstacle's own :meth:`distance`, computed for all of them at once.
+
+        Parameters
+        ----------
+        p : (..., 2) float array [m], the points.
+
+        Returns
+        -------
+        (...) float array [m], the signed distances (inf if the map has no obstacles).
+        """
         p = np.asarray(p, dtype=float)
         shape = p.shape[:-1]
         q = p.reshape(-1, 2)
@@ -180,7 +223,11 @@ def load_map(path: str | Path, danger_radius_m: float = DEFAULT_DANGER_RADIUS_M)
     ----------
     path : map YAML file (docs/formats.md).
     danger_radius_m : start, goal and via must be at least this far from every
-        obstacle [m] (the vehicle's danger radius).
+        obstacle [m] (the vehicle's danger radius; default ``DEFAULT_DANGER_RADIUS_M``, 0.8).
+
+    Returns
+    -------
+    Map, its ``source`` the file name and ``sha256`` the hex SHA-256 of the file's bytes.
 
     Raises
     ------
@@ -194,7 +241,24 @@ def load_map(path: str | Path, danger_radius_m: float = DEFAULT_DANGER_RADIUS_M)
 
 
 def parse_map(root: Node, sha256: str = "", danger_radius_m: float = DEFAULT_DANGER_RADIUS_M) -> Map:
-    """Validate an already-parsed map document (see :func:`load_map`)."""
+    """Validate an already-parsed map document (see :func:`load_map`).
+
+    Parameters
+    ----------
+    root : Node of the document's top level; its file becomes :attr:`Map.source`.
+    sha256 : str, hex digest of the file stored as :attr:`Map.sha256` (default "").
+    danger_radius_m : float [m], start, goal and via must be at least this far from every
+        obstacle (default ``DEFAULT_DANGER_RADIUS_M``, 0.8) and inside the bounds.
+
+    Returns
+    -------
+    Map.
+
+    Raises
+    ------
+    InputError
+        For anything wrong, naming the file and the key path.
+    """
     keys = root.mapping(required=("name", "bounds", "start", "goal"), optional=("via", "obstacles"))
     name = keys["name"].string()
     bnode = keys["bounds"]

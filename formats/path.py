@@ -26,7 +26,16 @@ _LINE, _ARC, _SPIRAL_IN, _SPIRAL_OUT = 0, 1, 2, 3
 
 
 def polyline_length(points) -> float:
-    """Length [m] of a (K, 2) polyline [m]."""
+    """Length of a polyline.
+
+    Parameters
+    ----------
+    points : (K, 2) float array-like [m], the polyline's vertices in order.
+
+    Returns
+    -------
+    float [m], the sum of its segment lengths (0 for fewer than two points).
+    """
     p = np.asarray(points, dtype=float)
     return float(np.hypot(*np.diff(p, axis=0).T).sum()) if len(p) > 1 else 0.0
 
@@ -61,8 +70,18 @@ def _clothoid(u: np.ndarray, rl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def spiral_end(radius_m: float, spiral_m: float) -> tuple[float, float]:
-    """End point (x along the entry tangent, y toward the turn) [m] of a clothoid of length
-    ``spiral_m`` whose curvature grows from 0 to 1 / ``radius_m``."""
+    """End point of a clothoid whose curvature grows from 0 to 1 / ``radius_m``.
+
+    Parameters
+    ----------
+    radius_m : float [m], > 0, radius of the arc the spiral leads into.
+    spiral_m : float [m], length of the spiral (<= 0 gives the start point (0, 0)).
+
+    Returns
+    -------
+    x : float [m], along the entry tangent.
+    y : float [m], toward the turn.
+    """
     if spiral_m <= 0.0:
         return 0.0, 0.0
     x, y = _clothoid(np.array([spiral_m]), np.array([radius_m * spiral_m]))
@@ -70,9 +89,21 @@ def spiral_end(radius_m: float, spiral_m: float) -> tuple[float, float]:
 
 
 def corner_tangent_m(radius_m: float, spiral_m: float, deflection_rad: float) -> float:
-    """Distance [m] from a route vertex to where the corner of radius ``radius_m`` with
-    spirals of ``spiral_m`` leaves each leg, for a deflection of ``deflection_rad`` (>= 0).
-    The spirals are shortened to ``deflection * radius`` when longer (no arc left)."""
+    """Distance from a route vertex to where its spiral-arc-spiral corner leaves each leg.
+
+    The spirals are shortened to ``deflection * radius`` when longer (no arc left).
+
+    Parameters
+    ----------
+    radius_m : float [m], arc radius of the corner (<= 0: a sharp corner).
+    spiral_m : float [m], length of each of the two spirals.
+    deflection_rad : float [rad], the corner's deflection (its magnitude is used, capped just
+        below pi).
+
+    Returns
+    -------
+    float [m], the tangent length (0 for a straight-through point or radius <= 0).
+    """
     th = min(abs(deflection_rad), math.pi - 1e-6)
     if th < 1e-9 or radius_m <= 0.0:
         return 0.0
@@ -121,12 +152,28 @@ class RoutePath:
     @classmethod
     def build(cls, route, corner_radius_m: float = DEFAULT_CORNER_RADIUS_M,
               corners: Sequence[tuple[float, float]] | None = None) -> RoutePath:
-        """The smooth path of ``route`` (K >= 2, 2) [m].
+        """The smooth path of ``route``.
 
-        ``corners``: (radius [m], spiral length [m]) per interior route point (K - 2 of them,
-        in order; radius 0 leaves a sharp corner); None gives every corner a circular fillet
-        of ``corner_radius_m``. Repeated route points are dropped first (their corners with
-        them).
+        Repeated route points are dropped first (their corners with them).
+
+        Parameters
+        ----------
+        route : (K, 2) float array-like [m], K >= 2, the polyline route.
+        corner_radius_m : float [m], fillet radius of every corner when ``corners`` is None
+            (default ``DEFAULT_CORNER_RADIUS_M``, 2.5 m).
+        corners : (radius [m], spiral length [m]) per interior route point (K - 2 of them,
+            in order; radius 0 leaves a sharp corner); None (default) gives every corner a
+            circular fillet of ``corner_radius_m``.
+
+        Returns
+        -------
+        RoutePath.
+
+        Raises
+        ------
+        ValueError
+            If ``route`` is not (K >= 2, 2), ``corners`` does not list K - 2 pairs, or the
+            route has zero length.
         """
         pts = np.asarray(route, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
@@ -238,8 +285,17 @@ class RoutePath:
         return sigma
 
     def corner_sigma(self, k: int) -> tuple[float, float]:
-        """(start, end) smooth arc length [m] of the curve at interior route point ``k``
-        (1..K-2 of :attr:`route`); start == end for a straight-through point."""
+        """Where the curve at an interior route point starts and ends.
+
+        Parameters
+        ----------
+        k : int, index of the interior route point, 1..K-2 of :attr:`route`.
+
+        Returns
+        -------
+        start, end : float [m], smooth arc length at the curve's ends; start == end for a
+            straight-through point.
+        """
         a, b = self._corner_sig[k - 1]
         return float(a), float(b)
 
@@ -269,7 +325,16 @@ class RoutePath:
         return out
 
     def position(self, sigma) -> np.ndarray:
-        """Point(s) on the smooth path at ``sigma`` [m] (clipped to [0, length]); shape (..., 2)."""
+        """Point(s) on the smooth path.
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length (clipped to [0, length]).
+
+        Returns
+        -------
+        (..., 2) float array [m], the positions.
+        """
         idx, u = self._piece(sigma)
         kind = self._kind[idx]
         line = self._p0[idx] + self._dir[idx] * u[..., None]
@@ -283,7 +348,16 @@ class RoutePath:
         return out
 
     def heading(self, sigma) -> np.ndarray:
-        """Tangent heading [rad] at ``sigma``, continuous along the path, in (-pi, pi]."""
+        """Tangent heading, continuous along the path.
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length (clipped to [0, length]).
+
+        Returns
+        -------
+        (...) float array [rad], the heading in (-pi, pi].
+        """
         idx, u = self._piece(sigma)
         kind = self._kind[idx]
         r = np.where(self._rad[idx] > 0, self._rad[idx], 1.0)
@@ -296,7 +370,16 @@ class RoutePath:
         return np.arctan2(np.sin(h), np.cos(h))
 
     def curvature(self, sigma) -> np.ndarray:
-        """Signed curvature [1/m] at ``sigma`` (left turns positive)."""
+        """Signed curvature (left turns positive).
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length (clipped to [0, length]).
+
+        Returns
+        -------
+        (...) float array [1/m], the curvature (0 on straight pieces).
+        """
         idx, u = self._piece(sigma)
         kind = self._kind[idx]
         r = np.where(self._rad[idx] > 0, self._rad[idx], np.inf)
@@ -306,7 +389,16 @@ class RoutePath:
                          [turn / r, turn * u / rl, turn * (self._len[idx] - u) / rl], 0.0)
 
     def curvature_rate(self, sigma) -> np.ndarray:
-        """Signed d curvature / d sigma [1/m^2] at ``sigma`` (non-zero on spirals only)."""
+        """Signed rate of change of the curvature along the path, d curvature / d sigma.
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length (clipped to [0, length]).
+
+        Returns
+        -------
+        (...) float array [1/m^2], the rate (non-zero on spirals only).
+        """
         idx, _ = self._piece(sigma)
         kind = self._kind[idx]
         rl = self._rad[idx] * np.where(self._len[idx] > 0, self._len[idx], np.inf)
@@ -315,9 +407,21 @@ class RoutePath:
         return np.select([kind == _SPIRAL_IN, kind == _SPIRAL_OUT], [turn / rl, -turn / rl], 0.0)
 
     def extended(self, sigma) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position (..., 2) [m], heading (...) [rad], curvature (...) [1/m]) at ``sigma``
-        [m], any real value: before 0 and after ``length`` the path continues straight
-        along its end tangents (curvature 0 there)."""
+        """Position, heading and curvature of the path extended beyond its ends.
+
+        Before 0 and after ``length`` the path continues straight along its end tangents
+        (curvature 0 there).
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length, any real value.
+
+        Returns
+        -------
+        position : (..., 2) float array [m].
+        heading : (...) float array [rad].
+        curvature : (...) float array [1/m].
+        """
         sig = np.asarray(sigma, dtype=float)
         inner = np.clip(sig, 0.0, self.length)
         p = self.position(inner)
@@ -330,19 +434,47 @@ class RoutePath:
         return p, h, k
 
     def route_s(self, sigma) -> np.ndarray:
-        """Polyline arc length ``s`` [m] corresponding to smooth arc length ``sigma``."""
+        """Polyline arc length ``s`` corresponding to smooth arc length ``sigma``.
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length (clipped to [0, length]).
+
+        Returns
+        -------
+        (...) float array [m], the polyline arc length, at most ``route_length``.
+        """
         idx, u = self._piece(sigma)
         return np.minimum(self._s0[idx] + self._ds_dsig[idx] * u, self.route_length)
 
     def sigma_at(self, s) -> np.ndarray:
-        """Inverse of :meth:`route_s`: smooth arc length [m] at polyline arc length ``s``."""
+        """Inverse of :meth:`route_s`: smooth arc length at polyline arc length ``s``.
+
+        Parameters
+        ----------
+        s : float or (...) float array [m], polyline arc length (clipped to [0, route_length]).
+
+        Returns
+        -------
+        (...) float array [m], the smooth arc length, at most ``length``.
+        """
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.route_length)
         idx = np.clip(np.searchsorted(self._s0, s, side="right") - 1, 0, len(self._s0) - 1)
         return np.minimum(self._sig0[idx] + (s - self._s0[idx]) / self._ds_dsig[idx], self.length)
 
     def frame(self, sigma) -> tuple[np.ndarray, np.ndarray]:
-        """(position (..., 2), rotation (..., 2, 2)) of the path's tangent frame at ``sigma``:
-        x forward along the path, y to the left."""
+        """The path's tangent frame: x forward along the path, y to the left.
+
+        Parameters
+        ----------
+        sigma : float or (...) float array [m], smooth arc length (clipped to [0, length]).
+
+        Returns
+        -------
+        position : (..., 2) float array [m], the frame's origin on the path.
+        rotation : (..., 2, 2) float array, frame to world; its columns are the forward and
+            the left unit vectors.
+        """
         h = self.heading(sigma)
         c, s = np.cos(h), np.sin(h)
         rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)

@@ -19,7 +19,17 @@ ISOLATED = "isolated"          # no edges at all
 
 
 def edge_text(edges: Iterable[Edge]) -> list[str]:
-    """Readable edge list, "a<->b" for both directions, sorted: ["1<->2", "2->3"]."""
+    """Readable edge list, "a<->b" for both directions, sorted: ["1<->2", "2->3"].
+
+    Parameters
+    ----------
+    edges : (src, dst) int pairs, dst reacting to src (duplicates count once).
+
+    Returns
+    -------
+    list of str, "a->b" per one-way edge and "a<->b" (a < b) per pair of opposite edges,
+        in order of (a, b).
+    """
     es = set(edges)
     out = []
     for a, b in sorted(es):
@@ -35,7 +45,18 @@ def roles(vehicles: Iterable[int], edges: Iterable[Edge]) -> dict[int, str]:
     """Topological role of every vehicle (paper Fig. 1).
 
     sink: in-edges only (only reacts); relay: in and out; non_reaction: out only;
-    isolated: none. Edges touching ids not in ``vehicles`` are ignored.
+    isolated: none.
+
+    Parameters
+    ----------
+    vehicles : int vehicle ids.
+    edges : (src, dst) int pairs, dst reacting to src; edges touching ids not in
+        ``vehicles`` are ignored.
+
+    Returns
+    -------
+    dict int -> str, each vehicle's role (:data:`SINK`, :data:`RELAY`,
+        :data:`NON_REACTION` or :data:`ISOLATED`), by ascending id.
     """
     vs = set(vehicles)
     out_deg = {v: 0 for v in vs}
@@ -52,7 +73,18 @@ def roles(vehicles: Iterable[int], edges: Iterable[Edge]) -> dict[int, str]:
 
 
 def reachable(edges: Iterable[Edge], root: int, vehicles: Iterable[int]) -> set[int]:
-    """Vehicles reachable from ``root`` along reaction edges (information flows src->dst)."""
+    """Vehicles reachable from ``root`` along reaction edges (information flows src->dst).
+
+    Parameters
+    ----------
+    edges : (src, dst) int pairs; edges touching ids not in ``vehicles`` are ignored.
+    root : int, the vehicle to start from.
+    vehicles : int vehicle ids.
+
+    Returns
+    -------
+    set of int, including ``root`` itself (empty when ``root`` is not in ``vehicles``).
+    """
     vs = set(vehicles)
     adj: dict[int, list[int]] = {}
     for a, b in edges:
@@ -76,6 +108,16 @@ def select_reference_vehicle(vehicles: Iterable[int], edges: Iterable[Edge]) -> 
     reachable from it along reaction edges (the formation can follow it); (2) role relay
     before non-reaction before isolated; (3) most interconnections = distinct neighbours
     (either direction); (4) most directed edges (in + out); (5) lowest id.
+
+    Parameters
+    ----------
+    vehicles : int vehicle ids.
+    edges : (src, dst) int pairs, dst reacting to src; edges touching ids not in
+        ``vehicles`` are ignored.
+
+    Returns
+    -------
+    int, the RV's id.
 
     Raises
     ------
@@ -106,8 +148,17 @@ def select_reference_vehicle(vehicles: Iterable[int], edges: Iterable[Edge]) -> 
 
 
 def resolve_reference_vehicle(mission: Any) -> int:
-    """The RV id of ``mission``: its ``formation.reference_vehicle``, or
-    :func:`select_reference_vehicle` over its vehicles and edges when that is "auto"."""
+    """The RV id of a mission: its ``formation.reference_vehicle``, or
+    :func:`select_reference_vehicle` over its vehicles and edges when that is "auto".
+
+    Parameters
+    ----------
+    mission : a :class:`formats.mission.Mission` (anything with ``ids`` and ``formation``).
+
+    Returns
+    -------
+    int, the RV's id.
+    """
     rv = mission.formation.reference_vehicle
     if rv == "auto":
         return int(select_reference_vehicle(mission.ids, mission.formation.edges))

@@ -69,17 +69,37 @@ class Schedule:
         return tuple(self.segments[0].offsets.keys())
 
     def path(self) -> RoutePath:
-        """The smooth reference path both planner and executor follow."""
+        """The smooth reference path both planner and executor follow.
+
+        Returns
+        -------
+        RoutePath of :attr:`route` with :attr:`corners` (or fillets of :attr:`corner_radius_m`).
+        """
         return RoutePath.build(np.asarray(self.route), self.corner_radius_m, self.corners)
 
     def segment_index(self, s) -> np.ndarray:
-        """Index of the segment holding polyline arc length ``s`` [m] (vectorised)."""
+        """Index of the segment holding polyline arc length ``s`` (vectorised).
+
+        Parameters
+        ----------
+        s : float or (...) float array [m], polyline arc length.
+
+        Returns
+        -------
+        (...) int array, index into :attr:`segments` (clipped to 0..G-1 outside [0, length_m]).
+        """
         starts = np.array([g.s_start for g in self.segments])
         return np.clip(np.searchsorted(starts, np.asarray(s, dtype=float), side="right") - 1,
                        0, len(self.segments) - 1)
 
     def offsets_array(self) -> np.ndarray:
-        """(G, N, 2) offsets of every segment, vehicles in :attr:`ids` order [m]."""
+        """Offsets of every segment.
+
+        Returns
+        -------
+        (G, N, 2) float array [m], (x forward, y left) per segment and vehicle, vehicles in
+            :attr:`ids` order.
+        """
         ids = self.ids
         return np.array([[g.offsets[i] for i in ids] for g in self.segments], dtype=float)
 
@@ -92,6 +112,14 @@ class Schedule:
         the other instead, each over half of ``transition_m`` (e.g. in a merge to single
         file, vehicles first fall back in their lanes, then close up): see
         :func:`blend_orders`.
+
+        Parameters
+        ----------
+        s : float or (...) float array [m], polyline arc length.
+
+        Returns
+        -------
+        (..., N, 2) float array [m], (x forward, y left) per vehicle in :attr:`ids` order.
         """
         s = np.asarray(s, dtype=float)
         g = self.segment_index(s)
@@ -125,11 +153,22 @@ _BLEND_CUT = 0.75
 
 
 def blend_orders(offs: np.ndarray) -> tuple[int, ...]:
-    """How each segment's switch blends from the previous shape (offsets (G, N, 2) [m]): 0
-    along and cross together, 1 along first, 2 cross first (each over half the transition).
+    """How each segment's switch blends from the previous shape.
+
     Together, unless that brings some pair closer than :data:`_BLEND_CUT` times its distance
     in both shapes (a vehicle cutting across another's lane); then the order whose closest
-    pair keeps the largest share of that distance. The first segment is 0."""
+    pair keeps the largest share of that distance.
+
+    Parameters
+    ----------
+    offs : (G, N, 2) float array [m], every segment's offsets (:meth:`Schedule.offsets_array`).
+
+    Returns
+    -------
+    tuple of G ints, per segment: 0 along and cross together, 1 along first, 2 cross first
+        (each over half the transition). The first segment, and every segment of a fleet of
+        fewer than two vehicles, is 0.
+    """
     out = [0]
     n = offs.shape[1]
     if n < 2:
@@ -154,6 +193,18 @@ def blend_orders(offs: np.ndarray) -> tuple[int, ...]:
 # ------------------------------------------------------------------------ YAML I/O
 
 def schedule_to_dict(sch: Schedule) -> dict:
+    """The schedule file's document (docs/formats.md) as plain data.
+
+    Parameters
+    ----------
+    sch : Schedule to write.
+
+    Returns
+    -------
+    dict with keys map, map_sha256, route, length_m, transition_m, corner_radius_m, corners
+        (only when :attr:`Schedule.corners` is set), segments and validation, in that order;
+        numbers rounded to 4 decimals. :attr:`Schedule.source` is not written.
+    """
     def num(x: float) -> float:
         return float(round(float(x), 4))
 
@@ -184,7 +235,18 @@ def schedule_to_dict(sch: Schedule) -> dict:
 
 
 def dump_schedule(sch: Schedule, path: str | Path | None = None) -> str:
-    """Serialise to YAML text (deterministic bytes); write atomically to ``path`` if given."""
+    """Serialise to YAML text (deterministic bytes); write atomically to ``path`` if given.
+
+    Parameters
+    ----------
+    sch : Schedule to write.
+    path : str or Path of the file (its directories are created; default None: write
+        nothing).
+
+    Returns
+    -------
+    str, the YAML text.
+    """
     import yaml
 
     text = yaml.safe_dump(schedule_to_dict(sch), sort_keys=False, default_flow_style=None, width=100)
@@ -198,12 +260,44 @@ def dump_schedule(sch: Schedule, path: str | Path | None = None) -> str:
 
 
 def load_schedule(path: str | Path) -> Schedule:
-    """Load and validate a schedule file written by ``formca plan``."""
+    """Load and validate a schedule file written by ``formca plan``.
+
+    Parameters
+    ----------
+    path : str or Path, the schedule YAML file.
+
+    Returns
+    -------
+    Schedule, its ``source`` the file name.
+
+    Raises
+    ------
+    InputError
+        For anything wrong, naming the file and the key path.
+    """
     path = Path(path)
     return parse_schedule(Node(read_yaml(path), str(path)))
 
 
 def parse_schedule(root: Node) -> Schedule:
+    """Validate an already-parsed schedule document (see :func:`load_schedule`).
+
+    Checks, besides types and keys: ``length_m`` matches the route, the segments follow
+    without gaps from 0 to ``length_m``, and every segment has offsets for the same vehicles.
+
+    Parameters
+    ----------
+    root : Node of the document's top level; its file becomes :attr:`Schedule.source`.
+
+    Returns
+    -------
+    Schedule, offsets ordered as in the first segment.
+
+    Raises
+    ------
+    InputError
+        For anything wrong, naming the file and the key path.
+    """
     keys = root.mapping(required=("map", "route", "length_m", "segments", "validation"),
                         optional=("map_sha256", "transition_m", "corner_radius_m", "corners"))
     route = tuple(tuple(n.point(2)) for n in keys["route"].seq(min_len=2))

@@ -21,6 +21,20 @@ def read_yaml(path: str | Path) -> Any:
 
     Rejects missing or unreadable files, empty files, binary content (NUL bytes or
     invalid UTF-8), files over 16 MiB, and YAML syntax errors (with line and column).
+    Duplicate and unhashable mapping keys are syntax errors too.
+
+    Parameters
+    ----------
+    path : str or Path, the YAML file.
+
+    Returns
+    -------
+    Any, the parsed document (a mapping, list or scalar; never None).
+
+    Raises
+    ------
+    InputError
+        For any of the above, naming the file (and the line and column of a syntax error).
     """
     path = Path(path)
     try:
@@ -115,9 +129,32 @@ class Node:
 
     # -- navigation -------------------------------------------------------------------
     def fail(self, message: str) -> InputError:
+        """The error for this value (the caller raises it).
+
+        Parameters
+        ----------
+        message : str, what is wrong.
+
+        Returns
+        -------
+        InputError naming the file and this node's key path ("<top level>" for the root).
+        """
         return InputError(self.file, self.path or "<top level>", message)
 
     def child(self, key: Any, value: Any) -> Node:
+        """The node of one item of this value.
+
+        Parameters
+        ----------
+        key : mapping key, or int list index (written ``[k]`` in the key path when this value
+            is not a mapping). Empty, non-printable or over 40 characters long keys appear
+            as the repr of their first 40 characters.
+        value : the item's value.
+
+        Returns
+        -------
+        Node in the same file, its key path extended by ``key``.
+        """
         if isinstance(key, int) and not isinstance(self.value, Mapping):
             sub = f"{self.path}[{key}]"
         else:
@@ -128,7 +165,23 @@ class Node:
         return Node(value, self.file, sub)
 
     def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, Node]:
-        """Check this is a mapping with exactly the allowed keys; return child nodes."""
+        """Check this is a mapping with exactly the allowed keys; return child nodes.
+
+        Parameters
+        ----------
+        required : str keys that must be present (default none).
+        optional : str keys that may be present (default none); any other key, and any
+            key that is not a string, is an error.
+
+        Returns
+        -------
+        dict[str, Node], the child node of every key present, in the file's order.
+
+        Raises
+        ------
+        InputError
+            If the value is not a mapping, has an unknown key, or lacks a required key.
+        """
         if not isinstance(self.value, Mapping):
             raise self.fail(f"expected a mapping, got {_kind(self.value)}")
         required = list(required)
@@ -143,11 +196,38 @@ class Node:
         return {k: self.child(k, v) for k, v in self.value.items()}
 
     def items(self) -> list[tuple[Any, Node]]:
+        """The (key, child node) pairs of a mapping whose keys are not fixed names.
+
+        Returns
+        -------
+        list of (key, Node) in the file's order; keys of any type (e.g. int vehicle ids).
+
+        Raises
+        ------
+        InputError
+            If the value is not a mapping.
+        """
         if not isinstance(self.value, Mapping):
             raise self.fail(f"expected a mapping, got {_kind(self.value)}")
         return [(k, self.child(k, v)) for k, v in self.value.items()]
 
     def seq(self, min_len: int = 0, max_len: int | None = None) -> list[Node]:
+        """Check this is a list of an allowed length; return its item nodes.
+
+        Parameters
+        ----------
+        min_len : int, fewest items allowed (default 0).
+        max_len : int, most items allowed (default None: no limit).
+
+        Returns
+        -------
+        list[Node], one per item, in order.
+
+        Raises
+        ------
+        InputError
+            If the value is not a list or its length is out of range.
+        """
         if not isinstance(self.value, (list, tuple)):
             raise self.fail(f"expected a list, got {_kind(self.value)}")
         n = len(self.value)
@@ -160,6 +240,23 @@ class Node:
     # -- scalars ----------------------------------------------------------------------
     def number(self, *, positive: bool = False, nonneg: bool = False,
                lo: float | None = None, hi: float | None = None) -> float:
+        """Check this is a finite number (not a boolean) within +-``MAX_MAGNITUDE``.
+
+        Parameters
+        ----------
+        positive : bool, require > 0 (default False).
+        nonneg : bool, require >= 0 (default False).
+        lo, hi : float, inclusive lower and upper limits (default None: none).
+
+        Returns
+        -------
+        float, the value.
+
+        Raises
+        ------
+        InputError
+            If any check fails.
+        """
         v = self.value
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.fail(f"expected a number, got {_kind(v)}")
@@ -179,6 +276,21 @@ class Node:
         return v
 
     def integer(self, *, nonneg: bool = False) -> int:
+        """Check this is an integer (not a boolean, not a float such as 1.0).
+
+        Parameters
+        ----------
+        nonneg : bool, require >= 0 (default False).
+
+        Returns
+        -------
+        int, the value.
+
+        Raises
+        ------
+        InputError
+            If a check fails.
+        """
         v = self.value
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.fail(f"expected an integer, got {_kind(v)}")
@@ -187,6 +299,21 @@ class Node:
         return int(v)
 
     def string(self, choices: Iterable[str] | None = None) -> str:
+        """Check this is a string that is not empty or blank.
+
+        Parameters
+        ----------
+        choices : the allowed strings (default None: any).
+
+        Returns
+        -------
+        str, the value (unstripped).
+
+        Raises
+        ------
+        InputError
+            If a check fails.
+        """
         v = self.value
         if not isinstance(v, str) or not v.strip():
             raise self.fail(f"expected a non-empty string, got {_kind(v)}")
@@ -197,6 +324,21 @@ class Node:
         return v
 
     def point(self, dim: int = 2) -> tuple[float, ...]:
+        """Check this is a list of ``dim`` numbers (each checked by :meth:`number`).
+
+        Parameters
+        ----------
+        dim : int, number of coordinates (default 2: [x, y]).
+
+        Returns
+        -------
+        tuple of ``dim`` floats, the coordinates.
+
+        Raises
+        ------
+        InputError
+            If the value is not a list of ``dim`` numbers.
+        """
         items = self.seq()
         if len(items) != dim:
             of = "" if dim == 2 else " of " + str(dim)

@@ -27,6 +27,15 @@ COMMANDS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``formca`` argument parser with its sub-commands (:data:`COMMANDS`).
+
+    A sub-command whose module is not installed is left out.
+
+    Returns
+    -------
+    argparse.ArgumentParser; each sub-command sets ``_run`` (its module's ``run``) in the
+        parsed namespace.
+    """
     parser = argparse.ArgumentParser(
         prog="formca",
         description="Formation-based collision avoidance for groups of autonomous vehicles "
@@ -52,6 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``formca`` command; errors become one stderr line.
+
+    Parameters
+    ----------
+    argv : list of str, the arguments after the program name (default None: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int, the exit code: the command's own; a :class:`FormcaError`'s ``exit_code``; 0 for
+        ``--help`` / ``--version``; 2 on a usage error or no command (help on stderr);
+        128 + SIGINT when interrupted; 1 on a broken pipe.
+    """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

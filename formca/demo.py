@@ -14,6 +14,18 @@ MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Plan and execute the mission, print the outputs and the headline numbers.
+
+    Parameters
+    ----------
+    argv : list of str, the arguments (``--out DIR``, default out/demo; ``--mission FILE``,
+        default missions/paper.yaml); default None: ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int, the exit code: 0 when the run met its requirements, 1 when not, or a
+        :class:`FormcaError`'s ``exit_code`` (message on stderr).
+    """
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
     ap.add_argument("--mission", default=str(MISSION), help="mission file (default: the paper's)")

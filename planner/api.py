@@ -72,14 +72,34 @@ class PlanReport:
 
 
 def route_clearance_m(mission: Mission, tracking_margin_m: float = TRACKING_MARGIN_M) -> float:
-    """Clearance [m] the route must keep from obstacles: largest danger radius + tracking margin."""
+    """Clearance the route must keep from obstacles.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission, the fleet.
+    tracking_margin_m : float [m], added to the danger radius (default ``TRACKING_MARGIN_M``, 0.25).
+
+    Returns
+    -------
+    float [m], the largest danger radius plus ``tracking_margin_m``.
+    """
     return float(mission.max_danger_radius) + float(tracking_margin_m)
 
 
 def preferred_clearance_m(mission: Mission, tracking_margin_m: float = TRACKING_MARGIN_M) -> float:
     """Clearance [m] the route planner should prefer where there is room: half the reference
     w_F plus the tracking margin, i.e. what a centred reference formation needs per side to
-    pass the side-wise fit test of the schedule builder."""
+    pass the side-wise fit test of the schedule builder.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission, the fleet and its reference formation.
+    tracking_margin_m : float [m], added to half the width (default ``TRACKING_MARGIN_M``, 0.25).
+
+    Returns
+    -------
+    float [m], half the reference w_F plus ``tracking_margin_m``.
+    """
     from planner.clearance import formation_width
 
     ids = list(mission.ids)
@@ -105,6 +125,10 @@ def plan(mp: Map, mission: Mission | None = None, *, planner: str | None = None,
         gets a spiral-arc-spiral as large as the map allows up to what the reference
         formation needs (planner/corners.py).
 
+    Returns
+    -------
+    formats.schedule.Schedule, validated (``validation.collision_free`` True).
+
     Raises
     ------
     PlanningError
@@ -117,7 +141,24 @@ def plan(mp: Map, mission: Mission | None = None, *, planner: str | None = None,
 def plan_report(mp: Map, mission: Mission | None = None, *, planner: str | None = None,
                 time_limit_s: float = 1.0, seed: int = 0, transition_m: float | None = None,
                 corner_radius_m: float | None = None) -> PlanReport:
-    """Like :func:`plan`, returning the full :class:`PlanReport`."""
+    """Like :func:`plan`, returning the full :class:`PlanReport`.
+
+    Parameters
+    ----------
+    mp, mission, planner, time_limit_s, seed, transition_m, corner_radius_m : as for
+        :func:`plan` (same defaults).
+
+    Returns
+    -------
+    PlanReport, the schedule with the route, the builder's result, the clearance profile,
+    the switches and the timings.
+
+    Raises
+    ------
+    PlanningError
+        No route, or no collision-free schedule; when the corners or the schedule fail, the
+        error's ``route`` holds the route points (x, y) [m].
+    """
     from planner.collision import CollisionWorld
     from planner.route import DEFAULT_PLANNER, plan_route
 

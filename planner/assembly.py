@@ -148,7 +148,16 @@ class AssemblyPlan:
         return p, v, a
 
     def positions(self, t: np.ndarray | float) -> np.ndarray:
-        """Positions (K, N, 2) [m] at times ``t`` (K,) [s]: the ``p`` of :meth:`state`."""
+        """Positions at times ``t``: the ``p`` of :meth:`state`.
+
+        Parameters
+        ----------
+        t : (K,) float [s] (a scalar is one time).
+
+        Returns
+        -------
+        (K, N, 2) float [m].
+        """
         dur = np.where(self.moving, self.duration, 0.0)
         return _evaluate(self.starts, self.control, self.slots, self.depart, dur,
                          np.atleast_1d(np.asarray(t, float)), derivatives=False)[0]

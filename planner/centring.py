@@ -305,7 +305,19 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> floa
 
 
 def centre_leg(world: CollisionWorld, leg: np.ndarray, clearance_m: float, pref: float) -> np.ndarray:
-    """The leg (K, 2) centred toward ``pref`` (module docstring, step 6), at most
-    PREFERRED_LENGTH_RATIO longer."""
+    """The leg centred toward the preferred clearance (planner/route.py module docstring,
+    step 6), at most PREFERRED_LENGTH_RATIO longer.
+
+    Parameters
+    ----------
+    world : CollisionWorld, the map's obstacles and bounds.
+    leg : (K, 2) float array [m], the leg's points; every segment keeps ``clearance_m``.
+    clearance_m : float [m], the clearance every segment must keep (plus ``CHECK_MARGIN_M``).
+    pref : float [m], the preferred clearance (the room a move aims for).
+
+    Returns
+    -------
+    (K', 2) float array [m], the centred leg with the same ends.
+    """
     limit = PREFERRED_LENGTH_RATIO * polyline_length(leg)
     return _Centring(world, clearance_m, pref, limit).run(leg)

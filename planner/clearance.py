@@ -50,9 +50,20 @@ class ClearanceProfile:
         return self.left_m + self.right_m
 
     def fits(self, left_extent_m: float, right_extent_m: float, margin_m: float) -> np.ndarray:
-        """(M,) bool: a shape with these side extents (incl. danger radii) plus ``margin_m``
-        on each side fits at each sample — compared side-wise, since the route need not be
-        centred in the gap."""
+        """Whether a shape fits at each sample, compared side-wise, since the route need not be
+        centred in the gap.
+
+        Parameters
+        ----------
+        left_extent_m, right_extent_m : float [m], the shape's extents to the left / right of
+            the route (incl. danger radii, :func:`side_extents`).
+        margin_m : float [m], free distance required beyond the extents on each side.
+
+        Returns
+        -------
+        (M,) bool array, extent plus ``margin_m`` is within ``left_m`` / ``right_m`` (up to
+        ``FIT_TOLERANCE_M``) on both sides.
+        """
         tol = FIT_TOLERANCE_M
         return ((left_extent_m + margin_m <= self.left_m + tol)
                 & (right_extent_m + margin_m <= self.right_m + tol))
@@ -153,16 +164,34 @@ def side_extents(offsets: np.ndarray, danger_radii: np.ndarray, rv_index: int) -
 
 
 def formation_width(offsets: np.ndarray, danger_radii: np.ndarray) -> float:
-    """w_F [m]: lateral extent of the offsets (N, 2) plus each vehicle's danger radius (N,)
-    on both sides, ``max(y_i + r_i) - min(y_i - r_i)``."""
+    """w_F: lateral extent of the offsets plus each vehicle's danger radius on both sides.
+
+    Parameters
+    ----------
+    offsets : (N, 2) float array [m], (x forward, y left) in the formation frame.
+    danger_radii : (N,) float array [m].
+
+    Returns
+    -------
+    float [m], ``max(y_i + r_i) - min(y_i - r_i)``.
+    """
     y = np.asarray(offsets, dtype=float)[:, 1]
     r = np.asarray(danger_radii, dtype=float)
     return float(np.max(y + r) - np.min(y - r))
 
 
 def longitudinal_extents(offsets: np.ndarray, rv_index: int) -> tuple[float, float]:
-    """(front, rear) [m]: how far the shape's vehicle centres reach ahead of and behind the
-    RV along the route, both >= 0."""
+    """How far the shape's vehicle centres reach ahead of and behind the RV along the route.
+
+    Parameters
+    ----------
+    offsets : (N, 2) float array [m], (x forward, y left) in the formation frame.
+    rv_index : int, row of the reference vehicle.
+
+    Returns
+    -------
+    front, rear : float [m], both >= 0.
+    """
     x = np.asarray(offsets, dtype=float)[:, 0] - float(offsets[rv_index][0])
     return float(max(0.0, x.max())), float(max(0.0, -x.min()))
 

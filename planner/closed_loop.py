@@ -332,11 +332,20 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
     topology, RV, controller, limits and the starts of the vehicles that assemble (the
     others, a vehicle that joins later included, start on their slot).
 
-    plan : the nominal plan (default executor.runtime.nominal_plan(mission, schedule,
-        mission.duration_s, config), what the executor flies).
-    config : executor.runtime.RuntimeConfig (default the executor's: 240 Hz physics, 60 Hz
-        control).
-    steps : control steps to fly (default the whole plan).
+    Parameters
+    ----------
+    mission : formats.mission.Mission, the fleet, its formation topology and starts.
+    schedule : formats.schedule.Schedule, the schedule flown.
+    plan : planner.nominal.Plan, the nominal plan (default None:
+        executor.runtime.nominal_plan(mission, schedule, mission.duration_s, config), what
+        the executor flies).
+    config : executor.runtime.RuntimeConfig (default None: the executor's, 240 Hz physics,
+        60 Hz control).
+    steps : int, control steps to fly (default None: the whole plan).
+
+    Returns
+    -------
+    ClosedLoop, rows in ``mission.ids`` order.
     """
     from executor.control.controller import gains_for
     from executor.runtime import RuntimeConfig, nominal_plan

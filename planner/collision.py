@@ -73,10 +73,19 @@ class CollisionWorld:
 
     # ----------------------------------------------------------------- hot path
     def disc_free(self, x: float, y: float, radius: float) -> bool:
-        """True when the disc of ``radius`` [m] centred at (``x``, ``y``) [m] touches no obstacle.
+        """Whether a disc touches no obstacle.
 
         The hot path of OMPL's validity checker: one cached FCL sphere per radius, AABB
         prefilter in plain Python, a fresh ``CollisionResult`` per FCL call.
+
+        Parameters
+        ----------
+        x, y : float [m], the disc's centre.
+        radius : float [m], the disc's radius.
+
+        Returns
+        -------
+        bool, True when the disc touches no obstacle.
         """
         probe = self._disc_probe.get(radius)
         if probe is None:
@@ -127,22 +136,43 @@ class CollisionWorld:
         return out
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Minimum distance [m] from the segment ``a``-``b`` (each (2,) [m]) to the obstacles.
+        """Minimum distance from the segment ``a``-``b`` to the obstacles.
 
         Continuous (the whole segment, not samples), in closed form (see the module
         docstring): 0 when the segment touches, crosses or lies inside an obstacle; exact to
         rounding (well inside ``SEGMENT_TOLERANCE_M``). Obstacles are visited in order of
         their AABB distance (plain Python: this runs thousands of times per route).
+
+        Parameters
+        ----------
+        a, b : (2,) float arrays [m], the segment's ends.
+
+        Returns
+        -------
+        float [m], the distance (inf on an empty map).
         """
         return self._nearest(float(a[0]), float(a[1]), float(b[0]), float(b[1]))[0]
 
     def segment_keeps(self, a: np.ndarray, b: np.ndarray, clearance_m: float) -> bool:
-        """Whether the segment ``a``-``b`` (each (2,) [m]) keeps ``clearance_m`` [m] (plus
-        :data:`CHECK_MARGIN_M`) from every obstacle, continuously."""
+        """Whether a segment keeps a clearance from every obstacle, continuously.
+
+        Parameters
+        ----------
+        a, b : (2,) float arrays [m], the segment's ends.
+        clearance_m : float [m], the clearance to keep (:data:`CHECK_MARGIN_M` is added).
+
+        Returns
+        -------
+        bool, :meth:`segment_clearance` >= ``clearance_m + CHECK_MARGIN_M``.
+        """
         return self.segment_clearance(a, b) >= clearance_m + CHECK_MARGIN_M
 
     def segment_nearest(self, a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Closest approach of the segment ``a``-``b`` (each (2,) [m]) to the obstacles.
+        """Closest approach of the segment ``a``-``b`` to the obstacles.
+
+        Parameters
+        ----------
+        a, b : (2,) float arrays [m], the segment's ends.
 
         Returns
         -------
@@ -154,9 +184,18 @@ class CollisionWorld:
         return d, np.array([px, py]), np.array([qx, qy])
 
     def nearest_across(self, q: np.ndarray) -> tuple[float, np.ndarray]:
-        """Distance [m] and nearest point (2,) [m] from ``q`` (2,) [m] -- a point on one
-        obstacle's surface -- to the obstacles that do not touch ``q``: the far side of the
-        gap at ``q``. (inf, q) when there is none."""
+        """The far side of the gap at ``q``: the nearest of the obstacles that do not touch ``q``
+        (farther than 1e-7 m).
+
+        Parameters
+        ----------
+        q : (2,) float array [m], a point on one obstacle's surface.
+
+        Returns
+        -------
+        distance : float [m] (inf when there is no such obstacle).
+        point : (2,) float array [m], the nearest point on it (``q`` when there is none).
+        """
         qx, qy = float(q[0]), float(q[1])
         best, best_pt = math.inf, (qx, qy)
         for x0, y0, x1, y1, (is_circle, shape) in self._shapes:
@@ -213,10 +252,19 @@ class CollisionWorld:
         return np.array([self.segment_clearance(p[i], p[i + 1]) for i in range(len(p) - 1)])
 
     def nearest_obstacle_point(self, point: np.ndarray) -> tuple[float, np.ndarray]:
-        """Distance [m] and nearest obstacle-surface point (2,) [m] to ``point`` (2,) [m].
+        """Nearest obstacle-surface point to a point (FCL distance queries).
 
-        Used to push a route point away from an obstacle; returns (inf, point) on an empty
-        map and (0, point) inside an obstacle.
+        Used to push a route point away from an obstacle.
+
+        Parameters
+        ----------
+        point : (2,) float array [m].
+
+        Returns
+        -------
+        distance : float [m] (inf on an empty map, 0 inside an obstacle).
+        nearest : (2,) float array [m], the nearest obstacle-surface point (a copy of
+            ``point`` on an empty map or inside an obstacle).
         """
         fcl = self._fcl
         p = np.asarray(point, dtype=float)

@@ -48,10 +48,25 @@ SegmentOk = Callable[[np.ndarray, np.ndarray], bool]
 
 def formation_radius_m(cross_m: float, speed: float, max_speed: float, max_accel: float,
                        lateral_accel_frac: float = 0.6, speed_frac: float = 0.95) -> float:
-    """Corner radius [m] the formation asks for: with a slot ``cross_m`` [m] to the outside
-    of the turn, the radius at which it would move at ``speed_frac`` max_speed or feel
-    ``lateral_accel_frac`` max_accel at the reference ``speed`` [m/s], times
-    :data:`RADIUS_HEADROOM`; at least the default fillet radius."""
+    """Corner radius the formation asks for: the larger of the radii at which the outermost
+    slot would move at ``speed_frac`` max_speed or feel ``lateral_accel_frac`` max_accel, times
+    :data:`RADIUS_HEADROOM`.
+
+    Parameters
+    ----------
+    cross_m : float [m], lateral distance of the outermost slot from the RV (sign ignored):
+        the slot to the outside of the turn.
+    speed : float [m/s], the reference speed.
+    max_speed : float [m/s], vehicle speed limit; max_accel : float [m/s^2], vehicle
+        acceleration limit.
+    lateral_accel_frac : float, fraction of ``max_accel`` allowed as lateral acceleration
+        (default 0.6).
+    speed_frac : float, fraction of ``max_speed`` the outer slot may reach (default 0.95).
+
+    Returns
+    -------
+    float [m], at least the default fillet radius ``DEFAULT_CORNER_RADIUS_M`` (2.5).
+    """
     c = abs(float(cross_m))
     v = float(speed)
     a_lat = lateral_accel_frac * float(max_accel)
@@ -62,7 +77,19 @@ def formation_radius_m(cross_m: float, speed: float, max_speed: float, max_accel
 
 
 def path_clearance(mp: Map, path: RoutePath, sigma: np.ndarray) -> np.ndarray:
-    """(K,) distance [m] of the path points at ``sigma`` to the obstacles and the map bounds."""
+    """Distance of path points to the obstacles and the map bounds.
+
+    Parameters
+    ----------
+    mp : formats.maps.Map, the obstacles and bounds.
+    path : RoutePath, the smooth path.
+    sigma : (K,) float array [m], smooth arc lengths of the points.
+
+    Returns
+    -------
+    (K,) float array [m], signed distance to the nearest obstacle or bound (< 0 inside an
+    obstacle or outside the bounds).
+    """
     p = path.position(sigma)
     xmin, ymin, xmax, ymax = mp.bounds
     d = np.minimum.reduce([p[:, 0] - xmin, xmax - p[:, 0], p[:, 1] - ymin, ymax - p[:, 1]])
@@ -72,8 +99,19 @@ def path_clearance(mp: Map, path: RoutePath, sigma: np.ndarray) -> np.ndarray:
 
 
 def corner_clearance(mp: Map, path: RoutePath, k: int, need_m: float = math.inf) -> float:
-    """Smallest clearance [m] of the smooth path over the corner at route point ``k`` (inf
-    when the point is passed straight); see :func:`curve_clearance` for ``need_m``."""
+    """Smallest clearance of the smooth path over the corner at a route point.
+
+    Parameters
+    ----------
+    mp : formats.maps.Map, the obstacles and bounds.
+    path : RoutePath, the smooth path.
+    k : int, index of the interior route point.
+    need_m : float [m], the clearance wanted (default inf); see :func:`curve_clearance`.
+
+    Returns
+    -------
+    float [m], the clearance (inf when the point is passed straight).
+    """
     a, b = path.corner_sigma(k)
     if b <= a:
         return math.inf
@@ -85,7 +123,20 @@ def curve_clearance(mp: Map, path: RoutePath, a: float, b: float, need_m: float 
     [m]: sampled every :data:`CORNER_SAMPLE_M`; when the samples stay more than half a
     spacing above ``need_m`` [m], that lower bound (sampled minimum - half a spacing) is
     returned, otherwise every local minimum within a spacing of the lowest sample is refined
-    by golden-section search and the smallest value found returned."""
+    by denser resampling around it (``REFINE_SAMPLES`` points, ``REFINE_ROUNDS`` rounds) and
+    the smallest value found returned.
+
+    Parameters
+    ----------
+    mp : formats.maps.Map, the obstacles and bounds.
+    path : RoutePath, the smooth path.
+    a, b : float [m], smooth arc lengths (sigma) of the stretch, a <= b.
+    need_m : float [m], the clearance wanted (default inf: always refine).
+
+    Returns
+    -------
+    float [m], a lower bound of the smallest clearance over the stretch.
+    """
     n = max(3, int(math.ceil((b - a) / CORNER_SAMPLE_M)) + 1)
     sg = np.linspace(a, b, n)
     h = (b - a) / (n - 1)
@@ -110,7 +161,21 @@ def merge_wraps(route: np.ndarray, segment_ok: SegmentOk, fixed: Sequence[bool],
     """Replace runs of route points joined by legs shorter than ``min_leg_m`` [m] (a polygon
     wrapped around an obstacle's corner) by the one point where the legs before and after the
     run meet, when both extended legs pass ``segment_ok``: one corner with room for a curve
-    instead of many that have none. Map waypoints (``fixed``) are kept."""
+    instead of many that have none. Map waypoints (``fixed``) are kept.
+
+    Parameters
+    ----------
+    route : (K, 2) float array [m], the route points, start to goal.
+    segment_ok : callable (a, b) -> bool, whether the segment between two points (2,) [m]
+        is acceptable (the route planner's continuous check).
+    fixed : (K,) sequence of bool, route points that must stay (map waypoints).
+    min_leg_m : float [m], legs shorter than this are merged.
+
+    Returns
+    -------
+    route : (K', 2) float array [m], K' <= K, merged points rounded to 4 decimals.
+    fixed : list of bool, ``fixed`` for the points kept (False for merged points).
+    """
     pts = [np.asarray(p, float) for p in route]
     fx = list(fixed)
     k = 1
@@ -155,7 +220,22 @@ def choose_corners(route: np.ndarray, mp: Map, clearance_m: float, radius_m: flo
     (the two legs must still pass ``segment_ok``: the route planner's continuous check),
     unless the point is ``fixed`` (a map waypoint).
 
-    Returns the (possibly moved) route and the (radius, spiral) per interior point.
+    Parameters
+    ----------
+    route : (K, 2) float array [m], the route points, start to goal.
+    mp : formats.maps.Map, the obstacles and bounds.
+    clearance_m : float [m], the clearance the smooth path must keep.
+    radius_m : float [m], largest corner radius (:func:`formation_radius_m`).
+    segment_ok : callable (a, b) -> bool on two points (2,) [m], whether a leg is acceptable.
+    fixed : (K,) sequence of bool or None, map waypoints among the route points (default
+        None: none); they are not moved or merged.
+
+    Returns
+    -------
+    route : (K', 2) float array [m], the (possibly merged and moved) route; returned unchanged
+        for K < 3.
+    corners : tuple of (radius [m], spiral length [m]), one per interior point of ``route``
+        (empty for K < 3).
 
     Raises
     ------

@@ -63,7 +63,19 @@ def reference_profile(length: float, speed: float, ease_s: float, t: np.ndarray
     Speed ramps with a smoothstep over ``ease_s`` at both ends. If the path is too short for
     two full ramps the ramps are shortened.
 
-    Returns sigma (T,) [m], sigma' (T,) [m/s], sigma'' (T,) [m/s^2], arrival time [s].
+    Parameters
+    ----------
+    length : float [m], smooth path length.
+    speed : float [m/s], cruise speed, > 0.
+    ease_s : float [s], duration of each ramp (0: no ramps).
+    t : (T,) float array [s], the time grid.
+
+    Returns
+    -------
+    sigma : (T,) float array [m], held at ``length`` after arrival.
+    sigma' : (T,) float array [m/s].
+    sigma'' : (T,) float array [m/s^2].
+    t_arrive : float [s], arrival time.
     """
     t = np.asarray(t, float)
     te = min(float(ease_s), length / speed) if ease_s > 0 else 0.0
@@ -98,16 +110,30 @@ def reference_profile(length: float, speed: float, ease_s: float, t: np.ndarray
 
 def speed_limits(schedule, path, ids: tuple[int, ...], rv: int, speed: float,
                  a_lat: float, v_budget: float, sg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """How fast the reference point may move at smooth arc lengths ``sg`` (M,) [m], evenly
-    spaced, for every vehicle's slot to stay within budget: with q_i(sigma) the slot's world
+    """How fast the reference point may move at smooth arc lengths ``sg``, for every
+    vehicle's slot to stay within budget: with q_i(sigma) the slot's world
     position (:func:`curvilinear_slots` of the blended offsets at sigma), its speed
     v |q_i'| <= ``v_budget`` and, while cruising, its acceleration v^2 |q_i''| <= ``a_lat``
     (derivatives in sigma, central differences on ``sg``). This covers the path's curvature
     and spirals where each slot is, the outside of a turn, and the offsets changing through a
     transition (the RV itself: |q'| = 1, |q''| = |kappa|).
 
-    Returns (the speed limit (M,) [m/s], capped at ``speed``; max_i |q_i'| (M,), by which a
-    change of the reference point's speed is multiplied at the fastest slot).
+    Parameters
+    ----------
+    schedule : formats.schedule.Schedule (``path()``, ``ids``, ``offsets_at``, ``segment_index``).
+    path : RoutePath, the schedule's smooth path.
+    ids : tuple of int, vehicle ids (row order).
+    rv : int, row of the reference vehicle in ``ids``.
+    speed : float [m/s], the reference speed (the cap).
+    a_lat : float [m/s^2], slot acceleration budget while cruising.
+    v_budget : float [m/s], slot speed budget.
+    sg : (M,) float array [m], smooth arc lengths, evenly spaced.
+
+    Returns
+    -------
+    vlim : (M,) float array [m/s], the speed limit, capped at ``speed``.
+    qmax : (M,) float array, max_i |q_i'| (at least 1), by which a change of the reference
+        point's speed is multiplied at the fastest slot.
     """
     order = [schedule.ids.index(i) for i in ids]
     offs = schedule.offsets_at(path.route_s(sg))[:, order, :]
@@ -130,11 +156,20 @@ def speed_limits(schedule, path, ids: tuple[int, ...], rv: int, speed: float,
 
 def speed_profile(vlim: np.ndarray, sg: np.ndarray, a_t: np.ndarray, t: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Reference-point motion under the speed limits ``vlim`` (M,) [m/s] at ``sg`` (M,) [m],
-    from rest to rest: forward / backward passes with the tangential acceleration at most
-    ``a_t`` (M,) [m/s^2] there, then integrated in time.
+    """Reference-point motion under speed limits, from rest to rest: forward / backward
+    passes with bounded tangential acceleration, then integrated in time.
 
-    Returns (sigma, sigma', sigma'', arrival time) like :func:`reference_profile`.
+    Parameters
+    ----------
+    vlim : (M,) float array [m/s], speed limits at ``sg`` (the first and last are taken as 0).
+    sg : (M,) float array [m], increasing smooth arc lengths, 0 to the path length.
+    a_t : (M,) float array [m/s^2], largest tangential acceleration at ``sg``.
+    t : (T,) float array [s], the time grid.
+
+    Returns
+    -------
+    sigma, sigma', sigma'', t_arrive : like :func:`reference_profile` ((T,) arrays [m],
+        [m/s], [m/s^2] and the arrival time [s]).
     """
     ds = np.diff(sg)
     w = vlim * vlim
@@ -162,7 +197,25 @@ def motion_profile(schedule, path, ids: tuple[int, ...], rv: int, speed: float, 
     every limit of :func:`speed_limits` allows ``speed`` everywhere and no slot moves faster
     than the reference point during its ramps (straight open water: the ramps are the RV's
     own); else :func:`speed_profile`, with the tangential acceleration speed / ease_s, at
-    most ``a_tan`` [m/s^2] / max |q'| where slots move faster than the reference point."""
+    most ``a_tan`` [m/s^2] / max |q'| where slots move faster than the reference point.
+
+    Parameters
+    ----------
+    schedule : formats.schedule.Schedule (``path()``, ``ids``, ``offsets_at``, ``segment_index``).
+    path : RoutePath, the schedule's smooth path.
+    ids : tuple of int, vehicle ids (row order); rv : int, row of the reference vehicle.
+    speed : float [m/s], the reference speed; ease_s : float [s], ramp duration.
+    t : (T,) float array [s], the time grid.
+    a_lat : float [m/s^2], slot acceleration budget while cruising.
+    v_budget : float [m/s], slot speed budget.
+    a_tan : float [m/s^2], tangential acceleration budget of the slots.
+
+    Returns
+    -------
+    sigma, sigma', sigma'' : (T,) float arrays [m], [m/s], [m/s^2].
+    t_arrive : float [s], arrival time.
+    slowed : bool, whether the reference point slows anywhere (:func:`speed_profile` used).
+    """
     L = float(path.length)
     m = max(2, int(math.ceil(L / PROFILE_STEP_M)) + 1)
     sg = np.linspace(0.0, L, m)
@@ -175,9 +228,19 @@ def motion_profile(schedule, path, ids: tuple[int, ...], rv: int, speed: float, 
 
 
 def curvilinear_slots(path, sigma: np.ndarray, rel: np.ndarray) -> np.ndarray:
-    """World positions (K, N, 2) [m] of the slots ``rel`` (K, N, 2) = (along, cross) [m]
-    relative to a reference point at smooth arc length ``sigma`` (K,) [m]: the path point at
-    sigma + along moved by cross along its left normal (straight beyond the path's ends)."""
+    """World positions of curvilinear slots: the path point at sigma + along moved by cross
+    along its left normal (straight beyond the path's ends).
+
+    Parameters
+    ----------
+    path : RoutePath, the smooth path.
+    sigma : (K,) float array [m], smooth arc length of the reference point.
+    rel : (K, N, 2) float array [m], the slots (along, cross) relative to the reference point.
+
+    Returns
+    -------
+    (K, N, 2) float array [m], the slots' world positions.
+    """
     at = np.asarray(sigma, float)[:, None] + rel[..., 0]
     p, h, _ = path.extended(at)
     normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)
@@ -233,9 +296,30 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
     (``offset_sigma_s`` forces a width). The feed-forward is finally clipped to
     :data:`FF_CLIP_FRAC` x max_accel.
 
-    ``starts``: vehicles placed off their slot first *assemble* into the schedule's first
-    shape while the reference point waits at the route's start (:func:`with_assembly`); the
-    whole plan is then shifted by the assembly time.
+    Parameters
+    ----------
+    schedule : formats.schedule.Schedule (``path()``, ``ids``, ``offsets_at``, ``segment_index``).
+    ids : tuple of int, vehicle ids (row order).
+    rv : int, row of the reference vehicle in ``ids``.
+    speed : float [m/s], the reference speed.
+    dt : float [s], control period.
+    duration_s : float [s], length of the time grid.
+    ease_s : float [s], duration of the speed ramps at start and goal.
+    max_accel : float or (N,) float array [m/s^2], vehicle acceleration limits (default 3.0;
+        the budgets use the smallest).
+    max_speed : float or (N,) float array [m/s], vehicle speed limits (default 4.0; the
+        budgets use the smallest).
+    accel_frac : float, fraction of min(max_accel) a shape change may ask for (default 1.0).
+    speed_frac : float, fraction of min(max_speed) a slot may move at (default 0.95).
+    offset_sigma_s : float [s] or None, forced width of the offset smoothing (default None:
+        the smallest width that keeps the budget).
+    starts : Starts or None (default): vehicles placed off their slot first *assemble* into
+        the schedule's first shape while the reference point waits at the route's start
+        (:func:`with_assembly`); the whole plan is then shifted by the assembly time.
+
+    Returns
+    -------
+    Plan on the grid t = k dt.
     """
     path = schedule.path()
     K = int(math.floor(duration_s / dt + 1e-9)) + 1
@@ -362,6 +446,20 @@ def with_assembly(plan: Plan, starts: Starts, rv: int, dt: float, *,
     assembly time (a multiple of ``dt``; the grid keeps its length). Unchanged when nobody
     needs to move.
 
+    Parameters
+    ----------
+    plan : Plan, the nominal plan without assembly.
+    starts : Starts, the vehicles' start positions, radii and the map.
+    rv : int, row of the reference vehicle.
+    dt : float [s], the plan's control period.
+    max_accel : float or (N,) float array [m/s^2], vehicle acceleration limits (default 3.0).
+    max_speed : float or (N,) float array [m/s], vehicle speed limits (default 4.0).
+
+    Returns
+    -------
+    Plan with the assembly phase first and ``t_assembled`` its duration [s] (``plan`` itself
+    when nobody needs to move).
+
     Raises
     ------
     PlanningError
@@ -436,6 +534,18 @@ def nominal_positions(schedule, ids: tuple[int, ...], rv: int, speed: float, *,
     reference point's arrival) and keeps the samples nearest to smooth arc lengths at most
     ``step_m`` apart (plus the last one).
 
+    Parameters
+    ----------
+    schedule : formats.schedule.Schedule (``path()``, ``ids``, ``offsets_at``, ``segment_index``).
+    ids : tuple of int, vehicle ids (row order).
+    rv : int, row of the reference vehicle in ``ids``.
+    speed : float [m/s], the reference speed.
+    max_accel : float or (N,) float array [m/s^2], vehicle acceleration limits (default 3.0).
+    max_speed : float or (N,) float array [m/s], vehicle speed limits (default 4.0).
+    dt : float [s], control period (default ``CONTROL_DT_S``, 1/60).
+    ease_s : float [s], duration of the speed ramps (default ``EASE_S``, 2.0).
+    step_m : float [m], largest spacing of the samples in smooth arc length (default 0.1).
+
     Returns
     -------
     sigma, s : (K,) smooth / polyline arc length of the reference point [m];
@@ -461,7 +571,17 @@ def vehicle_starts(mission, ids: tuple[int, ...]) -> Starts | None:
     """The explicit start positions [m] of the vehicles that take part in the assembly (NaN
     rows: on their slot), in ``ids`` order, with their radii and the map; None when no vehicle
     has one. A vehicle that joins later (a ``join`` fault) waits at its start instead and is
-    not assembled."""
+    not assembled.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission, the fleet (starts, radii, faults, map).
+    ids : tuple of int, vehicle ids (row order).
+
+    Returns
+    -------
+    Starts or None.
+    """
     joining = {f.vehicle for f in mission.faults if f.kind == "join"}
     starts = np.full((len(ids), 2), np.nan)
     for k, vid in enumerate(ids):

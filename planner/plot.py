@@ -25,6 +25,16 @@ def plot_plan(report: Any, mp: Map, path_png: str | Path) -> Path:
     formation (vehicle discs = danger radius, labelled ids) where each switch completes.
     Middle: close-ups of up to four non-reference stretches. Bottom: w_C (free width across
     the route) and w_F (scheduled shape) against polyline arc length s, segments shaded.
+
+    Parameters
+    ----------
+    report : planner.api.PlanReport, the plan drawn.
+    mp : formats.maps.Map, the map of the plan.
+    path_png : str or Path, the PNG file written (parent folders are created).
+
+    Returns
+    -------
+    Path of the PNG written.
     """
     import matplotlib
 
@@ -224,7 +234,21 @@ def plot_failure(mp: Map, error: Any, path_png: str | Path, mission: Any = None)
     """Draw why planning failed into ``path_png`` (PNG): the map, its start, via points and
     goal, the route found before planning failed (``error.route``, if any) with its smooth
     path, and a mark at the place that blocked it (``error.where``, if known), with the
-    message as the title and the fleet's danger disc drawn there for scale."""
+    message as the title and the fleet's danger disc drawn there for scale.
+
+    Parameters
+    ----------
+    mp : formats.maps.Map, the map planning failed on.
+    error : the exception (``formats.errors.PlanningError``; ``route`` and ``where`` are
+        optional attributes), its text is the title.
+    path_png : str or Path, the PNG file written (parent folders are created).
+    mission : formats.mission.Mission or None, gives the danger disc's radius (its largest
+        danger radius; default None: 0.8 m).
+
+    Returns
+    -------
+    Path of the PNG written.
+    """
     import textwrap
 
     import matplotlib

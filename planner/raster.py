@@ -45,6 +45,18 @@ class Raster:
 
     @staticmethod
     def build(mp: Map, cap: float, cell: float = RASTER_CELL_M) -> Raster:
+        """The raster of a map, the nodes covering the bounds from (xmin, ymin).
+
+        Parameters
+        ----------
+        mp : formats.maps.Map, its obstacles (the bounds are not walls here).
+        cap : float [m], distances above it are stored as ``cap``.
+        cell : float [m], node spacing (default ``RASTER_CELL_M``, 0.2).
+
+        Returns
+        -------
+        Raster.
+        """
         x0, y0, x1, y1 = mp.bounds
         nx = int(math.floor((x1 - x0) / cell + 1e-9)) + 1
         ny = int(math.floor((y1 - y0) / cell + 1e-9)) + 1
@@ -101,13 +113,32 @@ class Raster:
         return Raster(float(x0), float(y0), float(cell), f)
 
     def node(self, p: np.ndarray) -> tuple[int, int]:
-        """The node nearest to ``p`` (2,) [m]."""
+        """The node nearest to a point.
+
+        Parameters
+        ----------
+        p : (2,) float array [m].
+
+        Returns
+        -------
+        i, j : int, the node's indices into ``field`` (clipped to the raster).
+        """
         nx, ny = self.field.shape
         i = min(max(int(round((float(p[0]) - self.x0) / self.cell)), 0), nx - 1)
         j = min(max(int(round((float(p[1]) - self.y0) / self.cell)), 0), ny - 1)
         return i, j
 
     def xy(self, i: int, j: int) -> np.ndarray:
+        """Position of a node.
+
+        Parameters
+        ----------
+        i, j : int, the node's indices into ``field``.
+
+        Returns
+        -------
+        (2,) float array [m], ``(x0 + i * cell, y0 + j * cell)``.
+        """
         return np.array([self.x0 + i * self.cell, self.y0 + j * self.cell])
 
 
@@ -129,8 +160,17 @@ class RasterSearch:
         return self._raster
 
     def leg(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
-        """A path a..b (K, 2) [m] through raster nodes keeping ``clearance_m + RASTER_MARGIN_M``
-        (so every segment keeps ``clearance_m``), simplified by shortcuts; None when there is none."""
+        """A path from ``a`` to ``b`` through raster nodes keeping ``clearance_m + RASTER_MARGIN_M``
+        (so every segment keeps ``clearance_m``), simplified by shortcuts.
+
+        Parameters
+        ----------
+        a, b : (2,) float arrays [m], the leg's ends.
+
+        Returns
+        -------
+        (K, 2) float array [m] from ``a`` to ``b``, or None when there is none.
+        """
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
@@ -172,7 +212,17 @@ class RasterSearch:
     def bottleneck(self, a: np.ndarray, b: np.ndarray) -> tuple[float, tuple[float, float] | None]:
         """The widest way from ``a`` to ``b``: the largest clearance [m] a path between them can
         keep (within RASTER_MARGIN_M: raster nodes, 8-connected, bisection on the threshold) and
-        the narrowest place (x, y) [m] on it; (0, None) when obstacles close every way."""
+        the narrowest place (x, y) [m] on it; (0, None) when obstacles close every way.
+
+        Parameters
+        ----------
+        a, b : (2,) float arrays [m], the ends of the way.
+
+        Returns
+        -------
+        width : float [m], the largest clearance a way can keep.
+        where : (x, y) float [m], the narrowest place, or None.
+        """
         from scipy import ndimage
 
         r = self.raster
@@ -256,8 +306,19 @@ class RasterSearch:
 
 
 def across(world: CollisionWorld, q: np.ndarray) -> tuple[float, np.ndarray, bool]:
-    """The far side of the gap at the obstacle point ``q``: (distance [m], nearest point (2,)
-    on another obstacle or on a map bound, whether it is on a bound)."""
+    """The far side of the gap at an obstacle point, on another obstacle or on a map bound.
+
+    Parameters
+    ----------
+    world : CollisionWorld, the map's obstacles and bounds.
+    q : (2,) float array [m], a point on an obstacle's surface.
+
+    Returns
+    -------
+    distance : float [m] (inf when there is no other obstacle and no bound farther than 1e-7 m).
+    point : (2,) float array [m], the nearest point across the gap.
+    on_bound : bool, whether that point is on a map bound.
+    """
     w, q2 = world.nearest_across(q)
     x0, y0, x1, y1 = world.map.bounds
     on_bound = False

@@ -157,7 +157,16 @@ class ScheduleResult:
 
 
 def analytic_clearance(mp: Map) -> ClearanceFn:
-    """Exact clearance from the analytic obstacle shapes (``Map.distance``, 0 inside)."""
+    """Exact clearance from the analytic obstacle shapes (``Map.distance``, 0 inside).
+
+    Parameters
+    ----------
+    mp : formats.maps.Map, the obstacles (the bounds are not included).
+
+    Returns
+    -------
+    ClearanceFn, (K, 2) points [m] -> (K,) float array [m] (inf everywhere without obstacles).
+    """
     def fn(points: np.ndarray) -> np.ndarray:
         if not mp.obstacles:
             return np.full(len(points), np.inf)
@@ -251,11 +260,17 @@ def sweep_schedule(sch: Schedule, mission: Mission, clearance_fn: ClearanceFn, *
     ----------
     sch : the schedule; mission : the fleet (radii, limits, starts, topology).
     clearance_fn : (P, 2) -> (P,) obstacle distance [m], 0 inside; the map bounds count too.
+    closed_loop : bool, also sweep the assembly and the closed loop (default True).
     prescreened : a sweep of the same schedule with another exact clearance function: its
         positions are reused and ``clearance_fn`` is evaluated only where that sweep came
-        within 0.5 m of failing (the FCL cross-check of the analytic sweep).
+        within 0.5 m of failing (the FCL cross-check of the analytic sweep); default None.
     nominal : a nominal-only sweep of the same schedule (``closed_loop`` False) whose rows
-        are reused: only the assembly and the closed loop are swept then.
+        are reused: only the assembly and the closed loop are swept then; default None.
+
+    Returns
+    -------
+    Sweep, the nominal rows followed (with ``closed_loop``) by the closed-loop rows from
+    ``closed_from`` on; with ``prescreened``, that sweep with its clearances re-evaluated.
     """
     from executor.runtime import nominal_plan
     from planner.closed_loop import fly_mission
@@ -378,9 +393,21 @@ def _row_clearance(pos: np.ndarray, clearance_fn: ClearanceFn, bounds: Sequence[
 
 
 def scheduled_positions(sch: Schedule, path: RoutePath, sigma: np.ndarray, rv_index: int) -> np.ndarray:
-    """(K, N, 2) scheduled positions [m] with the reference point at smooth arc lengths
-    ``sigma`` (K,): every vehicle's curvilinear slot (planner/nominal.py
-    ``curvilinear_slots``) of the blended offsets at ``route_s(sigma)``, relative to the RV."""
+    """Scheduled positions with the reference point at given smooth arc lengths: every
+    vehicle's curvilinear slot (planner/nominal.py ``curvilinear_slots``) of the blended
+    offsets at ``route_s(sigma)``, relative to the RV.
+
+    Parameters
+    ----------
+    sch : formats.schedule.Schedule.
+    path : RoutePath, the schedule's smooth path.
+    sigma : (K,) float array [m], smooth arc lengths of the reference point.
+    rv_index : int, row of the reference vehicle in ``sch.ids``.
+
+    Returns
+    -------
+    (K, N, 2) float array [m], vehicle positions (ids in ``sch.ids`` order).
+    """
     sigma = np.asarray(sigma, dtype=float)
     offs = sch.offsets_at(path.route_s(sigma))  # (K, N, 2)
     rel = offs - offs[:, rv_index:rv_index + 1, :]

@@ -47,16 +47,47 @@ class Shape:
     spacing_m: float
 
     def array(self, ids: Sequence[int]) -> np.ndarray:
-        """(N, 2) offsets [m] in the order of ``ids``."""
+        """The offsets as an array in the order of ``ids``.
+
+        Parameters
+        ----------
+        ids : sequence of int, vehicle ids (keys of ``offsets``).
+
+        Returns
+        -------
+        (N, 2) float array [m], (x forward, y left) of each vehicle.
+        """
         return np.array([self.offsets[i] for i in ids], dtype=float)
 
     def width(self, ids: Sequence[int], danger_radii: np.ndarray) -> float:
-        """w_F [m] with the vehicles' danger radii (N,) in ``ids`` order."""
+        """w_F, the formation width (:func:`planner.clearance.formation_width`).
+
+        Parameters
+        ----------
+        ids : sequence of int, vehicle ids (keys of ``offsets``).
+        danger_radii : (N,) float array [m], the vehicles' danger radii in ``ids`` order.
+
+        Returns
+        -------
+        float [m], lateral extent of the shape including the danger radii.
+        """
         return formation_width(self.array(ids), danger_radii)
 
     def extents(self, ids: Sequence[int], danger_radii: np.ndarray, rv: int
                 ) -> tuple[float, float, float, float]:
-        """(left, right, front, rear) [m] relative to the RV; left/right include danger radii."""
+        """Extents of the shape relative to the RV.
+
+        Parameters
+        ----------
+        ids : sequence of int, vehicle ids (keys of ``offsets``).
+        danger_radii : (N,) float array [m], the vehicles' danger radii in ``ids`` order.
+        rv : int, id of the reference vehicle (one of ``ids``).
+
+        Returns
+        -------
+        left, right, front, rear : float [m], all relative to the RV; left / right include
+            danger radii, front / rear are vehicle centres (both >= 0).
+        """
         a = self.array(ids)
         k = list(ids).index(rv)
         left, right = side_extents(a, danger_radii, k)
@@ -65,13 +96,32 @@ class Shape:
 
 
 def min_spacing_m(alert_radii: Sequence[float], margin_m: float = SPACING_MARGIN_M) -> float:
-    """Smallest spacing [m] that keeps every vehicle out of every other's alert area:
-    the largest alert radius plus ``margin_m``."""
+    """Smallest spacing that keeps every vehicle out of every other's alert area.
+
+    Parameters
+    ----------
+    alert_radii : sequence of float [m], the vehicles' alert radii (not empty).
+    margin_m : float [m], added to the largest alert radius (default ``SPACING_MARGIN_M``, 0.5).
+
+    Returns
+    -------
+    float [m], the largest alert radius plus ``margin_m``.
+    """
     return float(max(alert_radii)) + float(margin_m)
 
 
 def lane_values(offsets: Mapping[int, Point]) -> np.ndarray:
-    """Distinct lateral positions (lanes) of a shape, sorted left to right (y descending) [m]."""
+    """Distinct lateral positions (lanes) of a shape.
+
+    Parameters
+    ----------
+    offsets : mapping id -> (x forward, y left) [m].
+
+    Returns
+    -------
+    (L,) float array [m], the distinct y values sorted left to right (y descending); y values
+    within ``LANE_TOL_M`` of the previous lane join it.
+    """
     ys = sorted((float(p[1]) for p in offsets.values()), reverse=True)
     lanes: list[float] = []
     for y in ys:
@@ -81,7 +131,17 @@ def lane_values(offsets: Mapping[int, Point]) -> np.ndarray:
 
 
 def lateral_order(offsets: Mapping[int, Point]) -> list[int]:
-    """Vehicle ids left to right (y descending), ties front to back (x descending), then id."""
+    """Vehicle ids in lateral order.
+
+    Parameters
+    ----------
+    offsets : mapping id -> (x forward, y left) [m].
+
+    Returns
+    -------
+    list of int, ids left to right (y descending, rounded to ``LANE_TOL_M``), ties front to
+    back (x descending), then by id.
+    """
     return sorted(offsets, key=lambda i: (-round(offsets[i][1] / LANE_TOL_M) * LANE_TOL_M,
                                           -offsets[i][0], i))
 
@@ -94,6 +154,17 @@ def lateral_shapes(reference: Mapping[int, Point], rv: int, min_spacing: float,
     between adjacent lanes takes the values ``g0 - step, g0 - 2 step, ...`` down to
     ``min_spacing`` (always included), where ``g0`` is the reference's smallest lane gap.
     Empty when the reference has one lane or its lanes are already ``min_spacing`` apart.
+
+    Parameters
+    ----------
+    reference : mapping id -> (x forward, y left) [m], the reference formation.
+    rv : int, id of the reference vehicle (the centre of the scaling).
+    min_spacing : float [m], smallest lane gap produced (:func:`min_spacing_m`).
+    step_m : float [m], decrement between successive gaps (default ``LATERAL_STEP_M``, 0.5).
+
+    Returns
+    -------
+    list of Shape of kind "lateral", named ``lateral-<gap>``, widest first.
     """
     lanes = lane_values(reference)
     if len(lanes) < 2:
@@ -131,6 +202,17 @@ def lane_shapes(reference: Mapping[int, Point], rv: int, lanes: int, spacing: fl
     central layouts are both returned, the one with more lanes left of the RV first, named
     ``lanes-L-left`` / ``lanes-L-right`` (the side the extra lanes are on); otherwise one
     shape named ``lanes-L`` (``single-file`` for one lane).
+
+    Parameters
+    ----------
+    reference : mapping id -> (x forward, y left) [m], the reference formation.
+    rv : int, id of the reference vehicle.
+    lanes : int, number of lanes, 1..N (ValueError otherwise).
+    spacing : float [m], distance between adjacent lanes and between rows.
+
+    Returns
+    -------
+    list of Shape of kind "longitudinal" (one or two).
     """
     ids = list(reference)
     n = len(ids)
@@ -163,7 +245,19 @@ def lane_shapes(reference: Mapping[int, Point], rv: int, lanes: int, spacing: fl
 
 
 def lane_shape(reference: Mapping[int, Point], rv: int, lanes: int, spacing: float) -> Shape:
-    """The first of :func:`lane_shapes` (the layout with more lanes left of the RV on a tie)."""
+    """The first of :func:`lane_shapes` (the layout with more lanes left of the RV on a tie).
+
+    Parameters
+    ----------
+    reference : mapping id -> (x forward, y left) [m], the reference formation.
+    rv : int, id of the reference vehicle.
+    lanes : int, number of lanes, 1..N.
+    spacing : float [m], distance between adjacent lanes and between rows.
+
+    Returns
+    -------
+    Shape of kind "longitudinal".
+    """
     return lane_shapes(reference, rv, lanes, spacing)[0]
 
 
@@ -195,7 +289,20 @@ def candidate_shapes(reference: Mapping[int, Point], rv: int, min_spacing: float
     """The reference, then its lateral squeezes (widest first), then longitudinal layouts with
     ``lanes(reference) - 1`` lanes down to a single file: the order in which Level 1 tries
     them (paper Sec. III-A step 4: lateral first, longitudinal only when that is not enough).
-    Widths never increase along the list (the two variants of a lane count are equally wide)."""
+    Widths never increase along the list (the two variants of a lane count are equally wide).
+
+    Parameters
+    ----------
+    reference : mapping id -> (x forward, y left) [m], the reference formation.
+    rv : int, id of the reference vehicle.
+    min_spacing : float [m], smallest lateral gap of the squeezes, and the lane and row
+        spacing of the longitudinal layouts.
+    step_m : float [m], decrement between successive lateral gaps (default ``LATERAL_STEP_M``, 0.5).
+
+    Returns
+    -------
+    list of Shape, the reference first.
+    """
     ref_lanes = len(lane_values(reference))
     gaps = -np.diff(lane_values(reference))
     ref = Shape(name="reference", kind="reference", offsets=dict(reference), lanes=ref_lanes,
@@ -207,7 +314,16 @@ def candidate_shapes(reference: Mapping[int, Point], rv: int, min_spacing: float
 
 
 def pairwise_min_distance(offsets: np.ndarray) -> float:
-    """Smallest distance between two offsets (N, 2) [m] (inf for N < 2)."""
+    """Smallest distance between two offsets.
+
+    Parameters
+    ----------
+    offsets : (N, 2) float array [m].
+
+    Returns
+    -------
+    float [m], the smallest pairwise distance (inf for N < 2).
+    """
     a = np.asarray(offsets, dtype=float)
     if len(a) < 2:
         return math.inf

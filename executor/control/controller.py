@@ -42,7 +42,21 @@ __all__ = ["GovernorParams", "FleetController", "controller_arrays", "gains_for"
 
 def gains_for(mission: Any) -> ControllerGains:
     """Controller for ``mission.controller``: 'paper' -> PAPER_GAINS, 'synthesized' ->
-    executor.control.synthesis (imported lazily; it imports python-control)."""
+    executor.control.synthesis (imported lazily; it imports python-control).
+
+    Parameters
+    ----------
+    mission : object with ``controller`` ('paper' when absent or empty, or 'synthesized')
+        and ``source`` (named in the error), e.g. formats.mission.Mission.
+
+    Returns
+    -------
+    ControllerGains: PAPER_GAINS, or ``synthesized_gains()``.
+
+    Raises
+    ------
+    InputError : any other controller name.
+    """
     kind = getattr(mission, "controller", "paper") or "paper"
     if kind == "paper":
         return PAPER_GAINS
@@ -190,7 +204,13 @@ class FleetController:
         self._X[...] = value
 
     def reset(self, index: int | np.ndarray | None = None) -> None:
-        """Zero the internal states of vehicle rows ``index`` (all when None)."""
+        """Zero the internal states of vehicle rows ``index`` (all when None): controller
+        states X, governor offset r and its rate rd, saturation flags.
+
+        Parameters
+        ----------
+        index : int, int array of rows or (N,) bool array, or None for every row (default).
+        """
         sel = slice(None) if index is None else index
         self._X[sel] = 0.0
         self.r[sel] = 0.0
@@ -199,14 +219,30 @@ class FleetController:
         self._nsat = int(self.saturated.sum())
 
     def kernel_state(self) -> tuple:
-        """The arrays executor/sim/kernels.py's ``controller_step`` works on, after (e, ed, v,
-        aff, active): X, r, rd, saturated, M, bu, lim, par (updated in place)."""
+        """The arrays executor/control/kernels.py's ``controller_step`` works on, after (e, ed, v,
+        aff, active) (updated in place).
+
+        Returns
+        -------
+        X : (N, dim, nc) float array, controller states.
+        r, rd : (N, dim) float arrays [m], [m/s], governor offset and its rate.
+        saturated : (N,) bool array, rows whose command the last step clipped.
+        M, bu, lim, par : the constant arrays of :func:`controller_arrays`.
+        """
         return (self._X, self.r, self.rd, self.saturated, self._Mk, self._bu, self._lim, self._par)
 
     def bind_kernel_state(self, arrays) -> None:
-        """Use ``arrays`` (copies of :meth:`kernel_state`, same order, shapes and dtypes,
-        C-contiguous: e.g. views into executor.packing.pack's buffers) as this controller's state
-        from now on."""
+        """Use ``arrays`` as this controller's state for every later step.
+
+        Parameters
+        ----------
+        arrays : iterable of the 8 arrays, copies of :meth:`kernel_state` (same order, shapes,
+            dtypes and values, C-contiguous: e.g. views into executor.packing.pack's buffers).
+
+        Raises
+        ------
+        ValueError : the arrays do not match :meth:`kernel_state` (executor.packing.check_replacement).
+        """
         from executor.packing import check_replacement
 
         arrays = tuple(arrays)
@@ -223,7 +259,8 @@ class FleetController:
 
     def step(self, e: np.ndarray, e_dot: np.ndarray, v: np.ndarray,
              a_ff: np.ndarray | None = None, active: np.ndarray | None = None) -> np.ndarray:
-        """One control step for the whole fleet (one compiled call, executor/sim/kernels.py).
+        """One control step for the whole fleet: one compiled call
+        (executor/control/kernels.py ``controller_step``).
 
         Per vehicle: the governor projects (e - r, e' - r') into the linear range by moving
         r, whose own path back to zero is a saturated critically damped PD; the controller

@@ -76,7 +76,20 @@ class Coupling:
         return self.W.sum(axis=1)
 
     def index(self, vid: int) -> int:
-        """Row of vehicle id ``vid``."""
+        """Row of vehicle id ``vid``.
+
+        Parameters
+        ----------
+        vid : int, a vehicle id.
+
+        Returns
+        -------
+        int, its row (its position in ``ids``).
+
+        Raises
+        ------
+        KeyError : ``vid`` is not a vehicle of this coupling.
+        """
         try:
             return self.ids.index(int(vid))
         except ValueError:
@@ -96,10 +109,17 @@ class Coupling:
         reference_vehicle : id of the RV; it tracks the virtual reference point with
             weight ``ref_weight`` besides its reaction edges.
         weights : optional weight per (src, dst) edge (default 1).
+        ref_weight : float, weight of the virtual reference point in the RV's error
+            (default 1.0).
+
+        Returns
+        -------
+        Coupling; a vehicle with no reaction edge tracks the reference point with weight 1.
 
         Raises
         ------
-        ValueError : unknown id, self-loop, non-positive weight.
+        ValueError : duplicate or unknown id, self-loop, non-positive weight, or
+            ``reference_vehicle`` not among ``ids``.
         """
         ids = tuple(int(i) for i in ids)
         pos = {vid: k for k, vid in enumerate(ids)}
@@ -129,6 +149,14 @@ class Coupling:
         Rows and columns are zeroed (array shapes and row order are kept); a vehicle that
         loses its last reaction node tracks the virtual reference point. A removed RV
         keeps its index in ``rv``: choosing a new RV is executor/level2/topology.py's job.
+
+        Parameters
+        ----------
+        index : int, iterable of int or int array, the row(s) to remove.
+
+        Returns
+        -------
+        Coupling with the same ``ids`` and ``rv``; removed rows have zero weights and w_ref 0.
         """
         idx = np.atleast_1d(np.asarray(index, dtype=int))
         W = np.array(self.W)
@@ -142,7 +170,20 @@ class Coupling:
         return Coupling(self.ids, W, w_ref, self.rv)
 
     def with_reference_vehicle(self, index: int, ref_weight: float = 1.0) -> Coupling:
-        """The same graph with row ``index`` as the RV (tracking the reference point)."""
+        """The same graph with row ``index`` as the RV (tracking the reference point).
+
+        Only the RV ``index`` and vehicles left with no reaction node keep a reference weight;
+        vehicles with no weight at all (removed ones) stay at w_ref 0.
+
+        Parameters
+        ----------
+        index : int, row of the vehicle that becomes the RV.
+        ref_weight : float, its weight on the virtual reference point (default 1.0).
+
+        Returns
+        -------
+        Coupling with the same ``ids`` and ``W``, ``rv`` = ``index`` and a rebuilt ``w_ref``.
+        """
         w_ref = np.zeros(self.n)
         w_ref[index] = ref_weight
         alive = (self.W.sum(axis=1) + self.W.sum(axis=0) + self.w_ref) > 0
@@ -161,10 +202,19 @@ def _orphans_track_reference(W: np.ndarray, w_ref: np.ndarray) -> np.ndarray:
 def coupling_matrix(c: Coupling, external: np.ndarray | None = None) -> np.ndarray:
     """M (N, N) with e = M p when every slot, the reference point and external nodes are 0.
 
-    ``external`` : (N,) float array, total weight of exogenous reaction nodes (UOs) per
-    vehicle; it enlarges the denominator of the weighted mean. Rows of vehicles with no
-    weight at all (removed vehicles) are identity rows (they are not controlled by the
-    formation; their own loop is the single-vehicle loop).
+    M = I - W / tot with tot the row sum of W plus w_ref plus ``external``. Rows of vehicles
+    with no weight at all (removed vehicles) are identity rows (they are not controlled by
+    the formation; their own loop is the single-vehicle loop).
+
+    Parameters
+    ----------
+    c : the coupling.
+    external : (N,) float array, total weight of exogenous reaction nodes (UOs) per
+        vehicle; it enlarges the denominator of the weighted mean (default None: zeros).
+
+    Returns
+    -------
+    (N, N) float array, the coupling matrix M.
     """
     ext = np.zeros(c.n) if external is None else np.asarray(external, float)
     tot = c.W.sum(axis=1) + c.w_ref + ext

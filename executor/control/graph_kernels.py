@@ -31,7 +31,17 @@ def scc_labels(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarra
     """Strongly connected components of the directed graph src[e] -> dst[e] on n nodes
     (Tarjan's algorithm, iterative, O(n + edges)).
 
-    Returns (number of components, (n,) int64 component label of each node).
+    Parameters
+    ----------
+    n : int, number of nodes.
+    src, dst : (E,) int64 C-contiguous arrays, the edges src[e] -> dst[e] (nodes 0..n-1).
+
+    Returns
+    -------
+    ncomp : int, the number of components.
+    label : (n,) int64 array, the component label of each node, in 0..ncomp-1 in the order
+        Tarjan completes the components (a component reachable from another has the smaller
+        label).
     """
     ne = src.shape[0]
     ptr = np.zeros(n + 1, np.int64)

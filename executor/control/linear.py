@@ -80,7 +80,18 @@ PAPER_GAINS = ControllerGains(
 
 
 def ias_matrices(g: ControllerGains = PAPER_GAINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """IAS of eq. (4): returns A (4, 4), B1 (4, 1) (input w), B2 (4, 1) (input u)."""
+    """IAS of eq. (4): x' = A x + B1 w + B2 u with x = [p, p', th, th'].
+
+    Parameters
+    ----------
+    g : ControllerGains, source of the IAS parameters k1, k2, k3 (default PAPER_GAINS).
+
+    Returns
+    -------
+    A : (4, 4) float array, the IAS state matrix.
+    B1 : (4, 1) float array, the input column of w.
+    B2 : (4, 1) float array, the input column of u.
+    """
     A = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, g.k1, 0]], dtype=float)
     B1 = np.array([[0], [0], [0], [g.k3]], dtype=float)
     B2 = np.array([[0], [1], [0], [g.k2]], dtype=float)
@@ -91,9 +102,19 @@ def controller_state_space(g: ControllerGains = PAPER_GAINS
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Continuous controller per axis, states xc = [th, th', xk (nk), z], inputs [e, e', u].
 
-    Returns Ac (nc, nc), Bc (nc, 3), Cc (1, nc), Dc (1, 2) with nc = nk + 3, such that
-    xc' = Ac xc + Bc [e, e', u]  and  u_fb = Cc xc + Dc [e, e'].
+    xc' = Ac xc + Bc [e, e', u]  and  u_fb = Cc xc + Dc [e, e'], with nc = nk + 3.
     ``u`` is the feedback command actually applied (anti-windup input); w = -e.
+
+    Parameters
+    ----------
+    g : ControllerGains, the linear controller (default PAPER_GAINS).
+
+    Returns
+    -------
+    Ac : (nc, nc) float array, the controller state matrix.
+    Bc : (nc, 3) float array, the input columns of e [m], e' [m/s] and u [m/s^2].
+    Cc : (1, nc) float array, the command row of the states.
+    Dc : (1, 2) float array, the feed-through of [e, e'].
     """
     nk = g.nk
     nc = nk + 3
@@ -118,11 +139,19 @@ def controller_state_space(g: ControllerGains = PAPER_GAINS
 
 
 def loop_matrix(g: ControllerGains = PAPER_GAINS, lam: complex = 1.0) -> np.ndarray:
-    """Continuous closed loop of one axis, states [p, p', xc]: (nk + 5, nk + 5).
+    """Continuous closed loop of one axis, states [p, p', xc].
 
-    The controller reads e = lam * p (lam = 1: a single vehicle regulating its own error;
-    lam = an eigenvalue of the coupling matrix: one mode of a coupled formation).
-    Complex lam gives a complex matrix.
+    Parameters
+    ----------
+    g : ControllerGains, the linear controller (default PAPER_GAINS).
+    lam : complex, plant gain: the controller reads e = lam * p (default 1.0: a single vehicle
+        regulating its own error; lam = an eigenvalue of the coupling matrix: one mode of a
+        coupled formation).
+
+    Returns
+    -------
+    (nk + 5, nk + 5) float array, the state matrix (its eigenvalues in [1/s]); complex when
+    lam has a nonzero imaginary part.
     """
     Ac, Bc, Cc, Dc = controller_state_space(g)
     nc = Ac.shape[0]
@@ -145,7 +174,19 @@ def loop_matrix(g: ControllerGains = PAPER_GAINS, lam: complex = 1.0) -> np.ndar
 
 
 def discretize_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: x+ = Ad x + Bd u with u held over dt [s]."""
+    """Exact zero-order-hold discretisation: x+ = Ad x + Bd u with u held over dt.
+
+    Parameters
+    ----------
+    A : (n, n) float array, continuous state matrix of x' = A x + B u.
+    B : (n, m) float array, continuous input matrix.
+    dt : float [s], the hold period.
+
+    Returns
+    -------
+    Ad : (n, n) float array, expm(A dt).
+    Bd : (n, m) float array, the integral of expm(A s) B over s in [0, dt].
+    """
     n, m = B.shape
     blk = np.zeros((n + m, n + m))
     blk[:n, :n] = A
@@ -155,8 +196,20 @@ def discretize_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray,
 
 
 def sampled_loop_matrix(g: ControllerGains, dt: float, lam: float = 1.0) -> np.ndarray:
-    """Single-axis loop as FleetController runs it at period dt [s]: exact ZOH plant
-    e'' = lam u and the ZOH-discretised controller. States [e, e', xc]; (nc+2, nc+2)."""
+    """Single-axis loop as FleetController runs it at period dt: exact ZOH plant
+    e'' = lam u and the ZOH-discretised controller. States [e, e', xc].
+
+    Parameters
+    ----------
+    g : ControllerGains, the linear controller.
+    dt : float [s], the control period.
+    lam : float, plant gain (default 1.0: a single vehicle; an eigenvalue of the coupling
+        matrix: one mode of a coupled formation).
+
+    Returns
+    -------
+    (nc + 2, nc + 2) float array, the one-step transition matrix (nc = nk + 3).
+    """
     Ac, Bc, Cc, Dc = controller_state_space(g)
     Ad, Bd = discretize_zoh(Ac, Bc, dt)
     n = Ac.shape[0] + 2
@@ -173,8 +226,20 @@ def sampled_loop_matrix(g: ControllerGains, dt: float, lam: float = 1.0) -> np.n
 
 
 def command_peaks(g: ControllerGains, dt: float, horizon_s: float = 10.0) -> tuple[float, float]:
-    """Peak |u| of the sampled linear loop per unit initial error [m/s^2 per m] and per
-    unit initial error rate [m/s^2 per m/s] (sets the governor's linear range)."""
+    """Peak |u| of the sampled linear loop per unit initial error and per unit initial
+    error rate (sets the governor's linear range).
+
+    Parameters
+    ----------
+    g : ControllerGains, the linear controller.
+    dt : float [s], the control period.
+    horizon_s : float [s], how long the single-vehicle loop is stepped (default 10.0).
+
+    Returns
+    -------
+    peak_p : float [m/s^2 per m], peak |u| after a unit initial error (zero controller states).
+    peak_v : float [m/s^2 per m/s], peak |u| after a unit initial error rate.
+    """
     Phi = sampled_loop_matrix(g, dt)
     Ac, Bc, Cc, Dc = controller_state_space(g)
     K = np.concatenate([Dc[0], Cc[0]])
@@ -188,9 +253,19 @@ def command_peaks(g: ControllerGains, dt: float, horizon_s: float = 10.0) -> tup
 
 
 def paper_hinf_loop(gains: ControllerGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """IAS + H-infinity controller, y = x, no PI: (A (4+nk)^2, B_w (4+nk, 1), C_x (4, 4+nk)).
+    """IAS + H-infinity controller, y = x, no PI; states [x (4), xk (nk)].
 
     This is the loop the paper's eq. (7) was synthesised for; its w -> x norm is 2.82.
+
+    Parameters
+    ----------
+    gains : ControllerGains, the IAS parameters and the controller Ak, Bk, Ck, Dk.
+
+    Returns
+    -------
+    A : (4 + nk, 4 + nk) float array, the closed-loop state matrix.
+    B_w : (4 + nk, 1) float array, the input column of w.
+    C_x : (4, 4 + nk) float array, the output rows of x = [p, p', th, th'].
     """
 
     A, B1, B2 = ias_matrices(gains)
@@ -203,10 +278,22 @@ def paper_hinf_loop(gains: ControllerGains) -> tuple[np.ndarray, np.ndarray, np.
 
 def hinf_norm(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, rtol: float = 1e-9
               ) -> tuple[float, float]:
-    """H-infinity norm of C (sI - A)^-1 B (A Hurwitz) and the peak frequency [rad/s].
+    """H-infinity norm of C (sI - A)^-1 B (A Hurwitz) and the peak frequency.
 
     Frequency sweep for a lower bound, then Hamiltonian bisection (gamma > norm iff
     [[A, B B^T / gamma^2], [-C^T C, -A^T]] has no imaginary-axis eigenvalue).
+
+    Parameters
+    ----------
+    A : (n, n) float array, the state matrix.
+    B : (n, m) float array, the input matrix.
+    C : (q, n) float array, the output matrix.
+    rtol : float, relative tolerance of the bisection on the norm (default 1e-9).
+
+    Returns
+    -------
+    norm : float, the H-infinity norm (inf when A is not Hurwitz).
+    w_peak : float [rad/s], the frequency of the peak (nan when A is not Hurwitz).
     """
     A = np.asarray(A, float)
     n = A.shape[0]

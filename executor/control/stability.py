@@ -3,11 +3,12 @@
 Builds and analyses matrices only; it must not simulate, plan or print (the CLI prints).
 
 Model (per axis; the axes decouple): vehicle i is p_i'' = u_i, its controller reads
-e = M p (executor/formation.coupling_matrix; reference point, slots and external nodes are
-exogenous and set to zero), u_i from executor/controller.controller_state_space. With a
-Schur form M = Q T Q^H the loop is block-triangular, so its spectrum is the union over the
-eigenvalues lam of M of the single-vehicle loop with plant gain lam (controller.loop_matrix);
-``closed_loop_matrix`` builds the full (nc + 2) N matrix for cross-checks and small N.
+e = M p (executor/control/coupling.py ``coupling_matrix``; reference point, slots and
+external nodes are exogenous and set to zero), u_i from executor/control/linear.py
+``controller_state_space``. With a Schur form M = Q T Q^H the loop is block-triangular, so
+its spectrum is the union over the eigenvalues lam of M of the single-vehicle loop with
+plant gain lam (``linear.loop_matrix``); ``closed_loop_matrix`` builds the full (nc + 2) N
+matrix for cross-checks and small N.
 """
 
 from __future__ import annotations
@@ -166,6 +167,22 @@ def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]
     the symmetric solver where the block's weights are symmetric).
     This is exact — and more accurate than one dense eigenproblem, which perturbs the
     defective eigenvalue 1 of a long chain by about eps^(1/chain length).
+
+    Parameters
+    ----------
+    c : coupling (topology, weights, reference vehicle).
+    external_edges : (vehicle row, weight > 0) pairs, reaction edges to external
+        non-reaction nodes (UOs); each adds its weight to its row's denominator (default none).
+    _graph : private: the reaction graph of ``c``, possibly with Level 2's modified entries
+        (default None: built from ``c.W``).
+
+    Returns
+    -------
+    (N,) complex array, the eigenvalues with multiplicity (the 1 x 1 blocks first).
+
+    Raises
+    ------
+    ValueError : an external edge names a row outside 0..N-1 or has a weight not > 0.
     """
     n = c.n
     ext = _external_vector(c, external_edges)         # validates the edges
@@ -208,10 +225,19 @@ def coupling_eigenvalues(c: Coupling, external_edges: Iterable[tuple[int, float]
 
 
 def loop_matrices(gains: ControllerGains, lams: np.ndarray) -> np.ndarray:
-    """``controller.loop_matrix(gains, lam)`` for every lam at once: (K, nc + 2, nc + 2).
+    """``linear.loop_matrix(gains, lam)`` for every lam at once.
 
     The same element operations as ``loop_matrix`` (so the same numbers); real ``lams``
     give a float stack, complex ones a complex stack.
+
+    Parameters
+    ----------
+    gains : the controller used by every vehicle.
+    lams : (K,) float or complex array, plant gains (eigenvalues of the coupling matrix).
+
+    Returns
+    -------
+    (K, nc + 2, nc + 2) array of ``lams``' dtype, the loop state matrices over [p, p', xc].
     """
     lams = np.asarray(lams)
     Ac, Bc, Cc, Dc = controller_state_space(gains)
@@ -257,6 +283,19 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
     Cost: O(N + edges) plus the cycles' blocks, so a leader-follower tree of any size costs
     one (nc + 2)^2 eigenproblem; one big strongly connected graph still costs its dense
     N x N eigenproblem.
+
+    Parameters
+    ----------
+    c : coupling (topology, weights, reference vehicle).
+    gains : the controller used by every vehicle.
+    external_edges : (vehicle row, weight > 0) pairs, reaction edges to external
+        non-reaction nodes (UOs); each adds its weight to its row's denominator (default none).
+    _graph : private: the reaction graph of ``c``, possibly with Level 2's modified entries
+        (default None: built from ``c.W``).
+
+    Returns
+    -------
+    complex [1/s], the slowest eigenvalue with imaginary part >= 0 (-inf for no vehicles).
     """
     lams = coupling_eigenvalues(c, external_edges, _graph=_graph)
     if c.n == 0:
@@ -286,7 +325,22 @@ def slowest_eigenvalue(c: Coupling, gains: ControllerGains, *,
 
 def topology_text(c: Coupling, external_edges: Iterable[tuple[int, float]] = (), *,
                   _graph: _Graph | None = None) -> str:
-    """Human-readable topology: "1<->2, 2<->3, 1<->3; RV 2" (+ "; UO->3" per external edge)."""
+    """Human-readable topology: "1<->2, 2<->3, 1<->3; RV 2" (+ "; UO->3" per external edge).
+
+    Edges are printed in row order of their source, a two-way pair once; "(no edges)" when
+    there are none.
+
+    Parameters
+    ----------
+    c : coupling (topology, weights, reference vehicle).
+    external_edges : (vehicle row, weight) pairs, one "; UO->id" each (default none).
+    _graph : private: the reaction graph of ``c``, possibly with Level 2's modified entries
+        (default None: built from ``c.W``).
+
+    Returns
+    -------
+    str, the topology text.
+    """
     n = c.n
     ids = c.ids
     g = _Graph.of(c) if _graph is None else _graph
@@ -305,7 +359,20 @@ def topology_text(c: Coupling, external_edges: Iterable[tuple[int, float]] = (),
 
 def certify(c: Coupling, gains: ControllerGains, name: str = "",
             external_edges: Iterable[tuple[int, float]] = ()) -> Certificate:
-    """Certificate (slowest eigenvalue, verdict) for one topology and controller."""
+    """Certificate (slowest eigenvalue, verdict) for one topology and controller.
+
+    Parameters
+    ----------
+    c : coupling (topology, weights, reference vehicle).
+    gains : the controller used by every vehicle.
+    name : str, the row's formation representation (default "").
+    external_edges : (vehicle row, weight > 0) pairs, reaction edges to external
+        non-reaction nodes (UOs); each adds its weight to its row's denominator (default none).
+
+    Returns
+    -------
+    Certificate.
+    """
     ext = tuple((int(i), float(w)) for i, w in external_edges)
     g = _Graph.of(c)
     lam = slowest_eigenvalue(c, gains, external_edges=ext, _graph=g)
@@ -319,12 +386,28 @@ def certify_augmented(c: Coupling, gains: ControllerGains, *,
                       name: str = "") -> Certificate:
     """``certify`` of c augmented by Level 2 reactions, without building the augmented W.
 
-    internal : (i, j, w, added) per intra-group reaction, applied in order as
+    The result equals ``certify(replace(c, W=W_augmented), gains, name, external_edges)``:
+    the same rows, sums and blocks are used; only the O(N^2) copies and scans are skipped
+    (the reaction pairs of c itself are cached while c is reused).
+
+    Parameters
+    ----------
+    c : the coupling before the reactions.
+    gains : the controller used by every vehicle.
+    internal : (i, j, w, added) per intra-group reaction (rows i, j), applied in order as
         W[i, j] = W[i, j] + w (added: a new edge) or W[i, j] = w (replacing i's formation
-        term for j); external_edges : (i, w) UO reactions. The result equals
-        ``certify(replace(c, W=W_augmented), gains, name, external_edges)``: the same
-        rows, sums and blocks are used; only the O(N^2) copies and scans are skipped
-        (the reaction pairs of c itself are cached while c is reused).
+        term for j) (default none).
+    external_edges : (i, w) UO reactions: row i, weight w > 0 (default none).
+    name : str, the row's formation representation (default "").
+
+    Returns
+    -------
+    Certificate.
+
+    Raises
+    ------
+    ValueError : an internal reaction with i == j or a row outside 0..N-1, or leaving a
+        weight < 0; a bad external edge.
     """
     mods: dict = {}
     Wc = np.asarray(c.W)
@@ -348,7 +431,17 @@ certify.augmented = certify_augmented  # type: ignore[attr-defined]
 
 
 def mission_coupling(mission: Any) -> Coupling:
-    """Coupling of the mission's reference formation (all edges weight 1, RV weight 1)."""
+    """Coupling of the mission's reference formation (all edges weight 1, RV weight 1).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission (or an object with ``ids`` and ``formation.edges``,
+        ``formation.reference_vehicle``: an id or "auto").
+
+    Returns
+    -------
+    Coupling.
+    """
     return Coupling.from_topology(tuple(mission.ids), tuple(mission.formation.edges),
                                   resolve_reference_vehicle(mission))
 
@@ -362,6 +455,16 @@ def certificate_table(mission: Any, schedule: Any = None,
     topology does; then, for the reference topology, each vehicle gaining one reaction edge
     to an external non-reaction node (Algorithm 2, "+ UO->i"), and each missing intra-group
     edge j->i that Algorithm 1 can add ("+ T(j->i)").
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission, its vehicles, reference formation and controller.
+    schedule : formats.schedule.Schedule or None (default): its segments name the rows.
+    gains : ControllerGains or None (default: ``gains_for(mission)``).
+
+    Returns
+    -------
+    list of Certificate, in the order above.
     """
     if gains is None:
         from executor.control.controller import gains_for

@@ -66,7 +66,20 @@ class SynthesisWeights:
 def generalized_plant(base: ControllerGains = PAPER_GAINS,
                       w: SynthesisWeights = SynthesisWeights()
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(A (5,5), B (5, 11), C (10, 5), D (10, 11)); last input u_K, last 4 outputs y."""
+    """The generalised plant of the module doc, states [p, p', th, th', z].
+
+    Parameters
+    ----------
+    base : ControllerGains, source of k1, k2, k3, kp, ki (default PAPER_GAINS).
+    w : SynthesisWeights, the weights (default SynthesisWeights()).
+
+    Returns
+    -------
+    A : (5, 5) float array, the state matrix.
+    B : (5, 11) float array, inputs [d, 5 process noises, 4 measurement noises, u_K].
+    C : (10, 5) float array, outputs [sqrt(q) * state (5), rho * u_K, y (4)].
+    D : (10, 11) float array, the feed-through.
+    """
     k1, k2, k3, kp, ki = base.k1, base.k2, base.k3, base.kp, base.ki
     A = np.zeros((5, 5))
     A[0, 1] = 1.0
@@ -95,8 +108,17 @@ def residualize(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, cut:
     """Remove the modes with |lambda| > cut by DC-matched singular perturbation.
 
     Real Schur form with the slow modes first, Sylvester decoupling of the fast block,
-    then D_r = D - C_f A_f^-1 B_f. Returns (A_r, B_r, C_r, D_r); unchanged if no mode is
-    faster than ``cut`` [rad/s].
+    then D_r = D - C_f A_f^-1 B_f.
+
+    Parameters
+    ----------
+    A, B, C, D : (n, n), (n, m), (q, n), (q, m) float arrays, the state-space system.
+    cut : float [rad/s], modes with |lambda| above it are removed.
+
+    Returns
+    -------
+    (A_r, B_r, C_r, D_r) : (r, r), (r, m), (q, r), (q, m) float arrays, r the number of
+        modes with |lambda| <= cut; the inputs unchanged if no mode is faster than ``cut``.
     """
     from scipy.linalg import schur, solve_sylvester
 
@@ -114,13 +136,29 @@ def residualize(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, cut:
 
 
 def sampled_loop_radius(g: ControllerGains, dt: float, lam: float = 1.0) -> float:
-    """Spectral radius of the single-vehicle loop sampled at dt [s] (ZOH plant and
-    controller, as FleetController runs it); < 1 means stable at the control rate."""
+    """Spectral radius of the single-vehicle loop sampled at dt (ZOH plant and
+    controller, as FleetController runs it); < 1 means stable at the control rate.
+
+    Parameters
+    ----------
+    g : ControllerGains, the linear controller.
+    dt : float [s], the control period.
+    lam : float, plant gain (default 1.0: a single vehicle; see ``sampled_loop_matrix``).
+
+    Returns
+    -------
+    float, the spectral radius.
+    """
     return float(np.max(np.abs(np.linalg.eigvals(sampled_loop_matrix(g, dt, lam)))))
 
 
 def cache_dir() -> Path:
-    """$FORMCA_CACHE_DIR, else $XDG_CACHE_HOME/formca, else ~/.cache/formca."""
+    """The directory of the synthesis cache.
+
+    Returns
+    -------
+    Path: $FORMCA_CACHE_DIR, else $XDG_CACHE_HOME/formca, else ~/.cache/formca.
+    """
     if os.environ.get("FORMCA_CACHE_DIR"):
         return Path(os.environ["FORMCA_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
@@ -164,9 +202,23 @@ def synthesize(base: ControllerGains = PAPER_GAINS, weights: SynthesisWeights = 
                dt: float = 1 / 60, use_cache: bool = True) -> ControllerGains:
     """Synthesise (or load from the cache) a controller for the IAS + PI; verify it.
 
-    Returns ControllerGains with the base's k1..ki, ``name`` "synthesized" and ``gamma``.
-    Raises SynthesisError when synthesis fails or the loop is not stable, continuous or
-    sampled at dt [s].
+    Parameters
+    ----------
+    base : ControllerGains, its k1..ki define the plant (default PAPER_GAINS).
+    weights : SynthesisWeights, the generalised plant's weights (default SynthesisWeights()).
+    dt : float [s], the control period: poles faster than FAST_POLE_DT / dt are residualised
+        and the sampled loop is verified at it (default 1/60).
+    use_cache : bool, read and write cache_dir()/hinf-<key>.npz (default True; an unreadable
+        file is recomputed, an unwritable cache only costs time).
+
+    Returns
+    -------
+    ControllerGains with the base's k1..ki, ``name`` "synthesized" and ``gamma``
+    (gamma_factor * the optimal gamma).
+
+    Raises
+    ------
+    SynthesisError : synthesis fails or the loop is not stable, continuous or sampled at dt.
     """
     path = cache_dir() / f"hinf-{_key(base, weights, dt)}.npz"
     data = None
@@ -201,12 +253,29 @@ def synthesize(base: ControllerGains = PAPER_GAINS, weights: SynthesisWeights = 
 
 
 def synthesized_gains() -> ControllerGains:
-    """The default synthesised controller (cached on disk after the first call)."""
+    """The default synthesised controller (cached on disk after the first call).
+
+    Returns
+    -------
+    ControllerGains: ``synthesize()`` with its defaults (PAPER_GAINS, SynthesisWeights(),
+    dt 1/60 s).
+    """
     return synthesize()
 
 
 def describe(g: ControllerGains, dt: float = 1 / 60) -> str:
-    """Report gamma and closed-loop poles of ``g`` beside the paper's controller."""
+    """Report gamma and closed-loop poles of ``g`` beside the paper's controller.
+
+    Parameters
+    ----------
+    g : ControllerGains, the controller to report.
+    dt : float [s], control period of the sampled spectral radius column (default 1/60).
+
+    Returns
+    -------
+    str, a text table (controller, gamma, H-infinity w->x norm of the loop with PI, slowest
+    and fastest pole [1/s], radius at 1/dt Hz), one row per controller, and a footnote.
+    """
     from executor.control.linear import hinf_norm, paper_hinf_loop
 
     head = ("controller", "gamma", "H-inf w->x, loop with PI", "slowest pole", "fastest pole",

@@ -38,7 +38,18 @@ class FR:
     @classmethod
     def build(cls, geometry: Mapping[int, Sequence[float] | np.ndarray], topology: Iterable[Edge],
               desired: Iterable[int] = ()) -> FR:
-        """Build from a mapping id -> position and (src, dst) edges."""
+        """Build from a mapping id -> position and (src, dst) edges.
+
+        Parameters
+        ----------
+        geometry : mapping node id -> (D,) position [m]; stored sorted by id as float tuples.
+        topology : iterable of (src, dst) edges T^F_{src->dst}.
+        desired : iterable of node ids whose position is a desired p^d (default none).
+
+        Returns
+        -------
+        FR.
+        """
         geo = tuple(sorted((int(k), tuple(float(x) for x in v)) for k, v in geometry.items()))
         return cls(geo, frozenset((int(a), int(b)) for a, b in topology), frozenset(desired))
 
@@ -48,25 +59,59 @@ class FR:
         return frozenset(k for k, _ in self.geometry)
 
     def positions(self) -> dict[int, np.ndarray]:
-        """id -> (D,) float array [m]."""
+        """Positions of all nodes.
+
+        Returns
+        -------
+        dict node id -> (D,) float array [m].
+        """
         return {k: np.asarray(v, dtype=float) for k, v in self.geometry}
 
     def pos(self, node: int) -> np.ndarray:
-        """(D,) float array [m] of one node; KeyError if absent."""
+        """Position of one node; KeyError if absent.
+
+        Parameters
+        ----------
+        node : int, node id.
+
+        Returns
+        -------
+        (D,) float array [m].
+        """
         for k, v in self.geometry:
             if k == node:
                 return np.asarray(v, dtype=float)
         raise KeyError(node)
 
     def with_position(self, node: int, p: np.ndarray, *, desired: bool = True) -> FR:
-        """Copy with ``node`` placed at ``p`` (added if absent), marked desired."""
+        """Copy with ``node`` placed at ``p`` (added if absent), marked desired.
+
+        Parameters
+        ----------
+        node : int, node id.
+        p : (D,) float array [m], its position.
+        desired : bool, mark the node desired (default True); False removes the mark.
+
+        Returns
+        -------
+        FR, the copy (topology unchanged).
+        """
         geo = dict(self.geometry)
         geo[int(node)] = tuple(float(x) for x in np.asarray(p, dtype=float))
         des = self.desired | {int(node)} if desired else self.desired - {int(node)}
         return FR(tuple(sorted(geo.items())), self.topology, frozenset(des))
 
     def with_edge(self, edge: Edge) -> FR:
-        """Copy with one more (src, dst) edge."""
+        """Copy with one more (src, dst) edge.
+
+        Parameters
+        ----------
+        edge : (src, dst) edge T^F_{src->dst} to add.
+
+        Returns
+        -------
+        FR, the copy (geometry and desired marks unchanged).
+        """
         return FR(self.geometry, self.topology | {(int(edge[0]), int(edge[1]))}, self.desired)
 
 
@@ -74,6 +119,15 @@ def local_representation(fr: FR, i: int) -> FR:
     """LFR_i of vehicle i: the edges incident to i and the positions of i and its neighbours.
 
     Paper Table IV: LFT_1 = {T_1<->2, T_1<->3} for the triangle, LFG_1 = {p_L1, p_L2, p_L3}.
+
+    Parameters
+    ----------
+    fr : FR, the global formation representation.
+    i : int, vehicle id.
+
+    Returns
+    -------
+    FR, LFR_i (its desired marks are those of ``fr`` among i and its neighbours).
     """
     lft = frozenset(e for e in fr.topology if i in e)
     members = {i} | {a for e in lft for a in e}
@@ -110,7 +164,17 @@ def crossing_point(p_i: np.ndarray, p_j: np.ndarray, r_i: float,
 
 
 def has_direct_reaction(topology: Iterable[Edge], i: int, j: int) -> bool:
-    """True when i already reacts to j, i.e. T_{j->i} is in the topology (line 7)."""
+    """True when i already reacts to j, i.e. T_{j->i} is in the topology (line 7).
+
+    Parameters
+    ----------
+    topology : iterable of (src, dst) edges.
+    i, j : int, the reacting vehicle and the object it may react to.
+
+    Returns
+    -------
+    bool.
+    """
     return (j, i) in set(topology)
 
 
@@ -144,8 +208,20 @@ def algorithm1(i: int, j: int, r_i: float, lfr_ref: FR, lfr_real: FR) -> FR:
 def algorithm2(i: int, j: int, r_i: float, lfr_ref: FR, lfr_real: FR) -> FR:
     """External collision avoidance for vehicle i against UO j (Alg. 2).
 
-    Same inputs and output as ``algorithm1``; a UO never has an edge, so T_{j->i} is always
-    added while j is inside i's alert area (line 8) and the UO becomes a non-reaction node.
+    A UO never has an edge, so T_{j->i} is always added while j is inside i's alert area
+    (line 8) and the UO becomes a non-reaction node.
+
+    Parameters
+    ----------
+    i, j : vehicle id (runs the algorithm) and UO id.
+    r_i : float [m], alert radius of i.
+    lfr_ref : FR, i's current reference LFR (geometry of desired positions, topology).
+    lfr_real : FR, i's current real LFR (sensed positions, including the UO's).
+
+    Returns
+    -------
+    The next reference LFR_i: with T_{j->i} added and p^d_Lj = p_cross if
+    |p_Li p^r_Lj| <= r_Vi, otherwise ``lfr_ref`` unchanged.
     """
     p_i = lfr_real.pos(i)
     p_j = lfr_real.pos(j)
@@ -166,8 +242,15 @@ def react_local(i: int, r_i: float, lfr_original: FR, lfr_real: FR, *,
 
     Parameters
     ----------
+    i : int, the vehicle.
+    r_i : float [m], alert radius of i.
     lfr_original : FR, i's reference LFR without any intruder.
     lfr_real : FR, i's sensed geometry (all objects i senses) and current topology.
+    uo_ids : iterable of ids in ``lfr_real`` that are UOs (default none).
+
+    Returns
+    -------
+    FR, i's next reference LFR, after Algorithm 1 or 2 for every sensed object in id order.
     """
     uos = set(uo_ids)
     out = lfr_original
@@ -181,6 +264,16 @@ def merge_local(fr_original: FR, locals_: Mapping[int, FR]) -> FR:
 
     A node moved by several vehicles (N-fold overlap) takes the arithmetic mean of their
     candidates p^d1, p^d2, ... (paper Sec. III-B, Fig. 5 C); edges are the union.
+
+    Parameters
+    ----------
+    fr_original : FR, the global reference FR without any intruder.
+    locals_ : mapping vehicle id -> that vehicle's reference LFR (``react_local``'s output).
+
+    Returns
+    -------
+    FR, the global reference: original positions with every desired node moved to its mean
+    candidate (and marked desired), topology the union of all edges.
     """
     geo = fr_original.positions()
     desired: set[int] = set()
@@ -202,6 +295,18 @@ def react_global(fr_original: FR, fr_real: FR, alert_radius: Mapping[int, float]
 
     Reproduces the global sequences of Tables I-III (the reacting vehicles are those whose
     alert areas are drawn in Fig. 5; the intruder's own Algorithm 1 run is in its LFR).
+
+    Parameters
+    ----------
+    fr_original : FR, the global reference FR without any intruder.
+    fr_real : FR, the real geometry (all vehicles and UOs); its topology is not used, each
+        vehicle keeps the LFT of ``fr_original``.
+    alert_radius : mapping vehicle id -> alert radius r_Vi [m] of the reacting vehicles.
+    uo_ids : iterable of ids in ``fr_real`` that are UOs (default none).
+
+    Returns
+    -------
+    FR, the merged global reference (``merge_local``).
     """
     uos = frozenset(uo_ids)
     locals_ = {}

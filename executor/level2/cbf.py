@@ -120,8 +120,9 @@ def barrier(dp: np.ndarray, dv: np.ndarray, Ds: np.ndarray, A: np.ndarray,
     Parameters
     ----------
     dp, dv : (K, 2) float [m], [m/s], p_i - p_j and v_i - v_j.
-    Ds : (K,) float [m], safety distance; A : (K,) float [m/s^2], the pair's braking.
-    gamma : float [s/m^2].
+    Ds : (K,) float [m], safety distance.
+    A : (K,) float [m/s^2], the pair's braking.
+    gamma : float [s/m^2], the barrier gain (default ``GAMMA``).
 
     Returns
     -------
@@ -144,7 +145,18 @@ def barrier(dp: np.ndarray, dv: np.ndarray, Ds: np.ndarray, A: np.ndarray,
 
 
 def limit_rows(amax: float, sides: int = LIMIT_SIDES) -> tuple[np.ndarray, np.ndarray]:
-    """The inscribed regular polygon of |u| <= amax: (G (sides, 2), g (sides,)), G u <= g."""
+    """The inscribed regular polygon of |u| <= amax, as the rows G u <= g.
+
+    Parameters
+    ----------
+    amax : float [m/s^2], the norm limit.
+    sides : int, the polygon's sides (default ``LIMIT_SIDES``).
+
+    Returns
+    -------
+    G : (sides, 2) float array, the facets' outward unit normals.
+    g : (sides,) float array [m/s^2], amax cos(pi / sides) each.
+    """
     ang = (2.0 * np.arange(sides) + 1.0) * math.pi / sides
     G = np.column_stack([np.cos(ang), np.sin(ang)])
     return G, np.full(sides, amax * math.cos(math.pi / sides))
@@ -157,8 +169,11 @@ def solve_filter(u_nom: np.ndarray, rows_i: np.ndarray, rows_a: np.ndarray,
 
     Parameters
     ----------
-    u_nom : (Q, 2) float [m/s^2]; rows_i : (K,) int in [0, Q); rows_a : (K, 2); rows_b :
-    (K,) [m/s^2]; amax : (Q,) float [m/s^2].
+    u_nom : (Q, 2) float [m/s^2], the nominal commands.
+    rows_i : (K,) int in [0, Q), the vehicle of each row.
+    rows_a : (K, 2) float, the rows' coefficients.
+    rows_b : (K,) float [m/s^2], the rows' bounds.
+    amax : (Q,) float [m/s^2], each vehicle's norm limit (max_accel).
 
     Returns
     -------
@@ -240,13 +255,38 @@ class CbfPolicy:
     # ------------------------------------------------------------------ Level 2 hooks
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
-        """No reaction terms (the filter does the work); the previous filter call's events."""
+        """No reaction terms (the filter does the work); the previous filter call's events.
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses (velocities included).
+
+        Returns
+        -------
+        PolicyOutput with empty 2-D reactions and the pending ``cbf_infeasible`` events.
+        """
         ev, self._pending = self._pending, []
         return PolicyOutput(Reactions.empty(2), events=ev)
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
-        """The controlled vehicles' commands, minimally changed to keep every barrier, (N, 2)
-        [m/s^2]; None when nothing changes."""
+        """The controlled vehicles' commands, minimally changed to keep every barrier.
+
+        Queues the ``cbf_infeasible`` events for the next ``react`` and records its
+        diagnostics in ``self.last``.
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses (velocities included).
+        u : (N, 2) float array [m/s^2], the formation controller's commands.
+
+        Returns
+        -------
+        (N, 2) float array [m/s^2]: ``u`` after the starboard rule, with the rows of the
+        vehicles that entered the QP (or brake as infeasible) replaced; None when nothing
+        changes.
+        """
         c = self.ctx
         ctrl = np.flatnonzero(fleet.controlled)
         self.last = {"rows": 0, "qp": 0, "infeasible": 0, "starboard": 0}
@@ -301,18 +341,41 @@ class CbfPolicy:
     # ------------------------------------------------------------------ the rows
 
     def map_reach(self, v: np.ndarray) -> np.ndarray:
-        """(N,) distance [m] within which a map element can make a row bind: Ds + the braking
-        distance at max_speed + 1 m."""
+        """Distance within which a map element can make a row bind: Ds + the braking
+        distance at max_speed (or the vehicle's speed, when higher) + 1 m.
+
+        Parameters
+        ----------
+        v : (N, 2) float array [m/s], vehicle velocities.
+
+        Returns
+        -------
+        (N,) float array [m].
+        """
         c = self.ctx
         vmax = np.maximum(np.hypot(v[:, 0], v[:, 1]), c.max_speed)
         return c.danger_radius + self.margin + vmax * vmax / (2.0 * self.brake) + 1.0
 
     def rows(self, fleet: FleetView, objects: SensedObjects, ctrl: np.ndarray):
-        """Every barrier row of the controlled vehicles ``ctrl``: (i (K,) vehicle rows, a (K,
-        2), b (K,) with a.u_i <= b, the object row (K,) or -1, the map element (K,) or -1,
-        course (K,) bool: an object on a collision course, ``deadlock.collision_course``
-        with R = Ds); rows that cannot bind inside the norm limit are left out. The rows'
-        relative velocities are kept in ``self._row_dv`` (K, 2)."""
+        """Every barrier row of the controlled vehicles ``ctrl``; rows that cannot bind inside
+        the norm limit are left out. The rows' relative velocities are kept in
+        ``self._row_dv`` (K, 2).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses (velocities included).
+        ctrl : (C,) int array, rows of the controlled vehicles.
+
+        Returns
+        -------
+        i : (K,) int array, the vehicle row of each barrier row.
+        a, b : (K, 2) float array and (K,) float array [m/s^2], the row a.u_i <= b.
+        object : (K,) int array, the row in ``objects``, or -1 (a map element).
+        element : (K,) int array, the map element, or -1 (a sensed object).
+        course : (K,) bool, an object on a collision course (``deadlock.collision_course``
+            with R = Ds; False for map elements).
+        """
         c = self.ctx
         parts = []
         if len(objects.ids):

@@ -25,12 +25,7 @@ def stabilise_reactions(reactions: Reactions, certify: Callable[..., Any], coupl
 
     The augmented coupling gets, per reaction k: an internal edge W[i, jv] (+)= w[k] when
     the intruder is vehicle jv (replacing the formation weight where ``added`` is False), or
-    an external edge (i, w[k]) when it is a UO (exogenous non-reaction node). ``certify``
-    is ``executor.control.stability.certify(coupling, gains, external_edges=[(i, w)])`` or any
-    callable with that signature returning an object with ``.stable`` (and ``.slowest``).
-    When the callable has an ``augmented`` attribute (``stability.certify`` does:
-    ``certify_augmented(coupling, gains, internal=[(i, jv, w, added)], external_edges)``),
-    that is called instead with the same reactions, without copying W per check.
+    an external edge (i, w[k]) when it is a UO (exogenous non-reaction node).
 
     Fallback order (first stable wins, each logged as an ``augmented_stability`` event):
     1. as requested; 2. weights of intra-group reactions scaled by each of ``factors``;
@@ -38,6 +33,23 @@ def stabilise_reactions(reactions: Reactions, certify: Callable[..., Any], coupl
     the larger weight (ties: lower index keeps it), UO reactions kept; 4. UO reactions only.
     If none is certified stable, option 4 is returned with ``"stable": false`` in the event
     (the caller must keep the safety counters running: safety over formation quality).
+
+    Parameters
+    ----------
+    reactions : Reactions requested for this step (rows i: vehicle, j: object, weights w).
+    certify : ``executor.control.stability.certify(coupling, gains, external_edges=[(i, w)])``
+        or any callable with that signature returning an object with ``.stable`` (and
+        ``.slowest``). When the callable has an ``augmented`` attribute (``stability.certify``
+        does: ``certify_augmented(coupling, gains, internal=[(i, jv, w, added)],
+        external_edges)``), that is called instead with the same reactions, without copying
+        W per check.
+    coupling : executor/control/coupling.py ``Coupling``, the formation's coupling (W).
+    gains : ControllerGains of the formation controller.
+    object_vehicle_index : (M,) int array, the vehicle row of each object row, -1 for a UO;
+        default None: every object is a UO (objects beyond its length too).
+    t : float [s], time written into the events (default 0.0).
+    ids : vehicle ids by row, for the events' ``vehicles`` field (omitted when None).
+    factors : the weight scales of step 2, in their order (default (0.5, 0.25, 0.1)).
 
     Returns
     -------

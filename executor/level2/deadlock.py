@@ -32,9 +32,24 @@ COURSE_HORIZON_S = 3.0
 def sensed_rows(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, objects,
                 sensing_range: np.ndarray):
     """Every (controlled vehicle, sensed object) pair within the vehicle's sensing range,
-    the vehicle itself excluded: (I, J, the vehicle row of object J or -1, dp = p_I - p_J,
-    dv = v_I - v_J), in (I, J) order. ctrl : vehicle rows; objects :
-    executor/level2/policy.py ``SensedObjects`` (without velocities: at rest)."""
+    the vehicle itself excluded, in (I, J) order.
+
+    Parameters
+    ----------
+    p, v : (N, 2) float arrays [m], [m/s], vehicle positions and velocities.
+    ctrl : (C,) int array, the controlled vehicles' rows.
+    objects : executor/level2/policy.py ``SensedObjects`` (M objects; without velocities:
+        at rest).
+    sensing_range : (N,) float array [m], per vehicle.
+
+    Returns
+    -------
+    I : (K,) int array, the vehicle rows.
+    J : (K,) int array, the object rows.
+    ov : (K,) int array, the vehicle row of object J, or -1 (not a vehicle).
+    dp : (K, 2) float array [m], p_I - p_J.
+    dv : (K, 2) float array [m/s], v_I - v_J.
+    """
     m = len(objects.ids)
     I = np.repeat(ctrl, m)
     J = np.tile(np.arange(m), len(ctrl))
@@ -48,8 +63,21 @@ def sensed_rows(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, objects,
 
 def collision_course(dp: np.ndarray, dv: np.ndarray, R: np.ndarray,
                      horizon: float) -> np.ndarray:
-    """(K,) bool: pairs whose constant-velocity closest approach comes within ``R`` (K,)
-    [m] within ``horizon`` [s]. dp, dv : (K, 2) p_i - p_j [m], v_i - v_j [m/s]."""
+    """Pairs whose constant-velocity closest approach comes within ``R`` within ``horizon``.
+
+    A pair that is separating (closest approach in the past) is never on a course; one whose
+    closest approach is beyond the horizon is on a course when it is within R at the horizon.
+
+    Parameters
+    ----------
+    dp, dv : (K, 2) float arrays [m], [m/s], p_i - p_j and v_i - v_j.
+    R : (K,) float array [m], the pairs' separations.
+    horizon : float [s].
+
+    Returns
+    -------
+    (K,) bool array.
+    """
     vv = dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]
     pv = dp[:, 0] * dv[:, 0] + dp[:, 1] * dv[:, 1]
     t_ca = np.where(vv > 1e-12, -pv / np.maximum(vv, 1e-12), 0.0)
@@ -61,9 +89,22 @@ def collision_course(dp: np.ndarray, dv: np.ndarray, R: np.ndarray,
 
 def starboard_push(n: int, i: np.ndarray, dv: np.ndarray, on: np.ndarray,
                    amax: np.ndarray) -> np.ndarray:
-    """(n, 2) accelerations [m/s^2]: for every vehicle with a pair ``on`` (K,) bool,
-    ``DEADLOCK_ACCEL_FRAC`` x amax (n,) along the unit sum of the starboard normals of its
-    relative velocities dv (K, 2) (i (K,) the vehicle rows); zero rows elsewhere."""
+    """The starboard push: for every vehicle with a pair ``on``, ``DEADLOCK_ACCEL_FRAC`` x
+    amax along the unit sum of the starboard normals of its relative velocities dv.
+
+    Parameters
+    ----------
+    n : int, the number of vehicles (output rows).
+    i : (K,) int array, the vehicle row of each pair.
+    dv : (K, 2) float array [m/s], the pairs' relative velocities v_i - v_j.
+    on : (K,) bool, the pairs on a collision course.
+    amax : (n,) float array [m/s^2], max_accel per vehicle.
+
+    Returns
+    -------
+    (n, 2) float array [m/s^2], zero rows for vehicles without a pair ``on`` (and where the
+    normals cancel).
+    """
     out = np.zeros((n, 2))
     if not on.any():
         return out

@@ -43,6 +43,16 @@ class AlphaBetaEstimator:
         """Gains from Kalata's tracking index for noise std ``sensor_noise_m`` [m] at ``dt`` [s].
 
         The manoeuvre (process) std assumed is 1 m/s^2; with no noise it returns fast gains.
+
+        Parameters
+        ----------
+        sensor_noise_m : float [m], the sensing noise std; <= 1e-9 counts as none (gains
+            alpha 0.9, beta 0.8).
+        dt : float [s], the sampling period.
+
+        Returns
+        -------
+        AlphaBetaEstimator.
         """
         if sensor_noise_m <= 1e-9:
             return cls(0.9, 0.8)
@@ -54,11 +64,22 @@ class AlphaBetaEstimator:
 
     def update(self, t: float, ids: Sequence[Any], positions: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-        """Feed sensed positions at time t [s]; return (M, D) position and velocity estimates.
+        """Feed sensed positions at time t [s]; return the position and velocity estimates.
 
+        A change of dimension D starts every object afresh; an object whose time has not
+        advanced keeps its estimate.
+
+        Parameters
+        ----------
+        t : float [s], the sampling time.
         ids : M object identifiers; objects not seen any more are forgotten, new ones start
             afresh.
-        positions : (M, D) float array [m].
+        positions : (M, D) float array [m], the sensed positions, rows as ``ids``.
+
+        Returns
+        -------
+        x : (M, D) float array [m], position estimates (copies), rows as ``ids``.
+        v : (M, D) float array [m/s], velocity estimates (copies).
         """
         from executor.level2.kernels import alpha_beta_update
 
@@ -79,9 +100,19 @@ class AlphaBetaEstimator:
         return self._x.copy(), self._v.copy()
 
     def state_for(self, ids: Sequence[Any]) -> tuple[np.ndarray, ...] | None:
-        """The filter's state (x, v, tl, cnt), one row per object of ``ids`` in order, to be
-        updated in place (executor/level2/kernels.py ``sense_step``), when ``ids`` is the
-        very sequence object of the last update and its objects are 2-D; None otherwise."""
+        """The filter's state, one row per object of ``ids`` in order, to be updated in
+        place (executor/level2/kernels.py ``sense_step``).
+
+        Parameters
+        ----------
+        ids : the id sequence; it must be the very sequence object of the last ``update``.
+
+        Returns
+        -------
+        (x (M, 2) [m], v (M, 2) [m/s], tl (M,) [s] time of each object's last update,
+        cnt (M,) int64 samples seen), the filter's own arrays (no copies), when ``ids`` is
+        the last update's sequence object and its objects are 2-D; None otherwise.
+        """
         if ids is not self._src or self._x.shape != (len(self._ids), 2):
             return None
         return self._x, self._v, self._t, self._n

@@ -46,8 +46,18 @@ class ReactionTracker:
                object_ids: Sequence[Any] | None = None) -> list[dict]:
         """Events for this step.
 
-        ids : N vehicle ids (row i of the vehicle arrays); object_ids : M object ids (row j
-        of the object arrays), default ``ids`` (objects = vehicles, then nothing).
+        Parameters
+        ----------
+        t : float [s], simulation time, written into the events.
+        reactions : Reactions of this step (rows i, j; ``inside``, ``added``).
+        ids : N vehicle ids (row i of the vehicle arrays).
+        object_ids : M object ids (row j of the object arrays), default ``ids`` (objects =
+            vehicles, then nothing).
+
+        Returns
+        -------
+        list of event dicts: alert_enter, then topology_add, topology_remove, alert_exit
+        (each kind sorted by the repr of (vehicle id, object id)); empty when nothing changed.
         """
         if not len(reactions.i) and not self._in_keys.size and not self._ed_keys.size:
             return []                   # nothing reacted before or now: nothing changed
@@ -106,5 +116,10 @@ class ReactionTracker:
         return ev
 
     def active_edges(self) -> frozenset:
-        """(vehicle id, object id) pairs whose reaction edge currently exists."""
+        """Pairs whose reaction edge currently exists.
+
+        Returns
+        -------
+        frozenset of (vehicle id, object id).
+        """
         return frozenset(self._pairs(self._ed_keys))

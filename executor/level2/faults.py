@@ -156,7 +156,12 @@ class FaultSchedule:
         self._quiet: FaultStatus | None = None
 
     def initially_member(self) -> np.ndarray:
-        """(N,) bool: vehicles that are members at t = 0 (not waiting for a ``join``)."""
+        """Vehicles that are members at t = 0 (not waiting for a ``join``).
+
+        Returns
+        -------
+        (N,) bool array, vehicles in ``ids`` order.
+        """
         return ~np.isfinite(self._join_t) | (self._join_t <= 0.0)
 
     def step(self, t: float) -> FaultStatus:
@@ -164,6 +169,15 @@ class FaultSchedule:
 
         Call with non-decreasing t. Between two fault times the status does not change: it
         is then returned again without recomputing it (with nothing happening "now").
+
+        Parameters
+        ----------
+        t : float [s], simulation time.
+
+        Returns
+        -------
+        FaultStatus at ``t``; the ``*_now`` fields, ``new_down_links`` and ``events`` hold
+        what happened since the previous call.
         """
         t = float(t)
         if self._quiet is not None and t < self._next_change:

@@ -91,9 +91,18 @@ PARK_STEP_M = 1.0e3
 
 
 def map_polygons(mp) -> list[np.ndarray]:
-    """The map as RVO2 obstacles: (K, 2) vertex arrays [m], counter-clockwise for the
-    obstacles (circles circumscribed by ``CIRCLE_SIDES``-gons), and the bounds clockwise
-    (RVO2's negative obstacle: agents stay inside)."""
+    """The map as RVO2 obstacles.
+
+    Parameters
+    ----------
+    mp : formats.maps.Map (its ``obstacles`` and ``bounds``; either may be missing).
+
+    Returns
+    -------
+    list of (K, 2) float vertex arrays [m]: one per obstacle in map order, counter-clockwise
+    (circles circumscribed by ``CIRCLE_SIDES``-gons), then the bounds, clockwise (RVO2's
+    negative obstacle: agents stay inside) when the map has bounds.
+    """
     out: list[np.ndarray] = []
     for ob in getattr(mp, "obstacles", ()) or ():
         if ob.kind == "circle":
@@ -155,12 +164,36 @@ class OrcaPolicy:
     # ------------------------------------------------------------------ Level 2 hooks
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
-        """No reaction terms: ORCA acts on the command (``filter``)."""
+        """No reaction terms: ORCA acts on the command (``filter``).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses (velocities included).
+
+        Returns
+        -------
+        PolicyOutput with empty 2-D reactions, no events.
+        """
         return PolicyOutput(Reactions.empty(2))
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
-        """The controlled vehicles' commands towards their ORCA velocities, (N, 2) [m/s^2];
-        None when ORCA changes no preferred velocity."""
+        """The controlled vehicles' commands towards their ORCA velocities.
+
+        Records its diagnostics in ``self.last``.
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses (velocities included).
+        u : (N, 2) float array [m/s^2], the formation controller's commands (u_nom).
+
+        Returns
+        -------
+        (N, 2) float array [m/s^2]: ``u`` after the starboard rule, with the rows of the
+        vehicles whose velocity ORCA changed replaced; None when ORCA changes no preferred
+        velocity and the starboard rule pushed no one.
+        """
         c = self.ctx
         ctrl = fleet.controlled
         self.last = {"changed": 0, "starboard": 0}

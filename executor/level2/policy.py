@@ -139,18 +139,44 @@ class AvoidancePolicy(Protocol):
     mixes_feed_forward: bool
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
-        """The step's reaction terms, overrides and events (called before the controller)."""
+        """The step's reaction terms, overrides and events (called before the controller).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+
+        Returns
+        -------
+        PolicyOutput.
+        """
         ...
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
-        """The controlled vehicles' commands after the controller, (N, 2) [m/s^2], or None
-        to keep ``u`` (called after the controller, every step)."""
+        """The controlled vehicles' commands after the controller (called after the
+        controller, every step).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+        u : (N, 2) float array [m/s^2], the controller's commands.
+
+        Returns
+        -------
+        (N, 2) float array [m/s^2], the commands to apply, or None to keep ``u``.
+        """
         ...
 
 
 class NoAvoidance:
     """``avoidance: none``: formation keeping only, no reaction to anything (the control
-    group of a campaign; faults and topology changes still apply)."""
+    group of a campaign; faults and topology changes still apply).
+
+    Parameters
+    ----------
+    ctx : PolicyContext (kept as ``self.ctx``).
+    """
 
     name = "none"
     uses_velocities = False
@@ -161,9 +187,32 @@ class NoAvoidance:
         self.ctx = ctx
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
+        """No reaction terms, no override, no events.
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+
+        Returns
+        -------
+        PolicyOutput with empty 2-D reactions.
+        """
         return PolicyOutput(Reactions.empty(2))
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
+        """Commands unchanged.
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+        u : (N, 2) float array [m/s^2], the controller's commands.
+
+        Returns
+        -------
+        None (keep ``u``).
+        """
         return None
 
 
@@ -176,18 +225,41 @@ BUILTIN = {"paper": "executor.level2.paper", "predictive": "executor.level2.pred
 
 
 def register_policy(name: str, factory: Callable[[PolicyContext], Any]) -> None:
-    """Make ``avoidance: name`` build its policy with ``factory(ctx)``."""
+    """Make ``avoidance: name`` build its policy with ``factory(ctx)``.
+
+    Parameters
+    ----------
+    name : str, the ``avoidance:`` value (a name already registered is replaced).
+    factory : callable PolicyContext -> policy (e.g. the policy class).
+    """
     _REGISTRY[str(name)] = factory
 
 
 def policy_names() -> list[str]:
-    """Every policy name known now (built-ins and registered ones), sorted."""
+    """Every policy name known now (built-ins and registered ones), sorted.
+
+    Returns
+    -------
+    list of str.
+    """
     return sorted(set(_REGISTRY) | set(BUILTIN))
 
 
 def make_policy(name: str, ctx: PolicyContext) -> Any:
     """The policy ``name`` for this run; InputError (the mission's ``avoidance`` key) when
-    no policy of that name exists."""
+    no policy of that name exists.
+
+    A built-in policy's module is imported first when it is not registered yet.
+
+    Parameters
+    ----------
+    name : str, the mission's ``avoidance`` value.
+    ctx : PolicyContext the factory is called with.
+
+    Returns
+    -------
+    The policy, ``factory(ctx)``.
+    """
     if name not in _REGISTRY and name in BUILTIN:
         importlib.import_module(BUILTIN[name])
     if name not in _REGISTRY:

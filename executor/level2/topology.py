@@ -40,9 +40,23 @@ class TopologyState:
     def create(cls, vehicles: Iterable[int], edges: Iterable[Edge],
                reference_vehicle: int | str = "auto", *, file: str = "",
                key_path: str = "formation.reference_vehicle") -> TopologyState:
-        """Initial state; ``reference_vehicle`` an id or "auto" (``select_reference_vehicle``).
+        """Initial state, nothing discarded and no link down.
 
-        Raises InputError when a given RV is not a member or is a sink.
+        Raises InputError when a given RV is not a member or is a sink (a sink is accepted
+        when it is the only vehicle).
+
+        Parameters
+        ----------
+        vehicles : iterable of member ids.
+        edges : iterable of (src, dst) reaction edges among them.
+        reference_vehicle : int id, or "auto" (default): ``select_reference_vehicle``.
+        file : str, the file an InputError names (default "").
+        key_path : str, the key path an InputError names (default
+            "formation.reference_vehicle").
+
+        Returns
+        -------
+        TopologyState.
         """
         vs = frozenset(int(v) for v in vehicles)
         es = frozenset((int(a), int(b)) for a, b in edges)
@@ -58,11 +72,21 @@ class TopologyState:
         return cls(vs, es, rv)
 
     def roles(self) -> dict[int, str]:
-        """Topological role of each member."""
+        """Topological role of each member.
+
+        Returns
+        -------
+        dict id -> role ("sink", "relay", "non_reaction" or "isolated"; formats/roles.py).
+        """
         return roles(self.vehicles, self.edges)
 
     def connected(self) -> bool:
-        """Every member reachable from the RV along reaction edges."""
+        """Every member reachable from the RV along reaction edges.
+
+        Returns
+        -------
+        bool.
+        """
         return reachable(self.edges, self.rv, self.vehicles) == set(self.vehicles)
 
 
@@ -100,6 +124,18 @@ def rebuild(state: TopologyState, positions: Mapping[int, Sequence[float] | np.n
     bidirectional edge a<->b. Each addition joins a whole orphaned component, because the
     edges inside it are kept. Members that cannot be reconnected this way stay unreached;
     the caller discards them (``discard(..., reason="comm_range")``).
+
+    Parameters
+    ----------
+    state : TopologyState to reconnect.
+    positions : mapping id -> (D,) position [m], or None (default): without the positions
+        of both ends the rebuild counts a link as length 0 (lowest ids first) and ignores
+        ``comm_range`` for it.
+    comm_range : float [m] or None (default), the longest link the rebuild may add.
+
+    Returns
+    -------
+    TopologyState, ``state`` with the added edges (members, RV and down links unchanged).
     """
     edges = set(state.edges)
     vs = set(state.vehicles)
@@ -136,7 +172,20 @@ def discard(state: TopologyState, vehicle: int, t: float, reason: str,
 
     Removes the node and its edges; if it was the RV a new RV is selected among the rest
     (``select_reference_vehicle``: an NRV takes over and the mission continues); then
-    ``rebuild`` keeps every remaining vehicle connected to the RV.
+    ``rebuild`` keeps every remaining vehicle connected to the RV. Members the rebuild
+    cannot reach are discarded too (reason "unreachable"). A non-member leaves the state
+    unchanged, with no events.
+
+    Parameters
+    ----------
+    state : TopologyState before the discard.
+    vehicle : int, id of the vehicle removed.
+    t : float [s], simulation time, written into the events.
+    reason : str, the events' ``reason`` (e.g. "breakdown", "comm_range", "leave").
+    positions : mapping id -> (D,) position [m], or None (default): without the positions
+        of both ends the rebuild counts a link as length 0 (lowest ids first) and ignores
+        ``comm_range`` for it.
+    comm_range : float [m] or None (default), the longest link the rebuild may add.
 
     Returns
     -------
@@ -183,7 +232,25 @@ def link_down(state: TopologyState, link: Iterable[Edge], t: float,
               positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
               comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """A link stops carrying messages: drop its edges (both directions of "a<->b" if given),
-    remember it as down (never re-added) and rebuild so every member still follows the RV."""
+    remember it as down (never re-added) and rebuild so every member still follows the RV.
+
+    Members the rebuild cannot reach are discarded (reason "unreachable").
+
+    Parameters
+    ----------
+    state : TopologyState before the failure.
+    link : iterable of (src, dst) pairs; each is taken down in both directions.
+    t : float [s], simulation time, written into the events.
+    positions : mapping id -> (D,) position [m], or None (default): without the positions
+        of both ends the rebuild counts a link as length 0 (lowest ids first) and ignores
+        ``comm_range`` for it.
+    comm_range : float [m] or None (default), the longest link the rebuild may add.
+
+    Returns
+    -------
+    (new state, events: topology_remove/add with reason "link_down", role_change,
+    vehicle_discarded).
+    """
     down = frozenset((int(a), int(b)) for a, b in link)
     down = down | frozenset((b, a) for a, b in down)
     es = state.edges - down
@@ -199,7 +266,25 @@ def join(state: TopologyState, vehicle: int, t: float,
          comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
     """Positive accept of a join request: the newcomer gets bidirectional edges to its
     ``links`` nearest members (without positions: the lowest ids), so it is a relay and
-    reachable from the RV. Raises ValueError if no member is within ``comm_range``."""
+    reachable from the RV. Raises ValueError if no member is within ``comm_range``.
+
+    A vehicle that is already a member leaves the state unchanged, with no events; joining
+    an empty formation makes the newcomer the RV.
+
+    Parameters
+    ----------
+    state : TopologyState before the join.
+    vehicle : int, id of the newcomer (removed from ``discarded`` if it was there).
+    t : float [s], simulation time, written into the events.
+    positions : mapping id -> (D,) position [m], or None (default); without the newcomer's
+        position the links go to the lowest ids and ``comm_range`` is not checked.
+    links : int, how many members it links to (default 2, at least 1).
+    comm_range : float [m] or None (default), the longest link it may get.
+
+    Returns
+    -------
+    (new state, events: vehicle_joined, topology_add with reason "join", role_change).
+    """
     if vehicle in state.vehicles:
         return state, []
     members = sorted(state.vehicles)
@@ -228,7 +313,22 @@ def join(state: TopologyState, vehicle: int, t: float,
 def leave(state: TopologyState, vehicle: int, t: float,
           positions: Mapping[int, Sequence[float] | np.ndarray] | None = None, *,
           comm_range: float | None = None) -> tuple[TopologyState, list[dict]]:
-    """Positive accept of a leave request: the same removal and rebuild as ``discard``."""
+    """Positive accept of a leave request: the same removal and rebuild as ``discard``.
+
+    Parameters
+    ----------
+    state : TopologyState before the leave.
+    vehicle : int, id of the vehicle leaving.
+    t : float [s], simulation time, written into the events.
+    positions : mapping id -> (D,) position [m], or None (default): without the positions
+        of both ends the rebuild counts a link as length 0 (lowest ids first) and ignores
+        ``comm_range`` for it.
+    comm_range : float [m] or None (default), the longest link the rebuild may add.
+
+    Returns
+    -------
+    (new state, events), as ``discard`` with reason "leave".
+    """
     return discard(state, vehicle, t, "leave", positions, comm_range=comm_range)
 
 
@@ -238,8 +338,10 @@ def out_of_range(state: TopologyState, positions: Mapping[int, Sequence[float] |
 
     Parameters
     ----------
-    positions : id -> (D,) position [m]; comm_range : float [m] or id -> range (a link
-    works when its length is within both ends' ranges).
+    state : TopologyState whose edges and members are checked.
+    positions : id -> (D,) position [m]; ids without a position are not checked.
+    comm_range : float [m] or id -> range [m] (a link works when its length is within both
+        ends' ranges).
 
     Returns
     -------

@@ -104,9 +104,19 @@ class UOSet:
         return present, p, v
 
     def track(self, times: np.ndarray, park: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every UO's state at every time of ``times`` (T,) [s], for the runtime to place
-        the kinematic bodies without computing it per step: presence (T, M) bool and states
-        (T, M, 4) [x, y, vx, vy]; an absent UO is at ``park`` (M, 2) [m] at rest."""
+        """Every UO's state at every time of ``times``, for the runtime to place the
+        kinematic bodies without computing it per step.
+
+        Parameters
+        ----------
+        times : (T,) float array [s], simulation times.
+        park : (M, 2) float array [m], where each UO is while absent (at rest).
+
+        Returns
+        -------
+        present : (T, M) bool array, ``times >= t_spawn``.
+        states : (T, M, 4) float array [x, y, vx, vy] [m], [m/s].
+        """
         times = np.asarray(times, float)
         m = len(self.specs)
         present = times[:, None] >= self.t_spawn[None, :]

@@ -77,7 +77,14 @@ def pairs_within(centres: np.ndarray, radius: float | np.ndarray, points: np.nda
 def drop_self(p: Pairs, point_owner: np.ndarray) -> Pairs:
     """Remove pairs where point b belongs to centre a (a vehicle never senses itself).
 
+    Parameters
+    ----------
+    p : Pairs (``pairs_within``'s output).
     point_owner : (M,) int array, the centre index each point belongs to, -1 for none.
+
+    Returns
+    -------
+    Pairs, the others in their order.
     """
     owner = np.asarray(point_owner)
     keep = owner[p.b] != p.a

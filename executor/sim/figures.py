@@ -38,8 +38,19 @@ def _colours(n: int) -> list:
 
 
 def switch_windows(events: Sequence[dict], t_end: float) -> list[tuple[float, float, str]]:
-    """Intervals (t0, t1, formation) during which a non-reference shape was scheduled, from
-    the formation_switch events."""
+    """Intervals during which a non-reference shape was scheduled, from the formation_switch
+    events.
+
+    Parameters
+    ----------
+    events : the run's events in time order (events.jsonl); only ``formation_switch`` ones
+        are read.
+    t_end : float [s], the end of a window still open after the last switch.
+
+    Returns
+    -------
+    list of (t0, t1, formation) : float [s], float [s], str, the windows in time order.
+    """
     out: list[tuple[float, float, str]] = []
     cur: str | None = None
     t0 = 0.0
@@ -82,7 +93,21 @@ def _draw_map(ax, mp, schedule) -> None:
 def make_figures(out_dir: str | Path, mission, schedule=None, *, replay_gif: str | Path | None = None,
                  snapshots: int = 8) -> list[Path]:
     """Draw Figs. 8-10 (and the GIF if asked) from ``out_dir``'s trajectory.csv and
-    events.jsonl; returns the written paths."""
+    events.jsonl (optional: without it no formation windows are shaded).
+
+    Parameters
+    ----------
+    out_dir : str or Path, the run directory; the figures are written there.
+    mission : formats.mission.Mission of the run (name, map, reference speed).
+    schedule : formats.schedule.Schedule or None; its reference path is drawn dashed when
+        given.
+    replay_gif : str or Path, where to write the replay GIF (default None: no GIF).
+    snapshots : int, formation outlines drawn in Fig. 8, evenly spaced in time (default 8).
+
+    Returns
+    -------
+    list of Path, the written files: Figs. 8, 9, 10, then the GIF if asked.
+    """
     from executor.sim.outputs import read_events, read_trajectory
 
     out = Path(out_dir)
@@ -233,7 +258,24 @@ def _save(plt, fig, path: Path) -> Path:
 
 def make_gif(path: Path, mission, schedule, t: np.ndarray, X: dict, Y: dict, cols: dict,
              fps: int = 10, speedup: float = 10.0) -> Path:
-    """Animated replay (pillow writer): one frame per ``speedup / fps`` simulated seconds."""
+    """Animated replay (pillow writer): one frame per ``speedup / fps`` simulated seconds.
+
+    Parameters
+    ----------
+    path : Path of the GIF (its directory is created).
+    mission : formats.mission.Mission of the run (name, map).
+    schedule : formats.schedule.Schedule or None; its reference path is drawn dashed when
+        given.
+    t : (T,) float array [s], the logged times.
+    X, Y : dict id -> (T,) float array [m], each vehicle's x and y at those times.
+    cols : dict id -> matplotlib colour.
+    fps : int, frames per second of the GIF (default 10).
+    speedup : float, simulated seconds per second of replay (default 10).
+
+    Returns
+    -------
+    Path, ``path``.
+    """
     plt = _plt()
     from matplotlib.animation import FuncAnimation, PillowWriter
 

@@ -55,8 +55,18 @@ class TrajectoryWriter:
     def write_step(self, t: float, ids: Iterable[int], kinds: Iterable[str], p: np.ndarray,
                    v: np.ndarray, speed: np.ndarray, heading: np.ndarray,
                    formation_error: np.ndarray, roles: Iterable[str]) -> None:
-        """One logged step. p, v : (N, 2) [m], [m/s]; speed, heading, formation_error : (N,)
-        [m/s], [rad], [m] (nan for objects without one, e.g. UOs)."""
+        """One logged step: one row per object (flushed at most every ``flush_s`` of wall time).
+
+        Parameters
+        ----------
+        t : float [s], simulation time of the step (written with 3 decimals).
+        ids : N ints, the objects' ids.
+        kinds : N strings, "vehicle" or "uo".
+        p, v : (N, 2) float arrays [m], [m/s], positions and velocities.
+        speed, heading, formation_error : (N,) float arrays [m/s], [rad], [m] (nan for objects
+            without one, e.g. UOs).
+        roles : N strings, "rv", "nrv", "discarded" or "uo".
+        """
         ts = f"{t:.3f}"
         tmpl = self._template
         p = np.asarray(p, float).tolist()
@@ -78,8 +88,16 @@ class TrajectoryWriter:
                    roles: Sequence[str]) -> None:
         """Several logged steps of the same objects at once, formatted by one operation (the
         same bytes as :meth:`write_step` per step), flushed at once: the caller buffers them
-        for at most ``flush_s`` of wall time. rows : (B, N, 8) float array, per step and
-        object [t, x, y, vx, vy, speed, heading, formation_error] [s, m, m/s, rad, m]."""
+        for at most ``flush_s`` of wall time.
+
+        Parameters
+        ----------
+        ids : N ints, the objects' ids, the same at every step.
+        kinds : N strings, "vehicle" or "uo".
+        rows : (B, N, 8) float array, per step and object [t, x, y, vx, vy, speed, heading,
+            formation_error] [s, m, m, m/s, m/s, m/s, rad, m].
+        roles : N strings, "rv", "nrv", "discarded" or "uo".
+        """
         rows = np.asarray(rows, float)
         B, N = rows.shape[:2]
         key = (tuple(ids), tuple(kinds), tuple(roles))
@@ -107,6 +125,19 @@ class EventWriter:
         self.counts: dict[str, int] = {}
 
     def write(self, t: float, type_: str, **fields: Any) -> dict:
+        """Write one event line and flush it.
+
+        Parameters
+        ----------
+        t : float [s], event time (rounded to 3 decimals).
+        type_ : str, the event type (its ``type`` key).
+        **fields : the event's further keys, in order; numpy numbers and arrays become JSON
+            numbers and lists, floats are rounded to 4 decimals, non-finite ones become null.
+
+        Returns
+        -------
+        dict, the event as written.
+        """
         ev = {"t": round(float(t), 3), "type": type_, **{k: _jsonable(v) for k, v in fields.items()}}
         self._f.write(json.dumps(ev, sort_keys=False) + "\n")
         self._f.flush()
@@ -140,6 +171,13 @@ def write_summary(path: str | Path, summary: Mapping[str, Any], durable: bool = 
     Without fsync the replacement is still atomic for a killed process (the page cache
     survives it), only not across an OS crash; the runtime's periodic in-run rewrites use
     that (an fsync costs about 1.5 ms), the first and the final summary are durable.
+
+    Parameters
+    ----------
+    path : str or Path, the summary.json to replace (written first to a ``.tmp`` sibling).
+    summary : the summary's keys and values; numpy numbers and arrays allowed, floats are
+        rounded to 4 decimals, non-finite ones written as null.
+    durable : fsync the temporary file before the rename (default True).
     """
     _replace_text(Path(path), _summary_text(summary), durable)
 
@@ -179,6 +217,13 @@ class SummaryRewriter:
                 self._err = self._err or exc
 
     def write(self, path: str | Path, summary: Mapping[str, Any]) -> None:
+        """Queue one non-durable rewrite of ``path``, with ``summary`` serialised now.
+
+        Parameters
+        ----------
+        path : str or Path, the summary.json to replace.
+        summary : the summary's keys and values (serialised as by :func:`write_summary`).
+        """
         self._q.put((Path(path), _summary_text(summary)))
 
     def close(self) -> None:
@@ -228,23 +273,56 @@ class Recorder:
         return self.events.counts
 
     def event(self, t: float, type_: str, **fields: Any) -> dict:
-        """Write one event line (``t`` [s], ``type``, fields)."""
+        """Write one event line (``t`` [s], ``type``, fields), flushed.
+
+        Parameters
+        ----------
+        t : float [s], event time.
+        type_ : str, the event type.
+        **fields : the event's further keys (converted as by :meth:`EventWriter.write`).
+
+        Returns
+        -------
+        dict, the event as written.
+        """
         return self.events.write(t, type_, **fields)
 
     def write_events(self, t: float, events: Sequence[Mapping[str, Any]]) -> None:
-        """Write event dicts with ``type`` (and ``t``, default ``t``)."""
+        """Write event dicts, one line each, in order.
+
+        Parameters
+        ----------
+        t : float [s], the time of the events without a ``t`` key.
+        events : mappings, each with a ``type`` key and optionally ``t`` [s]; their other keys
+            are the event's fields.
+        """
         for ev in events:
             ev = dict(ev)
             self.events.write(ev.pop("t", t), ev.pop("type"), **ev)
 
     def rows(self) -> np.ndarray:
-        """The (max_rows, 8) block the next logged step's numbers go into [t, x, y, vx, vy,
-        speed, heading, formation_error]; :meth:`commit` it afterwards."""
+        """The block the next logged step's numbers go into; :meth:`commit` it afterwards.
+
+        Returns
+        -------
+        (max_rows, 8) float array (a view into the buffer, filled in place), one row per
+        object [t, x, y, vx, vy, speed, heading, formation_error] [s, m, m, m/s, m/s, m/s,
+        rad, m].
+        """
         return self._blk[self._nb]
 
     def commit(self, count: int, ids: tuple, kinds: tuple, roles: tuple) -> None:
-        """The first ``count`` rows of :meth:`rows` are this step's, for objects ``ids``
-        with ``kinds`` and ``roles`` (tuples, one per row)."""
+        """Take the first ``count`` rows of :meth:`rows` as this step's. Steps are buffered
+        while the logged objects stay the same, and written when the buffer is full, at the
+        latest ``flush_s`` of wall time after the previous write, or when the objects change.
+
+        Parameters
+        ----------
+        count : int, rows of this step (objects logged).
+        ids : tuple of ``count`` ints, the objects' ids, one per row.
+        kinds : tuple of ``count`` strings, "vehicle" or "uo".
+        roles : tuple of ``count`` strings, "rv", "nrv", "discarded" or "uo".
+        """
         key = (ids, kinds, roles)
         if key != self._key:
             if self._nb:
@@ -264,7 +342,13 @@ class Recorder:
         self._next_write = time.perf_counter() + self.traj.flush_s
 
     def summary(self, summary: Mapping[str, Any], *, durable: bool = False) -> None:
-        """Replace summary.json: durable (fsynced, now) or queued to the writer thread."""
+        """Replace summary.json: durable (fsynced, now) or queued to the writer thread.
+
+        Parameters
+        ----------
+        summary : the summary's keys and values (e.g. ``Summary.as_dict()`` of executor/runtime.py).
+        durable : write it now with fsync; default False: queued, not fsynced.
+        """
         if durable:
             write_summary(self.out / "summary.json", summary)
         else:
@@ -283,9 +367,22 @@ class Recorder:
 # ------------------------------------------------------------------------ reading
 
 def read_trajectory(path: str | Path) -> dict[str, np.ndarray]:
-    """Read trajectory.csv into column arrays: float columns t, x, y, vx, vy, speed,
-    heading, formation_error; int ``id``; str ``kind`` and ``role``. A torn last line (a
-    killed run) is ignored."""
+    """Read trajectory.csv into column arrays. A torn last line (a killed run) is ignored.
+
+    Parameters
+    ----------
+    path : str or Path, a trajectory.csv.
+
+    Returns
+    -------
+    dict column name -> (R,) array over the R complete rows: float t [s], x, y [m], vx, vy,
+    speed [m/s], heading [rad], formation_error [m]; int ``id``; str ``kind`` and ``role``.
+
+    Raises
+    ------
+    ValueError
+        The first line is not :data:`TRAJECTORY_HEADER`.
+    """
     with open(path, encoding="utf-8") as f:
         header = f.readline().strip()
         if header != TRAJECTORY_HEADER:
@@ -307,7 +404,16 @@ def read_trajectory(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def read_events(path: str | Path) -> list[dict]:
-    """Read events.jsonl (a torn last line is ignored)."""
+    """Read events.jsonl (a torn last line is ignored).
+
+    Parameters
+    ----------
+    path : str or Path, an events.jsonl.
+
+    Returns
+    -------
+    list of dict, the events in file order, up to the first line that is not valid JSON.
+    """
     out = []
     with open(path, encoding="utf-8") as f:
         for ln in f:
@@ -319,8 +425,19 @@ def read_events(path: str | Path) -> list[dict]:
 
 
 def per_object(traj: Mapping[str, np.ndarray], column: str) -> tuple[np.ndarray, dict[int, np.ndarray]]:
-    """(times (T,), {id: (T,) values}) for objects present at every logged step; objects
-    present only part of the time get nan elsewhere."""
+    """One column of a trajectory, per object, on the common time axis.
+
+    Parameters
+    ----------
+    traj : the columns of :func:`read_trajectory` (or a row subset of them, e.g. vehicles only).
+    column : str, a float column, e.g. "x" or "speed".
+
+    Returns
+    -------
+    t : (T,) float array [s], the sorted distinct logged times.
+    values : dict id -> (T,) float array, each object's ``column`` at those times; an object
+        present only part of the time gets nan elsewhere.
+    """
     t_all = np.unique(traj["t"])
     res: dict[int, np.ndarray] = {}
     for vid in sorted(set(traj["id"].tolist())):

@@ -65,6 +65,17 @@ class ObstacleGeometry:
 
     @classmethod
     def from_obstacles(cls, obstacles: Sequence) -> ObstacleGeometry:
+        """Stack a map's obstacles: circles as circles, boxes and polygons as the closed loops
+        of their ``vertices``' edges.
+
+        Parameters
+        ----------
+        obstacles : sequence of formats.maps obstacles (Circle, Box, Polygon).
+
+        Returns
+        -------
+        ObstacleGeometry whose obstacle k is ``obstacles[k]``.
+        """
         circ: list[tuple[float, float, float]] = []
         ea: list[np.ndarray] = []
         eb: list[np.ndarray] = []
@@ -102,8 +113,16 @@ class ObstacleGeometry:
         object.__setattr__(self, "_k_polys", np.ascontiguousarray(polys, np.int64).reshape(-1, 3))
 
     def distances(self, p: np.ndarray) -> np.ndarray:
-        """Signed distance (N, n_obstacles) [m] from points ``p`` (N, 2) to each obstacle
-        (< 0 inside)."""
+        """Signed distance from points to each obstacle.
+
+        Parameters
+        ----------
+        p : (N, 2) float array [m], the points.
+
+        Returns
+        -------
+        (N, n) float array [m], distance of point i to obstacle k (< 0 inside).
+        """
         p = np.ascontiguousarray(p, float).reshape(-1, 2)
         return _kernels().obstacle_distances(p, self._k_circles, self._k_edges, self._k_polys,
                                              self.n)
@@ -225,14 +244,29 @@ class SafetyMonitor:
     def kernel_state(self) -> tuple:
         """The arrays executor/sim/kernels.py's ``safety_update`` works on, after (t, p,
         present): the fused runtime step updates this monitor in place with them; call
-        :meth:`collect` with its episode count afterwards."""
+        :meth:`collect` with its episode count afterwards.
+
+        Returns
+        -------
+        tuple of 11 arrays, in order: pairs (P, 2) int64 (monitored pairs i < j), pair_f
+        (P, 3) float [danger bound, radius sum, class], pair_in (P,) bool, obj_f (N, 3) float
+        [radius, danger radius, max speed (0: no bound)], circles (C, 4), edges (E, 7) and
+        polys (Q, 3) int64 (the obstacle layouts), ob_in (N, n_obstacles) bool, ms (5,) float
+        [min vehicle-vehicle gap, min obstacle clearance, next obstacle check time, exact
+        below, min vehicle-UO gap], ep_i (cap, 2) int64 and ep_d (cap,) float (the episode
+        rows).
+        """
         return (self._pairs, self._pair_f, self._pair_in, self._obj_f, *self._geom, self._ob_in,
                 self._ms, self._ep_i, self._ep_d)
 
     def bind_kernel_state(self, arrays) -> None:
-        """Use ``arrays`` (copies of :meth:`kernel_state`, same order, shapes and dtypes,
-        C-contiguous: e.g. views into executor.packing.pack's buffers) as this monitor's state from
-        now on."""
+        """Use ``arrays`` as this monitor's state from now on.
+
+        Parameters
+        ----------
+        arrays : iterable of 11 arrays, copies of :meth:`kernel_state` (same order, shapes and
+            dtypes, C-contiguous: e.g. views into executor.packing.pack's buffers).
+        """
         arrays = tuple(arrays)
         from executor.packing import check_replacement
 
@@ -242,8 +276,23 @@ class SafetyMonitor:
         self._geom = (c, e, q)
 
     def update(self, t: float, p: np.ndarray, present: np.ndarray | None = None) -> list[Episode]:
-        """Check positions ``p`` (N, 2) [m] at time ``t`` [s]; ``present`` (N,) bool masks
-        objects not in the world yet. Returns the episodes that start now."""
+        """Check the objects' positions at one time.
+
+        Parameters
+        ----------
+        t : float [s], the time.
+        p : (N, 2) float array [m], positions in :attr:`ids` order.
+        present : (N,) bool, False for objects not in the world yet (default all present).
+
+        Returns
+        -------
+        list of Episode, the episodes that start now (also appended to :attr:`episodes`).
+
+        Raises
+        ------
+        ValueError
+            ``p`` or ``present`` has the wrong shape.
+        """
         n = len(self.ids)
         p = np.asarray(p)
         if p.dtype != float or not p.flags.c_contiguous:
@@ -262,7 +311,17 @@ class SafetyMonitor:
 
     def collect(self, t: float, count: int) -> list[Episode]:
         """Turn the first ``count`` kernel episode rows into Episode objects (appended to
-        :attr:`episodes`) and return them."""
+        :attr:`episodes`).
+
+        Parameters
+        ----------
+        t : float [s], the time of the update that wrote them.
+        count : int, the episode count the kernel returned.
+
+        Returns
+        -------
+        list of Episode, the new ones.
+        """
         ids = self.ids.tolist()
         new = [Episode(float(t), ids[a], ids[b] if b >= 0 else b, float(d))
                for (a, b), d in zip(self._ep_i[:count].tolist(), self._ep_d[:count].tolist())]
@@ -280,13 +339,17 @@ def recount(t: np.ndarray, ids: np.ndarray, xy: np.ndarray, radius: dict[int, fl
 
     Parameters
     ----------
-    t : (R,) float array [s]; ids : (R,) int array; xy : (R, 2) float array [m] — one row
-        per object per logged step, rows of one step contiguous.
-    radius, danger_radius : id -> [m] (danger radius 0 or absent for UOs).
-    obstacles : the map's obstacles.
+    t : (R,) float array [s], the row times; one row per object per logged step, rows of
+        one step contiguous.
+    ids : (R,) int array, the row object ids.
+    xy : (R, 2) float array [m], the row positions.
+    radius, danger_radius : dict id -> [m] (danger radius 0 or absent for UOs).
+    obstacles : the map's obstacles (default none).
 
-    Returns the monitor after every logged step (``.episodes``, ``.min_separation_m``,
-    ``.min_vehicle_uo_gap_m``, ``.min_obstacle_clearance_m``).
+    Returns
+    -------
+    SafetyMonitor after every logged step (``.episodes``, ``.min_separation_m``,
+    ``.min_vehicle_uo_gap_m``, ``.min_obstacle_clearance_m``), over the ids in sorted order.
     """
     t = np.asarray(t, float)
     ids = np.asarray(ids, int)

@@ -43,28 +43,68 @@ class Simulator(Protocol):
 
     def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
                    mass_kg: float | None = None) -> list[int]:
-        """Add discs at ``positions`` (K, 2) [m] with ``radii`` (K,) [m]; ``kind`` is
-        "vehicle" or "uo". Returns their keys (appended to :attr:`bodies`)."""
+        """Add discs; their keys are appended to :attr:`bodies`.
+
+        Parameters
+        ----------
+        positions : (K, 2) float array [m], the centres.
+        radii : (K,) float array [m].
+        kind : "vehicle" or "uo" (default "vehicle").
+        mass_kg : mass of each disc [kg]; default the engine's own for ``kind``.
+
+        Returns
+        -------
+        list of K ints, the new bodies' keys.
+        """
         ...
 
     def read_pv(self, n: int | None = None) -> np.ndarray:
-        """(n, 6) float array [x, y, z, vx, vy, vz] [m], [m/s] of the first ``n`` moving
-        bodies (default all)."""
+        """Positions and velocities of the first ``n`` moving bodies.
+
+        Parameters
+        ----------
+        n : int, how many (default all).
+
+        Returns
+        -------
+        (n, 6) float array [x, y, z, vx, vy, vz] [m], [m/s], in :attr:`bodies` order.
+        """
         ...
 
     def set_states(self, index: np.ndarray, p: np.ndarray, v: np.ndarray) -> None:
-        """Place moving bodies ``index`` (K,) at ``p`` (K, 2) [m] with velocities ``v``
-        (K, 2) [m/s] (kinematic objects)."""
+        """Place moving bodies (kinematic objects).
+
+        Parameters
+        ----------
+        index : (K,) int array, the bodies' places in :attr:`bodies`.
+        p : (K, 2) float array [m], positions.
+        v : (K, 2) float array [m/s], velocities.
+        """
         ...
 
     def step(self, accel: np.ndarray, substeps: int) -> list[Contact]:
-        """Apply accelerations ``accel`` (K, 2) [m/s^2] to the first K moving bodies for
-        ``substeps`` physics steps (the others keep their velocity: kinematic); return
-        every touching pair seen at any of them (deepest penetration)."""
+        """Apply accelerations to the first K moving bodies for ``substeps`` physics steps
+        (the others keep their velocity: kinematic).
+
+        Parameters
+        ----------
+        accel : (K, 2) float array [m/s^2].
+        substeps : int, physics steps to advance.
+
+        Returns
+        -------
+        list of Contact, every touching pair seen at any of the sub-steps (its deepest
+        penetration).
+        """
         ...
 
     def keep_planar(self) -> int:
-        """Remove out-of-plane drift; return how many bodies needed it."""
+        """Remove out-of-plane drift.
+
+        Returns
+        -------
+        int, how many bodies needed it.
+        """
         ...
 
     def close(self) -> None:
@@ -96,6 +136,20 @@ class DoubleIntegrator:
 
     def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
                    mass_kg: float | None = None) -> list[int]:
+        """Add discs, at rest; their keys are appended to :attr:`bodies`.
+
+        Parameters
+        ----------
+        positions : (K, 2) float array [m], the centres.
+        radii : (K,) float array [m].
+        kind, mass_kg : accepted for the :class:`Simulator` interface; unused (no contact
+            response: every disc moves alike).
+
+        Returns
+        -------
+        list of K ints, the new keys (consecutive, after the obstacles' and the bodies' added
+        before).
+        """
         positions = np.asarray(positions, float).reshape(-1, 2)
         first = len(self.obstacle_bodies) + len(self.bodies)
         keys = list(range(first, first + len(positions)))
@@ -106,6 +160,17 @@ class DoubleIntegrator:
         return keys
 
     def read_pv(self, n: int | None = None) -> np.ndarray:
+        """Positions and velocities of the first ``n`` moving bodies.
+
+        Parameters
+        ----------
+        n : int, how many (default all).
+
+        Returns
+        -------
+        (n, 6) float array [x, y, z, vx, vy, vz] [m], [m/s] (z and vz are 0), in
+        :attr:`bodies` order.
+        """
         k = len(self.bodies) if n is None else n
         out = np.zeros((k, 6))
         out[:, 0:2] = self._p[:k]
@@ -113,11 +178,34 @@ class DoubleIntegrator:
         return out
 
     def set_states(self, index: np.ndarray, p: np.ndarray, v: np.ndarray) -> None:
+        """Place moving bodies (kinematic objects).
+
+        Parameters
+        ----------
+        index : (K,) int array, the bodies' places in :attr:`bodies`.
+        p : (K, 2) float array [m], positions.
+        v : (K, 2) float array [m/s], velocities.
+        """
         idx = np.asarray(index, int)
         self._p[idx] = np.asarray(p, float)
         self._v[idx] = np.asarray(v, float)
 
     def step(self, accel: np.ndarray, substeps: int) -> list[Contact]:
+        """Advance ``substeps`` steps of v += u dt, p += v dt (u = ``accel`` for the first K
+        bodies, 0 for the others), checking contacts after each.
+
+        Parameters
+        ----------
+        accel : (K, 2) float array [m/s^2], K <= the number of moving bodies.
+        substeps : int, physics steps to advance.
+
+        Returns
+        -------
+        list of Contact sorted by (a, b), at their deepest over the sub-steps: every pair of
+        discs that touched (depth = radius sum - centre distance >= 0) and every obstacle and
+        disc with the obstacle within the disc's radius of its centre (depth = radius -
+        obstacle distance).
+        """
         a = np.zeros_like(self._p)
         a[:len(accel)] = accel
         seen: dict[tuple[int, int], float] = {}
@@ -145,6 +233,12 @@ class DoubleIntegrator:
                 seen[key] = max(seen.get(key, 0.0), float(pen[i]))
 
     def keep_planar(self) -> int:
+        """Nothing to remove: the motion is planar by construction.
+
+        Returns
+        -------
+        int, 0.
+        """
         return 0
 
     def close(self) -> None:

@@ -137,9 +137,21 @@ class World:
 
     def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
                    mass_kg: float | None = None) -> list[int]:
-        """Add dynamic spheres at ``positions`` (K, 2) [m] with ``radii`` (K,) [m]; returns
-        their body ids (appended to the array order used by :meth:`read_states` and
-        :meth:`step`)."""
+        """Add dynamic spheres at z = 0, at rest, without damping or friction; they are
+        appended to the array order used by :meth:`read_states` and :meth:`step`.
+
+        Parameters
+        ----------
+        positions : (K, 2) float array [m], the centres.
+        radii : (K,) float array [m].
+        kind : "vehicle" (drawn blue) or "uo" (drawn red); default "vehicle".
+        mass_kg : mass of each body [kg]; default :data:`VEHICLE_MASS_KG` for vehicles,
+            :data:`UO_MASS_KG` otherwise.
+
+        Returns
+        -------
+        list of K ints, their PyBullet body ids.
+        """
         p, cid = self._p, self.cid
         default_mass = VEHICLE_MASS_KG if kind == "vehicle" else UO_MASS_KG
         mass = float(mass_kg if mass_kg is not None else default_mass)
@@ -176,8 +188,12 @@ class World:
         return A[:, 0:2], A[:, 3:5]
 
     def read_pv(self, n: int | None = None) -> np.ndarray:
-        """Positions and velocities of the first ``n`` moving bodies (default all) in one
-        array (2 getters per body).
+        """Positions and velocities of the first ``n`` moving bodies in one array (2 getters
+        per body); :meth:`keep_planar` checks the last one read.
+
+        Parameters
+        ----------
+        n : int, how many (default all).
 
         Returns
         -------
@@ -195,8 +211,14 @@ class World:
 
     def keep_planar(self) -> int:
         """Put bodies that drifted out of the plane (|z| or |vz| > :data:`Z_TOLERANCE_M`) at
-        the last :meth:`read_states` back to z = 0; returns how many (the runtime calls this
-        at its log rate; it has never been non-zero in our missions)."""
+        the last :meth:`read_states` / :meth:`read_pv` back to z = 0, keeping x, y and the
+        planar velocity (the runtime calls this at its log rate; it has never been non-zero
+        in our missions).
+
+        Returns
+        -------
+        int, how many bodies were put back.
+        """
         A = getattr(self, "_last", None)
         if A is not None and A.size and float(np.abs(A[:, 2::3]).max()) > Z_TOLERANCE_M:
             return self._flatten(A[:, 0:3], A[:, 3:6])
@@ -213,8 +235,14 @@ class World:
         return len(bad)
 
     def set_states(self, index: np.ndarray, p: np.ndarray, v: np.ndarray) -> None:
-        """Place moving bodies ``index`` (K,) at positions ``p`` (K, 2) [m] with planar
-        velocities ``v`` (K, 2) [m/s] (kinematic objects: UOs)."""
+        """Place moving bodies at z = 0 with zero angular velocity (kinematic objects: UOs).
+
+        Parameters
+        ----------
+        index : (K,) int array, the bodies' places in :attr:`bodies`.
+        p : (K, 2) float array [m], positions.
+        v : (K, 2) float array [m/s], planar velocities.
+        """
         pb, cid = self._p, self.cid
         for k, (x, y), (vx, vy) in zip(np.asarray(index).tolist(), np.asarray(p, float).tolist(),
                                        np.asarray(v, float).tolist()):
@@ -223,15 +251,32 @@ class World:
             pb.resetBaseVelocity(b, (vx, vy, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
 
     def set_velocity(self, index: int, velocity: np.ndarray) -> None:
-        """Set the planar velocity (2,) [m/s] of moving body ``index`` (for UOs / faults)."""
+        """Set the planar velocity of one moving body (for UOs / faults).
+
+        Parameters
+        ----------
+        index : int, the body's place in :attr:`bodies`.
+        velocity : (2,) float array [m/s].
+        """
         self._p.resetBaseVelocity(self.bodies[index], (float(velocity[0]), float(velocity[1]), 0.0),
                                   (0.0, 0.0, 0.0), physicsClientId=self.cid)
 
     def step(self, accel: np.ndarray, substeps: int, contacts: bool = True) -> list[Contact]:
-        """Advance ``substeps`` physics steps applying F = m u (u = ``accel`` (K, 2) [m/s^2])
-        to the first K bodies at every sub-step (the others, kinematic, keep their set
-        velocity); return every contact pair (deduplicated, deepest penetration) seen at
-        any sub-step."""
+        """Advance ``substeps`` physics steps applying F = m u to the first K bodies at every
+        sub-step (the others, kinematic, keep their set velocity).
+
+        Parameters
+        ----------
+        accel : (K, 2) float array [m/s^2], u.
+        substeps : int, physics steps to advance.
+        contacts : read the contact points after every sub-step (default True; False: none
+            are read and none returned).
+
+        Returns
+        -------
+        list of Contact, every pair of bodies in contact (contact distance <= 0) at any
+        sub-step, deduplicated, with its deepest penetration [m].
+        """
         cid, apply, stepsim, getc = self.cid, self._apply, self._stepsim, self._getc
         # F = m u as Python floats (the same IEEE products as numpy's), one tuple per body
         ul = accel.tolist() if type(accel) is np.ndarray else np.asarray(accel, float).tolist()
@@ -271,10 +316,18 @@ class World:
 
 
 def extrude_polygon(vertices: np.ndarray, half_height: float) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle mesh of a simple polygon (K, 2) [m] extruded over z in [-h, h].
-
-    Returns (V, 3) float vertices and (F, 3) int faces (outward normals). Uses trimesh
+    """Triangle mesh of a simple polygon extruded over z in [-h, h]. Uses trimesh
     (triangulation by mapbox-earcut).
+
+    Parameters
+    ----------
+    vertices : (K, 2) float array [m], the polygon's vertices in order.
+    half_height : float [m], h.
+
+    Returns
+    -------
+    verts : (V, 3) float array [m], the mesh vertices.
+    faces : (F, 3) int array, vertex indices of each triangle (outward normals).
     """
     import trimesh.creation
     from shapely.geometry import Polygon as ShapelyPolygon

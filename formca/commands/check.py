@@ -17,7 +17,12 @@ HELP = ("Certify formation stability: slowest closed-loop eigenvalue of every fo
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register the ``check`` sub-command."""
+    """Register the ``check`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : the ``add_subparsers()`` action of the ``formca`` parser.
+    """
     p = subparsers.add_parser("check", help="formation-stability certificates",
                               description=HELP)
     p.add_argument("mission", metavar="MISSION", help="mission YAML file (format: docs/formats.md)")
@@ -37,7 +42,17 @@ def _schedule_for(args: argparse.Namespace, mission: Any) -> tuple[Any, str]:
 
 
 def format_table(rows: list[Any]) -> str:
-    """The certificate table as fixed-width text, one row per certificate."""
+    """The certificate table as fixed-width text, one row per certificate.
+
+    Parameters
+    ----------
+    rows : list of :class:`executor.control.stability.Certificate` (``name``, ``topology``,
+        ``slowest`` [1/s], ``stable``).
+
+    Returns
+    -------
+    str, a header line, a dashed rule, then one line per row (no trailing newline).
+    """
     head = ("representation", "topology", "slowest eigenvalue [1/s]", "stable")
     body = []
     for r in rows:
@@ -52,7 +67,22 @@ def format_table(rows: list[Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the certificate table; 0 when every row is stable, 1 otherwise."""
+    """Print the certificate table.
+
+    Parameters
+    ----------
+    args : argparse.Namespace of the ``check`` sub-command (``mission``, ``schedule``).
+
+    Returns
+    -------
+    int, the exit code: 0 when every row is stable, 1 otherwise.
+
+    Raises
+    ------
+    InputError
+        For a bad mission or schedule file, or a schedule whose vehicle ids differ from the
+        mission's.
+    """
     from executor.control.controller import gains_for
     from executor.control.stability import certificate_table
     from formats.mission import load_mission

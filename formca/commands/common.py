@@ -8,7 +8,12 @@ from typing import Any
 
 def print_mission_warnings(mission: Any) -> None:
     """Print the mission's warnings (``Mission.warnings``: e.g. a UO path through an
-    obstacle) on stderr, one ``formca: warning: ...`` line each; they never fail a command."""
+    obstacle) on stderr, one ``formca: warning: ...`` line each; they never fail a command.
+
+    Parameters
+    ----------
+    mission : a :class:`formats.mission.Mission` (anything with ``warnings``).
+    """
     for line in mission.warnings:
         print(f"formca: warning: {line}", file=sys.stderr)
 

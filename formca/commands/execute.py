@@ -45,7 +45,12 @@ def _seed(text: str) -> int:
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register the ``execute`` sub-command."""
+    """Register the ``execute`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : the ``add_subparsers()`` action of the ``formca`` parser.
+    """
     p = subparsers.add_parser("execute", help="run a mission in PyBullet (Level 2 runtime)",
                               description=HELP)
     p.add_argument("mission", metavar="MISSION", help="mission YAML file (format: docs/formats.md)")
@@ -75,8 +80,18 @@ def _gap(x: float) -> str:
 def safety_figures(summary: Any, has_uos: bool, has_obstacles: bool) -> str:
     """The run's safety figures, each named plainly: fleet collisions, danger-area
     entries, the smallest vehicle-vehicle / vehicle-UO / vehicle-obstacle surface gaps and
-    the UO contacts (the UO figures only when the mission has UOs, the obstacle gap only
-    when the map has obstacles)."""
+    the UO contacts.
+
+    Parameters
+    ----------
+    summary : :class:`executor.runtime.Summary` of the run.
+    has_uos : bool, the mission has UOs (adds the vehicle-UO gap and the UO contacts).
+    has_obstacles : bool, the map has obstacles (adds the vehicle-obstacle gap).
+
+    Returns
+    -------
+    str, the figures separated by commas; gaps [m], "n/a" where no such pair occurred.
+    """
     parts = [f"fleet collisions {summary.collisions}",
              f"danger-area entries {summary.danger_violations}",
              f"min vehicle-vehicle gap {_gap(summary.min_separation_m)}"]
@@ -90,7 +105,24 @@ def safety_figures(summary: Any, has_uos: bool, has_obstacles: bool) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the mission; returns the exit code."""
+    """Run the mission, print where the outputs are and the run's figures.
+
+    Parameters
+    ----------
+    args : argparse.Namespace of the ``execute`` sub-command (``mission``, ``schedule``,
+        ``out``, ``gui``, ``realtime``, ``no_plots``, ``seed``, ``duration``, ``replay``,
+        ``level2``).
+
+    Returns
+    -------
+    int, the exit code: 0 on success, 1 when a requirement failed, 128 + signal when
+        interrupted.
+
+    Raises
+    ------
+    InputError
+        For bad input: mission or schedule file, ``--out`` a file, ``--replay`` a directory.
+    """
     from formats.mission import load_mission
     from formca.commands.common import ensure_kernels, print_mission_warnings
 

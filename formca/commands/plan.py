@@ -21,7 +21,12 @@ HELP = ("Level 1 (paper Sec. III-A): plan a route through MAP with OMPL, compare
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register the ``plan`` sub-command."""
+    """Register the ``plan`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : the ``add_subparsers()`` action of the ``formca`` parser.
+    """
     p = subparsers.add_parser("plan", help="plan the route and the geometry schedule",
                               description=HELP)
     p.add_argument("map", metavar="MAP", help="map YAML file (format: docs/formats.md)")
@@ -85,7 +90,19 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def summary(report: Any, map_path: str, out: Path, plot: Path | None) -> str:
-    """The human summary printed by ``formca plan`` (a few lines)."""
+    """The human summary printed by ``formca plan`` (a few lines).
+
+    Parameters
+    ----------
+    report : :class:`planner.api.PlanReport` of the plan.
+    map_path : str, the MAP argument as given.
+    out : Path the schedule was written to.
+    plot : Path the plot was written to, or None (no plot).
+
+    Returns
+    -------
+    str, the lines joined by newlines (no trailing newline).
+    """
     sch = report.schedule
     res = report.result
     rr = report.route
@@ -156,9 +173,25 @@ def _danger(mission: Any, sch: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Plan, write the schedule (and plot), print the summary; 0 on success.
+    """Plan, write the schedule (and plot), print the summary.
 
-    Raises InputError (exit 2) or PlanningError (exit 1); nothing is written then.
+    Parameters
+    ----------
+    args : argparse.Namespace of the ``plan`` sub-command (``map``, ``output``, ``mission``,
+        ``plot``, ``planner``, ``time_limit``, ``seed``); ``planner`` is replaced by its
+        canonical spelling.
+
+    Returns
+    -------
+    int, the exit code: 0 on success.
+
+    Raises
+    ------
+    InputError
+        Bad input (exit 2); nothing is written then.
+    PlanningError
+        No route or no collision-free schedule (exit 1); nothing is written then but the
+        failure plot when ``--plot`` is given.
     """
     _check_args(args)
     mp, mission = _load(args)

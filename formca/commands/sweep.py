@@ -31,7 +31,12 @@ def _workers(text: str) -> int:
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register the ``sweep`` sub-command."""
+    """Register the ``sweep`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : the ``add_subparsers()`` action of the ``formca`` parser.
+    """
     p = subparsers.add_parser("sweep", help="run a campaign of encounters x methods on Dask",
                               description=HELP)
     p.add_argument("campaign", metavar="CAMPAIGN", help="campaign YAML file")
@@ -49,7 +54,23 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the sweep and the report; returns the exit code."""
+    """Run the sweep and the report, print a one-line account and the output paths.
+
+    Parameters
+    ----------
+    args : argparse.Namespace of the ``sweep`` sub-command (``campaign``, ``out``,
+        ``workers``, ``scheduler``, ``resume``, ``keep_runs``).
+
+    Returns
+    -------
+    int, the exit code: 0 when every task has a row, 1 when a lost worker left tasks without
+        a run, 128 + signal when interrupted.
+
+    Raises
+    ------
+    InputError
+        For a bad campaign file (before any kernel is compiled).
+    """
     from campaign.engine import SweepInterrupted, run_sweep
     from campaign.spec import load_campaign
     from formca.commands.common import ensure_kernels

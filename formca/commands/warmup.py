@@ -17,13 +17,28 @@ HELP = ("Compile the runtime's kernels into numba's on-disk cache by running sho
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register the ``warmup`` sub-command."""
+    """Register the ``warmup`` sub-command.
+
+    Parameters
+    ----------
+    subparsers : the ``add_subparsers()`` action of the ``formca`` parser.
+    """
     p = subparsers.add_parser("warmup", help="compile the kernels ahead of use", description=HELP)
     p.add_argument("--force", action="store_true",
                    help="run the scenes even when the kernels are already compiled")
 
 
 def run(args: argparse.Namespace) -> int:
+    """Compile the kernels (unless already done and not ``--force``), printing each scene's time.
+
+    Parameters
+    ----------
+    args : argparse.Namespace of the ``warmup`` sub-command (``force``).
+
+    Returns
+    -------
+    int, the exit code: 0.
+    """
     from executor import warmup
 
     if warmup.is_warm() and not args.force:

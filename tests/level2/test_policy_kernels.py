@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-import tests.level2.reference_reactions as avref
 import tests.level2.reference_kernels as ref
+import tests.level2.reference_reactions as avref
 from executor.level2 import kernels, obstacle_kernels
 
 ROOT = Path(__file__).resolve().parents[2]
