@@ -107,6 +107,10 @@ BAD = [
     (BASE + "faults: [{t: 1, kind: runaway, vehicle: 1}]\n", "faults[0].velocity", "missing required key"),
     (BASE + "faults: [{t: 1, kind: breakdown, vehicle: 8}]\n", "faults[0].vehicle", "not in vehicles"),
     (BASE + "faults: [{t: 1, kind: link_down, link: '1<->8'}]\n", "faults[0].link", "not in vehicles"),
+    (BASE + "faults: [{t: 1, kind: link_down, link: '1-x'}]\n", "faults[0].link",
+     "expected a link like"),
+    (BASE + "faults: [{t: 1, kind: link_down, link: '2<->2'}]\n", "faults[0].link",
+     "expected a link like"),
     (BASE + "vehicle_defaults: {radius: 0.3, id: 1}\n", "vehicle_defaults.id", "unknown key"),
 ]
 
@@ -143,3 +147,11 @@ faults:
     bad = BASE + "faults: [{t: 9, kind: join, vehicle: 1, velocity: [1, 1]}]\n"
     with pytest.raises(InputError, match=r"faults\[0\].velocity: unknown key"):
         load_mission(mission(tmp_path, bad))
+
+
+def test_a_bad_link_is_named_at_its_own_key(tmp_path):
+    path = mission(tmp_path, BASE + "faults: [{t: 1, kind: link_down, link: '1-x'}]\n")
+    with pytest.raises(InputError) as ei:
+        load_mission(path)
+    assert ei.value.key_path == "faults[0].link"
+    assert str(ei.value).endswith("""faults[0].link: expected a link like "1<->3", got '1-x'""")
