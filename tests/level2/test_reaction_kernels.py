@@ -115,7 +115,7 @@ def test_subset_objects_and_static_fleet() -> None:
     ra = np.full(60, 1.5)
     for mode in ("paper", "predictive"):
         out = fleet_reactions(pv, 1.5, po, isv, None, mode=mode, object_vehicle_index=ov,
-                              v_objects_est=vo, dt=1 / 60)
+                              v_objects_est=vo)
         _assert_close(out, _reference(mode, pv, np.zeros_like(pv), po, vo, ov, ra, {}),
                       None, 60, ov)
         assert len(out) > 0 and not np.any(ov[out.j] == out.i)
@@ -129,8 +129,7 @@ def test_grid_far_outlier() -> None:
     isv = np.r_[np.ones(200, bool), np.zeros(41, bool)]
     vo = np.zeros_like(po)
     vo[200:] = 1.5
-    out = fleet_reactions(pv, 1.5, po, isv, None, mode="predictive", v_objects_est=vo,
-                          dt=1 / 60)
+    out = fleet_reactions(pv, 1.5, po, isv, None, mode="predictive", v_objects_est=vo)
     ov = np.where(isv, np.arange(len(po)), -1)
     _assert_close(out, _reference("predictive", pv, np.zeros_like(pv), po, vo, ov,
                                   np.full(200, 1.5), {}), None, 200, ov)
@@ -324,7 +323,7 @@ def test_non_finite_inputs_leave_only_those_pairs_out() -> None:
     ra = np.full(n, 1.5)
     for mode in ("paper", "predictive"):
         out = fleet_reactions(pv, 1.5, po, isv, None, mode=mode, v_objects_est=vo,
-                              v_vehicles=vv, dt=1 / 60)
+                              v_vehicles=vv)
         want = _reference(mode, far_pv, vv, far_po, far_vo, ov, ra, {})
         _assert_close(out, want, None, n, ov)
         assert len(out) > 0 and 7 not in out.i.tolist()
