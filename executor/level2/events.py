@@ -27,7 +27,7 @@ class ReactionTracker:
 
     The pairs are kept as sorted int64 keys i * M + j of the step's row indices; while
     the id lists stay the same, the set differences are taken on the keys (compiled:
-    avoid_kernels.reaction_key_changes) and only the pairs that changed are turned into
+    kernels.reaction_key_changes) and only the pairs that changed are turned into
     ids; when the lists change, the sets of (vehicle id, object id) are compared.
     """
 
@@ -114,6 +114,27 @@ class ReactionTracker:
         for v, o in sorted(leave, key=repr):
             ev.append({"t": tt, "type": "alert_exit", "vehicle": v, "object": o})
         return ev
+
+    def keys_for(self, ids: list[Any], object_ids: list[Any]
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last step's pairs as the compiled step compares them, if keyed for these rows.
+
+        Parameters
+        ----------
+        ids : list of the N vehicle ids of this step (row i).
+        object_ids : list of the M object ids of this step (row j).
+
+        Returns
+        -------
+        (alert-area keys, edge keys) : sorted int64 arrays of keys i * M + j, when nothing
+        reacted at the last step or its id lists equal these; otherwise None (the keys
+        belong to other rows, and only :meth:`update` can compare them).
+        """
+        if not self._in_keys.size and not self._ed_keys.size:
+            return self._in_keys, self._ed_keys
+        if self._oids == object_ids and self._ids == ids:
+            return self._in_keys, self._ed_keys
+        return None
 
     def active_edges(self) -> frozenset:
         """Pairs whose reaction edge currently exists.

@@ -674,10 +674,8 @@ class Level2Stage:
         vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
         mo = len(oids)
         est = self.estimator.state_for(self._sensed_ids) if len(sensed) else _NO_FILTER
-        tr = self.tracker
-        if est is None or not mo or not (
-                (not tr._in_keys.size and not tr._ed_keys.size)
-                or (tr._oids == self._oids_list and tr._ids == self._ids_list)):
+        track = self.tracker.keys_for(self._ids_list, self._oids_list)
+        if est is None or not mo or track is None:
             return None
         held, evading, sq_held = pol
         draws = self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 else _NO_ROWS
@@ -691,7 +689,7 @@ class Level2Stage:
         status, nk, k_pre, nkeys, nh, nb = self._k.steady_step(
             p, v, v_ref, uo_p, draws, t, controlled, held, evading, sq_held,
             (_NO_KEY if prev is None else prev, prev is not None, due, self._cert_pairs,
-             self._cert_fac, _ID_SPAN, WEIGHT_BINS_PER_OCTAVE), (tr._in_keys, tr._ed_keys),
+             self._cert_fac, _ID_SPAN, WEIGHT_BINS_PER_OCTAVE), track,
             fixed[3])
         objects = (SensedObjects(oids, out[0].copy(), out[1].copy(), orad, isveh, ov, coupled)
                    if status else None)
