@@ -210,6 +210,20 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
     # bound ndarray.dot (out positional) skips np.dot's dispatcher: ~0.3 us a call
     sq_bn, sq1_bn, wg_dot, mc_dot, gu_dot, big_dot = (SQ.dot, SQ1.dot, WG.dot, MC.dot,
                                                       GU.dot, BIG.dot)
+    def clip(x, sq, nr, ok, ok_all, sum_axes, bound, bound_sq) -> bool:
+        """Scale each vehicle's (x, y) pair in the rows ``x`` down to its norm ``bound``
+        (``sq``, ``nr``, ``ok`` are the buffers of x's shape); False when all are inside."""
+        mul(x, x, sq)
+        sum_axes(BN, nr)
+        le(nr, bound_sq, ok)
+        if ok.tobytes() == ok_all:
+            return False
+        sqrt(nr, nr)
+        maximum(nr, bound, out=nr)
+        div(bound, nr, nr)
+        mul(x, nr, x)
+        return True
+
     nsat = 0
     idle = gov                                      # the governor's offset is exactly zero
     E2 = YW[:, 0:2]
@@ -227,28 +241,13 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         # r = r' = 0 and the error inside the linear range the governor changes nothing.)
         sub(e, RR, ec)
         if gov:
-            mul(ec, ec, SQ)
-            sq_bn(BN, NR)
-            le(NR, L01SQ, OK)
-            inside = OK.tobytes() == all_ok
-            if not inside:
-                sqrt(NR, NR)
-                maximum(NR, L01, out=NR)
-                div(L01, NR, NR)
-                mul(ec, NR, ec)
+            inside = not clip(ec, SQ, NR, OK, all_ok, sq_bn, L01, L01SQ)
             if not (idle and inside):
                 idle = False
                 rn, ag = RN[b], AG[b]
                 sub(e, ec, rn)
                 wg_dot(rn, ag)
-                mul(ag, ag, SQ1)
-                sq1_bn(BN, NR1)
-                le(NR1, L2SQ, OK1)
-                if OK1.tobytes() != all_ok1:
-                    sqrt(NR1, NR1)
-                    maximum(NR1, L2, out=NR1)
-                    div(L2, NR1, NR1)
-                    mul(ag, NR1, ag)
+                clip(ag, SQ1, NR1, OK1, all_ok1, sq1_bn, L2, L2SQ)
         # controller: [X, e_c, e_c'] M -> [X+, u_fb]; u = (u_fb + a_gov) + a_ff
         mc_dot(ZC[b], OUT[b])
         add(UFB[b], aff, u)
@@ -268,14 +267,7 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         if not idle and gov:
             # the offset moves along its path (exact for constant a_gov), |r'| <= v_gov
             gu_dot(AGRN[b], RR)
-            mul(Rd, Rd, SQ1)
-            sq1_bn(BN, NR1)
-            le(NR1, L3SQ, OK1)
-            if OK1.tobytes() != all_ok1:
-                sqrt(NR1, NR1)
-                maximum(NR1, L3, out=NR1)
-                div(L3, NR1, NR1)
-                mul(Rd, NR1, Rd)
+            clip(Rd, SQ1, NR1, OK1, all_ok1, sq1_bn, L3, L3SQ)
             if RR.tobytes() == zero_rr:
                 idle = True
                 AG[0].fill(0.0)
