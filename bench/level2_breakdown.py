@@ -5,8 +5,8 @@ profiler).
 
 Usage: python bench/level2_breakdown.py [--size a|b|c|d] [--duration S] [--policy NAME]
 
-Prints how many steps the steady step completed in one compiled call (and why the others
-needed Python), then, for each part, us per control step, its calls, us per call and its
+Prints how many steps the compiled step (executor/level2/step.py) completed alone (and which
+rare part the others left to Python), then, for each part, us per control step, its calls, us per call and its
 share of the pipeline's avoidance stage; "own" rows are a part's time outside the parts listed under it.
 Parts a policy does not have are left out. One run first compiles and warms everything; the
 second is measured.
@@ -27,23 +27,17 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 #: (label, class path, method, parent label): the parts, in print order
 _ST, _PR = "executor.level2.stage.Level2Stage", "executor.level2.predictive.PredictivePolicy"
-_L2, _POL = "  Level2Stage (step_steady / step)", "    policy (predictive.react)"
-_SS = "    steady step"
+_L2, _FIN = "  Level2Stage (the step)", "    rare parts (Level2Stage._finish)"
 PARTS = (
     ("avoidance stage", "executor.pipeline.AvoidanceStage", "step", None),
     (_L2, _ST, "_step", "avoidance stage"),
     ("    topology and faults", _ST, "_topology", _L2),
     ("    uncontrolled vehicles", _ST, "_uncontrolled", _L2),
-    (_SS, _ST, "_steady", _L2),
-    ("      kernel (steady_step)", "executor.level2.kernels", "steady_step", _SS),
-    ("    sensing and estimation", _ST, "_sense", _L2),
-    (_POL, _PR, "react", _L2),
-    ("      prelude (one kernel)", _PR, "_prelude", _POL),
-    ("      reactions", _PR, "_reactions", _POL),
-    ("      feed-forward", _PR, "_feed_forward", _POL),
-    ("      evasion", _PR, "_evade", _POL),
-    ("    certificate cache", _ST, "_stabilise", _L2),
-    ("    reaction events", "executor.level2.events.ReactionTracker", "update", _L2),
+    ("    sensing by Python (new objects)", _ST, "_sense_python", _L2),
+    (_FIN, _ST, "_finish", _L2),
+    ("      policy: blocked side-steps, evasion", _PR, "finish", _FIN),
+    ("      certificate cache", _ST, "_stabilise", _FIN),
+    ("      reaction events", "executor.level2.events.ReactionTracker", "update", _FIN),
 )
 #: the pipeline's other stages, for comparison (they run with Level 2 off too)
 OTHERS = (("policy filter (orca, cbf)", "executor.pipeline.FilterStage"),
@@ -92,16 +86,24 @@ def main(argv: list[str] | None = None) -> int:
                 cnt[label] += 1
         setattr(cls, meth, timed)
 
-    from executor.level2 import kernels
+    from executor.level2 import step as k2
 
     status: collections.Counter = collections.Counter()
-    steady = kernels.steady_step
+    init = k2.StepBuffers.__init__
 
-    def counted(*args):
-        out = steady(*args)
-        status[out[0]] += 1
-        return out
-    kernels.steady_step = counted
+    def counted_init(self, *args, **kw):
+        init(self, *args, **kw)
+        kernel = self.kernel
+
+        def counted(*a2):
+            kernel(*a2)
+            s = a2[-2][0]
+            why = [f for f in ("certify", "track", "evade") if s[f]]
+            why += ["blocked"] if s["n_new_blocked"] else []
+            why += ["grow"] if s["need"] else []
+            status[", ".join(why) or "complete"] += 1
+        self.kernel = counted
+    k2.StepBuffers.__init__ = counted_init
     for label, path, meth, _ in PARTS:
         wrap(_cls(path), meth, label)
     for label, path in OTHERS:
@@ -121,12 +123,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{len(mission.uos)} UOs, {k} control steps, loop "
           f"{s.details['loop_us_per_control_step']:.0f} us/step (with the wrappers)")
     if status:
-        done = status[0]
-        rest = ", ".join(f"{kernels.STEADY_STATUS[c]} {x}" for c, x in sorted(status.items())
-                         if c)
-        print(f"steady steps (one compiled call): {done} of {k} ({done / k:.0%}); finished by "
-              f"Python after the kernel: {rest or 'none'}; general path from the start: "
-              f"{k - sum(status.values())}")
+        done = status["complete"]
+        rest = ", ".join(f"{c} {x}" for c, x in sorted(status.items()) if c != "complete")
+        print(f"steps the compiled call completed: {done} of {k} ({done / k:.0%}); with a "
+              f"rare part for Python: {rest or 'none'}")
     print("\n| part | us / step | calls | us / call | share of the avoidance stage |")
     print("|---|---:|---:|---:|---:|")
     for label, _, _, _ in PARTS:

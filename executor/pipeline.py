@@ -183,66 +183,37 @@ class AvoidanceStage:
         # the stage's read-only "nobody regains control" rows (compared by identity)
         self._no_reset = getattr(level2, "no_reset", None)
         self._no_override = getattr(level2, "no_override", None)
-        # the controlled rows the last steady step wrote with no override, or None
+        # the controlled rows the last step wrote with no override, or None
         self._nominal: Any = None
-        from executor.level2.stage import SteadyStep
-
-        self._steady_type = SteadyStep
-        self._no_skip = np.zeros(0, bool)             # no formation term replaced
 
     def step(self, s: FleetState) -> None:
         n, k = s.n, s.k
-        o = self.l2.step_steady(s.t, s.A[:n, 0:2], s.A[:n, 3:5], s.uo_present, s.uo_p,
-                                self.v_ref[k])
-        if type(o) is self._steady_type:
-            self._steady(s, o)
-            return
-        self._nominal = None
+        o = self.l2._step(s.t, s.A[:n, 0:2], s.A[:n, 3:5], self.l2._all_in, s.uo_present,
+                          s.uo_p, self.v_ref[k])
         if o.events:
             self.rec.write_events(s.t, o.events)
         if o.reset_controller is not self._no_reset and o.reset_controller.any():
             self.ctrl.reset(np.flatnonzero(o.reset_controller))
         s.rv = rv = int(o.rv_index)
         s.roles = o.roles
-        s.members = np.asarray(o.members, bool)
+        s.members = o.members
         self._set_coupling(s, o.coupling)
-        s.skip = self._no_skip
+        s.skip = o.skip
         s.rvs = rv if rv != self.rv0 else -1
-        nx = len(o.extra_i)
-        s.ex_i = np.ascontiguousarray(o.extra_i, np.int64)
-        if nx:
-            ex = np.empty((nx, 9))                    # target, target_v, disp, w, accel
-            ex[:, 0:2] = o.extra_target
-            ex[:, 2:4] = o.extra_target_v
-            ex[:, 4:6] = o.extra_disp
-            ex[:, 6] = o.extra_w
-            ex[:, 7:9] = o.extra_accel if len(o.extra_accel) else 0.0
-            s.ex_f = ex
-        else:
-            s.ex_f = _NO_EXTRA
-        s.mix = self.mixes and nx > 0
-        s.active[:] = o.controlled
-        s.override[:] = o.overrides()
+        s.ex_i = o.ex_i
+        s.ex_f = o.ex_f
+        s.mix = self.mixes and len(o.ex_i) > 0
+        nominal = o.override_accel is self._no_override and o.evade_accel is None
+        if self._nominal is not o.controlled or not nominal:
+            s.active[:] = o.controlled
+            s.override[:] = o.overrides()
+            self._nominal = o.controlled if nominal else None
 
     def _set_coupling(self, s: FleetState, c: Any) -> None:
         """The control stage's CSR of the coupling ``c`` (converted when it changes)."""
         if c is not self._coupling:
             self._coupling = c
             s.coupling = (*c.csr, np.ascontiguousarray(c.w_ref, float))
-            self._no_skip = np.zeros(len(s.coupling[1]), bool)
-
-    def _steady(self, s: FleetState, o: Any) -> None:
-        """A steady step (``Level2Stage.step_steady``): the roles, the RV and the members
-        stay; the reaction terms and the formation terms they replace change."""
-        self._set_coupling(s, o.coupling)
-        s.skip = o.skip
-        s.ex_i = o.ex_i
-        s.ex_f = o.ex_f
-        s.mix = self.mixes and len(o.ex_i) > 0
-        if self._nominal is not o.controlled or o.override is not self._no_override:
-            s.active[:] = o.controlled
-            s.override[:] = o.override
-            self._nominal = o.controlled if o.override is self._no_override else None
 
 
 # ---------------------------------------------------------------------- control

@@ -11,6 +11,8 @@ fastmath, so the same inputs give the same bytes on every run.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -963,11 +965,7 @@ def _held(keys: np.ndarray, key: int) -> bool:
 def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
                      vo: np.ndarray, ov: np.ndarray, oid: np.ndarray, coop: np.ndarray,
                      coupled: np.ndarray, act: np.ndarray, W: np.ndarray,
-                     held_keys: np.ndarray, ra: np.ndarray, cap: np.ndarray, id_span: int,
-                     brute_max_pairs: int, coop_radius: float, coop_weight: float, H: float,
-                     hold_factor: float, trig_factor: float, full_depth: float, w_min: float,
-                     w_span: float, retreat: float, dodge_mps: float, moving_speed: float,
-                     stopped_deviation: float):
+                     held_keys: np.ndarray, veh: Any, c):
     """The predictive policy's reactions before the map and the squeezes
     (executor/level2/predictive.py, ``_reactions``), in one call (the step's arrays first,
     then the run's constants from ``ra`` on).
@@ -989,6 +987,12 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.nd
     no member reacts to (no W[:, i] > 0) has two or more reactions to uncoupled objects
     (a squeeze is possible).
     """
+    ra, cap = veh.alert.copy(), veh.sensing.copy()
+    id_span, brute_max_pairs = c.id_span, c.brute_max_pairs
+    coop_radius, coop_weight, H = c.coop_radius, c.coop_weight, c.horizon_s
+    hold_factor, trig_factor, full_depth = c.hold_factor, c.trigger_factor, c.full_depth
+    w_min, w_span, retreat, dodge_mps = c.w_min, c.w_span, c.retreat, c.dodge_mps
+    moving_speed, stopped_deviation = c.moving_speed, c.stopped_deviation
     n = pv.shape[0]
     m = po.shape[0]
     vv = (prediction_velocity(v, v_ref, moving_speed, stopped_deviation)
@@ -1174,65 +1178,77 @@ def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.n
 
 
 @njit(cache=True)
+def map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, veh: Any, c,
+             E: np.ndarray):
+    """The map's elements near each controlled vehicle, within its ``map_reach``, in
+    ``ObstacleField.near``'s CSR form (starts (N + 1,), elements, f_e(p_i)): none without a
+    map (``c.map_kind`` 0) or, with bounds only (1), while every controlled vehicle's reach
+    stays inside ``c.bounds``. ``veh``, ``c``: step.VEHICLE rows and a step.CONFIG record."""
+    n = p.shape[0]
+    any_ctrl = False
+    for i in range(n):
+        any_ctrl = any_ctrl or ctrl[i]
+    if c.map_kind == 0 or not any_ctrl:
+        return np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    reach = map_reach(v, veh.danger.copy(), veh.hold_gap.copy(), veh.max_accel.copy(),
+                      c.sidestep_margin, c.squeeze_speed, c.horizon_s, c.evade_horizon,
+                      c.evade_margin, c.evade_hold)
+    b = c.bounds
+    if c.map_kind == 1 and _inside_bounds(p, ctrl, reach, b[0], b[1], b[2], b[3]):
+        return np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    return _near_elements(p, ctrl, reach, E)
+
+
+@njit(cache=True)
 def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
-                   ov: np.ndarray, vo: np.ndarray, orad: np.ndarray, coupled: np.ndarray,
-                   ctrl: np.ndarray, check_quiet: bool, evading: np.ndarray, paper: bool,
-                   dodging_mps: float, map_kind: int, bounds: np.ndarray, E: np.ndarray,
-                   danger: np.ndarray,
-                   map_gap: np.ndarray, max_accel: np.ndarray, sidestep_margin: float,
-                   squeeze_speed: float, alert: np.ndarray, coop_radius: float,
-                   cap: np.ndarray, H: float, gap_factor: float, eps: float, evasion: bool,
-                   moving_speed: float, stopped_deviation: float, evade_h: float,
-                   evade_margin: float, evade_hold: float, map_trigger: float,
-                   brute_max_pairs: int):
-    """The predictive policy's first questions of a step in one call
-    (executor/level2/predictive.py, ``react``; the step's arrays first, then the run's
-    constants from ``paper`` on): the cooperative objects and their coupling
-    (``cooperative``); the map's elements near each controlled vehicle, within its
-    ``map_reach`` (``near_elements``; ``map_kind`` 0: no map; 1: bounds only, none unless
-    some controlled vehicle's reach crosses ``bounds`` (x0, y0, x1, y1), as
-    ``ObstacleField.near`` decides; 2: map obstacles; ``E`` the map's element table,
-    executor/level2/obstacles.py), and whether there are any (search); with ``check_quiet``,
-    whether
-    no object is within reach (no controlled vehicle or no object, or ``quiet_step`` over
-    the prediction velocities, v itself without ``v_ref`` rows); and, with ``evasion``,
-    whether something threatens a controlled vehicle: on a step that is not quiet an object
-    (``evasion_any_threat``; ``evading``: the vehicles evading at the last step), with a
-    map element near the map (``map_threatened``, trigger ``map_trigger`` [m], the hold band
-    added while evading). A quiet step with no threat has no reaction and no evasion.
+                   vo: np.ndarray, ov: np.ndarray, orad: np.ndarray, coupled: np.ndarray,
+                   ctrl: np.ndarray, check_quiet: bool, evading: np.ndarray, veh: Any,
+                   c, E: np.ndarray):
+    """The predictive policy's first questions of a step (executor/level2/step.py): the
+    cooperative objects and their coupling (``cooperative``); the map's elements near each
+    controlled vehicle, within its ``map_reach`` (``near_elements``; ``c.map_kind`` 0: no
+    map; 1: bounds only, none unless some controlled vehicle's reach crosses ``c.bounds``
+    (x0, y0, x1, y1), as ``ObstacleField.near`` decides; 2: map obstacles; ``E`` the map's
+    element table, executor/level2/obstacles.py), and whether there are any (search); with
+    ``check_quiet``, whether no object is within reach (no controlled vehicle or no object,
+    or ``quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows); and,
+    with ``c.evasion``, whether something threatens a controlled vehicle: on a step that is
+    not quiet an object (``evasion_any_threat``; ``evading``: the vehicles evading at the
+    last step), with a map element near the map (``map_threatened``, trigger
+    ``c.evade_map_trigger`` [m], the hold band added while evading). A quiet step with no
+    threat has no reaction and no evasion. ``veh`` and ``c`` are step.VEHICLE rows and a
+    step.CONFIG record.
+
     Returns (coop, coupled, search the map, quiet, threat, near (starts (N + 1,), elem,
     f_e(p_i)): empty without search)."""
-    coop, cpl = cooperative(coupled, ov, v, v_ref, paper, dodging_mps)
+    alert, danger, max_accel = veh.alert.copy(), veh.danger.copy(), veh.max_accel.copy()
+    cap = veh.sensing.copy()
+    coop, cpl = cooperative(coupled, ov, v, v_ref, c.paper_rule, c.dodging_mps)
     n = p.shape[0]
     any_ctrl = False
     for i in range(n):
         if ctrl[i]:
             any_ctrl = True
-    ost, oel, odist = np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
-    if map_kind > 0 and any_ctrl:
-        reach = map_reach(v, danger, map_gap, max_accel, sidestep_margin, squeeze_speed, H,
-                          evade_h, evade_margin, evade_hold)
-        if map_kind == 2 or not _inside_bounds(p, ctrl, reach, bounds[0], bounds[1],
-                                               bounds[2], bounds[3]):
-            ost, oel, odist = _near_elements(p, ctrl, reach, E)
+    H, eh, em, ehold = c.horizon_s, c.evade_horizon, c.evade_margin, c.evade_hold
+    ost, oel, odist = map_near(p, v, ctrl, veh, c, E)
     search = oel.shape[0] > 0
     quiet = False
     if check_quiet:
         if not any_ctrl or po.shape[0] == 0:
             quiet = True
         else:
-            vv = (prediction_velocity(v, v_ref, moving_speed, stopped_deviation)
+            vv = (prediction_velocity(v, v_ref, c.moving_speed, c.stopped_deviation)
                   if v_ref.shape[0] > 0 else v)
-            quiet = quiet_step(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, coop_radius, cap,
-                               danger, max_accel, H, gap_factor, eps, evasion, evade_h,
-                               evade_margin, evade_hold)
+            quiet = quiet_step(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, c.coop_radius,
+                               cap, danger, max_accel, H, c.hold_factor, c.quiet_eps,
+                               c.evasion, eh, em, ehold)
     threat = False
-    if evasion and not quiet and any_ctrl:
+    if c.evasion and not quiet and any_ctrl:
         threat = evasion_any_threat(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap,
-                                    evading, evade_h, evade_margin, evade_hold, brute_max_pairs)
-    if evasion and search and not threat:
-        threat = _map_threatened(p, v, ctrl, ost, oel, E, danger, evading, evade_h,
-                                 map_trigger, map_trigger + evade_hold)
+                                    evading, eh, em, ehold, c.brute_max_pairs)
+    if c.evasion and search and not threat:
+        threat = _map_threatened(p, v, ctrl, ost, oel, E, danger, evading, eh,
+                                 c.evade_map_trigger, c.evade_map_trigger + ehold)
     return coop, cpl, search, quiet, threat, (ost, oel, odist)
 
 
@@ -1280,124 +1296,33 @@ def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, uns
     return fac, one
 
 
-# ============================================================ the steady step
-
-
-#: ``steady_step``'s status: why Python finishes a step (0: it does not)
-STEADY_STATUS = ("steady", "map in reach", "evasion threat", "certificate due",
-                 "reaction event", "many reactions")
-
-
-@njit(cache=True)
-def steady_step(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
-                draws: np.ndarray, t: float, ctrl: np.ndarray, held: np.ndarray,
-                evading: np.ndarray, sq_held: tuple, cert: tuple, track: tuple, fixed: tuple):
-    """One Level 2 step of the predictive policy in one call, for a step on which nothing
-    needs Python (executor/level2/stage.py, ``step_steady``): the composition of
-    ``sense_step``, ``policy_prelude``, ``policy_reactions``, ``squeeze_points``,
-    ``feed_forward``, ``cert_key`` / ``cert_factors`` and ``reaction_key_changes``, in the
-    order the stage and the policy call them (``_steady_core``). The arguments that change
-    every step come first (sq_held: the held squeezes' rows and velocities, and the keys
-    i * PAIR_ID_SPAN + object id of the pairs whose side-step or squeeze the map blocks,
-    sorted); ``fixed`` =
-    (sense, objects, W, prelude_c, reaction_c, ff_c, the squeeze's constants, ptr, idx,
-    out) holds those of ``_steady_core`` that stay while the sensed objects, the coupling
-    and the filter's state arrays do, and the buffers ``out`` = (p_obj (M, 2), v_est
-    (M, 2), ex_i (C,), ex_f (C, 9), skip (E,), keys (C,), squeeze rows (N,), squeeze
-    velocities (N, 2), then the reactions before the certificate on status 3 and 4: float
-    columns (C, 12), int columns (C, 4) and the objects' coupling (M,) of ``_hand_over``,
-    then the held blocked pairs (C,)) the results are written into.
-
-    Returns (status, K, k_pre, number of keys, number of held squeezes, number of held
-    blocked pairs): status 0 when the step is complete (the reaction terms ex_i[:K],
-    ex_f[:K] of the control stage, the formation terms they replace ``skip``, the next held
-    keys, squeezes and blocked pairs written);
-    otherwise Python finishes it (p_obj and v_est written, the filter state updated): from
-    the sensing on because of (``STEADY_STATUS``) 1 the map (a side-step or squeeze it
-    blocks that was not blocked before: an event; or a threat with the map near), 2 a threat for
-    the evasion, 5 more reactions than the buffers hold; from the certificate on, with the
-    policy's K reactions, keys and squeezes written, because of 3 a certificate due or 4 a
-    reaction event.
-    """
-    sense, objects, W, prelude_c, reaction_c, ff_c, sq_c, ptr, idx, out = fixed
-    po_b, vo_b, ei_b, ef_b, skip_b, keys_b, hr_b, hu_b, rx_f, rx_i, rx_c, sb_b = out
-    nsb = np.zeros(1, np.int64)
-    status, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu = _steady_core(
-        p, v, v_ref, uo_p, draws, t, sense, objects, ctrl, W, held, evading, prelude_c,
-        reaction_c, ff_c, (sq_held[0], sq_held[1], *sq_c), sq_held[2], sb_b, nsb, cert,
-        track, ptr, idx, (rx_f, rx_i, rx_c))
-    nk, nkeys, nh, nb = ex_i.shape[0], keys.shape[0], hrows.shape[0], nsb[0]
-    if (status == 0 or status == 3 or status == 4) and (nkeys > keys_b.shape[0]
-                                                        or nb > sb_b.shape[0]):
-        status = 5
-    if status == 0 and nk > ei_b.shape[0]:
-        status = 5
-    if status:
-        po_b[:] = po
-        vo_b[:] = vo
-        if status == 3 or status == 4:
-            keys_b[:nkeys] = keys
-            hr_b[:nh] = hrows
-            hu_b[:nh] = hu
-            return status, k_pre, k_pre, nkeys, nh, nb
-        return status, 0, 0, 0, 0, 0
-    ei_b[:nk] = ex_i
-    ef_b[:nk] = ex_f
-    skip_b[:] = skip
-    keys_b[:nkeys] = keys
-    hr_b[:nh] = hrows
-    hu_b[:nh] = hu
-    return 0, nk, k_pre, nkeys, nh, nb
-
-
-@njit(cache=True)
-def _hand_over(rx: tuple, i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.ndarray,
-               w: np.ndarray, added: np.ndarray, tv: np.ndarray, dist: np.ndarray,
-               ins: np.ndarray, tf: np.ndarray, ms: np.ndarray, acc: np.ndarray,
-               cpl: np.ndarray, status: int) -> int:
-    """The policy's reactions into the buffers rx = (float columns (C, 12): target, disp,
-    target_v, w, dist, t_ca, miss, accel; int columns (C, 4): i, j, added, inside; the
-    objects' coupling (M,)); ``status``, or 5 when they do not fit."""
-    rf, ri, rc = rx
-    k = i.shape[0]
-    if k > rf.shape[0]:
-        return 5
-    for q in range(k):
-        rf[q, 0], rf[q, 1] = target[q, 0], target[q, 1]
-        rf[q, 2], rf[q, 3] = disp[q, 0], disp[q, 1]
-        rf[q, 4], rf[q, 5] = tv[q, 0], tv[q, 1]
-        rf[q, 6], rf[q, 7], rf[q, 8], rf[q, 9] = w[q], dist[q], tf[q], ms[q]
-        if acc.shape[0]:
-            rf[q, 10], rf[q, 11] = acc[q, 0], acc[q, 1]
-        else:
-            rf[q, 10] = rf[q, 11] = 0.0
-        ri[q, 0], ri[q, 1] = i[q], j[q]
-        ri[q, 2] = 1 if added[q] else 0
-        ri[q, 3] = 1 if ins[q] else 0
-    rc[:] = cpl
-    return status
+# ============================================================ the map
 
 
 @njit(cache=True)
 def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
                     j: np.ndarray, target: np.ndarray, disp: np.ndarray, tf: np.ndarray,
-                    cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, prelude_c: tuple,
-                    ff_c: tuple, ray_step: float, length_cost: float):
-    """The predictive side-steps kept clear of the map (executor/level2/predictive.py,
-    ``_sidesteps_clear``): the reactions (i, j, target, disp, t_ca ``tf``) to objects
-    coupled to no controlled vehicle (``cpl`` -1) whose vehicle has map elements near
-    (``ost``, ``oel`` of ``near_elements``) and asks for a side-step s = target + disp - p_i
-    get the step of ``obstacle_kernels.sidesteps`` (``obstacles.limit_sidesteps`` documents
-    the rule): gap r_V (1 + margin) and danger from the prelude's constants ``prelude_c``,
-    the closest approach min(t_ca, H), the step the feed-forward (``ff_c``) delivers by
-    then, the prediction velocities (v itself without ``v_ref`` rows).
+                    cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, E: np.ndarray,
+                    veh: Any, c):
+    """The predictive side-steps kept clear of the map (executor/level2/step.py): the
+    reactions (i, j, target, disp, t_ca ``tf``) to objects coupled to no controlled vehicle
+    (``cpl`` -1) whose vehicle has map elements near (``ost``, ``oel`` of
+    ``near_elements``; ``E`` the map's element table) and asks for a side-step
+    s = target + disp - p_i get the step of ``obstacle_kernels.sidesteps``
+    (``obstacles.limit_sidesteps`` documents the rule): gap ``veh.hold_gap``, radius
+    ``veh.danger`` + ``c.sidestep_margin``, the closest approach min(t_ca, H), the step the
+    feed-forward (``c.accel_frac``, ``c.t_frac``, ``c.t_min``) delivers by then, the
+    prediction velocities (v itself without ``v_ref`` rows). ``veh``, ``c``: step.VEHICLE
+    rows and a step.CONFIG record.
 
     Returns (disp (K, 2), a new array with the changed steps' desired points, whether any
     changed, blocked (B, 3) int64 rows (vehicle, reaction, element that stopped the plain
     step or -1) of the steps the map blocks)."""
-    E, danger, gap_all, sidestep_margin = prelude_c[4], prelude_c[5], prelude_c[6], prelude_c[8]
-    H, moving, stopped = prelude_c[13], prelude_c[17], prelude_c[18]
-    max_accel, accel_frac, t_frac, t_min = ff_c[0], ff_c[1], ff_c[2], ff_c[3]
+    danger, gap_all, max_accel = veh.danger.copy(), veh.hold_gap.copy(), veh.max_accel.copy()
+    sidestep_margin, H = c.sidestep_margin, c.horizon_s
+    moving, stopped = c.moving_speed, c.stopped_deviation
+    accel_frac, t_frac, t_min = c.accel_frac, c.t_frac, c.t_min
+    ray_step, length_cost = c.ray_step, c.length_cost
     K = i.shape[0]
     out_disp = disp.copy()
     ks = np.empty(K, np.int64)
@@ -1453,189 +1378,6 @@ def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarr
             out_disp[q, 1] = p[a, 1] + out[r, 1] - target[q, 1]
             changed = True
     return out_disp, changed, blk
-
-
-@njit(cache=True)
-def _held_blocked(sblk: np.ndarray, blk: np.ndarray, j: np.ndarray, oids: np.ndarray,
-                  keys: np.ndarray, sb: np.ndarray, span: int, sb_out: np.ndarray) -> int:
-    """The pairs whose side-step or squeeze the map blocks (executor/level2/predictive.py,
-    ``_blocked_events``): the rows (vehicle, reaction, element) of this step's side-steps
-    ``sblk`` and squeezes ``blk`` as keys vehicle * span + object id; -1 when one of them
-    was not blocked before (sorted ``sb``: an event), else the held pairs that still react
-    (``keys``, this step's reacting pairs) and this step's into ``sb_out`` (sorted, unique):
-    their number, or -1 when they do not fit."""
-    nb = sblk.shape[0] + blk.shape[0]
-    now = np.empty(nb, np.int64)
-    for q in range(sblk.shape[0]):
-        now[q] = sblk[q, 0] * span + oids[j[sblk[q, 1]]]
-    for q in range(blk.shape[0]):
-        now[sblk.shape[0] + q] = blk[q, 0] * span + oids[j[blk[q, 1]]]
-    for q in range(nb):
-        x = now[q]
-        r = np.searchsorted(sb, x)
-        if r >= sb.shape[0] or sb[r] != x:
-            return -1
-    keep = np.empty(sb.shape[0] + nb, np.int64)
-    c = 0
-    for q in range(sb.shape[0]):
-        for r in range(keys.shape[0]):
-            if keys[r] == sb[q]:
-                keep[c] = sb[q]
-                c += 1
-                break
-    for q in range(nb):
-        keep[c] = now[q]
-        c += 1
-    u = np.unique(keep[:c])
-    if u.shape[0] > sb_out.shape[0]:
-        return -1
-    sb_out[:u.shape[0]] = u
-    return u.shape[0]
-
-
-@njit(cache=True)
-def _steady_core(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, uo_p: np.ndarray,
-                 draws: np.ndarray, t: float, sense: tuple, objects: tuple, ctrl: np.ndarray,
-                 W: np.ndarray, held: np.ndarray, evading: np.ndarray, prelude_c: tuple,
-                 reaction_c: tuple, ff_c: tuple, sq: tuple, sb: np.ndarray, sb_out: np.ndarray,
-                 nsb: np.ndarray, cert: tuple, track: tuple, ptr: np.ndarray, idx: np.ndarray,
-                 rx: tuple):
-    """``steady_step``'s work, returning fresh arrays; on status 3 and 4 the reactions before
-    the certificate go to the buffers ``rx`` (``_hand_over``).
-
-    sense : (vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta) of ``sense_step``
-        (the filter state is updated in place); objects : (oids, orad, coupled) of the
-        sensed objects; held : the last step's reacting pair keys; prelude_c, reaction_c :
-        the run constants of ``policy_prelude`` (from ``paper``) and ``policy_reactions``
-        (from ``ra``); ff_c : (max_accel, accel_frac, t_frac, t_min, resolve_squeezes);
-        sq : the held squeezes (rows, velocities) and the constants of ``squeeze_points``
-        (tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs, cancel,
-        map_cost), then the side-step's ray step and length cost (``obstacles.limit_sidesteps``;
-        the map's element table comes with prelude_c, the near elements from the prelude);
-        sb : the held blocked pairs (sorted keys), the next ones written to sb_out[:nsb[0]];
-        cert : (prev_key, has_prev, due, known_pairs, known_fac, id_span, bins_per_octave)
-        of the certificate cache; track : the reaction tracker's (prev_in, prev_ed) keys;
-        ptr, idx : the coupling in CSR.
-
-    Returns (status, p_obj, v_est, ex_i, ex_f, skip, keys, k_pre, held squeeze rows,
-    their velocities).
-    """
-    vrow, urow, ov, comms, sensed, x, xv, tl, cnt, alpha, beta = sense
-    oids, orad, coupled0 = objects
-    po, vo = sense_step(p, uo_p, vrow, urow, draws, v, ov, comms, sensed, x, xv, tl, cnt, t,
-                        alpha, beta, True)
-    ex_i = np.zeros(0, np.int64)
-    ex_f = np.zeros((0, 9))
-    skip = np.zeros(idx.shape[0], np.bool_)
-    (hrows, hu, tg, cand, alert, margin, lead, accel, speed_cost, switch, switch_abs,
-     cancel, map_cost, ray_step, length_cost) = sq
-    coop, cpl, search, quiet, threat, near = policy_prelude(
-        p, v, v_ref, po, ov, vo, orad, coupled0, ctrl,
-        held.shape[0] == 0 and hrows.shape[0] == 0 and sb.shape[0] == 0, evading, *prelude_c)
-    if threat:
-        return 1 if search else 2, po, vo, ex_i, ex_f, skip, held, 0, hrows, hu
-    i, j, w, tf, dist, ms = ex_i, ex_i, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
-    target, disp, tv = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
-    added, ins = np.zeros(0, np.bool_), np.zeros(0, np.bool_)
-    keys = held
-    sblk = np.zeros((0, 3), np.int64)
-    blk = np.zeros((0, 3), np.int64)
-    nsb[0] = 0
-    if not quiet:
-        any_ctrl = False
-        for a in range(ctrl.shape[0]):
-            if ctrl[a]:
-                any_ctrl = True
-        if not any_ctrl:
-            keys = np.zeros(0, np.int64)
-        else:
-            (i, j, target, disp, w, added, tv, dist, ins, tf, ms, keys,
-             squeeze) = policy_reactions(p, v, v_ref, po, vo, ov, oids, coop, cpl, ctrl, W,
-                                         held, *reaction_c)
-            n = p.shape[0]
-            ost, oel, odist = near
-            if search and i.shape[0]:
-                disp, _, sblk = sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl, ost,
-                                                oel, prelude_c, ff_c, ray_step, length_cost)
-            if ff_c[4] and i.shape[0] and not squeeze:
-                hrows, hu = hrows[:0], hu[:0]         # no vehicle has two side-steps
-            elif ff_c[4] and i.shape[0]:
-                followed = np.zeros(n, np.bool_)      # some member reacts to it
-                for a in range(n):
-                    for b in range(n):
-                        if W[a, b] > 0:
-                            followed[b] = True
-                pred = np.empty(i.shape[0], np.bool_)
-                for q in range(i.shape[0]):
-                    pred[q] = cpl[j[q]] < 0 and not followed[i[q]]
-                base = v_ref if v_ref.shape[0] > 0 else v
-                E, danger, sidestep_margin = prelude_c[4], prelude_c[5], prelude_c[8]
-                disp, tv, _, hrows, hu, blk = squeeze_points(
-                    i, j, target, disp, w, tv, pred, p, v, po, vo, base, alert, margin, tg,
-                    cand, hrows, hu, search, E, ost, oel, odist, danger, sidestep_margin,
-                    lead, accel, speed_cost, switch, switch_abs, cancel, map_cost)
-        if sb.shape[0] or sblk.shape[0] or blk.shape[0]:
-            nb = _held_blocked(sblk, blk, j, oids, keys, sb, reaction_c[2], sb_out)
-            if nb < 0:
-                # a pair the map blocks now and did not before: an event, Python's
-                return 1, po, vo, ex_i, ex_f, skip, held, 0, sq[0], sq[1]
-            nsb[0] = nb
-    k_pre = i.shape[0]
-    if k_pre == 0:
-        prev_in, prev_ed = track
-        if prev_in.shape[0] or prev_ed.shape[0]:
-            st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms,
-                            np.zeros((0, 2)), cpl, 4)
-            return st, po, vo, ex_i, ex_f, skip, keys, 0, hrows, hu
-        return 0, po, vo, ex_i, ex_f, skip, keys, 0, hrows, hu
-    max_accel, accel_frac, t_frac, t_min, _ = ff_c
-    if accel_frac > 0:
-        acc = feed_forward(p, i, j, target, disp, tf, cpl, max_accel, accel_frac, t_frac,
-                           t_min)
-    else:
-        acc = np.zeros((k_pre, 2))
-    prev_key, has_prev, due, known, known_fac, id_span, bins = cert
-    key, same = cert_key(i, j, oids, added, w, bins, id_span, prev_key, has_prev)
-    if not same and (due or not has_prev):
-        st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms, acc, cpl, 3)
-        return st, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu
-    fac, one = cert_factors(key[:k_pre], known, known_fac, 0.0 if same else 1.0)
-    kept = np.empty(k_pre, np.int64)
-    nk = 0
-    for q in range(k_pre):
-        if one or fac[q] > 0:
-            kept[nk] = q
-            nk += 1
-    m_t = max(oids.shape[0], 1)
-    tkey = np.empty(nk, np.int64)
-    tin = np.empty(nk, np.bool_)
-    tad = np.empty(nk, np.bool_)
-    for r in range(nk):
-        q = kept[r]
-        tkey[r] = i[q] * m_t + j[q]
-        tin[r] = ins[q]
-        tad[r] = added[q]
-    _, counts = reaction_key_changes(tkey, tin, tad, track[0], track[1])
-    if counts[2] or counts[3] or counts[4] or counts[5]:
-        st = _hand_over(rx, i, j, target, disp, w, added, tv, dist, ins, tf, ms, acc, cpl, 4)
-        return st, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu
-    ex_i = np.empty(nk, np.int64)
-    ex_f = np.empty((nk, 9))
-    for r in range(nk):
-        q = kept[r]
-        a = i[q]
-        ex_i[r] = a
-        ex_f[r, 0], ex_f[r, 1] = target[q, 0], target[q, 1]
-        ex_f[r, 2], ex_f[r, 3] = tv[q, 0], tv[q, 1]
-        ex_f[r, 4], ex_f[r, 5] = disp[q, 0], disp[q, 1]
-        ex_f[r, 6] = w[q] if one else w[q] * fac[q]
-        ex_f[r, 7], ex_f[r, 8] = acc[q, 0], acc[q, 1]
-        b = cpl[j[q]]
-        if not added[q] and b >= 0:
-            for c in range(ptr[a], ptr[a + 1]):
-                if idx[c] == b:
-                    skip[c] = True
-    return 0, po, vo, ex_i, ex_f, skip, keys, k_pre, hrows, hu
 
 
 # ============================================================ squeezes
@@ -1707,11 +1449,8 @@ def _is_squeeze(target: np.ndarray, disp: np.ndarray, w: np.ndarray, ks: np.ndar
 def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.ndarray,
                    w: np.ndarray, target_v: np.ndarray, pred: np.ndarray, p: np.ndarray,
                    v: np.ndarray, po: np.ndarray, vo: np.ndarray, base: np.ndarray,
-                   alert: np.ndarray, margin: float, tg: np.ndarray, cand: np.ndarray,
                    held_rows: np.ndarray, held_u: np.ndarray, map_near: bool, E: np.ndarray,
-                   ost: np.ndarray, oel: np.ndarray, odist: np.ndarray, danger: np.ndarray,
-                   sidestep_margin: float, lead: float, accel: float, speed_cost: float,
-                   switch: float, switch_abs: float, cancel: float, map_cost: float):
+                   ost: np.ndarray, oel: np.ndarray, odist: np.ndarray, veh: Any, c):
     """The squeeze resolution of executor/level2/predictive.py (``resolve_squeezes``
     documents the rule) over the reactions (i, j, target, disp, w, target_v; ``pred`` the
     predictive ones) in one call.
@@ -1724,6 +1463,11 @@ def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.nd
     Returns (disp, target_v, changed, held_rows, held_u, blocked (B, 3) int64 rows
     (vehicle, reaction, element)): new arrays where ``changed``, the inputs otherwise.
     """
+    alert, danger = veh.alert.copy(), veh.danger.copy()
+    margin, tg, cand = c.squeeze_margin, c.squeeze_times.copy(), c.squeeze_candidates.copy()
+    sidestep_margin, lead, accel = c.sidestep_margin, c.squeeze_lead, c.squeeze_accel
+    speed_cost, switch, switch_abs = c.squeeze_speed_cost, c.squeeze_switch, c.squeeze_switch_abs
+    cancel, map_cost = c.squeeze_cancel, c.squeeze_map_cost
     K = i.shape[0]
     n = p.shape[0]
     cnt = np.zeros(n, np.int64)

@@ -6,9 +6,9 @@ Where to read what:
 * **The algorithms, line by line:** executor/level2/algorithms.py (``algorithm1`` for a
   formation member, ``algorithm2`` for a UO, ``react_local`` for one vehicle's step), over
   the paper's local formation representations.
-* **What this policy runs:** ``kernels.paper_reactions`` (executor/level2/kernels.py), the
-  same lines for every vehicle at once, annotated with their line numbers, called through
-  ``fleet_reactions(mode="paper")`` (executor/level2/reactions.py), which also marks the
+* **What this policy runs:** ``step.paper_rule`` (executor/level2/step.py), the same lines
+  for every vehicle at once inside the compiled Level 2 step, over
+  ``kernels.paper_reactions`` (annotated with their line numbers); it also marks the
   reactions whose edge T_{j->i} is new (lines 7-8 / 12-14).
 * **That the two agree:** tests/level2/test_paper_policy.py runs both on 200 random scenes
   and requires the same intruders, the same desired positions (1e-9 m) and the same added
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
-from executor.level2.reactions import DEFAULT_PREDICTIVE, PredictiveParams, Reactions, fleet_reactions
+from executor.level2.reactions import DEFAULT_PREDICTIVE, PredictiveParams, Reactions
 
 
 class PaperPolicy:
@@ -41,14 +41,36 @@ class PaperPolicy:
         self.params = params
 
     def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
+        """The reactions ``step.paper_rule`` gives (the Level 2 stage runs the same rule
+        inside its compiled step).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+
+        Returns
+        -------
+        PolicyOutput with the paper's reactions (weight ``params.w_paper``).
+        """
+        from executor.level2 import step
+
         c = self.ctx
-        if not len(objects.ids) or not fleet.controlled.any():
+        cfg = step.new_config(step.MODE_PAPER, uses_velocities=False,
+                              w_paper=self.params.w_paper)
+        veh = step.vehicle_records(c.alert_radius, c.danger_radius, c.max_accel,
+                                   c.sensing_range)
+        obj = step.object_records(objects.ids, objects.vehicle, objects.radius,
+                                  objects.coupled, np.zeros(len(objects.ids), bool))
+        cols = step.paper_rule(np.ascontiguousarray(fleet.p, float),
+                               np.ascontiguousarray(objects.p, float),
+                               np.ascontiguousarray(fleet.controlled, bool),
+                               np.ascontiguousarray(fleet.W, float), veh, cfg[0], obj, True)
+        if not len(cols[0]):
             return PolicyOutput(Reactions.empty(2))
-        r = fleet_reactions(fleet.p, c.alert_radius, objects.p, objects.is_vehicle, fleet.W,
-                            mode="paper", object_vehicle_index=objects.vehicle,
-                            params=self.params, active=fleet.controlled,
-                            v_vehicles=fleet.v, sensing_range=c.sensing_range)
-        return PolicyOutput(r)
+        i, j, target, disp, w, added, tv, dist, inside, t_ca, miss = cols
+        return PolicyOutput(Reactions(i.astype(np.intp), j.astype(np.intp), target, disp, w,
+                                      added, tv, dist, inside, t_ca, miss))
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
         return None

@@ -26,7 +26,7 @@ from executor.level2.obstacles import (
     ObstacleField,
 )
 from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, register_policy
-from executor.level2.reactions import DEFAULT_PREDICTIVE, PAIR_ID_SPAN, PredictiveParams, Reactions
+from executor.level2.reactions import DEFAULT_PREDICTIVE, PredictiveParams, Reactions
 
 __all__ = ["PredictivePolicy", "prediction_velocity", "resolve_squeezes"]
 
@@ -79,6 +79,9 @@ REACT_T_MIN_S = 0.25
 #: intruders' gap deficits (10 per m^2): the map is kept first
 #: (tests/level2/test_obstacles.py ``test_squeeze_keeps_off_the_wall``).
 SQUEEZE_OBSTACLE_COST = 100.0
+#: A quiet step's reach is this much wider than the pair searches' [m]: no reaction can
+#: arise on a step no object is within it (executor/level2/kernels.py ``policy_prelude``).
+QUIET_EPS_M = 1e-6
 
 _NO_KEYS = np.zeros(0, np.int64)
 _NO_ACCEL = np.zeros((0, 2))
@@ -148,6 +151,7 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
         the reaction k with the largest deficit and the nearest element e.
     """
     from executor.level2 import kernels as k
+    from executor.level2.step import MODE_PREDICTIVE, new_config, vehicle_records
 
     f64 = k.as_f64
     n, K, m = len(p), len(r), len(p_obj)
@@ -156,18 +160,31 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     if obstacles is not None:
         fld, (ost, oel, odist), dang = obstacles
         E, mp = fld.E, (np.ascontiguousarray(ost, np.int64), np.ascontiguousarray(oel, np.int64),
-                        f64(odist, (len(odist),)), f64(dang, (n,)))
+                        f64(odist, (len(odist),)))
+        danger = f64(dang, (n,))
     else:
-        E, mp = np.zeros((0, 6)), (np.zeros(n + 1, np.int64), _NO_KEYS, np.zeros(0), np.zeros(n))
+        E, mp = np.zeros((0, 6)), (np.zeros(n + 1, np.int64), _NO_KEYS, np.zeros(0))
+        danger = np.zeros(n)
+    cfg = new_config(MODE_PREDICTIVE, uses_velocities=True)
+    c = cfg[0]
+    for name, value in (("squeeze_margin", params.margin),
+                        ("squeeze_times", _squeeze_times(float(params.horizon_s))),
+                        ("squeeze_candidates", _SQUEEZE_CANDIDATES),
+                        ("sidestep_margin", SIDESTEP_MARGIN_M), ("squeeze_lead", SQUEEZE_LEAD_S),
+                        ("squeeze_accel", SQUEEZE_ACCEL), ("squeeze_speed_cost", SQUEEZE_SPEED_COST),
+                        ("squeeze_switch", SQUEEZE_SWITCH),
+                        ("squeeze_switch_abs", SQUEEZE_SWITCH_ABS),
+                        ("squeeze_cancel", SQUEEZE_CANCEL),
+                        ("squeeze_map_cost", SQUEEZE_OBSTACLE_COST)):
+        c[name] = value
+    alert = f64(alert_radius, (n,))
+    veh = vehicle_records(alert, danger, np.zeros(n), np.zeros(n))
     disp, target_v, changed, hr, hu, blk = k.squeeze_points(
         np.ascontiguousarray(r.i, np.int64), np.ascontiguousarray(r.j, np.int64),
         f64(r.target, (K, 2)), f64(r.disp, (K, 2)), f64(r.w, (K,)), f64(r.target_v, (K, 2)),
         np.ascontiguousarray(predictive, bool), f64(p, (n, 2)), f64(v, (n, 2)),
-        f64(p_obj, (m, 2)), f64(v_obj, (m, 2)), f64(base, (n, 2)), f64(alert_radius, (n,)),
-        float(params.margin), _squeeze_times(float(params.horizon_s)), _SQUEEZE_CANDIDATES,
-        rows, held_u, obstacles is not None, np.ascontiguousarray(E, float), *mp,
-        SIDESTEP_MARGIN_M, SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
-        SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL, SQUEEZE_OBSTACLE_COST)
+        f64(p_obj, (m, 2)), f64(v_obj, (m, 2)), f64(base, (n, 2)), rows, held_u,
+        obstacles is not None, np.ascontiguousarray(E, float), *mp, veh, c)
     if held is not None:
         held.clear()
         held.update({int(a): hu[q].copy() for q, a in enumerate(hr.tolist())})
@@ -246,13 +263,7 @@ class PredictivePolicy:
         self.evasion = bool(evasion)
         n = len(ctx.ids)
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
-        self._held_keys = _NO_KEYS      # the last step's reacting pairs (PAIR_ID_SPAN keys)
-        self._squeezes: dict[int, np.ndarray] = {}  # vehicle row -> held squeeze velocity
-        # the held squeezes as the steady step left them (rows ascending, velocities), which
-        # stand for _squeezes until Python's step needs the dict (``_squeeze_dict``); None:
-        # _squeezes holds them
-        self._sq_arrays: tuple | None = None
-        self._evading = np.zeros(n, bool)
+        self._evading = np.zeros(n, bool)           # read by the compiled step, kept in place
         self._evading_any = False                    # self._evading.any()
         self._v_prev: np.ndarray | None = None     # velocities at the previous step
         self._t_prev = 0.0
@@ -261,256 +272,111 @@ class PredictivePolicy:
         self.obstacle_field = (ObstacleField.from_map(mp)
                                if mp is not None and getattr(mp, "bounds", None) is not None
                                else None)
-        self._sidestep_blocked: set = set()   # (vehicle id, object id) reported this reaction
-        self._sb_set: set | None = None       # the set _sb_keys was made of
-        self._sb_keys = _NO_KEYS              # its keys row * PAIR_ID_SPAN + object id, sorted
-        self._row_of = {vid: k for k, vid in enumerate(ctx.ids)}
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
-        self._map_gap: np.ndarray | None = None       # each hold gap r_V (1 + margin) [m]
-        self._prelude_consts: tuple | None = None     # the prelude's run constants
-        self._reaction_consts: tuple | None = None    # the reactions' run constants
-        self._ff_consts: tuple | None = None          # the steady step's feed-forward's
-        self._squeeze_consts: tuple | None = None     # ... and squeezes' constants
-        from executor.level2 import kernels
+        self._cfg: Any = None
+        self._veh: Any = None
 
-        self._kernels: Any = kernels                  # the compiled kernels (numba: lazily)
+    def configure(self, c: Any, veh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fill the compiled step's records with this policy's tuning.
 
-    def react(self, fleet: FleetView, objects: SensedObjects) -> PolicyOutput:
-        """The step's reactions: members by the paper's rule (unless dodging), everything
-        else predicted; side-steps kept off the map; squeezes resolved; the feed-forward of
-        each side-step; the last-resort evasion."""
+        Parameters
+        ----------
+        c : a ``step.CONFIG`` record (its mode and run-wide fields already set).
+        veh : (N,) ``step.VEHICLE`` rows; their ``hold_gap`` is set here.
+
+        Returns
+        -------
+        (E, evading): the map's element table (L, 6) and the (N,) bool evading rows the
+        step reads (updated in place by the evasion).
+        """
+        p, hp, fld = self.params, self._params_hold, self.obstacle_field
+        veh["hold_gap"] = self.ctx.alert_radius * (1.0 + hp.margin)
+        for name, value in (
+                ("evasion", self.evasion), ("paper_rule", self.cooperative_rule == "paper"),
+                ("resolve_squeezes", self.resolve_squeezes),
+                ("map_kind", 0 if fld is None else (2 if fld.n_obstacles else 1)),
+                ("bounds", fld.bounds if fld is not None else (0.0,) * 4),
+                ("horizon_s", p.horizon_s), ("hold_factor", 1.0 + hp.margin),
+                ("trigger_factor", 1.0 + p.margin), ("full_depth", hp.full_depth),
+                ("w_min", hp.w_min), ("w_span", hp.w_max - hp.w_min), ("retreat", hp.retreat),
+                ("dodging_mps", DODGING_MPS), ("dodge_mps", DODGE_SPEED_MPS),
+                ("moving_speed", MOVING_SPEED_MPS), ("stopped_deviation", STOPPED_DEVIATION_MPS),
+                ("coop_radius", self.cooperative_radius),
+                ("coop_weight", self.cooperative_weight), ("quiet_eps", QUIET_EPS_M),
+                ("sidestep_margin", SIDESTEP_MARGIN_M), ("ray_step", SIDESTEP_RAY_STEP_M),
+                ("length_cost", SIDESTEP_LENGTH_COST), ("accel_frac", REACT_ACCEL_FRAC),
+                ("t_frac", REACT_T_FRAC), ("t_min", REACT_T_MIN_S),
+                ("evade_horizon", EVADE_HORIZON_S), ("evade_margin", EVADE_MARGIN_M),
+                ("evade_hold", EVADE_HOLD_M), ("evade_map_trigger", EVADE_MAP_TRIGGER_M),
+                ("squeeze_margin", p.margin), ("squeeze_speed", max(SQUEEZE_SPEEDS_MPS)),
+                ("squeeze_lead", SQUEEZE_LEAD_S), ("squeeze_accel", SQUEEZE_ACCEL),
+                ("squeeze_speed_cost", SQUEEZE_SPEED_COST), ("squeeze_switch", SQUEEZE_SWITCH),
+                ("squeeze_switch_abs", SQUEEZE_SWITCH_ABS), ("squeeze_cancel", SQUEEZE_CANCEL),
+                ("squeeze_map_cost", SQUEEZE_OBSTACLE_COST),
+                ("squeeze_times", _squeeze_times(float(p.horizon_s))),
+                ("squeeze_candidates", _SQUEEZE_CANDIDATES)):
+            c[name] = value
+        self._cfg, self._veh = c, veh
+        E = fld.E if fld is not None else np.zeros((0, 6))
+        return E, self._evading
+
+    def finish(self, fleet: FleetView, objects: SensedObjects, reactions: Reactions,
+               coupled: np.ndarray, accel: np.ndarray, search: bool, evade: bool,
+               blocked: np.ndarray) -> PolicyOutput:
+        """What the compiled step leaves to Python: a ``sidestep_blocked`` event for each
+        pair the map newly blocks, and the last-resort evasion.
+
+        Parameters
+        ----------
+        fleet, objects : this step's fleet and sensed objects.
+        reactions : the step's reactions (before the certificate when one is due).
+        coupled : (M,) int, the coupling the step gave each object. accel : (K, 2) float
+            [m/s^2], the reactions' feed-forward.
+        search : a map element is within reach. evade : the evasion runs this step.
+        blocked : (B, 3) int64 rows (vehicle row, object id, element) of the pairs whose
+            side-step or squeeze the map blocks now and did not before.
+
+        Returns
+        -------
+        PolicyOutput with the evasion's overrides and resets and the events.
+        """
         events: list[dict] = []
-        coop, coupled, search, quiet, threat, near = self._prelude(fleet, objects)
-        controlled = fleet.controlled
-        if not search:
-            near = None
-        if quiet and not threat:
-            # nothing within any reach, nothing held, neither an object nor the map
-            # threatens: the reactions are empty and the evasion idle, as the full step
-            # below would find (its pair searches are empty, so no side-step meets the map)
-            self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
-            return PolicyOutput(Reactions.empty(2), coupled=coupled, accel=_NO_ACCEL)
-        blocked: list = []
-        if len(objects.ids) and controlled.any():
-            r = self._reactions(fleet, objects, coop, coupled, near, blocked)
-        else:
-            r = Reactions.empty(2)
-            self._held_keys = _NO_KEYS
-        if blocked or self._sidestep_blocked:
-            self._blocked_events(fleet.t, blocked, r, objects.ids, events)
-        accel = self._feed_forward(fleet.p, r, coupled)
-        evade = reset = None
-        if self.evasion and objects.v is not None and not threat and not self._evading_any:
-            # neither an object nor the map threatens, nobody evades: the evasion would
-            # find nothing to do
-            self._v_prev, self._t_prev = fleet.v.copy(), fleet.t
-        elif self.evasion and objects.v is not None:
-            evade, reset = self._evade(fleet, objects, near, events)
-        return PolicyOutput(r, coupled=coupled, accel=accel, override=evade, reset=reset,
-                            events=events)
-
-    def steady(self) -> tuple | None:
-        """The policy's state for ``kernels.steady_step``: (held keys, the evading rows, (the
-        held squeezes' rows and velocities, the keys of the pairs whose side-step the map
-        blocks)), or None when the policy holds an evasion (Python's steps)."""
-        if self._evading_any:
-            return None
-        sb = self._sidestep_blocked
-        if sb and sb is not self._sb_set:
-            row = self._row_of
-            self._sb_set, self._sb_keys = sb, np.array(
-                sorted(row[a] * PAIR_ID_SPAN + b for a, b in sb), np.int64)
-        return (self._held_keys, self._evading,
-                (*(self._sq_arrays if self._sq_arrays is not None
-                   else _held_arrays(self._squeezes)), self._sb_keys if sb else _NO_KEYS))
-
-    def steady_constants(self, n: int) -> tuple:
-        """The run constants of ``kernels.steady_step``: the prelude's, the reactions', the
-        feed-forward's and the squeezes' (with the map's cost and the side-step's ray step
-        and length cost)."""
-        k = self._kernels
-        if self._prelude_consts is None:
-            self._prelude_consts = self._run_constants(k, n)
-        if self._reaction_consts is None:
-            self._reaction_consts = self._reaction_constants(k, n)
-        if self._squeeze_consts is None:
-            self._squeeze_consts = (
-                _squeeze_times(float(self.params.horizon_s)), _SQUEEZE_CANDIDATES,
-                k.as_f64(self.ctx.alert_radius, (n,)).copy(), float(self.params.margin),
-                SQUEEZE_LEAD_S, SQUEEZE_ACCEL, SQUEEZE_SPEED_COST, SQUEEZE_SWITCH,
-                SQUEEZE_SWITCH_ABS, SQUEEZE_CANCEL, SQUEEZE_OBSTACLE_COST, SIDESTEP_RAY_STEP_M,
-                SIDESTEP_LENGTH_COST)
-        return (self._prelude_consts, self._reaction_consts, self._feed_forward_constants(n),
-                self._squeeze_consts)
-
-    def _feed_forward_constants(self, n: int) -> tuple:
-        """(max_accel (N,), REACT_ACCEL_FRAC, REACT_T_FRAC, REACT_T_MIN_S, resolve_squeezes):
-        the feed-forward's constants in the compiled steps."""
-        if self._ff_consts is None:
-            self._ff_consts = (self._kernels.as_f64(self.ctx.max_accel, (n,)).copy(),
-                               REACT_ACCEL_FRAC, REACT_T_FRAC, REACT_T_MIN_S,
-                               self.resolve_squeezes)
-        return self._ff_consts
-
-    def steady_done(self, t: float, v: np.ndarray, keys: np.ndarray, nh: int,
-                    squeeze_rows: np.ndarray, squeeze_u: np.ndarray,
-                    blocked: np.ndarray) -> None:
-        """The state a completed ``kernels.steady_step`` leaves: the held reaction keys, the
-        held squeezes (the first ``nh`` rows of the buffers), the pairs the map blocks
-        (keys) and the velocities the evasion differentiates next step."""
-        self._held_keys = keys
-        sb = self._sidestep_blocked
-        if (sb or len(blocked)) and not (sb is self._sb_set
-                                         and np.array_equal(blocked, self._sb_keys)):
+        if len(blocked):
+            assert self.obstacle_field is not None   # only the map blocks
             ids = self.ctx.ids
-            self._sidestep_blocked = {(ids[k // PAIR_ID_SPAN], k % PAIR_ID_SPAN)
-                                      for k in blocked.tolist()}
-            self._sb_set, self._sb_keys = self._sidestep_blocked, blocked.copy()
-        self._sq_arrays = ((squeeze_rows[:nh].copy(), squeeze_u[:nh].copy()) if nh
-                           else _NO_SQUEEZES)
-        if self.evasion:
-            vp = self._v_prev
-            if vp is not None and vp.shape == v.shape:
-                vp[...] = v                     # the policy's own copy, refreshed
-                self._t_prev = t
-            else:
-                self._v_prev, self._t_prev = v.copy(), t
+            for a, oid, e in sorted(blocked.tolist(), key=lambda b: (ids[b[0]], b[1])):
+                events.append({"t": fleet.t, "type": "sidestep_blocked", "vehicle": ids[a],
+                               "object": oid,
+                               "obstacle": self.obstacle_field.label_text(e)})
+        override = reset = None
+        if evade:
+            from executor.level2.kernels import map_near
 
-    def _holds(self) -> bool:
-        """Something is held from the last step: a reaction, a squeeze, a blocked side-step,
-        an evasion."""
-        sq = len(self._sq_arrays[0]) if self._sq_arrays is not None else self._squeezes
-        return bool(len(self._held_keys) or sq or self._sidestep_blocked
-                    or self._evading_any)          # blocked evasions are evasions
+            near = (map_near(fleet.p, fleet.v, fleet.controlled, self._veh, self._cfg,
+                             self.obstacle_field.E) if search and self.obstacle_field is not None
+                    else None)
+            override, reset = self._evade(fleet, objects, near, events)
+        else:
+            self.after_step(fleet.t, fleet.v)
+        return PolicyOutput(reactions, coupled=coupled, accel=accel, override=override,
+                            reset=reset, events=events)
 
-    def _squeeze_dict(self) -> dict[int, np.ndarray]:
-        """The held squeezes as the dict Python's step updates (made from the steady
-        step's arrays when those stand for them)."""
-        if self._sq_arrays is not None:
-            rows, u = self._sq_arrays
-            self._squeezes = {int(a): u[q].copy() for q, a in enumerate(rows.tolist())}
-            self._sq_arrays = None
-        return self._squeezes
+    def after_step(self, t: float, v: np.ndarray) -> None:
+        """A step without evasion: keep its velocities (the evasion's current acceleration
+        is differentiated from them).
 
-    def _prelude(self, fleet: FleetView, objects: SensedObjects):
-        """(coop, coupled, search the map, quiet, threat, near) of ``kernels.policy_prelude``.
-
-        coop: the objects reacted to by the paper's rule (controlled members: both react and
-        both follow the formation; predicting neighbours 3 m apart makes reactions cascade
-        through a formation); coupled: the coupling of each object, where a member far off
-        its formation velocity (``DODGING_MPS``: dodging, squeezed) is predicted like a
-        non-cooperative object, its reactions anchored at i's own gap point (exogenous);
-        search: a map element is within reach; near: the map's elements within reach of each
-        controlled vehicle (the longest side-step, two hold gaps from any point of the
-        predicted path up to the horizon, a squeeze's path over the horizon, the evasion's
-        reach: ``kernels.map_reach``), in ``ObstacleField.near``'s CSR form; quiet: nothing is
-        held from the last step, and no object is within the reach of the paper rule's, the
-        predictive extension's or the evasion's pair search (the same reaches, 1 um wider),
-        so no reaction can arise; threat: on a step that is not quiet an object, with a map
-        element near the map, threatens a controlled vehicle (the evasion's trigger,
-        ``_evade``)."""
-        k = self._kernels
-        p, v = fleet.p, fleet.v
-        n, m = len(p), len(objects.ids)
-        f64 = k.as_f64
-        if self._prelude_consts is None:
-            self._prelude_consts = self._run_constants(k, n)
-        return k.policy_prelude(
-            f64(p, (n, 2)), f64(v, (n, 2)),
-            f64(fleet.v_ref, (n, 2)) if fleet.v_ref is not None else np.zeros((0, 2)),
-            f64(objects.p, (m, 2)), np.ascontiguousarray(objects.vehicle, np.int64),
-            f64(objects.v, (m, 2)) if objects.v is not None else np.zeros((m, 2)),
-            f64(objects.radius, (m,)), np.ascontiguousarray(objects.coupled, np.int64),
-            np.ascontiguousarray(fleet.controlled, bool), not self._holds(), self._evading,
-            *self._prelude_consts)
-
-    def _run_constants(self, k: Any, n: int) -> tuple:
-        """The prelude's constant arguments (``kernels.policy_prelude`` from ``paper`` on)."""
-        c, f64, fld = self.ctx, k.as_f64, self.obstacle_field
-        self._map_gap = f64(c.alert_radius * (1.0 + self._params_hold.margin), (n,))
-        bounds = np.array(fld.bounds if fld is not None else (0.0,) * 4, float)
-        return (self.cooperative_rule == "paper", float(DODGING_MPS),
-                0 if fld is None else (2 if fld.n_obstacles else 1), bounds,
-                fld.E if fld is not None else np.zeros((0, 6)),
-                f64(c.danger_radius, (n,)).copy(), self._map_gap, f64(c.max_accel, (n,)).copy(),
-                SIDESTEP_MARGIN_M, max(SQUEEZE_SPEEDS_MPS), f64(c.alert_radius, (n,)).copy(),
-                float(self.cooperative_radius), f64(c.sensing_range, (n,)).copy(),
-                float(self.params.horizon_s), 1.0 + self._params_hold.margin, 1e-6,
-                bool(self.evasion), MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS, EVADE_HORIZON_S,
-                EVADE_MARGIN_M, EVADE_HOLD_M, EVADE_MAP_TRIGGER_M, k.BRUTE_MAX_PAIRS)
-
-    def _reaction_constants(self, k: Any, n: int) -> tuple:
-        """The reactions' constant arguments (``kernels.policy_reactions`` from ``ra`` on)."""
-        c, f64, hp = self.ctx, k.as_f64, self._params_hold
-        return (f64(c.alert_radius, (n,)).copy(), f64(c.sensing_range, (n,)).copy(),
-                PAIR_ID_SPAN, k.BRUTE_MAX_PAIRS, self.cooperative_radius,
-                self.cooperative_weight, float(hp.horizon_s), 1.0 + hp.margin,
-                1.0 + self.params.margin, float(hp.full_depth), float(hp.w_min),
-                float(hp.w_max - hp.w_min), float(hp.retreat), float(DODGE_SPEED_MPS),
-                MOVING_SPEED_MPS, STOPPED_DEVIATION_MPS)
-
-    def _reactions(self, fleet: FleetView, objects: SensedObjects, coop: np.ndarray,
-                   coupled: np.ndarray, near, blocked: list) -> Reactions:
-        """The fleet's reactions before the certificate: ``kernels.policy_reactions``
-        (controlled members by the paper rule with weight ``cooperative_weight`` within
-        r_Vi ``cooperative_radius``; the rest predicted over ``prediction_velocity``, with
-        hysteresis: a new reaction needs the normal trigger, miss < r (1 + margin) or
-        inside, an active one holds to the wider gap; the gap point of a predictive
-        reaction moves with i as long as i's speed relative to the formation is at most
-        ``DODGE_SPEED_MPS``, any excess damped so a dodging vehicle cannot run off), then
-        side-steps kept off the map and squeezes resolved."""
-        k = self._kernels
-        assert objects.v is not None
-        c = self.ctx
-        p, v, v_ref = fleet.p, fleet.v, fleet.v_ref
-        n, m = len(p), len(objects.ids)
-        f64 = k.as_f64
-        if self._reaction_consts is None:
-            self._reaction_consts = self._reaction_constants(k, n)
-        # predictive reactions see the vehicles' nominal motion plus their sideways
-        # deviation from it (``prediction_velocity``, in the kernel); without v_ref, the
-        # actual velocity
-        (i, j, target, disp, w, added, tv, dist, inside, t_ca, miss, self._held_keys,
-         squeeze) = k.policy_reactions(
-            f64(p, (n, 2)), f64(v, (n, 2)),
-            f64(v_ref, (n, 2)) if v_ref is not None else np.zeros((0, 2)),
-            f64(objects.p, (m, 2)), f64(objects.v, (m, 2)),
-            np.ascontiguousarray(objects.vehicle, np.int64),
-            np.ascontiguousarray(objects.ids, np.int64), np.ascontiguousarray(coop, bool),
-            np.ascontiguousarray(coupled, np.int64),
-            np.ascontiguousarray(fleet.controlled, bool), f64(fleet.W, (n, n)),
-            self._held_keys, *self._reaction_consts)
-        r = Reactions(i, j, target, disp, w, added, tv, dist, inside, t_ca, miss)
-        if not len(r):
-            return r
-        pred = coupled[r.j] < 0
-        if near is not None:
-            # side-steps that would take a vehicle into the map: another step
-            r = self._sidesteps_clear(r, p, v, v_ref, coupled, near, blocked)
-        if self.resolve_squeezes and not squeeze:
-            self._squeeze_dict().clear()    # no vehicle has two side-steps: nothing held
-        elif self.resolve_squeezes:
-            followed = np.any(fleet.W > 0, axis=0)     # some member reacts to it
-            r = resolve_squeezes(r, p, v, objects.p, objects.v, pred & ~followed[r.i],
-                                 c.alert_radius, self.params, held=self._squeeze_dict(),
-                                 v_ref=v_ref,
-                                 obstacles=None if near is None else
-                                 (self.obstacle_field, near, c.danger_radius),
-                                 blocked=blocked)
-        return r
-
-    def _feed_forward(self, p: np.ndarray, r: Reactions, coupled: np.ndarray) -> np.ndarray:
-        """(K, 2) the feed-forward of each predictive side-step s (desired point - p_i):
-        min(REACT_ACCEL_FRAC max_accel, 2 |s| / T^2) along s, T = max(REACT_T_FRAC t_ca,
-        REACT_T_MIN_S); zero for the paper rule's reactions (``kernels.feed_forward``)."""
-        if not len(r) or REACT_ACCEL_FRAC <= 0:
-            return np.zeros((len(r), 2))
-        k = self._kernels
-        n = len(p)
-        return k.feed_forward(k.as_f64(p, (n, 2)), r.i, r.j, r.target, r.disp, r.t_ca,
-                              np.ascontiguousarray(coupled, np.int64),
-                              k.as_f64(self.ctx.max_accel, (n,)), REACT_ACCEL_FRAC,
-                              REACT_T_FRAC, REACT_T_MIN_S)
+        Parameters
+        ----------
+        t : float [s]. v : (N, 2) float [m/s], the vehicles' velocities.
+        """
+        if not self.evasion:
+            return
+        vp = self._v_prev
+        if vp is not None and vp.shape == v.shape:
+            vp[...] = v
+        else:
+            self._v_prev = v.copy()
+        self._t_prev = t
 
     def _evade(self, fleet: FleetView, objects: SensedObjects, near, events: list[dict]):
         """The last-resort evasion: (N, 2) overrides (NaN rows: none) and the vehicles whose
@@ -522,7 +388,7 @@ class PredictivePolicy:
         # each vehicle's current acceleration, from its velocity one step ago
         a_now = (np.zeros_like(v) if self._v_prev is None
                  else (v - self._v_prev) / max(t - self._t_prev, 1e-9))
-        self._v_prev, self._t_prev = v.copy(), t
+        self.after_step(t, v)
         info = np.full((n, 3), -1, np.int64) if near is not None else None
         evade = evasion_accel(fleet.p, v, fleet.controlled, c.danger_radius, c.max_accel,
                               c.max_speed, objects.p, objects.v, objects.radius, objects.vehicle,
@@ -551,49 +417,9 @@ class PredictivePolicy:
             events.append({"t": t, "type": "evasion_end", "vehicle": c.ids[k]})
         # back under its controller: start it afresh from where the evasion left it
         reset = self._evading & ~now & fleet.controlled
-        self._evading, self._evading_any = now, now_any
+        self._evading[:] = now
+        self._evading_any = now_any
         return evade, reset
-
-    # ------------------------------------------------------------------ the map
-
-    def _sidesteps_clear(self, r: Reactions, p: np.ndarray, v: np.ndarray,
-                         v_ref: np.ndarray | None, coupled: np.ndarray, near,
-                         blocked: list) -> Reactions:
-        """Predictive side-steps kept clear of the map (``kernels.sidesteps_clear``, the
-        rule of ``obstacles.limit_sidesteps``): the reactions it changes get a new desired
-        point, the others keep their bytes; the blocked ones are appended to ``blocked``
-        as (vehicle row, reaction, element)."""
-        k = self._kernels
-        n, K = len(p), len(r)
-        f64 = k.as_f64
-        assert self._prelude_consts is not None    # set by _prelude
-        disp, changed, blk = k.sidesteps_clear(
-            f64(p, (n, 2)), f64(v, (n, 2)),
-            f64(v_ref, (n, 2)) if v_ref is not None else np.zeros((0, 2)),
-            np.ascontiguousarray(r.i, np.int64), np.ascontiguousarray(r.j, np.int64),
-            f64(r.target, (K, 2)), f64(r.disp, (K, 2)), f64(r.t_ca, (K,)),
-            np.ascontiguousarray(coupled, np.int64), near[0], near[1], self._prelude_consts,
-            self._feed_forward_constants(n), SIDESTEP_RAY_STEP_M, SIDESTEP_LENGTH_COST)
-        if len(blk):
-            blocked.extend((int(a), int(q), int(e)) for a, q, e in blk.tolist())
-        return replace(r, disp=disp) if changed else r
-
-    def _blocked_events(self, t: float, blocked: list, r: Reactions, oids: np.ndarray,
-                        events: list[dict]) -> None:
-        """``sidestep_blocked`` once per reaction: for (vehicle, object) pairs whose
-        side-step (or squeeze) the map blocks now and had not since their reaction began."""
-        assert self.obstacle_field is not None   # only the map blocks
-        now: dict[tuple[int, int], int] = {}
-        for i, k, e in blocked:
-            key = (self.ctx.ids[i], int(oids[r.j[k]]))
-            now.setdefault(key, e)
-        for key in sorted(set(now) - self._sidestep_blocked):
-            events.append({"t": t, "type": "sidestep_blocked", "vehicle": key[0],
-                           "object": key[1],
-                           "obstacle": self.obstacle_field.label_text(now[key])})
-        active = {(self.ctx.ids[int(key) // PAIR_ID_SPAN], int(key) % PAIR_ID_SPAN)
-                  for key in self._held_keys.tolist()}
-        self._sidestep_blocked = (self._sidestep_blocked & active) | set(now)
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
         return None

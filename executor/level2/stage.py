@@ -10,7 +10,7 @@ the control stage's inputs.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -22,17 +22,25 @@ from executor.level2.certificate import stabilise_reactions
 from executor.level2.estimation import AlphaBetaEstimator
 from executor.level2.events import ReactionTracker
 from executor.level2.faults import FaultSchedule, FaultStatus, coast_accel, runaway_accel
-from executor.level2.policy import FleetView, PolicyContext, PolicyOutput, SensedObjects, make_policy
+from executor.level2.policy import (
+    FleetView,
+    NoAvoidance,
+    PolicyContext,
+    PolicyOutput,
+    SensedObjects,
+    make_policy,
+)
 from executor.level2.reactions import PAIR_ID_SPAN, Reactions
 from executor.level2.topology import TopologyState, discard, join, leave, link_down
 from formats.roles import edge_text, select_reference_vehicle
 
-__all__ = ["Level2Output", "Level2Stage", "SteadyStep", "spanning_tree", "LEVEL2_RNG_STREAM",
+__all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM",
            "WEIGHT_BINS_PER_OCTAVE"]
 
 _NO_ROWS = np.zeros((0, 2))
 _NO_KEY = np.zeros(0, np.int64)
 _NO_FAC = np.zeros(0)
+_NO_EXTRA = np.zeros((0, 9))
 #: per fleet size, the read-only (N, 2) NaN overrides of a step that overrides nobody
 _NO_OVERRIDE: dict[int, np.ndarray] = {}
 _NO_FILTER = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
@@ -49,50 +57,90 @@ WEIGHT_BINS_PER_OCTAVE = 2
 #: (~100 ms at N = 500); by strongly connected components it now costs ~1 ms at N = 800
 #: for trees with local cycles (docs/performance.md), so this limit could be lowered (not re-validated).
 CERT_MIN_INTERVAL_S = 0.25
-#: The steady step's reaction buffers hold at most this many reactions (vehicles x sensed
-#: objects, if fewer); a step with more is finished by Python (memory, not speed: 80 bytes
-#: per reaction).
-STEADY_MAX_REACTIONS = 1 << 18
-@dataclass(frozen=True)
-class Level2Output:
+class Level2Output(NamedTuple):
     """What the runtime needs from Level 2 for one control step (vehicles in ``ids`` order).
 
-    coupling : Coupling for ``formation_error`` — current topology (discards, link changes,
-        RV handover), uncontrolled vehicles removed, formation terms replaced by an
-        existing-edge reaction (Alg. 1 lines 8-11) zeroed.
+    coupling : the topology's Coupling (discards, link changes, RV handover, uncontrolled
+        vehicles removed); ``skip`` marks its formation terms a reaction replaces.
     rv_index : int, row of the current reference vehicle.
     controlled : (N,) bool, vehicles under their controller this step.
     override_accel : (N, 2) float [m/s^2], acceleration of the uncontrolled vehicles
         (coast to rest, runaway, leave / wait); NaN where ``controlled``.
-    extra_i : (K,) int; extra_target, extra_target_v, extra_disp : (K, 2) float [m], [m/s],
-        [m]; extra_w : (K,) float — the reaction nodes for ``formation_error``.
+    ex_i : (K,) int64 reacting rows; ex_f : (K, 9) float, their terms [target (2), target
+        velocity (2), displacement (2), weight, feed-forward acceleration (2)] [m], [m/s],
+        [m/s^2]; skip : (E,) bool over ``coupling.csr``'s entries: the formation terms
+        replaced by an existing-edge reaction (Alg. 1 lines 8-11).
     events : list of dicts for events.jsonl.
     roles : tuple of N strings, 'rv' | 'nrv' | 'discarded' (trajectory.csv role column).
     reset_controller : (N,) bool, rows that regained control this step (reset their states).
     members : (N,) bool, vehicles in the formation topology.
-    reactions : the applied Reactions (diagnostics).
-    extra_accel : (K, 2) float [m/s^2], each reaction's feed-forward (predictive reactions
-        to non-cooperative objects, ``REACT_ACCEL_FRAC``; zero otherwise).
-    evade_accel : (N, 2) float [m/s^2], last-resort evasion (executor/level2/evasion.py; predictive
-        mode), NaN where the vehicle keeps its controller; None when off.
+    applied : the applied reactions, as Reactions or ``step.REACTION`` rows (read them as
+        ``reactions``).
+    evade_accel : (N, 2) float [m/s^2], last-resort evasion (executor/level2/evasion.py;
+        predictive mode), NaN where the vehicle keeps its controller; None when off.
     """
 
     coupling: Coupling
     rv_index: int
     controlled: np.ndarray
     override_accel: np.ndarray
-    extra_i: np.ndarray
-    extra_target: np.ndarray
-    extra_target_v: np.ndarray
-    extra_disp: np.ndarray
-    extra_w: np.ndarray
+    ex_i: np.ndarray
+    ex_f: np.ndarray
+    skip: np.ndarray
     events: list
     roles: tuple
     reset_controller: np.ndarray
     members: np.ndarray
-    reactions: Reactions = field(repr=False, default_factory=Reactions.empty)
-    extra_accel: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
-    evade_accel: np.ndarray | None = field(repr=False, default=None)
+    applied: Any
+    evade_accel: np.ndarray | None = None
+
+    @property
+    def reactions(self) -> Reactions:
+        """The applied Reactions (diagnostics)."""
+        a = self.applied
+        return a if isinstance(a, Reactions) else _reactions_of(a)
+
+    @property
+    def extra_i(self) -> np.ndarray:
+        """(K,) the reacting rows (``ex_i``)."""
+        return self.ex_i
+
+    @property
+    def extra_target(self) -> np.ndarray:
+        """(K, 2) each reaction's target [m]."""
+        return self.ex_f[:, 0:2]
+
+    @property
+    def extra_target_v(self) -> np.ndarray:
+        """(K, 2) the velocity of each reaction's desired point [m/s]."""
+        return self.ex_f[:, 2:4]
+
+    @property
+    def extra_disp(self) -> np.ndarray:
+        """(K, 2) each reaction's displacement from its target [m]."""
+        return self.ex_f[:, 4:6]
+
+    @property
+    def extra_w(self) -> np.ndarray:
+        """(K,) each reaction's weight."""
+        return self.ex_f[:, 6]
+
+    @property
+    def extra_accel(self) -> np.ndarray:
+        """(K, 2) each reaction's feed-forward [m/s^2]."""
+        return self.ex_f[:, 7:9]
+
+    def replaced_coupling(self) -> Coupling:
+        """``coupling`` with the formation terms ``skip`` marks set to zero."""
+        if not self.skip.any():
+            return self.coupling
+        ptr, idx, _ = self.coupling.csr
+        W = np.array(self.coupling.W)
+        for a in range(len(ptr) - 1):
+            for e in range(ptr[a], ptr[a + 1]):
+                if self.skip[e]:
+                    W[a, idx[e]] = 0.0
+        return Coupling(self.coupling.ids, W, self.coupling.w_ref, self.coupling.rv)
 
     def overrides(self) -> np.ndarray:
         """(N, 2) commands that bypass the controller this step [m/s^2]: ``override_accel``
@@ -107,26 +155,6 @@ class Level2Output:
             if ev.any():
                 over[ev] = self.evade_accel[ev]
         return over
-
-
-class SteadyStep(NamedTuple):
-    """What a steady Level 2 step (``Level2Stage.step_steady``) gives the runtime: the
-    topology and the roles are those of the last step (no reset, no event, no evasion).
-
-    coupling : the topology's Coupling (formation terms a reaction replaces: ``skip``).
-    controlled : (N,) bool. override : (N, 2) the uncontrolled vehicles' accelerations
-    [m/s^2], NaN rows for the controlled (``Level2Output.overrides``, no evasion).
-    ex_i : (K,) int64 reacting rows, ascending; ex_f : (K, 9) their terms [target, target
-    velocity, displacement, weight, feed-forward acceleration]; skip : (E,) bool over
-    ``coupling.csr``'s entries.
-    """
-
-    coupling: Coupling
-    controlled: np.ndarray
-    override: np.ndarray
-    ex_i: np.ndarray
-    ex_f: np.ndarray
-    skip: np.ndarray
 
 
 def spanning_tree(edges: Iterable[tuple[int, int]], root: int,
@@ -261,13 +289,39 @@ class Level2Stage:
         self._sense_arrays: tuple = (None,) * 5   # what the layout was last looked up for
         self._sensed_ids: list = []
         self._ids_list = list(self.ids)
-        # the steady step's fixed arguments: (layout, coupling, filter state, arguments)
-        self._steady_fixed: tuple = (None, None, None, ())
-        self._policy_steady = getattr(self.policy, "steady", None)
+        self._run = self._step_buffers()
+        self._k_step = self._run.kernel
+        self.mode_external = bool(self._run.external)
+        self._policy_after = getattr(self.policy, "after_step", None)
+        self._obj = np.zeros(0)
+        self._sense_state: tuple = ()
         # the last _topology result and what it depended on: the fault status object, the
         # topology object and the vehicles in the world (a steady step reuses it)
         self._topo_in: tuple | None = None
         self._topo_out: tuple = ()
+
+    def _step_buffers(self) -> Any:
+        """``step.level2_step``'s records for this run's policy: the compiled policies
+        (none, paper, predictive) run in the step, any other senses there (external)."""
+        from executor.level2 import step as k2
+        from executor.level2.paper import PaperPolicy
+        from executor.level2.predictive import PredictivePolicy
+
+        c, pol = self.context, self.policy
+        mode = {"none": k2.MODE_NONE, "paper": k2.MODE_PAPER,
+                "predictive": k2.MODE_PREDICTIVE}.get(pol.name, k2.MODE_EXTERNAL)
+        if not isinstance(pol, (NoAvoidance, PaperPolicy, PredictivePolicy)):
+            mode = k2.MODE_EXTERNAL
+        params = getattr(pol, "params", None)
+        cfg = k2.new_config(mode, uses_velocities=bool(pol.uses_velocities),
+                            alpha=self.estimator.alpha, beta=self.estimator.beta,
+                            w_paper=params.w_paper if params is not None else 1.0)
+        veh = k2.vehicle_records(c.alert_radius, c.danger_radius, c.max_accel,
+                                 c.sensing_range)
+        E, evading = np.zeros((0, 6)), np.zeros(self.n, bool)
+        if mode == k2.MODE_PREDICTIVE:
+            E, evading = pol.configure(cfg[0], veh)
+        return k2.StepBuffers(veh, cfg, E, evading)
 
     # ------------------------------------------------------------------ topology helpers
 
@@ -452,7 +506,7 @@ class Level2Stage:
         -------
         Level2Output.
         """
-        t = float(t)
+        n = self.n
         p = np.ascontiguousarray(p, float)         # one copy here, none in the kernels
         v = np.ascontiguousarray(v, float)
         inworld = self._all_in if active is None else np.asarray(active, bool)
@@ -462,69 +516,111 @@ class Level2Stage:
         if m != len(self.uo_ids) or upres.shape != (m,):
             raise ValueError(f"uo_p / uo_present must have one row per mission UO "
                              f"({len(self.uo_ids)}), got {m} and {upres.shape}")
-        return self._step(t, p, v, inworld, upres, uo_p, v_ref, False)
-
-    def step_steady(self, t: float, p: np.ndarray, v: np.ndarray, uo_present: np.ndarray,
-                    uo_p: np.ndarray, v_ref: np.ndarray) -> Level2Output | SteadyStep:
-        """:meth:`step` for the runtime's pipeline (every vehicle in the world; p, v (N, 2)
-        and uo_p (M, 2) float64, C-contiguous; v_ref (N, 2)): on a step where nothing
-        changes — the same topology, faults, sensed objects and policy state, no event, no
-        certificate due — one compiled call (``kernels.steady_step``) and a
-        :class:`SteadyStep`; otherwise the :class:`Level2Output` of :meth:`step`. Both give
-        the control stage the same inputs (tests/level2/test_steady.py)."""
-        return self._step(float(t), np.ascontiguousarray(p), np.ascontiguousarray(v),
-                          self._all_in, uo_present, np.ascontiguousarray(uo_p), v_ref, True)
+        vr = None
+        if v_ref is not None:
+            vr = np.asarray(v_ref, float)
+            if vr.shape != (n, 2):
+                vr = np.broadcast_to(vr, (n, 2))
+            vr = np.ascontiguousarray(vr)
+        return self._step(float(t), p, v, inworld, upres, uo_p, vr)
 
     def _step(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
-              upres: np.ndarray, uo_p: np.ndarray, v_ref: np.ndarray | None,
-              steady: bool) -> Any:
-        n = self.n
+              upres: np.ndarray, uo_p: np.ndarray, v_ref: np.ndarray | None) -> Level2Output:
+        """The one path: topology, then ``step.level2_step``; Python finishes what is rare."""
         events: list[dict] = []
         st, members, controlled, coupling = self._topology(t, p, inworld, events)
         override, reset = self._uncontrolled(v, st, controlled)
-        objects = out = None
-        if steady and not events and reset is self.no_reset:
-            objects = self._steady(t, p, v, v_ref, upres, uo_p, members, controlled,
-                                   coupling, st, override)
-            if type(objects) is SteadyStep:
-                return objects
-            if type(objects) is tuple:
-                objects, out = objects        # the policy's output of this step
-        if objects is None:
-            objects = self._sense(t, p, v, inworld, upres, uo_p, members, controlled, st)
-        vr = None
-        if v_ref is not None:
-            vr = np.array(v_ref, float)
-            if vr.shape != (n, 2):
-                vr = np.array(np.broadcast_to(vr, (n, 2)))
-        fleet = FleetView(t, p, v, vr, controlled, members, self._row.get(self.topology.rv, 0),
-                          self._topo_W)
-        if out is None:
+        lay = self._sense_rows(inworld, upres, members, controlled, st)
+        run = self._run
+        ptr, idx, _ = coupling.csr
+        run.layout(lay, self._obj, len(idx))
+        do_sense = self._sense_python(t, p, v, uo_p, lay, run.buf)
+        vr = _NO_ROWS if v_ref is None else v_ref
+        cert = (_NO_KEY if self._cert_key is None else self._cert_key, self._cert_pairs,
+                self._cert_fac, t - self._cert_t >= CERT_MIN_INTERVAL_S)
+        track = self.tracker.keys_for(self._ids_list, self._oids_list)
+        forced = track is None
+        if forced:
+            track = (_NO_KEY, _NO_KEY)
+        mo = len(lay[2])
+        draws = (self.rng.normal(0.0, self.noise, (mo, 2)) if do_sense and self.noise > 0
+                 and mo else _NO_ROWS)
+        while True:
+            self._k_step(t, p, v, vr, uo_p, draws, controlled, self._topo_W, ptr, idx,
+                         run.veh, run.cfg, run.obj, self._sense_state, run.E,
+                         run.mem, cert, track, run.buf, run.status, do_sense)
+            (_, _, _, nrx, nterms, nnew, need, search, certify, tracked, evade,
+             fresh) = run.status.item()
+            if not need:
+                break
+            run.grow(need)
+            do_sense = False
+        external = self.mode_external
+        rv_index = self._row[self.topology.rv] if self.topology.rv in self._row else 0
+        roles = self._roles(members)
+        buf = run.buf
+        if not (certify or tracked or evade or nnew or external or forced):
+            # the step is complete: the cached certificate applies, no reaction event
+            if fresh:
+                self._cert_key = _NO_KEY
+                self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
+            self._after(t, v)
+            return Level2Output(coupling, rv_index, controlled, override,
+                                buf[4][:nterms].copy(), buf[5][:nterms].copy(), buf[6].copy(),
+                                events, roles, reset, members, buf[3][:nrx].copy())
+        return self._finish(t, p, v, v_ref, lay, coupling, controlled, members, override,
+                            reset, events, rv_index, roles, certify or tracked or forced,
+                            search, evade, nrx, nnew, fresh)
+
+    def _finish(self, t, p, v, v_ref, lay, coupling, controlled, members, override, reset,
+                events, rv_index, roles, pending, search, evade, nrx, nnew,
+                fresh) -> Level2Output:
+        """A step with something rare: the certificate, the reaction events, the map's
+        blocked side-steps, the evasion, or an external policy."""
+        buf = self._run.buf
+        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
+        objects = SensedObjects(oids, buf[0].copy(), buf[1].copy() if self.policy.uses_velocities
+                                else None, orad, isveh, ov, coupled)
+        fleet = FleetView(t, p, v, v_ref, controlled, members,
+                          self._row.get(self.topology.rv, 0), self._topo_W)
+        if self.mode_external:
             out = self.policy.react(fleet, objects)
-        self._last = (fleet, objects)
+            self._last = (fleet, objects)
+            pending = True
+        else:
+            rx = buf[3][:nrx]
+            r0 = _reactions_of(rx.copy())
+            cpl = buf[2].astype(np.intp)
+            accel = np.ascontiguousarray(rx["accel"])
+            finish = getattr(self.policy, "finish", None)
+            out = (finish(fleet, objects, r0, cpl, accel, search, evade, buf[7][:nnew].copy())
+                   if finish is not None else PolicyOutput(r0, coupled=cpl, accel=accel))
+            if fresh and not pending:
+                self._cert_key = _NO_KEY
+                self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
         coupled = objects.coupled if out.coupled is None else np.asarray(out.coupled, np.intp)
-        oids = objects.ids
-        # the augmented-topology certificate and its fallback: reactions to controlled
-        # members that couple to them are internal edges; everything else is an exogenous
-        # node (UOs, uncontrolled vehicles, reactions anchored at i's own gap point)
         r0 = out.reactions
-        r = self._stabilise(t, r0, coupling, coupled, oids, events)
-        accel = _rows_of(r0, r, out.accel)
-        events.extend(self.tracker.update(t, r, self.ids, self._oids_list))
-        if len(r) and not r.added.all():
-            rp = r.replaced_pairs(coupled)
-            if len(rp):
-                W = np.array(coupling.W)
-                W[rp[:, 0], rp[:, 1]] = 0.0
-                coupling = Coupling(coupling.ids, W, coupling.w_ref, coupling.rv)
+        if pending:
+            r = self._stabilise(t, r0, coupling, coupled, objects.ids, events)
+            accel = _rows_of(r0, r, out.accel)
+            events.extend(self.tracker.update(t, r, self.ids, self._oids_list))
+        else:
+            r = r0
+            accel = (np.zeros((len(r), 2)) if out.accel is None
+                     else np.asarray(out.accel, float))
         events.extend(out.events)
         if out.reset is not None:
             reset = reset | out.reset
-        rv_index = self._row[self.topology.rv] if self.topology.rv in self._row else 0
-        roles = self._roles(members)
-        return Level2Output(coupling, rv_index, controlled, override, r.i, r.target,
-                            r.target_v, r.disp, r.w,
-                            events, roles, reset, members, r, accel, out.override)
+        ex_i, ex_f, skip = _terms(r, accel, coupled, coupling)
+        return Level2Output(coupling, rv_index, controlled, override, ex_i, ex_f, skip, events,
+                            roles, reset, members, r, out.override)
+
+    def _after(self, t: float, v: np.ndarray) -> None:
+        """A complete step's policy bookkeeping (the evasion's last velocities)."""
+        self._last = None
+        after = self._policy_after
+        if after is not None:
+            after(t, v)
 
     def filter(self, u: np.ndarray) -> np.ndarray | None:
         """The policy's filter on this step's commands u (N, 2) [m/s^2] (after
@@ -532,6 +628,27 @@ class Level2Stage:
         if self._last is None:
             return None
         return self.policy.filter(*self._last, u)
+
+    def _sense_python(self, t: float, p: np.ndarray, v: np.ndarray, uo_p: np.ndarray,
+                      lay: tuple, buf: tuple) -> bool:
+        """The filter state for ``level2_step``'s sensing; False when the sensed objects
+        changed and Python senses them into ``buf`` (the filter re-indexes its objects)."""
+        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
+        uses_v = self.policy.uses_velocities
+        est = (_NO_FILTER if not uses_v or not len(sensed)
+               else self.estimator.state_for(self._sensed_ids))
+        if est is not None:
+            self._sense_state = (self._vrow64, self._urow64, self._sensed64, *est)
+            return True
+        p_obj = np.concatenate([p[vrow], uo_p[urow]]) if len(urow) else p[vrow]
+        if self.noise > 0 and len(p_obj):
+            p_obj = p_obj + self.rng.normal(0.0, self.noise, p_obj.shape)
+        v_est = np.zeros_like(p_obj)
+        v_est[comms] = v[ov[comms]]
+        _, v_est[sensed] = self.estimator.update(t, self._sensed_ids, p_obj[sensed])
+        buf[0][:], buf[1][:] = p_obj, v_est
+        self._sense_state = (self._vrow64, self._urow64, self._sensed64, *_NO_FILTER)
+        return False
 
     def _topology(self, t: float, p: np.ndarray, inworld: np.ndarray, events: list[dict]):
         """Faults -> topology changes (active discard, positive accept, link_down, comm
@@ -611,38 +728,6 @@ class Level2Stage:
         self._prev_controlled_src = controlled if not controlled.flags.writeable else None
         return override, reset
 
-    def _sense(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
-               upres: np.ndarray, uo_p: np.ndarray, members: np.ndarray,
-               controlled: np.ndarray, st: FaultStatus) -> SensedObjects:
-        """Every body in the world, positions only (+ noise); velocities broadcast by the
-        members and estimated for everything else, when the policy uses them."""
-        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = self._sense_rows(
-            inworld, upres, members, controlled, st)
-        uses_v = self.policy.uses_velocities
-        est = self.estimator.state_for(self._sensed_ids) if uses_v else None
-        if est is not None or not uses_v:
-            # the same objects as the last step: one compiled call
-            mo = len(vrow) + len(urow)
-            draws = (self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 and mo
-                     else _NO_ROWS)
-            x, xv, tl, cnt = est if est is not None else _NO_FILTER
-            p_obj, ve = self._k.sense_step(p, uo_p, self._vrow64, self._urow64, draws, v, self._ov64,
-                                   comms, self._sensed64, x, xv, tl, cnt, t,
-                                   self.estimator.alpha, self.estimator.beta,
-                                   uses_v and est is not None)
-            return SensedObjects(oids, p_obj, ve if len(ve) else None, orad, isveh, ov,
-                                 coupled)
-        p_obj = np.concatenate([p[vrow], uo_p[urow]]) if len(urow) else p[vrow]
-        if self.noise > 0 and len(p_obj):
-            p_obj = p_obj + self.rng.normal(0.0, self.noise, p_obj.shape)
-        v_est = None
-        if self.policy.uses_velocities and len(p_obj):
-            v_est = np.zeros_like(p_obj)
-            v_est[comms] = v[ov[comms]]
-            if len(sensed):
-                _, v_est[sensed] = self.estimator.update(t, self._sensed_ids, p_obj[sensed])
-        return SensedObjects(oids, p_obj, v_est, orad, isveh, ov, coupled)
-
     def _sense_rows(self, inworld, upres, members, controlled, st) -> tuple:
         """The sensing layout (``_layout``) of this composition of the world, cached (the
         same arrays as the last call, the UOs present compared by value)."""
@@ -660,73 +745,6 @@ class Level2Stage:
             self._sense_key, self._sense_layout = key, self._layout(inworld, upres, members,
                                                                     controlled, st)
         return self._sense_layout
-
-    def _steady(self, t, p, v, v_ref, upres, uo_p, members, controlled, coupling, st,
-                override):
-        """The steady step (see :meth:`step_steady`): a SteadyStep; (SensedObjects,
-        PolicyOutput) of this step when the kernel leaves the certificate and the events to
-        Python; the SensedObjects alone when it leaves the policy too; None when the step
-        cannot be steady (nothing done)."""
-        pol = self._policy_steady() if self._policy_steady is not None else None
-        if pol is None:
-            return None
-        lay = self._sense_rows(self._all_in, upres, members, controlled, st)
-        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
-        mo = len(oids)
-        est = self.estimator.state_for(self._sensed_ids) if len(sensed) else _NO_FILTER
-        track = self.tracker.keys_for(self._ids_list, self._oids_list)
-        if est is None or not mo or track is None:
-            return None
-        held, evading, sq_held = pol
-        draws = self.rng.normal(0.0, self.noise, (mo, 2)) if self.noise > 0 else _NO_ROWS
-        prev = self._cert_key
-        due = prev is None or t - self._cert_t >= CERT_MIN_INTERVAL_S
-        fixed = self._steady_fixed
-        if fixed[0] is not lay or fixed[1] is not coupling or fixed[2] is not est[0]:
-            fixed = self._steady_fixed = (lay, coupling, est[0],
-                                          self._steady_arguments(lay, coupling, est))
-        out = fixed[3][-1]
-        status, nk, k_pre, nkeys, nh, nb = self._k.steady_step(
-            p, v, v_ref, uo_p, draws, t, controlled, held, evading, sq_held,
-            (_NO_KEY if prev is None else prev, prev is not None, due, self._cert_pairs,
-             self._cert_fac, _ID_SPAN, WEIGHT_BINS_PER_OCTAVE), track,
-            fixed[3])
-        objects = (SensedObjects(oids, out[0].copy(), out[1].copy(), orad, isveh, ov, coupled)
-                   if status else None)
-        if status == 3 or status == 4:
-            # the policy's step is done: the certificate and the events are Python's
-            self.policy.steady_done(t, v, out[5][:nkeys].copy(), nh, out[6], out[7],
-                                    out[11][:nb])
-            f, q = out[8][:nk], out[9][:nk]
-            r0 = Reactions(q[:, 0].copy(), q[:, 1].copy(), f[:, 0:2].copy(), f[:, 2:4].copy(),
-                           f[:, 6].copy(), q[:, 2] != 0, f[:, 4:6].copy(), f[:, 7].copy(),
-                           q[:, 3] != 0, f[:, 8].copy(), f[:, 9].copy())
-            return objects, PolicyOutput(r0, coupled=out[10].astype(np.intp),
-                                         accel=f[:, 10:12].copy())
-        if status:
-            return objects
-        self.policy.steady_done(t, v, out[5][:nkeys], nh, out[6], out[7], out[11][:nb])
-        if not k_pre:
-            self._cert_key = _NO_KEY
-            self._cert_pairs, self._cert_fac = _NO_KEY, _NO_FAC
-        self._last = None
-        return SteadyStep(coupling, controlled, override, out[2][:nk], out[3][:nk], out[4])
-
-    def _steady_arguments(self, lay: tuple, coupling: Coupling, est: tuple) -> tuple:
-        """``kernels.steady_step``'s ``fixed`` argument for this layout of the sensed
-        objects, coupling and filter state, with new output buffers."""
-        vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed = lay
-        n, mo = self.n, len(oids)
-        cap = min(n * mo, STEADY_MAX_REACTIONS)
-        ptr, idx, _ = coupling.csr
-        out = (np.zeros((mo, 2)), np.zeros((mo, 2)), np.zeros(cap, np.int64), np.zeros((cap, 9)),
-               np.zeros(len(idx), bool), np.zeros(cap, np.int64), np.zeros(n, np.int64),
-               np.zeros((n, 2)), np.zeros((cap, 12)), np.zeros((cap, 4), np.int64),
-               np.zeros(mo, np.int64), np.zeros(cap, np.int64))
-        sense = (self._vrow64, self._urow64, self._ov64, comms, self._sensed64, *est,
-                 self.estimator.alpha, self.estimator.beta)
-        objects = (self._oids64, orad, np.ascontiguousarray(coupled, np.int64))
-        return (sense, objects, self._topo_W, *self.policy.steady_constants(n), ptr, idx, out)
 
     def _layout(self, inworld, upres, members, controlled, st):
         """The sensed objects' rows, ids and kinds for one composition of the world (cached
@@ -746,8 +764,39 @@ class Level2Stage:
         self._oids_list = oids.tolist()
         self._vrow64, self._urow64 = vrow.astype(np.int64), urow.astype(np.int64)
         self._ov64, self._sensed64 = ov.astype(np.int64), sensed.astype(np.int64)
-        self._oids64 = np.ascontiguousarray(oids, np.int64)
+        self._obj = self._run.objects(oids, ov, orad, coupled, comms)
         return vrow, urow, oids, isveh, ov, orad, coupled, comms, sensed
+
+
+def _reactions_of(rows: np.ndarray) -> Reactions:
+    """Reactions from ``step.REACTION`` rows (contiguous copies of the columns)."""
+    if not len(rows):
+        return Reactions.empty(2)
+    col = np.ascontiguousarray
+    return Reactions(col(rows["i"], np.intp), col(rows["j"], np.intp), col(rows["target"]),
+                     col(rows["disp"]), col(rows["w"]), col(rows["added"]),
+                     col(rows["target_v"]), col(rows["dist"]), col(rows["inside"]),
+                     col(rows["t_ca"]), col(rows["miss"]))
+
+
+def _terms(r: Reactions, accel: np.ndarray, coupled: np.ndarray,
+           coupling: Coupling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The control stage's (ex_i, ex_f, skip) of the applied reactions ``r``
+    (``Level2Output``)."""
+    ptr, idx, _ = coupling.csr
+    skip = np.zeros(len(idx), bool)
+    k = len(r)
+    if not k:
+        return _NO_KEY, _NO_EXTRA, skip
+    ex_f = np.empty((k, 9))
+    ex_f[:, 0:2], ex_f[:, 2:4], ex_f[:, 4:6] = r.target, r.target_v, r.disp
+    ex_f[:, 6] = r.w
+    ex_f[:, 7:9] = accel if len(accel) else 0.0
+    if not r.added.all():
+        for a, b in r.replaced_pairs(coupled).tolist():
+            e = ptr[a] + np.flatnonzero(idx[ptr[a]:ptr[a + 1]] == b)
+            skip[e] = True
+    return np.ascontiguousarray(r.i, np.int64), ex_f, skip
 
 
 def _rows_of(before, after, accel: np.ndarray | None) -> np.ndarray:

@@ -124,10 +124,9 @@ def test_output_command_applies_override_and_evasion_rows() -> None:
     ev[1] = [0.0, 3.0]
     ov = np.full((n, 2), np.nan)
     ov[2] = [-1.0, 0.0]
-    o = Level2Output(cp, 0, np.array([True, True, False]), ov, np.zeros(0, int),
-                     np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), [],
-                     ("rv", "nrv", "nrv"), np.zeros(n, bool), np.ones(n, bool),
-                     evade_accel=ev)
+    o = Level2Output(cp, 0, np.array([True, True, False]), ov, np.zeros(0, np.int64),
+                     np.zeros((0, 9)), np.zeros(0, bool), [], ("rv", "nrv", "nrv"),
+                     np.zeros(n, bool), np.ones(n, bool), np.zeros(0), evade_accel=ev)
     over = o.overrides()
     u = np.where(np.isnan(over[:, :1]), 0.5, over)        # what the control stage applies
     np.testing.assert_array_equal(u, [[0.5, 0.5], [0.0, 3.0], [-1.0, 0.0]])

@@ -25,6 +25,7 @@ from executor.level2.obstacles import (
     path_deficits,
 )
 from formats.maps import Box, Circle, Map, Polygon
+from tests.level2 import records
 from tests.level2.reference_kernels import clearance, obstacle_clearance
 
 DANGER, RADIUS, UO_R, AMAX, VMAX, DT = 0.8, 0.3, 0.5, 3.0, 4.0, 1 / 60
@@ -148,7 +149,7 @@ def test_compiled_geometry_matches_the_reference(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_sidesteps_clear_matches_the_reference(seed: int) -> None:
-    """kernels.sidesteps_clear (both Level 2 paths) against the reference: which reactions
+    """kernels.sidesteps_clear against the reference: which reactions
     the map concerns (predictive, vehicle with elements near, a step asked), the steps it
     changes and the ones it blocks (rows exactly, desired points within RTOL / ATOL)."""
     from executor.level2 import kernels
@@ -172,14 +173,12 @@ def test_sidesteps_clear_matches_the_reference(seed: int) -> None:
     tf = rng.uniform(0.0, 5.0, K)
     danger, gap_all, amax = np.full(n, DANGER), np.full(n, GAP), np.full(n, AMAX)
     H = 3.0
-    # the prelude's constants as the policy packs them (only the map's are read)
-    prelude_c = (True, 0.5, 2, np.array(f.bounds), f.E, danger, gap_all, amax, SIDESTEP_MARGIN_M,
-                 2.0, np.full(n, 1.5), 1.0, np.full(n, 30.0), H, 1.25, 1e-6, True, 0.2, 0.5,
-                 1.0, 0.1, 0.1, 0.05, 64)
-    ff_c = (amax, 0.5, 0.4, 1.0, True)
-    got, changed, blk = kernels.sidesteps_clear(
-        p, v, v_ref, i, j, target, disp, tf, cpl, starts, elem, prelude_c, ff_c,
-        SIDESTEP_RAY_STEP_M, ob.SIDESTEP_LENGTH_COST)
+    veh = records.vehicles(np.full(n, 1.5), np.full(n, 30.0), danger, amax, gap_all)
+    c = records.config(sidestep_margin=SIDESTEP_MARGIN_M, horizon_s=H, moving_speed=0.2,
+                       stopped_deviation=0.5, accel_frac=0.5, t_frac=0.4, t_min=1.0,
+                       ray_step=SIDESTEP_RAY_STEP_M, length_cost=ob.SIDESTEP_LENGTH_COST)
+    got, changed, blk = kernels.sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl,
+                                                starts, elem, f.E, veh, c)
     vm = kernels.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
     w_disp, w_changed, w_rows = ref.sidesteps_clear(
         p, vm, i, j, target, disp, tf, cpl, starts, elem, f.E, danger, gap_all,

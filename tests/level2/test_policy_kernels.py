@@ -13,6 +13,7 @@ import numpy as np
 import tests.level2.reference_kernels as ref
 import tests.level2.reference_reactions as avref
 from executor.level2 import kernels, obstacle_kernels
+from tests.level2 import records
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -63,10 +64,15 @@ def test_policy_prelude_matches_the_reference() -> None:
         # moving, stopped deviation, evasion H, margin, hold, map trigger
         consts = (0.2, 0.5, 1.0, 0.1, 0.1, 0.05)
         was = rng.random(n) < 0.2
+        veh = records.vehicles(alert, cap, danger, amax, gap)
+        c = records.config(paper_rule=paper, dodging_mps=0.5, map_kind=map_kind, bounds=bounds,
+                           sidestep_margin=0.3, squeeze_speed=2.0, coop_radius=1.0,
+                           horizon_s=3.0, hold_factor=1.25, quiet_eps=1e-6, evasion=evasion,
+                           moving_speed=consts[0], stopped_deviation=consts[1],
+                           evade_horizon=consts[2], evade_margin=consts[3],
+                           evade_hold=consts[4], evade_map_trigger=consts[5])
         coop, cpl, search, quiet, threat, near = kernels.policy_prelude(
-            p, v, v_ref, po, ov, vo, orad, coupled, ctrl, check, was, paper, 0.5, map_kind,
-            bounds, E, danger, gap, amax, 0.3, 2.0, alert, 1.0, cap, 3.0, 1.25, 1e-6, evasion,
-            *consts, kernels.BRUTE_MAX_PAIRS)
+            p, v, v_ref, po, vo, ov, orad, coupled, ctrl, check, was, veh, c, E)
         wc, wcpl = avref.cooperative(coupled, ov, v, v_ref if len(v_ref) else None, paper, 0.5)
         assert np.array_equal(coop, wc) and np.array_equal(cpl, wcpl), trial
         reach = ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1)

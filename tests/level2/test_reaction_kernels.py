@@ -13,6 +13,7 @@ import tests.level2.reference_reactions as ref
 from executor.level2 import kernels
 from executor.level2.estimation import AlphaBetaEstimator
 from executor.level2.reactions import _FIELDS, PredictiveParams, fleet_reactions
+from tests.level2 import records
 
 
 def _scene(rng: np.random.Generator, n: int, n_uo: int, spread: float):
@@ -356,10 +357,12 @@ def test_policy_reactions_match_the_reference() -> None:
         W = np.where(rng.random((n, n)) < 0.3, 1.0, 0.0)
         np.fill_diagonal(W, 0.0)
         held = np.sort(rng.integers(0, n, 6) * PAIR_ID_SPAN + rng.choice(oid, 6))
+        c = records.config(coop_radius=1.5, coop_weight=4.0, horizon_s=3.0, hold_factor=1.25,
+                           trigger_factor=1.15, full_depth=hold.full_depth, w_min=hold.w_min,
+                           w_span=hold.w_max - hold.w_min, retreat=0.0, dodge_mps=2.0,
+                           moving_speed=0.2, stopped_deviation=0.5)
         got = kernels.policy_reactions(pv, v, v_ref, po, vo, ov, oid, coop, coupled, act, W,
-                                       held, ra, cap, PAIR_ID_SPAN, kernels.BRUTE_MAX_PAIRS,
-                                       1.5, 4.0, 3.0, 1.25, 1.15, hold.full_depth, hold.w_min,
-                                       hold.w_max - hold.w_min, 0.0, 2.0, 0.2, 0.5)
+                                       held, records.vehicles(ra, cap), c)
         vv = ref.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
         want, keys, squeeze = ref.policy_reactions(pv, v, vv, v_ref, po, vo, ov, oid, coop,
                                                    coupled, ra, cap, act, W, held, PAIR_ID_SPAN,
