@@ -53,7 +53,8 @@ def time_level2(n_objects: int, steps: int, mode: str, dt: float, rng: np.random
     from executor.control.coupling import Coupling
     from executor.control.linear import PAPER_GAINS
     from executor.control.stability import certify
-    from executor.level2.stage import CERT_MIN_INTERVAL_S, WEIGHT_BINS_PER_OCTAVE, spanning_tree
+    from executor.level2.certificate import CERT_MIN_INTERVAL_S, WEIGHT_BINS_PER_OCTAVE
+    from executor.level2.membership import spanning_tree
 
     pv, uo, uv = scene(n_objects, rng)
     n = pv.shape[0]
@@ -234,8 +235,8 @@ def time_pair_search(n_objects: int, reps: int, rng: np.random.Generator
 
 
 def time_certificate(stem: str, mode: str, t_end: float) -> dict:
-    """The whole Level 2 stage step (``Level2Stage._step``: the runtime's ``step_steady``,
-    one compiled call on most steps, or the general ``step``) and its certificate calls
+    """The whole Level 2 stage step (``Level2Stage._step``: one compiled call, and Python
+    for the rare parts) and its certificate calls
     over a Level 2 run of a scenario.
 
     Runs the production runtime on the numpy double-integrator simulator

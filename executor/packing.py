@@ -15,7 +15,13 @@ from numba import njit
 def preload(fn, *args) -> None:
     """Load ``fn``'s compiled code for arguments typed like ``args`` (from the cache, or
     compile it) without running it, so that its first real call costs what the others do.
-    A wrapped kernel (no ``compile``, e.g. a bench's timer) is left alone."""
+    A wrapped kernel (no ``compile``, e.g. a bench's timer) is left alone.
+
+    Parameters
+    ----------
+    fn : numba dispatcher (or any callable; one without ``compile`` is left alone).
+    *args : example arguments, whose numba types select the signature to load.
+    """
     compile_ = getattr(fn, "compile", None)
     if compile_ is not None:
         from numba import typeof
@@ -34,6 +40,10 @@ def pack(arrays) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     dtype, so that a kernel takes 4 arguments instead of one per array (each array argument
     costs the dispatcher ~0.08 us per call).
 
+    Parameters
+    ----------
+    arrays : iterable of float64 / int64 / bool arrays (or array-likes) with 1-3 dimensions.
+
     Returns
     -------
     (fb, ib, bb, lay) : the float64, int64 and bool buffers (1-d) and ``lay`` (len(arrays),
@@ -41,6 +51,10 @@ def pack(arrays) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     views : the copies, in input order, as C-contiguous views of the buffers with the input
         shapes (the owners use these from now on, so the kernel's in-place updates are
         theirs).
+
+    Raises
+    ------
+    ValueError : an array is not float64 / int64 / bool, or not 1-3 dimensional.
     """
     arrays = [np.asarray(a) for a in arrays]
     sizes = [0, 0, 0]
@@ -67,7 +81,17 @@ def pack(arrays) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 
 def check_replacement(old, new) -> None:
     """Raise ValueError unless the arrays ``new`` can replace ``old`` in an owner's kernel
-    state: same count and, array by array, same shape, dtype and values, C-contiguous."""
+    state: same count and, array by array, same shape, dtype and values, C-contiguous.
+
+    Parameters
+    ----------
+    old : iterable of arrays, the owner's current kernel state.
+    new : iterable of arrays, the replacements (same order).
+
+    Raises
+    ------
+    ValueError : the counts differ, or an array of ``new`` does not match its ``old`` one.
+    """
     old, new = tuple(old), tuple(new)
     if len(new) != len(old):
         raise ValueError(f"need {len(old)} arrays, got {len(new)}")

@@ -70,14 +70,38 @@ class Stage(Protocol):
     """One stage of the control step."""
 
     def step(self, s: FleetState) -> None:
-        """Read and update ``s`` for control step ``s.k`` at time ``s.t``."""
+        """Read and update ``s`` for control step ``s.k`` at time ``s.t``.
+
+        Parameters
+        ----------
+        s : FleetState, the arrays of this control step (``s.k``, ``s.t`` set by
+            :func:`run_steps`).
+
+        Returns
+        -------
+        None; the stage writes its results into ``s``.
+        """
         ...
 
 
 def run_steps(stages: list, s: FleetState, times: list[float],
               stop: Callable[[], bool]) -> int:
     """Run the control steps ``times`` through ``stages`` until a stage sets ``s.done`` or
-    ``stop()`` is true; returns the number of steps started."""
+    ``stop()`` is true; returns the number of steps started.
+
+    Parameters
+    ----------
+    stages : list of Stage, called in this order at every control step.
+    s : FleetState, the state the stages share; ``s.k`` and ``s.t`` are set before each step.
+    times : list of float [s], the simulation time of each control step (step k at
+        ``times[k]``).
+    stop : callable with no arguments, asked before each step; True ends the run.
+
+    Returns
+    -------
+    int, the number of control steps started (the last one may have ended part-way through
+    the stages, where a stage set ``s.done``).
+    """
     steps = 0
     for k, t in enumerate(times):
         if stop():
@@ -105,6 +129,17 @@ class UOStage:
         self.set_states, self.present, self.states, self.rows = sim.set_states, present, states, rows
 
     def step(self, s: FleetState) -> None:
+        """Place the UOs in the simulator at their state of control step ``s.k``.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.n``.
+
+        Returns
+        -------
+        None; writes ``s.uo_present`` (M,) bool, ``s.uo_p`` (M, 2) [m] and ``s.uo_v``
+        (M, 2) [m/s] (views into the precomputed states), and ``s.present[n:]``.
+        """
         st = self.states[s.k]
         self.set_states(self.rows, st[:, 0:2], st[:, 2:4])
         pres = self.present[s.k]
@@ -125,6 +160,20 @@ class SenseStage:
         self.rng = rng
 
     def step(self, s: FleetState) -> None:
+        """Read the vehicles' true states and their sensed ones.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.uo_p`` (M, 2) [m], ``s.uo_v`` (M, 2) [m/s] when there
+            are UOs.
+
+        Returns
+        -------
+        None; writes ``s.A`` ((N + M, 6) [x, y, z, vx, vy, vz] [m], [m/s]: the vehicles'
+        rows from the simulator, the UOs' from ``s.uo_p``, ``s.uo_v``) and ``s.As`` (the
+        vehicles' rows of ``s.A`` with N(0, noise) [m] added to x, y; ``s.A`` itself when
+        the noise is 0).
+        """
         n = self.n
         if self.m:
             A = self.A
@@ -157,6 +206,17 @@ class ScheduleStage:
         self.reach_from: float | None = None
 
     def step(self, s: FleetState) -> None:
+        """A formation_switch event when the plan's schedule segment at step ``s.k`` differs
+        from the last step's.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.t`` [s].
+
+        Returns
+        -------
+        None; ``s`` is not written (the switch sets ``reach_from`` [m] of the new segment).
+        """
         g = self.seg[s.k]
         if g != self.prev:
             self.rec.event(s.t, "formation_switch", **{"from": self.names[self.prev],
@@ -187,9 +247,24 @@ class AvoidanceStage:
         self._nominal: Any = None
 
     def step(self, s: FleetState) -> None:
+        """One Level 2 step (``Level2Stage.advance``): events, controller resets and the
+        control stage's inputs.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.t`` [s], ``s.k``, the vehicles' rows of ``s.A``
+            (positions [m], velocities [m/s]), ``s.uo_present``, ``s.uo_p`` [m].
+
+        Returns
+        -------
+        None; writes ``s.rv``, ``s.roles``, ``s.members``, ``s.coupling`` (when the coupling
+        changes), ``s.skip``, ``s.rvs``, ``s.ex_i``, ``s.ex_f``, ``s.mix``, and ``s.active``
+        and ``s.override`` [m/s^2] in place (skipped while the step stays nominal).
+        """
         n, k = s.n, s.k
-        o = self.l2._step(s.t, s.A[:n, 0:2], s.A[:n, 3:5], self.l2._all_in, s.uo_present,
-                          s.uo_p, self.v_ref[k])
+        o = self.l2.advance(s.t, np.ascontiguousarray(s.A[:n, 0:2]),
+                            np.ascontiguousarray(s.A[:n, 3:5]), self.l2.all_in, s.uo_present,
+                            np.ascontiguousarray(s.uo_p), self.v_ref[k])
         if o.events:
             self.rec.write_events(s.t, o.events)
         if o.reset_controller is not self._no_reset and o.reset_controller.any():
@@ -231,6 +306,19 @@ class ControlStage:
         self.saturated_steps = 0
 
     def step(self, s: FleetState) -> None:
+        """The commands of every vehicle (one compiled call); danger_violation events.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.t`` [s], ``s.A``, ``s.As``, ``s.coupling``,
+            ``s.skip``, ``s.ex_i``, ``s.ex_f``, ``s.rvs``, ``s.mix`` (and ``s.active``,
+            ``s.override``, ``s.present`` through the packed buffers).
+
+        Returns
+        -------
+        None; writes ``s.u``, (N, 2) float array [m/s^2], the commands (into the stage's
+        buffer when it has one).
+        """
         u = np.empty((s.n, 2)) if self.u_buf is None else self.u_buf
         ptr, idx, wt, w_ref = s.coupling
         nsat, nep = self.kernel(s.k, s.t, s.A, s.As, self.fb, self.ib, self.bb, self.lay,
@@ -251,6 +339,17 @@ class FilterStage:
         self.filter = level2.filter
 
     def step(self, s: FleetState) -> None:
+        """The avoidance policy's filter on the controller's commands.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.u`` (N, 2) [m/s^2].
+
+        Returns
+        -------
+        None; writes ``s.u`` (a C-contiguous float array [m/s^2]) when the filter changes
+        the commands.
+        """
         u = self.filter(s.u)
         if u is not None:
             s.u = np.ascontiguousarray(u, float)
@@ -302,6 +401,18 @@ class RecordStage:
         return self._uokey
 
     def step(self, s: FleetState) -> None:
+        """Log one step (every ``log_every``-th control step; nothing on the others).
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.t`` [s], ``s.A``, ``s.rv``, ``s.rvs``,
+            ``s.members``, ``s.uo_present``, ``s.roles``.
+
+        Returns
+        -------
+        None; writes ``s.done`` = True once the largest member formation error has stayed
+        below ``settle_tol_m`` [m] for ``settle_hold_s`` [s] after the plan's arrival time.
+        """
         if s.k % self.log_every:
             return
         p, t = self.p, s.t
@@ -352,6 +463,18 @@ class ActuateStage:
         self.uo_contacts = 0
 
     def step(self, s: FleetState) -> None:
+        """Apply ``s.u`` for one control period ``dt`` [s]; contact events at ``s.t + dt``
+        (in real time: wait until the wall clock reaches it).
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.u`` (N, 2) [m/s^2], ``s.t`` [s].
+
+        Returns
+        -------
+        None; ``s`` is not written (the simulator advances; the command log gets a copy of
+        ``s.u``).
+        """
         contacts = self.sim.step(s.u, self.substeps)      # (the UOs are kinematic)
         if self.command_log is not None:
             self.command_log.append(s.u.copy())

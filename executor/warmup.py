@@ -86,7 +86,7 @@ def stamp_path() -> Path:
     """
     from executor.level2 import kernels as k
 
-    cache: Any = k.any_pair._cache  # type: ignore[attr-defined]  # numba's per-kernel cache
+    cache: Any = k._any_pair._cache  # type: ignore[attr-defined]  # numba's per-kernel cache
     return Path(cache._cache_path) / "formca-warm.txt"
 
 

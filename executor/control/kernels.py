@@ -35,7 +35,30 @@ def controller_step(e, ed, v, aff, active, X, r, rd, sat, M, bu, lim, par, u) ->
     acceleration and of the next velocity, anti-windup. e, ed, v, aff : (N, dim) [m], [m/s],
     [m/s], [m/s^2]; active : (N,) bool (inactive rows get u = 0 and keep their states).
     Writes the applied acceleration into u (N, dim) and updates X, r, rd, sat in place.
-    Returns the number of saturated rows."""
+    Returns the number of saturated rows.
+
+    Parameters
+    ----------
+    e, ed : (N, dim) float arrays [m], [m/s], formation error and its rate.
+    v : (N, dim) float array [m/s], vehicle velocities.
+    aff : (N, dim) float array [m/s^2], feed-forward acceleration, added before the limits.
+    active : (N,) bool array, the rows to control.
+    X : (N, dim, nc) float array, controller states, updated in place.
+    r, rd : (N, dim) float arrays [m], [m/s], governor offset and its rate, updated in place
+        (used only with the governor, par[3] != 0).
+    sat : (N,) bool array, output: True where the limits changed the command by more than
+        lim[:, 6] (False for inactive rows).
+    M : (nc + 2, nc + 1) float array, the controller update (module docstring).
+    bu : (nc,) float array, Bd[:, 2], the input column of the anti-windup without the
+        governor.
+    lim : (N, 8) float array, per-vehicle limits (module docstring) [m], [m/s], [m/s^2].
+    par : (4,) float array, [dt [s], -wn^2, -2 wn, 1 if governor else 0].
+    u : (N, dim) float array [m/s^2], output: the applied acceleration.
+
+    Returns
+    -------
+    int, the number of rows whose ``sat`` is set by this step.
+    """
     n, dim = e.shape
     nc = X.shape[2]
     dt, w2, w2d = par[0], par[1], par[2]
@@ -162,6 +185,26 @@ def formation_error(k, As, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs,
     bool: formation terms replaced by a reaction this step; ex_i (X,) int64 reacting rows,
     ascending, and ex_f (X, 9) their terms [target x, y, target velocity x, y, displacement
     x, y, weight, acceleration x, y]: the reacting vehicle belongs at target + displacement.
+
+    Parameters
+    ----------
+    k : int, plan step (row of the plan arrays).
+    As : (>= N, 6) float array [m], [m/s], sensed states [x, y, z, vx, vy, vz].
+    slot, slot_v : (K, N, 2) float arrays [m], [m/s], the plan's slots and their velocities.
+    ref_p, ref_v : (K, 2) float arrays [m], [m/s], the plan's reference point and velocity.
+    ptr : (N + 1,) int64 array, row starts of the coupling W in CSR.
+    idx : (E,) int64 array, the vehicle of each CSR entry.
+    wt : (E,) float array, the weight of each CSR entry.
+    w_ref : (N,) float array, each vehicle's weight of the reference point (taken as 1 where
+        a vehicle has lost every formation node and w_ref is 0).
+    rvs : int, the RV's row after a handover, or -1.
+    active : (N,) bool array, active vehicles (the others: nobody's node, e = ed = 0).
+    skip : (E,) bool array, CSR entries replaced by a reaction this step.
+    ex_i : (X,) int64 array, the row of each reaction term, ascending.
+    ex_f : (X, 9) float array, the reaction terms [target [m] (2), target velocity [m/s] (2),
+        displacement [m] (2), weight, acceleration [m/s^2] (2)].
+    e : (N, 2) float array [m], output: the formation error.
+    ed : (N, 2) float array [m/s], output: its rate.
     """
     n = e.shape[0]
     srx = sry = svx = svy = 0.0
@@ -218,7 +261,23 @@ def mix_feed_forward(k, a_ff, ref_a, rv_shift, ptr, wt, w_ref, skip, ex_i, ex_f,
     """aff (N, 2): the plan's feed-forward at step k (relative to the RV row ``rv_shift``
     after a handover, -1 for none), and for a reacting vehicle, when ``mix``, the weighted
     mean of it (weight: its formation terms not replaced this step + w_ref) and its
-    reactions' accelerations (ex_f columns 6 weight, 7-8 acceleration; ex_i ascending)."""
+    reactions' accelerations (ex_f columns 6 weight, 7-8 acceleration; ex_i ascending).
+
+    Parameters
+    ----------
+    k : int, plan step (row of the plan arrays).
+    a_ff : (K, N, 2) float array [m/s^2], the plan's feed-forward of each vehicle.
+    ref_a : (K, 2) float array [m/s^2], the plan's reference acceleration.
+    rv_shift : int, the RV's row after a handover, or -1.
+    ptr : (N + 1,) int64 array, row starts of the coupling W in CSR.
+    wt : (E,) float array, the weight of each CSR entry.
+    w_ref : (N,) float array, each vehicle's weight of the reference point.
+    skip : (E,) bool array, CSR entries replaced by a reaction this step.
+    ex_i : (X,) int64 array, the row of each reaction term, ascending.
+    ex_f : (X, 9) float array, the reaction terms (``formation_error``).
+    mix : bool, mix the reactions' accelerations in (else the plan's feed-forward only).
+    aff : (N, 2) float array [m/s^2], output: the feed-forward of each vehicle.
+    """
     n = aff.shape[0]
     q = 0
     nx = ex_i.shape[0] if mix else 0

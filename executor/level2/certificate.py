@@ -133,3 +133,118 @@ def _event(t: float, ids: Sequence[Any] | None, action: str, cert: Any, r: React
     if ids is not None:
         e["vehicles"] = sorted({ids[int(a)] for a in r.i.tolist()}, key=repr)
     return e
+
+
+#: Pair keys of the certificate cache: vehicle row * PAIR_ID_SPAN + object id.
+#: The augmented-topology certificate is recomputed when the reacting pairs change or a
+#: reaction weight moves to another 1/WEIGHT_BINS_PER_OCTAVE-octave bin (cache key).
+WEIGHT_BINS_PER_OCTAVE = 2
+#: The augmented certificate is recomputed at most this often [s]; in between, new reaction
+#: pairs apply as requested. Chosen when one certificate was a dense N x N eigenproblem
+#: (~100 ms at N = 500); by strongly connected components it now costs ~1 ms at N = 800
+#: for trees with local cycles (docs/performance.md), so this limit could be lowered (not
+#: re-validated).
+CERT_MIN_INTERVAL_S = 0.25
+
+_NO_KEY = np.zeros(0, np.int64)
+_NO_FAC = np.zeros(0)
+
+
+class CertificateCache:
+    """The augmented-formation certificate of the applied reactions, cached: a certificate
+    is computed when the reacting pairs (or their weights' bins) change, at most every
+    ``CERT_MIN_INTERVAL_S``; otherwise the last decision (a factor per pair) applies.
+
+    Parameters
+    ----------
+    gains : the controller's gains (executor/control/linear.py), certified against.
+    ids : the vehicle ids in row order (for the events).
+    """
+
+    def __init__(self, gains: Any, ids: Sequence[Any]) -> None:
+        self.gains, self.ids = gains, ids
+        self.key: np.ndarray | None = None   # the key of the last decision
+        self.pairs = _NO_KEY                  # decided pairs (i * PAIR_ID_SPAN + id), sorted
+        self.factors = _NO_FAC                # their weight factors
+        self.action = "as_requested"          # the applied decision's fallback
+        self.t = -np.inf                      # when the last certificate was computed
+
+    def arguments(self, t: float) -> tuple:
+        """(key, pairs, factors, due) for the compiled step (step.level2_step ``cert``).
+
+        Parameters
+        ----------
+        t : float [s], the step's time.
+
+        Returns
+        -------
+        The last key (empty: none), the decided pairs and factors, and whether a new
+        certificate is due.
+        """
+        return (_NO_KEY if self.key is None else self.key, self.pairs, self.factors,
+                t - self.t >= CERT_MIN_INTERVAL_S)
+
+    def invalidate(self) -> None:
+        """The coupling changed: the next reactions are certified afresh."""
+        self.key = None
+
+    def clear(self) -> None:
+        """A step without reactions: nothing decided."""
+        self.key, self.pairs, self.factors = _NO_KEY, _NO_KEY, _NO_FAC
+
+    def stabilise(self, t: float, r: Reactions, coupling: Any, ov_ctrl: np.ndarray,
+                  oids: np.ndarray, events: list[dict]) -> Reactions:
+        """The reactions the augmented-formation certificate admits.
+
+        Parameters
+        ----------
+        t : float [s]. r : the step's reactions. coupling : the topology's Coupling.
+        ov_ctrl : (M,) int, the controlled member each object couples to, or -1.
+        oids : (M,) int, the object ids. events : the step's events, appended to
+            (``augmented_stability`` when the applied decision changes).
+
+        Returns
+        -------
+        Reactions, scaled or reduced by the decision (pairs the last decision did not see
+        apply as requested between certificates, and are decided at the next).
+        """
+        from executor.control.stability import certify
+        from executor.level2 import kernels as k
+        from executor.level2.reactions import PAIR_ID_SPAN
+
+        if len(r) == 0:
+            self.clear()
+            return r
+        prev = self.key
+        key, same = k._cert_key(r.i, r.j, np.ascontiguousarray(oids, np.int64), r.added,
+                               np.ascontiguousarray(r.w, float), WEIGHT_BINS_PER_OCTAVE,
+                               PAIR_ID_SPAN, _NO_KEY if prev is None else prev, prev is not None)
+        pair = key[:len(r)]                                      # sorted: r is sorted by (i, j)
+        due = t - self.t >= CERT_MIN_INTERVAL_S or prev is None
+        if not same and due:
+            self.t = t
+            out, ev = stabilise_reactions(r, certify, coupling, self.gains,
+                                          object_vehicle_index=ov_ctrl, t=t, ids=self.ids)
+            action = ev[-1]["action"] if ev else "as_requested"
+            if action != self.action:
+                # log changes of the applied decision only (not every re-certification)
+                events.extend(ev if ev else [{"t": float(t), "type": "augmented_stability",
+                                              "action": "as_requested", "stable": True,
+                                              "reactions": int(len(r))}])
+                self.action = action
+            kept = out.i.astype(np.int64) * PAIR_ID_SPAN + oids[out.j].astype(np.int64)
+            order = np.argsort(kept, kind="stable")
+            w_in = r.w[np.searchsorted(pair, kept[order])]
+            self.pairs = kept[order]
+            self.factors = out.w[order] / np.maximum(w_in, 1e-300)
+            self.key = key
+            same = True
+            if not ev:
+                return r
+        # the decided factor of each pair; pairs the last decision did not see are applied
+        # as requested between certificates (safety first), dropped right after one
+        fac, one = k._cert_factors(pair, self.pairs, self.factors, 0.0 if same else 1.0)
+        if one:
+            return r
+        keep = fac > 0
+        return replace(r, w=r.w * fac).select(keep)

@@ -87,7 +87,19 @@ def evasion_reach(v: np.ndarray, danger_radius: np.ndarray, max_accel: np.ndarra
                   ) -> np.ndarray:
     """(N,) distance [m] within which a map element can matter to the evasion: the vehicle's
     own path over the horizon (constant velocity plus any candidate's displacement), its
-    danger radius, the margin and the hold band."""
+    danger radius, the margin and the hold band.
+
+    Parameters
+    ----------
+    v : (N, 2) float array [m/s], vehicle velocities.
+    danger_radius : (N,) float array [m].
+    max_accel : (N,) float array [m/s^2].
+
+    Returns
+    -------
+    (N,) float array [m], (|v_i| + max_accel_i H / 2) H + danger_radius_i + EVADE_MARGIN_M
+    + EVADE_HOLD_M, H = EVADE_HORIZON_S.
+    """
     from executor.level2 import evasion_kernels as k
     from executor.level2.kernels import as_f64 as _f64
 
@@ -140,6 +152,11 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         play get [blocked (1: the choice keeps the objects' or the map's margin short while
         the map cuts into some candidate's), object row of the closest object or -1, map
         element of the closest approach]; the others are left as they are.
+
+    Returns
+    -------
+    (N, 2) float array [m/s^2], the evasive acceleration of each evading vehicle; NaN rows
+    for the vehicles that keep their controller.
     """
     from executor.level2 import evasion_kernels
     from executor.level2 import kernels as k
@@ -165,7 +182,7 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
     ov = np.ascontiguousarray(obj_vehicle, np.int64)
     cap = np.full(n, np.inf) if sensing_range is None else k.as_f64(sensing_range, (n,))
     consts = (float(EVADE_HORIZON_S), EVADE_MARGIN_M, EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
-    if not extra.any() and not k.evasion_any_threat(p, v, ctrl, danger, amax, p_obj, v_obj,
+    if not extra.any() and not k._evasion_any_threat(p, v, ctrl, danger, amax, p_obj, v_obj,
                                                     orad, ov, cap, was, *consts):
         return out
     _, j, vehicles, starts, d, w, bound, dmin, pidx = k.evasion_threats(

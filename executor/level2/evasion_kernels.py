@@ -23,7 +23,20 @@ from executor.level2.obstacle_kernels import elem_dist
 def evasion_reach(v: np.ndarray, danger: np.ndarray, max_accel: np.ndarray, H: float,
                   margin: float, hold: float) -> np.ndarray:
     """(N,) reach [m] of each vehicle's evasion over the horizon H: (|v_i| + max_accel_i H / 2)
-    H + danger_i + margin + hold (executor/level2/evasion.py, ``evasion_reach``)."""
+    H + danger_i + margin + hold (executor/level2/evasion.py, ``evasion_reach``).
+
+    Parameters
+    ----------
+    v : (N, 2) float array [m/s], vehicle velocities.
+    danger : (N,) float array [m], danger radii.
+    max_accel : (N,) float array [m/s^2].
+    H : float [s], the horizon.
+    margin, hold : float [m], the evasion's margin and hold band.
+
+    Returns
+    -------
+    (N,) float array [m], the reach of each vehicle.
+    """
     n = v.shape[0]
     out = np.empty(n)
     for i in range(n):
@@ -40,7 +53,25 @@ def object_reach(v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray, max_accel:
     horizon H, speeds relative to the controlled vehicles' mean velocity vbar (NaN without
     one; |v_i - v_j| <= |v_i - vbar| + |v_j - vbar|, as in the reactions' pair search); a
     candidate's own displacement is at most 0.5 max_accel H^2 (limiting the speed is a
-    projection onto a disc, which never lengthens the change of velocity)."""
+    projection onto a disc, which never lengthens the change of velocity).
+
+    Parameters
+    ----------
+    v : (N, 2) float array [m/s], vehicle velocities.
+    ctrl : (N,) bool array, controlled vehicles (they define vbar).
+    danger : (N,) float array [m], danger radii.
+    max_accel : (N,) float array [m/s^2].
+    v_obj : (M, 2) float array [m/s], object velocities.
+    obj_radius : (M,) float array [m], object body radii.
+    H : float [s], the horizon.
+    margin, hold : float [m], the evasion's margin and hold band.
+
+    Returns
+    -------
+    ra : (N,) float array [m], (|v_i - vbar| + max_accel_i H / 2) H + danger_i + margin +
+        hold.
+    rb : (M,) float array [m], |v_j - vbar| H + obj_radius_j.
+    """
     n = v.shape[0]
     s0 = 0.0
     s1 = 0.0
@@ -173,6 +204,39 @@ def choose(vehicles: np.ndarray, starts: np.ndarray, d: np.ndarray, w: np.ndarra
     min(clear, margin) - 1e-3 |A - a_now| / amax, the first best wins; with map elements
     the score also subtracts wobs (margin - min(clear_map, margin)), and blocked is set when
     the choice keeps one of the two margins short while the map cuts into some candidate's.
+
+    Parameters
+    ----------
+    vehicles : (Q,) int64 array, rows of the threatened vehicles.
+    starts : (Q + 1,) int64 array, their pair ranges.
+    d : (P, 2) float array [m], offset p_j - p_i of each pair.
+    w : (P, 2) float array [m/s], relative velocity v_j - v_i of each pair.
+    bound : (P,) float array [m], danger_i + radius_j of each pair.
+    dmin : (P,) float array [m], constant-velocity closest approach of each pair.
+    v : (N, 2) float array [m/s], vehicle velocities.
+    an : (N, 2) float array [m/s^2], the vehicles' current accelerations.
+    max_accel, max_speed : (N,) float arrays [m/s^2], [m/s].
+    was : (N,) bool array, vehicles evading at the previous step.
+    dt : float [s], control period; with dt > 0 every candidate keeps |v + a dt| <=
+        max_speed.
+    A0 : (C0, 2) float array, candidate accelerations per unit max_accel.
+    H : float [s], the horizon.
+    margin : float [m], the clearance kept beyond the bounds.
+    step : float [m], largest relative motion between two time samples.
+    nmin, nmax : int, fewest and most time samples.
+    out : (N, 2) float array [m/s^2], output: rows of the vehicles that evade (others
+        untouched).
+    p : (N, 2) float array [m], vehicle positions.
+    danger : (N,) float array [m], danger radii (the map's bound).
+    ostarts : (Q + 1,) int64 array, the map element ranges of the threatened vehicles.
+    oelem : (L,) int64 array, element rows of ``E``.
+    odmin : (L,) float array [m], constant-velocity minimum f_e of each.
+    E : (M, 6) float array, the element table (executor/level2/obstacle_kernels.py).
+    wobs : float, weight of the map margin's shortfall.
+    A0m : (C1, 2) float array, the finer candidate table per unit max_accel (map in play).
+    info : (N, 3) int64 array, output: [blocked (0 / 1), pair row of the closest object or
+        -1, element row of the closest approach] of the vehicles with map elements in play
+        (others untouched).
     """
     c0 = A0.shape[0]
     cm = A0m.shape[0]
@@ -283,7 +347,30 @@ def threat_flags(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_o
                  H: float, margin: float, band_held: float):
     """Per candidate pair (a, j) (see ``threatened``): the offset d = p_j - p_i, the
     relative velocity w = v_j - v_i, the bound danger_i + radius_j, the constant-velocity
-    closest approach dmin over [0, H], and whether the pair threatens."""
+    closest approach dmin over [0, H], and whether the pair threatens.
+
+    Parameters
+    ----------
+    a : (P,) int64 array, the vehicle row of each pair.
+    j : (P,) int64 array, the object row of each pair.
+    p, v : (N, 2) float arrays [m], [m/s], vehicle positions and velocities.
+    p_obj, v_obj : (M, 2) float arrays [m], [m/s], object positions and velocities.
+    danger : (N,) float array [m], danger radii.
+    orad : (M,) float array [m], object body radii.
+    evading : (N,) bool array, vehicles evading at the previous step.
+    H : float [s], the horizon.
+    margin : float [m], the trigger band beyond the bound.
+    band_held : float [m], the band while the vehicle evades.
+
+    Returns
+    -------
+    d : (P, 2) float array [m], p_j - p_i.
+    w : (P, 2) float array [m/s], v_j - v_i.
+    bound : (P,) float array [m], danger_i + radius_j.
+    dmin : (P,) float array [m], the closest approach over [0, H].
+    thr : (P,) bool array, (j closes in or i evades) and dmin < bound + (band_held if i
+        evades, else margin).
+    """
     P = a.shape[0]
     d = np.empty((P, 2))
     w = np.empty((P, 2))
@@ -315,7 +402,32 @@ def threatened(a: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray, p_obj
     an object, or ``extra[i]``: from the map), their pairs only (idx: their rows in a / j),
     in pair order. A pair threatens when j closes in (d.w < 0) or i evades already, and its
     constant-velocity closest approach over [0, H] comes within bound + margin (+ the hold
-    band while evading)."""
+    band while evading).
+
+    Parameters
+    ----------
+    a : (P,) int64 array, the vehicle row of each pair, ascending.
+    j : (P,) int64 array, the object row of each pair.
+    p, v : (N, 2) float arrays [m], [m/s], vehicle positions and velocities.
+    p_obj, v_obj : (M, 2) float arrays [m], [m/s], object positions and velocities.
+    danger : (N,) float array [m], danger radii.
+    orad : (M,) float array [m], object body radii.
+    evading : (N,) bool array, vehicles evading at the previous step.
+    H : float [s], the horizon.
+    margin : float [m], the trigger band beyond the bound.
+    band_held : float [m], the band while the vehicle evades.
+    extra : (N,) bool array, vehicles threatened by the map (counted for the vehicles with
+        some pair).
+
+    Returns
+    -------
+    vehicles : (Q,) int64 array, rows of the threatened vehicles, ascending.
+    starts : (Q + 1,) int64 array, vehicles[q]'s pairs are rows starts[q]:starts[q + 1] of
+        the arrays below.
+    d, w, bound, dmin : (R, 2), (R, 2), (R,), (R,) float arrays [m], [m/s], [m], [m],
+        ``threat_flags``'s values of every pair of those vehicles.
+    idx : (R,) int64 array, the rows of those pairs in a / j.
+    """
     P = a.shape[0]
     d, w, bound, dmin, thr = threat_flags(a, j, p, v, p_obj, v_obj, danger, orad, evading, H,
                                           margin, band_held)

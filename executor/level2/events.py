@@ -27,7 +27,7 @@ class ReactionTracker:
 
     The pairs are kept as sorted int64 keys i * M + j of the step's row indices; while
     the id lists stay the same, the set differences are taken on the keys (compiled:
-    kernels.reaction_key_changes) and only the pairs that changed are turned into
+    kernels._reaction_key_changes) and only the pairs that changed are turned into
     ids; when the lists change, the sets of (vehicle id, object id) are compared.
     """
 
@@ -71,7 +71,7 @@ class ReactionTracker:
                 ids_l == self._ids and oids_l == self._oids):
             from executor.level2 import kernels as avoid_kernels
 
-            packed, counts = avoid_kernels.reaction_key_changes(key, inside, added,
+            packed, counts = avoid_kernels._reaction_key_changes(key, inside, added,
                                                                 self._in_keys, self._ed_keys)
             c = counts.tolist()
             if c[2] == c[3] == c[4] == c[5] == 0:

@@ -1,11 +1,23 @@
-"""Compiled (numba) kernels of Level 2's per-step avoidance in the plane: the pair search,
-the paper rule, the predictive extension, the alpha-beta update and the reaction events.
+"""Compiled (numba) kernels of Level 2's per-step avoidance in the plane, one public kernel
+per step of the method; executor/level2/step.py composes them into the one Level 2 step.
 
-These kernels are the implementation (2-D only, the runtime's case). They are imported
-lazily by executor/level2/reactions.py, estimation.py, events.py, zones.py and evasion.py,
-never at ``formca --help`` time. tests/level2/reference_reactions.py holds plain numpy definitions
-of the same quantities, which the tests compare with a stated tolerance on random scenes.
-Inputs: float64 / int64 / bool C-contiguous arrays (one compiled signature per kernel); no
+* pairs: ``candidate_pairs`` (``find_pairs`` fills in its defaults);
+* the paper rule: ``paper_reactions`` (Algorithms 1/2, annotated with their lines);
+* the predictive reaction: ``policy_reactions`` (members by the paper rule, the rest
+  predicted with hysteresis);
+* the squeeze: ``squeeze_points``;
+* the evasion's trigger: ``evasion_threats`` (its choice: executor/level2/evasion_kernels.py);
+* the filter: ``alpha_beta_update``;
+* the control step: ``step.level2_step`` (executor/level2/step.py).
+
+Every other kernel here (a leading underscore) is a helper of these, private to
+executor/level2: the prelude of the predictive step, the map's reach and the side-steps kept
+off it, the feed-forward, the sensing, the certificate cache's key and factors, the reaction
+events' set differences, the comm-range test. The kernels are the implementation (2-D only,
+the runtime's case). They are imported lazily, never at ``formca --help`` time.
+tests/level2/reference_reactions.py and reference_kernels.py hold plain numpy definitions of
+the same quantities, which the tests compare with a stated tolerance on random scenes.
+Inputs: float64 / int64 / bool C-contiguous arrays and the named records of step.py; no
 fastmath, so the same inputs give the same bytes on every run.
 """
 
@@ -36,7 +48,17 @@ _F64 = np.dtype(np.float64)
 
 def as_f64(x: object, shape: tuple[int, ...]) -> np.ndarray:
     """x as a C-contiguous float64 array of ``shape``: a scalar repeated, an array of that
-    shape as it is (no copy when it already is one), anything else broadcast."""
+    shape as it is (no copy when it already is one), anything else broadcast.
+
+    Parameters
+    ----------
+    x : a scalar or an array-like broadcastable to ``shape``.
+    shape : the shape wanted.
+
+    Returns
+    -------
+    float64 C-contiguous array of ``shape``.
+    """
     if type(x) is np.ndarray and x.dtype is _F64 and x.shape == shape and x.flags.c_contiguous:
         return x                                   # the usual case, checked first
     a = np.asarray(x, dtype=float)
@@ -174,6 +196,18 @@ def candidate_pairs(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarra
     (``_pairs_grid``). Both test a pair with ``_dist_within``. A non-finite position or
     reach (NaN / inf) leaves that vehicle's or object's pairs out (every pair is then
     tested: the grids need finite inputs).
+
+    Parameters
+    ----------
+    pv : (N, 2) float [m], vehicle positions. po : (M, 2) float [m], object positions.
+    ov : (M,) int64, each object's vehicle row or -1 (never paired with itself).
+    a : (N,) float [m], b : (M,) float [m], the reaches. cap : (N,) float [m], each
+        vehicle's cap (its sensing range). act : (N,) bool, the vehicles searched.
+    brute_max_pairs : int, the brute-force / grid threshold (``BRUTE_MAX_PAIRS``).
+
+    Returns
+    -------
+    (i, j, dist): (K,) int64, (K,) int64, (K,) float [m], sorted by (i, j).
     """
     n = pv.shape[0]
     m = po.shape[0]
@@ -379,10 +413,23 @@ def paper_reactions(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, ra: np.ndarr
     """Algorithms 1 and 2 (executor/level2/algorithms.py) for every controlled vehicle i and
     every object j it senses, at once (reactions.fleet_reactions, mode="paper").
 
-    Returns (i, j, target = p_j, disp = r_Vi unit(p_i - p_j), dist) of every pair with
-    |p_i p_j| <= r_Vi. The reaction holds j at p_cross: i's desired position is
-    target + disp = p_j + (p_i - p_cross). Whether T_{j->i} is new (lines 7-8 / 12-14) is
-    decided by the caller from the formation's edges."""
+    The reaction holds j at p_cross: i's desired position is target + disp = p_j + (p_i -
+    p_cross). Whether T_{j->i} is new (lines 7-8 / 12-14) is decided by the caller from the
+    formation's edges (step.paper_rule).
+
+    Parameters
+    ----------
+    pv : (N, 2) float [m], vehicle positions. po : (M, 2) float [m], sensed object
+        positions. ov : (M,) int64, each object's vehicle row or -1.
+    ra : (N,) float [m], the alert radii r_Vi. cap : (N,) float [m], the sensing ranges.
+    act : (N,) bool, the controlled vehicles. brute_max_pairs : the pair search's threshold.
+
+    Returns
+    -------
+    (i, j, target, disp, dist): (K,) int64 rows, (K, 2) target = p_j [m], (K, 2)
+    disp = r_Vi unit(p_i - p_j) [m], (K,) distance [m], for every pair with
+    |p_i p_j| <= r_Vi, sorted by (i, j).
+    """
     zb = np.zeros(po.shape[0])
     # lines 1-5: p_Li, p_Lj and |p_Li p_Lj| <= r_Vi, for the objects within i's sensing range
     i, j, dist = candidate_pairs(pv, po, ov, ra, zb, cap, act, brute_max_pairs)
@@ -412,10 +459,10 @@ def paper_reactions(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, ra: np.ndarr
 
 
 @njit(cache=True)
-def prediction_velocity(v: np.ndarray, vr: np.ndarray, moving_speed: float,
+def _prediction_velocity(v: np.ndarray, vr: np.ndarray, moving_speed: float,
                         stopped_deviation: float) -> np.ndarray:
     """(N, 2) velocities the predictive extension assumes for the vehicles
-    (executor/level2/predictive.py, ``prediction_velocity``): the nominal velocity vr_i plus
+    (executor/level2/predictive.py, ``_prediction_velocity``): the nominal velocity vr_i plus
     the deviation v_i - vr_i across vr_i's direction while |vr_i| > ``moving_speed``, else
     the deviation capped at ``stopped_deviation`` [m/s]."""
     n = v.shape[0]
@@ -441,11 +488,11 @@ def prediction_velocity(v: np.ndarray, vr: np.ndarray, moving_speed: float,
 
 
 @njit(cache=True)
-def map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.ndarray,
+def _map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.ndarray,
               sidestep_margin: float, squeeze_speed: float, H: float, evade_h: float,
               evade_margin: float, evade_hold: float) -> np.ndarray:
     """(N,) distance [m] within which a map element can matter to vehicle i's side-step,
-    squeeze or evasion (``policy_prelude``'s near elements): the longest side-step,
+    squeeze or evasion (``_policy_prelude``'s near elements): the longest side-step,
     danger_i + margin + 2 gap_i + (2 |v_i| + the fastest squeeze speed) H, or the evasion's
     reach (evasion_kernels.evasion_reach) when larger."""
     e = _evasion_reach(v, danger, max_accel, evade_h, evade_margin, evade_hold)
@@ -458,7 +505,7 @@ def map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np.
 
 
 @njit(cache=True)
-def members_alone(p: np.ndarray, rows: np.ndarray, reach: np.ndarray) -> np.ndarray:
+def _members_alone(p: np.ndarray, rows: np.ndarray, reach: np.ndarray) -> np.ndarray:
     """(R,) bool: member rows[a] has no other member within reach[rows[a]] [m] (every
     distance sqrt(dx^2 + dy^2) to p[rows[b]], b != a, above it; a NaN distance counts as
     within). The others are searched outwards in row order from a (neighbours in a
@@ -483,7 +530,7 @@ def members_alone(p: np.ndarray, rows: np.ndarray, reach: np.ndarray) -> np.ndar
 
 
 @njit(cache=True)
-def bbox_diagonal(p: np.ndarray, rows: np.ndarray) -> float:
+def _bbox_diagonal(p: np.ndarray, rows: np.ndarray) -> float:
     """Length [m] of the diagonal of the bounding box of positions p[rows] (at least one)."""
     lo0 = np.inf
     lo1 = np.inf
@@ -498,7 +545,7 @@ def bbox_diagonal(p: np.ndarray, rows: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def cooperative(coupled: np.ndarray, vehicle: np.ndarray, v: np.ndarray, v_ref: np.ndarray,
+def _cooperative(coupled: np.ndarray, vehicle: np.ndarray, v: np.ndarray, v_ref: np.ndarray,
                 paper: bool, dodging_mps: float) -> tuple[np.ndarray, np.ndarray]:
     """(coop (M,) bool, coupled (M,) int64) of the predictive policy's objects
     (executor/level2/predictive.py, ``_cooperative``): an object coupled to a controlled
@@ -618,7 +665,7 @@ def _reaction_buffers(k: int):
 
 
 @njit(cache=True)
-def predictive_reactions(pv: np.ndarray, vv: np.ndarray, po: np.ndarray, vo: np.ndarray,
+def _predictive_reactions(pv: np.ndarray, vv: np.ndarray, po: np.ndarray, vo: np.ndarray,
                          ov: np.ndarray, ra: np.ndarray, cap: np.ndarray, act: np.ndarray,
                          masked: bool, brute_max_pairs: int, H: float, H_safe: float,
                          gap_factor: float, full_depth: float, w_min: float, w_span: float,
@@ -702,8 +749,16 @@ def alpha_beta_update(x: np.ndarray, v: np.ndarray, tl: np.ndarray, cnt: np.ndar
     Per object: a new one starts at x = pos, v = 0 (count 1); a known one whose time has
     not advanced (t <= tl) keeps its estimate; the second sample gives the finite
     difference v = (pos - x) / dt, x = pos; later ones the alpha-beta update xp = x + v dt,
-    r = pos - xp, v' = v + (beta / dt) r, x' = xp + alpha r. Returns (x', v', tl', cnt')
-    for the M objects.
+    r = pos - xp, v' = v + (beta / dt) r, x' = xp + alpha r.
+
+    Parameters
+    ----------
+    x, v : (M0, D) float [m], [m/s]. tl : (M0,) float [s]. cnt : (M0,) int64.
+    rows : (M,) int64. pos : (M, D) float [m]. t : float [s]. alpha, beta : the gains.
+
+    Returns
+    -------
+    (x', v', tl', cnt'): the new state of the M objects, in their order.
     """
     m, d = pos.shape
     xn = np.empty((m, d))
@@ -753,7 +808,7 @@ def _alpha_beta_one(x: np.ndarray, v: np.ndarray, tl: np.ndarray, cnt: np.ndarra
 
 
 @njit(cache=True)
-def sense_step(p: np.ndarray, uo_p: np.ndarray, vrow: np.ndarray, urow: np.ndarray,
+def _sense_step(p: np.ndarray, uo_p: np.ndarray, vrow: np.ndarray, urow: np.ndarray,
                draws: np.ndarray, v: np.ndarray, ov: np.ndarray, comms: np.ndarray,
                sensed: np.ndarray, x: np.ndarray, ve: np.ndarray, tl: np.ndarray,
                cnt: np.ndarray, t: float, alpha: float, beta: float, uses_v: bool):
@@ -817,7 +872,7 @@ def _sorted_unique(key: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def reaction_key_changes(key: np.ndarray, inside: np.ndarray, added: np.ndarray,
+def _reaction_key_changes(key: np.ndarray, inside: np.ndarray, added: np.ndarray,
                          prev_in: np.ndarray, prev_ed: np.ndarray):
     """ReactionTracker's set arithmetic on int64 pair keys (prev_* sorted unique).
 
@@ -849,7 +904,7 @@ def reaction_key_changes(key: np.ndarray, inside: np.ndarray, added: np.ndarray,
 
 
 @njit(cache=True)
-def any_pair(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray, b: np.ndarray,
+def _any_pair(pv: np.ndarray, po: np.ndarray, ov: np.ndarray, a: np.ndarray, b: np.ndarray,
              cap: np.ndarray, act: np.ndarray) -> bool:
     """Whether ``candidate_pairs`` would find any pair (the same test, every pair, stopping
     at the first): a vehicle's quiet step is decided without building the pair lists."""
@@ -894,7 +949,7 @@ def _ints(x: np.ndarray, sel: np.ndarray, k: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov: np.ndarray,
+def _quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov: np.ndarray,
                vo: np.ndarray, orad: np.ndarray, coop: np.ndarray, ctrl: np.ndarray,
                alert: np.ndarray, coop_radius: float, cap: np.ndarray, danger: np.ndarray,
                max_accel: np.ndarray, H: float, gap_factor: float, eps: float, evasion: bool,
@@ -913,7 +968,7 @@ def quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov:
         a = np.empty(n)
         for i in range(n):
             a[i] = alert[i] * coop_radius + eps
-        if any_pair(p, _rows(po, coop, nc), _ints(ov, coop, nc), a, np.zeros(nc), cap, ctrl):
+        if _any_pair(p, _rows(po, coop, nc), _ints(ov, coop, nc), a, np.zeros(nc), cap, ctrl):
             return False
     if nc < m:
         sel = ~coop
@@ -925,14 +980,14 @@ def quiet_step(p: np.ndarray, v: np.ndarray, vv: np.ndarray, po: np.ndarray, ov:
                                  gap_factor)
         for i in range(n):
             a[i] = a[i] + eps
-        if any_pair(p, _rows(po, sel, m - nc), _ints(ov, sel, m - nc), a, b, cap, ctrl):
+        if _any_pair(p, _rows(po, sel, m - nc), _ints(ov, sel, m - nc), a, b, cap, ctrl):
             return False
     if evasion:
         ra, rb = _object_reach(v, ctrl, danger, max_accel, vo, orad, evade_h, evade_margin,
                                evade_hold)
         for i in range(n):
             ra[i] = ra[i] + eps
-        if any_pair(p, po, ov, ra, rb, cap, ctrl):
+        if _any_pair(p, po, ov, ra, rb, cap, ctrl):
             return False
     return True
 
@@ -962,78 +1017,14 @@ def _held(keys: np.ndarray, key: int) -> bool:
 
 
 @njit(cache=True)
-def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
-                     vo: np.ndarray, ov: np.ndarray, oid: np.ndarray, coop: np.ndarray,
-                     coupled: np.ndarray, act: np.ndarray, W: np.ndarray,
-                     held_keys: np.ndarray, veh: Any, c):
-    """The predictive policy's reactions before the map and the squeezes
-    (executor/level2/predictive.py, ``_reactions``), in one call (the step's arrays first,
-    then the run's constants from ``ra`` on).
-
-    1. Cooperative objects (``coop``) by the paper rule (``paper_reactions``) within
-       r_Vi ``coop_radius``, weight ``coop_weight``;
-    2. the others by the predictive extension (``predictive_reactions`` over the prediction
-       velocities vv: ``prediction_velocity`` about the v_ref rows, or v itself without
-       them; gap factor ``hold_factor``), kept where the pair was reacting at the
-       last step (key row ``id_span`` + object id in the sorted ``held_keys``) or where the
-       normal trigger holds: miss < r_Vi ``trig_factor`` or inside;
-    3. both sorted by (i, j) when both exist; ``added``: no formation edge W[i, j] > 0;
-    4. with ``v_ref`` rows: the target velocity of every reaction to an uncoupled object
-       (coupled[j] < 0) is v_ref_i plus i's velocity relative to it, damped to at most
-       ``dodge_mps``.
-
-    Returns the Reactions fields (i, j, target, disp, w, added, target_v, dist, inside, t_ca,
-    miss), their sorted keys (the next step's ``held_keys``) and whether some vehicle that
-    no member reacts to (no W[:, i] > 0) has two or more reactions to uncoupled objects
-    (a squeeze is possible).
-    """
-    ra, cap = veh.alert.copy(), veh.sensing.copy()
-    id_span, brute_max_pairs = c.id_span, c.brute_max_pairs
-    coop_radius, coop_weight, H = c.coop_radius, c.coop_weight, c.horizon_s
-    hold_factor, trig_factor, full_depth = c.hold_factor, c.trigger_factor, c.full_depth
-    w_min, w_span, retreat, dodge_mps = c.w_min, c.w_span, c.retreat, c.dodge_mps
-    moving_speed, stopped_deviation = c.moving_speed, c.stopped_deviation
-    n = pv.shape[0]
-    m = po.shape[0]
-    vv = (prediction_velocity(v, v_ref, moving_speed, stopped_deviation)
-          if v_ref.shape[0] > 0 else v)
-    nc = 0
-    for q in range(m):
-        if coop[q]:
-            nc += 1
-    sc = _idx(coop, nc)
-    sp = _idx(~coop, m - nc)
-    # 1. the paper rule
-    if nc:
-        rc = np.empty(n)
-        for a in range(n):
-            rc[a] = ra[a] * coop_radius
-        ci, cjl, ctg, cdp, cdist = paper_reactions(pv, _rows(po, coop, nc), _ints(ov, coop, nc),
-                                                   rc, cap, act, brute_max_pairs)
-    else:
-        ci, cjl, ctg, cdp, _, _, cdist, _, _, _ = _reaction_buffers(0)
+def _merged(coop: tuple, sc: np.ndarray, coop_weight: float, pred: tuple, sp: np.ndarray,
+            keep: np.ndarray, kp: int, m: int):
+    """The paper rule's reactions (columns ``coop``, object rows through ``sc``, weight
+    ``coop_weight``) and the kept predicted ones (columns ``pred`` where ``keep``, rows
+    through ``sp``) as one set of columns sorted by (i, j)."""
+    ci, cjl, ctg, cdp, cdist = coop
+    pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms = pred
     kc = ci.shape[0]
-    # 2. the predictive extension, with hysteresis
-    masked = False
-    for a in range(n):
-        if not act[a]:
-            masked = True
-    if m - nc:
-        sel = ~coop
-        (pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms) = predictive_reactions(
-            pv, vv, _rows(po, sel, m - nc), _rows(vo, sel, m - nc), _ints(ov, sel, m - nc),
-            ra, cap, act, masked, brute_max_pairs, H, max(H, 1e-9), hold_factor, full_depth,
-            w_min, w_span, retreat)
-    else:
-        pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms = _reaction_buffers(0)
-    keep = np.empty(pi.shape[0], np.bool_)
-    kp = 0
-    for q in range(pi.shape[0]):
-        a = pi[q]
-        keep[q] = (_held(held_keys, a * id_span + oid[sp[pjl[q]]])
-                   or pms[q] < ra[a] * trig_factor or pins[q])
-        if keep[q]:
-            kp += 1
     k = kc + kp
     i, j, target, disp, w, tv, dist, ins, tf, ms = _reaction_buffers(k)
     for q in range(kc):
@@ -1063,49 +1054,158 @@ def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.nd
         tf[q] = ptf[s]
         ms[q] = pms[s]
         q += 1
-    # 3. one order, the formation edges
-    key = np.empty(k, np.int64)
-    for q in range(k):
-        key[q] = i[q] * (m + 1) + j[q]
     if kc and kp:
+        key = np.empty(k, np.int64)
+        for q in range(k):
+            key[q] = i[q] * (m + 1) + j[q]
         o = np.argsort(key)
         i, j, target, disp, w = i[o], j[o], target[o], disp[o], w[o]
         tv, dist, ins, tf, ms = tv[o], dist[o], ins[o], tf[o], ms[o]
-    added = np.empty(k, np.bool_)
-    for q in range(k):
-        jv = ov[j[q]]
-        added[q] = not (jv >= 0 and W[i[q], jv] > 0)
-    # 4. the gap point's velocity
-    if v_ref.shape[0] > 0:
-        for q in range(k):
-            if coupled[j[q]] < 0:
-                a = i[q]
-                rx = v[a, 0] - v_ref[a, 0]
-                ry = v[a, 1] - v_ref[a, 1]
-                f = min(1.0, dodge_mps / max(np.sqrt(rx * rx + ry * ry), 1e-12))
-                tv[q, 0] = v_ref[a, 0] + rx * f
-                tv[q, 1] = v_ref[a, 1] + ry * f
-    keys = np.empty(k, np.int64)
-    for q in range(k):
-        keys[q] = i[q] * id_span + oid[j[q]]
-    keys = np.sort(keys)
+    return i, j, target, disp, w, tv, dist, ins, tf, ms
+
+
+@njit(cache=True)
+def _damped_gap_velocity(v: np.ndarray, v_ref: np.ndarray, i: np.ndarray, j: np.ndarray,
+                         coupled: np.ndarray, tv: np.ndarray, dodge_mps: float) -> None:
+    """The target velocity of every reaction to an uncoupled object: v_ref_i plus i's
+    velocity relative to it, damped to at most ``dodge_mps`` (in place)."""
+    for q in range(i.shape[0]):
+        if coupled[j[q]] < 0:
+            a = i[q]
+            rx = v[a, 0] - v_ref[a, 0]
+            ry = v[a, 1] - v_ref[a, 1]
+            f = min(1.0, dodge_mps / max(np.sqrt(rx * rx + ry * ry), 1e-12))
+            tv[q, 0] = v_ref[a, 0] + rx * f
+            tv[q, 1] = v_ref[a, 1] + ry * f
+
+
+@njit(cache=True)
+def _squeeze_possible(W: np.ndarray, i: np.ndarray, j: np.ndarray,
+                      coupled: np.ndarray) -> bool:
+    """Some vehicle no member reacts to (no W[:, i] > 0) has two or more reactions to
+    uncoupled objects."""
+    n = W.shape[0]
     followed = np.zeros(n, np.bool_)
     for a in range(n):
         for b in range(n):
             if W[a, b] > 0:
                 followed[b] = True
     cnt = np.zeros(n, np.int64)
-    squeeze = False
-    for q in range(k):
+    for q in range(i.shape[0]):
         if coupled[j[q]] < 0 and not followed[i[q]]:
             cnt[i[q]] += 1
             if cnt[i[q]] >= 2:
-                squeeze = True
+                return True
+    return False
+
+
+@njit(cache=True)
+def policy_reactions(pv: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
+                     vo: np.ndarray, ov: np.ndarray, oid: np.ndarray, coop: np.ndarray,
+                     coupled: np.ndarray, act: np.ndarray, W: np.ndarray,
+                     held_keys: np.ndarray, veh: Any, c):
+    """The predictive policy's reactions before the map and the squeezes
+    (executor/level2/predictive.py, ``_reactions``), in one call (the step's arrays first,
+    then the run's constants from ``ra`` on).
+
+    1. Cooperative objects (``coop``) by the paper rule (``paper_reactions``) within
+       r_Vi ``coop_radius``, weight ``coop_weight``;
+    2. the others by the predictive extension (``_predictive_reactions`` over the prediction
+       velocities vv: ``_prediction_velocity`` about the v_ref rows, or v itself without
+       them; gap factor ``hold_factor``), kept where the pair was reacting at the
+       last step (key row ``id_span`` + object id in the sorted ``held_keys``) or where the
+       normal trigger holds: miss < r_Vi ``trig_factor`` or inside;
+    3. both sorted by (i, j) when both exist; ``added``: no formation edge W[i, j] > 0;
+    4. with ``v_ref`` rows: the target velocity of every reaction to an uncoupled object
+       (coupled[j] < 0) is v_ref_i plus i's velocity relative to it, damped to at most
+       ``dodge_mps``.
+
+    Parameters
+    ----------
+    pv, v : (N, 2) float [m], [m/s], vehicle positions and velocities. v_ref : (N, 2) the
+        formation velocity of each vehicle [m/s], or (0, 2). po, vo : (M, 2) float [m],
+        [m/s], sensed object positions and velocities. ov : (M,) int64 vehicle row or -1.
+        oid : (M,) int64 object ids. coop : (M,) bool, the objects the paper rule covers.
+        coupled : (M,) int64, the controlled member each object couples to, or -1.
+        act : (N,) bool, the controlled vehicles. W : (N, N) the topology's weights.
+        held_keys : (H,) int64, sorted, the last step's reacting pairs.
+    veh : (N,) step.VEHICLE (alert, sensing). c : a step.CONFIG record (the tuning above).
+
+    Returns
+    -------
+    The Reactions fields (i, j, target, disp, w, added, target_v, dist, inside, t_ca, miss),
+    their sorted keys (the next step's ``held_keys``) and whether some vehicle that no
+    member reacts to (no W[:, i] > 0) has two or more reactions to uncoupled objects (a
+    squeeze is possible).
+    """
+    ra, cap = veh.alert.copy(), veh.sensing.copy()
+    id_span, brute_max_pairs = c.id_span, c.brute_max_pairs
+    coop_radius, coop_weight, H = c.coop_radius, c.coop_weight, c.horizon_s
+    hold_factor, trig_factor, full_depth = c.hold_factor, c.trigger_factor, c.full_depth
+    w_min, w_span, retreat, dodge_mps = c.w_min, c.w_span, c.retreat, c.dodge_mps
+    moving_speed, stopped_deviation = c.moving_speed, c.stopped_deviation
+    n = pv.shape[0]
+    m = po.shape[0]
+    vv = (_prediction_velocity(v, v_ref, moving_speed, stopped_deviation)
+          if v_ref.shape[0] > 0 else v)
+    nc = 0
+    for q in range(m):
+        if coop[q]:
+            nc += 1
+    sc = _idx(coop, nc)
+    sp = _idx(~coop, m - nc)
+    # 1. the paper rule
+    if nc:
+        rc = np.empty(n)
+        for a in range(n):
+            rc[a] = ra[a] * coop_radius
+        ci, cjl, ctg, cdp, cdist = paper_reactions(pv, _rows(po, coop, nc), _ints(ov, coop, nc),
+                                                   rc, cap, act, brute_max_pairs)
+    else:
+        ci, cjl, ctg, cdp, _, _, cdist, _, _, _ = _reaction_buffers(0)
+    # 2. the predictive extension, with hysteresis
+    masked = False
+    for a in range(n):
+        if not act[a]:
+            masked = True
+    if m - nc:
+        sel = ~coop
+        (pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms) = _predictive_reactions(
+            pv, vv, _rows(po, sel, m - nc), _rows(vo, sel, m - nc), _ints(ov, sel, m - nc),
+            ra, cap, act, masked, brute_max_pairs, H, max(H, 1e-9), hold_factor, full_depth,
+            w_min, w_span, retreat)
+    else:
+        pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms = _reaction_buffers(0)
+    keep = np.empty(pi.shape[0], np.bool_)
+    kp = 0
+    for q in range(pi.shape[0]):
+        a = pi[q]
+        keep[q] = (_held(held_keys, a * id_span + oid[sp[pjl[q]]])
+                   or pms[q] < ra[a] * trig_factor or pins[q])
+        if keep[q]:
+            kp += 1
+    # 3. one order, the formation edges
+    i, j, target, disp, w, tv, dist, ins, tf, ms = _merged(
+        (ci, cjl, ctg, cdp, cdist), sc, coop_weight,
+        (pi, pjl, ptg, pdp, pw, ptv, pdist, pins, ptf, pms), sp, keep, kp, m)
+    k = i.shape[0]
+    added = np.empty(k, np.bool_)
+    for q in range(k):
+        jv = ov[j[q]]
+        added[q] = not (jv >= 0 and W[i[q], jv] > 0)
+    # 4. the gap point's velocity
+    if v_ref.shape[0] > 0:
+        _damped_gap_velocity(v, v_ref, i, j, coupled, tv, dodge_mps)
+    keys = np.empty(k, np.int64)
+    for q in range(k):
+        keys[q] = i[q] * id_span + oid[j[q]]
+    keys = np.sort(keys)
+    squeeze = _squeeze_possible(W, i, j, coupled)
     return i, j, target, disp, w, added, tv, dist, ins, tf, ms, keys, squeeze
 
 
 @njit(cache=True)
-def feed_forward(pv: np.ndarray, i: np.ndarray, j: np.ndarray, target: np.ndarray,
+def _feed_forward(pv: np.ndarray, i: np.ndarray, j: np.ndarray, target: np.ndarray,
                  disp: np.ndarray, t_ca: np.ndarray, coupled: np.ndarray,
                  max_accel: np.ndarray, accel_frac: float, t_frac: float,
                  t_min: float) -> np.ndarray:
@@ -1145,7 +1245,7 @@ def _evasion_pairs(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.nd
 
 
 @njit(cache=True)
-def evasion_any_threat(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
+def _evasion_any_threat(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
                        max_accel: np.ndarray, po: np.ndarray, vo: np.ndarray,
                        orad: np.ndarray, ov: np.ndarray, cap: np.ndarray, was: np.ndarray,
                        H: float, margin: float, hold: float, brute_max_pairs: int) -> bool:
@@ -1167,8 +1267,23 @@ def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.n
                     H: float, margin: float, hold: float, brute_max_pairs: int):
     """The last-resort evasion's trigger in one call (executor/level2/evasion.py,
     ``evasion_accel``): the pairs within the evasion's reach (``_evasion_pairs``) and
-    ``threatened`` over them (hold band ``margin + hold`` while evading). Returns (a, j,
-    vehicles, starts, d, w, bound, dmin, idx): the pairs, then ``threatened``'s arrays."""
+    ``threatened`` over them (hold band ``margin + hold`` while evading).
+
+    Parameters
+    ----------
+    p, v : (N, 2) float [m], [m/s], vehicles. ctrl : (N,) bool, controlled. danger,
+        max_accel : (N,) float [m], [m/s^2]. po, vo : (M, 2) float [m], [m/s], objects.
+        orad : (M,) float [m]. ov : (M,) int64 vehicle row or -1. cap : (N,) float [m],
+        sensing ranges. was : (N,) bool, evading at the last step. extra : (N,) bool,
+        vehicles threatened by the map.
+    H, margin, hold : float [s], [m], [m], the evasion's horizon, margin and hold band.
+    brute_max_pairs : the pair search's threshold.
+
+    Returns
+    -------
+    (a, j, vehicles, starts, d, w, bound, dmin, idx): the pairs, then the arrays of
+    evasion_kernels.threatened.
+    """
     a, j = _evasion_pairs(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap, H, margin,
                           hold, brute_max_pairs)
     vehicles, starts, d, w, bound, dmin, idx = _threatened(a, j, p, v, po, vo, danger, orad,
@@ -1178,9 +1293,9 @@ def evasion_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.n
 
 
 @njit(cache=True)
-def map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, veh: Any, c,
+def _map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, veh: Any, c,
              E: np.ndarray):
-    """The map's elements near each controlled vehicle, within its ``map_reach``, in
+    """The map's elements near each controlled vehicle, within its ``_map_reach``, in
     ``ObstacleField.near``'s CSR form (starts (N + 1,), elements, f_e(p_i)): none without a
     map (``c.map_kind`` 0) or, with bounds only (1), while every controlled vehicle's reach
     stays inside ``c.bounds``. ``veh``, ``c``: step.VEHICLE rows and a step.CONFIG record."""
@@ -1190,7 +1305,7 @@ def map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, veh: Any, c,
         any_ctrl = any_ctrl or ctrl[i]
     if c.map_kind == 0 or not any_ctrl:
         return np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros(0)
-    reach = map_reach(v, veh.danger.copy(), veh.hold_gap.copy(), veh.max_accel.copy(),
+    reach = _map_reach(v, veh.danger.copy(), veh.hold_gap.copy(), veh.max_accel.copy(),
                       c.sidestep_margin, c.squeeze_speed, c.horizon_s, c.evade_horizon,
                       c.evade_margin, c.evade_hold)
     b = c.bounds
@@ -1200,20 +1315,20 @@ def map_near(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, veh: Any, c,
 
 
 @njit(cache=True)
-def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
+def _policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarray,
                    vo: np.ndarray, ov: np.ndarray, orad: np.ndarray, coupled: np.ndarray,
                    ctrl: np.ndarray, check_quiet: bool, evading: np.ndarray, veh: Any,
                    c, E: np.ndarray):
     """The predictive policy's first questions of a step (executor/level2/step.py): the
-    cooperative objects and their coupling (``cooperative``); the map's elements near each
-    controlled vehicle, within its ``map_reach`` (``near_elements``; ``c.map_kind`` 0: no
+    cooperative objects and their coupling (``_cooperative``); the map's elements near each
+    controlled vehicle, within its ``_map_reach`` (``near_elements``; ``c.map_kind`` 0: no
     map; 1: bounds only, none unless some controlled vehicle's reach crosses ``c.bounds``
     (x0, y0, x1, y1), as ``ObstacleField.near`` decides; 2: map obstacles; ``E`` the map's
     element table, executor/level2/obstacles.py), and whether there are any (search); with
     ``check_quiet``, whether no object is within reach (no controlled vehicle or no object,
-    or ``quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows); and,
+    or ``_quiet_step`` over the prediction velocities, v itself without ``v_ref`` rows); and,
     with ``c.evasion``, whether something threatens a controlled vehicle: on a step that is
-    not quiet an object (``evasion_any_threat``; ``evading``: the vehicles evading at the
+    not quiet an object (``_evasion_any_threat``; ``evading``: the vehicles evading at the
     last step), with a map element near the map (``map_threatened``, trigger
     ``c.evade_map_trigger`` [m], the hold band added while evading). A quiet step with no
     threat has no reaction and no evasion. ``veh`` and ``c`` are step.VEHICLE rows and a
@@ -1223,28 +1338,28 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
     f_e(p_i)): empty without search)."""
     alert, danger, max_accel = veh.alert.copy(), veh.danger.copy(), veh.max_accel.copy()
     cap = veh.sensing.copy()
-    coop, cpl = cooperative(coupled, ov, v, v_ref, c.paper_rule, c.dodging_mps)
+    coop, cpl = _cooperative(coupled, ov, v, v_ref, c.paper_rule, c.dodging_mps)
     n = p.shape[0]
     any_ctrl = False
     for i in range(n):
         if ctrl[i]:
             any_ctrl = True
     H, eh, em, ehold = c.horizon_s, c.evade_horizon, c.evade_margin, c.evade_hold
-    ost, oel, odist = map_near(p, v, ctrl, veh, c, E)
+    ost, oel, odist = _map_near(p, v, ctrl, veh, c, E)
     search = oel.shape[0] > 0
     quiet = False
     if check_quiet:
         if not any_ctrl or po.shape[0] == 0:
             quiet = True
         else:
-            vv = (prediction_velocity(v, v_ref, c.moving_speed, c.stopped_deviation)
+            vv = (_prediction_velocity(v, v_ref, c.moving_speed, c.stopped_deviation)
                   if v_ref.shape[0] > 0 else v)
-            quiet = quiet_step(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, c.coop_radius,
+            quiet = _quiet_step(p, v, vv, po, ov, vo, orad, coop, ctrl, alert, c.coop_radius,
                                cap, danger, max_accel, H, c.hold_factor, c.quiet_eps,
                                c.evasion, eh, em, ehold)
     threat = False
     if c.evasion and not quiet and any_ctrl:
-        threat = evasion_any_threat(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap,
+        threat = _evasion_any_threat(p, v, ctrl, danger, max_accel, po, vo, orad, ov, cap,
                                     evading, eh, em, ehold, c.brute_max_pairs)
     if c.evasion and search and not threat:
         threat = _map_threatened(p, v, ctrl, ost, oel, E, danger, evading, eh,
@@ -1256,7 +1371,7 @@ def policy_prelude(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, po: np.ndarr
 
 
 @njit(cache=True)
-def cert_key(i: np.ndarray, j: np.ndarray, oids: np.ndarray, added: np.ndarray,
+def _cert_key(i: np.ndarray, j: np.ndarray, oids: np.ndarray, added: np.ndarray,
              w: np.ndarray, bins: int, id_span: int, prev: np.ndarray, has_prev: bool):
     """The certificate cache's key of K reactions (executor/level2/stage.py, ``_stabilise``):
     their pair keys i id_span + oids[j] (sorted, as the reactions are), then ``added`` and
@@ -1278,7 +1393,7 @@ def cert_key(i: np.ndarray, j: np.ndarray, oids: np.ndarray, added: np.ndarray,
 
 
 @njit(cache=True)
-def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, unseen: float):
+def _cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, unseen: float):
     """The weight factor of each pair key in ``pair``: the decided one where the pair is
     among the sorted ``known`` keys, ``unseen`` elsewhere; and whether every factor is 1."""
     k = pair.shape[0]
@@ -1300,7 +1415,7 @@ def cert_factors(pair: np.ndarray, known: np.ndarray, fac_known: np.ndarray, uns
 
 
 @njit(cache=True)
-def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
+def _sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarray,
                     j: np.ndarray, target: np.ndarray, disp: np.ndarray, tf: np.ndarray,
                     cpl: np.ndarray, ost: np.ndarray, oel: np.ndarray, E: np.ndarray,
                     veh: Any, c):
@@ -1353,7 +1468,7 @@ def sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndarr
         T = T if (T >= t_min or np.isnan(T)) else t_min    # np.maximum's NaN
         s_time[r] = 0.5 * accel_frac * max_accel[a] * T * T
         tc[r] = tca if (tca <= H or np.isnan(tca)) else H   # np.minimum's NaN
-    vm = prediction_velocity(v, v_ref, moving, stopped) if v_ref.shape[0] > 0 else v
+    vm = _prediction_velocity(v, v_ref, moving, stopped) if v_ref.shape[0] > 0 else v
     R = danger + sidestep_margin
     out = np.zeros((nk, 2))
     blocked = np.zeros(nk, np.bool_)
@@ -1446,28 +1561,168 @@ def _is_squeeze(target: np.ndarray, disp: np.ndarray, w: np.ndarray, ks: np.ndar
 
 
 @njit(cache=True)
+def _squeeze_velocities(a: int, base: np.ndarray, v: np.ndarray, cand: np.ndarray,
+                        hu: np.ndarray, hq: int):
+    """Vehicle a's candidate velocities U (base_a + each candidate change, then its held
+    squeeze velocity when ``hq`` >= 0) and the changes dv = U - v_a they ask for."""
+    nc = cand.shape[0]
+    nu = nc + 1 if hq >= 0 else nc
+    U = np.empty((nu, 2))
+    for c in range(nc):
+        U[c, 0] = base[a, 0] + cand[c, 0]
+        U[c, 1] = base[a, 1] + cand[c, 1]
+    if hq >= 0:
+        U[nc, 0], U[nc, 1] = hu[hq, 0], hu[hq, 1]
+    dv = np.empty((nu, 2))
+    for c in range(nu):
+        dv[c, 0] = U[c, 0] - v[a, 0]
+        dv[c, 1] = U[c, 1] - v[a, 1]
+    return U, dv
+
+
+@njit(cache=True)
+def _squeeze_costs(a: int, ks: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray,
+                   po: np.ndarray, vo: np.ndarray, U: np.ndarray, dv: np.ndarray,
+                   base: np.ndarray, tg: np.ndarray, gap: float, accel: float,
+                   speed_cost: float):
+    """Per candidate of vehicle a: its own extra displacement at the sample times ``tg``
+    (reaching dv at ``accel``), its cost (speed cost + 10 x the squared gap deficits) and
+    the gap deficit of each reaction ``ks``."""
+    nu, nt = U.shape[0], tg.shape[0]
+    own = np.empty((nu, nt, 2))
+    cost = np.empty(nu)
+    for c in range(nu):
+        tau = np.hypot(dv[c, 0], dv[c, 1]) / accel
+        for s in range(nt):
+            tt = tg[s]
+            if tt >= tau:
+                fr = tt - 0.5 * tau
+            else:
+                fr = 0.5 * tt * tt / max(tau, 1e-9)
+            own[c, s, 0] = dv[c, 0] * fr
+            own[c, s, 1] = dv[c, 1] * fr
+        ox, oy = U[c, 0] - base[a, 0], U[c, 1] - base[a, 1]
+        cost[c] = speed_cost * (ox * ox + oy * oy)
+    deficits = np.empty((ks.shape[0], nu))
+    for r in range(ks.shape[0]):
+        jj = j[ks[r]]
+        rx, ry = po[jj, 0] - p[a, 0], po[jj, 1] - p[a, 1]
+        wx, wy = vo[jj, 0] - v[a, 0], vo[jj, 1] - v[a, 1]
+        for c in range(nu):
+            dmin = np.inf
+            for s in range(nt):
+                ex = (rx + wx * tg[s]) - own[c, s, 0]
+                ey = (ry + wy * tg[s]) - own[c, s, 1]
+                d = np.sqrt(ex * ex + ey * ey)
+                if d < dmin:
+                    dmin = d
+            df = max(gap - dmin, 0.0)
+            deficits[r, c] = df
+            cost[c] = cost[c] + 10.0 * (df * df)
+    return own, cost, deficits
+
+
+@njit(cache=True)
+def _squeeze_map(a: int, p: np.ndarray, v: np.ndarray, base: np.ndarray, own: np.ndarray,
+                 tg: np.ndarray, E: np.ndarray, ost: np.ndarray, oel: np.ndarray,
+                 odist: np.ndarray, radius: float):
+    """The map deficit of each candidate path of vehicle a (its motion relative to the
+    formation plus the candidate's own displacement) against its near elements, within
+    ``radius`` (danger + margin); and its nearest element."""
+    s0, s1 = ost[a], ost[a + 1]
+    els = oel[s0:s1].copy()
+    lim = np.empty(s1 - s0)
+    best = 0
+    for e in range(s1 - s0):
+        lim[e] = min(odist[s0 + e], radius)
+        if odist[s0 + e] < odist[s0 + best]:
+            best = e
+    nu, nt = own.shape[0], own.shape[1]
+    path = np.empty((nu, nt, 2))
+    bx, by = v[a, 0] - base[a, 0], v[a, 1] - base[a, 1]
+    for c in range(nu):
+        for s in range(nt):
+            path[c, s, 0] = (p[a, 0] + bx * tg[s]) + own[c, s, 0]
+            path[c, s, 1] = (p[a, 1] + by * tg[s]) + own[c, s, 1]
+    return _path_deficits(E, els, lim, path), oel[s0 + best]
+
+
+@njit(cache=True)
+def _map_blocks(odef: np.ndarray, deficits: np.ndarray, c: int) -> bool:
+    """The map blocks the chosen candidate c: it costs some candidate, and c cuts into it
+    or keeps a gap deficit."""
+    omax = 0.0
+    for q in range(odef.shape[0]):
+        omax = max(omax, odef[q])
+    if not omax > 0.0:
+        return False
+    worst = 0.0
+    for r in range(deficits.shape[0]):
+        worst = max(worst, deficits[r, c])
+    return odef[c] > 0.0 or worst > 0.0
+
+
+@njit(cache=True)
+def _drop_held(hr: np.ndarray, hu: np.ndarray, hn: int, hq: int) -> int:
+    """Held squeeze row hq ends (when hq >= 0); the new count."""
+    if hq < 0:
+        return hn
+    for r in range(hq, hn - 1):
+        hr[r] = hr[r + 1]
+        hu[r, 0], hu[r, 1] = hu[r + 1, 0], hu[r + 1, 1]
+    return hn - 1
+
+
+@njit(cache=True)
+def _hold(hr: np.ndarray, hu: np.ndarray, hn: int, hq: int, a: int, ux: float,
+          uy: float) -> int:
+    """Vehicle a holds the squeeze velocity (ux, uy): row hq updated, or a new row inserted
+    keeping the rows sorted; the new count."""
+    if hq >= 0:
+        hu[hq, 0], hu[hq, 1] = ux, uy
+        return hn
+    r = hn
+    while r > 0 and hr[r - 1] > a:
+        hr[r] = hr[r - 1]
+        hu[r, 0], hu[r, 1] = hu[r - 1, 0], hu[r - 1, 1]
+        r -= 1
+    hr[r] = a
+    hu[r, 0], hu[r, 1] = ux, uy
+    return hn + 1
+
+
+@njit(cache=True)
 def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.ndarray,
                    w: np.ndarray, target_v: np.ndarray, pred: np.ndarray, p: np.ndarray,
                    v: np.ndarray, po: np.ndarray, vo: np.ndarray, base: np.ndarray,
                    held_rows: np.ndarray, held_u: np.ndarray, map_near: bool, E: np.ndarray,
-                   ost: np.ndarray, oel: np.ndarray, odist: np.ndarray, veh: Any, c):
+                   ost: np.ndarray, oel: np.ndarray, odist: np.ndarray, veh: Any, cf):
     """The squeeze resolution of executor/level2/predictive.py (``resolve_squeezes``
     documents the rule) over the reactions (i, j, target, disp, w, target_v; ``pred`` the
     predictive ones) in one call.
 
-    base (N, 2): the formation velocity of each vehicle (or v); tg (T,) the sample times;
-    cand (C, 2) the candidate velocity changes about it (row 0: none); held_rows (H,)
-    sorted, held_u (H, 2): the held squeezes; with ``map_near`` the map's elements near
-    each vehicle (ost, oel, odist of ``ObstacleField.near``; E the field's elements).
+    Parameters
+    ----------
+    i, j : (K,) int64 reaction rows. target, disp, target_v : (K, 2) float [m], [m],
+        [m/s]. w : (K,) float weights. pred : (K,) bool, the reactions a squeeze may move.
+    p, v : (N, 2) float [m], [m/s], vehicles. po, vo : (M, 2) float [m], [m/s], objects.
+    base : (N, 2) float [m/s], the formation velocity of each vehicle (or v).
+    held_rows : (H,) int64 sorted, held_u : (H, 2) float [m/s]: the held squeezes.
+    map_near : the map is in reach: E the field's element table, and the elements near
+        each vehicle (ost, oel, odist in ``ObstacleField.near``'s form).
+    veh : (N,) step.VEHICLE (alert, danger). cf : a step.CONFIG record (the squeeze's
+        times, candidates and costs).
 
-    Returns (disp, target_v, changed, held_rows, held_u, blocked (B, 3) int64 rows
-    (vehicle, reaction, element)): new arrays where ``changed``, the inputs otherwise.
+    Returns
+    -------
+    (disp, target_v, changed, held_rows, held_u, blocked): new arrays where ``changed``,
+    the inputs otherwise; blocked (B, 3) int64 rows (vehicle, reaction, element).
     """
     alert, danger = veh.alert.copy(), veh.danger.copy()
-    margin, tg, cand = c.squeeze_margin, c.squeeze_times.copy(), c.squeeze_candidates.copy()
-    sidestep_margin, lead, accel = c.sidestep_margin, c.squeeze_lead, c.squeeze_accel
-    speed_cost, switch, switch_abs = c.squeeze_speed_cost, c.squeeze_switch, c.squeeze_switch_abs
-    cancel, map_cost = c.squeeze_cancel, c.squeeze_map_cost
+    margin, tg, cand = cf.squeeze_margin, cf.squeeze_times.copy(), cf.squeeze_candidates.copy()
+    sidestep_margin, lead, accel = cf.sidestep_margin, cf.squeeze_lead, cf.squeeze_accel
+    speed_cost, switch, switch_abs = cf.squeeze_speed_cost, cf.squeeze_switch, cf.squeeze_switch_abs
+    cancel, map_cost = cf.squeeze_cancel, cf.squeeze_map_cost
     K = i.shape[0]
     n = p.shape[0]
     cnt = np.zeros(n, np.int64)
@@ -1490,7 +1745,6 @@ def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.nd
     blocked = np.empty((0, 3), np.int64)
     nb = 0
     nc = cand.shape[0]
-    nt = tg.shape[0]
     disp2 = disp
     tv2 = target_v
     changed = False
@@ -1509,70 +1763,17 @@ def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.nd
                 hq = r
         if hq < 0 and not _is_squeeze(target, disp, w, ks, p[a, 0], p[a, 1], cancel):
             continue
-        nu = nc + 1 if hq >= 0 else nc
-        U = np.empty((nu, 2))
-        for c in range(nc):
-            U[c, 0] = base[a, 0] + cand[c, 0]
-            U[c, 1] = base[a, 1] + cand[c, 1]
-        if hq >= 0:
-            U[nc, 0], U[nc, 1] = hu[hq, 0], hu[hq, 1]
-        dv = np.empty((nu, 2))
-        for c in range(nu):
-            dv[c, 0] = U[c, 0] - v[a, 0]
-            dv[c, 1] = U[c, 1] - v[a, 1]
-        gap = alert[a] * (1.0 + margin)
-        # the own extra displacement along each candidate, and its speed cost
-        own = np.empty((nu, nt, 2))
-        cost = np.empty(nu)
-        for c in range(nu):
-            tau = np.hypot(dv[c, 0], dv[c, 1]) / accel
-            for s in range(nt):
-                tt = tg[s]
-                if tt >= tau:
-                    fr = tt - 0.5 * tau
-                else:
-                    fr = 0.5 * tt * tt / max(tau, 1e-9)
-                own[c, s, 0] = dv[c, 0] * fr
-                own[c, s, 1] = dv[c, 1] * fr
-            ox, oy = U[c, 0] - base[a, 0], U[c, 1] - base[a, 1]
-            cost[c] = speed_cost * (ox * ox + oy * oy)
-        deficits = np.empty((ks.shape[0], nu))
-        for r in range(ks.shape[0]):
-            jj = j[ks[r]]
-            rx, ry = po[jj, 0] - p[a, 0], po[jj, 1] - p[a, 1]
-            wx, wy = vo[jj, 0] - v[a, 0], vo[jj, 1] - v[a, 1]
-            for c in range(nu):
-                dmin = np.inf
-                for s in range(nt):
-                    ex = (rx + wx * tg[s]) - own[c, s, 0]
-                    ey = (ry + wy * tg[s]) - own[c, s, 1]
-                    d = np.sqrt(ex * ex + ey * ey)
-                    if d < dmin:
-                        dmin = d
-                df = max(gap - dmin, 0.0)
-                deficits[r, c] = df
-                cost[c] = cost[c] + 10.0 * (df * df)
+        U, dv = _squeeze_velocities(a, base, v, cand, hu, hq)
+        own, cost, deficits = _squeeze_costs(a, ks, j, p, v, po, vo, U, dv, base, tg,
+                                             alert[a] * (1.0 + margin), accel, speed_cost)
         odef = np.zeros(0)
         near_el = -1
         if map_near and ost[a + 1] > ost[a]:
-            s0, s1 = ost[a], ost[a + 1]
-            els = oel[s0:s1].copy()
-            lim = np.empty(s1 - s0)
-            best = 0
-            for e in range(s1 - s0):
-                lim[e] = min(odist[s0 + e], danger[a] + sidestep_margin)
-                if odist[s0 + e] < odist[s0 + best]:
-                    best = e
-            path = np.empty((nu, nt, 2))
-            bx, by = v[a, 0] - base[a, 0], v[a, 1] - base[a, 1]
-            for c in range(nu):
-                for s in range(nt):
-                    path[c, s, 0] = (p[a, 0] + bx * tg[s]) + own[c, s, 0]
-                    path[c, s, 1] = (p[a, 1] + by * tg[s]) + own[c, s, 1]
-            odef = _path_deficits(E, els, lim, path)
-            for c in range(nu):
+            odef, near_el = _squeeze_map(a, p, v, base, own, tg, E, ost, oel, odist,
+                                         danger[a] + sidestep_margin)
+            for c in range(U.shape[0]):
                 cost[c] = cost[c] + map_cost * (odef[c] * odef[c])
-            near_el = oel[s0 + best]
+        nu = U.shape[0]
         c = 0
         for q in range(1, nc):
             if cost[q] < cost[c]:
@@ -1580,38 +1781,19 @@ def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.nd
         if hq >= 0 and cost[nu - 1] <= switch * cost[c] + switch_abs:
             c = nc
         elif c == 0:
-            if hq >= 0:
-                for r in range(hq, hn - 1):
-                    hr[r] = hr[r + 1]
-                    hu[r, 0], hu[r, 1] = hu[r + 1, 0], hu[r + 1, 1]
-                hn -= 1
+            hn = _drop_held(hr, hu, hn, hq)
             continue
-        if hq >= 0:
-            hu[hq, 0], hu[hq, 1] = U[c, 0], U[c, 1]
-        else:                                   # insert, keeping the rows sorted
-            r = hn
-            while r > 0 and hr[r - 1] > a:
-                hr[r] = hr[r - 1]
-                hu[r, 0], hu[r, 1] = hu[r - 1, 0], hu[r - 1, 1]
-                r -= 1
-            hr[r] = a
-            hu[r, 0], hu[r, 1] = U[c, 0], U[c, 1]
-            hn += 1
-        if odef.shape[0]:
-            omax = 0.0
-            for q in range(nu):
-                omax = max(omax, odef[q])
-            if omax > 0.0:
-                rb = 0
-                for r in range(1, ks.shape[0]):
-                    if deficits[r, c] > deficits[rb, c]:
-                        rb = r
-                if odef[c] > 0.0 or deficits[rb, c] > 0.0:
-                    b2 = np.empty((nb + 1, 3), np.int64)
-                    b2[:nb] = blocked[:nb]
-                    b2[nb, 0], b2[nb, 1], b2[nb, 2] = a, ks[rb], near_el
-                    blocked = b2
-                    nb += 1
+        hn = _hold(hr, hu, hn, hq, a, U[c, 0], U[c, 1])
+        if odef.shape[0] and _map_blocks(odef, deficits, c):
+            rb = 0
+            for r in range(1, ks.shape[0]):
+                if deficits[r, c] > deficits[rb, c]:
+                    rb = r
+            b2 = np.empty((nb + 1, 3), np.int64)
+            b2[:nb] = blocked[:nb]
+            b2[nb, 0], b2[nb, 1], b2[nb, 2] = a, ks[rb], near_el
+            blocked = b2
+            nb += 1
         if not changed:
             disp2 = disp.copy()
             tv2 = target_v.copy()

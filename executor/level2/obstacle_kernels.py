@@ -26,7 +26,18 @@ from numba import njit
 
 @njit(cache=True, inline="always")
 def elem_dist(E: np.ndarray, e: int, x: float, y: float) -> float:
-    """f_e(x, y) [m] of element row e (module docstring)."""
+    """f_e(x, y) [m] of element row e (module docstring).
+
+    Parameters
+    ----------
+    E : (M, 6) float array, the element table.
+    e : int, element row of E.
+    x, y : float [m], the point.
+
+    Returns
+    -------
+    float [m], f_e(x, y).
+    """
     k = E[e, 0]
     if k == 0.0:
         dx = x - E[e, 1]
@@ -48,7 +59,18 @@ def elem_dist(E: np.ndarray, e: int, x: float, y: float) -> float:
 
 @njit(cache=True)
 def distances(E: np.ndarray, elem: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """(K,) f_{elem[k]}(x[k]) [m] for points x (K, 2)."""
+    """(K,) f_{elem[k]}(x[k]) [m] for points x (K, 2).
+
+    Parameters
+    ----------
+    E : (M, 6) float array, the element table.
+    elem : (K,) int64 array, element rows of E.
+    x : (K, 2) float array [m], the points.
+
+    Returns
+    -------
+    (K,) float array [m], f_{elem[k]}(x[k]).
+    """
     out = np.empty(elem.shape[0])
     for k in range(elem.shape[0]):
         out[k] = elem_dist(E, elem[k], x[k, 0], x[k, 1])
@@ -59,7 +81,19 @@ def distances(E: np.ndarray, elem: np.ndarray, x: np.ndarray) -> np.ndarray:
 def path_deficits(E: np.ndarray, elems: np.ndarray, limit: np.ndarray, path: np.ndarray
                   ) -> np.ndarray:
     """(C,) max(0, max over samples t and elements k of limit[k] - f_{elems[k]}(path[c, t]))
-    [m] for paths (C, T, 2) (``obstacles.path_deficits``)."""
+    [m] for paths (C, T, 2) (``obstacles.path_deficits``).
+
+    Parameters
+    ----------
+    E : (M, 6) float array, the element table.
+    elems : (K,) int64 array, element rows of E.
+    limit : (K,) float array [m], the distance to keep from each.
+    path : (C, T, 2) float array [m], C paths of T sampled positions.
+
+    Returns
+    -------
+    (C,) float array [m], each path's deficit (>= 0).
+    """
     nc, nt = path.shape[0], path.shape[1]
     out = np.zeros(nc)
     for c in range(nc):
@@ -76,7 +110,19 @@ def inside_bounds(p: np.ndarray, act: np.ndarray, reach: np.ndarray, x0: float, 
                   x1: float, y1: float) -> bool:
     """Every active vehicle's reach lies strictly inside the bounds (x0, y0, x1, y1): the
     bounding box of the active positions, grown by the largest active reach (at least one
-    vehicle active)."""
+    vehicle active).
+
+    Parameters
+    ----------
+    p : (N, 2) float array [m], vehicle positions.
+    act : (N,) bool array, active vehicles.
+    reach : (N,) float array [m], each vehicle's reach.
+    x0, y0, x1, y1 : float [m], the bounds (xmin, ymin, xmax, ymax).
+
+    Returns
+    -------
+    bool, True when the grown box lies strictly inside the bounds.
+    """
     lo0 = np.inf
     lo1 = np.inf
     hi0 = -np.inf
@@ -97,7 +143,25 @@ def map_threatened(p: np.ndarray, v: np.ndarray, act: np.ndarray, starts: np.nda
                    elem: np.ndarray, E: np.ndarray, danger: np.ndarray, evading: np.ndarray,
                    H: float, margin: float, band_held: float) -> bool:
     """Some active vehicle is threatened by one of its near elements (CSR ``starts`` /
-    ``elem`` of ``near_elements``): the evasion's map trigger, ``obstacle_threats``."""
+    ``elem`` of ``near_elements``): the evasion's map trigger, ``obstacle_threats``.
+
+    Parameters
+    ----------
+    p, v : (N, 2) float arrays [m], [m/s], vehicle positions and velocities.
+    act : (N,) bool array, the vehicles that count.
+    starts : (N + 1,) int64 array, vehicle i's entries are starts[i]:starts[i + 1] of elem.
+    elem : (K,) int64 array, element rows of E.
+    E : (M, 6) float array, the element table.
+    danger : (N,) float array [m], danger radii.
+    evading : (N,) bool array, vehicles evading at the previous step.
+    H : float [s], the horizon.
+    margin : float [m], the trigger band beyond the danger radius.
+    band_held : float [m], the band while the vehicle evades.
+
+    Returns
+    -------
+    bool, True when ``obstacle_threats`` threatens some active vehicle.
+    """
     _, threat = obstacle_threats(p, v, starts, elem, E, danger, evading, H, margin, band_held)
     for i in range(p.shape[0]):
         if threat[i] and act[i]:
@@ -110,7 +174,21 @@ def near_elements(p: np.ndarray, act: np.ndarray, reach: np.ndarray, E: np.ndarr
     """Elements within reach[i] of each active vehicle i (f_e(p_i) <= reach_i).
 
     Returns (starts (N + 1,) int64, elem (K,) int64, dist (K,) float): vehicle i's elements
-    are elem[starts[i]:starts[i + 1]], ascending, with their f_e(p_i)."""
+    are elem[starts[i]:starts[i + 1]], ascending, with their f_e(p_i).
+
+    Parameters
+    ----------
+    p : (N, 2) float array [m], vehicle positions.
+    act : (N,) bool array, the vehicles to search for (the others get no entries).
+    reach : (N,) float array [m], each vehicle's reach.
+    E : (M, 6) float array, the element table.
+
+    Returns
+    -------
+    starts : (N + 1,) int64 array, vehicle i's entries are starts[i]:starts[i + 1].
+    elem : (K,) int64 array, element rows of E.
+    dist : (K,) float array [m], f_e(p_i) of each entry.
+    """
     n = p.shape[0]
     m = E.shape[0]
     starts = np.zeros(n + 1, np.int64)
@@ -178,7 +256,28 @@ def sidesteps(p: np.ndarray, vm: np.ndarray, ki: np.ndarray, sv: np.ndarray, gap
               out: np.ndarray, blocked: np.ndarray, label: np.ndarray) -> None:
     """The obstacle-aware side-step of reactions k (``obstacles.limit_sidesteps`` documents
     the rule). Writes out[k] (the step to take),
-    blocked[k], label[k] (element that stopped the plain step, or -1)."""
+    blocked[k], label[k] (element that stopped the plain step, or -1).
+
+    Parameters
+    ----------
+    p : (N, 2) float array [m], vehicle positions.
+    vm : (N, 2) float array [m/s], the velocities the prediction assumed.
+    ki : (K,) int64 array, the vehicle of each reaction.
+    sv : (K, 2) float array [m], the side-steps asked for.
+    gap : (K,) float array [m], the distance each reaction wants.
+    tc : (K,) float array [s], time to the closest approach.
+    R : (N,) float array [m], the distance to keep from every element (danger radius +
+        margin).
+    s_time : (K,) float array [m], the step the vehicle can make by the closest approach.
+    starts : (N + 1,) int64 array, vehicle i's entries are starts[i]:starts[i + 1] of elem.
+    elem : (L,) int64 array, element rows of E.
+    E : (M, 6) float array, the element table.
+    h : float [m], sample step of the free-distance rays.
+    length_cost : float [m per m], cost of a step's length against the gap it leaves.
+    out : (K, 2) float array [m], output: the step to take.
+    blocked : (K,) bool array, output: the step leaves a gap deficit (> 1e-9 m).
+    label : (K,) int64 array, output: the element row that stopped the plain step, or -1.
+    """
     for k in range(ki.shape[0]):
         i = ki[k]
         out[k, 0] = sv[k, 0]
@@ -246,7 +345,25 @@ def obstacle_threats(p: np.ndarray, v: np.ndarray, starts: np.ndarray, elem: np.
     ``elem``): dmin[k], the smallest f_e over the vehicle's constant-velocity path p + v t,
     t in [0, H] (exact); threat[i] when an element it closes in on has dmin < danger_i +
     margin (+ the hold band while evading). Unlike an object's, a map threat needs the
-    vehicle to close in also while it evades: the map never comes closer by itself."""
+    vehicle to close in also while it evades: the map never comes closer by itself.
+
+    Parameters
+    ----------
+    p, v : (N, 2) float arrays [m], [m/s], vehicle positions and velocities.
+    starts : (N + 1,) int64 array, vehicle i's entries are starts[i]:starts[i + 1] of elem.
+    elem : (K,) int64 array, element rows of E.
+    E : (M, 6) float array, the element table.
+    danger : (N,) float array [m], danger radii.
+    evading : (N,) bool array, vehicles evading at the previous step.
+    H : float [s], the horizon.
+    margin : float [m], the trigger band beyond the danger radius.
+    band_held : float [m], the band while the vehicle evades.
+
+    Returns
+    -------
+    dmin : (K,) float array [m], the smallest f_e of each entry over the path.
+    threat : (N,) bool array, the threatened vehicles.
+    """
     n = p.shape[0]
     K = elem.shape[0]
     dmin = np.empty(K)

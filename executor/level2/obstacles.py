@@ -10,7 +10,7 @@ bounds as four half-planes. Elements never move and never react; a vehicle keeps
 (an obstacle within the danger radius of a controlled vehicle's centre).
 
 Used by executor/level2/predictive.py (the side-step rule of ``limit_sidesteps``, whose
-kernel the policy calls through ``kernels.sidesteps_clear``; ``path_deficits`` in
+kernel the policy calls through ``kernels._sidesteps_clear``; ``path_deficits`` in
 ``resolve_squeezes``) and executor/level2/evasion.py. The geometry runs in the compiled
 kernels of executor/level2/obstacle_kernels.py (tests/level2/reference_kernels.py holds plain numpy
 definitions the tests compare with). Only vehicles with an element within reach pay
@@ -64,7 +64,18 @@ class ObstacleField:
     @classmethod
     def from_map(cls, mp: Any) -> ObstacleField:
         """From a ``formats.maps.Map``: its obstacles (circles; polygon and box edges) and
-        its bounds."""
+        its bounds.
+
+        Parameters
+        ----------
+        mp : formats.maps.Map (its ``bounds`` (xmin, ymin, xmax, ymax) [m] and its
+            ``obstacles``, none when missing).
+
+        Returns
+        -------
+        ObstacleField, with a read-only ``E``: circles, then edges of nonzero length, then the
+        four bound half-planes.
+        """
         from executor.sim.safety import ObstacleGeometry
 
         g = ObstacleGeometry.from_obstacles(tuple(getattr(mp, "obstacles", ()) or ()))
@@ -89,7 +100,16 @@ class ObstacleField:
         return cls(E, np.array(lab, np.int64), (x0, y0, x1, y1), int(g.n))
 
     def label_text(self, e: int) -> int | str:
-        """Event label of element e: the map obstacle index, or the bound's name."""
+        """Event label of element e: the map obstacle index, or the bound's name.
+
+        Parameters
+        ----------
+        e : int, element row of ``E``.
+
+        Returns
+        -------
+        int, the map obstacle index (>= 0), or str, the bound's name in ``BOUND_NAMES``.
+        """
         k = int(self.label[int(e)])
         return k if k >= 0 else BOUND_NAMES[-1 - k]
 
@@ -98,7 +118,22 @@ class ObstacleField:
         """Elements within ``reach`` (N,) [m] of each active vehicle (``act`` (N,) bool) at
         ``p`` (N, 2) [m]: (starts (N + 1,), elem, f_e(p_i)) in CSR form, or None when no
         vehicle has one. Without map obstacles a bounding-box test of the fleet decides
-        first (the usual case costs nothing else)."""
+        first (the usual case costs nothing else).
+
+        Parameters
+        ----------
+        p : (N, 2) float array [m], vehicle positions.
+        act : (N,) bool array, the vehicles to search for.
+        reach : float or (N,) float array [m], the distance within which an element counts.
+
+        Returns
+        -------
+        None when no active vehicle has an element within its reach, else (starts, elem,
+        dist):
+        starts : (N + 1,) int64 array, vehicle i's entries are starts[i]:starts[i + 1].
+        elem : (K,) int64 array, element rows of ``E``, ascending per vehicle.
+        dist : (K,) float array [m], f_e(p_i) of each entry.
+        """
         p = np.ascontiguousarray(p, float)
         act = np.ascontiguousarray(act, bool)
         reach = np.asarray(reach, float)
@@ -148,6 +183,7 @@ def limit_sidesteps(p: np.ndarray, v_move: np.ndarray, i: np.ndarray, step: np.n
     across it, so these two directions are the only ones that matter: against a crossing
     intruder the other side *is* braking (or speeding up), since the step is across the
     relative motion, not the vehicle's.
+
     Parameters
     ----------
     p, v_move : (N, 2) float [m], [m/s], vehicle positions and the velocities the
@@ -186,8 +222,16 @@ def path_deficits(field_: ObstacleField, elems: np.ndarray, limit: np.ndarray,
     """(C,) how far each of C sampled paths cuts into the map [m]: the largest
     limit[k] - f_{elems[k]}(path[c, t]) over its samples t and the elements k, at least 0.
 
-    elems : (K,) int element rows of ``field_.E``; limit : (K,) float [m], the distance to
-    keep from each; path : (C, T, 2) float [m].
+    Parameters
+    ----------
+    field_ : ObstacleField, the map.
+    elems : (K,) int array, element rows of ``field_.E``.
+    limit : (K,) float array [m], the distance to keep from each.
+    path : (C, T, 2) float array [m], C paths of T sampled positions.
+
+    Returns
+    -------
+    (C,) float array [m], each path's deficit (0 for a path that keeps every limit).
     """
     return _kernels().path_deficits(field_.E, np.ascontiguousarray(elems, np.int64),
                                     np.ascontiguousarray(limit, float),

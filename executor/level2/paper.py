@@ -73,6 +73,18 @@ class PaperPolicy:
                                       added, tv, dist, inside, t_ca, miss))
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
+        """Commands unchanged (the paper's rule overrides no command).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+        u : (N, 2) float array [m/s^2], the controller's commands.
+
+        Returns
+        -------
+        None (keep ``u``).
+        """
         return None
 
 

@@ -129,9 +129,8 @@ class AvoidancePolicy(Protocol):
     filters : optional, default True: ``filter`` may change commands (the runtime calls it
         every step); False for a policy whose filter always returns None.
 
-    A policy may also provide ``steady(n)`` / ``steady_done(...)``: the arguments and the
-    state of the stage's compiled steady step (executor/level2/stage.py ``step_steady``;
-    the built-in predictive policy does).
+    The built-in ``none``, ``paper`` and ``predictive`` policies run inside the stage's
+    compiled step (executor/level2/step.py); any other policy is called through ``react``.
     """
 
     name: str

@@ -97,6 +97,16 @@ def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
     intruder's speed, which turns the relative motion sideways and asks for more of the same
     dodge. While the formation is stopped (|v_ref| <=
     ``MOVING_SPEED_MPS``) the deviation is kept up to ``STOPPED_DEVIATION_MPS``.
+
+    Parameters
+    ----------
+    v : (N, 2) float array [m/s], the vehicles' velocities.
+    v_ref : (2,) or (N, 2) float array [m/s], the formation's desired velocity of each
+        vehicle (broadcast to ``v``'s shape).
+
+    Returns
+    -------
+    (N, 2) float array [m/s], the velocities to predict the vehicles with.
     """
     from executor.level2 import kernels as k
 
@@ -104,7 +114,7 @@ def prediction_velocity(v: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
     vr = np.asarray(v_ref, float)
     if vr.shape != v.shape:
         vr = np.array(np.broadcast_to(vr, v.shape))
-    return k.prediction_velocity(v, np.ascontiguousarray(vr), MOVING_SPEED_MPS,
+    return k._prediction_velocity(v, np.ascontiguousarray(vr), MOVING_SPEED_MPS,
                                  STOPPED_DEVIATION_MPS)
 
 
@@ -140,6 +150,8 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     p_obj, v_obj : (M, 2) float [m], [m/s], sensed object positions and estimated velocities.
     predictive : (K,) bool, the predictive reactions among ``r``.
     alert_radius : (N,) float [m]. params : PredictiveParams (horizon, margin).
+    held : dict vehicle row -> (2,) float [m/s], the held squeezes (updated in place), or
+        None (no hold).
     v_ref : (2,) or (N, 2) float [m/s], the formation velocity of each vehicle (optional;
         without it the candidates are taken about the current velocity).
     obstacles : (ObstacleField, near, danger (N,)) or None: a vehicle with map elements near
@@ -149,6 +161,12 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     blocked : list or None; a squeezed vehicle whose chosen candidate cuts into the map
         margin, or keeps a gap deficit while the map costs some candidate, appends (i, k, e):
         the reaction k with the largest deficit and the nearest element e.
+
+    Returns
+    -------
+    Reactions, ``r`` with ``disp`` [m] and ``target_v`` [m/s] of the squeezed vehicles'
+    reactions replaced (aiming at the gap point moving at u); ``r`` itself when no vehicle
+    is squeezed. ``held`` is updated in place with this step's squeezes.
     """
     from executor.level2 import kernels as k
     from executor.level2.step import MODE_PREDICTIVE, new_config, vehicle_records
@@ -350,7 +368,7 @@ class PredictivePolicy:
                                "obstacle": self.obstacle_field.label_text(e)})
         override = reset = None
         if evade:
-            from executor.level2.kernels import map_near
+            from executor.level2.kernels import _map_near as map_near
 
             near = (map_near(fleet.p, fleet.v, fleet.controlled, self._veh, self._cfg,
                              self.obstacle_field.E) if search and self.obstacle_field is not None
@@ -422,6 +440,18 @@ class PredictivePolicy:
         return evade, reset
 
     def filter(self, fleet: FleetView, objects: SensedObjects, u: np.ndarray) -> np.ndarray | None:
+        """Commands unchanged (the evasion overrides commands through :meth:`finish`).
+
+        Parameters
+        ----------
+        fleet : FleetView, the fleet at this control step.
+        objects : SensedObjects, every body the fleet senses at this step.
+        u : (N, 2) float array [m/s^2], the controller's commands.
+
+        Returns
+        -------
+        None (keep ``u``).
+        """
         return None
 
 

@@ -61,7 +61,16 @@ class Reactions:
 
     @classmethod
     def empty(cls, dim: int = 2) -> Reactions:
-        """No reactions (one shared instance per dimension: its arrays are empty)."""
+        """No reactions (one shared instance per dimension: its arrays are empty).
+
+        Parameters
+        ----------
+        dim : int, number of coordinates D of ``target``, ``disp``, ``target_v`` (default 2).
+
+        Returns
+        -------
+        Reactions with K = 0.
+        """
         e = _EMPTY.get(dim)
         if e is None:
             e = _EMPTY[dim] = cls._empty(dim)
@@ -76,16 +85,41 @@ class Reactions:
                    np.zeros(0, bool), z.copy(), z.copy())
 
     def select(self, mask: np.ndarray) -> Reactions:
-        """Subset of the entries where ``mask`` (K,) is True."""
+        """Subset of the entries where ``mask`` (K,) is True.
+
+        Parameters
+        ----------
+        mask : (K,) bool array, the entries to keep.
+
+        Returns
+        -------
+        Reactions, the kept entries in their order.
+        """
         m = np.asarray(mask)
         return Reactions(*(getattr(self, f)[m] for f in _FIELDS))
 
     def desired(self) -> np.ndarray:
-        """(K, D) float [m], target + disp: where each reaction wants vehicle i."""
+        """(K, D) float [m], target + disp: where each reaction wants vehicle i.
+
+        Returns
+        -------
+        (K, D) float array [m], the desired position of vehicle i of each entry.
+        """
         return self.target + self.disp
 
     def replaced_pairs(self, object_vehicle_index: np.ndarray) -> np.ndarray:
-        """(R, 2) int (i, vehicle index of j) whose normal formation term is replaced."""
+        """(R, 2) int (i, vehicle index of j) whose normal formation term is replaced.
+
+        Parameters
+        ----------
+        object_vehicle_index : (M,) int array, vehicle index of each object row, or -1 for a
+            UO.
+
+        Returns
+        -------
+        (R, 2) int array, one row per entry with ``added`` False whose object is a vehicle,
+        in entry order.
+        """
         ov = np.asarray(object_vehicle_index)
         m = ~self.added & (ov[self.j] >= 0)
         return np.stack([self.i[m], ov[self.j[m]]], axis=1)
@@ -256,7 +290,7 @@ def fleet_reactions(p_vehicles: np.ndarray, alert_radius: float | np.ndarray,
     masked = active is not None and not act.all()   # vbar over the active vehicles only
     vo = np.zeros_like(po) if v_objects_est is None else kern.as_f64(v_objects_est, po.shape)
     vv = np.zeros_like(pv) if v_vehicles is None else kern.as_f64(v_vehicles, pv.shape)
-    i, j, pj, disp, w, tv, dist, inside, tfull, miss_h = kern.predictive_reactions(
+    i, j, pj, disp, w, tv, dist, inside, tfull, miss_h = kern._predictive_reactions(
         pv, vv, po, vo, ov64, ra, cap, act, masked, kern.BRUTE_MAX_PAIRS, H,
         max(H, 1e-9), 1.0 + params.margin, float(params.full_depth), float(params.w_min),
         float(params.w_max - params.w_min), float(params.retreat))

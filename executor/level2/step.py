@@ -22,15 +22,15 @@ import numpy as np
 from numba import njit
 
 from executor.level2.kernels import (
-    cert_factors,
-    cert_key,
-    feed_forward,
+    _cert_factors,
+    _cert_key,
+    _feed_forward,
+    _policy_prelude,
+    _reaction_key_changes,
+    _sense_step,
+    _sidesteps_clear,
     paper_reactions,
-    policy_prelude,
     policy_reactions,
-    reaction_key_changes,
-    sense_step,
-    sidesteps_clear,
     squeeze_points,
 )
 
@@ -128,7 +128,7 @@ def level2_step(t, p, v, v_ref, uo_p, draws, ctrl, W, ptr, idx, veh, cfg, obj, s
     p_obj, v_est, coupled, rx, ex_i, ex_f, skip, new_blocked = buf
     if do_sense:
         vrow, urow, sensed, x, xv, tl, cnt = sense
-        po, vo = sense_step(p, uo_p, vrow, urow, draws, v, obj.vehicle.copy(),
+        po, vo = _sense_step(p, uo_p, vrow, urow, draws, v, obj.vehicle.copy(),
                             obj.comms.copy(), sensed, x, xv, tl, cnt, t, c.alpha, c.beta,
                             c.uses_velocities)
         p_obj[:] = po
@@ -200,8 +200,18 @@ def paper_rule(p, po, ctrl, W, veh, c, obj, paper):
     edge T_{j->i} is new unless i already reacts to the vehicle j (W[i, j] > 0: lines 7-8,
     12-14). Nothing when not ``paper`` (``none``), without objects or controlled vehicles.
 
-    Returns the reactions' columns (i, j, target, disp, w, added, target_v, dist, inside,
-    t_ca, miss)."""
+    Parameters
+    ----------
+    p : (N, 2) float [m], vehicle positions. po : (M, 2) float [m], sensed object positions.
+    ctrl : (N,) bool, the controlled vehicles. W : (N, N) the topology's weights.
+    veh : (N,) ``VEHICLE`` (alert, sensing). c : a ``CONFIG`` record (brute_max_pairs,
+        w_paper). obj : (M,) ``OBJECT`` (vehicle). paper : run the rule (False: ``none``).
+
+    Returns
+    -------
+    The reactions' columns (i, j, target, disp, w, added, target_v, dist, inside, t_ca,
+    miss), sorted by (i, j).
+    """
     n, m = p.shape[0], po.shape[0]
     any_ctrl = False
     for a in range(n):
@@ -236,7 +246,7 @@ def _predictive(p, v, v_ref, po, vo, ctrl, W, veh, c, obj, E, held, hrows, hu, s
         any_evading = any_evading or evading[a]
         any_ctrl = any_ctrl or ctrl[a]
     holds = held.shape[0] > 0 or hrows.shape[0] > 0 or sb.shape[0] > 0 or any_evading
-    coop, cpl, search, quiet, threat, near = policy_prelude(
+    coop, cpl, search, quiet, threat, near = _policy_prelude(
         p, v, v_ref, po, vo, ov, orad, obj.coupled.copy(), ctrl, not holds, evading, veh, c, E)
     s.search = search
     s.evade = c.evasion and (threat or any_evading)
@@ -254,7 +264,7 @@ def _predictive(p, v, v_ref, po, vo, ctrl, W, veh, c, obj, E, held, hrows, hu, s
     blk = np.zeros((0, 3), np.int64)
     ost, oel, odist = near
     if i.shape[0] and search:
-        disp, _, sblk = sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl, ost, oel,
+        disp, _, sblk = _sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl, ost, oel,
                                         E, veh, c)
     if c.resolve_squeezes and i.shape[0] and not squeeze:
         hrows, hu = hrows[:0], hu[:0]                  # no vehicle has two side-steps
@@ -266,7 +276,7 @@ def _predictive(p, v, v_ref, po, vo, ctrl, W, veh, c, obj, E, held, hrows, hu, s
                                                      oel, odist, veh, c)
     acc = np.zeros((i.shape[0], 2))
     if i.shape[0] and c.accel_frac > 0:
-        acc = feed_forward(p, i, j, target, disp, tf, cpl, veh.max_accel.copy(),
+        acc = _feed_forward(p, i, j, target, disp, tf, cpl, veh.max_accel.copy(),
                            c.accel_frac, c.t_frac, c.t_min)
     cols = (i, j, target, disp, w, added, tv, dist, ins, tf, ms)
     now, now_el = _blocked_now(sblk, blk, j, obj, c.id_span)
@@ -373,12 +383,12 @@ def _certificate_cache(rx, k, obj, coupled, c, ptr, idx, cert, track, ex_i, ex_f
     i, j = rx.i[:k].copy(), rx.j[:k].copy()
     oids = obj.id.copy()
     has_prev = prev_key.shape[0] > 0
-    key, same = cert_key(i, j, oids, rx.added[:k].copy(), rx.w[:k].copy(), c.weight_bins,
+    key, same = _cert_key(i, j, oids, rx.added[:k].copy(), rx.w[:k].copy(), c.weight_bins,
                          c.id_span, prev_key, has_prev)
     if not same and (due or not has_prev):
         s.certify = True
         return
-    fac, one = cert_factors(key[:k], known, known_fac, 0.0 if same else 1.0)
+    fac, one = _cert_factors(key[:k], known, known_fac, 0.0 if same else 1.0)
     kept = np.zeros(k, np.bool_)
     m_t = max(oids.shape[0], 1)
     tkey = np.empty(k, np.int64)
@@ -391,7 +401,7 @@ def _certificate_cache(rx, k, obj, coupled, c, ptr, idx, cert, track, ex_i, ex_f
             tkey[nk] = i[q] * m_t + j[q]
             tin[nk], tad[nk] = rx[q].inside, rx[q].added
             nk += 1
-    _, counts = reaction_key_changes(tkey[:nk], tin[:nk], tad[:nk], prev_in, prev_ed)
+    _, counts = _reaction_key_changes(tkey[:nk], tin[:nk], tad[:nk], prev_in, prev_ed)
     if counts[2] or counts[3] or counts[4] or counts[5]:
         s.track = True
         return
@@ -438,10 +448,21 @@ def _copy_row(rx, r, q):
 def new_config(mode: int, *, uses_velocities: bool, alpha: float = 0.0, beta: float = 0.0,
                w_paper: float = 1.0) -> np.ndarray:
     """A (1,) ``CONFIG`` for ``mode`` with the run-wide fields set (the predictive policy
-    fills its own, ``PredictivePolicy.configure``)."""
+    fills its own, ``PredictivePolicy.configure``).
+
+    Parameters
+    ----------
+    mode : one of ``MODE_NONE``, ``MODE_PAPER``, ``MODE_PREDICTIVE``, ``MODE_EXTERNAL``.
+    uses_velocities : the step estimates object velocities.
+    alpha, beta : the alpha-beta filter's gains. w_paper : the paper rule's weight.
+
+    Returns
+    -------
+    (1,) ``CONFIG`` record array (the other fields zero).
+    """
+    from executor.level2.certificate import WEIGHT_BINS_PER_OCTAVE
     from executor.level2.kernels import BRUTE_MAX_PAIRS
     from executor.level2.reactions import PAIR_ID_SPAN
-    from executor.level2.stage import WEIGHT_BINS_PER_OCTAVE
 
     cfg = np.zeros(1, CONFIG)
     c = cfg[0]
@@ -454,7 +475,17 @@ def new_config(mode: int, *, uses_velocities: bool, alpha: float = 0.0, beta: fl
 
 def vehicle_records(alert: np.ndarray, danger: np.ndarray, max_accel: np.ndarray,
                     sensing: np.ndarray, hold_gap: np.ndarray | None = None) -> np.ndarray:
-    """(N,) ``VEHICLE`` rows (``hold_gap`` defaults to the alert radius)."""
+    """(N,) ``VEHICLE`` rows.
+
+    Parameters
+    ----------
+    alert, danger : (N,) float [m]. max_accel : (N,) float [m/s^2]. sensing : (N,) float
+        [m]. hold_gap : (N,) float [m] or None (the alert radius).
+
+    Returns
+    -------
+    (N,) ``VEHICLE`` record array.
+    """
     n = len(alert)
     veh = np.zeros(n, VEHICLE)
     veh["alert"], veh["danger"], veh["max_accel"] = alert, danger, max_accel
@@ -465,7 +496,18 @@ def vehicle_records(alert: np.ndarray, danger: np.ndarray, max_accel: np.ndarray
 
 def object_records(ids: np.ndarray, vehicle: np.ndarray, radius: np.ndarray,
                    coupled: np.ndarray, comms: np.ndarray) -> np.ndarray:
-    """(M,) ``OBJECT`` rows of the sensed objects."""
+    """(M,) ``OBJECT`` rows of the sensed objects.
+
+    Parameters
+    ----------
+    ids : (M,) int object ids. vehicle : (M,) int vehicle row or -1. radius : (M,) float
+        [m]. coupled : (M,) int, the controlled member it is, or -1. comms : (M,) bool, its
+        velocity comes over the formation's links.
+
+    Returns
+    -------
+    (M,) ``OBJECT`` record array.
+    """
     obj = np.zeros(len(ids), OBJECT)
     obj["id"], obj["vehicle"], obj["radius"] = ids, vehicle, radius
     obj["coupled"], obj["comms"] = coupled, comms
@@ -500,8 +542,14 @@ class StepBuffers:
         self.objects = object_records
 
     def layout(self, key: Any, obj: np.ndarray, n_skip: int) -> None:
-        """The buffers of one layout of the sensed objects (``obj``) and coupling (``n_skip``
-        CSR entries), made when ``key`` changes."""
+        """The buffers of one layout of the sensed objects and the coupling, made when
+        ``key`` changes.
+
+        Parameters
+        ----------
+        key : the layout (compared by identity). obj : (M,) ``OBJECT`` rows.
+        n_skip : int, the coupling's CSR entries.
+        """
         if self._for[0] is key and self._for[1] == n_skip:
             return
         self._for = (key, n_skip)
@@ -515,7 +563,13 @@ class StepBuffers:
                     np.zeros(n_skip, bool), np.zeros((c, 3), np.int64))
 
     def grow(self, need: int) -> None:
-        """Room for ``need`` reactions (the memory's rows kept, the buffers new)."""
+        """Room for ``need`` reactions (the memory's rows kept, the buffers new, this step's
+        sensed objects copied).
+
+        Parameters
+        ----------
+        need : int, the rows the step asked for.
+        """
         while self.cap < need:
             self.cap *= 2
         keys, rows, u, sb, ev = self.mem

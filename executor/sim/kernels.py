@@ -69,7 +69,20 @@ def _obstacle_row(px, py, circles, edges, polys, out) -> None:
 
 @njit(cache=True)
 def obstacle_distances(p, circles, edges, polys, n_obstacles):
-    """(N, n_obstacles) signed distances [m] from points p (N, 2) to each obstacle."""
+    """(N, n_obstacles) signed distances [m] from points p (N, 2) to each obstacle.
+
+    Parameters
+    ----------
+    p : (N, 2) float array [m], the points.
+    circles : (C, 4) float array, [x, y, r, obstacle index] (module docstring) [m].
+    edges : (E, 7) float array, the polygon edges (module docstring).
+    polys : (Q, 3) int64 array, [obstacle index, first edge, end edge].
+    n_obstacles : int, number of obstacles (columns of the result).
+
+    Returns
+    -------
+    (N, n_obstacles) float array [m], distance of point i to obstacle k (< 0 inside).
+    """
     out = np.empty((p.shape[0], n_obstacles))
     for i in range(p.shape[0]):
         _obstacle_row(p[i, 0], p[i, 1], circles, edges, polys, out[i])
@@ -82,7 +95,30 @@ def safety_update(t, p, present, pairs, pair_f, pair_in, obj_f, circles, edges, 
     """One SafetyMonitor update (executor/sim/safety.py documents the definitions): positions p
     (N, >= 2) [m] (columns 0, 1 are x, y) at time t [s]; present (N,) bool or None (all).
     Updates pair_in, ob_in, ms in place; writes the episodes that start now into ep_i, ep_d
-    (pairs first, then obstacles row by row) and returns their number."""
+    (pairs first, then obstacles row by row) and returns their number.
+
+    Parameters
+    ----------
+    t : float [s], time of the positions.
+    p : (N, >= 2) float array [m], positions of the N monitored bodies.
+    present : (N,) bool array or None, bodies present (None: all).
+    pairs : (P, 2) int64 array, the monitored pairs (rows i < j).
+    pair_f : (P, 3) float array, [danger bound [m], radius sum [m], class].
+    pair_in : (P,) bool array, pairs inside their danger bound, updated in place.
+    obj_f : (N, 3) float array, [radius [m], danger radius [m], speed bound [m/s] (<= 0: no
+        bound)].
+    circles, edges, polys : the obstacle layouts (module docstring).
+    ob_in : (N, n_obstacles) bool array, bodies within their danger radius of an obstacle,
+        updated in place.
+    ms : (5,) float array, the running minima and the next obstacle check time (module
+        docstring) [m], [s], updated in place.
+    ep_i : (cap, 2) int64 array, output: (row a, row b or -1 - obstacle) of each new episode.
+    ep_d : (cap,) float array [m], output: the distance at the start of each new episode.
+
+    Returns
+    -------
+    int, the number of episodes written into ep_i, ep_d.
+    """
     n = p.shape[0]
     nep = 0
     # pairs: rising edges of "centre distance < danger bound", minimum surface gap of the
@@ -186,7 +222,32 @@ def control_step(k, t, A, As, fb, ib, bb, lay, ptr, idx, wt, w_ref, skip, ex_i, 
     step with the true velocities A[:N, 3:5], the override rows, and the safety update on
     the true positions of every body A (N + M, 6). Writes the applied accelerations into u
     (N, 2). (fb, ib, bb, lay) : the packed :data:`CONTROL_SLOTS` arrays. Returns (saturated
-    rows, new danger episodes)."""
+    rows, new danger episodes).
+
+    Parameters
+    ----------
+    k : int, plan step (row of the plan arrays).
+    t : float [s], time of the step.
+    A : (N + M, 6) float array [m], [m/s], true states [x, y, z, vx, vy, vz] of every body.
+    As : (>= N, 6) float array [m], [m/s], the vehicles' sensed states.
+    fb, ib, bb : 1-d float64, int64 and bool buffers of :func:`executor.packing.pack`.
+    lay : (CONTROL_SLOTS, 4) int64 array, their layout table.
+    ptr, idx, wt : (N + 1,) int64, (E,) int64, (E,) float arrays, the coupling W in CSR.
+    w_ref : (N,) float array, each vehicle's weight of the reference point.
+    skip : (E,) bool array, CSR entries replaced by a reaction this step.
+    ex_i : (X,) int64 array, the row of each reaction term, ascending.
+    ex_f : (X, 9) float array, the reaction terms (executor/control/kernels.py
+        ``formation_error``).
+    rvs : int, the RV's row after a handover, or -1.
+    mix : bool, the predictive feed-forward mix.
+    u : (N, 2) float array [m/s^2], output: the applied accelerations.
+
+    Returns
+    -------
+    nsat : int, the number of rows the controller saturated.
+    nep : int, the number of danger episodes that start now (written into the packed
+        ep_i, ep_d).
+    """
     slot, slot_v = _v3(fb, lay, 0), _v3(fb, lay, 1)
     ref_p, ref_v, ref_a = _v2(fb, lay, 2), _v2(fb, lay, 3), _v2(fb, lay, 4)
     buf = _v3(fb, lay, 6)
@@ -237,7 +298,28 @@ def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
     nominal slot), wp_min (W,) RV distance minima, err_last (N,) this step's formation
     errors. Writes row[:R] (R = N + present UOs) = the trajectory.csv numbers [t, x, y, vx,
     vy, speed, heading, formation error], vehicles then present UOs. Returns (largest member
-    formation error now, largest |z| or |vz|, R)."""
+    formation error now, largest |z| or |vz|, R).
+
+    Parameters
+    ----------
+    k : int, plan step (row of the plan arrays).
+    t : float [s], time of the step.
+    A : (N + M, 6) float array [m], [m/s], true states [x, y, z, vx, vy, vz] of every body.
+    rv : int, the RV's row.
+    rvs : int, the RV's row after a handover, or -1.
+    hold_speed : float [m/s], the speed below which the course over ground is held.
+    fb : 1-d float64 buffer of :func:`executor.packing.pack`.
+    lay : (LOG_SLOTS, 4) int64 array, its layout table.
+    members : (N,) bool array, formation members.
+    upres : (M,) bool array, UOs present.
+    row : (>= N + M, 8) float array, output: the trajectory rows (first R written).
+
+    Returns
+    -------
+    emax : float [m], the largest member formation error (0 without members).
+    zmax : float, the largest |z| [m] or |vz| [m/s] of the vehicles.
+    R : int, the number of rows written (N + present UOs).
+    """
     ref_p, slot, wp = _v2(fb, lay, 0), _v3(fb, lay, 1), _v2(fb, lay, 2)
     hold, err_max, track_max, wp_min = (_v1(fb, lay, 3), _v1(fb, lay, 4), _v1(fb, lay, 5),
                                         _v1(fb, lay, 6))

@@ -119,7 +119,7 @@ def sidesteps(p, vm, ki, sv, gap, tc, R, s_time, starts, elem, E, h, length_cost
 
 def sidesteps_clear(p, vm, i, j, target, disp, tf, cpl, starts, elem, E, danger, gap_all,
                     sidestep_margin, H, amax, accel_frac, t_frac, t_min, h, length_cost):
-    """kernels.sidesteps_clear: the predictive side-steps (objects coupled to nobody) of
+    """kernels._sidesteps_clear: the predictive side-steps (objects coupled to nobody) of
     vehicles with map elements near kept clear of the map by the rule of :func:`sidesteps`
     (vm: the prediction velocities). Returns (disp, changed, blocked rows (vehicle,
     reaction, element))."""

@@ -149,7 +149,7 @@ def test_compiled_geometry_matches_the_reference(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_sidesteps_clear_matches_the_reference(seed: int) -> None:
-    """kernels.sidesteps_clear against the reference: which reactions
+    """kernels._sidesteps_clear against the reference: which reactions
     the map concerns (predictive, vehicle with elements near, a step asked), the steps it
     changes and the ones it blocks (rows exactly, desired points within RTOL / ATOL)."""
     from executor.level2 import kernels
@@ -177,9 +177,9 @@ def test_sidesteps_clear_matches_the_reference(seed: int) -> None:
     c = records.config(sidestep_margin=SIDESTEP_MARGIN_M, horizon_s=H, moving_speed=0.2,
                        stopped_deviation=0.5, accel_frac=0.5, t_frac=0.4, t_min=1.0,
                        ray_step=SIDESTEP_RAY_STEP_M, length_cost=ob.SIDESTEP_LENGTH_COST)
-    got, changed, blk = kernels.sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl,
+    got, changed, blk = kernels._sidesteps_clear(p, v, v_ref, i, j, target, disp, tf, cpl,
                                                 starts, elem, f.E, veh, c)
-    vm = kernels.prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
+    vm = kernels._prediction_velocity(v, v_ref, 0.2, 0.5) if len(v_ref) else v
     w_disp, w_changed, w_rows = ref.sidesteps_clear(
         p, vm, i, j, target, disp, tf, cpl, starts, elem, f.E, danger, gap_all,
         SIDESTEP_MARGIN_M, H, amax, 0.5, 0.4, 1.0, SIDESTEP_RAY_STEP_M, ob.SIDESTEP_LENGTH_COST)

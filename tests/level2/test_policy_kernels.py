@@ -25,7 +25,7 @@ def test_map_reach_and_bounds_test_match_the_reference() -> None:
         n = int(rng.integers(1, 12))
         v = rng.normal(0, 1.5, (n, 2))
         danger, gap, amax = rng.uniform(0.3, 1.0, n), rng.uniform(1.0, 2.5, n), rng.uniform(0.5, 3, n)
-        reach = kernels.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1)
+        reach = kernels._map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0, 1.0, 0.1, 0.1)
         np.testing.assert_allclose(reach, ref.map_reach(v, danger, gap, amax, 0.3, 2.0, 3.0,
                                                         1.0, 0.1, 0.1),
                                    rtol=ref.RTOL, atol=ref.ATOL)
@@ -71,7 +71,7 @@ def test_policy_prelude_matches_the_reference() -> None:
                            moving_speed=consts[0], stopped_deviation=consts[1],
                            evade_horizon=consts[2], evade_margin=consts[3],
                            evade_hold=consts[4], evade_map_trigger=consts[5])
-        coop, cpl, search, quiet, threat, near = kernels.policy_prelude(
+        coop, cpl, search, quiet, threat, near = kernels._policy_prelude(
             p, v, v_ref, po, vo, ov, orad, coupled, ctrl, check, was, veh, c, E)
         wc, wcpl = avref.cooperative(coupled, ov, v, v_ref if len(v_ref) else None, paper, 0.5)
         assert np.array_equal(coop, wc) and np.array_equal(cpl, wcpl), trial
@@ -96,7 +96,7 @@ def test_policy_prelude_matches_the_reference() -> None:
                 p, v, vv, po, ov, vo, orad, wc, ctrl, alert, 1.0, cap, danger, amax, 3.0, 1.25,
                 1e-6, evasion, 1.0, 0.1, 0.1))
         assert quiet == want_quiet, trial
-        want_threat = (not want_quiet and bool(ctrl.any()) and kernels.evasion_any_threat(
+        want_threat = (not want_quiet and bool(ctrl.any()) and kernels._evasion_any_threat(
             p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was, 1.0, 0.1, 0.1,
             kernels.BRUTE_MAX_PAIRS))
         if want_search and not want_threat:
@@ -146,7 +146,7 @@ def test_evasion_any_threat_answers_what_evasion_threats_finds() -> None:
         danger, amax, orad = rng.uniform(0.5, 1.0, n), rng.uniform(1.0, 4.0, n), rng.uniform(0.3, 0.7, m)
         cap, was = rng.uniform(10.0, 30.0, n), rng.random(n) < 0.2
         consts = (1.0, 0.1, 0.1, kernels.BRUTE_MAX_PAIRS)
-        got = kernels.evasion_any_threat(p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was,
+        got = kernels._evasion_any_threat(p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was,
                                          *consts)
         full = kernels.evasion_threats(p, v, ctrl, danger, amax, po, vo, orad, ov, cap, was,
                                        np.zeros(n, bool), *consts)
@@ -223,7 +223,7 @@ def test_squeeze_points_match_the_reference() -> None:
 
 
 def test_members_alone_matches_the_distance_matrix() -> None:
-    """``kernels.members_alone`` (the stage's comm-range discards) against the nearest other
+    """``kernels._members_alone`` (the stage's comm-range discards) against the nearest other
     member of the full distance matrix, on random fleets and member subsets."""
     rng = np.random.default_rng(3)
     for trial in range(200):
@@ -237,4 +237,4 @@ def test_members_alone_matches_the_distance_matrix() -> None:
         d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
         np.fill_diagonal(d, np.inf)
         want = d.min(axis=1) > reach[rows]
-        np.testing.assert_array_equal(kernels.members_alone(p, rows, reach), want)
+        np.testing.assert_array_equal(kernels._members_alone(p, rows, reach), want)

@@ -211,7 +211,7 @@ def test_cooperative_objects_match_the_reference() -> None:
         v, v_ref = rng.normal(0, 1.0, (n, 2)), rng.normal(0, 1.0, (n, 2))
         for paper in (True, False):
             for vr in (v_ref, None):
-                got = kernels.cooperative(coupled, vehicle, v,
+                got = kernels._cooperative(coupled, vehicle, v,
                                           np.zeros((0, 2)) if vr is None else vr, paper, 0.5)
                 want = ref.cooperative(coupled, vehicle, v, vr, paper, 0.5)
                 assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
@@ -236,7 +236,7 @@ def test_quiet_step_matches_the_reference() -> None:
                 rng.uniform(1.0, 2.0, n), 1.0, rng.uniform(10.0, 30.0, n),
                 rng.uniform(0.5, 1.0, n), rng.uniform(1.0, 4.0, n), 3.0, 1.3, 1e-6,
                 bool(rng.random() < 0.8), 1.0, 0.1, 0.1)
-        got = kernels.quiet_step(*args)
+        got = kernels._quiet_step(*args)
         assert got == ref.quiet(*args)
         seen.add(got)
     assert seen == {True, False}
@@ -379,7 +379,7 @@ def test_policy_reactions_match_the_reference() -> None:
         seen.add((len(got[0]) > 0, bool(got[12])))
         i, j, target, disp, t_ca = got[0], got[1], got[2], got[3], got[9]
         amax = rng.uniform(0.5, 2.0, n)
-        ff = kernels.feed_forward(pv, i, j, target, disp, t_ca, coupled, amax, 0.6, 0.7, 0.25)
+        ff = kernels._feed_forward(pv, i, j, target, disp, t_ca, coupled, amax, 0.6, 0.7, 0.25)
         np.testing.assert_allclose(ff, ref.feed_forward(pv, i, j, target, disp, t_ca, coupled,
                                                         amax, 0.6, 0.7, 0.25),
                                    rtol=ref.RTOL, atol=ref.ATOL)
@@ -411,14 +411,14 @@ def test_sense_step_matches_gather_noise_and_the_filter() -> None:
             x, xv, tl, cnt = state
             want_f.update(t, ids, (np.r_[p[vrow], uo_p[urow]] + draws)[sensed])
             continue
-        po, ve = kernels.sense_step(p, uo_p, vrow, urow, draws, v, ov, comms, sensed, x, xv, tl,
+        po, ve = kernels._sense_step(p, uo_p, vrow, urow, draws, v, ov, comms, sensed, x, xv, tl,
                                     cnt, t, 0.6, 0.25, True)
         want_p = np.r_[p[vrow], uo_p[urow]] + draws
         assert np.array_equal(po, want_p)
         _, wv = want_f.update(t, ids, want_p[sensed])
         assert np.array_equal(ve[comms], v[ov[comms]])
         np.testing.assert_allclose(ve[sensed], wv, rtol=ref.RTOL, atol=ref.ATOL)
-    po, ve = kernels.sense_step(p, uo_p, vrow, urow, np.zeros((0, 2)), v, ov, comms, sensed, x,
+    po, ve = kernels._sense_step(p, uo_p, vrow, urow, np.zeros((0, 2)), v, ov, comms, sensed, x,
                                 xv, tl, cnt, 1.0, 0.6, 0.25, False)
     assert np.array_equal(po, np.r_[p[vrow], uo_p[urow]]) and ve.shape == (0, 2)
 
@@ -442,7 +442,7 @@ def test_certificate_cache_key_and_factors_match_their_definitions() -> None:
                      2.0 ** rng.uniform(-3.0, 3.0, k))
         wbin = np.floor(np.log2(np.maximum(w, 1e-12)) * 2).astype(np.int64)
         want = np.concatenate([i * PAIR_ID_SPAN + oids[j], added.astype(np.int64), wbin])
-        key, same = kernels.cert_key(i, j, oids, added, w, 2, PAIR_ID_SPAN,
+        key, same = kernels._cert_key(i, j, oids, added, w, 2, PAIR_ID_SPAN,
                                      np.zeros(0, np.int64) if prev is None else prev,
                                      prev is not None)
         assert np.array_equal(key, want)
@@ -452,7 +452,7 @@ def test_certificate_cache_key_and_factors_match_their_definitions() -> None:
             if k else np.zeros(0, np.int64)
         fk = rng.choice([0.0, 0.5, 1.0], len(known))
         unseen = float(rng.choice([0.0, 1.0]))
-        fac, one = kernels.cert_factors(key[:k], known, fk, unseen)
+        fac, one = kernels._cert_factors(key[:k], known, fk, unseen)
         lut = dict(zip(known.tolist(), fk.tolist()))
         wf = np.array([lut.get(q, unseen) for q in key[:k].tolist()])
         assert np.array_equal(fac, wf) and one == bool(np.all(wf == 1.0))
