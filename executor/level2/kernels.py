@@ -1499,33 +1499,6 @@ def _sidesteps_clear(p: np.ndarray, v: np.ndarray, v_ref: np.ndarray, i: np.ndar
 
 
 @njit(cache=True)
-def _reduce_sum(x: np.ndarray) -> float:
-    """sum(x) in numpy's order for a 1-D float64 reduction (x[0] + the pairwise sum of
-    x[1:]: 8 interleaved partial sums from 8 elements on; up to 129 elements)."""
-    n = x.shape[0] - 1
-    if n < 0:
-        return 0.0
-    if n < 8:
-        res = 0.0
-        for q in range(n):
-            res += x[1 + q]
-        return x[0] + res
-    r = np.empty(8)
-    for c in range(8):
-        r[c] = x[1 + c]
-    q = 8
-    while q < n - n % 8:
-        for c in range(8):
-            r[c] += x[1 + q + c]
-        q += 8
-    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-    while q < n:
-        res += x[1 + q]
-        q += 1
-    return x[0] + res
-
-
-@njit(cache=True)
 def _is_squeeze(target: np.ndarray, disp: np.ndarray, w: np.ndarray, ks: np.ndarray,
                 px: float, py: float, cancel: float) -> bool:
     """The side-steps ``ks`` of one vehicle at (px, py) point apart (a negative dot product
@@ -1547,17 +1520,13 @@ def _is_squeeze(target: np.ndarray, disp: np.ndarray, w: np.ndarray, ks: np.ndar
                 apart = True
     if not apart:
         return False
-    mx = my = 0.0
-    wl = np.empty(nk)
+    mx = my = length = 0.0
     for a in range(nk):
         wk = w[ks[a]]
-        if a == 0:
-            mx, my = wk * sx[a], wk * sy[a]
-        else:
-            mx += wk * sx[a]
-            my += wk * sy[a]
-        wl[a] = wk * sn[a]
-    return np.hypot(mx, my) < cancel * _reduce_sum(wl)
+        mx += wk * sx[a]
+        my += wk * sy[a]
+        length += wk * sn[a]
+    return np.hypot(mx, my) < cancel * length
 
 
 @njit(cache=True)

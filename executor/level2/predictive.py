@@ -291,8 +291,6 @@ class PredictivePolicy:
                                if mp is not None and getattr(mp, "bounds", None) is not None
                                else None)
         self._evasion_blocked = np.zeros(n, bool)    # reported during the current evasion
-        self._cfg: Any = None
-        self._veh: Any = None
 
     def configure(self, c: Any, veh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fill the compiled step's records with this policy's tuning.
@@ -334,12 +332,11 @@ class PredictivePolicy:
                 ("squeeze_times", _squeeze_times(float(p.horizon_s))),
                 ("squeeze_candidates", _SQUEEZE_CANDIDATES)):
             c[name] = value
-        self._cfg, self._veh = c, veh
         E = fld.E if fld is not None else np.zeros((0, 6))
         return E, self._evading
 
     def finish(self, fleet: FleetView, objects: SensedObjects, reactions: Reactions,
-               coupled: np.ndarray, accel: np.ndarray, search: bool, evade: bool,
+               coupled: np.ndarray, accel: np.ndarray, near: tuple | None, evade: bool,
                blocked: np.ndarray) -> PolicyOutput:
         """What the compiled step leaves to Python: a ``sidestep_blocked`` event for each
         pair the map newly blocks, and the last-resort evasion.
@@ -350,7 +347,8 @@ class PredictivePolicy:
         reactions : the step's reactions (before the certificate when one is due).
         coupled : (M,) int, the coupling the step gave each object. accel : (K, 2) float
             [m/s^2], the reactions' feed-forward.
-        search : a map element is within reach. evade : the evasion runs this step.
+        near : the map's elements near each vehicle (``ObstacleField.near``'s form) when one
+            is within reach and the evasion runs, else None. evade : the evasion runs.
         blocked : (B, 3) int64 rows (vehicle row, object id, element) of the pairs whose
             side-step or squeeze the map blocks now and did not before.
 
@@ -368,11 +366,6 @@ class PredictivePolicy:
                                "obstacle": self.obstacle_field.label_text(e)})
         override = reset = None
         if evade:
-            from executor.level2.kernels import _map_near as map_near
-
-            near = (map_near(fleet.p, fleet.v, fleet.controlled, self._veh, self._cfg,
-                             self.obstacle_field.E) if search and self.obstacle_field is not None
-                    else None)
             override, reset = self._evade(fleet, objects, near, events)
         else:
             self.after_step(fleet.t, fleet.v)

@@ -61,7 +61,7 @@ class Level2Output(NamedTuple):
     roles : tuple of N strings, 'rv' | 'nrv' | 'discarded' (trajectory.csv role column).
     reset_controller : (N,) bool, rows that regained control this step (reset their states).
     members : (N,) bool, vehicles in the formation topology.
-    applied : the applied reactions, as Reactions or ``step.REACTION`` rows (read them as
+    applied : (K,) ``step.REACTION`` rows of the applied reactions (read them as
         ``reactions``).
     evade_accel : (N, 2) float [m/s^2], last-resort evasion (executor/level2/evasion.py;
         predictive mode), NaN where the vehicle keeps its controller; None when off.
@@ -213,6 +213,8 @@ class Level2Stage:
         self._run = self._step_buffers()
         self._seen: tuple = (None, list(self.ids))   # the last coupling, the ids as a list
         self._last: tuple | None = None              # (fleet, objects) for the filter
+        #: steps taken, and those Python finished (``_finish``: something rare happened)
+        self.counts = {"steps": 0, "finished_by_python": 0}
 
     # the figures other modules read
     topology = property(lambda self: self.fleet.topology, doc="The current TopologyState.")
@@ -303,6 +305,7 @@ class Level2Stage:
         Level2Output.
         """
         events: list[dict] = []
+        self.counts["steps"] += 1
         fs = self.fleet.step(t, p, v, inworld, events)
         coupling = fs.coupling
         if coupling is not self._seen[0]:
@@ -322,7 +325,7 @@ class Level2Stage:
                        fs.controlled, self.fleet.W, ptr, idx, run.veh, run.cfg, run.obj, sense,
                        run.E, run.mem, cert, (_NO_KEY, _NO_KEY) if forced else track, run.buf,
                        run.status, do_sense)
-            (_, _, _, nrx, nterms, nnew, need, search, certify, tracked, evade,
+            (_, _, _, nrx, nterms, nnew, need, n_near, search, certify, tracked, evade,
              fresh) = run.status.item()
             if not need:
                 break
@@ -341,7 +344,11 @@ class Level2Stage:
                                 buf[4][:nterms].copy(), buf[5][:nterms].copy(), buf[6].copy(),
                                 events, self.fleet.roles(fs.members), fs.reset, fs.members,
                                 buf[3][:nrx].copy())
-        return self._finish(t, p, v, v_ref, lay, fs, events, pending, fresh, search, evade,
+        near = None
+        if evade and search:
+            starts, elem, dist = run.buf[8]
+            near = (starts.copy(), elem[:n_near].copy(), dist[:n_near].copy())
+        return self._finish(t, p, v, v_ref, lay, fs, events, pending, fresh, near, evade,
                             nrx, nnew)
 
     @property
@@ -349,10 +356,11 @@ class Level2Stage:
         """The policy's bookkeeping after a complete step (``after_step``), or None."""
         return getattr(self.policy, "after_step", None)
 
-    def _finish(self, t, p, v, v_ref, lay, fs, events, pending, fresh, search, evade, nrx,
+    def _finish(self, t, p, v, v_ref, lay, fs, events, pending, fresh, near, evade, nrx,
                 nnew) -> Level2Output:
         """A step with something rare: the certificate, the reaction events, the map's
         blocked side-steps, the evasion, or an external policy."""
+        self.counts["finished_by_python"] += 1
         buf = self._run.buf
         objects = SensedObjects(lay.ids, buf[0].copy(),
                                 buf[1].copy() if self.policy.uses_velocities else None,
@@ -369,7 +377,7 @@ class Level2Stage:
             r0 = _reactions_of(rx.copy())
             cpl, accel = buf[2].astype(np.intp), np.ascontiguousarray(rx["accel"])
             finish = getattr(self.policy, "finish", None)
-            out = (finish(fleet, objects, r0, cpl, accel, search, evade, buf[7][:nnew].copy())
+            out = (finish(fleet, objects, r0, cpl, accel, near, evade, buf[7][:nnew].copy())
                    if finish is not None else PolicyOutput(r0, coupled=cpl, accel=accel))
             if fresh and not pending:
                 self.cert.clear()
@@ -382,10 +390,10 @@ class Level2Stage:
             events.extend(self.tracker.update(t, r, self.ids, lay.id_list))
         events.extend(out.events)
         reset = fs.reset if out.reset is None else fs.reset | out.reset
-        ex_i, ex_f, skip = _terms(r, accel, coupled, fs.coupling)
+        rows, ex_i, ex_f, skip = _terms(r, accel, coupled, fs.coupling)
         return Level2Output(fs.coupling, self.fleet.rv_row(), fs.controlled, fs.override, ex_i,
                             ex_f, skip, events, self.fleet.roles(fs.members), reset, fs.members,
-                            r, out.override)
+                            rows, out.override)
 
     def filter(self, u: np.ndarray) -> np.ndarray | None:
         """The policy's filter on this step's commands (after :meth:`step`).
@@ -415,23 +423,20 @@ def _reactions_of(rows: np.ndarray) -> Reactions:
 
 
 def _terms(r: Reactions, accel: np.ndarray, coupled: np.ndarray,
-           coupling: Coupling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The control stage's (ex_i, ex_f, skip) of the applied reactions ``r``
-    (``Level2Output``)."""
+           coupling: Coupling) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The applied reactions ``r`` as ``step.REACTION`` rows and the control stage's
+    (ex_i, ex_f, skip) of them (``step.control_terms``, as the compiled step writes them)."""
+    from executor.level2.step import control_terms, reaction_rows
+
     ptr, idx, _ = coupling.csr
     skip = np.zeros(len(idx), bool)
     k = len(r)
     if not k:
-        return _NO_KEY, _NO_EXTRA, skip
-    ex_f = np.empty((k, 9))
-    ex_f[:, 0:2], ex_f[:, 2:4], ex_f[:, 4:6] = r.target, r.target_v, r.disp
-    ex_f[:, 6] = r.w
-    ex_f[:, 7:9] = accel if len(accel) else 0.0
-    if not r.added.all():
-        for a, b in r.replaced_pairs(coupled).tolist():
-            e = ptr[a] + np.flatnonzero(idx[ptr[a]:ptr[a + 1]] == b)
-            skip[e] = True
-    return np.ascontiguousarray(r.i, np.int64), ex_f, skip
+        return reaction_rows(r, accel), _NO_KEY, _NO_EXTRA, skip
+    rows = reaction_rows(r, accel)
+    ex_i, ex_f = np.empty(k, np.int64), np.empty((k, 9))
+    control_terms(rows, k, np.ascontiguousarray(coupled, np.int64), ptr, idx, ex_i, ex_f, skip)
+    return rows, ex_i, ex_f, skip
 
 
 def _rows_of(before, after, accel: np.ndarray | None) -> np.ndarray:

@@ -35,7 +35,8 @@ from executor.level2.kernels import (
 )
 
 __all__ = ["VEHICLE", "CONFIG", "OBJECT", "REACTION", "STATUS", "MODE_NONE", "MODE_PAPER",
-           "MODE_PREDICTIVE", "MODE_EXTERNAL", "level2_step", "paper_rule", "StepBuffers",
+           "MODE_PREDICTIVE", "MODE_EXTERNAL", "level2_step", "paper_rule", "control_terms",
+           "StepBuffers",
            "new_config", "vehicle_records", "object_records"]
 
 #: ``CONFIG.mode``: which policy the step runs
@@ -84,14 +85,15 @@ REACTION = np.dtype([("i", "i8"), ("j", "i8"), ("target", "f8", (2,)), ("disp", 
 #: the memory's buffers). The step's result: ``n_reactions`` rows of the reaction buffer
 #: (before the certificate when a flag is up, else the applied ones), ``n_terms`` reaction
 #: terms for the control stage, ``n_new_blocked`` rows of newly blocked pairs, ``need``
-#: the buffer size a step that did not fit asks for (then nothing else is written), the
-#: map's elements in reach (``search``) and the flags for Python: ``certify`` (a
+#: the buffer size a step that did not fit asks for (then nothing else is written),
+#: ``n_near`` map elements near the vehicles in the near buffer (when the evasion runs),
+#: the map's elements in reach (``search``) and the flags for Python: ``certify`` (a
 #: certificate is due), ``track`` (the reactions' events change), ``evade`` (the evasion
 #: runs), ``fresh`` (no cached certificate applies: the cache is cleared).
 STATUS = np.dtype([("n_keys", "i8"), ("n_squeezes", "i8"), ("n_blocked", "i8"),
                    ("n_reactions", "i8"), ("n_terms", "i8"), ("n_new_blocked", "i8"),
-                   ("need", "i8"), ("search", "?"), ("certify", "?"), ("track", "?"),
-                   ("evade", "?"), ("fresh", "?")])
+                   ("need", "i8"), ("n_near", "i8"), ("search", "?"), ("certify", "?"),
+                   ("track", "?"), ("evade", "?"), ("fresh", "?")])
 
 
 @njit(cache=True)
@@ -116,7 +118,9 @@ def level2_step(t, p, v, v_ref, uo_p, draws, ctrl, W, ptr, idx, veh, cfg, obj, s
         decided pairs and factors, and whether a new certificate is due. track : the
         reaction tracker's (alert keys, edge keys).
     buf : (p_obj (M, 2), v_est (M, 2), coupled (M,), reactions (C,) ``REACTION``, ex_i (C,),
-        ex_f (C, 9), skip (E,), new_blocked (C, 3)): what the step writes.
+        ex_f (C, 9), skip (E,), new_blocked (C, 3), near (starts (N + 1,), elements (N L,),
+        distances (N L,)): the map near each vehicle when the evasion runs): what the step
+        writes.
     status : (1,) ``STATUS``. do_sense : sense (else p_obj, v_est hold this step's).
 
     Returns
@@ -125,7 +129,7 @@ def level2_step(t, p, v, v_ref, uo_p, draws, ctrl, W, ptr, idx, veh, cfg, obj, s
     """
     c = cfg[0]
     s = status[0]
-    p_obj, v_est, coupled, rx, ex_i, ex_f, skip, new_blocked = buf
+    p_obj, v_est, coupled, rx, ex_i, ex_f, skip, new_blocked, near_b = buf
     if do_sense:
         vrow, urow, sensed, x, xv, tl, cnt = sense
         po, vo = _sense_step(p, uo_p, vrow, urow, draws, v, obj.vehicle.copy(),
@@ -134,7 +138,7 @@ def level2_step(t, p, v, v_ref, uo_p, draws, ctrl, W, ptr, idx, veh, cfg, obj, s
         p_obj[:] = po
         if vo.shape[0]:
             v_est[:] = vo
-    s.n_reactions = s.n_terms = s.n_new_blocked = s.need = 0
+    s.n_reactions = s.n_terms = s.n_new_blocked = s.need = s.n_near = 0
     s.search = s.certify = s.track = s.evade = s.fresh = False
     coupled[:] = obj.coupled
     if c.mode == MODE_EXTERNAL:
@@ -143,7 +147,7 @@ def level2_step(t, p, v, v_ref, uo_p, draws, ctrl, W, ptr, idx, veh, cfg, obj, s
     if c.mode == MODE_PREDICTIVE:
         cols, acc, cpl, nkeys, hrows, hu, blocked, new, new_el = _predictive(
             p, v, v_ref, p_obj, v_est, ctrl, W, veh, c, obj, E, keys[:s.n_keys],
-            sq_rows[:s.n_squeezes], sq_u[:s.n_squeezes], sb[:s.n_blocked], evading, s)
+            sq_rows[:s.n_squeezes], sq_u[:s.n_squeezes], sb[:s.n_blocked], evading, near_b, s)
         coupled[:] = cpl
     else:
         cols = paper_rule(p, p_obj, ctrl, W, veh, c, obj, c.mode == MODE_PAPER)
@@ -233,7 +237,7 @@ def paper_rule(p, po, ctrl, W, veh, c, obj, paper):
 
 @njit(cache=True)
 def _predictive(p, v, v_ref, po, vo, ctrl, W, veh, c, obj, E, held, hrows, hu, sb,
-                evading, s):
+                evading, near_b, s):
     """``avoidance: predictive`` (executor/level2/predictive.py documents each rule): the
     prelude (the cooperative objects, the map in reach, a quiet step, a threat for the
     evasion), the reactions with hysteresis, the side-steps kept off the map, the
@@ -250,6 +254,8 @@ def _predictive(p, v, v_ref, po, vo, ctrl, W, veh, c, obj, E, held, hrows, hu, s
         p, v, v_ref, po, vo, ov, orad, obj.coupled.copy(), ctrl, not holds, evading, veh, c, E)
     s.search = search
     s.evade = c.evasion and (threat or any_evading)
+    if s.evade and search:
+        _keep_near(near, near_b, s)                   # the evasion's map, for Python
     no_new, no_el = np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
     if quiet and not threat:
         # nothing in reach, nothing held: no reaction, the memory unchanged
@@ -290,6 +296,19 @@ def _predictive(p, v, v_ref, po, vo, ctrl, W, veh, c, obj, E, held, hrows, hu, s
             blocked = np.unique(np.concatenate((blocked, nk)))
     new, new_el = _not_held(now, now_el, sb, c.id_span)
     return cols, acc, cpl, keys, hrows, hu, blocked, new, new_el
+
+
+@njit(cache=True)
+def _keep_near(near, near_b, s):
+    """The map's elements near each vehicle (``ObstacleField.near``'s CSR form) into the
+    buffers ``near_b``, ``s.n_near`` of them."""
+    ost, oel, odist = near
+    bs, be, bd = near_b
+    bs[:] = ost
+    k = min(oel.shape[0], be.shape[0])              # at most every element per vehicle
+    be[:k] = oel[:k]
+    bd[:k] = odist[:k]
+    s.n_near = k
 
 
 @njit(cache=True)
@@ -411,9 +430,34 @@ def _certificate_cache(rx, k, obj, coupled, c, ptr, idx, cert, track, ex_i, ex_f
             continue
         if r != q:
             _copy_row(rx, r, q)
-        e = rx[r]
         if not one:
-            e.w = e.w * fac[q]
+            rx[r].w = rx[r].w * fac[q]
+        r += 1
+    control_terms(rx, r, coupled, ptr, idx, ex_i, ex_f, skip)
+    s.n_reactions = r
+    s.n_terms = r
+
+
+@njit(cache=True)
+def control_terms(rx, k, coupled, ptr, idx, ex_i, ex_f, skip):
+    """The control stage's terms of the applied reactions ``rx[:k]``.
+
+    Parameters
+    ----------
+    rx : (C,) ``REACTION`` rows, the first k applied. k : int.
+    coupled : (M,) int64, the controlled member each object couples to, or -1.
+    ptr, idx : the coupling's CSR (row pointers, column indices).
+    ex_i : (C,) int64; ex_f : (C, 9) float; skip : (E,) bool: written.
+
+    Returns
+    -------
+    None; ex_i[:k] the reacting rows, ex_f[:k] [target (2), target velocity (2),
+    displacement (2), weight, feed-forward (2)], skip the formation terms the reactions
+    replace (an existing edge to a controlled member: Alg. 1 lines 8-11).
+    """
+    skip[:] = False
+    for r in range(k):
+        e = rx[r]
         a = e.i
         ex_i[r] = a
         ex_f[r, 0], ex_f[r, 1] = e.target[0], e.target[1]
@@ -426,9 +470,6 @@ def _certificate_cache(rx, k, obj, coupled, c, ptr, idx, cert, track, ex_i, ex_f
             for cc in range(ptr[a], ptr[a + 1]):
                 if idx[cc] == b:
                     skip[cc] = True
-        r += 1
-    s.n_reactions = r
-    s.n_terms = r
 
 
 @njit(cache=True)
@@ -558,9 +599,11 @@ class StepBuffers:
 
     def _alloc(self, m: int, n_skip: int) -> None:
         c = self.cap
+        n, L = len(self.veh), len(self.E)
+        near = (np.zeros(n + 1, np.int64), np.zeros(n * L, np.int64), np.zeros(n * L))
         self.buf = (np.zeros((m, 2)), np.zeros((m, 2)), np.zeros(m, np.int64),
                     np.zeros(c, REACTION), np.zeros(c, np.int64), np.zeros((c, 9)),
-                    np.zeros(n_skip, bool), np.zeros((c, 3), np.int64))
+                    np.zeros(n_skip, bool), np.zeros((c, 3), np.int64), near)
 
     def grow(self, need: int) -> None:
         """Room for ``need`` reactions (the memory's rows kept, the buffers new, this step's
@@ -579,3 +622,24 @@ class StepBuffers:
         p_obj, v_est = self.buf[0], self.buf[1]
         self._alloc(len(self.obj), len(self.buf[6]))
         self.buf[0][:], self.buf[1][:] = p_obj, v_est
+
+
+def reaction_rows(r: Any, accel: np.ndarray) -> np.ndarray:
+    """Reactions and their feed-forward as ``REACTION`` rows.
+
+    Parameters
+    ----------
+    r : executor/level2/reactions.py ``Reactions`` (K entries). accel : (K, 2) float
+        [m/s^2], or (0, 2) for none.
+
+    Returns
+    -------
+    (K,) ``REACTION`` record array.
+    """
+    rows = np.zeros(len(r), REACTION)
+    for name in ("i", "j", "target", "disp", "target_v", "w", "dist", "inside", "t_ca",
+                 "miss", "added"):
+        rows[name] = getattr(r, name)
+    if len(accel):
+        rows["accel"] = accel
+    return rows
