@@ -30,7 +30,7 @@ _ST, _PR = "executor.level2.stage.Level2Stage", "executor.level2.predictive.Pred
 _L2, _FIN = "  Level2Stage (the step)", "    rare parts (Level2Stage._finish)"
 PARTS = (
     ("avoidance stage", "executor.pipeline.AvoidanceStage", "step", None),
-    (_L2, _ST, "_step", "avoidance stage"),
+    (_L2, _ST, "advance", "avoidance stage"),
     ("    topology and faults", _ST, "_topology", _L2),
     ("    uncontrolled vehicles", _ST, "_uncontrolled", _L2),
     ("    sensing by Python (new objects)", _ST, "_sense_python", _L2),

@@ -29,13 +29,78 @@ def _factor(sq: float, limit: float) -> float:
 
 
 @njit(cache=True)
+def _governor(e, ed, r, rd, lim, w2, w2d, ec, ecd, rr, rrd, ag) -> None:
+    """The reference governor of one vehicle: (e - r, e' - r') projected into the linear
+    range (lim[0], lim[1]) by moving the offset r, into (ec, ecd) and the new offset
+    (rr, rrd); ag the offset's critically damped acceleration back to zero, limited to
+    lim[2]."""
+    dim = e.shape[0]
+    s1 = 0.0
+    s2 = 0.0
+    for d in range(dim):
+        ec[d] = e[d] - r[d]
+        ecd[d] = ed[d] - rd[d]
+        s1 += ec[d] * ec[d]
+        s2 += ecd[d] * ecd[d]
+    f1 = _factor(s1, lim[0])
+    f2 = _factor(s2, lim[1])
+    s3 = 0.0
+    for d in range(dim):
+        ec[d] *= f1
+        ecd[d] *= f2
+        rr[d] = e[d] - ec[d]
+        rrd[d] = ed[d] - ecd[d]
+        ag[d] = w2 * rr[d] + w2d * rrd[d]
+        s3 += ag[d] * ag[d]
+    f3 = _factor(s3, lim[2])
+    for d in range(dim):
+        ag[d] *= f3
+
+
+@njit(cache=True)
+def _clip(u, uu, v, amax, vmax, dt, tol, gov, ag, acc, bu) -> bool:
+    """One vehicle's command uu clipped to |u| <= amax and |v + u dt| <= vmax, into u; the
+    clipped part goes to the governor's offset (``gov``) or to the controller states'
+    anti-windup (acc); whether it changed the command by more than ``tol``."""
+    dim, nc = uu.shape[0], bu.shape[0]
+    su = 0.0
+    for d in range(dim):
+        su += uu[d] * uu[d]
+    fa = _factor(su, amax)
+    sv = 0.0
+    for d in range(dim):
+        w = v[d] + (uu[d] * fa) * dt
+        u[d] = w                       # next velocity, clipped below
+        sv += w * w
+    fv = _factor(sv, vmax)
+    sa = 0.0
+    for d in range(dim):
+        w = (u[d] * fv - v[d]) / dt
+        u[d] = w
+        sa += w * w
+    fa = _factor(sa, amax)
+    dmax = 0.0
+    for d in range(dim):
+        u[d] *= fa
+        delta = u[d] - uu[d]
+        if abs(delta) > dmax:
+            dmax = abs(delta)
+        # anti-windup: with the governor the clipped part moves the offset r (the IAS
+        # keeps its own command), without it the IAS states see the applied command
+        if gov:
+            ag[d] += delta
+        else:
+            for c in range(nc):
+                acc[d, c] += delta * bu[c]
+    return dmax > tol
+
+
+@njit(cache=True)
 def controller_step(e, ed, v, aff, active, X, r, rd, sat, M, bu, lim, par, u) -> int:
     """One FleetController step for every vehicle (executor/control/controller.py documents the
     law): reference governor, exact-ZOH controller update, norm saturation of the
-    acceleration and of the next velocity, anti-windup. e, ed, v, aff : (N, dim) [m], [m/s],
-    [m/s], [m/s^2]; active : (N,) bool (inactive rows get u = 0 and keep their states).
-    Writes the applied acceleration into u (N, dim) and updates X, r, rd, sat in place.
-    Returns the number of saturated rows.
+    acceleration and of the next velocity, anti-windup. Inactive rows get u = 0 and keep
+    their states.
 
     Parameters
     ----------
@@ -77,26 +142,7 @@ def controller_step(e, ed, v, aff, active, X, r, rd, sat, M, bu, lim, par, u) ->
         # 1. reference governor: project (e - r, e' - r') into the linear range by moving r,
         #    then r's own saturated critically damped path back to zero
         if gov:
-            s1 = 0.0
-            s2 = 0.0
-            for d in range(dim):
-                ec[d] = e[i, d] - r[i, d]
-                ecd[d] = ed[i, d] - rd[i, d]
-                s1 += ec[d] * ec[d]
-                s2 += ecd[d] * ecd[d]
-            f1 = _factor(s1, lim[i, 0])
-            f2 = _factor(s2, lim[i, 1])
-            s3 = 0.0
-            for d in range(dim):
-                ec[d] *= f1
-                ecd[d] *= f2
-                rr[d] = e[i, d] - ec[d]
-                rrd[d] = ed[i, d] - ecd[d]
-                ag[d] = w2 * rr[d] + w2d * rrd[d]
-                s3 += ag[d] * ag[d]
-            f3 = _factor(s3, lim[i, 2])
-            for d in range(dim):
-                ag[d] *= f3
+            _governor(e[i], ed[i], r[i], rd[i], lim[i], w2, w2d, ec, ecd, rr, rrd, ag)
         else:
             for d in range(dim):
                 ec[d] = e[i, d]
@@ -125,33 +171,7 @@ def controller_step(e, ed, v, aff, active, X, r, rd, sat, M, bu, lim, par, u) ->
             for d in range(dim):
                 u[i, d] = uu[d]
         else:
-            fa = _factor(su, amax)
-            sv = 0.0
-            for d in range(dim):
-                w = v[i, d] + (uu[d] * fa) * dt
-                u[i, d] = w                       # next velocity, clipped below
-                sv += w * w
-            fv = _factor(sv, vmax)
-            sa = 0.0
-            for d in range(dim):
-                w = (u[i, d] * fv - v[i, d]) / dt
-                u[i, d] = w
-                sa += w * w
-            fa = _factor(sa, amax)
-            dmax = 0.0
-            for d in range(dim):
-                u[i, d] *= fa
-                delta = u[i, d] - uu[d]
-                if abs(delta) > dmax:
-                    dmax = abs(delta)
-                # anti-windup: with the governor the clipped part moves the offset r (the IAS
-                # keeps its own command), without it the IAS states see the applied command
-                if gov:
-                    ag[d] += delta
-                else:
-                    for c in range(nc):
-                        acc[d, c] += delta * bu[c]
-            s_i = dmax > lim[i, 6]
+            s_i = _clip(u[i], uu, v[i], amax, vmax, dt, lim[i, 6], gov, ag, acc, bu)
         for d in range(dim):
             for c in range(nc):
                 X[i, d, c] = acc[d, c]
