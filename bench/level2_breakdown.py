@@ -31,12 +31,14 @@ _L2, _FIN = "  Level2Stage (the step)", "    rare parts (Level2Stage._finish)"
 PARTS = (
     ("avoidance stage", "executor.pipeline.AvoidanceStage", "step", None),
     (_L2, _ST, "advance", "avoidance stage"),
-    ("    topology and faults", _ST, "_topology", _L2),
-    ("    uncontrolled vehicles", _ST, "_uncontrolled", _L2),
-    ("    sensing by Python (new objects)", _ST, "_sense_python", _L2),
+    ("    faults, topology, uncontrolled vehicles", "executor.level2.membership.Membership",
+     "step", _L2),
+    ("    sensed objects' layout", "executor.level2.sensing.Sensing", "layout", _L2),
+    ("    sensing arguments (Python senses new objects)", "executor.level2.sensing.Sensing",
+     "prepare", _L2),
     (_FIN, _ST, "_finish", _L2),
     ("      policy: blocked side-steps, evasion", _PR, "finish", _FIN),
-    ("      certificate cache", _ST, "_stabilise", _FIN),
+    ("      certificate", "executor.level2.certificate.CertificateCache", "stabilise", _FIN),
     ("      reaction events", "executor.level2.events.ReactionTracker", "update", _FIN),
 )
 #: the pipeline's other stages, for comparison (they run with Level 2 off too)

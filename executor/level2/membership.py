@@ -152,6 +152,8 @@ class Membership:
         # topology object and the vehicles in the world (an unchanged step reuses it)
         self._topo_in: tuple | None = None
         self._topo_out: tuple = ()
+        self._last_topo: tuple | None = None        # the _topology result of ``_last``
+        self._last: MemberStep | None = None
 
     def step(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
              events: list[dict]) -> MemberStep:
@@ -167,9 +169,15 @@ class Membership:
         -------
         MemberStep.
         """
-        st, members, controlled, coupling = self._topology(t, p, inworld, events)
-        override, reset = self._uncontrolled(v, st, controlled)
-        return MemberStep(st, members, controlled, coupling, override, reset)
+        topo = self._topology(t, p, inworld, events)
+        override, reset = self._uncontrolled(v, topo[0], topo[2])
+        last = self._last
+        if (last is not None and topo is self._last_topo and override is last.override
+                and reset is last.reset):
+            return last                                  # nothing changed: the same step
+        self._last_topo = topo
+        self._last = MemberStep(topo[0], topo[1], topo[2], topo[3], override, reset)
+        return self._last
 
     def rv_row(self) -> int:
         """The reference vehicle's row (0 when it is not in the fleet).

@@ -211,6 +211,7 @@ class Level2Stage:
         self.all_in = np.ones(self.n, bool)          # every vehicle in the world (read-only)
         self.all_in.setflags(write=False)
         self._run = self._step_buffers()
+        self._after = getattr(policy, "after_step", None)   # a complete step's bookkeeping
         self._seen: tuple = (None, list(self.ids))   # the last coupling, the ids as a list
         self._last: tuple | None = None              # (fleet, objects) for the filter
         #: steps taken, and those Python finished (``_finish``: something rare happened)
@@ -284,15 +285,19 @@ class Level2Stage:
         if v_ref is not None:
             vr = np.asarray(v_ref, float)
             vr = np.ascontiguousarray(vr if vr.shape == (n, 2) else np.broadcast_to(vr, (n, 2)))
-        return self.advance(float(t), np.ascontiguousarray(p, float),
-                            np.ascontiguousarray(v, float),
-                            self.all_in if active is None else np.asarray(active, bool), upres,
-                            np.zeros((0, 2)) if uo_p is None else np.ascontiguousarray(uo_p, float),
-                            vr)
+        o = self.advance(float(t), np.ascontiguousarray(p, float), np.ascontiguousarray(v, float),
+                         self.all_in if active is None else np.asarray(active, bool), upres,
+                         np.zeros((0, 2)) if uo_p is None else np.ascontiguousarray(uo_p, float),
+                         vr)
+        # the step's own arrays (advance's may be views of buffers the next step reuses)
+        return o._replace(ex_i=o.ex_i.copy(), ex_f=o.ex_f.copy(), skip=o.skip.copy(),
+                          applied=o.applied.copy())
 
     def advance(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
                 upres: np.ndarray, uo_p: np.ndarray, v_ref: np.ndarray | None) -> Level2Output:
-        """:meth:`step` on arguments already in shape (the runtime's pipeline).
+        """:meth:`step` on arguments already in shape (the runtime's pipeline). The result's
+        ``ex_i``, ``ex_f``, ``skip`` and ``applied`` may be views of buffers that the next
+        call overwrites: use them before it.
 
         Parameters
         ----------
@@ -337,27 +342,22 @@ class Level2Stage:
             if fresh:
                 self.cert.clear()
             self._last = None
-            if self.policy_after is not None:
-                self.policy_after(t, v)
+            if self._after is not None:
+                self._after(t, v)
             buf = run.buf
             return Level2Output(coupling, self.fleet.rv_row(), fs.controlled, fs.override,
-                                buf[4][:nterms].copy(), buf[5][:nterms].copy(), buf[6].copy(),
-                                events, self.fleet.roles(fs.members), fs.reset, fs.members,
-                                buf[3][:nrx].copy())
+                                buf[4][:nterms], buf[5][:nterms], buf[6], events,
+                                self.fleet.roles(fs.members), fs.reset, fs.members,
+                                buf[3][:nrx])
         near = None
         if evade and search:
             starts, elem, dist = run.buf[8]
             near = (starts.copy(), elem[:n_near].copy(), dist[:n_near].copy())
         return self._finish(t, p, v, v_ref, lay, fs, events, pending, fresh, near, evade,
-                            nrx, nnew)
-
-    @property
-    def policy_after(self) -> Any:
-        """The policy's bookkeeping after a complete step (``after_step``), or None."""
-        return getattr(self.policy, "after_step", None)
+                            nrx, nnew, nterms)
 
     def _finish(self, t, p, v, v_ref, lay, fs, events, pending, fresh, near, evade, nrx,
-                nnew) -> Level2Output:
+                nnew, nterms) -> Level2Output:
         """A step with something rare: the certificate, the reaction events, the map's
         blocked side-steps, the evasion, or an external policy."""
         self.counts["finished_by_python"] += 1
@@ -367,33 +367,43 @@ class Level2Stage:
                                 lay.radius, lay.is_vehicle, lay.vehicle, lay.coupled)
         fleet = FleetView(t, p, v, v_ref, fs.controlled, fs.members, self.fleet.rv_row(),
                           self.fleet.W)
+        rx = buf[3][:nrx]                      # the step's reactions (applied unless pending)
         if self._run.external:
             out = self.policy.react(fleet, objects)
             self._last = (fleet, objects)
             pending = True
+            rx = None
         else:
             self._last = None
-            rx = buf[3][:nrx]
-            r0 = _reactions_of(rx.copy())
+            r0 = _reactions_of(rx)
             cpl, accel = buf[2].astype(np.intp), np.ascontiguousarray(rx["accel"])
             finish = getattr(self.policy, "finish", None)
             out = (finish(fleet, objects, r0, cpl, accel, near, evade, buf[7][:nnew].copy())
                    if finish is not None else PolicyOutput(r0, coupled=cpl, accel=accel))
             if fresh and not pending:
                 self.cert.clear()
-        coupled = objects.coupled if out.coupled is None else np.asarray(out.coupled, np.intp)
-        r = r0 = out.reactions
-        accel = np.zeros((len(r), 2)) if out.accel is None else np.asarray(out.accel, float)
-        if pending:
-            r = self.cert.stabilise(t, r0, fs.coupling, coupled, objects.ids, events)
-            accel = _rows_of(r0, r, out.accel)
-            events.extend(self.tracker.update(t, r, self.ids, lay.id_list))
-        events.extend(out.events)
+        events_policy = out.events
         reset = fs.reset if out.reset is None else fs.reset | out.reset
-        rows, ex_i, ex_f, skip = _terms(r, accel, coupled, fs.coupling)
+        if not pending:
+            # the compiled step applied the cached certificate: its terms stand
+            events.extend(events_policy)
+            return Level2Output(fs.coupling, self.fleet.rv_row(), fs.controlled, fs.override,
+                                buf[4][:nterms], buf[5][:nterms], buf[6], events,
+                                self.fleet.roles(fs.members), reset, fs.members, rx,
+                                out.override)
+        coupled = objects.coupled if out.coupled is None else np.asarray(out.coupled, np.intp)
+        r0 = out.reactions
+        r = self.cert.stabilise(t, r0, fs.coupling, coupled, objects.ids, events)
+        events.extend(self.tracker.update(t, r, self.ids, lay.id_list))
+        events.extend(events_policy)
+        if rx is not None and r is not r0:
+            rx = _kept_rows(rx, r0, r)          # the rows the certificate kept, rescaled
+        elif rx is None:
+            rx = _reaction_rows(r, _rows_of(r0, r, out.accel))
+        ex_i, ex_f, skip = _terms(rx, coupled, fs.coupling)
         return Level2Output(fs.coupling, self.fleet.rv_row(), fs.controlled, fs.override, ex_i,
                             ex_f, skip, events, self.fleet.roles(fs.members), reset, fs.members,
-                            rows, out.override)
+                            rx, out.override)
 
     def filter(self, u: np.ndarray) -> np.ndarray | None:
         """The policy's filter on this step's commands (after :meth:`step`).
@@ -422,21 +432,40 @@ def _reactions_of(rows: np.ndarray) -> Reactions:
                      col(rows["t_ca"]), col(rows["miss"]))
 
 
-def _terms(r: Reactions, accel: np.ndarray, coupled: np.ndarray,
-           coupling: Coupling) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The applied reactions ``r`` as ``step.REACTION`` rows and the control stage's
-    (ex_i, ex_f, skip) of them (``step.control_terms``, as the compiled step writes them)."""
-    from executor.level2.step import control_terms, reaction_rows
+def _terms(rows: np.ndarray, coupled: np.ndarray,
+           coupling: Coupling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The control stage's (ex_i, ex_f, skip) of the applied reactions' ``step.REACTION``
+    rows (``step.control_terms``, as the compiled step writes them)."""
+    from executor.level2.step import control_terms
 
     ptr, idx, _ = coupling.csr
     skip = np.zeros(len(idx), bool)
-    k = len(r)
+    k = len(rows)
     if not k:
-        return reaction_rows(r, accel), _NO_KEY, _NO_EXTRA, skip
-    rows = reaction_rows(r, accel)
+        return _NO_KEY, _NO_EXTRA, skip
     ex_i, ex_f = np.empty(k, np.int64), np.empty((k, 9))
     control_terms(rows, k, np.ascontiguousarray(coupled, np.int64), ptr, idx, ex_i, ex_f, skip)
-    return rows, ex_i, ex_f, skip
+    return ex_i, ex_f, skip
+
+
+def _kept_rows(rows: np.ndarray, before: Reactions, after: Reactions) -> np.ndarray:
+    """The rows of the reactions ``after`` kept of ``before`` (a subset in order, pairs
+    unique), with the weights ``after`` gives them."""
+    if not len(after):
+        return rows[:0]
+    m = int(max(before.j.max(), after.j.max())) + 1
+    kb = before.i.astype(np.int64) * m + before.j
+    ka = after.i.astype(np.int64) * m + after.j
+    out = rows[np.searchsorted(kb, ka)]
+    out["w"] = after.w
+    return out
+
+
+def _reaction_rows(r: Reactions, accel: np.ndarray) -> np.ndarray:
+    """``step.reaction_rows`` (imported lazily)."""
+    from executor.level2.step import reaction_rows
+
+    return reaction_rows(r, accel)
 
 
 def _rows_of(before, after, accel: np.ndarray | None) -> np.ndarray:
