@@ -570,7 +570,8 @@ class StepBuffers:
     def __init__(self, veh: np.ndarray, cfg: np.ndarray, E: np.ndarray,
                  evading: np.ndarray) -> None:
         n = len(veh)
-        self.veh, self.cfg, self.E = veh, cfg, np.ascontiguousarray(E, float)
+        # a writable copy: one compiled signature whatever the map (its table is read-only)
+        self.veh, self.cfg, self.E = veh, cfg, np.array(E, float, order="C")
         self.status = np.zeros(1, STATUS)
         self.cap = 64
         self.mem = (np.zeros(self.cap, np.int64), np.zeros(n, np.int64), np.zeros((n, 2)),
