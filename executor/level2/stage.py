@@ -117,23 +117,6 @@ class Level2Output(NamedTuple):
         """(K, 2) each reaction's feed-forward [m/s^2]."""
         return self.ex_f[:, 7:9]
 
-    def replaced_coupling(self) -> Coupling:
-        """``coupling`` with the formation terms ``skip`` marks set to zero.
-
-        Returns
-        -------
-        Coupling (``coupling`` itself when nothing is skipped).
-        """
-        if not self.skip.any():
-            return self.coupling
-        ptr, idx, _ = self.coupling.csr
-        W = np.array(self.coupling.W)
-        for a in range(len(ptr) - 1):
-            for e in range(ptr[a], ptr[a + 1]):
-                if self.skip[e]:
-                    W[a, idx[e]] = 0.0
-        return Coupling(self.coupling.ids, W, self.coupling.w_ref, self.coupling.rv)
-
     def overrides(self) -> np.ndarray:
         """(N, 2) commands that bypass the controller this step [m/s^2]: ``override_accel``
         for the uncontrolled vehicles, ``evade_accel`` where a controlled vehicle evades;
