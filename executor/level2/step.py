@@ -581,7 +581,6 @@ class StepBuffers:
         self._for: tuple = (None, None)
         self.kernel = level2_step
         self.external = int(cfg[0]["mode"]) == MODE_EXTERNAL
-        self.objects = object_records
 
     def layout(self, key: Any, obj: np.ndarray, n_skip: int) -> None:
         """The buffers of one layout of the sensed objects and the coupling, made when
