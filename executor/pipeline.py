@@ -1,8 +1,10 @@
 """The control step as a pipeline of small stages over one fleet state (struct of arrays).
 
-Every control step runs, in order: kinematic UOs -> sense -> schedule events -> Level 2
-(topology and faults, the avoidance policy) -> control (formation error + controller +
-command overrides + safety, one compiled call) -> record -> actuate. A stage reads and
+Every control step runs, in order: kinematic UOs -> sense -> the water and the wind (when
+the mission has an environment) -> the radio (when it has an imperfect channel) -> schedule
+events -> Level 2 (topology and faults, the avoidance policy) -> control (formation error
++ controller + command overrides + safety, one compiled call) -> record -> actuate. A stage
+reads and
 writes :class:`FleetState`; the runtime (executor/runtime.py) builds the stages a mission
 needs and loops over them (:func:`run_steps`). Stages do array work or one compiled call
 per step; Python runs per event, not per vehicle.
@@ -20,7 +22,8 @@ import numpy as np
 
 from executor.sim.simulator import Simulator
 
-__all__ = ["FleetState", "Stage", "run_steps", "UOStage", "SenseStage", "ScheduleStage",
+__all__ = ["FleetState", "Stage", "run_steps", "UOStage", "SenseStage", "EnvironmentStage",
+           "CommsStage", "ScheduleStage",
            "AvoidanceStage", "ControlStage", "FilterStage", "RecordStage", "ActuateStage"]
 
 
@@ -38,6 +41,10 @@ class FleetState:
     a handover, else -1; mix : the predictive feed-forward mix; active (N,) bool, override
     (N, 2) (NaN rows: the controller's command), present (N + M,) bool: views into the
     control stage's packed buffers.
+    The world's inputs (executor/sim/environment.py, executor/level2/channel.py): vc (N, 2)
+    the water's velocity at each vehicle (zeros in calm water); dist (N, 2) the disturbance
+    acceleration the simulator applies beside the commands, or None (none); R (N, N, 4) what
+    each vehicle knows of each neighbour over the radio, or (0, 0, 4) (a perfect radio).
     u : (N, 2) applied accelerations; done : the mission ended this step.
     """
 
@@ -62,6 +69,9 @@ class FleetState:
     active: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     override: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     present: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    vc: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    dist: np.ndarray | None = None
+    R: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4)))
     u: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     done: bool = False
 
@@ -189,6 +199,58 @@ class SenseStage:
             s.As = As
         else:
             s.As = A
+
+
+class EnvironmentStage:
+    """The water's velocity at each vehicle (the speed limit acts through the water) and
+    the disturbance acceleration of currents and wind (executor/sim/environment.py), from
+    the step's true states."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def step(self, s: FleetState) -> None:
+        """The current and the disturbance of control step ``s.k``.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.A`` (the vehicles' true states).
+
+        Returns
+        -------
+        None; writes ``s.vc`` (N, 2) [m/s] and ``s.dist`` (N, 2) [m/s^2] (the model's
+        buffers).
+        """
+        self.model.step(s.k, s.A)
+        s.vc = self.model.vc
+        s.dist = self.model.dist
+
+
+class CommsStage:
+    """The radio (executor/level2/channel.py): each vehicle's estimate of its neighbours
+    from the messages that arrived; a link silent beyond the timeout becomes the topology's
+    ``link_down`` (through ``link_silent``, the Level 2 stage's fault schedule)."""
+
+    def __init__(self, channel: Any, link_silent: Callable | None, ids: tuple) -> None:
+        self.channel, self.link_silent, self.ids = channel, link_silent, ids
+
+    def step(self, s: FleetState) -> None:
+        """Advance the radio by control step ``s.k``.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.t`` [s], ``s.As`` (broadcast), ``s.A`` (ranges).
+
+        Returns
+        -------
+        None; writes ``s.R`` (N, N, 4) [m], [m/s] (the channel's buffer).
+        """
+        ch = self.channel
+        nout = ch.step(s.k, s.As, s.A)
+        s.R = ch.R
+        if nout and self.link_silent is not None:
+            for i, j, age in ch.out[:nout].tolist():
+                self.link_silent(s.t, self.ids[int(i)], self.ids[int(j)], age)
 
 
 class ScheduleStage:
@@ -322,7 +384,8 @@ class ControlStage:
         u = np.empty((s.n, 2)) if self.u_buf is None else self.u_buf
         ptr, idx, wt, w_ref = s.coupling
         nsat, nep = self.kernel(s.k, s.t, s.A, s.As, self.fb, self.ib, self.bb, self.lay,
-                                ptr, idx, wt, w_ref, s.skip, s.ex_i, s.ex_f, s.rvs, s.mix, u)
+                                ptr, idx, wt, w_ref, s.skip, s.ex_i, s.ex_f, s.rvs, s.mix,
+                                s.vc, s.R, u)
         s.u = u
         self.saturated_steps += nsat
         if nep:
@@ -472,10 +535,11 @@ class ActuateStage:
 
         Returns
         -------
-        None; ``s`` is not written (the simulator advances; the command log gets a copy of
-        ``s.u``).
+        None; ``s`` is not written (the simulator advances under ``s.u`` plus the
+        disturbance ``s.dist`` when there is one; the command log gets a copy of ``s.u``).
         """
-        contacts = self.sim.step(s.u, self.substeps)      # (the UOs are kinematic)
+        a = s.u if s.dist is None else s.u + s.dist
+        contacts = self.sim.step(a, self.substeps)        # (the UOs are kinematic)
         if self.command_log is not None:
             self.command_log.append(s.u.copy())
         if contacts or self.in_contact:

@@ -223,7 +223,15 @@ def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = R
 def _level2_on(mission, level2: str) -> bool:
     if level2 not in ("auto", "on", "off"):
         raise InputError("--level2", "", f"must be auto, on or off, got {level2!r}")
-    return level2 == "on" or (level2 == "auto" and bool(mission.uos or mission.faults))
+    return level2 == "on" or (level2 == "auto" and bool(mission.uos or mission.faults
+                                                        or _radio(mission) is not None))
+
+
+def _radio(mission, control_hz: float = RuntimeConfig.control_hz):
+    """The mission's channel when it can delay or lose a message (else None: the perfect
+    radio, every state at once)."""
+    c = getattr(mission, "comms", None)
+    return c if c is not None and c.imperfect(control_hz) else None
 
 
 def run(mission, schedule=None, *, out_dir: str | Path, seed: int | None = None,
@@ -397,6 +405,12 @@ class _Run:
         coupling = Coupling.from_topology(fleet.ids, mission.formation.edges, fleet.ids[rv])
         s.coupling = (*coupling.csr, np.ascontiguousarray(coupling.w_ref, float))
         s.skip = np.zeros(len(s.coupling[1]), bool)
+        self.env = None
+        if mission.environment is not None:
+            from executor.sim.environment import EnvironmentModel
+
+            self.env = EnvironmentModel(mission.environment, mission.vehicles, self.dtc,
+                                        len(plan.t), seed)
         self._bodies(sim, plan, fleet, mission)
         self.control = self._control_stage(pl, plan, ctrl, rec, s, command_log)
         self.sched = pl.ScheduleStage(plan, schedule, rec)
@@ -409,14 +423,31 @@ class _Run:
             from executor.level2.uos import UOSet
 
             present, states = UOSet(mission.uos).track(plan.t, self.park)
+            if self.env is not None:
+                self._drift(mission, present, states)
             stages.append(pl.UOStage(sim, present, states, np.arange(n, n + m)))
         noise_rng = np.random.default_rng(seed)
-        stages += [pl.SenseStage(sim, n, m, float(mission.sensor_noise_m), noise_rng), self.sched]
+        stages.append(pl.SenseStage(sim, n, m, float(mission.sensor_noise_m), noise_rng))
+        if self.env is not None:
+            stages.append(pl.EnvironmentStage(self.env))
         level2 = None
         if full:
             from executor.level2.stage import Level2Stage
 
             level2 = Level2Stage(mission, fleet.ids, gains, self.dtc, policy=policy)
+        self.channel = None
+        radio = _radio(mission, 1.0 / self.dtc)
+        if radio is not None:
+            from executor.level2.channel import Channel
+
+            self.channel = Channel(radio, np.array([v.comm_range for v in mission.vehicles]),
+                                   self.dtc, seed)
+            faults = level2.fleet.faults if level2 is not None else None
+            stages.append(pl.CommsStage(self.channel,
+                                        faults.link_silent if faults is not None else None,
+                                        fleet.ids))
+        stages.append(self.sched)
+        if level2 is not None:
             stages.append(pl.AvoidanceStage(level2, plan, ctrl, rec, rv))
         stages.append(self.control)
         if level2 is not None and getattr(level2.policy, "filters", True):
@@ -436,7 +467,20 @@ class _Run:
         for k, vs in enumerate(mission.vehicles):
             if vs.start is not None:
                 p0[k] = vs.start
-        vb = sim.add_bodies(p0, fleet.radius, kind="vehicle")
+        from formats.mission import VEHICLE_PHYSICS_DEFAULTS
+
+        mass = [float(v.mass_kg) for v in mission.vehicles]
+        if len(set(mass)) <= 1:
+            vb = sim.add_bodies(p0, fleet.radius, kind="vehicle",
+                                mass_kg=(mass[0] if mass and mass[0] != VEHICLE_PHYSICS_DEFAULTS["mass_kg"]
+                                         else None))
+        else:
+            vb = [b for k in range(fleet.n)
+                  for b in sim.add_bodies(p0[k:k + 1], fleet.radius[k:k + 1], kind="vehicle",
+                                          mass_kg=mass[k])]
+        if self.env is not None:
+            # the vehicles start at rest in the water
+            sim.set_states(np.arange(fleet.n), p0, self.env.current_at(p0, 0))
         # UOs wait far outside the map until they spawn
         self.park = np.column_stack([mission.map.bounds[2] + 1000.0 + 10.0 * np.arange(fleet.m),
                                      np.full(fleet.m, mission.map.bounds[3] + 1000.0)])
@@ -445,6 +489,16 @@ class _Run:
         self.body_name = {b: f"obstacle {k}" for k, b in enumerate(sim.obstacle_bodies)}
         self.body_name.update({b: int(i) for b, i in zip(list(vb) + list(ub),
                                                          fleet.ids + fleet.uo_ids)})
+
+    def _drift(self, mission, present: np.ndarray, states: np.ndarray) -> None:
+        """The drifting UOs' motion: carried by the current from their spawn on."""
+        for j, u in enumerate(mission.uos):
+            if not u.drifting or not present[:, j].any():
+                continue
+            k0 = int(np.argmax(present[:, j]))
+            p, vg = self.env.drift(states[k0, j, 0:2], states[:, j, 2:4], k0)
+            states[k0:, j, 0:2] = p[k0:]
+            states[k0:, j, 2:4] = vg[k0:]
 
     def _control_stage(self, pl, plan, ctrl, rec, s, command_log):
         from executor.packing import pack, preload
@@ -461,8 +515,9 @@ class _Run:
         self.monitor.bind_kernel_state(views[15:26])
         s.override, s.active, s.present = views[26], views[27], views[28]
         A0 = np.zeros((n + m, 6))
+        s.vc = np.zeros((n, 2))
         preload(kernels.control_step, 0, 0.0, A0, A0, *packed, *s.coupling, s.skip, s.ex_i,
-                s.ex_f, -1, False, np.empty((n, 2)))
+                s.ex_f, -1, False, s.vc, s.R, np.empty((n, 2)))
         u_buf = None if command_log is not None else np.empty((n, 2))
         return pl.ControlStage(kernels.control_step, packed, self.monitor, rec,
                                self.fleet.ids, u_buf)
@@ -560,6 +615,12 @@ class _Run:
                                                  / max(1, self.steps * n)),
                      "formation_switches": int(counts.get("formation_switch", 0)),
                      "evasions": int(counts.get("evasion_start", 0)),
+                     "environment": (self.mission.environment.echo()
+                                     if self.mission.environment is not None else None),
+                     "comms": (self.mission.comms.echo()
+                               if self.mission.comms is not None else None),
+                     "max_message_age_s": (self.channel.max_age_s
+                                           if self.channel is not None else 0.0),
                      **extra})
 
     def close(self) -> None:

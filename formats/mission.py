@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
+from formats.environment import Comms, Environment, parse_comms, parse_environment
 from formats.errors import InputError
 from formats.maps import Map, load_map
 from formats.yamlio import Node, read_yaml
@@ -27,6 +28,13 @@ VEHICLE_DEFAULTS: dict[str, float] = {
     "max_accel": 3.0,
     "comm_range": 60.0,
     "sensing_range": 30.0,
+}
+#: the documented defaults of the vehicle keys that may be 0 (docs/formats.md): a linear drag
+#: toward the water's velocity [1/s] (0: the current is a pure drift) and the mass [kg] that
+#: turns the wind's force into an acceleration.
+VEHICLE_PHYSICS_DEFAULTS: dict[str, float] = {
+    "water_drag_per_s": 0.0,
+    "mass_kg": 10.0,
 }
 
 CONTROLLERS = ("paper", "synthesized")
@@ -53,6 +61,8 @@ class VehicleSpec:
     comm_range: float = VEHICLE_DEFAULTS["comm_range"]
     sensing_range: float = VEHICLE_DEFAULTS["sensing_range"]
     start: Point | None = None
+    water_drag_per_s: float = VEHICLE_PHYSICS_DEFAULTS["water_drag_per_s"]
+    mass_kg: float = VEHICLE_PHYSICS_DEFAULTS["mass_kg"]
 
 
 @dataclass(frozen=True)
@@ -70,7 +80,8 @@ class Formation:
 @dataclass(frozen=True)
 class UOSpec:
     """An unidentified object: constant ``velocity`` from ``position``, or ``waypoints``
-    followed at ``speed``; appears at ``t_spawn`` [s]."""
+    followed at ``speed``; appears at ``t_spawn`` [s]; ``drifting``: the current carries it
+    as well (debris, a disabled boat)."""
 
     id: int
     t_spawn: float
@@ -79,6 +90,7 @@ class UOSpec:
     velocity: Point | None = None
     waypoints: tuple[Point, ...] = ()
     speed: float | None = None
+    drifting: bool = False
 
 
 @dataclass(frozen=True)
@@ -120,6 +132,8 @@ class Mission:
     controller: str = "paper"
     avoidance: str = "predictive"
     sensor_noise_m: float = 0.0
+    environment: Environment | None = None
+    comms: Comms | None = None
     source: str = "<memory>"
     map_path: str = ""
     sha256: str = field(default="", compare=False)
@@ -256,11 +270,12 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
     keys = root.mapping(
         required=("name", "map", "vehicles", "formation"),
         optional=("duration_s", "seed", "reference_speed", "vehicle_defaults", "uos",
-                  "controller", "avoidance", "sensor_noise_m", "faults"))
+                  "controller", "avoidance", "sensor_noise_m", "faults", "environment",
+                  "comms"))
     name = keys["name"].string()
     map_rel = keys["map"].string()
 
-    defaults = dict(VEHICLE_DEFAULTS)
+    defaults: dict = {**VEHICLE_DEFAULTS, **VEHICLE_PHYSICS_DEFAULTS}
     if "vehicle_defaults" in keys:
         defaults.update(_vehicle_numbers(keys["vehicle_defaults"], allow_id=False))
     vnodes = keys["vehicles"].seq(min_len=1)
@@ -317,6 +332,9 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
         controller=keys["controller"].string(CONTROLLERS) if "controller" in keys else "paper",
         avoidance=_avoidance(keys["avoidance"]) if "avoidance" in keys else "predictive",
         sensor_noise_m=keys["sensor_noise_m"].number(nonneg=True) if "sensor_noise_m" in keys else 0.0,
+        environment=(parse_environment(keys["environment"], base_dir)
+                     if "environment" in keys else None),
+        comms=parse_comms(keys["comms"]) if "comms" in keys else None,
         source=root.file, map_path=map_path, sha256=sha256,
     )
 
@@ -330,7 +348,8 @@ def _avoidance(node: Node) -> str:
 
 
 def _vehicle_numbers(node: Node, allow_id: bool) -> dict:
-    optional = list(VEHICLE_DEFAULTS) + (["start"] if allow_id else [])
+    optional = (list(VEHICLE_DEFAULTS) + list(VEHICLE_PHYSICS_DEFAULTS)
+                + (["start"] if allow_id else []))
     keys = node.mapping(required=("id",) if allow_id else (), optional=optional)
     out: dict = {}
     if allow_id:
@@ -338,6 +357,10 @@ def _vehicle_numbers(node: Node, allow_id: bool) -> dict:
     for k in VEHICLE_DEFAULTS:
         if k in keys:
             out[k] = keys[k].number(positive=True)
+    if "water_drag_per_s" in keys:
+        out["water_drag_per_s"] = keys["water_drag_per_s"].number(nonneg=True)
+    if "mass_kg" in keys:
+        out["mass_kg"] = keys["mass_kg"].number(positive=True)
     if "start" in keys:
         x, y = keys["start"].point(2)
         out["start"] = (x, y)
@@ -385,8 +408,15 @@ def _parse_formation(node: Node, ids: list[int]) -> Formation:
 
 def _parse_uo(node: Node) -> UOSpec:
     keys = node.mapping(required=("id", "t_spawn"),
-                        optional=("position", "velocity", "waypoints", "speed", "radius"))
+                        optional=("position", "velocity", "waypoints", "speed", "radius",
+                                  "drifting"))
     uid = keys["id"].integer(nonneg=True)
+    drifting = False
+    if "drifting" in keys:
+        dn = keys["drifting"]
+        if not isinstance(dn.value, bool):
+            raise dn.fail(f"expected true or false, got {dn.value!r}")
+        drifting = dn.value
     t_spawn = keys["t_spawn"].number(nonneg=True)
     radius = keys["radius"].number(positive=True) if "radius" in keys else 0.5
     if "waypoints" in keys:
@@ -397,14 +427,15 @@ def _parse_uo(node: Node) -> UOSpec:
             raise node.child("speed", None).fail("missing required key (waypoints need a speed)")
         wps = tuple(tuple(n.point(2)) for n in keys["waypoints"].seq(min_len=1))
         return UOSpec(id=uid, t_spawn=t_spawn, radius=radius, waypoints=wps,  # type: ignore[arg-type]
-                      speed=keys["speed"].number(nonneg=True))
+                      speed=keys["speed"].number(nonneg=True), drifting=drifting)
     if "position" not in keys:
         raise node.child("position", None).fail("missing required key (or give waypoints + speed)")
     if "speed" in keys:
         raise keys["speed"].fail("speed goes with waypoints; with position give a velocity")
     pos = tuple(keys["position"].point(2))
     vel = tuple(keys["velocity"].point(2)) if "velocity" in keys else (0.0, 0.0)
-    return UOSpec(id=uid, t_spawn=t_spawn, radius=radius, position=pos, velocity=vel)  # type: ignore[arg-type]
+    return UOSpec(id=uid, t_spawn=t_spawn, radius=radius, position=pos, velocity=vel,  # type: ignore[arg-type]
+                  drifting=drifting)
 
 
 def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:

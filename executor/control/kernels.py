@@ -192,12 +192,15 @@ def controller_step(e, ed, v, aff, active, X, r, rd, sat, M, bu, lim, par, u) ->
 
 
 @njit(cache=True)
-def formation_error(k, As, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs, active,
+def formation_error(k, As, R, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs, active,
                     skip, ex_i, ex_f, e, ed):
     """The formation error e = p - p_des and its rate ed (N, 2) of every vehicle at plan
     step k (executor/control/coupling.py documents the weighted mean it implements).
 
-    As : (>= N, 6) sensed states [x, y, z, vx, vy, vz] (rows < N: the vehicles); slot,
+    As : (>= N, 6) sensed states [x, y, z, vx, vy, vz] (rows < N: the vehicles); R (N, N,
+    4): what vehicle i knows of neighbour j over the radio [x, y, vx, vy]
+    (executor/level2/channel.py), or an empty (0, 0, 4) array: the neighbours' sensed
+    states arrive at once (a perfect radio); slot,
     slot_v (K, N, 2) and ref_p, ref_v (K, 2): the nominal plan; ptr (N + 1,), idx (E,), wt
     (E,): the coupling W in CSR (row i: the vehicles i reacts to, with weights); w_ref (N,);
     rvs : the RV's row after a handover (the slots are then taken relative to it), or -1;
@@ -210,6 +213,7 @@ def formation_error(k, As, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs,
     ----------
     k : int, plan step (row of the plan arrays).
     As : (>= N, 6) float array [m], [m/s], sensed states [x, y, z, vx, vy, vz].
+    R : (N, N, 4) or (0, 0, 4) float array [m], [m/s], the neighbours' states as received.
     slot, slot_v : (K, N, 2) float arrays [m], [m/s], the plan's slots and their velocities.
     ref_p, ref_v : (K, 2) float arrays [m], [m/s], the plan's reference point and velocity.
     ptr : (N + 1,) int64 array, row starts of the coupling W in CSR.
@@ -233,6 +237,7 @@ def formation_error(k, As, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs,
         svx, svy = slot_v[k, rvs, 0], slot_v[k, rvs, 1]
     q = 0                                   # the next reaction term (ex_i ascending)
     nx = ex_i.shape[0]
+    radio = R.shape[0] > 0
     for i in range(n):
         sx, sy = slot[k, i, 0] - srx, slot[k, i, 1] - sry
         vx, vy = slot_v[k, i, 0] - svx, slot_v[k, i, 1] - svy
@@ -257,10 +262,14 @@ def formation_error(k, As, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs,
             if skip[c] or not active[j]:
                 continue
             w = wt[c]
-            a0 += w * (As[j, 0] - (slot[k, j, 0] - srx))
-            a1 += w * (As[j, 1] - (slot[k, j, 1] - sry))
-            a2 += w * (As[j, 3] - (slot_v[k, j, 0] - svx))
-            a3 += w * (As[j, 4] - (slot_v[k, j, 1] - svy))
+            if radio:
+                jx, jy, jvx, jvy = R[i, j, 0], R[i, j, 1], R[i, j, 2], R[i, j, 3]
+            else:
+                jx, jy, jvx, jvy = As[j, 0], As[j, 1], As[j, 3], As[j, 4]
+            a0 += w * (jx - (slot[k, j, 0] - srx))
+            a1 += w * (jy - (slot[k, j, 1] - sry))
+            a2 += w * (jvx - (slot_v[k, j, 0] - svx))
+            a3 += w * (jvy - (slot_v[k, j, 1] - svy))
             rw += w
         wr = w_ref[i]
         if rw + wr <= 0.0:

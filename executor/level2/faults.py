@@ -154,6 +154,21 @@ class FaultSchedule:
                                        if f.kind == "runaway"})
         self._next_change = -np.inf
         self._quiet: FaultStatus | None = None
+        self._silent: list[tuple[int, int, float]] = []   # links the radio found silent
+
+    def link_silent(self, a: int, b: int, age_s: float) -> None:
+        """A link the radio has not carried for longer than its timeout
+        (executor/level2/channel.py): from the next :meth:`step` on it is down, with the
+        same topology handling and event as a scripted ``link_down`` (the event adds
+        ``source: channel`` and the last message's age). A link already down is left alone.
+
+        Parameters
+        ----------
+        a, b : int, the vehicle ids of the link (either direction).
+        age_s : float [s], the age of the last message that arrived over it.
+        """
+        self._silent.append((int(a), int(b), float(age_s)))
+        self._quiet = None
 
     def initially_member(self) -> np.ndarray:
         """Vehicles that are members at t = 0 (not waiting for a ``join``).
@@ -250,6 +265,14 @@ class FaultSchedule:
                     joined_now[row] = True
                     ev.append({"t": t, "type": "fault", "kind": "join",
                                "vehicle": int(f.vehicle)})
+        for a, b, age in self._silent:
+            if (a, b) in self._down or (a, b) in new_down:
+                continue
+            new_down |= {(a, b), (b, a)}
+            ev.append({"t": t, "type": "fault", "kind": "link_down",
+                       "link": f"{min(a, b)}<->{max(a, b)}", "source": "channel",
+                       "message_age_s": age})
+        self._silent = []
         self._down = self._down | frozenset(new_down)
         waiting = t < self._join_t
         runaway &= ~self._broken

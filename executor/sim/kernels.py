@@ -213,14 +213,15 @@ CONTROL_SLOTS = 29
 
 @njit(cache=True)
 def control_step(k, t, A, As, fb, ib, bb, lay, ptr, idx, wt, w_ref, skip, ex_i, ex_f, rvs,
-                 mix, u):
+                 mix, vc, R, u):
     """The runtime's control stage at plan step k, time t [s], in one call: the formation
     error of every active vehicle from the sensed states As (>= N, 6) (the coupling in CSR
     ptr, idx, wt with w_ref, minus the ``skip`` entries, plus the reaction terms ex_i, ex_f:
     executor/control/kernels.py ``formation_error``), the feed-forward (``mix_feed_forward``;
     ``rvs`` the RV row after a handover or -1, ``mix`` the predictive mix), the controller
-    step with the true velocities A[:N, 3:5], the override rows, and the safety update on
-    the true positions of every body A (N + M, 6). Writes the applied accelerations into u
+    step with the velocities through the water A[:N, 3:5] - vc (the speed limit acts on
+    them), the override rows, and the safety update on the true positions of every body
+    A (N + M, 6). Writes the applied accelerations into u
     (N, 2). (fb, ib, bb, lay) : the packed :data:`CONTROL_SLOTS` arrays. Returns (saturated
     rows, new danger episodes).
 
@@ -240,6 +241,9 @@ def control_step(k, t, A, As, fb, ib, bb, lay, ptr, idx, wt, w_ref, skip, ex_i, 
         ``formation_error``).
     rvs : int, the RV's row after a handover, or -1.
     mix : bool, the predictive feed-forward mix.
+    vc : (N, 2) float array [m/s], the water's velocity at each vehicle (zeros in calm water).
+    R : (N, N, 4) or (0, 0, 4) float array, the neighbours' states as received over the radio
+        (executor/control/kernels.py ``formation_error``).
     u : (N, 2) float array [m/s^2], output: the applied accelerations.
 
     Returns
@@ -254,12 +258,12 @@ def control_step(k, t, A, As, fb, ib, bb, lay, ptr, idx, wt, w_ref, skip, ex_i, 
     e, ed, v, aff = buf[0], buf[1], buf[2], buf[3]
     active = _v1(bb, lay, 27)
     n = e.shape[0]
-    formation_error(k, As, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs, active, skip,
-                    ex_i, ex_f, e, ed)
+    formation_error(k, As, R, slot, slot_v, ref_p, ref_v, ptr, idx, wt, w_ref, rvs, active,
+                    skip, ex_i, ex_f, e, ed)
     mix_feed_forward(k, _v3(fb, lay, 5), ref_a, rvs, ptr, wt, w_ref, skip, ex_i, ex_f, mix, aff)
     for i in range(n):
-        v[i, 0] = A[i, 3]
-        v[i, 1] = A[i, 4]
+        v[i, 0] = A[i, 3] - vc[i, 0]
+        v[i, 1] = A[i, 4] - vc[i, 1]
     nsat = controller_step(e, ed, v, aff, active,
                            _v3(fb, lay, 7), _v2(fb, lay, 8), _v2(fb, lay, 9), _v1(bb, lay, 10),
                            _v2(fb, lay, 11), _v1(fb, lay, 12), _v2(fb, lay, 13), _v1(fb, lay, 14), u)

@@ -317,7 +317,8 @@ def test_control_step_equals_the_separate_calls():
         rvs, mix = (-1 if k < 60 else 2), bool(k % 2)
         u1 = np.empty((n, 2))
         nsat, nep = kernels.control_step(k, 0.1 * k, A, As, *packed, ptr, idx, wt, c.w_ref, skip,
-                                         ex_i, ex_f, rvs, mix, u1)
+                                         ex_i, ex_f, rvs, mix, np.zeros((n, 2)),
+                                         np.zeros((0, 0, 4)), u1)
         e, ed = formation_error(c, As, slot[k], slot_v[k], ref_p[k], ref_v[k], rvs, active, skip,
                                 ex_i, ex_f)
         aff = feed_forward(c, a_ff[k], ref_a[k], rvs, skip, ex_i, ex_f, mix)
