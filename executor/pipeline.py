@@ -250,7 +250,7 @@ class CommsStage:
         s.R = ch.R
         if nout and self.link_silent is not None:
             for i, j, age in ch.out[:nout].tolist():
-                self.link_silent(s.t, self.ids[int(i)], self.ids[int(j)], age)
+                self.link_silent(self.ids[int(i)], self.ids[int(j)], age)
 
 
 class ScheduleStage:

@@ -441,7 +441,7 @@ class _Run:
             from executor.level2.channel import Channel
 
             self.channel = Channel(radio, np.array([v.comm_range for v in mission.vehicles]),
-                                   self.dtc, seed)
+                                   self.dtc, seed, fleet.ids)
             faults = level2.fleet.faults if level2 is not None else None
             stages.append(pl.CommsStage(self.channel,
                                         faults.link_silent if faults is not None else None,

@@ -167,7 +167,8 @@ class Comms:
     first; loss : Bernoulli loss per message; burst : Gilbert-Elliott channel or None;
     range_exponent : loss (d / comm_range)^exponent (None: no range loss); timeout_s : the
     silence after which a link is down [s]; horizon_s : how long a neighbour's estimate is
-    propagated with its last velocity [s].
+    propagated with its last velocity [s]; links : (a, b, loss) per link "a<->b" whose
+    Bernoulli loss replaces ``loss`` (both directions).
     """
 
     rate_hz: float | None = None
@@ -180,6 +181,7 @@ class Comms:
     range_exponent: float | None = None
     timeout_s: float = DEFAULT_TIMEOUT_S
     horizon_s: float = DEFAULT_HORIZON_S
+    links: tuple[tuple[int, int, float], ...] = ()
 
     def imperfect(self, control_hz: float) -> bool:
         """Whether the channel can delay or lose a message at this control rate.
@@ -195,7 +197,8 @@ class Comms:
         """
         slow = self.rate_hz is not None and self.rate_hz < control_hz - 1e-9
         return bool(self.delay_s > 0 or self.jitter_s > 0 or self.loss > 0
-                    or self.burst is not None or self.range_exponent is not None or slow)
+                    or self.burst is not None or self.range_exponent is not None or slow
+                    or any(q > 0 for _, _, q in self.links))
 
     def echo(self) -> dict:
         """The channel as summary.json echoes it.
@@ -214,7 +217,8 @@ class Comms:
                           if self.burst is not None else None),
                 "range_loss": ({"exponent": self.range_exponent}
                                if self.range_exponent is not None else None),
-                "timeout_s": self.timeout_s, "horizon_s": self.horizon_s}
+                "timeout_s": self.timeout_s, "horizon_s": self.horizon_s,
+                "links": {f"{a}<->{b}": q for a, b, q in self.links} or None}
 
 
 # --------------------------------------------------------------------------- parsing
@@ -389,12 +393,13 @@ def _grid_csv(path: Path, node: Node) -> tuple[np.ndarray, ...]:
     return x, y, vx, vy
 
 
-def parse_comms(node: Node) -> Comms:
+def parse_comms(node: Node, ids: tuple[int, ...] = ()) -> Comms:
     """Validate ``comms:``.
 
     Parameters
     ----------
     node : Node of the ``comms`` mapping.
+    ids : the mission's vehicle ids (the ``links`` keys must name two of them).
 
     Returns
     -------
@@ -407,7 +412,24 @@ def parse_comms(node: Node) -> Comms:
         [0, 1], naming the file and key path.
     """
     keys = node.mapping(optional=("rate_hz", "delay_s", "jitter", "reorder", "loss", "burst",
-                                  "range_loss", "timeout_s", "horizon_s"))
+                                  "range_loss", "timeout_s", "horizon_s", "links"))
+    links: list[tuple[int, int, float]] = []
+    if "links" in keys:
+        from formats.mission import parse_edges
+
+        for name, ln in keys["links"].items():
+            try:
+                edge = parse_edges([name]) if isinstance(name, str) else None
+            except ValueError:
+                edge = None
+            if not edge or "<->" not in name:
+                raise ln.fail(f"expected a link like \"1<->3\" as key, got {name!r}")
+            a, b = edge[0]
+            for v in (a, b):
+                if v not in ids:
+                    raise ln.fail(f"vehicle {v} is not in vehicles")
+            q = ln.mapping(required=("loss",))["loss"]
+            links.append((min(a, b), max(a, b), _prob(q)))
     jk, js = "", 0.0
     if "jitter" in keys:
         jn = keys["jitter"]
@@ -442,4 +464,5 @@ def parse_comms(node: Node) -> Comms:
         jitter_kind=jk, jitter_s=js, reorder=reorder,
         loss=_prob(keys["loss"]) if "loss" in keys else 0.0, burst=burst, range_exponent=rexp,
         timeout_s=keys["timeout_s"].number(positive=True) if "timeout_s" in keys else DEFAULT_TIMEOUT_S,
-        horizon_s=keys["horizon_s"].number(nonneg=True) if "horizon_s" in keys else DEFAULT_HORIZON_S)
+        horizon_s=keys["horizon_s"].number(nonneg=True) if "horizon_s" in keys else DEFAULT_HORIZON_S,
+        links=tuple(links))

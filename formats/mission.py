@@ -334,7 +334,7 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
         sensor_noise_m=keys["sensor_noise_m"].number(nonneg=True) if "sensor_noise_m" in keys else 0.0,
         environment=(parse_environment(keys["environment"], base_dir)
                      if "environment" in keys else None),
-        comms=parse_comms(keys["comms"]) if "comms" in keys else None,
+        comms=parse_comms(keys["comms"], tuple(seen)) if "comms" in keys else None,
         source=root.file, map_path=map_path, sha256=sha256,
     )
 

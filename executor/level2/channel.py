@@ -41,8 +41,8 @@ NORMAL_JITTER_CAP = 5.0
 
 
 @njit(cache=True)
-def channel_step(k, As, A, every, draws, par, crange, ge_bad, ring, hist, latest, known,
-                 last_arr, down, R, ms, out):
+def channel_step(k, As, A, every, draws, par, loss, crange, ge_bad, ring, hist, latest,
+                 known, last_arr, down, R, ms, out):
     """One control step of every directed link (module docstring).
 
     Parameters
@@ -53,9 +53,10 @@ def channel_step(k, As, A, every, draws, par, crange, ge_bad, ring, hist, latest
     every : int, a broadcast every ``every`` control steps.
     draws : (N, N, 3) float array, this step's draws per link: loss uniform, Gilbert-Elliott
         uniform, jitter (uniform in [0, 1) or standard normal).
-    par : (12,) float array, [delay_s, jitter kind (0 none, 1 uniform, 2 normal), jitter
-        parameter [s], reorder (0/1), loss, p_good_bad, p_bad_good, loss_good, loss_bad,
-        range exponent (<= 0: none), horizon_s, timeout_s]; dt is ``par`` index 12.
+    par : (13,) float array, [delay_s, jitter kind (0 none, 1 uniform, 2 normal), jitter
+        parameter [s], reorder (0/1), unused, p_good_bad, p_bad_good, loss_good, loss_bad,
+        range exponent (<= 0: none), horizon_s, timeout_s, dt [s]].
+    loss : (N, N) float array, the Bernoulli loss of each directed link.
     crange : (N,) float array [m], each sender's comm_range.
     ge_bad : (N, N) bool array, Gilbert-Elliott states, updated in place.
     ring : (L, N, N) int64 array, the send step arriving at each future step (-1 none).
@@ -99,7 +100,7 @@ def channel_step(k, As, A, every, draws, par, crange, ge_bad, ring, hist, latest
                 if par[9] > 0.0:
                     d = math.hypot(A[i, 0] - A[j, 0], A[i, 1] - A[j, 1])
                     q_r = 1.0 if d >= crange[j] else (d / crange[j]) ** par[9]
-                keep = (1.0 - par[4]) * (1.0 - q_ge) * (1.0 - q_r)
+                keep = (1.0 - loss[i, j]) * (1.0 - q_ge) * (1.0 - q_r)
                 if draws[i, j, 0] < 1.0 - keep:
                     continue
                 lat = par[0]
@@ -164,10 +165,16 @@ class Channel:
     comm_range : (N,) float array [m], each vehicle's comm_range.
     dt : float [s], the control period.
     seed : int, the run's seed (mixed with the channel's stream tag).
+    ids : the vehicle ids in array order (``comms.links`` names them).
     """
 
-    def __init__(self, comms, comm_range: np.ndarray, dt: float, seed: int) -> None:
+    def __init__(self, comms, comm_range: np.ndarray, dt: float, seed: int,
+                 ids: tuple = ()) -> None:
         n = len(comm_range)
+        self.loss = np.full((n, n), float(comms.loss))
+        row = {v: k for k, v in enumerate(ids)}
+        for a, b, q in comms.links:
+            self.loss[row[a], row[b]] = self.loss[row[b], row[a]] = q
         self.n, self.dt = n, float(dt)
         control_hz = 1.0 / self.dt
         rate = comms.rate_hz if comms.rate_hz is not None else control_hz
@@ -230,6 +237,6 @@ class Channel:
             for i in range(self.n):
                 self.known[i, :, 0:2] = As[:self.n, 0:2]
                 self.known[i, :, 2:4] = As[:self.n, 3:5]
-        return channel_step(k, As, A, self.every, self._draws(k), self.par, self.crange,
+        return channel_step(k, As, A, self.every, self._draws(k), self.par, self.loss, self.crange,
                             self.ge_bad, self.ring, self.hist, self.latest, self.known,
                             self.last_arr, self.down, self.R, self.ms, self.out)
