@@ -12,8 +12,9 @@ whether it has run for the installed sources and its cache files are still on di
 The scenes cover: Level 2 off and on; the predictive, paper, ORCA, CBF and no-avoidance
 policies; map obstacles beside the route (side-steps, squeezes, evasion against the map);
 a fast head-on UO (the last-resort evasion); sensor noise (the tracker); faults (runaway,
-breakdown, leave, join, link down); and a 100-vehicle fleet among 50 UOs (the grid pair
-search). tests/executor/test_exec_warmup.py checks that a warmed process compiles nothing.
+breakdown, leave, join, link down); currents, wind and a lossy, delayed radio; and a
+100-vehicle fleet among 50 UOs (the grid pair search). tests/executor/test_exec_warmup.py
+checks that a warmed process compiles nothing.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ KERNEL_MODULES = (
     "executor.level2.kernels",
     "executor.level2.evasion_kernels",
     "executor.level2.obstacle_kernels",
+    "executor.sim.environment",
+    "executor.level2.channel",
 )
 
 
@@ -189,6 +192,24 @@ def _scene(name: str, n: int, *, rows=1, spacing=4.0, obstacles=(), uos=(), faul
     return mission, sch
 
 
+def _disturbed(mission, schedule):
+    """The scene with every environment and channel model on, and a drifting UO."""
+    from dataclasses import replace
+
+    from formats.environment import Burst, Comms, Current, CurrentField, Environment, Wind
+
+    env = Environment(current=Current(velocity=(0.2, 0.1),
+                                      field=CurrentField(kind="canal_jet", peak_mps=0.3,
+                                                         width_m=10.0),
+                                      sigma_mps=0.05, tau_s=10.0),
+                      wind=Wind(force_n=(1.0, 0.0), gust_sigma_n=1.0, gust_tau_s=2.0))
+    comms = Comms(delay_s=0.1, jitter_kind="normal", jitter_s=0.02, loss=0.1,
+                  burst=Burst(0.05, 0.3, 0.9), range_exponent=2.0, timeout_s=1.0)
+    return replace(mission, environment=env, comms=comms,
+                   vehicles=tuple(replace(v, water_drag_per_s=0.2) for v in mission.vehicles),
+                   uos=tuple(replace(u, drifting=True) for u in mission.uos)), schedule
+
+
 def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
     """The warm-up runs, in order.
 
@@ -237,6 +258,8 @@ def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
         out.append((f"{pol} policy", policy_scene(pol)))
     out.append(("faults", lambda: (*_scene("warmup-faults", 5, uos=traffic[:1], faults=faults,
                                            obstacles=walls), "on")))
+    out.append(("currents, wind and a lossy radio", lambda: (*_disturbed(*_scene(
+        "warmup-world", 3, uos=traffic[:1], duration=4.0)), "on")))
     out.append(("100 vehicles, 50 UOs", lambda: (*_scene(
         "warmup-scale", 100, rows=10, spacing=8.0, uos=crowd, duration=10.0, half=120.0), "on")))
     return out

@@ -118,8 +118,8 @@ def test_kernel_list_covers_every_module():
     assert len(names) == len(set(names))
     for mod in warmup.KERNEL_MODULES:
         assert any(n.startswith(mod + ".") for n in names), mod
-    # a SHA-256 hex digest; the eight scenes docs/performance.md lists
-    assert len(warmup._digest()) == 64 and len(warmup.scenes()) == 8
+    # a SHA-256 hex digest; the nine scenes docs/performance.md lists
+    assert len(warmup._digest()) == 64 and len(warmup.scenes()) == 9
 
 
 def test_execute_warms_up_first_when_not_done(tmp_path):
