@@ -4,6 +4,10 @@ four sizes, as us per control step and as ratios (all measured in the same run).
 
 Usage: python bench/level2_bench.py [--repeat R] [--duration S] [--sizes a,b,c,d]
 
+With size (a) it also times the disturbed world: the 3 + 3 mission in a current with water
+drag, wind with gusts and a delayed, lossy, bursty radio, against the same mission calm
+and perfectly connected (target: at most 1.2x).
+
 Sizes: (a) 3 vehicles + 3 UOs, (b) 6 + 4, (c) 20 + 10, (d) 100 + 50: a grid formation on
 a straight open route (leader-follower star, bench/level2_scale_bench.py's builder), UOs at
 1.0-1.5 m/s timed to hit slots of the nominal formation. The raw loop replays formca's own
@@ -89,6 +93,37 @@ def uo_states(mission, times: list[float]) -> list[np.ndarray]:
     return out
 
 
+def disturbed(mission):
+    """The mission in a current with water drag, wind with gusts and a lossy, delayed radio
+    with bursts (every environment and channel model on)."""
+    from dataclasses import replace
+
+    from formats.environment import Burst, Comms, Current, Environment, Wind
+
+    env = Environment(current=Current(velocity=(0.3, -0.2), sigma_mps=0.05, tau_s=20.0),
+                      wind=Wind(force_n=(1.0, 0.0), gust_sigma_n=1.0, gust_tau_s=5.0))
+    comms = Comms(delay_s=0.2, loss=0.1, burst=Burst(0.05, 0.3, 0.9), timeout_s=2.0)
+    return replace(mission, environment=env, comms=comms,
+                   vehicles=tuple(replace(v, water_drag_per_s=0.1) for v in mission.vehicles))
+
+
+def measure_world(duration: float, repeat: int) -> dict:
+    """Size (a) with Level 2 on, calm and perfectly connected vs :func:`disturbed`,
+    alternated run by run."""
+    from executor.runtime import run
+
+    rows, cols, n_uo, every = SIZES["a"]
+    mission, sch, _ = build(rows, cols, n_uo, 0, every, duration, spacing=8.0)
+    world = disturbed(mission)
+    calm, dist = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeat):
+            for name, m, acc in (("calm", mission, calm), ("world", world, dist)):
+                s = run(m, sch, out_dir=Path(tmp) / f"{name}{r}", plots=False, level2="on")
+                acc.append(float(s.details["loop_us_per_control_step"]))
+    return {"calm": min(calm), "world": min(dist)}
+
+
 def measure(size: str, duration: float, repeat: int) -> dict:
     from executor.runtime import RuntimeConfig, run
 
@@ -135,6 +170,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{1e6 / 60.0 / r['on']:.0f}x |")
     print("\ntargets: (a), (b) on <= 1.5x off and <= 2.0x raw (real-time factor >= 150x for a); "
           "(c), (d) on <= 1.5x raw")
+    if "a" in sizes:
+        w = measure_world(a.duration, max(a.repeat, 3))
+        print("\nThe disturbed world, size (a), Level 2 on, fastest of "
+              f"{max(a.repeat, 3)} alternated runs each:\n")
+        print("| calm, perfect radio [us/step] | current + drag, wind + gusts, delayed lossy "
+              "bursty radio [us/step] | ratio |")
+        print("|---:|---:|---:|")
+        print(f"| {w['calm']:.0f} | {w['world']:.0f} | {w['world'] / w['calm']:.2f}x |")
+        print("\ntarget: ratio <= 1.2x")
     return 0
 
 
