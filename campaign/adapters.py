@@ -100,9 +100,11 @@ def with_islands(mp, islands):
 
 
 def build_mission(base, name: str, *, duration_s: float | None = None, uos=None, faults=None,
-                  islands=(), sensor_noise_m: float | None = None):
+                  islands=(), sensor_noise_m: float | None = None, environment: dict | None = None,
+                  comms: dict | None = None, vehicle_keys: dict | None = None):
     """The mission of one encounter: ``base`` with the encounter's name, duration, UOs,
-    faults, islands and sensor noise (None keeps the base's own value).
+    faults, islands, sensor noise, environment, comms and vehicle keys (None keeps the base's
+    own value).
 
     Parameters
     ----------
@@ -115,10 +117,20 @@ def build_mission(base, name: str, *, duration_s: float | None = None, uos=None,
         [{"t" [s], "kind", "vehicle"?, "velocity"? [m/s], "duration_s"? [s], "link"? (a, b)}, ...].
     islands : sequence of (x, y, r) [m], circles added to the base map (default none).
     sensor_noise_m : float [m] or None, sensor noise.
+    environment, comms : dict or None, the mission's ``environment:`` / ``comms:`` sections as
+        mission-file keys (docs/formats.md), replacing the base's.
+    vehicle_keys : dict or None, vehicle keys (``water_drag_per_s``, ``mass_kg``) set on every
+        vehicle.
 
     Returns
     -------
     formats.mission.Mission.
+
+    Raises
+    ------
+    InputError
+        When the mission parser rejects ``environment``, ``comms`` or ``vehicle_keys``
+        (:func:`with_mission_keys`).
     """
     from formats.mission import FaultSpec, UOSpec, with_map
 
@@ -146,7 +158,88 @@ def build_mission(base, name: str, *, duration_s: float | None = None, uos=None,
         m = replace(m, sensor_noise_m=float(sensor_noise_m))
     if islands:
         m = with_map(m, with_islands(m.map, islands))
+    if environment is not None or comms is not None or vehicle_keys:
+        m = with_mission_keys(m, environment=environment, comms=comms, vehicle_keys=vehicle_keys)
     return m
+
+
+def mission_document(mission) -> dict:
+    """The mission-file document of ``mission``'s fleet: name, vehicles (id, start and the
+    numeric keys of formats.mission.VEHICLE_DEFAULTS), formation; ``map`` is a placeholder
+    (parse it with ``map_override``).
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    dict, a document formats.mission.parse_mission accepts with ``map_override=mission.map``.
+    """
+    from formats.mission import VEHICLE_DEFAULTS
+
+    vehicles = []
+    for v in mission.vehicles:
+        d: dict[str, Any] = {"id": int(v.id), **{k: float(getattr(v, k)) for k in VEHICLE_DEFAULTS}}
+        if v.start is not None:
+            d["start"] = [float(v.start[0]), float(v.start[1])]
+        vehicles.append(d)
+    f = mission.formation
+    formation: dict[str, Any] = {
+        "reference": {int(i): [float(p[0]), float(p[1])] for i, p in f.reference.items()},
+        "topology": [f"{a}->{b}" for a, b in f.edges],
+        "reference_vehicle": f.reference_vehicle}
+    return {"name": mission.name, "map": "<map of the mission>", "vehicles": vehicles,
+            "formation": formation}
+
+
+def with_mission_keys(mission, *, environment: dict | None = None, comms: dict | None = None,
+                      vehicle_keys: dict | None = None):
+    """``mission`` with an ``environment:`` and ``comms:`` section and vehicle keys, parsed
+    by the mission parser (formats.mission.parse_mission on :func:`mission_document` plus
+    these keys, on the mission's own map), so they are validated and defaulted as in a
+    mission file. Everything else stays ``mission``'s.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+    environment : dict or None, mission-file keys of ``environment:`` (None keeps the
+        mission's).
+    comms : dict or None, mission-file keys of ``comms:`` (None keeps the mission's).
+    vehicle_keys : dict or None, vehicle keys (e.g. ``{"water_drag_per_s": 0.5}``) set on
+        every vehicle (None or empty keeps them).
+
+    Returns
+    -------
+    formats.mission.Mission, its ``environment`` / ``comms`` the parsed sections, each
+    vehicle's fields named by ``vehicle_keys`` the parsed values.
+
+    Raises
+    ------
+    InputError
+        When the parser rejects a key or value (the file is ``<encounter NAME>``).
+    """
+    from formats.mission import parse_mission
+    from formats.yamlio import Node
+
+    doc = mission_document(mission)
+    keys = dict(vehicle_keys or {})
+    for v in doc["vehicles"]:
+        v.update(keys)
+    if environment is not None:
+        doc["environment"] = environment
+    if comms is not None:
+        doc["comms"] = comms
+    parsed = parse_mission(Node(doc, f"<encounter {mission.name}>"), map_override=mission.map)
+    changes: dict[str, Any] = {}
+    if environment is not None:
+        changes["environment"] = parsed.environment
+    if comms is not None:
+        changes["comms"] = parsed.comms
+    if keys:
+        changes["vehicles"] = tuple(replace(v, **{k: getattr(pv, k) for k in keys})
+                                    for v, pv in zip(mission.vehicles, parsed.vehicles))
+    return replace(mission, **changes)
 
 
 def with_avoidance(mission, mode: str):

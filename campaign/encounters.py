@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from campaign.spec import Campaign, ImazuSpec, MissionsSpec, RandomSpec, imazu_id, random_id
+from campaign.spec import Campaign, Disturbances, ImazuSpec, MissionsSpec, RandomSpec, random_id
 
 #: The 22 Imazu (1987) situations: per target (course [deg, clockwise, relative to the own
 #: course], speed / own speed). Targets in this order are aimed at the members of
@@ -91,6 +91,19 @@ PARAM_COLUMNS: tuple[str, ...] = (
     "p_situation", "p_index", "p_random_seed", "p_mission", "p_duration_s", "p_n_uos",
     "p_speed_min", "p_speed_max", "p_radius_max", "p_t_ca_min", "p_t_ca_max", "p_courses_deg",
     "p_aim_ids", "p_noise_m", "p_n_faults", "p_fault_kinds", "p_fault_t", "p_n_islands")
+
+#: The disturbance parameter columns: in the rows of an encounter with at least one
+#: disturbance axis (all of them then, None for the axes it does not draw), absent from the
+#: others: a campaign without disturbance axes has none of these columns.
+DISTURBANCE_COLUMNS: tuple[str, ...] = (
+    "p_current_mps", "p_current_dir_deg", "p_gust_n", "p_delay_s", "p_loss",
+    "p_burst_p_good_bad", "p_burst_p_bad_good", "p_burst_loss_bad")
+
+#: Description keys that become mission keys (:func:`description`).
+MISSION_KEYS = ("environment", "comms", "vehicles")
+
+#: Time constant of the drawn wind gusts [s] (``environment.wind.gust_tau_s``).
+GUST_TAU_S = 5.0
 
 
 # ============================================================================ base context
@@ -170,7 +183,8 @@ class BaseContexts:
 
 def description(encounter: str, generator: str, klass: str, base: str, *, duration_s=None,
                 uos=None, faults=None, islands=(), sensor_noise_m=None,
-                params: dict | None = None) -> dict:
+                params: dict | None = None, environment: dict | None = None,
+                comms: dict | None = None, vehicles: dict | None = None) -> dict:
     """An encounter description (JSON-serialisable).
 
     Parameters
@@ -182,28 +196,90 @@ def description(encounter: str, generator: str, klass: str, base: str, *, durati
     duration_s, uos, faults, sensor_noise_m : what replaces the base's (None keeps it):
         duration [s], UO and fault dicts (campaign.adapters.build_mission), noise [m].
     islands : sequence of (x, y, r) [m], circles added to the base map (default none).
-    params : dict or None, values of the ``p_*`` columns (:data:`PARAM_COLUMNS`; the others None).
+    params : dict or None, values of the ``p_*`` columns (:data:`PARAM_COLUMNS`, and
+        :data:`DISTURBANCE_COLUMNS` when one of them is given; the others None).
+    environment, comms : dict or None, the mission's ``environment:`` / ``comms:`` sections
+        as mission-file keys (docs/formats.md); None keeps the base's.
+    vehicles : dict or None, vehicle keys (e.g. ``water_drag_per_s``) set on every vehicle;
+        None keeps the base's.
 
     Returns
     -------
     dict with the keys "encounter", "generator", "class", "base", "duration_s", "uos",
-    "faults", "islands" ([[x, y, r], ...] floats), "sensor_noise_m" and "params" (every
-    column of :data:`PARAM_COLUMNS`).
+    "faults", "islands" ([[x, y, r], ...] floats), "sensor_noise_m", "params" (every column
+    of :data:`PARAM_COLUMNS`, and of :data:`DISTURBANCE_COLUMNS` when one is given) and
+    "environment", "comms", "vehicles" when given (not None).
 
     Raises
     ------
     ValueError
-        For a ``params`` key that is not in :data:`PARAM_COLUMNS`.
+        For a ``params`` key that is in neither column tuple.
     """
-    p = {c: None for c in PARAM_COLUMNS}
-    p.update(params or {})
-    unknown = set(p) - set(PARAM_COLUMNS)
+    given = dict(params or {})
+    unknown = set(given) - set(PARAM_COLUMNS) - set(DISTURBANCE_COLUMNS)
     if unknown:
         raise ValueError(f"unknown parameter columns {sorted(unknown)}")
-    return {"encounter": encounter, "generator": generator, "class": klass, "base": base,
-            "duration_s": duration_s, "uos": uos, "faults": faults,
-            "islands": [list(map(float, c)) for c in islands], "sensor_noise_m": sensor_noise_m,
-            "params": p}
+    cols = PARAM_COLUMNS + (DISTURBANCE_COLUMNS if set(given) & set(DISTURBANCE_COLUMNS) else ())
+    p = {c: None for c in cols}
+    p.update(given)
+    out = {"encounter": encounter, "generator": generator, "class": klass, "base": base,
+           "duration_s": duration_s, "uos": uos, "faults": faults,
+           "islands": [list(map(float, c)) for c in islands], "sensor_noise_m": sensor_noise_m,
+           "params": p}
+    for key, value in (("environment", environment), ("comms", comms), ("vehicles", vehicles)):
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def draw_disturbances(rng, dist: Disturbances) -> tuple[dict | None, dict | None, dict]:
+    """Draw an encounter's disturbances, in this order (an absent axis draws nothing):
+    current speed, current direction (uniform in [-180, 180) deg), gust, delay, loss, burst
+    (p_good_bad, p_bad_good, loss_bad); every present axis draws, also a range with
+    low = high.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator, the encounter's generator (after its other draws).
+    dist : campaign.spec.Disturbances, the ranges.
+
+    Returns
+    -------
+    environment : dict or None, ``{"current": {"velocity": [vx, vy]}, "wind": {"force_n":
+        [0, 0], "gust_sigma_n": g, "gust_tau_s": GUST_TAU_S}}`` with the present parts
+        (None without current and gust).
+    comms : dict or None, ``{"delay_s": d, "loss": q, "burst": {"p_good_bad", "p_bad_good",
+        "loss_bad"}}`` with the present parts (None without delay, loss and burst).
+    params : dict, every :data:`DISTURBANCE_COLUMNS` column (None for the absent axes);
+        p_current_dir_deg is the direction the current flows towards, counter-clockwise from
+        the map's +x axis [deg].
+    """
+    params: dict[str, Any] = {c: None for c in DISTURBANCE_COLUMNS}
+    env: dict[str, Any] = {}
+    comms: dict[str, Any] = {}
+    if dist.current is not None:
+        speed = float(rng.uniform(*dist.current))
+        direction = float(rng.uniform(-180.0, 180.0))
+        a = math.radians(direction)
+        env["current"] = {"velocity": [speed * math.cos(a), speed * math.sin(a)]}
+        params.update(p_current_mps=speed, p_current_dir_deg=direction)
+    if dist.gust is not None:
+        g = float(rng.uniform(*dist.gust))
+        env["wind"] = {"force_n": [0.0, 0.0], "gust_sigma_n": g, "gust_tau_s": GUST_TAU_S}
+        params["p_gust_n"] = g
+    if dist.delay_s is not None:
+        d = float(rng.uniform(*dist.delay_s))
+        comms["delay_s"] = d
+        params["p_delay_s"] = d
+    if dist.loss is not None:
+        q = float(rng.uniform(*dist.loss))
+        comms["loss"] = q
+        params["p_loss"] = q
+    if dist.burst is not None:
+        gb, bg, lb = (float(rng.uniform(*r)) for r in dist.burst)
+        comms["burst"] = {"p_good_bad": gb, "p_bad_good": bg, "loss_bad": lb}
+        params.update(p_burst_p_good_bad=gb, p_burst_p_bad_good=bg, p_burst_loss_bad=lb)
+    return (env or None), (comms or None), params
 
 
 def mission_from_description(desc: dict, bases: dict) -> Any:
@@ -216,7 +292,9 @@ def mission_from_description(desc: dict, bases: dict) -> Any:
 
     Returns
     -------
-    formats.mission.Mission named after the encounter.
+    formats.mission.Mission named after the encounter, with the description's
+    ``environment``, ``comms`` and ``vehicles`` keys when it has them
+    (campaign.adapters.with_mission_keys).
     """
     from campaign import adapters
 
@@ -224,7 +302,9 @@ def mission_from_description(desc: dict, bases: dict) -> Any:
                                   duration_s=desc["duration_s"], uos=desc["uos"],
                                   faults=desc["faults"],
                                   islands=[tuple(c) for c in desc["islands"]],
-                                  sensor_noise_m=desc["sensor_noise_m"])
+                                  sensor_noise_m=desc["sensor_noise_m"],
+                                  environment=desc.get("environment"), comms=desc.get("comms"),
+                                  vehicle_keys=desc.get("vehicles"))
 
 
 # ============================================================================ aiming
@@ -373,66 +453,94 @@ def uo_id_base(fleet: dict) -> int:
 
 # ============================================================================ Imazu
 
-def imazu_encounters(spec: ImazuSpec, ctx: BaseContext, base_key: str = "base") -> list[dict]:
-    """One description per selected Imazu situation.
+def imazu_encounters(spec: ImazuSpec, ctx: BaseContext, base_key: str = "base",
+                     vehicles: dict | None = None) -> list[dict]:
+    """One description per selected Imazu situation (``spec.repeat`` per situation when
+    repeated).
 
     Every target moves at its speed ratio x the base's reference speed and is aimed at the
     member it would reach first (:func:`exposed_member`) at t_ca; if its path would come within
     :data:`TARGET_GAP_M` of an obstacle or it would appear within :data:`SPAWN_GAP_M` of a
     danger disc, its closest approach is delayed by :data:`IMAZU_DELAY_STEP_S` (up to
-    :data:`IMAZU_MAX_DELAYS` times; never needed in open water).
+    :data:`IMAZU_MAX_DELAYS` times; never needed in open water). With disturbance axes, each
+    encounter draws them (:func:`draw_disturbances`) from its own generator
+    ``numpy.random.default_rng([spec.seed, situation, copy])``.
 
     Parameters
     ----------
-    spec : ImazuSpec, the situations, t_ca [s] and spawn_lead_s [s].
+    spec : ImazuSpec, the situations, t_ca [s], spawn_lead_s [s], disturbance axes, seed,
+        repeat and label.
     ctx : BaseContext of the base at the generator's duration.
     base_key : str, key of the base mission in the bases (default "base").
+    vehicles : dict or None, vehicle keys set on every vehicle (the campaign's
+        ``vehicle_defaults``; default None: the base's).
 
     Returns
     -------
-    list of dict, one description (:func:`description`) per situation, in ``spec.situations`` order.
+    list of dict, one description (:func:`description`) per encounter, by situation in
+    ``spec.situations`` order, then copy.
     """
     out = []
     ids = ctx.fleet["ids"]
     v_ref = ctx.fleet["v_ref"]
     first_id = uo_id_base(ctx.fleet)
-    for sit in spec.situations:
-        uos: list[dict] = []
-        t_cas: list[float] = []
-        aims: list[int] = []
-        for j, (course, ratio) in enumerate(IMAZU[sit]):
-            for delay in range(IMAZU_MAX_DELAYS + 1):
-                t_aim = spec.t_ca + delay * IMAZU_DELAY_STEP_S
-                member = exposed_member(ctx, t_aim, course, ratio * v_ref)
-                uo, tk = aim(ctx, member, t_aim, course, ratio * v_ref, spec.spawn_lead_s)
-                uo.update(id=first_id + j, radius=IMAZU_TARGET_RADIUS_M)
-                ok = min_gap_to_map(uo, ctx.mission.map, ctx.duration_s) >= TARGET_GAP_M and \
-                    spawn_gap(ctx, uo) >= SPAWN_GAP_M
-                if ok or delay == IMAZU_MAX_DELAYS or tk + IMAZU_DELAY_STEP_S >= ctx.duration_s:
-                    break
-            uos.append(uo)
-            t_cas.append(tk)
-            aims.append(ids[member])
+    targets: dict[int, tuple[list[dict], list[float], list[int]]] = {}
+    for sit, copy, enc_id in spec.encounter_ids():
+        if sit not in targets:
+            targets[sit] = _imazu_targets(spec, ctx, sit, first_id)
+        uos, t_cas, aims = targets[sit]
         speeds = [ratio * v_ref for _, ratio in IMAZU[sit]]
         params = {"p_situation": sit, "p_duration_s": ctx.duration_s, "p_n_uos": len(uos),
                   "p_speed_min": min(speeds), "p_speed_max": max(speeds),
                   "p_radius_max": IMAZU_TARGET_RADIUS_M, "p_t_ca_min": min(t_cas),
                   "p_t_ca_max": max(t_cas),
-                  "p_courses_deg": _json([c for c, _ in IMAZU[sit]]), "p_aim_ids": _json(aims),
+                  "p_courses_deg": _json([c for c, _ in IMAZU[sit]]),
+                  "p_aim_ids": _json([ids[m] for m in aims]),
                   "p_noise_m": float(ctx.mission.sensor_noise_m), "p_n_faults": 0, "p_n_islands": 0}
-        out.append(description(imazu_id(sit), "imazu", IMAZU_CLASS.get(sit, "multi"), base_key,
-                               duration_s=ctx.duration_s, uos=uos, faults=[], params=params))
+        env = comms = None
+        if spec.disturbances.present:
+            rng = np.random.default_rng([int(spec.seed), int(sit), int(copy)])
+            env, comms, dparams = draw_disturbances(rng, spec.disturbances)
+            params.update(dparams, p_index=copy, p_random_seed=spec.seed)
+        out.append(description(enc_id, "imazu", IMAZU_CLASS.get(sit, "multi"), base_key,
+                               duration_s=ctx.duration_s, uos=[dict(u) for u in uos], faults=[],
+                               params=params, environment=env, comms=comms,
+                               vehicles=dict(vehicles) if vehicles else None))
     return out
+
+
+def _imazu_targets(spec: ImazuSpec, ctx: BaseContext, sit: int,
+                   first_id: int) -> tuple[list[dict], list[float], list[int]]:
+    """The targets of one situation: UO dicts, closest-approach times [s], aimed rows."""
+    v_ref = ctx.fleet["v_ref"]
+    uos: list[dict] = []
+    t_cas: list[float] = []
+    aims: list[int] = []
+    for j, (course, ratio) in enumerate(IMAZU[sit]):
+        for delay in range(IMAZU_MAX_DELAYS + 1):
+            t_aim = spec.t_ca + delay * IMAZU_DELAY_STEP_S
+            member = exposed_member(ctx, t_aim, course, ratio * v_ref)
+            uo, tk = aim(ctx, member, t_aim, course, ratio * v_ref, spec.spawn_lead_s)
+            uo.update(id=first_id + j, radius=IMAZU_TARGET_RADIUS_M)
+            ok = min_gap_to_map(uo, ctx.mission.map, ctx.duration_s) >= TARGET_GAP_M and \
+                spawn_gap(ctx, uo) >= SPAWN_GAP_M
+            if ok or delay == IMAZU_MAX_DELAYS or tk + IMAZU_DELAY_STEP_S >= ctx.duration_s:
+                break
+        uos.append(uo)
+        t_cas.append(tk)
+        aims.append(member)
+    return uos, t_cas, aims
 
 
 # ============================================================================ random
 
 def random_encounters(spec: RandomSpec, ctx: BaseContext, base_key: str = "base",
-                      indices: Iterable[int] | None = None) -> list[dict]:
+                      indices: Iterable[int] | None = None, vehicles: dict | None = None) -> list[dict]:
     """``spec.count`` random encounters (or those of ``indices``), each drawn from its own
     generator ``numpy.random.default_rng([spec.seed, index])`` so that changing ``count``
     does not change the earlier encounters. Draw order: number of targets, sensor noise,
-    islands, fault, targets (see docs/campaigns.md).
+    islands, fault, targets, then the disturbance axes (:func:`draw_disturbances`; see
+    docs/campaigns.md).
 
     Parameters
     ----------
@@ -440,16 +548,19 @@ def random_encounters(spec: RandomSpec, ctx: BaseContext, base_key: str = "base"
     ctx : BaseContext of the base at the generator's duration.
     base_key : str, key of the base mission in the bases (default "base").
     indices : iterable of int or None, encounter indices to draw (default 0 .. count - 1).
+    vehicles : dict or None, vehicle keys set on every vehicle (the campaign's
+        ``vehicle_defaults``; default None: the base's).
 
     Returns
     -------
     list of dict, one description (:func:`description`) per index, in order.
     """
     idx = range(spec.count) if indices is None else indices
-    return [_random_one(spec, ctx, base_key, int(i)) for i in idx]
+    return [_random_one(spec, ctx, base_key, int(i), vehicles) for i in idx]
 
 
-def _random_one(spec: RandomSpec, ctx: BaseContext, base_key: str, index: int) -> dict:
+def _random_one(spec: RandomSpec, ctx: BaseContext, base_key: str, index: int,
+                vehicles: dict | None = None) -> dict:
     from campaign import adapters
 
     rng = np.random.default_rng([int(spec.seed), index])
@@ -511,9 +622,15 @@ def _random_one(spec: RandomSpec, ctx: BaseContext, base_key: str, index: int) -
               "p_courses_deg": _json(courses), "p_aim_ids": _json(aims), "p_noise_m": noise,
               "p_n_faults": len(faults), "p_fault_kinds": ",".join(f["kind"] for f in faults) or None,
               "p_fault_t": faults[0]["t"] if faults else None, "p_n_islands": len(islands)}
+    # ---------------------------------------------------------------- disturbances (last)
+    env = comms = None
+    if spec.disturbances.present:
+        env, comms, dparams = draw_disturbances(rng, spec.disturbances)
+        params.update(dparams)
     return description(random_id(spec.seed, index), "random", klass, base_key,
                        duration_s=ctx.duration_s, uos=uos, faults=faults, islands=islands,
-                       sensor_noise_m=noise, params=params)
+                       sensor_noise_m=noise, params=params, environment=env, comms=comms,
+                       vehicles=dict(vehicles) if vehicles else None)
 
 
 def _random_class(courses: list[float], speeds: list[float], v_ref: float) -> str:
@@ -666,6 +783,10 @@ def mission_encounters(spec: MissionsSpec) -> list[dict]:
 def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
     """Every encounter description of ``campaign`` and the base missions they name.
 
+    The first encounter of each generator that sets mission keys (``environment``, ``comms``,
+    vehicle keys) is built once here (:func:`mission_from_description`), so keys the
+    mission parser rejects stop the campaign before any task runs.
+
     Parameters
     ----------
     campaign : Campaign.
@@ -674,20 +795,49 @@ def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
     -------
     descriptions : list of dict, in file order (:func:`description`).
     bases : dict, key -> formats.mission.Mission: "base" and one per mission file.
+
+    Raises
+    ------
+    InputError
+        When the mission parser rejects a generated section, naming the campaign file and
+        the generator's key path (``vehicle_defaults`` for the vehicle keys).
     """
     bases: dict[str, Any] = {"base": campaign.base}
     contexts = BaseContexts(campaign.base)
     out: list[dict] = []
+    vehicles = dict(campaign.vehicle_defaults) or None
     for gen in campaign.encounters:
         if isinstance(gen, ImazuSpec):
-            out += imazu_encounters(gen, contexts.get(gen.duration_s or campaign.duration_s))
+            descs = imazu_encounters(gen, contexts.get(gen.duration_s or campaign.duration_s),
+                                     vehicles=vehicles)
         elif isinstance(gen, RandomSpec):
-            out += random_encounters(gen, contexts.get(gen.duration_s or campaign.duration_s))
+            descs = random_encounters(gen, contexts.get(gen.duration_s or campaign.duration_s),
+                                      vehicles=vehicles)
         else:
-            out += mission_encounters(gen)
+            descs = mission_encounters(gen)
             for enc_id, _, m in gen.missions:
                 bases[enc_id] = m
+        _check_mission_keys(campaign, gen.where, descs, bases)
+        out += descs
     return out, bases
+
+
+def _check_mission_keys(campaign: Campaign, where: str, descs: list[dict], bases: dict) -> None:
+    """Build the first description with mission keys; re-raise a parser error as one line of
+    the campaign file."""
+    from formats.errors import InputError
+
+    first = next((d for d in descs if any(k in d for k in MISSION_KEYS)), None)
+    if first is None:
+        return
+    try:
+        mission_from_description(first, bases)
+    except InputError as exc:
+        section = exc.key_path.split(".")[0].split("[")[0]
+        path = "vehicle_defaults" if section == "vehicles" else where
+        raise InputError(campaign.source, path,
+                         f"the mission parser rejects {exc.key_path} of the generated encounter "
+                         f"{first['encounter']}: {exc.message}") from None
 
 
 def task_key(encounter: str, method: str, seed: int) -> str:

@@ -1,29 +1,60 @@
 """`formca report DIR`: tables and figures of a sweep from DIR/results.parquet.
 
 Reads the table with pandas; writes DIR/report.md and three figures (matplotlib, Agg):
-``p_danger_vs_speed.png``, ``min_gap_hist.png``, ``imazu_grid.png``. Every number is
-defined in docs/campaigns.md (section "The report").
+``p_danger_vs_speed.png``, ``min_gap_hist.png``, ``imazu_grid.png``, and, when the rows
+carry disturbance axes (current, delay, loss), ``robustness.png`` with the robustness
+tables. Every number is defined in docs/campaigns.md (section "The report").
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
-from campaign.stats import wilson_interval
+from campaign.stats import median_interval, newcombe_difference, wilson_interval
 from formats.errors import InputError
 
 REPORT = "report.md"
 FIG_SPEED = "p_danger_vs_speed.png"
 FIG_GAP = "min_gap_hist.png"
 FIG_IMAZU = "imazu_grid.png"
+FIG_ROBUST = "robustness.png"
 
 #: Gap columns shown when present (the first is always in summary.json).
 GAP_COLUMNS = ("min_separation_m", "min_vehicle_uo_gap_m", "min_vehicle_obstacle_gap_m")
 
 #: Number of UO-speed bins of the P(danger entry) figure.
 SPEED_BINS = 6
+
+#: The robustness axes of the report: (name, parameter column, label with unit).
+ROBUST_AXES: tuple[tuple[str, str, str], ...] = (
+    ("current", "p_current_mps", "current speed [m/s]"),
+    ("delay", "p_delay_s", "message delay [s]"),
+    ("loss", "p_loss", "message loss probability"),
+)
+
+#: Columns that mark a row as disturbed (value > 0) besides its own axis: a row enters an
+#: axis only when none of the others disturbs it (one factor at a time). A burst channel
+#: disturbs when it can enter its bad state and loses messages there.
+DISTURBANCE_MARKS: tuple[tuple[str, ...], ...] = (
+    ("p_current_mps",), ("p_gust_n",), ("p_delay_s",), ("p_loss",),
+    ("p_burst_p_good_bad", "p_burst_loss_bad"))
+
+#: Most bins per robustness axis; the bin width is the smallest of 1, 1.25, 2, 2.5, 5 x 10^k
+#: that covers [0, largest value] in at most this many bins.
+AXIS_BINS = 8
+_NICE_WIDTHS = (1.0, 1.25, 2.0, 2.5, 5.0)
+
+#: P(danger entry) above which an axis bin is outside the envelope.
+ENVELOPE_P = 0.01
+
+#: The methods compared per axis (first minus second).
+COMPARE_METHODS = ("predictive", "orca")
+
+#: The run's peak formation error (summary.json).
+PEAK_ERROR_COLUMN = "max_formation_error_m"
 
 GENERATOR_TITLES = {"imazu": "Imazu situations", "random": "Random encounters",
                     "missions": "Mission files"}
@@ -229,6 +260,12 @@ def write_report(out_dir: str | Path) -> str:
         pass
     rows = summary_rows(df)
     figs = [_fig_speed(df, out / FIG_SPEED), _fig_gap(df, out / FIG_GAP), _fig_imazu(df, out / FIG_IMAZU)]
+    titles = ["P(danger entry) against UO speed", "Minimum surface gap per method",
+              "Imazu situations x methods"]
+    bins = axis_bins(df)
+    if bins:
+        figs.append(_fig_robust(df, bins, out / FIG_ROBUST))
+        titles.append("P(danger entry) and peak formation error against current, delay and loss")
     n_err = int(df["error"].notna().sum()) if "error" in df else 0
     kinds = df.loc[df["error"].notna(), "error_kind"].value_counts().to_dict() if n_err else {}
     lines = [f"# Campaign report: {name}", "",
@@ -266,6 +303,8 @@ def write_report(out_dir: str | Path) -> str:
                          f"| {r['method']} | {r['runs']} | {_fmt_p(r['danger'], r['runs'])} "
                          f"| {_fmt_p(r['collision'], r['runs'])} |")
         lines.append("")
+    if bins:
+        lines += robustness_lines(df, bins)
     if n_err:
         lines += ["## Errors", "", "| method | kind | error | rows |", "|---|---|---|---|"]
         errs = df[df["error"].notna()].groupby(["method", "error_kind", "error"]).size()
@@ -273,14 +312,276 @@ def write_report(out_dir: str | Path) -> str:
             lines.append(f"| {m} | {k} | {str(e).replace('|', '/')} | {c} |")
         lines.append("")
     lines += ["## Figures", ""]
-    for title, f in zip(("P(danger entry) against UO speed", "Minimum surface gap per method",
-                         "Imazu situations x methods"), figs):
+    for title, f in zip(titles, figs):
         lines += [f"![{title}]({Path(f).name})", ""]
     path = out / REPORT
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text("\n".join(lines), encoding="utf-8")
     tmp.replace(path)
     return str(path)
+
+
+# ----------------------------------------------------------------------------- robustness
+
+def axis_edges(values) -> list[float]:
+    """Bin edges of a robustness axis: from 0 in steps of the smallest width of
+    1, 1.25, 2, 2.5, 5 x 10^k that covers [0, max(values)] in at most :data:`AXIS_BINS` bins.
+
+    Parameters
+    ----------
+    values : iterable of float, the axis values (>= 0).
+
+    Returns
+    -------
+    list of float, the edges (one bin [0, 0] when every value is 0 or there is none).
+    """
+    vmax = max([float(v) for v in values] + [0.0])
+    if vmax <= 0.0:
+        return [0.0, 0.0]
+    need = vmax / AXIS_BINS
+    k = math.floor(math.log10(need))
+    width = next(m * 10.0 ** e for e in (k, k + 1) for m in _NICE_WIDTHS
+                 if m * 10.0 ** e >= need * (1 - 1e-12))
+    n = max(1, math.ceil(vmax / width - 1e-9))
+    return [round(i * width, 12) for i in range(n + 1)]
+
+
+def axis_rows(df, column: str):
+    """The finished rows of one robustness axis: ``column`` has a value and no other
+    disturbance (:data:`DISTURBANCE_MARKS`) is above 0.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+    column : str, the axis's parameter column (:data:`ROBUST_AXES`).
+
+    Returns
+    -------
+    pandas.DataFrame, those rows (empty without the column).
+    """
+    fin = finished(df)
+    if column not in fin.columns:
+        return fin.iloc[0:0]
+    keep = fin[column].notna()
+    for cols in DISTURBANCE_MARKS:
+        if column in cols or not all(c in fin.columns for c in cols):
+            continue
+        keep &= ~(fin[list(cols)].astype(float).fillna(0.0) > 0).all(axis=1)
+    return fin[keep]
+
+
+def axis_bins(df) -> dict[str, dict[str, Any]]:
+    """Per robustness axis with rows (:func:`axis_rows`): its rows, bin edges
+    (:func:`axis_edges`) and each row's bin.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    dict, axis name -> {"column", "label", "rows" (DataFrame), "edges" (list of float),
+    "bin" ((len(rows),) int array)}, in :data:`ROBUST_AXES` order; {} when no row has an axis
+    (a campaign without disturbance axes).
+    """
+    import numpy as np
+
+    out: dict[str, dict[str, Any]] = {}
+    for name, col, label in ROBUST_AXES:
+        rows = axis_rows(df, col)
+        if rows.empty:
+            continue
+        vals = rows[col].astype(float).to_numpy()
+        edges = axis_edges(vals)
+        nb = len(edges) - 1
+        idx = np.clip(np.searchsorted(np.asarray(edges), vals, side="right") - 1, 0, nb - 1)
+        out[name] = {"column": col, "label": label, "rows": rows, "edges": edges, "bin": idx}
+    return out
+
+
+def _danger(rows):
+    return (rows["danger_violations"].fillna(0).astype(float) > 0).to_numpy()
+
+
+def axis_table(df, bins: dict | None = None) -> list[dict[str, Any]]:
+    """Per robustness axis, bin and method: runs, runs with a danger entry and the peak
+    formation error (:data:`PEAK_ERROR_COLUMN`) with its median's 95 % interval.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+    bins : dict or None, :func:`axis_bins` of ``df`` (default: computed).
+
+    Returns
+    -------
+    list of dict with "axis", "bin" (index), "lo", "hi" (bin edges), "method", "runs",
+    "danger", "error_median", "error_lo", "error_hi" [m] (nan without values), by axis, bin,
+    method (in order of appearance).
+    """
+    bins = axis_bins(df) if bins is None else bins
+    out: list[dict[str, Any]] = []
+    for name, ax in bins.items():
+        rows, idx, edges = ax["rows"], ax["bin"], ax["edges"]
+        danger = _danger(rows)
+        meth = rows["method"].to_numpy()
+        err = (rows[PEAK_ERROR_COLUMN].astype(float).to_numpy() if PEAK_ERROR_COLUMN in rows
+               else None)
+        for b in range(len(edges) - 1):
+            for m in _methods(rows):
+                sel = (idx == b) & (meth == m)
+                n = int(sel.sum())
+                if n == 0:
+                    continue
+                med, lo, hi = median_interval(err[sel]) if err is not None else (math.nan,) * 3
+                out.append({"axis": name, "bin": b, "lo": edges[b], "hi": edges[b + 1], "method": m,
+                            "runs": n, "danger": int(danger[sel].sum()), "error_median": med,
+                            "error_lo": lo, "error_hi": hi})
+    return out
+
+
+def envelope(df, bins: dict | None = None) -> dict[tuple[str, str], dict[str, Any] | None]:
+    """Per (axis, method): the lowest bin whose P(danger entry) point estimate k/n exceeds
+    :data:`ENVELOPE_P`.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+    bins : dict or None, :func:`axis_bins` of ``df`` (default: computed).
+
+    Returns
+    -------
+    dict, (axis, method) -> that :func:`axis_table` row, or None when no bin exceeds it
+    ("not reached"); every method with rows on the axis has an entry.
+    """
+    bins = axis_bins(df) if bins is None else bins
+    table = axis_table(df, bins)
+    out: dict[tuple[str, str], dict[str, Any] | None] = {}
+    for r in table:
+        key = (r["axis"], r["method"])
+        if key not in out:
+            out[key] = None
+        if out[key] is None and r["danger"] / r["runs"] > ENVELOPE_P:
+            out[key] = r
+    return out
+
+
+def comparison(df, bins: dict | None = None,
+               methods: tuple[str, str] = COMPARE_METHODS) -> list[dict[str, Any]]:
+    """P(danger entry) of two methods per robustness axis: per bin and over the whole axis,
+    the difference first minus second with its Newcombe 95 % interval.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+    bins : dict or None, :func:`axis_bins` of ``df`` (default: computed).
+    methods : (str, str), the two methods (default :data:`COMPARE_METHODS`).
+
+    Returns
+    -------
+    list of dict with "axis", "bin" (index, or None for the whole axis), "lo", "hi", "k1",
+    "n1", "k2", "n2", "diff", "diff_lo", "diff_hi"; rows where both methods have runs, [] when
+    an axis lacks either method.
+    """
+    bins = axis_bins(df) if bins is None else bins
+    a, b = methods
+    out: list[dict[str, Any]] = []
+    for name, ax in bins.items():
+        rows, idx, edges = ax["rows"], ax["bin"], ax["edges"]
+        danger = _danger(rows)
+        meth = rows["method"].to_numpy()
+        sel_a, sel_b = meth == a, meth == b
+        if not sel_a.any() or not sel_b.any():
+            continue
+        for k in list(range(len(edges) - 1)) + [None]:
+            in_bin = (idx == k) if k is not None else (idx >= 0)
+            n1, n2 = int((in_bin & sel_a).sum()), int((in_bin & sel_b).sum())
+            if n1 == 0 or n2 == 0:
+                continue
+            k1, k2 = int(danger[in_bin & sel_a].sum()), int(danger[in_bin & sel_b].sum())
+            d, lo, hi = newcombe_difference(k1, n1, k2, n2)
+            out.append({"axis": name, "bin": k, "lo": edges[0] if k is None else edges[k],
+                        "hi": edges[-1] if k is None else edges[k + 1], "k1": k1, "n1": n1,
+                        "k2": k2, "n2": n2, "diff": d, "diff_lo": lo, "diff_hi": hi})
+    return out
+
+
+def _bin_text(lo: float, hi: float, last: bool) -> str:
+    if lo == hi:
+        return f"{lo:.4g}"
+    return f"[{lo:.4g}, {hi:.4g}{']' if last else ')'}"
+
+
+def _err_text(r: dict) -> str:
+    if math.isnan(r["error_median"]):
+        return "-"
+    return f"{r['error_median']:.3f} [{r['error_lo']:.3f}, {r['error_hi']:.3f}]"
+
+
+def robustness_lines(df, bins: dict | None = None) -> list[str]:
+    """The report's robustness sections: the per-axis table, the envelope and the comparison
+    of :data:`COMPARE_METHODS`.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+    bins : dict or None, :func:`axis_bins` of ``df`` (default: computed).
+
+    Returns
+    -------
+    list of str, markdown lines ([] when no row has a robustness axis).
+    """
+    bins = axis_bins(df) if bins is None else bins
+    if not bins:
+        return []
+    last = {name: len(ax["edges"]) - 2 for name, ax in bins.items()}
+    lines = ["## Robustness: current, delay, loss", "",
+             "Rows of each axis: finished runs that drew it and no other disturbance (current, gust, "
+             "delay, loss, burst). Bins from 0. P(danger entry) as k/n = p [95 % Wilson]; peak "
+             f"formation error (`{PEAK_ERROR_COLUMN}`): median [95 % interval of the median, order "
+             "statistics] [m].", "",
+             "| axis | bin | method | runs | P(danger entry) | peak formation error [m] |",
+             "|---|---|---|---|---|---|"]
+    for r in axis_table(df, bins):
+        where = _bin_text(r["lo"], r["hi"], r["bin"] == last[r["axis"]])
+        lines.append(f"| {bins[r['axis']]['label']} | {where} | {r['method']} | {r['runs']} "
+                     f"| {_fmt_p(r['danger'], r['runs'])} | {_err_text(r)} |")
+    lines.append("")
+    env = envelope(df, bins)
+    methods = [m for m in _methods(finished(df)) if any(k[1] == m for k in env)]
+    lines += ["## Robustness envelope", "",
+              f"Per method, the lowest bin of each axis whose P(danger entry) k/n exceeds {ENVELOPE_P:g}, "
+              "with its k/n [95 % Wilson]; 'not reached': no bin up to the largest value flown.", "",
+              "| method | " + " | ".join(bins[a]["label"] for a in bins) + " |",
+              "|---|" + "---|" * len(bins)]
+    for m in methods:
+        cells = []
+        for a in bins:
+            if (a, m) not in env:
+                cells.append("-")
+            elif env[(a, m)] is None:
+                top = float(bins[a]["rows"][bins[a]["column"]].astype(float).max())
+                cells.append(f"not reached (up to {top:.3g})")
+            else:
+                hit = env[(a, m)] or {}
+                where = _bin_text(hit["lo"], hit["hi"], hit["bin"] == last[a])
+                cells.append(f"{where}: {_fmt_p(hit['danger'], hit['runs'])}")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines.append("")
+    comp = comparison(df, bins)
+    if comp:
+        a, b = COMPARE_METHODS
+        lines += [f"## {a} vs {b} under disturbances", "",
+                  f"Difference of P(danger entry), {a} minus {b}, with its Newcombe 95 % interval "
+                  "(hybrid score, from the two Wilson intervals); negative: fewer entries with "
+                  f"{a}.", "",
+                  f"| axis | bin | {a} | {b} | difference [95 % Newcombe] |", "|---|---|---|---|---|"]
+        for r in comp:
+            where = "all" if r["bin"] is None else _bin_text(r["lo"], r["hi"], r["bin"] == last[r["axis"]])
+            lines.append(f"| {bins[r['axis']]['label']} | {where} | {r['k1']}/{r['n1']} "
+                         f"| {r['k2']}/{r['n2']} "
+                         f"| {r['diff']:+.3f} [{r['diff_lo']:+.3f}, {r['diff_hi']:+.3f}] |")
+        lines.append("")
+    return lines
 
 
 # ----------------------------------------------------------------------------- figures
@@ -442,4 +743,48 @@ def _fig_imazu(df, path: Path) -> str:
     ax.set_yticks(range(len(sits)), [f"{s}" for s in sits])
     ax.set_ylabel("Imazu situation")
     ax.set_title("pass = no danger entry, no fleet collision, goal reached")
+    return _save(fig, path)
+
+
+def _fig_robust(df, bins: dict, path: Path) -> str:
+    """Per robustness axis (one column each): P(danger entry) per bin and method with Wilson
+    bars (top) and the median peak formation error with its 95 % interval (bottom)."""
+    plt = _plt()
+    names = list(bins)
+    fig, axes = plt.subplots(2, len(names), figsize=(4.2 * len(names), 6.4), squeeze=False)
+    table = axis_table(df, bins)
+    methods = [m for m in _methods(finished(df)) if any(r["method"] == m for r in table)]
+    for j, name in enumerate(names):
+        edges = bins[name]["edges"]
+        width = (edges[-1] - edges[0]) / max(1, len(edges) - 1) or 1.0
+        top, bottom = axes[0][j], axes[1][j]
+        for i, m in enumerate(methods):
+            rs = [r for r in table if r["axis"] == name and r["method"] == m]
+            if not rs:
+                continue
+            off = (i - (len(methods) - 1) / 2) * 0.08 * width
+            xs = [0.5 * (r["lo"] + r["hi"]) + off for r in rs]
+            ps = [r["danger"] / r["runs"] for r in rs]
+            ci = [wilson_interval(r["danger"], r["runs"]) for r in rs]
+            bars = [[p - c[0] for p, c in zip(ps, ci)], [c[1] - p for p, c in zip(ps, ci)]]
+            top.errorbar(xs, ps, yerr=bars, marker="o", capsize=3, label=m)
+            ok = [r for r in rs if not math.isnan(r["error_median"])]
+            if ok:
+                ex = [0.5 * (r["lo"] + r["hi"]) + off for r in ok]
+                em = [r["error_median"] for r in ok]
+                bottom.errorbar(ex, em, yerr=[[r["error_median"] - r["error_lo"] for r in ok],
+                                              [r["error_hi"] - r["error_median"] for r in ok]],
+                                marker="s", capsize=3, label=m)
+        top.axhline(ENVELOPE_P, color="k", linewidth=0.6, linestyle=":")
+        top.set_ylim(-0.02, 1.02)
+        top.set_title(f"against {bins[name]['label']}")
+        top.set_ylabel("P(danger entry), 95 % Wilson")
+        bottom.set_ylabel("peak formation error [m], median, 95 %")
+        bottom.set_xlabel(f"{bins[name]['label']} (binned)")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+            if edges[-1] > edges[0]:
+                ax.set_xlim(edges[0] - 0.02 * (edges[-1] - edges[0]), edges[-1] * 1.02)
+        if j == 0 and methods:
+            top.legend()
     return _save(fig, path)

@@ -16,7 +16,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TextIO
 
-from campaign.encounters import PARAM_COLUMNS
+from campaign.encounters import DISTURBANCE_COLUMNS, PARAM_COLUMNS
 
 JOURNAL = "results.jsonl"
 TABLE = "results.parquet"
@@ -32,7 +32,7 @@ WALL_CLOCK_COLUMNS: tuple[str, ...] = (
 #: Columns in front, in this order; the summary.json fields follow, sorted by name.
 LEADING_COLUMNS: tuple[str, ...] = (
     ("task", "encounter", "generator", "encounter_class", "method", "seed", "error", "error_kind")
-    + PARAM_COLUMNS
+    + PARAM_COLUMNS + DISTURBANCE_COLUMNS
     + ("fleet_collisions", "uo_collisions", "rv_path_m", "route_m", "extra_path_m"))
 
 #: results.parquet is rewritten at least this often while a sweep runs [s] (and at the end);

@@ -11,7 +11,7 @@ from __future__ import annotations
 import glob
 import hashlib
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +31,51 @@ DEFAULT_RANDOM: dict[str, Any] = {
     "faults": 0.0, "islands": 0.0,
 }
 
+#: Upper limits of the disturbance axes (sanity bounds of the campaign format): current
+#: speed [m/s], gust standard deviation [N], message delay [s] (the mission format's own).
+MAX_CURRENT_MPS = 20.0
+MAX_GUST_N = 1000.0
+MAX_DELAY_S = 60.0
+
+#: Most copies of each Imazu situation one ``standard`` generator may draw (``repeat``).
+MAX_IMAZU_REPEAT = 10000
+
+#: Vehicle keys a campaign may set for every generated encounter (``vehicle_defaults:``):
+#: key -> (whether 0 is allowed, upper limit).
+VEHICLE_DEFAULT_KEYS: dict[str, tuple[bool, float]] = {
+    "water_drag_per_s": (True, 100.0),        # [1/s]
+    "mass_kg": (False, 1.0e6),                # [kg]
+}
+
 _NAME_RE = re.compile(r"[^A-Za-z0-9_-]+")
+_LABEL_RE = re.compile(r"^[A-Za-z0-9_]{1,32}$")
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """The disturbance axes of a generator, each a range [low, high] drawn per encounter
+    (None: the axis is absent and nothing is drawn for it).
+
+    current : current speed [m/s] (the direction is uniform); gust : gust standard deviation
+    [N]; delay_s : constant message latency [s]; loss : Bernoulli loss per message; burst :
+    Gilbert-Elliott channel ranges (p_good_bad, p_bad_good, loss_bad), per message.
+    """
+
+    current: tuple[float, float] | None = None
+    gust: tuple[float, float] | None = None
+    delay_s: tuple[float, float] | None = None
+    loss: tuple[float, float] | None = None
+    burst: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None = None
+
+    @property
+    def present(self) -> bool:
+        """Whether any axis is given."""
+        return any(v is not None for v in (self.current, self.gust, self.delay_s, self.loss,
+                                           self.burst))
+
+
+#: The keys of :class:`Disturbances` in a generator's mapping.
+DISTURBANCE_KEYS = ("current", "gust", "delay_s", "loss", "burst")
 
 
 @dataclass(frozen=True)
@@ -40,14 +84,30 @@ class ImazuSpec:
 
     situations : situation numbers (1..22); t_ca : closest approach time of every target [s];
     spawn_lead_s : targets appear this long before t_ca (at t = 0 if t_ca is shorter) [s];
-    duration_s : simulated duration [s] (None: the campaign's).
+    duration_s : simulated duration [s] (None: the campaign's); disturbances : the axes drawn
+    per encounter from ``numpy.random.default_rng([seed, situation, copy])``; repeat : copies
+    of each situation (each with its own draws); label : infix of the encounter ids ("" none).
     """
 
     situations: tuple[int, ...] = IMAZU_SITUATIONS
     t_ca: float = DEFAULT_IMAZU_T_CA_S
     spawn_lead_s: float = DEFAULT_SPAWN_LEAD_S
     duration_s: float | None = None
+    disturbances: Disturbances = Disturbances()
+    seed: int = 0
+    repeat: int = 1
+    label: str = ""
     where: str = ""
+
+    def encounter_ids(self) -> list[tuple[int, int, str]]:
+        """The encounters of this generator.
+
+        Returns
+        -------
+        list of (situation, copy index, encounter id) (:func:`imazu_id`), by situation, then copy.
+        """
+        return [(s, k, imazu_id(s, self.label, k if self.repeat > 1 else None))
+                for s in self.situations for k in range(self.repeat)]
 
 
 @dataclass(frozen=True)
@@ -67,6 +127,7 @@ class RandomSpec:
     islands: float = 0.0
     spawn_lead_s: float = DEFAULT_SPAWN_LEAD_S
     duration_s: float | None = None
+    disturbances: Disturbances = Disturbances()
     where: str = ""
 
 
@@ -90,6 +151,8 @@ class Campaign:
         fleet in open water, ``route_m`` long); base_source names where it came from.
     encounters : ImazuSpec / RandomSpec / MissionsSpec, in file order.
     methods : avoidance method names (campaign.methods.METHODS); seeds : run seeds.
+    vehicle_defaults : vehicle keys (:data:`VEHICLE_DEFAULT_KEYS`) set on every vehicle of
+        the generated encounters (standard, random); {} when the file has none.
     """
 
     name: str
@@ -102,6 +165,7 @@ class Campaign:
     encounters: tuple[Any, ...]
     methods: tuple[str, ...]
     seeds: tuple[int, ...]
+    vehicle_defaults: dict[str, float] = field(default_factory=dict)
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -149,7 +213,7 @@ def parse_campaign(root: Node, base_dir: Path = Path("."), sha256: str = "") -> 
     from campaign.methods import METHODS
 
     keys = root.mapping(required=("name", "encounters", "methods"),
-                        optional=("base", "seeds", "duration_s", "route_m"))
+                        optional=("base", "seeds", "duration_s", "route_m", "vehicle_defaults"))
     name = keys["name"].string()
     duration = keys["duration_s"].number(positive=True) if "duration_s" in keys else DEFAULT_DURATION_S
     route_m = keys["route_m"].number(lo=20.0, hi=10000.0) if "route_m" in keys else DEFAULT_ROUTE_M
@@ -184,13 +248,24 @@ def parse_campaign(root: Node, base_dir: Path = Path("."), sha256: str = "") -> 
         base = adapters.default_base(route_m)
         base_source = f"<paper fleet in open water, {route_m:g} m route>"
 
+    vehicle_defaults = _vehicle_defaults(keys["vehicle_defaults"]) if "vehicle_defaults" in keys else {}
+
     encounters: list[Any] = []
     for n in keys["encounters"].seq(min_len=1):
         encounters.append(_parse_generator(n, base_dir, duration))
     _check_unique_ids(keys["encounters"], encounters)
     return Campaign(name=name, source=root.file, sha256=sha256, base=base, base_source=base_source,
                     route_m=route_m, duration_s=duration, encounters=tuple(encounters),
-                    methods=tuple(methods), seeds=tuple(seeds))
+                    methods=tuple(methods), seeds=tuple(seeds), vehicle_defaults=vehicle_defaults)
+
+
+def _vehicle_defaults(node: Node) -> dict[str, float]:
+    keys = node.mapping(optional=tuple(VEHICLE_DEFAULT_KEYS))
+    out: dict[str, float] = {}
+    for k, n in keys.items():
+        zero_ok, hi = VEHICLE_DEFAULT_KEYS[k]
+        out[k] = n.number(nonneg=zero_ok, positive=not zero_ok, hi=hi)
+    return out
 
 
 # ----------------------------------------------------------------------------- generators
@@ -221,7 +296,8 @@ def _parse_imazu(body: Node, duration: float) -> ImazuSpec:
     if isinstance(body.value, str):
         body.string(choices=["imazu"])
         return ImazuSpec(where=body.path)
-    keys = body.mapping(required=("set",), optional=("situations", "t_ca", "spawn_lead_s", "duration_s"))
+    keys = body.mapping(required=("set",), optional=("situations", "t_ca", "spawn_lead_s", "duration_s",
+                                                     "seed", "repeat", "label") + DISTURBANCE_KEYS)
     keys["set"].string(choices=["imazu"])
     dur, eff = _duration(keys, duration)
     situations = IMAZU_SITUATIONS
@@ -240,8 +316,39 @@ def _parse_imazu(body: Node, duration: float) -> ImazuSpec:
         raise (keys["t_ca"] if "t_ca" in keys else body).fail(
             f"closest approach t_ca {t_ca:g} s must be before the end of the run ({eff:g} s)")
     lead = keys["spawn_lead_s"].number(positive=True) if "spawn_lead_s" in keys else DEFAULT_SPAWN_LEAD_S
+    dist = _parse_disturbances(keys)
+    seed = keys["seed"].integer(nonneg=True) if "seed" in keys else 0
+    repeat = 1
+    if "repeat" in keys:
+        repeat = keys["repeat"].integer()
+        if not 1 <= repeat <= MAX_IMAZU_REPEAT:
+            raise keys["repeat"].fail(f"must be 1 to {MAX_IMAZU_REPEAT}, got {repeat}")
+        if repeat > 1 and not dist.present:
+            raise keys["repeat"].fail("copies need a disturbance axis to draw (current, gust, delay_s, "
+                                      "loss or burst): without one they are the same encounter")
+    label = ""
+    if "label" in keys:
+        label = keys["label"].string()
+        if not _LABEL_RE.match(label):
+            raise keys["label"].fail(f"expected 1 to 32 characters from A-Z, a-z, 0-9, _, got {label!r}")
     return ImazuSpec(situations=situations, t_ca=t_ca, spawn_lead_s=lead, duration_s=dur,
-                     where=body.path)
+                     disturbances=dist, seed=seed, repeat=repeat, label=label, where=body.path)
+
+
+def _parse_disturbances(keys: dict[str, Node]) -> Disturbances:
+    """The disturbance axes of a generator's keys (absent keys: None)."""
+    def rng(k: str, **kw: Any) -> tuple[float, float] | None:
+        return _range(keys[k], **kw) if k in keys else None
+
+    burst = None
+    if "burst" in keys:
+        b = keys["burst"].mapping(required=("p_good_bad", "p_bad_good", "loss_bad"))
+        burst = (_range(b["p_good_bad"], nonneg=True, hi=1.0), _range(b["p_bad_good"], nonneg=True, hi=1.0),
+                 _range(b["loss_bad"], nonneg=True, hi=1.0))
+    return Disturbances(current=rng("current", nonneg=True, hi=MAX_CURRENT_MPS),
+                        gust=rng("gust", nonneg=True, hi=MAX_GUST_N),
+                        delay_s=rng("delay_s", nonneg=True, hi=MAX_DELAY_S),
+                        loss=rng("loss", nonneg=True, hi=1.0), burst=burst)
 
 
 def _range(node: Node, *, integer: bool = False, positive: bool = False, nonneg: bool = False,
@@ -263,7 +370,8 @@ def _range(node: Node, *, integer: bool = False, positive: bool = False, nonneg:
 def _parse_random(body: Node, duration: float) -> RandomSpec:
     keys = body.mapping(required=("count", "seed"),
                         optional=("uos", "speed", "radius", "noise", "faults", "islands", "t_ca",
-                                  "fault_t", "island_radius", "spawn_lead_s", "duration_s"))
+                                  "fault_t", "island_radius", "spawn_lead_s", "duration_s")
+                        + DISTURBANCE_KEYS)
     count = keys["count"].integer()
     if count < 1:
         raise keys["count"].fail(f"must be >= 1, got {count}")
@@ -293,7 +401,8 @@ def _parse_random(body: Node, duration: float) -> RandomSpec:
     lead = keys["spawn_lead_s"].number(positive=True) if "spawn_lead_s" in keys else DEFAULT_SPAWN_LEAD_S
     return RandomSpec(count=count, seed=seed, uos=uos, speed=speed, radius=radius, noise=noise,
                       t_ca=t_ca, fault_t=fault_t, island_radius=island_r, faults=faults,
-                      islands=islands, spawn_lead_s=lead, duration_s=dur, where=body.path)
+                      islands=islands, spawn_lead_s=lead, duration_s=dur,
+                      disturbances=_parse_disturbances(keys), where=body.path)
 
 
 def _parse_missions(body: Node, base_dir: Path) -> MissionsSpec:
@@ -340,18 +449,23 @@ def encounter_id_for_mission(path: str | Path) -> str:
     return "mission-" + _NAME_RE.sub("_", Path(path).stem)
 
 
-def imazu_id(situation: int) -> str:
-    """``imazu-01`` .. ``imazu-22``.
+def imazu_id(situation: int, label: str = "", copy: int | None = None) -> str:
+    """``imazu-01`` .. ``imazu-22``; ``imazu-<label>-05`` with a label; ``-r<copy, 3 digits>``
+    appended for a copy of a repeated situation.
 
     Parameters
     ----------
     situation : int, Imazu situation number (1..22).
+    label : str, the generator's label (default "": none).
+    copy : int or None, copy index of a repeated situation (default None: not repeated).
 
     Returns
     -------
     str, the encounter id.
     """
-    return f"imazu-{int(situation):02d}"
+    head = f"imazu-{label}-" if label else "imazu-"
+    tail = "" if copy is None else f"-r{int(copy):03d}"
+    return f"{head}{int(situation):02d}{tail}"
 
 
 def random_id(seed: int, index: int) -> str:
@@ -373,7 +487,7 @@ def _check_unique_ids(node: Node, gens: list[Any]) -> None:
     seen: dict[str, int] = {}
     for k, g in enumerate(gens):
         if isinstance(g, ImazuSpec):
-            ids = [imazu_id(s) for s in g.situations]
+            ids = [e[2] for e in g.encounter_ids()]
         elif isinstance(g, RandomSpec):
             ids = [random_id(g.seed, 0)]          # ids of one random generator share its seed
         else:

@@ -15,7 +15,10 @@ HELP = ("Write DIR/report.md and its figures from DIR/results.parquet (a `formca
         "output): per method and encounter class the runs, P(danger entry) and P(fleet "
         "collision) with 95 % Wilson intervals, minimum gaps, formation errors, time to goal, "
         "extra path length; figures of P(danger entry) against UO speed, minimum-gap "
-        "histograms and the Imazu pass/fail grid. Exit 0, or 2 when DIR holds no results.")
+        "histograms and the Imazu pass/fail grid; with disturbance axes (current, delay, loss) "
+        "P(danger entry) and peak formation error per axis bin, the envelope (where P(danger "
+        "entry) first exceeds 1 %) and predictive vs orca with Newcombe intervals. Exit 0, or 2 "
+        "when DIR holds no results.")
 
 
 def add_parser(subparsers: Any) -> None:

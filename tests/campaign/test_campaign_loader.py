@@ -229,3 +229,111 @@ def test_fuzz_yaml_punctuation(tmp_path, text):
     p = _write(tmp_path, GOOD)
     p.write_text(text)
     _check(p)
+
+
+# ----------------------------------------------------------------------------- disturbance axes
+
+GOOD_DIST = {
+    "name": "d", "duration_s": 60, "vehicle_defaults": {"water_drag_per_s": 0.5, "mass_kg": 12},
+    "encounters": [
+        {"standard": {"set": "imazu", "situations": [1, 2], "t_ca": 20, "label": "cur", "repeat": 3,
+                      "seed": 4, "current": [0.0, 1.0], "gust": [0.0, 2.0]}},
+        {"random": {"count": 3, "seed": 2, "current": [0.1, 0.9], "gust": [0, 1], "delay_s": [0, 1],
+                    "loss": [0.0, 0.8], "burst": {"p_good_bad": [0, 0.1], "p_bad_good": [0.2, 0.5],
+                                                  "loss_bad": [0.5, 1.0]}}},
+        {"standard": {"set": "imazu", "situations": [1], "t_ca": 20, "label": "loss", "loss": [0, 0.5]}},
+    ],
+    "methods": ["predictive", "orca"],
+}
+
+
+def test_good_file_with_disturbance_axes(tmp_path):
+    from campaign.spec import Disturbances
+
+    from_file = load_campaign(_write(tmp_path, GOOD_DIST))
+    assert from_file.vehicle_defaults == {"water_drag_per_s": 0.5, "mass_kg": 12.0}
+    imazu, rnd, loss = from_file.encounters
+    assert imazu.disturbances == Disturbances(current=(0.0, 1.0), gust=(0.0, 2.0))
+    assert (imazu.label, imazu.repeat, imazu.seed) == ("cur", 3, 4)
+    assert [e[2] for e in imazu.encounter_ids()][:2] == ["imazu-cur-01-r000", "imazu-cur-01-r001"]
+    assert len(imazu.encounter_ids()) == 6
+    assert rnd.disturbances.burst == ((0.0, 0.1), (0.2, 0.5), (0.5, 1.0))
+    assert rnd.disturbances.delay_s == (0.0, 1.0) and rnd.disturbances.loss == (0.0, 0.8)
+    assert [e[2] for e in loss.encounter_ids()] == ["imazu-loss-01"]
+    assert load_campaign(ROOT / "campaigns" / "evidence.yaml").vehicle_defaults == {}
+    assert not load_campaign(ROOT / "campaigns" / "evidence.yaml").encounters[1].disturbances.present
+
+
+BAD_DIST = [
+    (("vehicle_defaults",), {"water_drag_per_s": -1}, "vehicle_defaults.water_drag_per_s", ">= 0"),
+    (("vehicle_defaults",), {"mass_kg": 0}, "vehicle_defaults.mass_kg", "> 0"),
+    (("vehicle_defaults",), {"max_speed": 3}, "vehicle_defaults.max_speed", "unknown key"),
+    (("vehicle_defaults",), {"water_drag_per_s": float("nan")}, "vehicle_defaults.water_drag_per_s",
+     "finite"),
+    (("encounters", 1, "random", "current"), [1.0, 0.5], "encounters[1].random.current",
+     "low 1 must be <= high 0.5"),
+    (("encounters", 1, "random", "current"), [-0.1, 0.5], "encounters[1].random.current[0]", ">= 0"),
+    (("encounters", 1, "random", "current"), [0, 25], "encounters[1].random.current[1]", "<= 20"),
+    (("encounters", 1, "random", "gust"), [0, float("nan")], "encounters[1].random.gust[1]", "finite"),
+    (("encounters", 1, "random", "delay_s"), [0, float("inf")], "encounters[1].random.delay_s[1]", "finite"),
+    (("encounters", 1, "random", "delay_s"), [0, 61], "encounters[1].random.delay_s[1]", "<= 60"),
+    (("encounters", 1, "random", "delay_s"), [-1, 0], "encounters[1].random.delay_s[0]", ">= 0"),
+    (("encounters", 1, "random", "loss"), [0, 1.5], "encounters[1].random.loss[1]", "<= 1"),
+    (("encounters", 1, "random", "loss"), [0.5], "encounters[1].random.loss", "range [low, high]"),
+    (("encounters", 1, "random", "loss"), 0.5, "encounters[1].random.loss", "expected a list"),
+    (("encounters", 1, "random", "burst"), {"p_good_bad": [0, 0.1], "p_bad_good": [0.2, 0.5]},
+     "encounters[1].random.burst.loss_bad", "missing required key"),
+    (("encounters", 1, "random", "burst", "p_good_bad"), [0.2, 0.1],
+     "encounters[1].random.burst.p_good_bad", "low 0.2 must be <= high 0.1"),
+    (("encounters", 1, "random", "burst", "loss_bad"), [0, 1.2], "encounters[1].random.burst.loss_bad[1]",
+     "<= 1"),
+    (("encounters", 1, "random", "burst", "loss_good"), [0, 0], "encounters[1].random.burst.loss_good",
+     "unknown key"),
+    (("encounters", 1, "random", "wind"), [0, 1], "encounters[1].random.wind", "unknown key"),
+    (("encounters", 0, "standard", "current"), [2, 1], "encounters[0].standard.current",
+     "low 2 must be <= high 1"),
+    (("encounters", 0, "standard", "loss"), [0, -0.5], "encounters[0].standard.loss[1]", ">= 0"),
+    (("encounters", 0, "standard", "repeat"), 0, "encounters[0].standard.repeat", "must be 1 to 10000"),
+    (("encounters", 0, "standard", "repeat"), 2.5, "encounters[0].standard.repeat", "expected an integer"),
+    (("encounters", 0, "standard", "seed"), -3, "encounters[0].standard.seed", ">= 0"),
+    (("encounters", 0, "standard", "label"), "a-b", "encounters[0].standard.label", "1 to 32 characters"),
+    (("encounters", 2, "standard"), {"set": "imazu", "situations": [2], "t_ca": 20, "label": "cur",
+                                     "repeat": 3, "current": [0, 1]},
+     "encounters[2]", "encounter 'imazu-cur-02-r000' is also produced by encounters[0]"),
+]
+
+
+@pytest.mark.parametrize("path,value,where,words", BAD_DIST,
+                         ids=[".".join(map(str, b[0])) + f"={b[1]!r}"[:30] for b in BAD_DIST])
+def test_bad_disturbance_axis_is_one_line_with_key_path(tmp_path, path, value, where, words):
+    p = _write(tmp_path, _set(GOOD_DIST, path, value))
+    with pytest.raises(InputError) as ei:
+        load_campaign(p)
+    line = str(ei.value)
+    assert "\n" not in line and ei.value.exit_code == 2
+    assert line.startswith(f"{p}: {where}: "), line
+    assert words in line, line
+
+
+def test_repeat_needs_a_disturbance_axis(tmp_path):
+    p = _write(tmp_path, _set(GOOD, ("encounters", 0, "standard", "repeat"), 2))
+    with pytest.raises(InputError, match=r"encounters\[0\]\.standard\.repeat: copies need a disturbance "
+                                         r"axis"):
+        load_campaign(p)
+
+
+def test_cli_bad_disturbance_range_exit_2(tmp_path):
+    p = _write(tmp_path, _set(GOOD_DIST, ("encounters", 1, "random", "loss"), [0.9, 0.1]))
+    r = subprocess.run([sys.executable, "-m", "formca", "sweep", str(p), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert r.stderr.startswith(f"formca sweep: error: {p}: encounters[1].random.loss: low 0.9 must be <= "
+                               f"high 0.1")
+
+
+@SETTINGS
+@given(data=st.data())
+def test_fuzz_mutated_campaign_with_disturbances(tmp_path, data):
+    p = _write(tmp_path, GOOD_DIST)
+    p.write_text(yaml.safe_dump(_mutate(GOOD_DIST, data)))
+    _check(p)
