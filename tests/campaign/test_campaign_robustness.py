@@ -228,7 +228,7 @@ def test_robustness_smoke_expands():
     assert len(descs) == 20 and len(tasks(c, descs)) == 40 and c.methods == ("predictive", "orca")
     by_axis: dict[str, int] = {}
     for e in descs:
-        assert e["vehicles"] == {"water_drag_per_s": 0.5}
+        assert e["vehicles"] == {"water_drag_per_s": 0.1}
         p = e.get("params", {})
         axis = next((c for c in ("p_current_mps", "p_delay_s", "p_loss") if p.get(c) is not None), "traffic")
         by_axis[axis] = by_axis.get(axis, 0) + 1
