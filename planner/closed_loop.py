@@ -1,5 +1,7 @@
 """A numpy model of the executor's closed loop without UOs (assembly, formation controller, limits,
-shape transitions): the motion Level 1 validates. It must not import numba, pybullet, ompl or fcl.
+shape transitions), in calm water or in a mission's mean current and wind (uniform current,
+mean wind force, water drag; no gusts, no variation, no spatial field): the motion Level 1
+validates. It must not import numba, pybullet, ompl or fcl.
 
 It is a model, held to the executor (executor/runtime.py ``run`` with ``level2="off"``) by
 tests/planner/test_closed_loop.py; ``formca plan`` uses it because it starts in milliseconds
@@ -79,7 +81,8 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         max_accel: float | np.ndarray = 3.0, max_speed: float | np.ndarray = 4.0,
         p0: np.ndarray | None = None, dt: float | None = None, substeps: int = 4,
         governor: GovernorParams | None = DEFAULT_GOVERNOR,
-        steps: int | None = None) -> ClosedLoop:
+        steps: int | None = None, current: Any = None, wind_accel: Any = None,
+        drag: Any = None) -> ClosedLoop:
     """Fly the nominal plan with the executor's closed loop (no UOs, no Level 2).
 
     Parameters
@@ -97,6 +100,11 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
     substeps : physics steps per control step (each dt / substeps).
     governor : the controller's reference governor (the executor's default), or None.
     steps : control steps to fly (default all K).
+    current : (2,) uniform water velocity [m/s] (default None: calm water). The vehicles then
+        start at rest in the water, ``max_speed`` bounds their speed through the water and
+        the water acts through ``drag`` (executor/sim/environment.py's model, uniform).
+    wind_accel : (2,) or (N, 2) constant wind force per unit mass [m/s^2] (default none).
+    drag : float or (N,) water drag [1/s] (default 0).
 
     Returns
     -------
@@ -154,6 +162,16 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         p0 = np.asarray(p0, float).reshape(n, 2)
         start = np.where(np.isfinite(p0), p0, start)
     YW[0, 2] = start.T.reshape(m2)
+    # the water: v' = u + a_wind + drag (v_c - v) on the ground, the speed limit on v - v_c
+    water = current is not None or wind_accel is not None or drag is not None
+    if water:
+        VC = np.repeat(np.asarray(current if current is not None else (0.0, 0.0), float), n)
+        WA = np.broadcast_to(np.asarray(wind_accel if wind_accel is not None else (0.0, 0.0),
+                                        float), (n, 2)).T.reshape(m2).copy()
+        DR = np.tile(np.broadcast_to(np.asarray(drag if drag is not None else 0.0, float),
+                                     (n,)), 2)
+        AE, VR = np.zeros(m2), np.zeros(m2)
+        YW[0, 3] = VC
     YW[0, 0:2] = (YW[0, 2:4].reshape(4, n) @ MF).reshape(2, m2) - Q[0]
     SAT = np.zeros((K, n), bool)
 
@@ -251,7 +269,10 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         # controller: [X, e_c, e_c'] M -> [X+, u_fb]; u = (u_fb + a_gov) + a_ff
         mc_dot(ZC[b], OUT[b])
         add(UFB[b], aff, u)
-        # limits: |u| <= max_accel and |v + u dt| <= max_speed
+        # limits: |u| <= max_accel and |v + u dt| <= max_speed (v through the water)
+        if water:
+            sub(v, VC, VR)
+            v = VR
         mul(u, DT, w)
         add(w, v, w)
         mul(uw, uw, SQ)
@@ -273,7 +294,15 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
                 AG[0].fill(0.0)
                 AG[1].fill(0.0)
         # physics over the control period, and the next step's formation error
-        big_dot(x_in, x_out)
+        if water:
+            sub(VC, YW[k, 3], AE)
+            mul(AE, DR, AE)
+            add(AE, WA, AE)
+            add(u, AE, u)
+            big_dot(x_in, x_out)
+            sub(u, AE, u)
+        else:
+            big_dot(x_in, x_out)
         sub(e_out, q, e_out)
 
     def cols(a: np.ndarray) -> np.ndarray:          # (..., 2N) rows -> (..., N, 2)
@@ -355,7 +384,17 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
 
     st = vehicle_starts(mission, ids)
     p0 = np.full((len(ids), 2), np.nan) if st is None else np.asarray(st.positions, float)
+    env = getattr(mission, "environment", None)
+    water: dict = {}
+    if env is not None:
+        # the mean current (its uniform part) and the mean wind force; no gusts, no variation
+        cur, wind = env.current, env.wind
+        mass = np.array([v.mass_kg for v in vs], float)
+        water = {"current": cur.velocity if cur is not None else (0.0, 0.0),
+                 "wind_accel": (np.asarray(wind.force_n, float)[None, :] / mass[:, None]
+                                if wind is not None else None),
+                 "drag": np.array([v.water_drag_per_s for v in vs], float)}
     return fly(plan, ids, mission.formation.edges, ids.index(resolve_reference_vehicle(mission)),
                gains=gains_for(mission), max_accel=np.array([v.max_accel for v in vs], float),
                max_speed=np.array([v.max_speed for v in vs], float), p0=p0,
-               dt=substeps / cfg.physics_hz, substeps=substeps, steps=steps)
+               dt=substeps / cfg.physics_hz, substeps=substeps, steps=steps, **water)

@@ -240,3 +240,40 @@ def test_imports_no_numba_pybullet_ompl_or_fcl():
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+@pytest.mark.scenario
+def test_matches_the_executor_in_the_mean_current_and_wind(tmp_path):
+    # the paper mission in a uniform current on dragged vehicles with a steady wind: the
+    # model flies the water-relative motion the runtime's environment stage applies
+    from dataclasses import replace
+
+    from executor.runtime import run
+    from formats.environment import Current, Environment, Wind
+
+    m, sch = _mission_and_schedule("paper")
+    env = Environment(current=Current(velocity=(0.3, -0.2)), wind=Wind(force_n=(0.5, 0.2)))
+    m = replace(m, environment=env, duration_s=60.0,
+                vehicles=tuple(replace(v, water_drag_per_s=0.1) for v in m.vehicles))
+    sims: list[_RecordingDI] = []
+
+    def factory(obstacles, physics_hz):
+        sims.append(_RecordingDI((), physics_hz=physics_hz))
+        return sims[-1]
+
+    commands: list[np.ndarray] = []
+    summ = run(m, sch, out_dir=tmp_path, level2="off", plots=False, simulator=factory,
+               command_log=commands)
+    flown = fly_mission(m, sch)
+    sensed = np.array(sims[0].sensed)
+    steps = len(sensed)
+    assert steps == summ.details["control_steps"]
+    assert np.abs(sensed[:, :, 0:2] - flown.p[:steps]).max() <= STATE_TOL_M
+    assert np.abs(sensed[:, :, 2:4] - flown.v[:steps]).max() <= STATE_TOL_M
+    assert np.abs(np.array(commands) - flown.u[:len(commands)]).max() <= COMMAND_TOL
+    # the vehicles start at rest in the water, and the wind moves the formation
+    np.testing.assert_allclose(flown.v[0], [[0.3, -0.2]] * 3, atol=1e-12)
+    calm = fly_mission(replace(m, environment=None,
+                               vehicles=tuple(replace(v, water_drag_per_s=0.0)
+                                              for v in m.vehicles)), sch)
+    assert np.abs(flown.p[:steps] - calm.p[:steps]).max() > 0.1
