@@ -34,7 +34,7 @@ Documented choices (the paper is silent):
   distance to the reference point. Metrics are sampled at the log rate;
 * the mission ends when the reference point has arrived and every formation error stayed
   below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
-  it settled with the RV within ``goal_tol_m`` of the map's goal;
+  the RV is then within ``goal_tol_m`` of the map's goal;
 * Level 2 (executor/level2/stage.py) runs when the mission has UOs or faults (``level2="auto"``);
   UOs are PyBullet bodies placed kinematically on their specified motion every control
   step; after an RV handover the new RV is the formation's origin on the reference point.
@@ -558,6 +558,12 @@ class _Run:
         interrupted = sig is not None
         done = self.record.p
         completed = (done.completed or self.steps == len(self.plan.t)) and not interrupted
+        goal = done.goal
+        if completed and not done.completed and self.fleet.n:
+            # ran to duration_s without settling (a steady disturbance can keep the error
+            # above settle_tol_m): the goal counts when the RV is within goal_tol_m of it
+            g = self.record.goal
+            goal = bool(np.hypot(s.A[s.rv, 0] - g[0], s.A[s.rv, 1] - g[1]) <= self.cfg.goal_tol_m)
         if sig is not None:
             self.rec.event(s.t, "interrupted", signal=int(sig))
         extra = {"loop_wall_time_s": self.loop_wall, "control_steps": self.steps,
@@ -568,7 +574,7 @@ class _Run:
                  "planarity_corrections": done.plane_fixes}
         if sig is not None:
             extra["signal"] = int(sig)
-        summ = self.summary(completed, interrupted, done.goal and completed, s.t, extra)
+        summ = self.summary(completed, interrupted, goal and completed, s.t, extra)
         if not summ.ok and not interrupted:
             summ = replace(summ, details={**summ.details, "failures": self._failures(summ)})
         self.rec.event(s.t, "mission_end", completed=summ.completed, goal_reached=summ.goal_reached)
