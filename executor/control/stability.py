@@ -14,14 +14,17 @@ matrix for cross-checks and small N.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from executor.control.coupling import Coupling, coupling_matrix
 from executor.control.linear import ControllerGains, controller_state_space
 from formats.roles import resolve_reference_vehicle
+
+if TYPE_CHECKING:
+    from executor.control.robustness import DelayMargin
 
 __all__ = ["Certificate", "STABLE_TOL", "closed_loop_matrix", "slowest_eigenvalue",
            "coupling_eigenvalues", "loop_matrices", "certify_augmented",
@@ -40,12 +43,19 @@ class Certificate:
     topology : the reaction topology, e.g. "1<->2, 2<->3, 1<->3; RV 2".
     slowest : eigenvalue of the coupled loop with the largest real part [1/s].
     stable : slowest.real < -STABLE_TOL.
+    delay : executor.control.robustness.DelayMargin of the sampled loop, or None (only
+        ``certificate_table`` fills it).
+    dist_gain : H-infinity norm from a force disturbance per unit mass to the formation
+        error of the sampled loop [m per m/s^2] (inf: unstable), or None (only
+        ``certificate_table`` fills it).
     """
 
     name: str
     topology: str
     slowest: complex
     stable: bool
+    delay: DelayMargin | None = None
+    dist_gain: float | None = None
 
 
 def _external_vector(c: Coupling, external_edges: Iterable[tuple[int, float]]) -> np.ndarray:
@@ -447,45 +457,70 @@ def mission_coupling(mission: Any) -> Coupling:
 
 
 def certificate_table(mission: Any, schedule: Any = None,
-                      gains: ControllerGains | None = None) -> list[Certificate]:
+                      gains: ControllerGains | None = None, *,
+                      control_hz: float = 60.0) -> list[Certificate]:
     """Certificates for every representation of the schedule and Level 2's augmentations.
 
     Rows: one per schedule segment (name "formation [s0-s1 m]"; the reference formation
     alone when ``schedule`` is None) — offsets do not change the linear loop, only the
     topology does; then, for the reference topology, each vehicle gaining one reaction edge
     to an external non-reaction node (Algorithm 2, "+ UO->i"), and each missing intra-group
-    edge j->i that Algorithm 1 can add ("+ T(j->i)").
+    edge j->i that Algorithm 1 can add ("+ T(j->i)"). Every row also carries the delay
+    margin and the disturbance gain of its sampled loop at ``control_hz``
+    (executor/control/robustness.py); the delay margin is that of the estimates the
+    mission's radio makes (its broadcast rate and propagation horizon, or the defaults of
+    formats.environment.Comms).
 
     Parameters
     ----------
     mission : formats.mission.Mission, its vehicles, reference formation and controller.
     schedule : formats.schedule.Schedule or None (default): its segments name the rows.
     gains : ControllerGains or None (default: ``gains_for(mission)``).
+    control_hz : float [Hz], the control rate of the sampled loop (default 60.0, the
+        runtime's ``RuntimeConfig.control_hz``).
 
     Returns
     -------
-    list of Certificate, in the order above.
+    list of Certificate, in the order above, with ``delay`` and ``dist_gain`` set.
     """
+    from executor.control.robustness import delay_margin, disturbance_gain
+
     if gains is None:
         from executor.control.controller import gains_for
 
         gains = gains_for(mission)
+    dt = 1.0 / float(control_hz)
+    # the delay acts on the estimates the runtime's radio makes (executor/level2/channel.py):
+    # the mission's broadcast rate and propagation horizon, or the defaults of formats.environment
+    from formats.environment import Comms
+
+    radio = getattr(mission, "comms", None) or Comms()
+    every = 1 if radio.rate_hz is None else max(1, int(round(float(control_hz) / radio.rate_hz)))
+    horizon = float(radio.horizon_s)
+
+    def robust(cert: Certificate, cc: Coupling, ext: tuple = ()) -> Certificate:
+        return replace(cert, delay=delay_margin(cc, gains, dt, every, external_edges=ext,
+                                                horizon_s=horizon),
+                       dist_gain=disturbance_gain(cc, gains, dt, external_edges=ext))
+
     c = mission_coupling(mission)
     rows: list[Certificate] = []
-    base = certify(c, gains, name="reference")
+    base = robust(certify(c, gains, name="reference"), c)
     if schedule is None or not getattr(schedule, "segments", ()):
         rows.append(base)
     else:
         for seg in schedule.segments:
             name = f"{seg.formation} [{seg.s_start:.1f}-{seg.s_end:.1f} m]"
-            rows.append(Certificate(name, base.topology, base.slowest, base.stable))
+            rows.append(replace(base, name=name))
     for i, vid in enumerate(c.ids):
-        rows.append(certify(c, gains, name=f"reference + UO->{vid}", external_edges=[(i, 1.0)]))
+        ext = ((i, 1.0),)
+        rows.append(robust(certify(c, gains, name=f"reference + UO->{vid}",
+                                   external_edges=ext), c, ext))
     for i, vi in enumerate(c.ids):
         for j, vj in enumerate(c.ids):
             if i != j and c.W[i, j] == 0:
                 W = np.array(c.W)
                 W[i, j] = 1.0
                 aug = Coupling(c.ids, W, c.w_ref, c.rv)
-                rows.append(certify(aug, gains, name=f"reference + T({vj}->{vi})"))
+                rows.append(robust(certify(aug, gains, name=f"reference + T({vj}->{vi})"), aug))
     return rows
