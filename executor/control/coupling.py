@@ -274,7 +274,8 @@ def formation_error(c: Coupling, p: np.ndarray, v: np.ndarray, slot: np.ndarray,
     ptr, idx, wt = c.csr
     act = np.ones(n, bool) if active is None else np.ascontiguousarray(active, bool)
     e, ed = np.zeros((n, 2)), np.zeros((n, 2))
-    kernel(0, As, np.zeros((0, 0, 4)), np.asarray(slot, float).reshape(1, n, 2), np.asarray(slot_v, float).reshape(1, n, 2),
+    kernel(0, As, np.zeros((0, 0, 4)), np.asarray(slot, float).reshape(1, n, 2),
+           np.asarray(slot_v, float).reshape(1, n, 2),
            np.asarray(ref_p, float).reshape(1, 2), np.asarray(ref_v, float).reshape(1, 2),
            ptr, idx, wt, np.ascontiguousarray(c.w_ref, float), -1, act,
            np.zeros(len(idx), bool), ex_i, ex_f, e, ed)

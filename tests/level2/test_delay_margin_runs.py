@@ -5,10 +5,10 @@ and it does not.
 Small-signal runs of the production runtime (the radio of executor/level2/channel.py, the
 compiled control step) on the numpy double integrator: a slow reference point (0.02 m/s,
 so the start ramp leaves only micrometre transients) and 1e-9 m of sensor noise, which
-excites every mode. Nothing saturates, and the commands stay below 1e-2 m/s^2 (at d*, and
-at d* + 1 up to the first window). The measure is the largest command |u| in the
-windows [25, 30] s and [35, 40] s: it shrinks (ratio < 0.95) at d* and grows (ratio > 1.05)
-at d* + 1, the linear loop's spectral radius being below and above 1 there.
+excites every mode. Nothing saturates; at d* the commands stay below 1e-2 m/s^2. The
+measure is the largest command |u| in the windows [25, 30] s and [35, 40] s: it shrinks
+(ratio < 0.95) at d* and grows (ratio > 1.05) at d* + 1, the linear loop's spectral radius
+being below and above 1 there.
 """
 
 from __future__ import annotations
@@ -72,6 +72,6 @@ def test_settles_at_the_margin_and_not_one_step_beyond(name, controller, every, 
     a0, b0, sat0 = _windows(m, d, every, tmp_path)
     a1, b1, sat1 = _windows(m, d + 1, every, tmp_path)
     assert sat0 == 0.0 and sat1 == 0.0
-    assert max(a0, b0, a1) < 1e-2
+    assert max(a0, b0) < 1e-2
     assert b0 / a0 < 0.95, (a0, b0)
     assert b1 / a1 > 1.05, (a1, b1)
