@@ -27,6 +27,9 @@ SCEN = ROOT / "missions" / "scenarios"
 TRIANGLE_RESTORE_S = 30.0
 TREE_RESTORE_S = 10.0
 JOIN_RESTORE_S = 20.0      # a joining vehicle starts 6 m from its slot, at rest
+# cross current, wind and gusts hold a steady error of a few cm and the radio's stale
+# estimates add to it: 11.6 s measured against the 0.1 m tolerance, bound 1.5x that
+DISTURBED_RESTORE_S = 18.0
 
 # file stem -> (intruder object ids, restoration limit [s])
 CASES = {
@@ -36,6 +39,7 @@ CASES = {
     "fig6_uo_pass": ((4,), TRIANGLE_RESTORE_S),
     "uo_head_on": ((101,), TREE_RESTORE_S),
     "uo_crossing": ((101,), TREE_RESTORE_S),
+    "uo_crossing_disturbed": ((101, 102), DISTURBED_RESTORE_S),
     "six_uos": ((201, 202, 203, 204, 205, 206), TREE_RESTORE_S),
     "rv_breakdown": ((101,), TREE_RESTORE_S),
     "link_lost": ((101,), TREE_RESTORE_S),

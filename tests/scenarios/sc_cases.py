@@ -39,6 +39,9 @@ CASES: dict[str, Case] = {
     "fig6_uo_pass": Case((4,), (4,), 30.0, 19.0),
     "uo_head_on": Case((101,), (101,), 8.0, 4.8),
     "uo_crossing": Case((101,), (101,), 8.0, 3.1),
+    # the same crossing in a cross current with wind, gusts, a lossy delayed radio and
+    # drifting debris (102): the steady disturbance error slows the last few cm
+    "uo_crossing_disturbed": Case((101, 102), (101, 102), 18.0, 11.6),
     "six_uos": Case((201, 202, 203, 204, 205, 206), (201, 202, 203, 204, 205, 206), 8.0, 3.8),
     "rv_breakdown": Case((2, 101), (2, 101), 8.0, 2.5),
     "link_lost": Case((101,), (101,), 8.0, 4.1),
