@@ -35,6 +35,23 @@ MISSION = {
     "uos": [{"id": 101, "t_spawn": 3, "position": [50, 20], "velocity": [1, 0]}],
     "faults": [{"t": 4, "kind": "runaway", "vehicle": 3, "velocity": [1, 0], "duration_s": 2}],
 }
+#: The same mission in the disturbed world: every environment and comms key.
+MISSION_WORLD = {
+    **MISSION,
+    "vehicle_defaults": {**MISSION["vehicle_defaults"], "water_drag_per_s": 0.2, "mass_kg": 12.0},
+    "uos": [{"id": 101, "t_spawn": 3, "position": [50, 20], "velocity": [1, 0], "drifting": True}],
+    "environment": {
+        "current": {"velocity": [0.3, -0.2],
+                    "field": {"kind": "canal_jet", "center": [50, 25], "direction_deg": 10,
+                              "peak_mps": 0.4, "width_m": 8},
+                    "variation": {"sigma_mps": 0.05, "tau_s": 20}},
+        "wind": {"force_n": [4.0, 0.0], "gust_sigma_n": 2.0, "gust_tau_s": 5.0}},
+    "comms": {"rate_hz": 30, "delay_s": 0.2, "jitter": {"kind": "normal", "sigma_s": 0.05},
+              "reorder": False, "loss": 0.1,
+              "burst": {"p_good_bad": 0.05, "p_bad_good": 0.3, "loss_bad": 0.9, "loss_good": 0.0},
+              "range_loss": {"exponent": 2.0}, "links": {"1<->3": {"loss": 1.0}},
+              "timeout_s": 2.0, "horizon_s": 1.0},
+}
 SCHEDULE = {
     "map": "fz", "map_sha256": "0" * 64, "route": [[0, 0], [10, 0], [10, 10]], "length_m": 20.0,
     "corners": [[2.5, 2.5]],
@@ -141,6 +158,15 @@ def test_mutated_mission(tmp_path, data):
 
 @SETTINGS
 @given(data=st.data())
+def test_mutated_mission_world(tmp_path, data):
+    (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
+    p = tmp_path / "mission.yaml"
+    p.write_text(yaml.safe_dump(mutate(MISSION_WORLD, data)))
+    _check(load_mission, p, Mission)
+
+
+@SETTINGS
+@given(data=st.data())
 def test_mutated_schedule(tmp_path, data):
     p = tmp_path / "schedule.yaml"
     p.write_text(yaml.safe_dump(mutate(SCHEDULE, data)))
@@ -152,6 +178,9 @@ def test_unmutated_documents_load(tmp_path):
     assert isinstance(load_map(tmp_path / "map.yaml"), Map)
     (tmp_path / "mission.yaml").write_text(yaml.safe_dump(MISSION))
     assert isinstance(load_mission(tmp_path / "mission.yaml"), Mission)
+    (tmp_path / "world.yaml").write_text(yaml.safe_dump(MISSION_WORLD))
+    world = load_mission(tmp_path / "world.yaml")
+    assert world.comms.links == ((1, 3, 1.0),) and world.environment.wind.force_n == (4.0, 0.0)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(SCHEDULE))
     assert isinstance(load_schedule(tmp_path / "s.yaml"), Schedule)
 

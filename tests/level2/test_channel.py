@@ -225,3 +225,44 @@ def test_same_seed_same_bytes_with_every_model_on(paper, tmp_path):
     h3 = tmp_path / "c"
     run(mm, sched, out_dir=h3, seed=1, plots=False)
     assert _hashes(h3) != h[0]
+
+
+# ---------------------------------------------------------------------- input errors
+
+COMMS_ERRORS = [
+    ({"loss": 1.5}, "comms.loss: must be <= 1, got 1.5"),
+    ({"delay_s": -0.1}, "comms.delay_s: must be >= 0, got -0.1"),
+    ({"rate_hz": 0}, "comms.rate_hz: must be > 0, got 0"),
+    ({"jitter": {"kind": "cauchy", "s": 1}},
+     "comms.jitter.kind: must be one of uniform, normal, got 'cauchy'"),
+    ({"jitter": {"kind": "uniform"}}, "comms.jitter.width_s: missing required key"),
+    ({"burst": {"p_good_bad": 0.1, "p_bad_good": -0.2, "loss_bad": 0.5}},
+     "comms.burst.p_bad_good: must be >= 0, got -0.2"),
+    ({"burst": {"p_good_bad": 0.1, "loss_bad": 0.5}},
+     "comms.burst.p_bad_good: missing required key"),
+    ({"links": {"1-3": {"loss": 1.0}}},
+     "comms.links.1-3: expected a link like \"1<->3\" as key, got '1-3'"),
+    ({"links": {"1<->9": {"loss": 1.0}}}, "comms.links.1<->9: vehicle 9 is not in vehicles"),
+    ({"timeout_s": 0}, "comms.timeout_s: must be > 0, got 0"),
+    ({"reorder": "no"}, "comms.reorder: expected true or false, got 'no'"),
+    ({"range_loss": {"exponent": -1}}, "comms.range_loss.exponent: must be > 0, got -1"),
+    ({"horizon_s": float("nan")}, "comms.horizon_s: must be finite, got nan"),
+]
+
+
+@pytest.mark.parametrize("comms, message", COMMS_ERRORS)
+def test_comms_errors_name_the_file_and_key(tmp_path, comms, message):
+    import yaml
+
+    from formats.errors import InputError
+    from formats.mission import load_mission
+
+    doc = yaml.safe_load((ROOT / "missions" / "paper.yaml").read_text())
+    doc["map"] = str(ROOT / "maps" / "paper.yaml")
+    doc["comms"] = comms
+    p = tmp_path / "m.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError) as exc:
+        load_mission(p)
+    assert str(exc.value) == f"{p}: {message}"
+    assert exc.value.exit_code == 2
