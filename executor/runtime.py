@@ -492,11 +492,14 @@ class _Run:
 
     def _drift(self, mission, present: np.ndarray, states: np.ndarray) -> None:
         """The drifting UOs' motion: carried by the current from their spawn on."""
+        env = self.env
+        if env is None:
+            return
         for j, u in enumerate(mission.uos):
             if not u.drifting or not present[:, j].any():
                 continue
             k0 = int(np.argmax(present[:, j]))
-            p, vg = self.env.drift(states[k0, j, 0:2], states[:, j, 2:4], k0)
+            p, vg = env.drift(states[k0, j, 0:2], states[:, j, 2:4], k0)
             states[k0:, j, 0:2] = p[k0:]
             states[k0:, j, 2:4] = vg[k0:]
 

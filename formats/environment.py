@@ -443,11 +443,11 @@ def parse_comms(node: Node, ids: tuple[int, ...] = ()) -> Comms:
         js = jn.mapping(required=("kind", par))[par].number(nonneg=True, hi=60.0)
     burst = None
     if "burst" in keys:
-        b = keys["burst"].mapping(required=("p_good_bad", "p_bad_good", "loss_bad"),
-                                  optional=("loss_good",))
-        burst = Burst(p_good_bad=_prob(b["p_good_bad"]), p_bad_good=_prob(b["p_bad_good"]),
-                      loss_bad=_prob(b["loss_bad"]),
-                      loss_good=_prob(b["loss_good"]) if "loss_good" in b else 0.0)
+        bk = keys["burst"].mapping(required=("p_good_bad", "p_bad_good", "loss_bad"),
+                                   optional=("loss_good",))
+        burst = Burst(p_good_bad=_prob(bk["p_good_bad"]), p_bad_good=_prob(bk["p_bad_good"]),
+                      loss_bad=_prob(bk["loss_bad"]),
+                      loss_good=_prob(bk["loss_good"]) if "loss_good" in bk else 0.0)
     rexp = None
     if "range_loss" in keys:
         r = keys["range_loss"].mapping(optional=("exponent",))

@@ -23,6 +23,7 @@ random streams (sensor noise, the channel) are unchanged by them.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -37,7 +38,7 @@ _VARIATION_STREAM = 0xC0
 _GUST_STREAM = 0x61
 
 
-def field_code(fld) -> tuple[int, np.ndarray, tuple[np.ndarray, ...]]:
+def field_code(fld: Any) -> tuple[int, np.ndarray, tuple[np.ndarray, ...]]:
     """The kernel form of a current field.
 
     Parameters
@@ -52,17 +53,18 @@ def field_code(fld) -> tuple[int, np.ndarray, tuple[np.ndarray, ...]]:
     grid : (x (nx,), y (ny,), vx (ny, nx), vy (ny, nx)) float arrays (1-element dummies
         when not a grid).
     """
-    dummy = (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)))
+    dummy: tuple[np.ndarray, ...] = (np.zeros(1), np.zeros(1), np.zeros((1, 1)),
+                                     np.zeros((1, 1)))
     if fld is None:
         return 0, np.zeros(6), dummy
     th = math.radians(fld.direction_deg)
     a, b = {"canal_jet": (fld.peak_mps, fld.width_m), "shear": (fld.rate_per_s, 0.0),
             "vortex": (fld.peak_mps, fld.core_m), "grid": (0.0, 0.0)}[fld.kind]
     par = np.array([fld.center[0], fld.center[1], math.cos(th), math.sin(th), a, b], float)
-    grid = dummy
+    grid: tuple[np.ndarray, ...] = dummy
     if fld.kind == "grid":
         grid = tuple(np.ascontiguousarray(g, float) for g in (fld.x, fld.y, fld.vx, fld.vy))
-    return _FIELD_CODES[fld.kind], par, grid  # type: ignore[return-value]
+    return _FIELD_CODES[fld.kind], par, grid
 
 
 @njit(cache=True)
@@ -251,8 +253,9 @@ class EnvironmentModel:
         k : int, the control step (< ``steps``).
         A : (>= N, 6) float array, the true states.
         """
-        environment_step(k, A, self.n, self.u0, self.code, self.par, *self.grid, self.var,
-                         self.wind, self.drag, self.dt, self.vc, self.dist)
+        gx, gy, gvx, gvy = self.grid
+        environment_step(k, A, self.n, self.u0, self.code, self.par, gx, gy, gvx, gvy,
+                         self.var, self.wind, self.drag, self.dt, self.vc, self.dist)
 
     def drift(self, p0: np.ndarray, v: np.ndarray, k0: int) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities of a body carried by the water from control step ``k0``
