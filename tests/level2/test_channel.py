@@ -266,3 +266,37 @@ def test_comms_errors_name_the_file_and_key(tmp_path, comms, message):
         load_mission(p)
     assert str(exc.value) == f"{p}: {message}"
     assert exc.value.exit_code == 2
+
+
+def test_a_link_down_stays_down_when_it_is_heard_again():
+    # the link 1-2 is silent for 1 s (timeout 0.5 s), then carries messages again: it is
+    # reported once, stays down, and the fault schedule raises its link_down only once
+    from executor.level2.faults import FaultSchedule
+    from formats.mission import FaultSpec
+
+    ch = Channel(Comms(timeout_s=0.5, links=((1, 2, 1.0),)), np.full(3, 60.0), DT, 0, (1, 2, 3))
+    reports = []
+    for k in range(240):
+        if k == 60:
+            ch.loss[:] = 0.0                          # heard again from t = 1 s
+        A = _states(3, k, np.array([2.0, 0.0]))
+        n = ch.step(k, A, A)
+        reports += [(k, int(i), int(j)) for i, j, _ in ch.out[:n].tolist()]
+    assert sorted((i, j) for _, i, j in reports) == [(0, 1), (1, 0)]
+    assert all(k == 31 for k, _, _ in reports)
+    assert ch.down[0, 1] and ch.down[1, 0]
+    assert ch.latest[0, 1] == 239                     # the estimates resume, the link does not
+
+    class _M:
+        ids = (1, 2, 3)
+        faults = (FaultSpec(t=100.0, kind="breakdown", vehicle=3),)
+
+    fs = FaultSchedule(_M())
+    fs.step(0.0)
+    fs.link_silent(1, 2, 0.52)
+    fs.link_silent(2, 1, 0.52)
+    st = fs.step(0.6)
+    assert st.new_down_links == frozenset({(1, 2), (2, 1)})
+    assert [e["kind"] for e in st.events] == ["link_down"]
+    fs.link_silent(1, 2, 3.0)
+    assert fs.step(0.7).events == [] and fs.step(0.7).new_down_links == frozenset()
