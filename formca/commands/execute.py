@@ -184,7 +184,9 @@ def run(args: argparse.Namespace) -> int:
           f"{safety_figures(summary, bool(mission.uos), bool(mission.map.obstacles))}, "
           f"peak / final formation error "
           f"{summary.max_formation_error_m:.2f} / {summary.final_formation_error_m:.3f} m, "
-          f"waypoints {summary.waypoints_reached}/{summary.waypoints_total}")
+          f"waypoints {summary.waypoints_reached}/{summary.waypoints_total}"
+          + (f", oldest neighbour message {float(d.get('max_message_age_s', 0.0)):.2f} s"
+             if d.get("comms") is not None else ""))
     if summary.interrupted:
         sig = int(d.get("signal", signal.SIGINT))
         print(f"formca execute: interrupted by signal {sig}; outputs hold the run so far",
