@@ -81,7 +81,7 @@ def test_warmed_process_compiles_no_kernel():
     again = _warmup()
     assert again.returncode == 0 and "already compiled" in again.stdout
     missions = sorted(str(p) for p in [*MISSIONS.glob("*.yaml"), *MISSIONS.glob("scenarios/*.yaml")])
-    assert len(missions) == 16
+    assert len(missions) == 17
     child = subprocess.run([sys.executable, "-c", CHILD.format(
         bench=str(ROOT / "bench"), missions=missions, campaign=CAMPAIGN)],
         cwd=ROOT, capture_output=True, text=True, timeout=900)
