@@ -6,8 +6,11 @@
 # One block per axis, so `formca report` plots each axis on its own (a row enters an axis when
 # it draws that axis and no other disturbance):
 #   current  speed 0-1.0 m/s (about half the reference speed 2.058 m/s), uniform direction
-#   delay    constant message latency 0-1.0 s (a placeholder range: about twice the delay
-#            margin once that margin is computed)
+#   delay    constant message latency 0-1.0 s. `formca check missions/paper.yaml` gives the
+#            paper controller's linear delay margin as 0 steps (one 60 Hz step of delay on the
+#            neighbours' states already destabilises the small-signal loop; the reference
+#            governor bounds what follows), so the whole range lies beyond the margin: it
+#            measures what the saturated loop and the avoidance make of it.
 #   loss     Bernoulli loss per message 0-0.8
 #   traffic  no disturbance: 1-8 UOs up to 3.1 m/s (about 1.5x the reference speed), sensor
 #            noise up to 0.15 m, islands in 60 % of the encounters
