@@ -270,12 +270,7 @@ def _parse_current(node: Node, base_dir: Path) -> Current:
 
 
 def _parse_field(node: Node, base_dir: Path) -> CurrentField:
-    if not isinstance(node.value, dict):
-        raise node.fail("expected a mapping")
-    kn = node.child("kind", node.value.get("kind"))
-    if "kind" not in node.value:
-        raise kn.fail("missing required key")
-    kind = kn.string(FIELD_KINDS)
+    kind = node.kind(FIELD_KINDS)
     if kind == "grid":
         keys = node.mapping(required=("kind", "file"))
         return _load_grid(keys["file"], base_dir)
@@ -433,12 +428,7 @@ def parse_comms(node: Node, ids: tuple[int, ...] = ()) -> Comms:
     jk, js = "", 0.0
     if "jitter" in keys:
         jn = keys["jitter"]
-        if not isinstance(jn.value, dict):
-            raise jn.fail("expected a mapping")
-        kn = jn.child("kind", jn.value.get("kind"))
-        if "kind" not in jn.value:
-            raise kn.fail("missing required key")
-        jk = kn.string(JITTER_KINDS)
+        jk = jn.kind(JITTER_KINDS)
         par = "width_s" if jk == "uniform" else "sigma_s"
         js = jn.mapping(required=("kind", par))[par].number(nonneg=True, hi=60.0)
     burst = None

@@ -439,12 +439,7 @@ def _parse_uo(node: Node) -> UOSpec:
 
 
 def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
-    if not isinstance(node.value, dict):
-        raise node.fail("expected a mapping")
-    kind_node = node.child("kind", node.value.get("kind"))
-    if "kind" not in node.value:
-        raise kind_node.fail("missing required key")
-    kind = kind_node.string(FAULT_KINDS)
+    kind = node.kind(FAULT_KINDS)
     if kind == "link_down":
         keys = node.mapping(required=("t", "kind", "link"))
         ln = keys["link"]

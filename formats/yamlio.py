@@ -195,6 +195,29 @@ class Node:
                 raise self.child(key, None).fail("missing required key")
         return {k: self.child(k, v) for k, v in self.value.items()}
 
+    def kind(self, choices: Iterable[str]) -> str:
+        """The ``kind`` key of a mapping that names its variant (its other keys depend on it).
+
+        Parameters
+        ----------
+        choices : the allowed kinds.
+
+        Returns
+        -------
+        str, the kind.
+
+        Raises
+        ------
+        InputError
+            If the value is not a mapping, has no ``kind``, or names another kind.
+        """
+        if not isinstance(self.value, Mapping):
+            raise self.fail(f"expected a mapping, got {_kind(self.value)}")
+        node = self.child("kind", self.value.get("kind"))
+        if "kind" not in self.value:
+            raise node.fail("missing required key")
+        return node.string(choices)
+
     def items(self) -> list[tuple[Any, Node]]:
         """The (key, child node) pairs of a mapping whose keys are not fixed names.
 
