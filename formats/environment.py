@@ -410,21 +410,11 @@ def parse_comms(node: Node, ids: tuple[int, ...] = ()) -> Comms:
                                   "range_loss", "timeout_s", "horizon_s", "links"))
     links: list[tuple[int, int, float]] = []
     if "links" in keys:
-        from formats.mission import parse_edges
+        from formats.mission import parse_link
 
         for name, ln in keys["links"].items():
-            try:
-                edge = parse_edges([name]) if isinstance(name, str) else None
-            except ValueError:
-                edge = None
-            if not edge or "<->" not in name:
-                raise ln.fail(f"expected a link like \"1<->3\" as key, got {name!r}")
-            a, b = edge[0]
-            for v in (a, b):
-                if v not in ids:
-                    raise ln.fail(f"vehicle {v} is not in vehicles")
-            q = ln.mapping(required=("loss",))["loss"]
-            links.append((min(a, b), max(a, b), _prob(q)))
+            a, b = parse_link(name, ln, ids, two_way=True, where=" as key")
+            links.append((a, b, _prob(ln.mapping(required=("loss",))["loss"])))
     jk, js = "", 0.0
     if "jitter" in keys:
         jn = keys["jitter"]
@@ -442,12 +432,7 @@ def parse_comms(node: Node, ids: tuple[int, ...] = ()) -> Comms:
     if "range_loss" in keys:
         r = keys["range_loss"].mapping(optional=("exponent",))
         rexp = r["exponent"].number(positive=True) if "exponent" in r else 2.0
-    reorder = False
-    if "reorder" in keys:
-        rn = keys["reorder"]
-        if not isinstance(rn.value, bool):
-            raise rn.fail(f"expected true or false, got {rn.value!r}")
-        reorder = rn.value
+    reorder = keys["reorder"].boolean() if "reorder" in keys else False
     return Comms(
         rate_hz=keys["rate_hz"].number(positive=True) if "rate_hz" in keys else None,
         delay_s=keys["delay_s"].number(nonneg=True, hi=60.0) if "delay_s" in keys else 0.0,

@@ -221,6 +221,41 @@ def parse_edges(texts: list[str] | tuple[str, ...], node: Node | None = None) ->
     return tuple(edges)
 
 
+def parse_link(text, node: Node, ids, *, two_way: bool = False,
+               where: str = "") -> tuple[int, int]:
+    """A link between two vehicles, ``"a<->b"`` (or, unless ``two_way``, ``"a->b"`` /
+    ``"a<-b"``, naming the same link).
+
+    Parameters
+    ----------
+    text : the value to parse (a str, else an error).
+    node : Node the errors name.
+    ids : the mission's vehicle ids.
+    two_way : require the ``<->`` form (default False).
+    where : words added to the parse error after the example (e.g. " as key").
+
+    Returns
+    -------
+    (a, b) : int ids, a < b.
+
+    Raises
+    ------
+    InputError
+        For a text that is not a link, or a vehicle that is not in ``ids``.
+    """
+    try:
+        edges = parse_edges([text]) if isinstance(text, str) else None
+    except ValueError:
+        edges = None
+    if not edges or (two_way and "<->" not in text):
+        raise node.fail(f"expected a link like \"1<->3\"{where}, got {text!r}")
+    a, b = edges[0]
+    for v in (a, b):
+        if v not in ids:
+            raise node.fail(f"vehicle {v} is not in vehicles")
+    return min(a, b), max(a, b)
+
+
 # --------------------------------------------------------------------------- loading
 
 def load_mission(path: str | Path) -> Mission:
@@ -411,12 +446,7 @@ def _parse_uo(node: Node) -> UOSpec:
                         optional=("position", "velocity", "waypoints", "speed", "radius",
                                   "drifting"))
     uid = keys["id"].integer(nonneg=True)
-    drifting = False
-    if "drifting" in keys:
-        dn = keys["drifting"]
-        if not isinstance(dn.value, bool):
-            raise dn.fail(f"expected true or false, got {dn.value!r}")
-        drifting = dn.value
+    drifting = keys["drifting"].boolean() if "drifting" in keys else False
     t_spawn = keys["t_spawn"].number(nonneg=True)
     radius = keys["radius"].number(positive=True) if "radius" in keys else 0.5
     if "waypoints" in keys:
@@ -443,17 +473,8 @@ def _parse_fault(node: Node, ids: set[int]) -> FaultSpec:
     if kind == "link_down":
         keys = node.mapping(required=("t", "kind", "link"))
         ln = keys["link"]
-        try:
-            edges = parse_edges([ln.string()]) if isinstance(ln.value, str) else None
-        except ValueError:
-            edges = None
-        if not edges:
-            raise ln.fail(f"expected a link like \"1<->3\", got {ln.value!r}")
-        a, b = edges[0]
-        for v in (a, b):
-            if v not in ids:
-                raise ln.fail(f"vehicle {v} is not in vehicles")
-        return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, link=(min(a, b), max(a, b)))
+        link = parse_link(ln.string() if isinstance(ln.value, str) else ln.value, ln, ids)
+        return FaultSpec(t=keys["t"].number(nonneg=True), kind=kind, link=link)
     if kind == "runaway":
         keys = node.mapping(required=("t", "kind", "vehicle", "velocity", "duration_s"))
     elif kind == "leave":

@@ -346,6 +346,22 @@ class Node:
                 raise self.fail(f"must be one of {', '.join(choices)}, got {v!r}")
         return v
 
+    def boolean(self) -> bool:
+        """Check this is true or false (a YAML boolean, not a string or a number).
+
+        Returns
+        -------
+        bool, the value.
+
+        Raises
+        ------
+        InputError
+            If it is anything else.
+        """
+        if not isinstance(self.value, bool):
+            raise self.fail(f"expected true or false, got {self.value!r}")
+        return self.value
+
     def point(self, dim: int = 2) -> tuple[float, ...]:
         """Check this is a list of ``dim`` numbers (each checked by :meth:`number`).
 
