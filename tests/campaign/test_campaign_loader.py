@@ -117,16 +117,21 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("path,value,where,words", BAD,
-                         ids=[".".join(map(str, b[0])) + f"={b[1]!r}"[:30] for b in BAD])
-def test_every_error_is_one_line_with_key_path(tmp_path, path, value, where, words):
-    p = _write(tmp_path, _set(GOOD, path, value))
+def _one_line_error(tmp_path, doc, path, value, where, words):
+    """The campaign ``doc`` with ``value`` at ``path`` fails in one line naming ``where``."""
+    p = _write(tmp_path, _set(doc, path, value))
     with pytest.raises(InputError) as ei:
         load_campaign(p)
     line = str(ei.value)
     assert "\n" not in line and ei.value.exit_code == 2
     assert line.startswith(f"{p}: {where}: "), line
     assert words in line, line
+
+
+@pytest.mark.parametrize("path,value,where,words", BAD,
+                         ids=[".".join(map(str, b[0])) + f"={b[1]!r}"[:30] for b in BAD])
+def test_every_error_is_one_line_with_key_path(tmp_path, path, value, where, words):
+    _one_line_error(tmp_path, GOOD, path, value, where, words)
 
 
 def test_duplicate_encounters_rejected(tmp_path):
@@ -306,13 +311,7 @@ BAD_DIST = [
 @pytest.mark.parametrize("path,value,where,words", BAD_DIST,
                          ids=[".".join(map(str, b[0])) + f"={b[1]!r}"[:30] for b in BAD_DIST])
 def test_bad_disturbance_axis_is_one_line_with_key_path(tmp_path, path, value, where, words):
-    p = _write(tmp_path, _set(GOOD_DIST, path, value))
-    with pytest.raises(InputError) as ei:
-        load_campaign(p)
-    line = str(ei.value)
-    assert "\n" not in line and ei.value.exit_code == 2
-    assert line.startswith(f"{p}: {where}: "), line
-    assert words in line, line
+    _one_line_error(tmp_path, GOOD_DIST, path, value, where, words)
 
 
 def test_repeat_needs_a_disturbance_axis(tmp_path):

@@ -147,21 +147,13 @@ def test_mutated_map(tmp_path, data):
     _check(load_map, p, Map)
 
 
+@pytest.mark.parametrize("base", [MISSION, MISSION_WORLD], ids=["mission", "world"])
 @SETTINGS
 @given(data=st.data())
-def test_mutated_mission(tmp_path, data):
+def test_mutated_mission(tmp_path, data, base):
     (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
     p = tmp_path / "mission.yaml"
-    p.write_text(yaml.safe_dump(mutate(MISSION, data)))
-    _check(load_mission, p, Mission)
-
-
-@SETTINGS
-@given(data=st.data())
-def test_mutated_mission_world(tmp_path, data):
-    (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
-    p = tmp_path / "mission.yaml"
-    p.write_text(yaml.safe_dump(mutate(MISSION_WORLD, data)))
+    p.write_text(yaml.safe_dump(mutate(base, data)))
     _check(load_mission, p, Mission)
 
 
