@@ -53,9 +53,9 @@ def channel_step(k, As, A, every, draws, par, loss, crange, ge_bad, ring, hist, 
     every : int, a broadcast every ``every`` control steps.
     draws : (N, N, 3) float array, this step's draws per link: loss uniform, Gilbert-Elliott
         uniform, jitter (uniform in [0, 1) or standard normal).
-    par : (13,) float array, [delay_s, jitter kind (0 none, 1 uniform, 2 normal), jitter
-        parameter [s], reorder (0/1), unused, p_good_bad, p_bad_good, loss_good, loss_bad,
-        range exponent (<= 0: none), horizon_s, timeout_s, dt [s]].
+    par : (12,) float array, [delay_s, jitter kind (0 none, 1 uniform, 2 normal), jitter
+        parameter [s], reorder (0/1), p_good_bad, p_bad_good, loss_good, loss_bad, range
+        exponent (<= 0: none), horizon_s, timeout_s, dt [s]].
     loss : (N, N) float array, the Bernoulli loss of each directed link.
     crange : (N,) float array [m], each sender's comm_range.
     ge_bad : (N, N) bool array, Gilbert-Elliott states, updated in place.
@@ -76,7 +76,7 @@ def channel_step(k, As, A, every, draws, par, loss, crange, ge_bad, ring, hist, 
     """
     n = latest.shape[0]
     L = ring.shape[0]
-    dt = par[12]
+    dt = par[11]
     slot = k % L
     if k % every == 0:
         for j in range(n):
@@ -89,17 +89,17 @@ def channel_step(k, As, A, every, draws, par, loss, crange, ge_bad, ring, hist, 
                 if i == j:
                     continue
                 g = draws[i, j, 1]
-                if par[5] > 0.0 or par[6] > 0.0:
+                if par[4] > 0.0 or par[5] > 0.0:
                     if ge_bad[i, j]:
-                        if g < par[6]:
+                        if g < par[5]:
                             ge_bad[i, j] = False
-                    elif g < par[5]:
+                    elif g < par[4]:
                         ge_bad[i, j] = True
-                q_ge = par[8] if ge_bad[i, j] else par[7]
+                q_ge = par[7] if ge_bad[i, j] else par[6]
                 q_r = 0.0
-                if par[9] > 0.0:
+                if par[8] > 0.0:
                     d = math.hypot(A[i, 0] - A[j, 0], A[i, 1] - A[j, 1])
-                    q_r = 1.0 if d >= crange[j] else (d / crange[j]) ** par[9]
+                    q_r = 1.0 if d >= crange[j] else (d / crange[j]) ** par[8]
                 keep = (1.0 - loss[i, j]) * (1.0 - q_ge) * (1.0 - q_r)
                 if draws[i, j, 0] < 1.0 - keep:
                     continue
@@ -119,7 +119,7 @@ def channel_step(k, As, A, every, draws, par, loss, crange, ge_bad, ring, hist, 
                 s = a % L
                 if ring[s, i, j] < k:
                     ring[s, i, j] = k
-    horizon, timeout = par[10], par[11]
+    horizon, timeout = par[9], par[10]
     nout = 0
     mx = 0.0
     for i in range(n):
@@ -183,7 +183,7 @@ class Channel:
         jcap = comms.jitter_s * (NORMAL_JITTER_CAP if jk == 2.0 else 1.0)
         b = comms.burst
         self.par = np.array([comms.delay_s, jk, comms.jitter_s, 1.0 if comms.reorder else 0.0,
-                             comms.loss, b.p_good_bad if b else 0.0, b.p_bad_good if b else 0.0,
+                             b.p_good_bad if b else 0.0, b.p_bad_good if b else 0.0,
                              b.loss_good if b else 0.0, b.loss_bad if b else 0.0,
                              comms.range_exponent if comms.range_exponent is not None else 0.0,
                              comms.horizon_s, comms.timeout_s, self.dt], float)
