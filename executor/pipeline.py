@@ -326,7 +326,7 @@ class AvoidanceStage:
         n, k = s.n, s.k
         o = self.l2.advance(s.t, np.ascontiguousarray(s.A[:n, 0:2]),
                             np.ascontiguousarray(s.A[:n, 3:5]), self.l2.all_in, s.uo_present,
-                            np.ascontiguousarray(s.uo_p), self.v_ref[k])
+                            np.ascontiguousarray(s.uo_p), self.v_ref[k], s.R)
         if o.events:
             self.rec.write_events(s.t, o.events)
         if o.reset_controller is not self._no_reset and o.reset_controller.any():

@@ -505,12 +505,17 @@ def _map_reach(v: np.ndarray, danger: np.ndarray, gap: np.ndarray, max_accel: np
 
 
 @njit(cache=True)
-def _members_alone(p: np.ndarray, rows: np.ndarray, reach: np.ndarray) -> np.ndarray:
+def _members_alone(p: np.ndarray, R: np.ndarray, rows: np.ndarray,
+                   reach: np.ndarray) -> np.ndarray:
     """(R,) bool: member rows[a] has no other member within reach[rows[a]] [m] (every
-    distance sqrt(dx^2 + dy^2) to p[rows[b]], b != a, above it; a NaN distance counts as
-    within). The others are searched outwards in row order from a (neighbours in a
-    formation are mostly neighbours in rows), stopping at the first within reach."""
+    distance sqrt(dx^2 + dy^2) to the other member b != a above it; a NaN distance counts
+    as within). The other member is where rows[a] last heard of it, R[rows[a], rows[b], 0:2]
+    (the radio's estimates, executor/level2/channel.py), or at p[rows[b]] when R has no
+    rows (a perfect radio). The others are searched outwards in row order from a
+    (neighbours in a formation are mostly neighbours in rows), stopping at the first within
+    reach."""
     nr = rows.shape[0]
+    heard = R.shape[0] > 0
     out = np.ones(nr, np.bool_)
     for a in range(nr):
         ia = rows[a]
@@ -520,7 +525,10 @@ def _members_alone(p: np.ndarray, rows: np.ndarray, reach: np.ndarray) -> np.nda
                 if b < 0 or b >= nr:
                     continue
                 ib = rows[b]
-                dx, dy = x - p[ib, 0], y - p[ib, 1]
+                if heard:
+                    dx, dy = x - R[ia, ib, 0], y - R[ia, ib, 1]
+                else:
+                    dx, dy = x - p[ib, 0], y - p[ib, 1]
                 if not np.sqrt(dx * dx + dy * dy) > r:
                     out[a] = False
                     break

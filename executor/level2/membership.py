@@ -102,6 +102,11 @@ def spanning_tree(edges: Iterable[tuple[int, int]], root: int,
     return out
 
 
+#: no rows: a perfect radio (Membership.step decides on the true positions)
+_HEARD_NOTHING = np.zeros((0, 0, 4))
+_HEARD_NOTHING.setflags(write=False)
+
+
 class Membership:
     """The formation's topology, faults and control, one call per step (:meth:`step`).
 
@@ -154,21 +159,28 @@ class Membership:
         self._topo_out: tuple = ()
         self._last_topo: tuple | None = None        # the _topology result of ``_last``
         self._last: MemberStep | None = None
+        self._R: np.ndarray = _HEARD_NOTHING        # this step's radio estimates
 
     def step(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
-             events: list[dict]) -> MemberStep:
+             events: list[dict], R: np.ndarray = _HEARD_NOTHING) -> MemberStep:
         """Faults, topology, coupling and the uncontrolled vehicles' commands of one step.
 
         Parameters
         ----------
-        t : float [s]. p, v : (N, 2) float [m], [m/s], true vehicle states.
+        t : float [s]. p, v : (N, 2) float [m], [m/s], true vehicle states (each vehicle's
+            own; the uncontrolled ones' commands use them).
         inworld : (N,) bool, the vehicles in the world. events : appended to (fault and
             topology events).
+        R : (N, N, 4) float [m], [m/s], what each vehicle last heard of each other
+            (executor/level2/channel.py), or no rows (default: a perfect radio, the truth).
+            The comm-range test of a member uses its own position and what it heard; the
+            rebuild's and a join's link lengths use what the reference vehicle heard.
 
         Returns
         -------
         MemberStep.
         """
+        self._R = R
         topo = self._topology(t, p, inworld, events)
         override, reset = self._uncontrolled(v, topo[0], topo[2])
         last = self._last
@@ -202,7 +214,13 @@ class Membership:
         return self._roles(members)
 
     def _positions(self, p: np.ndarray) -> dict[int, np.ndarray]:
-        return {v: p[self._row[v]] for v in self.topology.vehicles}
+        """Every member's position as the reference vehicle knows it: its own, and what it
+        heard of the others (the truth with a perfect radio)."""
+        R, rv = self._R, self.topology.rv
+        if R.shape[0] == 0 or rv not in self._row:
+            return {v: p[self._row[v]] for v in self.topology.vehicles}
+        seen = R[self._row[rv], :, 0:2]
+        return {v: (p if v == rv else seen)[self._row[v]] for v in self.topology.vehicles}
 
     def _apply(self, res: tuple[TopologyState, list[dict]], events: list[dict]) -> None:
         new, ev = res
@@ -241,10 +259,13 @@ class Membership:
         if self._crd is None:
             return                              # fewer than two members
         rows, reach = self._crd
-        if self._k._bbox_diagonal(p, rows) <= reach:
+        R = self._R
+        if R.shape[0] == 0 and self._k._bbox_diagonal(p, rows) <= reach:
             return                              # every pair within range: nobody is alone
+        alone = self._k._members_alone(p, R, rows, self.comm_range)
+        if not alone.any():
+            return
         mem = [self.ids[k] for k in rows.tolist()]
-        alone = self._k._members_alone(p, rows, self.comm_range)
         for k in np.flatnonzero(alone):
             vid = mem[int(k)]
             self._apply(discard(self.topology, vid, t, "comm_range", self._positions(p),
@@ -353,7 +374,9 @@ class Membership:
             if self.ids[k] in self.topology.vehicles or st.broken[k]:
                 continue
             pos = self._positions(p)
-            pos[self.ids[k]] = p[k]
+            rv = self.topology.rv
+            heard = self._R.shape[0] > 0 and rv in self._row
+            pos[self.ids[k]] = self._R[self._row[rv], k, 0:2] if heard else p[k]
             try:
                 res = join(self.topology, self.ids[k], t, pos,
                            comm_range=float(self.comm_range[k]))

@@ -36,6 +36,7 @@ from executor.level2.sensing import Sensing
 
 __all__ = ["Level2Output", "Level2Stage", "spanning_tree", "LEVEL2_RNG_STREAM"]
 
+_NO_HEARD = np.zeros((0, 0, 4))          # a perfect radio: the topology on the truth
 _NO_ROWS = np.zeros((0, 2))
 _NO_KEY = np.zeros(0, np.int64)
 _NO_EXTRA = np.zeros((0, 9))
@@ -240,7 +241,7 @@ class Level2Stage:
 
     def step(self, t: float, p: np.ndarray, v: np.ndarray, active: np.ndarray | None = None,
              uo_present: np.ndarray | None = None, uo_p: np.ndarray | None = None, *,
-             v_ref: np.ndarray | None = None) -> Level2Output:
+             v_ref: np.ndarray | None = None, heard: np.ndarray | None = None) -> Level2Output:
         """One control step of Level 2 for the whole fleet.
 
         Parameters
@@ -253,6 +254,9 @@ class Level2Stage:
         v_ref : (2,) or (N, 2) float array [m/s], the formation's desired velocity of each
             vehicle (ref_v + slot_v), passed to the policy (the predictive policy damps a
             dodging vehicle's speed relative to it). Recommended.
+        heard : (N, N, 4) float array [m], [m/s], what each vehicle last heard of each other
+            over the radio (executor/level2/channel.py ``Channel.R``), which the topology's
+            decisions use; default None, a perfect radio (the true states).
 
         Returns
         -------
@@ -271,13 +275,14 @@ class Level2Stage:
         o = self.advance(float(t), np.ascontiguousarray(p, float), np.ascontiguousarray(v, float),
                          self.all_in if active is None else np.asarray(active, bool), upres,
                          np.zeros((0, 2)) if uo_p is None else np.ascontiguousarray(uo_p, float),
-                         vr)
+                         vr, _NO_HEARD if heard is None else np.ascontiguousarray(heard, float))
         # the step's own arrays (advance's may be views of buffers the next step reuses)
         return o._replace(ex_i=o.ex_i.copy(), ex_f=o.ex_f.copy(), skip=o.skip.copy(),
                           applied=o.applied.copy())
 
     def advance(self, t: float, p: np.ndarray, v: np.ndarray, inworld: np.ndarray,
-                upres: np.ndarray, uo_p: np.ndarray, v_ref: np.ndarray | None) -> Level2Output:
+                upres: np.ndarray, uo_p: np.ndarray, v_ref: np.ndarray | None,
+                heard: np.ndarray) -> Level2Output:
         """:meth:`step` on arguments already in shape (the runtime's pipeline). The result's
         ``ex_i``, ``ex_f``, ``skip`` and ``applied`` may be views of buffers that the next
         call overwrites: use them before it.
@@ -286,7 +291,8 @@ class Level2Stage:
         ----------
         t : float [s]. p, v : (N, 2) float64 C-contiguous [m], [m/s]. inworld : (N,) bool.
         upres : (U,) bool, the UOs present. uo_p : (U, 2) float64 C-contiguous [m].
-        v_ref : (N, 2) float64 C-contiguous [m/s], or None.
+        v_ref : (N, 2) float64 C-contiguous [m/s], or None. heard : (N, N, 4) float64, the
+            radio's estimates, or no rows (a perfect radio); see :meth:`step`.
 
         Returns
         -------
@@ -294,7 +300,7 @@ class Level2Stage:
         """
         events: list[dict] = []
         self.counts["steps"] += 1
-        fs = self.fleet.step(t, p, v, inworld, events)
+        fs = self.fleet.step(t, p, v, inworld, events, heard)
         coupling = fs.coupling
         if coupling is not self._seen[0]:
             self.cert.invalidate()                     # a new coupling: certify afresh

@@ -224,7 +224,8 @@ def test_squeeze_points_match_the_reference() -> None:
 
 def test_members_alone_matches_the_distance_matrix() -> None:
     """``kernels._members_alone`` (the stage's comm-range discards) against the nearest other
-    member of the full distance matrix, on random fleets and member subsets."""
+    member of the full distance matrix, on random fleets and member subsets, on the true
+    positions and on what each member heard of the others (exact)."""
     rng = np.random.default_rng(3)
     for trial in range(200):
         n = int(rng.integers(2, 60))
@@ -237,4 +238,12 @@ def test_members_alone_matches_the_distance_matrix() -> None:
         d = np.linalg.norm(pm[:, None, :] - pm[None, :, :], axis=-1)
         np.fill_diagonal(d, np.inf)
         want = d.min(axis=1) > reach[rows]
-        np.testing.assert_array_equal(kernels._members_alone(p, rows, reach), want)
+        none = np.zeros((0, 0, 4))
+        np.testing.assert_array_equal(kernels._members_alone(p, none, rows, reach), want)
+        # what each member heard of the others: its own position against the estimates
+        heard = np.zeros((n, n, 4))
+        heard[..., 0:2] = p[None, :, :] + rng.normal(0.0, 8.0, (n, n, 2))
+        dh = np.linalg.norm(p[rows][:, None, :] - heard[rows][:, rows, 0:2], axis=-1)
+        np.fill_diagonal(dh, np.inf)
+        np.testing.assert_array_equal(kernels._members_alone(p, heard, rows, reach),
+                                      dh.min(axis=1) > reach[rows])

@@ -187,6 +187,57 @@ def test_comm_range_discard() -> None:
     assert out.roles[0] == "discarded" and not out.controlled[0]
 
 
+def test_comm_range_decisions_use_what_arrived() -> None:
+    """The comm-range test follows the radio, not the truth: a member truly in range that
+    its neighbours were last heard of far away is discarded; a member truly far away whose
+    last heard neighbours are close stays."""
+    m = mission(TRI)
+    p = slots(m)
+    heard = np.zeros((3, 3, 4))
+    heard[..., 0:2] = p[None, :, :]
+    far = heard.copy()
+    far[0, 1:, 0:2] = (-200.0, 0.0)                          # vehicle 1 heard 2 and 3 out there
+    out = Level2Stage(m, dt=0.05).step(0.0, p, np.zeros((3, 2)), heard=far)
+    ev = [e for e in out.events if e["type"] == "vehicle_discarded"]
+    assert ev == [{"t": 0.0, "type": "vehicle_discarded", "vehicle": 1, "reason": "comm_range"}]
+    p_far = p.copy()
+    p_far[0] = (-200.0, 0.0)                                 # truly 200 m off, heard near
+    near = heard.copy()
+    near[0, 1:, 0:2] = p_far[0] + [[1.0, 0.0], [0.0, 1.0]]
+    out = Level2Stage(m, dt=0.05).step(0.0, p_far, np.zeros((3, 2)), heard=near)
+    assert not [e for e in out.events if e["type"] == "vehicle_discarded"]
+    assert out.roles[0] != "discarded"
+
+
+def test_rebuild_link_lengths_use_what_the_rv_heard() -> None:
+    """After a link_down the rebuild takes the shortest link by what the RV heard. The
+    orphan 4 is truly nearer the RV 1 (6 m) than 2 (9 m); the RV heard 4 on 2's side, 3 m
+    from 2, so the rebuild links 2<->4."""
+    text = """
+name: t
+map: x
+vehicles: [{id: 1}, {id: 2}, {id: 3}, {id: 4}]
+formation:
+  reference: {1: [0, 0], 2: [-3, 0], 3: [3, 0], 4: [6, 0]}
+  topology: ["1<->2", "1<->3", "3<->4"]
+  reference_vehicle: 1
+"""
+    m = mission(text, faults=(FaultSpec(t=0.0, kind="link_down", link=(3, 4)),))
+    p = slots(m)
+
+    def added(out) -> list[str]:
+        return sorted(e["edge"] for e in out.events if e["type"] == "topology_add")
+
+    assert added(Level2Stage(m, dt=0.05).step(0.0, p, np.zeros((4, 2)))) == ["1->4", "4->1"]
+    heard = np.zeros((4, 4, 4))
+    heard[..., 0:2] = p[None, :, :]
+    assert added(Level2Stage(m, dt=0.05).step(0.0, p, np.zeros((4, 2)), heard=heard)) == [
+        "1->4", "4->1"]                                      # heard = truth: the same choice
+    heard[0, 3, 0:2] = (-6.0, 0.0)                           # the RV heard 4 beside 2
+    assert added(Level2Stage(m, dt=0.05).step(0.0, p, np.zeros((4, 2)), heard=heard)) == [
+        "2->4", "4->2"]
+
+
 def test_noise_is_seeded_and_has_the_stated_std() -> None:
     m = mission(TRI, avoidance="paper", sensor_noise_m=0.05, seed=7, uos=(UO,))
     p = slots(m)
