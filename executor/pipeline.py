@@ -45,6 +45,7 @@ class FleetState:
     the water's velocity at each vehicle (zeros in calm water); dist (N, 2) the disturbance
     acceleration the simulator applies beside the commands, or None (none); R (N, N, 4) what
     each vehicle knows of each neighbour over the radio, or (0, 0, 4) (a perfect radio).
+    yaw : (N,) the hull headings [rad] of vessel vehicles (NaN for point vehicles).
     u : (N, 2) applied accelerations; done : the mission ended this step.
     """
 
@@ -72,6 +73,7 @@ class FleetState:
     vc: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     dist: np.ndarray | None = None
     R: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4)))
+    yaw: np.ndarray = field(default_factory=lambda: np.zeros(0))
     u: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     done: bool = False
 
@@ -480,7 +482,7 @@ class RecordStage:
             return
         p, t = self.p, s.t
         emax, zmax, count = self.kernel(s.k, t, s.A, s.rv, s.rvs, self.hold_speed, self.fb,
-                                        self.lay, s.members, s.uo_present, self.rec.rows())
+                                        self.lay, s.members, s.uo_present, s.yaw, self.rec.rows())
         self.rec.commit(count, *self._objects(s))
         p.emax = emax
         if zmax > self.z_tol:
@@ -517,8 +519,10 @@ class ActuateStage:
 
     def __init__(self, sim: Simulator, substeps: int, dt: float, n: int, m: int,
                  body_name: dict, vehicle_bodies: frozenset, rec: Any,
-                 command_log: list | None, realtime: bool, wall0: float) -> None:
+                 command_log: list | None, realtime: bool, wall0: float,
+                 vessels: Any = None, wind_force: Callable | None = None) -> None:
         self.sim, self.substeps, self.dt, self.n = sim, substeps, dt, n
+        self.vessels, self.wind_force = vessels, wind_force
         self.body_name, self.vehicle_bodies, self.rec = body_name, vehicle_bodies, rec
         self.command_log, self.realtime, self.wall0 = command_log, realtime, wall0
         self.in_contact: set = set()
@@ -535,11 +539,21 @@ class ActuateStage:
 
         Returns
         -------
-        None; ``s`` is not written (the simulator advances under ``s.u`` plus the
-        disturbance ``s.dist`` when there is one; the command log gets a copy of ``s.u``).
+        None; the simulator advances under ``s.u`` plus the disturbance ``s.dist`` when
+        there is one; vessels (executor/vehicles/model.py ``VesselFleet``) fly ``s.u``
+        through their autopilot in the water ``s.vc`` and the wind, and ``s.yaw`` gets
+        their headings; the command log gets a copy of ``s.u``.
         """
         a = s.u if s.dist is None else s.u + s.dist
-        contacts = self.sim.step(a, self.substeps)        # (the UOs are kinematic)
+        ves = self.vessels
+        if ves is None:
+            contacts = self.sim.step(a, self.substeps)    # (the UOs are kinematic)
+        else:
+            # the vessels' model takes the commands, the water and the wind itself
+            ves.step(s.u, s.vc if s.dist is not None else None,
+                     self.wind_force(s.k) if self.wind_force is not None else None)
+            contacts = self.sim.step(a, self.substeps, placed=(ves.rows, ves.poses, ves.vel))
+            s.yaw[ves.rows] = ves.yaw
         if self.command_log is not None:
             self.command_log.append(s.u.copy())
         if contacts or self.in_contact:

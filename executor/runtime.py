@@ -404,6 +404,7 @@ class _Run:
                                        roles=tuple("rv" if k == rv else "nrv" for k in range(n)))
         coupling = Coupling.from_topology(fleet.ids, mission.formation.edges, fleet.ids[rv])
         s.coupling = (*coupling.csr, np.ascontiguousarray(coupling.w_ref, float))
+        s.yaw = np.full(n, np.nan)                   # the hull headings (NaN: point vehicles)
         s.skip = np.zeros(len(s.coupling[1]), bool)
         self.env = None
         if mission.environment is not None:
@@ -412,12 +413,14 @@ class _Run:
             self.env = EnvironmentModel(mission.environment, mission.vehicles, self.dtc,
                                         len(plan.t), seed)
         self._bodies(sim, plan, fleet, mission)
+        self.vessels = self._vessels(plan, fleet, mission, substeps)
         self.control = self._control_stage(pl, plan, ctrl, rec, s, command_log)
         self.sched = pl.ScheduleStage(plan, schedule, rec)
         self.record = self._record_stage(pl, plan, config, rec, sim, Z_TOLERANCE_M, progress)
         self.actuate = pl.ActuateStage(sim, substeps, self.dtc, n, m, self.body_name,
                                        self.vehicle_bodies, rec, command_log,
-                                       realtime, self.wall0)
+                                       realtime, self.wall0, vessels=self.vessels,
+                                       wind_force=self._wind_force())
         stages: list = []
         if m:
             from executor.level2.uos import UOSet
@@ -470,7 +473,14 @@ class _Run:
         from formats.mission import VEHICLE_PHYSICS_DEFAULTS
 
         mass = [float(v.mass_kg) for v in mission.vehicles]
-        if len(set(mass)) <= 1:
+        hulls = [getattr(v, "hull", None) for v in mission.vehicles]
+        if any(h is not None for h in hulls):
+            vb = [b for k in range(fleet.n)
+                  for b in sim.add_bodies(p0[k:k + 1], fleet.radius[k:k + 1], kind="vehicle",
+                                          mass_kg=mass[k],
+                                          box=(None if hulls[k] is None else
+                                               (hulls[k].length_m, hulls[k].beam_m)))]
+        elif len(set(mass)) <= 1:
             vb = sim.add_bodies(p0, fleet.radius, kind="vehicle",
                                 mass_kg=(mass[0] if mass and mass[0] != VEHICLE_PHYSICS_DEFAULTS["mass_kg"]
                                          else None))
@@ -489,6 +499,26 @@ class _Run:
         self.body_name = {b: f"obstacle {k}" for k, b in enumerate(sim.obstacle_bodies)}
         self.body_name.update({b: int(i) for b, i in zip(list(vb) + list(ub),
                                                          fleet.ids + fleet.uo_ids)})
+
+    def _vessels(self, plan, fleet: _Fleet, mission, substeps: int):
+        """The vessel rows' models (executor/vehicles/model.py), or None (point vehicles)."""
+        rows = [k for k, v in enumerate(mission.vehicles) if getattr(v, "hull", None) is not None]
+        if not rows:
+            return None
+        from executor.vehicles.model import VesselFleet, model_of
+
+        A = self.sim.read_pv(fleet.n)
+        return VesselFleet(rows, [model_of(mission.vehicles[k]) for k in rows],
+                           A[rows, 0:2], np.full(len(rows), float(plan.heading[0])),
+                           A[rows, 3:5], self.dtc, substeps)
+
+    def _wind_force(self):
+        """Step k -> (N, 2) wind force [N] for the vessels, or None."""
+        env = self.env
+        if self.vessels is None or env is None:
+            return None
+        mass = np.array([v.mass_kg for v in self.mission.vehicles], float)[:, None]
+        return lambda k: env.wind[min(k, len(env.wind) - 1)] * mass
 
     def _drift(self, mission, present: np.ndarray, states: np.ndarray) -> None:
         """The drifting UOs' motion: carried by the current from their spawn on."""
@@ -538,7 +568,7 @@ class _Run:
         hold_speed = config.heading_hold_frac * float(self.mission.reference_speed)
         s = self.state
         preload(kernels.log_step, 0, 0.0, np.zeros((n + self.fleet.m, 6)), 0, -1, hold_speed,
-                self.log_pack[0], self.log_pack[3], s.members, s.uo_present, rec.rows())
+                self.log_pack[0], self.log_pack[3], s.members, s.uo_present, s.yaw, rec.rows())
         goal = self.waypoints[-1] if len(self.waypoints) else np.zeros(2)
         return pl.RecordStage(kernel=kernels.log_step, packed=self.log_pack, rec=rec, sim=sim,
                               schedule_stage=self.sched, plan=plan, config=config,
@@ -630,6 +660,11 @@ class _Run:
                                if self.mission.comms is not None else None),
                      "max_message_age_s": (self.channel.max_age_s
                                            if self.channel is not None else 0.0),
+                     "vehicle_models": [getattr(v, "model", "point") for v in self.mission.vehicles],
+                     "max_sway_speed_mps": (self.vessels.max_sway
+                                            if self.vessels is not None else 0.0),
+                     "max_yaw_rate_rps": (self.vessels.max_yaw_rate
+                                          if self.vessels is not None else 0.0),
                      **extra})
 
     def close(self) -> None:

@@ -40,6 +40,7 @@ KERNEL_MODULES = (
     "executor.level2.obstacle_kernels",
     "executor.sim.environment",
     "executor.level2.channel",
+    "executor.vehicles.vessel",
 )
 
 
@@ -210,6 +211,23 @@ def _disturbed(mission, schedule):
                    uos=tuple(replace(u, drifting=True) for u in mission.uos)), schedule
 
 
+def _vessels(mission, schedule):
+    """The scene flown by Otter vessels (executor/vehicles/vessel.py)."""
+    from dataclasses import replace
+
+    from executor.vehicles.model import turn_rate_table
+    from formats.hull import builtin_hull
+
+    h = builtin_hull("otter")
+    turn_rate_table(h, h.max_speed_mps)             # the planner's corner radii
+    r = h.circumscribed_radius_m
+    return replace(mission, vehicles=tuple(
+        replace(v, model="otter", hull=h, radius=r, danger_radius=r + 0.5,
+                alert_radius=r + 1.5, max_speed=h.max_speed_mps, max_accel=h.max_accel_mps2,
+                mass_kg=h.mass_kg, water_drag_per_s=0.0)
+        for v in mission.vehicles)), schedule
+
+
 def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
     """The warm-up runs, in order.
 
@@ -260,6 +278,8 @@ def scenes() -> list[tuple[str, Callable[[], tuple[Any, Any, str]]]]:
                                            obstacles=walls), "on")))
     out.append(("currents, wind and a lossy radio", lambda: (*_disturbed(*_scene(
         "warmup-world", 3, uos=traffic[:1], duration=4.0)), "on")))
+    out.append(("Otter vessels in a current", lambda: (*_vessels(*_disturbed(*_scene(
+        "warmup-vessels", 3, spacing=6.0, uos=traffic[:1], duration=4.0))), "on")))
     out.append(("100 vehicles, 50 UOs", lambda: (*_scene(
         "warmup-scale", 100, rows=10, spacing=8.0, uos=crowd, duration=10.0, half=120.0), "on")))
     return out

@@ -1,6 +1,7 @@
 """Mission files (docs/formats.md): fleet, formation, UOs, faults — typed, frozen, validated.
 
-Parses once at the edge and resolves the map relative to the mission file. No simulation here.
+Parses once at the edge and resolves the map and hull files relative to the mission file. No
+simulation here.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from pathlib import Path
 
 from formats.environment import Comms, Environment, parse_comms, parse_environment
 from formats.errors import InputError
+from formats.hull import BUILTIN_HULLS, Hull, builtin_hull, load_hull
 from formats.maps import Map, load_map
-from formats.yamlio import Node, read_yaml
+from formats.yamlio import Node, _kind, read_yaml
 
 Point = tuple[float, float]
 
@@ -37,6 +39,12 @@ VEHICLE_PHYSICS_DEFAULTS: dict[str, float] = {
     "mass_kg": 10.0,
 }
 
+#: The vehicle models by name (docs/formats.md, "Vehicles and formation"): ``point`` (the
+#: default) and the built-in hulls; ``{file: <hull file>}`` names a hull file instead.
+VEHICLE_MODELS = ("point",) + BUILTIN_HULLS
+#: Tolerance [m, m/s, m/s^2] of the comparisons of a vessel's radius and limits with its hull's.
+_HULL_TOL = 1e-6
+
 CONTROLLERS = ("paper", "synthesized")
 #: The avoidance policies formca ships (executor/level2/policy.py's registry decides which
 #: names a run accepts; a policy added in its own module is selected by its name too).
@@ -50,7 +58,10 @@ _EDGE_RE = re.compile(r"^\s*(\d+)\s*(<->|->|<-)\s*(\d+)\s*$")
 @dataclass(frozen=True)
 class VehicleSpec:
     """One vehicle. Radii [m]; ``max_speed`` [m/s]; ``max_accel`` [m/s^2]; ranges [m].
-    ``start`` None means: its reference slot around the map's start, facing the first leg."""
+    ``start`` None means: its reference slot around the map's start, facing the first leg.
+    ``model`` is "point" (``hull`` None) or, for a vessel, its hull's name; ``hull`` is then
+    the vessel's :class:`~formats.hull.Hull` (``mass_kg`` is the hull's, and
+    ``water_drag_per_s`` is 0: a vessel's damping is its hull's)."""
 
     id: int
     radius: float = VEHICLE_DEFAULTS["radius"]
@@ -63,6 +74,8 @@ class VehicleSpec:
     start: Point | None = None
     water_drag_per_s: float = VEHICLE_PHYSICS_DEFAULTS["water_drag_per_s"]
     mass_kg: float = VEHICLE_PHYSICS_DEFAULTS["mass_kg"]
+    model: str = "point"
+    hull: Hull | None = None
 
 
 @dataclass(frozen=True)
@@ -288,7 +301,8 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
     Parameters
     ----------
     root : Node of the document's top level; its file becomes :attr:`Mission.source`.
-    base_dir : Path the ``map:`` file name is relative to (default the current directory).
+    base_dir : Path the ``map:`` file name (and every other file the mission names: hull
+        files, current grids) is relative to (default the current directory).
     sha256 : str, hex digest of the file stored as :attr:`Mission.sha256` (default "").
     map_override : Map to use instead of loading ``map:`` (default None: load it, checking
         start, goal and via against the fleet's largest danger radius).
@@ -310,22 +324,38 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
     name = keys["name"].string()
     map_rel = keys["map"].string()
 
+    hulls: dict = {}  # the hulls loaded so far, by model name or file path
     defaults: dict = {**VEHICLE_DEFAULTS, **VEHICLE_PHYSICS_DEFAULTS}
+    given_defaults: dict = {}
+    default_nodes: dict[str, Node] = {}
+    default_model: tuple[str, Hull | None] = ("point", None)
     if "vehicle_defaults" in keys:
-        defaults.update(_vehicle_numbers(keys["vehicle_defaults"], allow_id=False))
+        given_defaults, default_nodes = _vehicle_numbers(keys["vehicle_defaults"], allow_id=False,
+                                                         base_dir=base_dir, hulls=hulls)
+        default_model = given_defaults.pop("model", default_model)
+        defaults.update(given_defaults)
     vnodes = keys["vehicles"].seq(min_len=1)
     vehicles: list[VehicleSpec] = []
     seen: set[int] = set()
     for vn in vnodes:
-        vals = _vehicle_numbers(vn, allow_id=True)
+        vals, nodes = _vehicle_numbers(vn, allow_id=True, base_dir=base_dir, hulls=hulls)
         vid = vals.pop("id")
         if vid in seen:
             raise vn.child("id", vid).fail(f"duplicate vehicle id {vid}")
         seen.add(vid)
         start = vals.pop("start", None)
-        merged = {**defaults, **vals}
-        vehicles.append(VehicleSpec(id=vid, start=start, **merged))
+        model, hull = vals.pop("model", default_model)
+        if hull is None:
+            merged = {**defaults, **vals}
+            vehicles.append(VehicleSpec(id=vid, start=start, **merged))
+        else:
+            merged = _vessel_numbers(vid, model, hull, vals, nodes, given_defaults, default_nodes,
+                                     defaults_are_vessels=default_model[1] is not None)
+            vehicles.append(VehicleSpec(id=vid, start=start, **merged, model=model, hull=hull))
     for v, vn in zip(vehicles, vnodes):
+        if v.hull is not None:
+            _check_vessel_radii(v, vn, given_defaults, vn.value)
+            continue
         if v.danger_radius >= v.alert_radius:
             raise vn.fail(f"vehicle {v.id}: danger_radius {v.danger_radius:g} must be < "
                           f"alert_radius {v.alert_radius:g}")
@@ -358,7 +388,7 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
     faults = tuple(_parse_fault(n, set(seen)) for n in keys["faults"].seq()) \
         if "faults" in keys and keys["faults"].value is not None else ()
 
-    return Mission(
+    mission = Mission(
         name=name, map=mp, vehicles=tuple(vehicles), formation=formation,
         duration_s=keys["duration_s"].number(positive=True) if "duration_s" in keys else 120.0,
         seed=keys["seed"].integer(nonneg=True) if "seed" in keys else 0,
@@ -372,6 +402,15 @@ def parse_mission(root: Node, base_dir: Path = Path("."), sha256: str = "",
         comms=parse_comms(keys["comms"], tuple(seen)) if "comms" in keys else None,
         source=root.file, map_path=map_path, sha256=sha256,
     )
+    for v in vehicles:
+        if v.hull is not None and mission.reference_speed > v.max_speed + _HULL_TOL:
+            given = "reference_speed" in keys
+            node = keys["reference_speed"] if given else root.child("reference_speed", None)
+            raise node.fail(
+                f"{_n(mission.reference_speed)} m/s{'' if given else ' (the default)'} exceeds "
+                f"the max_speed {_n(v.max_speed)} m/s of vehicle {v.id} ({v.model}); the "
+                f"reference speed must be one every vessel can reach")
+    return mission
 
 
 def _avoidance(node: Node) -> str:
@@ -382,8 +421,11 @@ def _avoidance(node: Node) -> str:
     return name
 
 
-def _vehicle_numbers(node: Node, allow_id: bool) -> dict:
-    optional = (list(VEHICLE_DEFAULTS) + list(VEHICLE_PHYSICS_DEFAULTS)
+def _vehicle_numbers(node: Node, allow_id: bool, base_dir: Path,
+                     hulls: dict) -> tuple[dict, dict[str, Node]]:
+    """The keys given in a vehicle entry (or ``vehicle_defaults``): their values (``model`` as
+    (name, Hull or None)) and their nodes."""
+    optional = (list(VEHICLE_DEFAULTS) + list(VEHICLE_PHYSICS_DEFAULTS) + ["model"]
                 + (["start"] if allow_id else []))
     keys = node.mapping(required=("id",) if allow_id else (), optional=optional)
     out: dict = {}
@@ -399,7 +441,117 @@ def _vehicle_numbers(node: Node, allow_id: bool) -> dict:
     if "start" in keys:
         x, y = keys["start"].point(2)
         out["start"] = (x, y)
+    if "model" in keys:
+        out["model"] = _vehicle_model(keys["model"], base_dir, hulls)
+    return out, keys
+
+
+def _vehicle_model(node: Node, base_dir: Path, hulls: dict) -> tuple[str, Hull | None]:
+    """``model``: "point", a built-in hull's name, or ``{file: <hull file>}`` relative to
+    ``base_dir``. Returns (model name, Hull or None); ``hulls`` caches the loaded hulls."""
+    v = node.value
+    if isinstance(v, str):
+        if v == "point":
+            return "point", None
+        if v in BUILTIN_HULLS:
+            if ("builtin", v) not in hulls:
+                hulls[("builtin", v)] = builtin_hull(v)
+            return v, hulls[("builtin", v)]
+        raise node.fail(f"must be one of {', '.join(VEHICLE_MODELS)} or {{file: <hull file>}}, "
+                        f"got {v!r}")
+    if not isinstance(v, Mapping):
+        raise node.fail(f"expected one of {', '.join(VEHICLE_MODELS)} or {{file: <hull file>}}, "
+                        f"got {_kind(v)}")
+    fnode = node.mapping(required=("file",))["file"]
+    path = base_dir / fnode.string()
+    key = ("file", str(path))
+    if key not in hulls:
+        if not path.is_file():
+            raise fnode.fail(f"hull file not found: {path}")
+        try:
+            hull = load_hull(path)
+        except InputError as exc:
+            if exc.message == "file not found" and exc.file == str(path):
+                raise fnode.fail(f"hull file not found: {path}") from None
+            raise
+        if hull.name == "point":
+            raise fnode.fail(f"the hull in {path} is named 'point', the name of the point model; "
+                             f"give it another name")
+        hulls[key] = hull
+    hull = hulls[key]
+    return hull.name, hull
+
+
+def _n(x: float) -> str:
+    """A number in an error message, precise enough to compare with a hull's limits."""
+    return f"{x:.7g}"
+
+
+def _vessel_numbers(vid: int, model: str, hull: Hull, vals: dict, nodes: dict[str, Node],
+                    given_defaults: dict, default_nodes: dict[str, Node],
+                    defaults_are_vessels: bool) -> dict:
+    """The VehicleSpec numbers of a vessel (docs/formats.md, "Vehicles and formation").
+
+    ``radius``, ``max_speed`` and ``max_accel`` default to the hull's (the circumscribed
+    radius, the full-thrust speed and acceleration), ``mass_kg`` is the hull's and
+    ``water_drag_per_s`` is 0. A value given in the vehicle entry, or else in
+    ``vehicle_defaults``, is checked against the hull: a radius below its circumscribed
+    radius, a limit above the hull's, a non-zero ``water_drag_per_s`` or a different
+    ``mass_kg`` is an error at the key that gave it. ``vehicle_defaults``' ``water_drag_per_s``
+    and ``mass_kg`` apply to point vehicles only, unless ``vehicle_defaults`` names a vessel
+    model itself (``defaults_are_vessels``).
+    """
+    out = {**VEHICLE_DEFAULTS, **VEHICLE_PHYSICS_DEFAULTS,
+           "radius": hull.circumscribed_radius_m, "max_speed": hull.max_speed_mps,
+           "max_accel": hull.max_accel_mps2, "water_drag_per_s": 0.0, "mass_kg": hull.mass_kg}
+    given: dict[str, tuple[float, Node]] = {}
+    for k in list(VEHICLE_DEFAULTS) + list(VEHICLE_PHYSICS_DEFAULTS):
+        if k in vals:
+            given[k] = (vals[k], nodes[k])
+        elif k in given_defaults and (k in VEHICLE_DEFAULTS or defaults_are_vessels):
+            given[k] = (given_defaults[k], default_nodes[k])
+    who = f"vehicle {vid} ({model})"
+    if "radius" in given:
+        r, node = given["radius"]
+        if r < hull.circumscribed_radius_m - _HULL_TOL:
+            raise node.fail(f"{who}: radius {_n(r)} m is smaller than the hull's circumscribed "
+                            f"radius {_n(hull.circumscribed_radius_m)} m")
+    for k, lim, unit in (("max_speed", hull.max_speed_mps, "m/s"),
+                         ("max_accel", hull.max_accel_mps2, "m/s^2")):
+        if k in given:
+            x, node = given[k]
+            if x > lim + _HULL_TOL:
+                raise node.fail(f"{who}: {k} {_n(x)} {unit} exceeds the hull's {_n(lim)} {unit} "
+                                f"(a vessel may be limited below its hull, never above)")
+    if "water_drag_per_s" in given:
+        x, node = given["water_drag_per_s"]
+        if x != 0.0:
+            raise node.fail(f"{who}: water_drag_per_s applies to point vehicles only; a vessel's "
+                            f"damping is its own (linear_damping in its hull file), got {_n(x)}")
+        del given["water_drag_per_s"]
+    if "mass_kg" in given:
+        x, node = given["mass_kg"]
+        if abs(x - hull.mass_kg) > 1e-9 * max(1.0, hull.mass_kg):
+            raise node.fail(f"{who}: mass_kg {_n(x)} differs from the hull's mass_kg "
+                            f"{_n(hull.mass_kg)}; a vessel's mass is its hull's")
+        del given["mass_kg"]
+    out.update({k: x for k, (x, _) in given.items()})
     return out
+
+
+def _check_vessel_radii(v: VehicleSpec, vn: Node, given_defaults: dict, entry) -> None:
+    """A vessel's ``radius < danger_radius < alert_radius`` (strictly), naming the vehicle."""
+    def hint(k: str) -> str:
+        explicit = (isinstance(entry, Mapping) and k in entry) or k in given_defaults
+        return "" if explicit else f" (the default; give {k} for a vessel)"
+
+    who = f"vehicle {v.id} ({v.model})"
+    if not v.danger_radius > v.radius:
+        raise vn.fail(f"{who}: danger_radius {_n(v.danger_radius)}{hint('danger_radius')} must "
+                      f"be > radius {_n(v.radius)}")
+    if not v.alert_radius > v.danger_radius:
+        raise vn.fail(f"{who}: alert_radius {_n(v.alert_radius)}{hint('alert_radius')} must be "
+                      f"> danger_radius {_n(v.danger_radius)}")
 
 
 def _parse_formation(node: Node, ids: list[int]) -> Formation:

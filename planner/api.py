@@ -204,6 +204,14 @@ def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, w
     radius = formation_radius_m(cross, float(mission.reference_speed),
                                 min(v.max_speed for v in mission.vehicles),
                                 min(v.max_accel for v in mission.vehicles))
+    vessels = [v for v in mission.vehicles if getattr(v, "hull", None) is not None]
+    if vessels:
+        from executor.vehicles.model import corner_radius_m, model_of
+        from planner.corners import RADIUS_HEADROOM
+
+        radius = max(radius, corner_radius_m([model_of(v) for v in vessels],
+                                             float(mission.reference_speed), cross,
+                                             RADIUS_HEADROOM))
     waypoints = {tuple(np.round(np.asarray(p, float), 4)) for p in mp.waypoints}
     fixed = [tuple(p) in waypoints for p in route]
 

@@ -289,7 +289,7 @@ LOG_SLOTS = 8
 
 
 @njit(cache=True)
-def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
+def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, yaw, row):
     """Trajectory rows and log-rate metrics of control step k (docs/formats.md defines the
     quantities): A (N + M, 6) states; rv the RV's row, rvs the same after a handover (else
     -1: the plan's slots are relative to the initial RV); members (N,) bool (others get a
@@ -301,8 +301,9 @@ def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
     track_max (N,) running maxima (of the formation error and of the distance to the
     nominal slot), wp_min (W,) RV distance minima, err_last (N,) this step's formation
     errors. Writes row[:R] (R = N + present UOs) = the trajectory.csv numbers [t, x, y, vx,
-    vy, speed, heading, formation error], vehicles then present UOs. Returns (largest member
-    formation error now, largest |z| or |vz|, R).
+    vy, speed, heading, formation error, yaw], vehicles then present UOs; yaw is the
+    hull's heading ``yaw[i]``, or the course ``heading`` where that is NaN (points) and for
+    UOs. Returns (largest member formation error now, largest |z| or |vz|, R).
 
     Parameters
     ----------
@@ -316,7 +317,8 @@ def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
     lay : (LOG_SLOTS, 4) int64 array, its layout table.
     members : (N,) bool array, formation members.
     upres : (M,) bool array, UOs present.
-    row : (>= N + M, 8) float array, output: the trajectory rows (first R written).
+    yaw : (N,) float array [rad], the hull headings (NaN: a point vehicle).
+    row : (>= N + M, 9) float array, output: the trajectory rows (first R written).
 
     Returns
     -------
@@ -342,6 +344,7 @@ def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
         row[i, 4] = vy
         row[i, 5] = spd
         row[i, 6] = hold[i]
+        row[i, 8] = hold[i] if np.isnan(yaw[i]) else yaw[i]
         z = max(abs(A[i, 2]), abs(A[i, 5]))
         if z > zmax:
             zmax = z
@@ -391,5 +394,6 @@ def log_step(k, t, A, rv, rvs, hold_speed, fb, lay, members, upres, row):
         row[r, 5] = math.hypot(vx, vy)
         row[r, 6] = math.atan2(vy, vx)
         row[r, 7] = np.nan
+        row[r, 8] = row[r, 6]
         r += 1
     return emax, zmax, r

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
-TRAJECTORY_HEADER = "t,id,kind,x,y,vx,vy,speed,heading,formation_error,role"
-#: Fixed decimals: t [s] 3, positions/velocities/speeds/errors [m, m/s] 4, heading [rad] 4.
-_ROW = "%.3f,%d,%s,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%s"
+TRAJECTORY_HEADER = "t,id,kind,x,y,vx,vy,speed,heading,formation_error,role,yaw"
+#: Fixed decimals: t [s] 3, positions/velocities/speeds/errors [m, m/s] 4, heading and yaw
+#: [rad] 4.
+_ROW = "%.3f,%d,%s,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%s,%.4f"
 
 
 class TrajectoryWriter:
@@ -48,13 +49,14 @@ class TrajectoryWriter:
         key = (i, k, role)
         tm = self._tmpl.get(key)
         if tm is None:
-            tm = f"%s,{int(i)},{k},%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,{role}\n"
+            tm = f"%s,{int(i)},{k},%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,{role},%.4f\n"
             self._tmpl[key] = tm
         return tm
 
     def write_step(self, t: float, ids: Iterable[int], kinds: Iterable[str], p: np.ndarray,
                    v: np.ndarray, speed: np.ndarray, heading: np.ndarray,
-                   formation_error: np.ndarray, roles: Iterable[str]) -> None:
+                   formation_error: np.ndarray, roles: Iterable[str],
+                   yaw: np.ndarray | None = None) -> None:
         """One logged step: one row per object (flushed at most every ``flush_s`` of wall time).
 
         Parameters
@@ -66,17 +68,19 @@ class TrajectoryWriter:
         speed, heading, formation_error : (N,) float arrays [m/s], [rad], [m] (nan for objects
             without one, e.g. UOs).
         roles : N strings, "rv", "nrv", "discarded" or "uo".
+        yaw : (N,) float array [rad], the hull's heading; default None: the course
+            ``heading`` (point vehicles and UOs).
         """
         ts = f"{t:.3f}"
         tmpl = self._template
         p = np.asarray(p, float).tolist()
         v = np.asarray(v, float).tolist()
         text = "".join(
-            tmpl(i, k, role) % (ts, px, py, vx, vy, s, h, e)
-            for i, k, (px, py), (vx, vy), s, h, e, role in zip(
+            tmpl(i, k, role) % (ts, px, py, vx, vy, s, h, e, w)
+            for i, k, (px, py), (vx, vy), s, h, e, role, w in zip(
                 ids, kinds, p, v, np.asarray(speed, float).tolist(),
                 np.asarray(heading, float).tolist(), np.asarray(formation_error, float).tolist(),
-                roles))
+                roles, np.asarray(heading if yaw is None else yaw, float).tolist()))
         self._f.write(text.replace("-0.0000,", "0.0000,"))
         now = time.perf_counter()
         if now >= self._next_flush:
@@ -94,8 +98,8 @@ class TrajectoryWriter:
         ----------
         ids : N ints, the objects' ids, the same at every step.
         kinds : N strings, "vehicle" or "uo".
-        rows : (B, N, 8) float array, per step and object [t, x, y, vx, vy, speed, heading,
-            formation_error] [s, m, m, m/s, m/s, m/s, rad, m].
+        rows : (B, N, 9) float array, per step and object [t, x, y, vx, vy, speed, heading,
+            formation_error, yaw] [s, m, m, m/s, m/s, m/s, rad, m, rad].
         roles : N strings, "rv", "nrv", "discarded" or "uo".
         """
         rows = np.asarray(rows, float)
@@ -261,7 +265,7 @@ class Recorder:
         self.events = EventWriter(self.out / "events.jsonl")
         self._rewriter = SummaryRewriter()
         cap = max(1, min(1000, LOG_BUFFER_ROWS // max(1, max_rows)))
-        self._blk = np.zeros((cap, max(1, max_rows), 8))
+        self._blk = np.zeros((cap, max(1, max_rows), 9))
         self._nb = 0
         self._rows = 0
         self._key: tuple | None = None
@@ -305,9 +309,9 @@ class Recorder:
 
         Returns
         -------
-        (max_rows, 8) float array (a view into the buffer, filled in place), one row per
-        object [t, x, y, vx, vy, speed, heading, formation_error] [s, m, m, m/s, m/s, m/s,
-        rad, m].
+        (max_rows, 9) float array (a view into the buffer, filled in place), one row per
+        object [t, x, y, vx, vy, speed, heading, formation_error, yaw] [s, m, m, m/s, m/s,
+        m/s, rad, m, rad].
         """
         return self._blk[self._nb]
 
@@ -376,7 +380,8 @@ def read_trajectory(path: str | Path) -> dict[str, np.ndarray]:
     Returns
     -------
     dict column name -> (R,) array over the R complete rows: float t [s], x, y [m], vx, vy,
-    speed [m/s], heading [rad], formation_error [m]; int ``id``; str ``kind`` and ``role``.
+    speed [m/s], heading [rad], formation_error [m], yaw [rad]; int ``id``; str ``kind``
+    and ``role``.
 
     Raises
     ------
@@ -387,10 +392,12 @@ def read_trajectory(path: str | Path) -> dict[str, np.ndarray]:
         header = f.readline().strip()
         if header != TRAJECTORY_HEADER:
             raise ValueError(f"{path}: unexpected header {header!r}")
-        lines = f.read().split("\n")
+        lines = f.read().split("\n")[:-1]         # the last piece is "" or a torn line
     names = TRAJECTORY_HEADER.split(",")
     rows = [ln.split(",") for ln in lines if ln]
-    rows = [r for r in rows if len(r) == len(names) and r[-1] in ("rv", "nrv", "discarded", "uo")]
+    ri = names.index("role")
+    rows = [r for r in rows
+            if len(r) == len(names) and r[ri] in ("rv", "nrv", "discarded", "uo") and r[-1]]
     cols = list(zip(*rows)) if rows else [()] * len(names)
     out: dict[str, np.ndarray] = {}
     for name, col in zip(names, cols):

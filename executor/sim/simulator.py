@@ -42,8 +42,9 @@ class Simulator(Protocol):
     obstacle_bodies: list[int]
 
     def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
-                   mass_kg: float | None = None) -> list[int]:
-        """Add discs; their keys are appended to :attr:`bodies`.
+                   mass_kg: float | None = None,
+                   box: tuple[float, float] | None = None) -> list[int]:
+        """Add discs (or vessel hulls, ``box``); their keys are appended to :attr:`bodies`.
 
         Parameters
         ----------
@@ -51,6 +52,7 @@ class Simulator(Protocol):
         radii : (K,) float array [m].
         kind : "vehicle" or "uo" (default "vehicle").
         mass_kg : mass of each disc [kg]; default the engine's own for ``kind``.
+        box : (L, B) [m], a vessel's hull box, or None (discs).
 
         Returns
         -------
@@ -82,14 +84,17 @@ class Simulator(Protocol):
         """
         ...
 
-    def step(self, accel: np.ndarray, substeps: int) -> list[Contact]:
+    def step(self, accel: np.ndarray, substeps: int, placed: tuple | None = None) -> list[Contact]:
         """Apply accelerations to the first K moving bodies for ``substeps`` physics steps
-        (the others keep their velocity: kinematic).
+        (the others keep their velocity: kinematic). Bodies in ``placed`` are put at the
+        poses a vehicle model integrated, one per sub-step, and get no acceleration.
 
         Parameters
         ----------
         accel : (K, 2) float array [m/s^2].
         substeps : int, physics steps to advance.
+        placed : (index (P,), poses (substeps, P, 3) [x, y, yaw] after each sub-step,
+            vel (P, 3) [vx, vy, yaw rate] at the end), or None.
 
         Returns
         -------
@@ -135,15 +140,17 @@ class DoubleIntegrator:
         self._r = np.zeros(0)
 
     def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
-                   mass_kg: float | None = None) -> list[int]:
-        """Add discs, at rest; their keys are appended to :attr:`bodies`.
+                   mass_kg: float | None = None,
+                   box: tuple[float, float] | None = None) -> list[int]:
+        """Add discs, at rest; their keys are appended to :attr:`bodies`. A vessel
+        (``box``) is its circumscribed disc here: ``radii`` is that radius.
 
         Parameters
         ----------
         positions : (K, 2) float array [m], the centres.
         radii : (K,) float array [m].
-        kind, mass_kg : accepted for the :class:`Simulator` interface; unused (no contact
-            response: every disc moves alike).
+        kind, mass_kg, box : accepted for the :class:`Simulator` interface; unused (no
+            contact response: every disc moves alike).
 
         Returns
         -------
@@ -190,14 +197,16 @@ class DoubleIntegrator:
         self._p[idx] = np.asarray(p, float)
         self._v[idx] = np.asarray(v, float)
 
-    def step(self, accel: np.ndarray, substeps: int) -> list[Contact]:
+    def step(self, accel: np.ndarray, substeps: int, placed: tuple | None = None) -> list[Contact]:
         """Advance ``substeps`` steps of v += u dt, p += v dt (u = ``accel`` for the first K
-        bodies, 0 for the others), checking contacts after each.
+        bodies, 0 for the others), checking contacts after each. Bodies in ``placed`` are
+        put at their pose of each sub-step instead, with the model's final velocity.
 
         Parameters
         ----------
         accel : (K, 2) float array [m/s^2], K <= the number of moving bodies.
         substeps : int, physics steps to advance.
+        placed : (index (P,), poses (substeps, P, 3), vel (P, 3)) or None (Simulator.step).
 
         Returns
         -------
@@ -208,11 +217,19 @@ class DoubleIntegrator:
         """
         a = np.zeros_like(self._p)
         a[:len(accel)] = accel
+        idx = None
+        if placed is not None:
+            idx, poses, vel = np.asarray(placed[0], int), placed[1], placed[2]
+            a[idx] = 0.0
         seen: dict[tuple[int, int], float] = {}
-        for _ in range(int(substeps)):
+        for q in range(int(substeps)):
             self._v = self._v + a * self.dt
             self._p = self._p + self._v * self.dt
+            if idx is not None:
+                self._p[idx] = poses[q, :, 0:2]
             self._contacts(seen)
+        if idx is not None:
+            self._v[idx] = np.asarray(vel, float)[:, 0:2]
         return [Contact(i, j, d) for (i, j), d in sorted(seen.items())]
 
     def _contacts(self, seen: dict[tuple[int, int], float]) -> None:

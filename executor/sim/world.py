@@ -43,6 +43,8 @@ VEHICLE_MASS_KG = 10.0
 UO_MASS_KG = 10.0
 #: Half height of the extruded obstacles [m].
 OBSTACLE_HALF_HEIGHT_M = 1.0
+#: Half height of a vessel's hull box [m] (its collision shape is L x B x 2h at z = 0).
+HULL_HALF_HEIGHT_M = 0.3
 #: Out-of-plane drift that triggers a correction [m].
 Z_TOLERANCE_M = 1e-6
 
@@ -136,9 +138,12 @@ class World:
         return body
 
     def add_bodies(self, positions: np.ndarray, radii: np.ndarray, kind: str = "vehicle",
-                   mass_kg: float | None = None) -> list[int]:
+                   mass_kg: float | None = None,
+                   box: tuple[float, float] | None = None) -> list[int]:
         """Add dynamic spheres at z = 0, at rest, without damping or friction; they are
-        appended to the array order used by :meth:`read_states` and :meth:`step`.
+        appended to the array order used by :meth:`read_states` and :meth:`step`. With
+        ``box``, each body is instead a hull box L x B (x along the hull, half height
+        :data:`HULL_HALF_HEIGHT_M`), placed by :meth:`step`'s ``placed`` argument.
 
         Parameters
         ----------
@@ -147,6 +152,7 @@ class World:
         kind : "vehicle" (drawn blue) or "uo" (drawn red); default "vehicle".
         mass_kg : mass of each body [kg]; default :data:`VEHICLE_MASS_KG` for vehicles,
             :data:`UO_MASS_KG` otherwise.
+        box : (L, B) [m] of a vessel's hull, or None (default: spheres).
 
         Returns
         -------
@@ -158,9 +164,16 @@ class World:
         colour = (0.1, 0.4, 0.9, 1) if kind == "vehicle" else (0.9, 0.2, 0.1, 1)
         ids = []
         for (x, y), r in zip(np.asarray(positions, float), np.asarray(radii, float)):
-            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=float(r), physicsClientId=cid)
-            vis = p.createVisualShape(p.GEOM_SPHERE, radius=float(r), rgbaColor=colour,
-                                      physicsClientId=cid) if self.gui else -1
+            if box is None:
+                shape = p.createCollisionShape(p.GEOM_SPHERE, radius=float(r),
+                                               physicsClientId=cid)
+                vis = p.createVisualShape(p.GEOM_SPHERE, radius=float(r), rgbaColor=colour,
+                                          physicsClientId=cid) if self.gui else -1
+            else:
+                half = (0.5 * float(box[0]), 0.5 * float(box[1]), HULL_HALF_HEIGHT_M)
+                shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+                vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=colour,
+                                          physicsClientId=cid) if self.gui else -1
             body = p.createMultiBody(baseMass=mass, baseCollisionShapeIndex=shape,
                                      baseVisualShapeIndex=vis, basePosition=(float(x), float(y), 0.0),
                                      physicsClientId=cid)
@@ -261,9 +274,14 @@ class World:
         self._p.resetBaseVelocity(self.bodies[index], (float(velocity[0]), float(velocity[1]), 0.0),
                                   (0.0, 0.0, 0.0), physicsClientId=self.cid)
 
-    def step(self, accel: np.ndarray, substeps: int, contacts: bool = True) -> list[Contact]:
+    def step(self, accel: np.ndarray, substeps: int, contacts: bool = True,
+             placed: tuple | None = None) -> list[Contact]:
         """Advance ``substeps`` physics steps applying F = m u to the first K bodies at every
-        sub-step (the others, kinematic, keep their set velocity).
+        sub-step (the others, kinematic, keep their set velocity). Bodies in ``placed``
+        (vessels, whose motion a vehicle model integrates) get no force: before every
+        sub-step each is put at its pose with zero velocity, so the contacts are read at
+        the model's poses and a contact never moves a vessel; after the last sub-step it is
+        put at its last pose with the model's velocity (what :meth:`read_pv` reads).
 
         Parameters
         ----------
@@ -271,6 +289,8 @@ class World:
         substeps : int, physics steps to advance.
         contacts : read the contact points after every sub-step (default True; False: none
             are read and none returned).
+        placed : (index (P,) ints, poses (substeps, P, 3) [x, y, yaw] after each sub-step,
+            vel (P, 3) [vx, vy, yaw rate] at the end), or None (default).
 
         Returns
         -------
@@ -281,10 +301,23 @@ class World:
         # F = m u as Python floats (the same IEEE products as numpy's), one tuple per body
         ul = accel.tolist() if type(accel) is np.ndarray else np.asarray(accel, float).tolist()
         pairs = [(b, (m * ax, m * ay, 0.0)) for (b, m), (ax, ay) in zip(self._body_mass, ul)]
+        if placed is not None:
+            idx, poses, vel = placed
+            pb = [self.bodies[k] for k in np.asarray(idx).tolist()]
+            skip = set(pb)
+            pairs = [pf for pf in pairs if pf[0] not in skip]
+            reset_p, reset_v = self._p.resetBasePositionAndOrientation, self._p.resetBaseVelocity
+            half = 0.5 * np.asarray(poses, float)[..., 2]
+            pl = np.concatenate([np.asarray(poses, float)[..., 0:2],
+                                 np.sin(half)[..., None], np.cos(half)[..., None]],
+                                axis=-1).tolist()
         frame = self._frame
         pos0 = self._zero
         seen: dict[tuple[int, int], float] = {}
-        for _ in range(substeps):
+        for q in range(substeps):
+            if placed is not None:
+                for b, (x, y, sz, cz) in zip(pb, pl[q]):
+                    reset_p(b, (x, y, 0.0), (0.0, 0.0, sz, cz), physicsClientId=cid)
             for b, f in pairs:
                 # linkIndex -1 with WORLD_FRAME: the force acts at the base's centre of mass
                 # (physicsClientId passed by position where it is the next positional)
@@ -297,6 +330,10 @@ class World:
                         d = -c[8]
                         if d >= seen.get(key, -1.0):
                             seen[key] = d
+        if placed is not None:
+            for b, (x, y, sz, cz), (vx, vy, r) in zip(pb, pl[-1], np.asarray(vel, float).tolist()):
+                reset_p(b, (x, y, 0.0), (0.0, 0.0, sz, cz), physicsClientId=cid)
+                reset_v(b, (vx, vy, 0.0), (0.0, 0.0, r), physicsClientId=cid)
         return [Contact(a, b, d) for (a, b), d in seen.items()] if seen else []
 
     def close(self) -> None:

@@ -1,5 +1,6 @@
-"""Fuzzing the loaders: whatever the bytes, load_map / load_mission / load_schedule return a
-valid object or raise InputError (one line, exit code 2) — never another exception."""
+"""Fuzzing the loaders: whatever the bytes, load_map / load_mission / load_schedule /
+load_hull return a valid object or raise InputError (one line, exit code 2) — never another
+exception."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from formats.errors import InputError
+from formats.hull import HULL_DIR, Hull, load_hull
 from formats.maps import Map, load_map
 from formats.mission import Mission, load_mission
 from formats.schedule import Schedule, load_schedule
@@ -52,6 +54,16 @@ MISSION_WORLD = {
               "range_loss": {"exponent": 2.0}, "links": {"1<->3": {"loss": 1.0}},
               "timeout_s": 2.0, "horizon_s": 1.0},
 }
+#: The same mission with vessels: the built-in Otter by default, one vehicle on a hull file
+#: (``hull.yaml``, a copy of the Otter's), one point vehicle.
+MISSION_VESSELS = {
+    **MISSION,
+    "vehicle_defaults": {"model": "otter", "danger_radius": 1.6, "alert_radius": 2.5,
+                         "max_accel": 1.2},
+    "vehicles": [{"id": 1, "max_speed": 2.5}, {"id": 2, "start": [5, 8], "model": {"file": "hull.yaml"}},
+                 {"id": 3, "model": "point", "radius": 0.3, "water_drag_per_s": 0.1}],
+}
+HULL = yaml.safe_load((HULL_DIR / "otter.yaml").read_text())
 SCHEDULE = {
     "map": "fz", "map_sha256": "0" * 64, "route": [[0, 0], [10, 0], [10, 10]], "length_m": 20.0,
     "corners": [[2.5, 2.5]],
@@ -147,14 +159,24 @@ def test_mutated_map(tmp_path, data):
     _check(load_map, p, Map)
 
 
-@pytest.mark.parametrize("base", [MISSION, MISSION_WORLD], ids=["mission", "world"])
+@pytest.mark.parametrize("base", [MISSION, MISSION_WORLD, MISSION_VESSELS],
+                         ids=["mission", "world", "vessels"])
 @SETTINGS
 @given(data=st.data())
 def test_mutated_mission(tmp_path, data, base):
     (tmp_path / "map.yaml").write_text(yaml.safe_dump(MAP))
+    (tmp_path / "hull.yaml").write_text(yaml.safe_dump(HULL))
     p = tmp_path / "mission.yaml"
     p.write_text(yaml.safe_dump(mutate(base, data)))
     _check(load_mission, p, Mission)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_mutated_hull(tmp_path, data):
+    p = tmp_path / "hull.yaml"
+    p.write_text(yaml.safe_dump(mutate(HULL, data)))
+    _check(load_hull, p, Hull)
 
 
 @SETTINGS
@@ -173,6 +195,11 @@ def test_unmutated_documents_load(tmp_path):
     (tmp_path / "world.yaml").write_text(yaml.safe_dump(MISSION_WORLD))
     world = load_mission(tmp_path / "world.yaml")
     assert world.comms.links == ((1, 3, 1.0),) and world.environment.wind.force_n == (4.0, 0.0)
+    (tmp_path / "hull.yaml").write_text(yaml.safe_dump(HULL))
+    (tmp_path / "vessels.yaml").write_text(yaml.safe_dump(MISSION_VESSELS))
+    vessels = load_mission(tmp_path / "vessels.yaml")
+    assert [v.model for v in vessels.vehicles] == ["otter", "otter", "point"]
+    assert isinstance(load_hull(tmp_path / "hull.yaml"), Hull)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(SCHEDULE))
     assert isinstance(load_schedule(tmp_path / "s.yaml"), Schedule)
 

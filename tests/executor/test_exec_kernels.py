@@ -236,9 +236,11 @@ def test_log_step_equals_the_definition():
         A[:, [2, 5]] *= 1e-7
         hold0 = hold.copy()
         em0, tm0 = err_max.copy(), track_max.copy()
-        row = np.zeros((n + m, 8))
+        row = np.zeros((n + m, 9))
+        yaw = np.full(n, np.nan)
+        yaw[1] = 0.25 * k                                        # one hull heading
         emax, zmax, count = kernels.log_step(k, 0.05 * k, A, rv, rvs, hold_speed, fb, lay,
-                                             members, upres, row)
+                                             members, upres, yaw, row)
         assert count == n + int(upres.sum())
         spd = np.hypot(A[:n, 3], A[:n, 4])
         h_ref = np.where(spd >= hold_speed, np.arctan2(A[:n, 4], A[:n, 3]), hold0)
@@ -252,10 +254,12 @@ def test_log_step_equals_the_definition():
         np.testing.assert_array_equal(row[:n, 1:5], A[:n, [0, 1, 3, 4]])
         np.testing.assert_allclose(row[:n, 5], spd, rtol=1e-15)
         np.testing.assert_allclose(row[:n, 6], h_ref, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(row[:n, 8], np.where(np.isnan(yaw), row[:n, 6], yaw))
         uo = n + np.flatnonzero(upres)
         np.testing.assert_array_equal(row[n:count, 1:5], A[uo][:, [0, 1, 3, 4]])
         np.testing.assert_allclose(row[n:count, 6], np.arctan2(A[uo, 4], A[uo, 3]), atol=1e-15)
         assert np.isnan(row[n:count, 7]).all()
+        np.testing.assert_array_equal(row[n:count, 8], row[n:count, 6])
         assert emax == pytest.approx(np.nanmax(err), abs=1e-12)
         assert zmax == pytest.approx(np.abs(A[:n, [2, 5]]).max(), rel=1e-15)
         q = np.hypot(*(A[:n, 0:2] - (ref_p[k] + slot[k] - shift)).T)

@@ -81,7 +81,7 @@ def test_warmed_process_compiles_no_kernel():
     again = _warmup()
     assert again.returncode == 0 and "already compiled" in again.stdout
     missions = sorted(str(p) for p in [*MISSIONS.glob("*.yaml"), *MISSIONS.glob("scenarios/*.yaml")])
-    assert len(missions) == 17
+    assert len(missions) == 18
     child = subprocess.run([sys.executable, "-c", CHILD.format(
         bench=str(ROOT / "bench"), missions=missions, campaign=CAMPAIGN)],
         cwd=ROOT, capture_output=True, text=True, timeout=900)
@@ -118,8 +118,8 @@ def test_kernel_list_covers_every_module():
     assert len(names) == len(set(names))
     for mod in warmup.KERNEL_MODULES:
         assert any(n.startswith(mod + ".") for n in names), mod
-    # a SHA-256 hex digest; the nine scenes docs/performance.md lists
-    assert len(warmup._digest()) == 64 and len(warmup.scenes()) == 9
+    # a SHA-256 hex digest; the ten scenes docs/performance.md lists
+    assert len(warmup._digest()) == 64 and len(warmup.scenes()) == 10
 
 
 def test_execute_warms_up_first_when_not_done(tmp_path):

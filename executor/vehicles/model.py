@@ -1,0 +1,295 @@
+"""Vehicle models: what a vehicle can do, and how its commands become motion
+(docs/design.md, "Vehicle models").
+
+Every vehicle takes the same command from the formation controller and the avoidance
+policies: a desired acceleration in the world frame (2-D today). A model turns that command
+into motion in the simulator:
+
+* ``point`` (:class:`PointModel`): the holonomic point mass. The simulator applies the
+  command as an acceleration; nothing sits between.
+* ``otter`` or a hull file (:class:`VesselModel`): Fossen's 3-DOF vessel
+  (executor/vehicles/vessel.py). Guidance, autopilot and thrust allocation turn the command
+  into propeller speeds; the model is integrated in one compiled call per control step, and
+  the simulator's body is placed at the integrated pose at every physics step.
+
+A model states its reach (:class:`Reach`: speed band, turn-rate limit, stopping distance),
+which the avoidance and the planner read instead of assuming any direction of
+acceleration. A new model (a 3-D point mass, a quadrotor) is one more class with
+:meth:`VehicleModel.reach` and, when it is not a pass-through, a fleet layer like
+:class:`VesselFleet` that advances its states and places its bodies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = ["Reach", "VehicleModel", "PointModel", "VesselModel", "VesselFleet", "model_of",
+           "turn_rate_table", "corner_radius_m"]
+
+
+@dataclass(frozen=True)
+class Reach:
+    """What a vehicle can do at a speed (the avoidance's and the planner's limits).
+
+    Attributes
+    ----------
+    min_speed, max_speed : the forward-speed band [m/s] (a point model's min_speed is 0 and
+        it can move in any direction).
+    max_accel : the acceleration it can command in every direction it can move [m/s^2].
+    turn_rate : the largest steady yaw rate at ``speed`` [rad/s] (inf: turns on the spot).
+    turn_radius : speed / turn_rate [m] (0 for a point).
+    stopping_distance : from ``speed`` to rest under full braking [m].
+    speed : the speed these figures are for [m/s].
+    holonomic : moves in any direction (no heading).
+    """
+
+    min_speed: float
+    max_speed: float
+    max_accel: float
+    turn_rate: float
+    turn_radius: float
+    stopping_distance: float
+    speed: float
+    holonomic: bool
+
+
+class VehicleModel(Protocol):
+    """A vehicle model as the runtime, the avoidance and the planner use it."""
+
+    name: str
+
+    def reach(self, speed: float) -> Reach:
+        """The model's limits at a speed.
+
+        Parameters
+        ----------
+        speed : float [m/s].
+
+        Returns
+        -------
+        Reach.
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class PointModel:
+    """The holonomic point mass: p'' = u, |u| <= max_accel, |v| <= max_speed."""
+
+    max_speed: float
+    max_accel: float
+    name: str = "point"
+
+    def reach(self, speed: float) -> Reach:
+        """A point turns on the spot and brakes at ``max_accel``.
+
+        Parameters
+        ----------
+        speed : float [m/s].
+
+        Returns
+        -------
+        Reach (turn rate inf, stopping distance speed^2 / (2 max_accel)).
+        """
+        return Reach(0.0, self.max_speed, self.max_accel, math.inf, 0.0,
+                     speed * speed / (2.0 * self.max_accel), float(speed), True)
+
+
+@dataclass(frozen=True)
+class VesselModel:
+    """A 3-DOF surface vessel (executor/vehicles/vessel.py) with its autopilot.
+
+    Parameters
+    ----------
+    hull : formats.hull.Hull. max_speed : the mission's speed limit [m/s] (<= the hull's).
+    max_accel : the mission's acceleration limit [m/s^2] (<= the hull's).
+    """
+
+    hull: Any
+    max_speed: float
+    max_accel: float
+
+    @property
+    def name(self) -> str:
+        return self.hull.name
+
+    def reach(self, speed: float) -> Reach:
+        """The turn rate and stopping distance at ``speed``, measured by flying the model
+        (the tightest steady turn that holds the speed; full astern from it).
+
+        Parameters
+        ----------
+        speed : float [m/s].
+
+        Returns
+        -------
+        Reach.
+        """
+        rate, stop = _measured_reach(self.hull, float(self.max_speed), round(float(speed), 6))
+        return Reach(0.0, self.max_speed, self.max_accel, rate,
+                     speed / rate if rate > 0 else math.inf, stop, float(speed), False)
+
+
+@lru_cache(maxsize=256)
+def _measured_reach(hull, max_speed: float, speed: float) -> tuple[float, float]:
+    """(steady turn rate [rad/s], stopping distance [m]) at ``speed``
+    (executor/vehicles/vessel.py ``reach_at``, RK4 at 240 Hz)."""
+    from executor.vehicles import vessel
+
+    P = vessel.hull_params(hull)
+    Minv = np.ascontiguousarray(np.linalg.inv(vessel.mass_matrix(P)))
+    rate, stop = vessel.reach_at(P, Minv, float(speed), 1.0 / 240.0)
+    return float(rate), float(stop)
+
+
+#: Speeds [m/s] of the turn-rate table, as fractions of the top speed.
+_TABLE_FRACTIONS = tuple(k / 16.0 for k in range(17))
+
+
+@lru_cache(maxsize=16)
+def turn_rate_table(hull, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """The steady turn rate the hull holds at speeds from 0 to ``max_speed``.
+
+    Parameters
+    ----------
+    hull : formats.hull.Hull. max_speed : float [m/s].
+
+    Returns
+    -------
+    speeds (17,) [m/s], rates (17,) [rad/s] (:meth:`VesselModel.reach`).
+    """
+    sp = np.array([f * max_speed for f in _TABLE_FRACTIONS])
+    return sp, np.array([_measured_reach(hull, max_speed, round(float(u), 6))[0] for u in sp])
+
+
+def corner_radius_m(models, speed: float, cross_m: float, headroom: float) -> float:
+    """The smallest corner radius a rigid formation of vessels can turn on at ``speed``.
+
+    Every slot turns at the same rate speed / R; the outer slot, at cross_m from the RV,
+    moves fastest, speed (R + cross_m) / R, where a vessel turns slowest. R is the
+    smallest radius at which speed / R is within every vessel's turn rate at that outer
+    speed, times ``headroom``.
+
+    Parameters
+    ----------
+    models : VesselModels. speed : the reference speed [m/s]. cross_m : the outermost
+    slot's lateral distance from the RV [m]. headroom : factor >= 1.
+
+    Returns
+    -------
+    float [m] (0 without vessels; inf when no radius works below the top speed).
+    """
+    best = 0.0
+    c = abs(float(cross_m))
+    for m in models:
+        sp, rate = turn_rate_table(m.hull, float(m.max_speed))
+
+        def ok(R: float, sp=sp, rate=rate) -> bool:
+            outer = speed * (R + c) / R
+            return outer < sp[-1] and speed / R <= float(np.interp(outer, sp, rate))
+
+        lo, hi = 0.1, 1.0
+        while not ok(hi):
+            hi *= 2.0
+            if hi > 1e4:
+                return math.inf
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+        best = max(best, headroom * hi)
+    return best
+
+
+def model_of(spec) -> PointModel | VesselModel:
+    """The model of a mission's vehicle.
+
+    Parameters
+    ----------
+    spec : formats.mission.VehicleSpec.
+
+    Returns
+    -------
+    PointModel (no hull) or VesselModel.
+    """
+    hull = getattr(spec, "hull", None)
+    if hull is None:
+        return PointModel(float(spec.max_speed), float(spec.max_accel))
+    return VesselModel(hull, float(spec.max_speed), float(spec.max_accel))
+
+
+class VesselFleet:
+    """The vessel rows of a run: their states, one compiled call per control step, and the
+    figures the summary reports.
+
+    Parameters
+    ----------
+    rows : (K,) int, the vessels' rows among the run's vehicles.
+    models : K VesselModels. p0 : (K, 2) start positions [m]. yaw0 : (K,) start headings
+    [rad]. vc0 : (K, 2) the water's velocity at the start (the vessels start at rest in the
+    water). dt : the control period [s]. substeps : physics steps per control period.
+    """
+
+    def __init__(self, rows, models, p0, yaw0, vc0, dt: float, substeps: int) -> None:
+        from executor.vehicles import vessel
+
+        self._v = vessel
+        self.rows = np.asarray(rows, np.intp)
+        k = len(self.rows)
+        self.models = tuple(models)
+        self.P = np.ascontiguousarray([vessel.hull_params(m.hull) for m in models], float)
+        self.G = np.ascontiguousarray([vessel.autopilot_gains(m.hull, m.max_speed)
+                                       for m in models], float)
+        self.Minv = np.ascontiguousarray([np.linalg.inv(vessel.mass_matrix(p)) for p in self.P])
+        self.S = np.zeros((k, 8))
+        self.S[:, 0:2] = np.asarray(p0, float).reshape(k, 2)
+        self.S[:, 2] = np.asarray(yaw0, float).reshape(k)
+        self.Z = np.zeros((k, 2))
+        self.dt, self.substeps = float(dt), int(substeps)
+        self.poses = np.zeros((self.substeps, k, 3))
+        self.vel = np.zeros((k, 3))
+        c, s = np.cos(self.S[:, 2]), np.sin(self.S[:, 2])
+        vc0 = np.asarray(vc0, float).reshape(k, 2)
+        self.vel[:, 0:2] = vc0
+        self.poses[:] = self.S[None, :, 0:3]
+        self._zero = np.zeros((k, 2))
+        self.saturated_steps = 0
+        self.max_sway = 0.0
+        self.max_yaw_rate = 0.0
+        del c, s
+
+    @property
+    def yaw(self) -> np.ndarray:
+        """(K,) hull headings [rad]."""
+        return self.S[:, 2]
+
+    def step(self, u: np.ndarray, vc: np.ndarray | None, force: np.ndarray | None) -> None:
+        """One control period: autopilot and ``substeps`` RK4 steps for every vessel.
+
+        Parameters
+        ----------
+        u : (N, 2) the run's commands [m/s^2] (the vessel rows are read).
+        vc : (N, 2) the water's velocity at each vehicle [m/s], or None (calm).
+        force : (N, 2) wind force per vehicle [N], or None.
+
+        Returns
+        -------
+        None; :attr:`poses` (substeps, K, 3) and :attr:`vel` (K, 3) hold the motion.
+        """
+        r = self.rows
+        acc = np.ascontiguousarray(u[r])
+        w = self._zero if vc is None else np.ascontiguousarray(vc[r])
+        f = self._zero if force is None else np.ascontiguousarray(force[r])
+        self.saturated_steps += self._v.vessel_step(self.S, self.Z, self.P, self.G, self.Minv,
+                                                    acc, w, f, self.dt, self.substeps,
+                                                    self.poses, self.vel)
+        sway = float(np.abs(self.S[:, 4]).max())
+        yr = float(np.abs(self.S[:, 5]).max())
+        if sway > self.max_sway:
+            self.max_sway = sway
+        if yr > self.max_yaw_rate:
+            self.max_yaw_rate = yr

@@ -1,0 +1,457 @@
+"""The underactuated surface vessel (``model: otter``): Fossen's 3-DOF manoeuvring model,
+its guidance and autopilot, and the thrust allocation of two fixed propellers
+(docs/design.md, "The vessel model").
+
+Frames: the world is x east, y north; the body frame is x forward, y to the left, z up;
+the heading psi is counter-clockwise from the world's x axis. The state of one vessel is
+
+    [x, y, psi, u_r, v_r, r, n_port, n_stbd]
+
+with nu_r = (u_r, v_r, r) the velocity relative to the water in the body frame and n the
+propeller speeds [rad/s]. The model, with the water's velocity v_c at the vessel:
+
+    M nu_r' + C(nu_r) nu_r + D(nu_r) nu_r = tau + tau_wind
+    eta' = R(psi) nu_r + (v_c, 0)                   (the current's one term)
+    n' = (n_cmd - n) / T_n,      thrust_i = k n_i |n_i|  (k forward or reverse)
+
+M = M_RB + M_A (constant, symmetric, positive definite); C = C_RB + C_A, the full
+skew-symmetric Coriolis-centripetal matrices (the Munk moment (a22 - a11) u v included);
+D: linear damping, quadratic yaw damping and the cross-flow drag strip integral. The
+relative-velocity form is the state itself, so a spatially varying, time-varying current
+enters only through the kinematics.
+
+One compiled call per control step advances every vessel by ``substeps`` RK4 steps of the
+physics period, with the propeller commands of the autopilot held over the control period.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["STATE", "hull_params", "autopilot_gains", "dynamics", "rk4", "allocate",
+           "autopilot", "vessel_step", "kinetic_energy", "mass_matrix", "reach_at"]
+
+#: The state's columns.
+STATE = ("x", "y", "psi", "u_r", "v_r", "r", "n_port", "n_stbd")
+
+# parameter record (hull_params): indices
+_M, _XG, _IZ, _A11, _A22, _A66, _XU, _YV, _NR, _NRR, _TD, _CD, _NS, _RHO, _YP, _YS, \
+    _KF, _KR, _NMAX, _NMIN, _TN, _L = range(22)
+# gain record (autopilot_gains): indices
+_G_LEAD, _G_KP, _G_KD, _G_KI, _G_UKP, _G_UKI, _G_UMAX, _G_CRAB0, _G_CRAB1, _G_ZMAX, \
+    _G_TURN = range(11)
+
+
+def hull_params(hull) -> np.ndarray:
+    """The kernel's parameter record of a :class:`formats.hull.Hull`.
+
+    Parameters
+    ----------
+    hull : formats.hull.Hull.
+
+    Returns
+    -------
+    (22,) float array.
+    """
+    return np.array([hull.mass_kg, hull.cg_x_m, hull.inertia_z_kgm2, hull.added_surge_kg,
+                     hull.added_sway_kg, hull.added_yaw_kgm2, hull.damp_surge, hull.damp_sway,
+                     hull.damp_yaw, hull.damp_yaw_quadratic, hull.draft_m, hull.crossflow_cd,
+                     float(hull.crossflow_strips), hull.water_density, hull.prop_y_m[0],
+                     hull.prop_y_m[1], hull.k_forward, hull.k_reverse, hull.n_max, hull.n_min,
+                     hull.prop_time_constant_s, hull.length_m], float)
+
+
+def mass_matrix(P: np.ndarray) -> np.ndarray:
+    """The constant mass matrix M = M_RB + M_A.
+
+    Parameters
+    ----------
+    P : (22,) parameter record (:func:`hull_params`).
+
+    Returns
+    -------
+    (3, 3) float array [kg, kg m, kg m^2], symmetric positive definite.
+    """
+    m, xg = P[_M], P[_XG]
+    return np.array([[m + P[_A11], 0.0, 0.0],
+                     [0.0, m + P[_A22], m * xg],
+                     [0.0, m * xg, P[_IZ] + P[_A66]]])
+
+
+#: Guidance lead time [s]: desired velocity = ground velocity + commanded acceleration x
+#: lead (tests/vehicles/test_vessel_autopilot.py, the paper mission's tracking bound).
+GUIDANCE_LEAD_S = 1.0
+#: Heading loop natural frequency [rad/s] and damping ratio (same test).
+HEADING_OMEGA = 0.8
+HEADING_ZETA = 1.0
+#: Surge speed loop bandwidth [1/s] (same test).
+SPEED_BANDWIDTH = 1.0
+#: Speed [m/s] below which the heading loop ignores the crab angle, and above which it
+#: uses all of it (same test).
+CRAB_SPEEDS = (0.3, 0.7)
+#: Heading integral gain as a fraction of Kp x omega (same test).
+HEADING_KI_FRAC = 0.1
+#: Exponent of cos(heading error) that scales the desired speed while turning (0: only the
+#: forward-only cut beyond 90 degrees) (same test).
+TURN_SPEED_EXPONENT = 1.0
+
+
+def autopilot_gains(hull, max_speed: float) -> np.ndarray:
+    """The guidance-and-autopilot gains for a hull, placed from its mass and damping.
+
+    Parameters
+    ----------
+    hull : formats.hull.Hull. max_speed : the mission's speed limit [m/s] (<= the hull's).
+
+    Returns
+    -------
+    (11,) float array: lead [s], heading Kp [N m/rad], Kd [N m s/rad], Ki [N m/(rad s)],
+    speed Kp [N s/m], Ki [N/m], speed limit [m/s], crab speeds [m/s] (2), integrator cap,
+    the turn-speed exponent.
+    """
+    P = hull_params(hull)
+    M = mass_matrix(P)
+    m66, m11 = M[2, 2], M[0, 0]
+    w, z = HEADING_OMEGA, HEADING_ZETA
+    kp = m66 * w * w
+    kd = max(2.0 * z * w * m66 - hull.damp_yaw, 0.0)
+    ki = HEADING_KI_FRAC * kp * w
+    ukp = m11 * SPEED_BANDWIDTH
+    uki = 0.2 * ukp * SPEED_BANDWIDTH
+    return np.array([GUIDANCE_LEAD_S, kp, kd, ki, ukp, uki, float(max_speed), CRAB_SPEEDS[0],
+                     CRAB_SPEEDS[1], 1.0, TURN_SPEED_EXPONENT], float)
+
+
+@njit(cache=True)
+def _crossflow(P, v, r):
+    """Cross-flow drag (Y [N], N [N m]): -1/2 rho T C_d integral over the length of
+    |v + x r| (v + x r) (times x for the moment), midpoint strips."""
+    ns = int(P[_NS])
+    L = P[_L]
+    dx = L / ns
+    c = -0.5 * P[_RHO] * P[_TD] * P[_CD] * dx
+    Y = 0.0
+    N = 0.0
+    for s in range(ns):
+        x = -0.5 * L + (s + 0.5) * dx
+        w = v + x * r
+        q = abs(w) * w
+        Y += q
+        N += x * q
+    return c * Y, c * N
+
+
+@njit(cache=True)
+def _thrust(P, n):
+    return P[_KF] * n * abs(n) if n > 0.0 else P[_KR] * n * abs(n)
+
+
+@njit(cache=True)
+def dynamics(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, out):
+    """The state derivative of one vessel (module docstring) into ``out`` (8,).
+
+    Parameters
+    ----------
+    P : (22,) parameters. Minv : (3, 3) inverse mass matrix. s : (8,) state.
+    ncmd : (2,) propeller commands [rad/s]. vcx, vcy : the water's velocity [m/s].
+    fx, fy : external force in the world frame [N] (wind). damping : bool, False drops
+        every damping term (the energy test).
+    """
+    psi, u, v, r = s[2], s[3], s[4], s[5]
+    c, sn = math.cos(psi), math.sin(psi)
+    m, xg, a11, a22 = P[_M], P[_XG], P[_A11], P[_A22]
+    tp = _thrust(P, s[6])
+    ts = _thrust(P, s[7])
+    X = tp + ts
+    Y = 0.0
+    N = -P[_YP] * tp - P[_YS] * ts
+    X += c * fx + sn * fy
+    Y += -sn * fx + c * fy
+    # C(nu_r) nu_r, C = C_RB + C_A (skew-symmetric)
+    g = m * (xg * r + v) + a22 * v
+    X -= -g * r
+    Y -= (m + a11) * u * r
+    N -= g * u - (m + a11) * u * v
+    if damping:
+        X -= P[_XU] * u
+        Y -= P[_YV] * v
+        N -= P[_NR] * r + P[_NRR] * abs(r) * r
+        yc, nc = _crossflow(P, v, r)
+        Y += yc
+        N += nc
+    out[0] = c * u - sn * v + vcx
+    out[1] = sn * u + c * v + vcy
+    out[2] = r
+    out[3] = Minv[0, 0] * X + Minv[0, 1] * Y + Minv[0, 2] * N
+    out[4] = Minv[1, 0] * X + Minv[1, 1] * Y + Minv[1, 2] * N
+    out[5] = Minv[2, 0] * X + Minv[2, 1] * Y + Minv[2, 2] * N
+    tn = P[_TN]
+    out[6] = (ncmd[0] - s[6]) / tn
+    out[7] = (ncmd[1] - s[7]) / tn
+
+
+@njit(cache=True)
+def rk4(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, h, k1, k2, k3, k4, tmp):
+    """One classical RK4 step of :func:`dynamics` on one vessel, inputs held.
+
+    Parameters
+    ----------
+    P, Minv, ncmd, vcx, vcy, fx, fy, damping : as :func:`dynamics`. s : (8,) state,
+        advanced in place. h : float [s], the step. k1, k2, k3, k4, tmp : (8,) scratch.
+    """
+    dynamics(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, k1)
+    for j in range(8):
+        tmp[j] = s[j] + 0.5 * h * k1[j]
+    dynamics(P, Minv, tmp, ncmd, vcx, vcy, fx, fy, damping, k2)
+    for j in range(8):
+        tmp[j] = s[j] + 0.5 * h * k2[j]
+    dynamics(P, Minv, tmp, ncmd, vcx, vcy, fx, fy, damping, k3)
+    for j in range(8):
+        tmp[j] = s[j] + h * k3[j]
+    dynamics(P, Minv, tmp, ncmd, vcx, vcy, fx, fy, damping, k4)
+    for j in range(8):
+        s[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def allocate(P, X, Y, N, out):
+    """Thrust allocation of the two fixed propellers with saturation, yaw first.
+
+    The propellers give X = T_p + T_s and N = -y_p T_p - y_s T_s, and no sway force: a
+    desired Y is never delivered, and the result says so. N is clipped to the moments the
+    thrust limits allow, then X to the range that keeps both thrusts within
+    [-T_reverse, T_forward] at that N.
+
+    Parameters
+    ----------
+    P : parameters. X, Y : desired surge and sway forces [N]. N : desired yaw moment [N m].
+    out : (5,) float, output: [T_port, T_stbd] [N], the X and N delivered, the sway force
+        not delivered (= Y).
+
+    Returns
+    -------
+    int, bit 1: X was clipped, bit 2: N was clipped, bit 4: a sway force was asked for.
+    """
+    yp, ys = P[_YP], P[_YS]
+    tf = P[_KF] * P[_NMAX] * P[_NMAX]
+    tr = P[_KR] * P[_NMIN] * P[_NMIN]
+    d = yp - ys
+    flags = 4 if Y != 0.0 else 0
+    nhi = yp * tr - ys * tf                   # port full astern, starboard full ahead
+    nlo = -yp * tf + ys * tr                  # port full ahead, starboard full astern
+    if N > nhi:
+        N, flags = nhi, flags | 2
+    elif N < nlo:
+        N, flags = nlo, flags | 2
+    # T_p = (-N - ys X) / d and T_s = (N + yp X) / d, each in [-tr, tf], bound X
+    a, b = (-tr * d + N) / -ys, (tf * d + N) / -ys
+    lo, hi = min(a, b), max(a, b)
+    a, b = (-tr * d - N) / yp, (tf * d - N) / yp
+    lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    if X > hi:
+        X, flags = hi, flags | 1
+    elif X < lo:
+        X, flags = lo, flags | 1
+    out[0] = (-N - ys * X) / d
+    out[1] = (N + yp * X) / d
+    out[2] = out[0] + out[1]
+    out[3] = -yp * out[0] - ys * out[1]
+    out[4] = Y
+    return flags
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
+    """Guidance and autopilot of one vessel for one control period.
+
+    Desired velocity = ground velocity + commanded acceleration x lead, capped at the
+    speed limit; course and speed from it. Forward only: a desired course more than 90
+    degrees off the heading gives speed 0 (slow down and turn), and the speed is scaled
+    by cos(heading error) otherwise. Heading PID on the course error (the crab angle is
+    compensated above walking speed), surge speed PI with the damping as feed-forward;
+    the integrators ``z`` (2,) [heading, speed] are frozen while their output saturates
+    (anti-windup). The allocation turns (X, N) into propeller commands ``ncmd`` (2,).
+
+    Parameters
+    ----------
+    P, G : parameters and gains. s : (8,) state. vgx, vgy : ground velocity [m/s].
+    ax, ay : commanded acceleration [m/s^2]. z : (2,) integrators, updated. dt : the
+    control period [s]. ncmd : (2,) output [rad/s]. alloc : (5,) scratch/output.
+
+    Returns
+    -------
+    int, the allocation's saturation flags.
+    """
+    psi, r = s[2], s[5]
+    lead = G[_G_LEAD]
+    dx, dy = vgx + ax * lead, vgy + ay * lead
+    ud = math.hypot(dx, dy)
+    umax = G[_G_UMAX]
+    if ud > umax:
+        ud = umax
+    speed = math.hypot(vgx, vgy)
+    chi_d = math.atan2(dy, dx) if ud > 1e-6 else psi
+    crab = 0.0
+    if speed > G[_G_CRAB0]:
+        w = min((speed - G[_G_CRAB0]) / (G[_G_CRAB1] - G[_G_CRAB0]), 1.0)
+        crab = w * _wrap(math.atan2(vgy, vgx) - psi)
+    e_head = _wrap(chi_d - psi)
+    e = _wrap(chi_d - psi - crab)
+    if abs(e_head) > 0.5 * math.pi:
+        ud = 0.0
+    elif G[_G_TURN] > 0.0:
+        ud *= math.cos(e_head) ** G[_G_TURN]
+    c, sn = math.cos(psi), math.sin(psi)
+    ug = c * vgx + sn * vgy
+    N = G[_G_KP] * e - G[_G_KD] * r + G[_G_KI] * z[0]
+    eu = ud - ug
+    X = P[_XU] * ud + G[_G_UKP] * eu + G[_G_UKI] * z[1]
+    flags = allocate(P, X, 0.0, N, alloc)
+    zmax = G[_G_ZMAX]
+    if not (flags & 2):
+        z[0] = min(max(z[0] + e * dt, -zmax), zmax)
+    if not (flags & 1):
+        z[1] = min(max(z[1] + eu * dt, -zmax), zmax)
+    for i in range(2):
+        t = alloc[i]
+        ncmd[i] = math.sqrt(t / P[_KF]) if t >= 0.0 else -math.sqrt(-t / P[_KR])
+    return flags
+
+
+@njit(cache=True)
+def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel):
+    """One control period for K vessels: autopilot, then ``substeps`` RK4 steps each.
+
+    Parameters
+    ----------
+    S : (K, 8) states, advanced in place. Z : (K, 2) autopilot integrators, in place.
+    P : (K, 22) parameters. G : (K, 11) gains. Minv : (K, 3, 3).
+    accel : (K, 2) commanded accelerations [m/s^2] (NaN: propellers stopped).
+    vc : (K, 2) the water's velocity [m/s] (held over the period).
+    force : (K, 2) wind force [N] (held).
+    dt : the control period [s]. substeps : physics steps per period.
+    poses : (substeps, K, 3) output: [x, y, psi] after each physics step.
+    vel : (K, 3) output: ground velocity [m/s] and yaw rate [rad/s] at the end.
+
+    Returns
+    -------
+    int, how many vessels' allocation saturated.
+    """
+    K = S.shape[0]
+    h = dt / substeps
+    k1 = np.empty(8)
+    k2 = np.empty(8)
+    k3 = np.empty(8)
+    k4 = np.empty(8)
+    tmp = np.empty(8)
+    ncmd = np.empty(2)
+    alloc = np.empty(5)
+    nsat = 0
+    for i in range(K):
+        s = S[i]
+        c, sn = math.cos(s[2]), math.sin(s[2])
+        vgx = c * s[3] - sn * s[4] + vc[i, 0]
+        vgy = sn * s[3] + c * s[4] + vc[i, 1]
+        if np.isnan(accel[i, 0]) or np.isnan(accel[i, 1]):
+            ncmd[0] = 0.0
+            ncmd[1] = 0.0
+        elif autopilot(P[i], G[i], s, vgx, vgy, accel[i, 0], accel[i, 1], Z[i], dt,
+                       ncmd, alloc):
+            nsat += 1
+        for q in range(substeps):
+            rk4(P[i], Minv[i], s, ncmd, vc[i, 0], vc[i, 1], force[i, 0], force[i, 1], True,
+                h, k1, k2, k3, k4, tmp)
+            poses[q, i, 0] = s[0]
+            poses[q, i, 1] = s[1]
+            poses[q, i, 2] = s[2]
+        s[2] = _wrap(s[2])
+        c, sn = math.cos(s[2]), math.sin(s[2])
+        vel[i, 0] = c * s[3] - sn * s[4] + vc[i, 0]
+        vel[i, 1] = sn * s[3] + c * s[4] + vc[i, 1]
+        vel[i, 2] = s[5]
+    return nsat
+
+
+@njit(cache=True)
+def reach_at(P, Minv, speed, h):
+    """The hull's reach at a speed: the steady turn rate while holding the speed, and the
+    stopping distance under full astern.
+
+    The turn: 60 s from a straight run at ``speed`` with the surge force that holds the
+    speed (PI on surge, damping feed-forward) and, beside it, the largest differential
+    thrust the limits allow; the rate is the mean |r| over the last 20 s. The stop: from
+    ``speed`` at steady thrust, both propellers commanded to full astern, until the surge
+    speed reaches 0.
+
+    Parameters
+    ----------
+    P : (22,) parameters. Minv : (3, 3). speed : float [m/s]. h : float [s], the RK4 step.
+
+    Returns
+    -------
+    (turn rate [rad/s], stopping distance [m]).
+    """
+    k1 = np.empty(8)
+    k2 = np.empty(8)
+    k3 = np.empty(8)
+    k4 = np.empty(8)
+    tmp = np.empty(8)
+    tf = P[_KF] * P[_NMAX] * P[_NMAX]
+    tr = P[_KR] * P[_NMIN] * P[_NMIN]
+    m11 = P[_M] + P[_A11]
+    s = np.zeros(8)
+    s[3] = speed
+    ncmd = np.zeros(2)
+    z = 0.0
+    steps = int(60.0 / h)
+    acc = 0.0
+    cnt = 0
+    for k in range(steps):
+        e = speed - s[3]
+        z += e * h
+        X = P[_XU] * speed + m11 * e + 0.2 * m11 * z
+        dT = max(0.0, min(tf - 0.5 * X, 0.5 * X + tr))
+        for i in range(2):
+            Ti = 0.5 * X - dT if i == 0 else 0.5 * X + dT
+            Ti = min(max(Ti, -tr), tf)
+            ncmd[i] = math.sqrt(Ti / P[_KF]) if Ti >= 0.0 else -math.sqrt(-Ti / P[_KR])
+        rk4(P, Minv, s, ncmd, 0.0, 0.0, 0.0, 0.0, True, h, k1, k2, k3, k4, tmp)
+        if k * h > 40.0:
+            acc += abs(s[5])
+            cnt += 1
+    rate = acc / cnt if cnt else 0.0
+    s[:] = 0.0
+    s[3] = speed
+    n0 = math.sqrt(P[_XU] * speed / 2.0 / P[_KF]) if speed > 0.0 else 0.0
+    s[6] = n0
+    s[7] = n0
+    ncmd[0] = P[_NMIN]
+    ncmd[1] = P[_NMIN]
+    for _ in range(steps):
+        if s[3] <= 0.0:
+            break
+        rk4(P, Minv, s, ncmd, 0.0, 0.0, 0.0, 0.0, True, h, k1, k2, k3, k4, tmp)
+    return rate, s[0]
+
+
+def kinetic_energy(P: np.ndarray, s: np.ndarray) -> float:
+    """The kinetic energy 1/2 nu_r^T M nu_r of one state.
+
+    Parameters
+    ----------
+    P : (22,) parameter record. s : (8,) state.
+
+    Returns
+    -------
+    float [J].
+    """
+    nu = np.asarray(s, float)[3:6]
+    return 0.5 * float(nu @ mass_matrix(P) @ nu)
