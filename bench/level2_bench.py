@@ -3,6 +3,12 @@ mission with ``--level2 off``, and a raw PyBullet loop with the same bodies and 
 four sizes, as us per control step and as ratios (all measured in the same run).
 
 Usage: python bench/level2_bench.py [--repeat R] [--duration S] [--sizes a,b,c,d]
+                                    [--model point|otter]
+
+With ``--model otter`` it times the sizes flown by Otter vessels (executor/vehicles/: the
+autopilot, RK4 at 240 Hz and the hull boxes placed in PyBullet every physics step) against
+the same missions with point vehicles, Level 2 on, alternated run by run (target: at most
+1.3x per control step).
 
 With size (a) it also times the disturbed world: the 3 + 3 mission in a current with water
 drag, wind with gusts and a delayed, lossy, bursty radio, against the same mission calm
@@ -124,6 +130,39 @@ def measure_world(duration: float, repeat: int) -> dict:
     return {"calm": min(calm), "world": min(dist)}
 
 
+def vessels(mission):
+    """The mission flown by Otter vessels (the hull's zones and limits; the 8 m grid fits
+    their 3 m alert radii)."""
+    from dataclasses import replace
+
+    from formats.hull import builtin_hull
+
+    h = builtin_hull("otter")
+    r = h.circumscribed_radius_m
+    return replace(mission, vehicles=tuple(
+        replace(v, model="otter", hull=h, radius=r, danger_radius=1.6, alert_radius=3.0,
+                max_speed=h.max_speed_mps, max_accel=h.max_accel_mps2, mass_kg=h.mass_kg)
+        for v in mission.vehicles))
+
+
+def measure_model(size: str, duration: float, repeat: int) -> dict:
+    """Size ``size`` with Level 2 on: point vehicles vs :func:`vessels`, alternated run by
+    run, the fastest of each."""
+    from executor.runtime import run
+
+    rows, cols, n_uo, every = SIZES[size]
+    mission, sch, _ = build(rows, cols, n_uo, 0, every, duration, spacing=8.0)
+    ves = vessels(mission)
+    pt, ot = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeat):
+            for name, m, acc in (("point", mission, pt), ("otter", ves, ot)):
+                s = run(m, sch, out_dir=Path(tmp) / f"{name}{r}", plots=False, level2="on")
+                acc.append(float(s.details["loop_us_per_control_step"]))
+    return {"size": size, "n": len(mission.vehicles), "m": len(mission.uos),
+            "point": min(pt), "otter": min(ot)}
+
+
 def measure(size: str, duration: float, repeat: int) -> dict:
     from executor.runtime import RuntimeConfig, run
 
@@ -153,10 +192,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--duration", type=float, default=40.0, help="simulated seconds per run")
     ap.add_argument("--sizes", default="a,b,c,d", help="comma-separated, of a, b, c, d")
+    ap.add_argument("--model", choices=("point", "otter"), default="point",
+                    help="otter: time the sizes flown by Otter vessels against point vehicles")
     a = ap.parse_args(argv)
     sizes = a.sizes.split(",")
     if not sizes or any(s not in SIZES for s in sizes):
         ap.error(f"--sizes: {a.sizes!r} is not a comma-separated list of a, b, c, d")
+    if a.model == "otter":
+        rows = [measure_model(s, a.duration, max(a.repeat, 3) if s in "ab" else 1)
+                for s in sizes]
+        load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
+        print(f"\nVessel bench: {a.duration:g} s simulated per run, Level 2 on, fastest of "
+              f"alternated runs; machine load at the end {load}\n")
+        print("| size | vehicles + UOs | point [us/step] | otter [us/step] | otter / point |")
+        print("|---|---|---:|---:|---:|")
+        for r in rows:
+            print(f"| ({r['size']}) | {r['n']} + {r['m']} | {r['point']:.0f} | "
+                  f"{r['otter']:.0f} | {r['otter'] / r['point']:.2f}x |")
+        print("\ntarget: otter / point <= 1.3x")
+        return 0
     rows = [measure(s, a.duration, a.repeat if s in "ab" else 1) for s in sizes]
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"\nLevel 2 bench: {a.duration:g} s simulated per run, median of {a.repeat} runs "

@@ -93,8 +93,8 @@ class Simulator(Protocol):
         ----------
         accel : (K, 2) float array [m/s^2].
         substeps : int, physics steps to advance.
-        placed : (index (P,), poses (substeps, P, 3) [x, y, yaw] after each sub-step,
-            vel (P, 3) [vx, vy, yaw rate] at the end), or None.
+        placed : (index (P,), poses (substeps, P, 4) [x, y, sin(yaw/2), cos(yaw/2)] after
+            each sub-step, vel (P, 3) [vx, vy, yaw rate] at the end), or None.
 
         Returns
         -------

@@ -89,6 +89,7 @@ class World:
         self.kinds: list[str] = []           # "vehicle" | "uo"
         self._zero = (0.0, 0.0, 0.0)
         self._mass_list: list[float] = []    # masses [kg] as Python floats, bodies order
+        self._placed_key = None               # step(placed=...): the index array last seen
         self._bind()
 
     def _bind(self) -> None:
@@ -289,8 +290,9 @@ class World:
         substeps : int, physics steps to advance.
         contacts : read the contact points after every sub-step (default True; False: none
             are read and none returned).
-        placed : (index (P,) ints, poses (substeps, P, 3) [x, y, yaw] after each sub-step,
-            vel (P, 3) [vx, vy, yaw rate] at the end), or None (default).
+        placed : (index (P,) ints, poses (substeps, P, 4) [x, y, sin(yaw/2), cos(yaw/2)]
+            after each sub-step, vel (P, 3) [vx, vy, yaw rate] at the end), or None
+            (default).
 
         Returns
         -------
@@ -303,14 +305,16 @@ class World:
         pairs = [(b, (m * ax, m * ay, 0.0)) for (b, m), (ax, ay) in zip(self._body_mass, ul)]
         if placed is not None:
             idx, poses, vel = placed
-            pb = [self.bodies[k] for k in np.asarray(idx).tolist()]
-            skip = set(pb)
-            pairs = [pf for pf in pairs if pf[0] not in skip]
+            if self._placed_key is not idx:          # the placed bodies' ids, once
+                self._placed_key = idx
+                self._placed_bodies = [self.bodies[k] for k in np.asarray(idx).tolist()]
+                skip = set(self._placed_bodies)
+                self._placed_free = [k for k, (b, _) in enumerate(self._body_mass)
+                                     if b not in skip]
+            pb = self._placed_bodies
+            pairs = [pairs[k] for k in self._placed_free if k < len(pairs)]
             reset_p, reset_v = self._p.resetBasePositionAndOrientation, self._p.resetBaseVelocity
-            half = 0.5 * np.asarray(poses, float)[..., 2]
-            pl = np.concatenate([np.asarray(poses, float)[..., 0:2],
-                                 np.sin(half)[..., None], np.cos(half)[..., None]],
-                                axis=-1).tolist()
+            pl = poses.tolist()
         frame = self._frame
         pos0 = self._zero
         seen: dict[tuple[int, int], float] = {}

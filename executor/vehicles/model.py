@@ -237,9 +237,13 @@ class VesselFleet:
     def __init__(self, rows, models, p0, yaw0, vc0, dt: float, substeps: int) -> None:
         from executor.vehicles import vessel
 
-        self._v = vessel
+        self._kernel = vessel.vessel_step
         self.rows = np.asarray(rows, np.intp)
         k = len(self.rows)
+        # the rows as a slice when they are consecutive (no fancy indexing per step)
+        first = int(self.rows[0]) if k else 0
+        self._sel = (slice(first, first + k) if k and np.array_equal(
+            self.rows, np.arange(first, first + k)) else self.rows)
         self.models = tuple(models)
         self.P = np.ascontiguousarray([vessel.hull_params(m.hull) for m in models], float)
         self.G = np.ascontiguousarray([vessel.autopilot_gains(m.hull, m.max_speed)
@@ -250,22 +254,30 @@ class VesselFleet:
         self.S[:, 2] = np.asarray(yaw0, float).reshape(k)
         self.Z = np.zeros((k, 2))
         self.dt, self.substeps = float(dt), int(substeps)
-        self.poses = np.zeros((self.substeps, k, 3))
+        self.poses = np.zeros((self.substeps, k, 4))
+        self.poses[:, :, 0:2] = self.S[None, :, 0:2]
+        self.poses[:, :, 2] = np.sin(0.5 * self.S[:, 2])
+        self.poses[:, :, 3] = np.cos(0.5 * self.S[:, 2])
         self.vel = np.zeros((k, 3))
-        c, s = np.cos(self.S[:, 2]), np.sin(self.S[:, 2])
-        vc0 = np.asarray(vc0, float).reshape(k, 2)
-        self.vel[:, 0:2] = vc0
-        self.poses[:] = self.S[None, :, 0:3]
+        self.vel[:, 0:2] = np.asarray(vc0, float).reshape(k, 2)
+        self.peak = np.zeros(2)                      # largest |sway|, |yaw rate| so far
         self._zero = np.zeros((k, 2))
         self.saturated_steps = 0
-        self.max_sway = 0.0
-        self.max_yaw_rate = 0.0
-        del c, s
 
     @property
     def yaw(self) -> np.ndarray:
-        """(K,) hull headings [rad]."""
+        """(K,) hull headings [rad], in [-pi, pi)."""
         return self.S[:, 2]
+
+    @property
+    def max_sway(self) -> float:
+        """The largest sway speed through the water so far [m/s]."""
+        return float(self.peak[0])
+
+    @property
+    def max_yaw_rate(self) -> float:
+        """The largest yaw rate so far [rad/s]."""
+        return float(self.peak[1])
 
     def step(self, u: np.ndarray, vc: np.ndarray | None, force: np.ndarray | None) -> None:
         """One control period: autopilot and ``substeps`` RK4 steps for every vessel.
@@ -278,18 +290,11 @@ class VesselFleet:
 
         Returns
         -------
-        None; :attr:`poses` (substeps, K, 3) and :attr:`vel` (K, 3) hold the motion.
+        None; :attr:`poses` (substeps, K, 4) and :attr:`vel` (K, 3) hold the motion.
         """
-        r = self.rows
-        acc = np.ascontiguousarray(u[r])
-        w = self._zero if vc is None else np.ascontiguousarray(vc[r])
-        f = self._zero if force is None else np.ascontiguousarray(force[r])
-        self.saturated_steps += self._v.vessel_step(self.S, self.Z, self.P, self.G, self.Minv,
-                                                    acc, w, f, self.dt, self.substeps,
-                                                    self.poses, self.vel)
-        sway = float(np.abs(self.S[:, 4]).max())
-        yr = float(np.abs(self.S[:, 5]).max())
-        if sway > self.max_sway:
-            self.max_sway = sway
-        if yr > self.max_yaw_rate:
-            self.max_yaw_rate = yr
+        r = self._sel
+        w = self._zero if vc is None else vc[r]
+        f = self._zero if force is None else force[r]
+        self.saturated_steps += self._kernel(self.S, self.Z, self.P, self.G, self.Minv, u[r],
+                                             w, f, self.dt, self.substeps, self.poses,
+                                             self.vel, self.peak)

@@ -41,8 +41,8 @@ STATE = ("x", "y", "psi", "u_r", "v_r", "r", "n_port", "n_stbd")
 _M, _XG, _IZ, _A11, _A22, _A66, _XU, _YV, _NR, _NRR, _TD, _CD, _NS, _RHO, _YP, _YS, \
     _KF, _KR, _NMAX, _NMIN, _TN, _L = range(22)
 # gain record (autopilot_gains): indices
-_G_LEAD, _G_KP, _G_KD, _G_KI, _G_UKP, _G_UKI, _G_UMAX, _G_CRAB0, _G_CRAB1, _G_ZMAX, \
-    _G_TURN = range(11)
+_G_LEAD, _G_KPSI, _G_KR, _G_KI, _G_UKP, _G_UKI, _G_UMAX, _G_CRAB0, _G_CRAB1, _G_ZMAX, \
+    _G_TURN, _G_RMAX = range(12)
 
 
 def hull_params(hull) -> np.ndarray:
@@ -84,15 +84,16 @@ def mass_matrix(P: np.ndarray) -> np.ndarray:
 #: Guidance lead time [s]: desired velocity = ground velocity + commanded acceleration x
 #: lead (tests/vehicles/test_vessel_autopilot.py, the paper mission's tracking bound).
 GUIDANCE_LEAD_S = 1.0
-#: Heading loop natural frequency [rad/s] and damping ratio (same test).
-HEADING_OMEGA = 0.8
-HEADING_ZETA = 1.0
+#: Heading loop: desired yaw rate = HEADING_GAIN x course error [1/s], capped at the hull's
+#: full-differential yaw rate; the yaw-rate loop's bandwidth [rad/s] (same test).
+HEADING_GAIN = 0.6
+RATE_BANDWIDTH = 2.0
 #: Surge speed loop bandwidth [1/s] (same test).
 SPEED_BANDWIDTH = 1.0
 #: Speed [m/s] below which the heading loop ignores the crab angle, and above which it
 #: uses all of it (same test).
 CRAB_SPEEDS = (0.3, 0.7)
-#: Heading integral gain as a fraction of Kp x omega (same test).
+#: Heading integral gain as a fraction of HEADING_GAIN^2 (same test).
 HEADING_KI_FRAC = 0.1
 #: Exponent of cos(heading error) that scales the desired speed while turning (0: only the
 #: forward-only cut beyond 90 degrees) (same test).
@@ -108,21 +109,23 @@ def autopilot_gains(hull, max_speed: float) -> np.ndarray:
 
     Returns
     -------
-    (11,) float array: lead [s], heading Kp [N m/rad], Kd [N m s/rad], Ki [N m/(rad s)],
-    speed Kp [N s/m], Ki [N/m], speed limit [m/s], crab speeds [m/s] (2), integrator cap,
-    the turn-speed exponent.
+    (12,) float array: lead [s], heading gain [1/s], yaw-rate gain [N m s], heading
+    integral gain [1/s^2], speed Kp [N s/m], Ki [N/m], speed limit [m/s], crab speeds
+    [m/s] (2), integrator cap, the turn-speed exponent, the yaw-rate cap [rad/s].
     """
     P = hull_params(hull)
     M = mass_matrix(P)
     m66, m11 = M[2, 2], M[0, 0]
-    w, z = HEADING_OMEGA, HEADING_ZETA
-    kp = m66 * w * w
-    kd = max(2.0 * z * w * m66 - hull.damp_yaw, 0.0)
-    ki = HEADING_KI_FRAC * kp * w
+    kr = m66 * RATE_BANDWIDTH
+    ki = HEADING_KI_FRAC * HEADING_GAIN * HEADING_GAIN
     ukp = m11 * SPEED_BANDWIDTH
     uki = 0.2 * ukp * SPEED_BANDWIDTH
-    return np.array([GUIDANCE_LEAD_S, kp, kd, ki, ukp, uki, float(max_speed), CRAB_SPEEDS[0],
-                     CRAB_SPEEDS[1], 1.0, TURN_SPEED_EXPONENT], float)
+    # the steady yaw rate of full differential thrust: N_max = N_r r + N_rr r^2
+    nmax = hull.max_yaw_moment_nm
+    a, b = hull.damp_yaw_quadratic, hull.damp_yaw
+    rmax = (nmax / b if a == 0.0 else (-b + math.sqrt(b * b + 4.0 * a * nmax)) / (2.0 * a))
+    return np.array([GUIDANCE_LEAD_S, HEADING_GAIN, kr, ki, ukp, uki, float(max_speed),
+                     CRAB_SPEEDS[0], CRAB_SPEEDS[1], 1.0, TURN_SPEED_EXPONENT, rmax], float)
 
 
 @njit(cache=True)
@@ -311,12 +314,18 @@ def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
         ud *= math.cos(e_head) ** G[_G_TURN]
     c, sn = math.cos(psi), math.sin(psi)
     ug = c * vgx + sn * vgy
-    N = G[_G_KP] * e - G[_G_KD] * r + G[_G_KI] * z[0]
+    # heading: a desired yaw rate from the course error, capped; the rate loop feeds the
+    # damping at that rate forward
+    rmax = G[_G_RMAX]
+    rd = G[_G_KPSI] * e + G[_G_KI] * z[0]
+    rsat = rd > rmax or rd < -rmax
+    rd = min(max(rd, -rmax), rmax)
+    N = G[_G_KR] * (rd - r) + P[_NR] * rd + P[_NRR] * abs(rd) * rd
     eu = ud - ug
     X = P[_XU] * ud + G[_G_UKP] * eu + G[_G_UKI] * z[1]
     flags = allocate(P, X, 0.0, N, alloc)
     zmax = G[_G_ZMAX]
-    if not (flags & 2):
+    if not (flags & 2) and not rsat:
         z[0] = min(max(z[0] + e * dt, -zmax), zmax)
     if not (flags & 1):
         z[1] = min(max(z[1] + eu * dt, -zmax), zmax)
@@ -327,19 +336,22 @@ def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
 
 
 @njit(cache=True)
-def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel):
+def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, peak):
     """One control period for K vessels: autopilot, then ``substeps`` RK4 steps each.
 
     Parameters
     ----------
     S : (K, 8) states, advanced in place. Z : (K, 2) autopilot integrators, in place.
-    P : (K, 22) parameters. G : (K, 11) gains. Minv : (K, 3, 3).
+    P : (K, 22) parameters. G : (K, 12) gains. Minv : (K, 3, 3).
     accel : (K, 2) commanded accelerations [m/s^2] (NaN: propellers stopped).
     vc : (K, 2) the water's velocity [m/s] (held over the period).
     force : (K, 2) wind force [N] (held).
     dt : the control period [s]. substeps : physics steps per period.
-    poses : (substeps, K, 3) output: [x, y, psi] after each physics step.
+    poses : (substeps, K, 4) output: [x, y, sin(psi/2), cos(psi/2)] after each physics
+        step (the position and the yaw quaternion's z, w, as PyBullet places the hull).
     vel : (K, 3) output: ground velocity [m/s] and yaw rate [rad/s] at the end.
+    peak : (2,) the largest |sway speed| [m/s] and |yaw rate| [rad/s] so far, updated at
+        every physics step.
 
     Returns
     -------
@@ -371,7 +383,12 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel):
                 h, k1, k2, k3, k4, tmp)
             poses[q, i, 0] = s[0]
             poses[q, i, 1] = s[1]
-            poses[q, i, 2] = s[2]
+            poses[q, i, 2] = math.sin(0.5 * s[2])
+            poses[q, i, 3] = math.cos(0.5 * s[2])
+            if abs(s[4]) > peak[0]:
+                peak[0] = abs(s[4])
+            if abs(s[5]) > peak[1]:
+                peak[1] = abs(s[5])
         s[2] = _wrap(s[2])
         c, sn = math.cos(s[2]), math.sin(s[2])
         vel[i, 0] = c * s[3] - sn * s[4] + vc[i, 0]

@@ -27,30 +27,28 @@ def fly(course_deg: float, seconds: float = 40.0):
     want = np.array([[U * math.cos(a), U * math.sin(a)]])
     n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
     S = np.array([[0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]])
-    Z, poses, vel = np.zeros((1, 2)), np.zeros((SUB, 1, 3)), np.array([[U, 0.0, 0.0]])
+    Z, poses, vel = np.zeros((1, 2)), np.zeros((SUB, 1, 4)), np.array([[U, 0.0, 0.0]])
     err, speed = [], []
     for _ in range(int(seconds / DT)):
         acc = (want - vel[:, :2]) / G[0]
         vessel.vessel_step(S, Z, P[None], G[None], MINV[None], acc, np.zeros((1, 2)),
-                           np.zeros((1, 2)), DT, SUB, poses, vel)
+                           np.zeros((1, 2)), DT, SUB, poses, vel, np.zeros(2))
         err.append(math.degrees(math.atan2(math.sin(S[0, 2] - a), math.cos(S[0, 2] - a))))
         speed.append(math.hypot(vel[0, 0], vel[0, 1]))
     return np.array(err), np.array(speed)
 
 
-@pytest.mark.parametrize("course,settle_s,tail_deg", [(60.0, 7.3, 2.1), (-60.0, 7.3, 2.1),
-                                                       (150.0, 13.2, 4.3), (-120.0, 11.6, 3.6)])
-def test_course_change_settles(course, settle_s, tail_deg):
+@pytest.mark.parametrize("course,settle_s", [(60.0, 3.9), (-60.0, 3.9), (150.0, 8.5),
+                                             (-120.0, 7.0)])
+def test_course_change_settles(course, settle_s):
     """A held course change first comes within 5 degrees by the measured time (+1 s),
-    overshoots by less than 5.7 degrees (measured 4.7), and stays within the measured
-    residual (+1 degree) from 20 s on; the speed comes back to U within 1 %. The residual
-    is the heading loop's small limit cycle against the quadratic damping and the
-    propellers' 1 s lag."""
+    overshoots by less than 10.5 degrees (measured 9.3-9.8), and stays within 1 degree
+    (measured 0.4) from 20 s on; the speed comes back to U within 1 %."""
     err, speed = fly(course)
     t5 = np.argmax(np.abs(err) < 5.0) * DT
     assert t5 <= settle_s + 1.0
-    assert (np.sign(course) * err).max() < 5.7               # past the target
-    assert np.abs(err[int(20 / DT):]).max() < tail_deg + 1.0
+    assert (np.sign(course) * err).max() < 10.5              # past the target
+    assert np.abs(err[int(20 / DT):]).max() < 1.0
     assert abs(speed[-1] - U) / U < 0.01
 
 

@@ -116,8 +116,8 @@ def test_trajectory_records_yaw_and_the_summary_sway_and_yaw_rate(tmp_path):
 
 
 def test_pybullet_hull_box_is_placed_at_the_model_pose():
-    """World.step's ``placed`` bodies end the step at the given pose (position and yaw)
-    with the given velocity; the hull is its L x B box, not its circumscribed disc: a
+    """World.step's ``placed`` bodies end the step at the given pose (position and the yaw
+    quaternion) with the given velocity; the hull is its L x B box, not its circumscribed disc: a
     sphere ahead of the bow touches it, one abeam within the disc but clear of the box
     does not."""
     from executor.sim.world import World
@@ -127,7 +127,7 @@ def test_pybullet_hull_box_is_placed_at_the_model_pose():
                           mass_kg=80.0)
         ahead, abeam = (w.add_bodies(np.array([p]), np.array([0.3]))[0]
                         for p in ([1.6, 0.0], [0.0, 1.2]))
-        poses = np.array([[[0.1 * q, 0.0, 0.0]] for q in range(1, 5)])
+        poses = np.array([[[0.1 * q, 0.0, 0.0, 1.0]] for q in range(1, 5)])
         contacts = w.step(np.zeros((3, 2)), 4, placed=(np.array([0]), poses,
                                                         np.array([[1.0, 0.5, 0.3]])))
         A = w.read_pv()
@@ -135,7 +135,8 @@ def test_pybullet_hull_box_is_placed_at_the_model_pose():
         assert A[0, 3:5] == pytest.approx([1.0, 0.5], abs=1e-9)
         touched = {c.b if c.a == vb[0] else c.a for c in contacts if vb[0] in (c.a, c.b)}
         assert ahead in touched and abeam not in touched     # bow at 1.4 > 1.3; 0.84 < 1.2
-        poses = np.array([[[0.4, 0.0, 0.2 * q]] for q in range(1, 5)])
+        poses = np.array([[[0.4, 0.0, math.sin(0.1 * q), math.cos(0.1 * q)]]
+                          for q in range(1, 5)])
         w.step(np.zeros((3, 2)), 4, placed=(np.array([0]), poses, np.zeros((1, 3))))
         orn = w._p.getBasePositionAndOrientation(vb[0], physicsClientId=w.cid)[1]
         assert 2.0 * math.atan2(orn[2], orn[3]) == pytest.approx(0.8, abs=1e-9)
