@@ -21,6 +21,11 @@ OPEN_WATER_HALF_WIDTH_M = 60.0
 #: Margin of the generated open-water map before the start and after the goal [m].
 OPEN_WATER_END_MARGIN_M = 60.0
 
+#: The zones of a vehicle a campaign's vessel model turns into a vessel (:func:`with_model`)
+#: [m]: those of missions/paper_otter.yaml, sized for the Otter (radius 1.14 m).
+VESSEL_DANGER_RADIUS_M = 1.6
+VESSEL_ALERT_RADIUS_M = 3.0
+
 
 # ----------------------------------------------------------------------------- missions
 
@@ -120,7 +125,7 @@ def build_mission(base, name: str, *, duration_s: float | None = None, uos=None,
     environment, comms : dict or None, the mission's ``environment:`` / ``comms:`` sections as
         mission-file keys (docs/formats.md), replacing the base's.
     vehicle_keys : dict or None, vehicle keys (``water_drag_per_s``, ``mass_kg``) set on every
-        vehicle.
+        point vehicle (a vessel keeps its hull's).
 
     Returns
     -------
@@ -164,9 +169,11 @@ def build_mission(base, name: str, *, duration_s: float | None = None, uos=None,
 
 
 def mission_document(mission) -> dict:
-    """The mission-file document of ``mission``'s fleet: name, vehicles (id, start and the
-    numeric keys of formats.mission.VEHICLE_DEFAULTS), formation; ``map`` is a placeholder
-    (parse it with ``map_override``).
+    """The mission-file document of ``mission``'s fleet: name, vehicles (id, start, the
+    numeric keys of formats.mission.VEHICLE_DEFAULTS and, for a vessel, its ``model``),
+    formation, and ``reference_speed`` when the fleet has a vessel (the parser checks it
+    against every vessel's ``max_speed``); ``map`` is a placeholder (parse it with
+    ``map_override``). A fleet of point vehicles gives the document it always gave.
 
     Parameters
     ----------
@@ -183,14 +190,125 @@ def mission_document(mission) -> dict:
         d: dict[str, Any] = {"id": int(v.id), **{k: float(getattr(v, k)) for k in VEHICLE_DEFAULTS}}
         if v.start is not None:
             d["start"] = [float(v.start[0]), float(v.start[1])]
+        if v.hull is not None:
+            d["model"] = _model_key(v)
         vehicles.append(d)
     f = mission.formation
     formation: dict[str, Any] = {
         "reference": {int(i): [float(p[0]), float(p[1])] for i, p in f.reference.items()},
         "topology": [f"{a}->{b}" for a, b in f.edges],
         "reference_vehicle": f.reference_vehicle}
-    return {"name": mission.name, "map": "<map of the mission>", "vehicles": vehicles,
-            "formation": formation}
+    doc: dict[str, Any] = {"name": mission.name, "map": "<map of the mission>", "vehicles": vehicles,
+                           "formation": formation}
+    if any(v.hull is not None for v in mission.vehicles):
+        doc["reference_speed"] = float(mission.reference_speed)
+    return doc
+
+
+def _model_key(v) -> Any:
+    """A vessel's ``model`` as a mission-file value: the built-in hull's name, or
+    ``{file: <absolute path of its hull file>}``."""
+    if not v.hull.source:
+        return str(v.model)
+    return {"file": str(Path(v.hull.source).resolve())}
+
+
+def vessel_radius_m(hull) -> float:
+    """The radius a campaign gives a vessel of ``hull``: its circumscribed radius rounded up
+    to 2 decimals (the Otter: 1.14 m).
+
+    Parameters
+    ----------
+    hull : formats.hull.Hull.
+
+    Returns
+    -------
+    float [m].
+    """
+    return math.ceil(hull.circumscribed_radius_m * 100.0 - 1e-9) / 100.0
+
+
+def formation_scale(reference, spacing_m: float) -> float:
+    """The uniform factor that brings the closest two slots of ``reference`` at least
+    ``spacing_m`` apart: max(1, spacing_m / smallest pairwise slot distance) (1 with fewer
+    than two slots).
+
+    Parameters
+    ----------
+    reference : mapping vehicle id -> (x, y) [m], the formation's slots.
+    spacing_m : float [m], the smallest distance wanted.
+
+    Returns
+    -------
+    float, >= 1.
+    """
+    pts = np.array(list(reference.values()), float).reshape(-1, 2)
+    if len(pts) < 2:
+        return 1.0
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    dmin = float(np.min(d[np.triu_indices(len(pts), 1)]))
+    return max(1.0, float(spacing_m) / dmin)
+
+
+def with_model(mission, model: str):
+    """``mission`` flown with vehicle model ``model`` (a campaign's ``models:`` entry).
+
+    ``point``: ``mission`` itself. A hull (formats.hull.BUILTIN_HULLS): every point vehicle
+    becomes a vessel of that hull with ``radius`` :func:`vessel_radius_m`, ``danger_radius``
+    :data:`VESSEL_DANGER_RADIUS_M`, ``alert_radius`` :data:`VESSEL_ALERT_RADIUS_M`,
+    ``max_speed`` / ``max_accel`` the smaller of its own and the hull's, the hull's mass and
+    no water drag (the hull's damping is its own); its start, ranges and id stay. The
+    formation's slots are scaled by :func:`formation_scale` so that any two are at least
+    2 x ``alert_radius`` apart (the topology and reference vehicle stay). Vehicles that are
+    vessels already keep everything; a fleet of vessels only is ``mission`` itself. UOs,
+    faults, map and everything else stay. The new fleet goes through the mission parser
+    (formats.mission.parse_mission on :func:`mission_document`), so the vessel rules apply.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+    model : str, "point" or a built-in hull's name.
+
+    Returns
+    -------
+    formats.mission.Mission.
+
+    Raises
+    ------
+    InputError
+        When the parser rejects the vessel fleet (e.g. a reference speed above the hull's
+        top speed); the file is ``<encounter NAME, model MODEL>``.
+    ValueError
+        For an unknown model name.
+    """
+    if model == "point":
+        return mission
+    from formats.hull import builtin_hull
+    from formats.mission import parse_mission
+    from formats.yamlio import Node
+
+    hull = builtin_hull(model)
+    convert = [v.hull is None for v in mission.vehicles]
+    if not any(convert):
+        return mission
+    factor = formation_scale(mission.formation.reference, 2.0 * VESSEL_ALERT_RADIUS_M)
+    reference = {int(i): (float(p[0]) * factor, float(p[1]) * factor)
+                 for i, p in mission.formation.reference.items()}
+    doc = mission_document(mission)
+    radius = vessel_radius_m(hull)
+    for v, d, c in zip(mission.vehicles, doc["vehicles"], convert):
+        if c:
+            d.update(model=model, radius=radius, danger_radius=VESSEL_DANGER_RADIUS_M,
+                     alert_radius=VESSEL_ALERT_RADIUS_M,
+                     max_speed=min(float(v.max_speed), hull.max_speed_mps),
+                     max_accel=min(float(v.max_accel), hull.max_accel_mps2))
+    doc["formation"]["reference"] = {i: [p[0], p[1]] for i, p in reference.items()}
+    doc["reference_speed"] = float(mission.reference_speed)
+    parsed = parse_mission(Node(doc, f"<encounter {mission.name}, model {model}>"),
+                           map_override=mission.map)
+    vehicles = tuple(pv if c else v for v, pv, c in zip(mission.vehicles, parsed.vehicles, convert))
+    return replace(mission, vehicles=vehicles,
+                   formation=replace(mission.formation, reference=reference))
 
 
 def with_mission_keys(mission, *, environment: dict | None = None, comms: dict | None = None,
@@ -207,11 +325,11 @@ def with_mission_keys(mission, *, environment: dict | None = None, comms: dict |
         mission's).
     comms : dict or None, mission-file keys of ``comms:`` (None keeps the mission's).
     vehicle_keys : dict or None, vehicle keys (e.g. ``{"water_drag_per_s": 0.5}``) set on
-        every vehicle (None or empty keeps them).
+        every point vehicle (None or empty keeps them; a vessel keeps its hull's).
 
     Returns
     -------
-    formats.mission.Mission, its ``environment`` / ``comms`` the parsed sections, each
+    formats.mission.Mission, its ``environment`` / ``comms`` the parsed sections, each point
     vehicle's fields named by ``vehicle_keys`` the parsed values.
 
     Raises
@@ -224,8 +342,9 @@ def with_mission_keys(mission, *, environment: dict | None = None, comms: dict |
 
     doc = mission_document(mission)
     keys = dict(vehicle_keys or {})
-    for v in doc["vehicles"]:
-        v.update(keys)
+    for v, d in zip(mission.vehicles, doc["vehicles"]):
+        if v.hull is None:              # a vessel's drag and mass are its hull's
+            d.update(keys)
     if environment is not None:
         doc["environment"] = environment
     if comms is not None:
@@ -238,6 +357,7 @@ def with_mission_keys(mission, *, environment: dict | None = None, comms: dict |
         changes["comms"] = parsed.comms
     if keys:
         changes["vehicles"] = tuple(replace(v, **{k: getattr(pv, k) for k in keys})
+                                    if v.hull is None else v
                                     for v, pv in zip(mission.vehicles, parsed.vehicles))
     return replace(mission, **changes)
 

@@ -307,6 +307,26 @@ def mission_from_description(desc: dict, bases: dict) -> Any:
                                   vehicle_keys=desc.get("vehicles"))
 
 
+def task_mission(task: dict, bases: dict) -> Any:
+    """The mission of one task before its method: the encounter's mission
+    (:func:`mission_from_description`) flown with the task's vehicle model
+    (campaign.adapters.with_model; "point", the mission itself, when the task has none).
+
+    Parameters
+    ----------
+    task : dict, a task (:func:`tasks`).
+    bases : dict, base missions by key (:func:`expand`).
+
+    Returns
+    -------
+    formats.mission.Mission.
+    """
+    from campaign import adapters
+
+    mission = mission_from_description(task["encounter"], bases)
+    return adapters.with_model(mission, task.get("model", "point"))
+
+
 # ============================================================================ aiming
 
 def exposed_member(ctx: BaseContext, t_ca: float, course_deg: float, speed: float) -> int:
@@ -785,7 +805,10 @@ def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
 
     The first encounter of each generator that sets mission keys (``environment``, ``comms``,
     vehicle keys) is built once here (:func:`mission_from_description`), so keys the
-    mission parser rejects stop the campaign before any task runs.
+    mission parser rejects stop the campaign before any task runs; so is, for every vessel
+    model of ``campaign.models``, the first encounter of each base mission flown with it
+    (:func:`task_mission`): a fleet the parser rejects as vessels (a reference speed above
+    the hull's, say) stops the campaign too.
 
     Parameters
     ----------
@@ -800,7 +823,8 @@ def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
     ------
     InputError
         When the mission parser rejects a generated section, naming the campaign file and
-        the generator's key path (``vehicle_defaults`` for the vehicle keys).
+        the generator's key path (``vehicle_defaults`` for the vehicle keys), or a vessel
+        fleet (``models[k]``).
     """
     bases: dict[str, Any] = {"base": campaign.base}
     contexts = BaseContexts(campaign.base)
@@ -819,7 +843,28 @@ def expand(campaign: Campaign) -> tuple[list[dict], dict[str, Any]]:
                 bases[enc_id] = m
         _check_mission_keys(campaign, gen.where, descs, bases)
         out += descs
+    _check_models(campaign, out, bases)
     return out, bases
+
+
+def _check_models(campaign: Campaign, descs: list[dict], bases: dict) -> None:
+    """Fly the first description of every base with every vessel model; re-raise a parser
+    error as one line of the campaign file at ``models[k]``."""
+    from formats.errors import InputError
+
+    firsts: dict[str, dict] = {}
+    for d in descs:
+        firsts.setdefault(d["base"], d)
+    for k, model in enumerate(campaign.models):
+        if model == "point":
+            continue
+        for d in firsts.values():
+            try:
+                task_mission({"model": model, "encounter": d}, bases)
+            except InputError as exc:
+                raise InputError(campaign.source, f"models[{k}]",
+                                 f"the mission parser rejects the {model} fleet of the encounter "
+                                 f"{d['encounter']}: {exc.key_path}: {exc.message}") from None
 
 
 def _check_mission_keys(campaign: Campaign, where: str, descs: list[dict], bases: dict) -> None:
@@ -840,37 +885,46 @@ def _check_mission_keys(campaign: Campaign, where: str, descs: list[dict], bases
                          f"{first['encounter']}: {exc.message}") from None
 
 
-def task_key(encounter: str, method: str, seed: int) -> str:
-    """``<encounter>.<method>.s<seed>``: the stable key of one task.
+def task_key(encounter: str, method: str, seed: int, model: str | None = None) -> str:
+    """``<encounter>.<method>.s<seed>``, or ``<encounter>.<method>.<model>.s<seed>`` with a
+    model: the stable key of one task.
 
     Parameters
     ----------
     encounter : str, encounter id.
     method : str, method name (campaign.methods.METHODS).
     seed : int, run seed.
+    model : str or None, vehicle model; None (the default: a campaign whose ``models`` is
+        ``[point]``) leaves it out of the key.
 
     Returns
     -------
     str.
     """
-    return f"{encounter}.{method}.s{int(seed)}"
+    if model is None:
+        return f"{encounter}.{method}.s{int(seed)}"
+    return f"{encounter}.{method}.{model}.s{int(seed)}"
 
 
 def tasks(campaign: Campaign, encounters: list[dict]) -> list[dict]:
-    """One task per (encounter, method, seed).
+    """One task per (encounter, method, model, seed).
 
     Parameters
     ----------
-    campaign : Campaign, its methods and seeds.
+    campaign : Campaign, its methods, models and seeds.
     encounters : list of dict, encounter descriptions (:func:`expand`).
 
     Returns
     -------
-    list of dict {"task": :func:`task_key`, "method", "seed": int, "encounter": desc}, by
-    encounter, then method, then seed.
+    list of dict {"task": :func:`task_key` (the model in it unless the campaign's ``models``
+    is ``[point]``), "method", "model", "seed": int, "encounter": desc}, by encounter, then
+    method, then model, then seed.
     """
-    return [{"task": task_key(e["encounter"], m, s), "method": m, "seed": int(s), "encounter": e}
-            for e in encounters for m in campaign.methods for s in campaign.seeds]
+    in_id = campaign.model_in_ids
+    return [{"task": task_key(e["encounter"], m, s, model if in_id else None), "method": m,
+             "model": model, "seed": int(s), "encounter": e}
+            for e in encounters for m in campaign.methods for model in campaign.models
+            for s in campaign.seeds]
 
 
 def _json(v) -> str:

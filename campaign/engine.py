@@ -177,11 +177,13 @@ def run_sweep(campaign_path: str | Path, out_dir: str | Path, *, workers: int | 
 
 
 def _write_state(out: Path, campaign_path: str | Path, campaign: Any, n_tasks: int) -> None:
-    """Create ``out`` and write its state file: the campaign, its hash, tasks, methods, seeds."""
+    """Create ``out`` and write its state file: the campaign, its hash, tasks, methods,
+    models, seeds."""
     out.mkdir(parents=True, exist_ok=True)
     (out / STATE).write_text(json.dumps({"campaign": str(campaign_path), "name": campaign.name,
                                          "sha256": campaign.sha256, "tasks": n_tasks,
                                          "methods": list(campaign.methods),
+                                         "models": list(campaign.models),
                                          "seeds": list(campaign.seeds)}, indent=2) + "\n",
                              encoding="utf-8")
 

@@ -3,7 +3,10 @@
 Reads the table with pandas; writes DIR/report.md and three figures (matplotlib, Agg):
 ``p_danger_vs_speed.png``, ``min_gap_hist.png``, ``imazu_grid.png``, and, when the rows
 carry disturbance axes (current, delay, loss), ``robustness.png`` with the robustness
-tables. Every number is defined in docs/campaigns.md (section "The report").
+tables. Every number is defined in docs/campaigns.md (section "The report"). When the rows
+hold more than one vehicle model (the campaign's ``models:``), every table has a ``model``
+column next to ``method`` (the models of one method side by side) and the figures' series are
+"method (model)"; with one model the report has no model column.
 """
 
 from __future__ import annotations
@@ -60,6 +63,9 @@ GENERATOR_TITLES = {"imazu": "Imazu situations", "random": "Random encounters",
                     "missions": "Mission files"}
 CLASS_ORDER = ("head-on", "crossing", "overtaking", "multi", "none", "mission")
 
+#: The model of a row without a ``model`` value (results written before the column existed).
+DEFAULT_MODEL = "point"
+
 
 def load_results(out_dir: str | Path):
     """DIR/results.parquet as a pandas DataFrame.
@@ -83,6 +89,75 @@ def load_results(out_dir: str | Path):
     if not p.is_file():
         raise InputError(str(out_dir), "", "no results.parquet here (run `formca sweep` first)")
     return pd.read_parquet(p)
+
+
+def model_column(df):
+    """The vehicle model of every row.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    pandas.Series of str, indexed like ``df``: the ``model`` column, :data:`DEFAULT_MODEL`
+    where it is null or absent.
+    """
+    import pandas as pd
+
+    if "model" not in df.columns:
+        return pd.Series([DEFAULT_MODEL] * len(df), index=df.index, dtype=object)
+    return df["model"].astype(object).where(df["model"].notna(), DEFAULT_MODEL)
+
+
+def models(df) -> list[str]:
+    """The vehicle models of the rows: :data:`DEFAULT_MODEL` first when present, then the
+    others in order of appearance.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    list of str ([DEFAULT_MODEL] for rows without a ``model`` column, [] without rows).
+    """
+    seen: list[str] = []
+    for m in model_column(df).tolist():
+        if m not in seen:
+            seen.append(m)
+    return sorted(seen, key=lambda m: (m != DEFAULT_MODEL, seen.index(m)))
+
+
+def several_models(df) -> bool:
+    """Whether the rows hold more than one vehicle model (the report then splits by model).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    bool.
+    """
+    return len(models(df)) > 1
+
+
+def _by_series(df):
+    """``df`` with ``method`` replaced by "method (model)" when it holds several models (the
+    figures' series), its rows ordered by method (order of appearance), then model
+    (:func:`models`), so a method's models come side by side; else ``df`` itself."""
+    if not several_models(df):
+        return df
+    import numpy as np
+
+    mcol = model_column(df)
+    rank_method = {m: i for i, m in enumerate(_methods(df))}
+    rank_model = {m: i for i, m in enumerate(models(df))}
+    key = np.array([rank_method[a] * len(rank_model) + rank_model[b]
+                    for a, b in zip(df["method"].tolist(), mcol.tolist())])
+    out = df.assign(method=df["method"].astype(str) + " (" + mcol.astype(str) + ")")
+    return out.iloc[np.argsort(key, kind="stable")]
 
 
 def finished(df):
@@ -134,8 +209,9 @@ def _fmt_pair(series, worst: str = "min") -> str:
 
 
 def summary_rows(df) -> list[dict[str, Any]]:
-    """One dict per (generator, class, method) of ``df``, plus an ``all`` class per generator
-    and method when it has several classes: the numbers of the report's tables.
+    """One dict per (generator, class, method, model) of ``df``, plus an ``all`` class per
+    generator, method and model when it has several classes: the numbers of the report's
+    tables.
 
     Parameters
     ----------
@@ -143,7 +219,7 @@ def summary_rows(df) -> list[dict[str, Any]]:
 
     Returns
     -------
-    list of dict with "generator", "class", "method", "rows", "runs" (finished), "errors",
+    list of dict with "generator", "class", "method", "model", "rows", "runs" (finished), "errors",
     "danger" / "collision" / "goal" (runs with a danger entry / a fleet collision / the goal
     reached), a "median / worst" text [m] per present :data:`GAP_COLUMNS` column,
     "peak_error" and "final_error" (the same [m]), "time_to_goal" [s] and "extra_path" [m]
@@ -152,6 +228,8 @@ def summary_rows(df) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     if df.empty:
         return out
+    mods = models(df)
+    mcol = model_column(df)
     for gen in sorted(df["generator"].dropna().unique(), key=lambda g: list(GENERATOR_TITLES).index(g)
                       if g in GENERATOR_TITLES else 99):
         dg = df[df["generator"] == gen]
@@ -161,8 +239,8 @@ def summary_rows(df) -> list[dict[str, Any]]:
             classes = classes + ["all"]
         for klass in classes:
             dc = dg if klass == "all" else dg[dg["encounter_class"] == klass]
-            for method in _methods(df):
-                dm = dc[dc["method"] == method]
+            for method, model in ((me, mo) for me in _methods(df) for mo in mods):
+                dm = dc[(dc["method"] == method) & (mcol[dc.index] == model)]
                 if dm.empty:
                     continue
                 fin = finished(dm)
@@ -171,7 +249,8 @@ def summary_rows(df) -> list[dict[str, Any]]:
                 coll = (int((fin["fleet_collisions"].fillna(0).astype(float) > 0).sum())
                         if n and "fleet_collisions" in fin else 0)
                 goal = fin["goal_reached"].fillna(False).astype(bool) if n else None
-                row = {"generator": gen, "class": klass, "method": method, "rows": len(dm),
+                row = {"generator": gen, "class": klass, "method": method, "model": model,
+                       "rows": len(dm),
                        "runs": n, "errors": int(len(dm) - n), "danger": danger, "collision": coll,
                        "goal": int(goal.sum()) if goal is not None else 0}
                 for c in GAP_COLUMNS:
@@ -191,7 +270,7 @@ def summary_rows(df) -> list[dict[str, Any]]:
 
 
 def fault_rows(df) -> list[dict[str, Any]]:
-    """P(danger entry) and P(fleet collision) per (generator, method), split by whether the
+    """P(danger entry) and P(fleet collision) per (generator, method, model), split by whether the
     encounter injects a fault (``p_n_faults > 0``): a runaway or broken-down vehicle is not
     under avoidance, so the no-fault rows are the method's own record. Only generators whose
     rows carry ``p_n_faults`` (the random generator) appear.
@@ -202,7 +281,7 @@ def fault_rows(df) -> list[dict[str, Any]]:
 
     Returns
     -------
-    list of dict with "generator", "faults" ("none" or "one or more"), "method", "runs",
+    list of dict with "generator", "faults" ("none" or "one or more"), "method", "model", "runs",
     "danger" (runs with a danger entry) and "collision" (runs with a fleet collision).
     """
     out: list[dict[str, Any]] = []
@@ -210,15 +289,17 @@ def fault_rows(df) -> list[dict[str, Any]]:
         return out
     fin = finished(df)
     fin = fin[fin["p_n_faults"].notna()]
+    mods = models(df)
+    mcol = model_column(fin)
     for gen in sorted(fin["generator"].dropna().unique()):
         dg = fin[fin["generator"] == gen]
         for faulted, label in ((False, "none"), (True, "one or more")):
             dsel = dg[(dg["p_n_faults"].astype(float) > 0) == faulted]
-            for method in _methods(df):
-                dm = dsel[dsel["method"] == method]
+            for method, model in ((me, mo) for me in _methods(df) for mo in mods):
+                dm = dsel[(dsel["method"] == method) & (mcol[dsel.index] == model)]
                 if dm.empty:
                     continue
-                out.append({"generator": gen, "faults": label, "method": method,
+                out.append({"generator": gen, "faults": label, "method": method, "model": model,
                             "runs": len(dm),
                             "danger": int((dm["danger_violations"].fillna(0).astype(float) > 0).sum()),
                             "collision": int((dm["fleet_collisions"].fillna(0).astype(float) > 0).sum())
@@ -259,12 +340,15 @@ def write_report(out_dir: str | Path) -> str:
     except (OSError, ValueError):
         pass
     rows = summary_rows(df)
-    figs = [_fig_speed(df, out / FIG_SPEED), _fig_gap(df, out / FIG_GAP), _fig_imazu(df, out / FIG_IMAZU)]
+    multi = several_models(df)
+    fdf = _by_series(df)
+    figs = [_fig_speed(fdf, out / FIG_SPEED), _fig_gap(fdf, out / FIG_GAP),
+            _fig_imazu(fdf, out / FIG_IMAZU)]
     titles = ["P(danger entry) against UO speed", "Minimum surface gap per method",
               "Imazu situations x methods"]
     bins = axis_bins(df)
     if bins:
-        figs.append(_fig_robust(df, bins, out / FIG_ROBUST))
+        figs.append(_fig_robust(fdf, axis_bins(fdf) if multi else bins, out / FIG_ROBUST))
         titles.append("P(danger entry) and peak formation error against current, delay and loss")
     n_err = int(df["error"].notna().sum()) if "error" in df else 0
     kinds = df.loc[df["error"].notna(), "error_kind"].value_counts().to_dict() if n_err else {}
@@ -277,8 +361,12 @@ def write_report(out_dir: str | Path) -> str:
              "errors: median / worst over the runs [m]. Time to goal: median `sim_time_s` of the runs "
              "that reached the goal; extra path: median `extra_path_m` of those runs (RV path minus "
              "the nominal route). Errors are counted apart and excluded from every other column.", ""]
+    if multi:
+        lines += [f"Vehicle models: {', '.join(models(df))}. Every table has a `model` column next to "
+                  "`method`; the figures' series are `method (model)`.", ""]
     gap_cols = [c for c in GAP_COLUMNS if c in df.columns]
-    head = (["class", "method", "runs", "errors", "P(danger entry)", "P(fleet collision)", "goal reached"]
+    head = (["class", "method"] + (["model"] if multi else [])
+            + ["runs", "errors", "P(danger entry)", "P(fleet collision)", "goal reached"]
             + [c.replace("_m", "").replace("_", " ") + " [m]" for c in gap_cols]
             + ["peak formation error [m]", "final formation error [m]", "time to goal [s]", "extra path [m]"])
     for gen in [g for g in GENERATOR_TITLES if any(r["generator"] == g for r in rows)] + \
@@ -286,7 +374,8 @@ def write_report(out_dir: str | Path) -> str:
         lines += [f"## {GENERATOR_TITLES.get(gen, gen)}", "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in (r for r in rows if r["generator"] == gen):
-            cells = [r["class"], r["method"], str(r["runs"]), str(r["errors"]),
+            cells = [r["class"], r["method"]] + ([r["model"]] if multi else []) + [
+                     str(r["runs"]), str(r["errors"]),
                      _fmt_p(r["danger"], r["runs"]), _fmt_p(r["collision"], r["runs"]),
                      f"{r['goal']}/{r['runs']}" if r["runs"] else "-"]
             cells += [r.get(c, "-") for c in gap_cols]
@@ -296,16 +385,27 @@ def write_report(out_dir: str | Path) -> str:
     frows = fault_rows(df)
     if frows:
         lines += ["## With and without a fault", "",
-                  "| generator | faults | method | runs | P(danger entry) | P(fleet collision) |",
-                  "|---|---|---|---|---|---|"]
+                  "| generator | faults | method | " + ("model | " if multi else "")
+                  + "runs | P(danger entry) | P(fleet collision) |",
+                  "|---|---|---|" + ("---|" if multi else "") + "---|---|---|"]
         for r in frows:
             lines.append(f"| {GENERATOR_TITLES.get(r['generator'], r['generator'])} | {r['faults']} "
-                         f"| {r['method']} | {r['runs']} | {_fmt_p(r['danger'], r['runs'])} "
+                         f"| {r['method']} | " + (f"{r['model']} | " if multi else "")
+                         + f"{r['runs']} | {_fmt_p(r['danger'], r['runs'])} "
                          f"| {_fmt_p(r['collision'], r['runs'])} |")
         lines.append("")
     if bins:
         lines += robustness_lines(df, bins)
-    if n_err:
+    if n_err and multi:
+        lines += ["## Errors", "", "| method | model | kind | error | rows |", "|---|---|---|---|---|"]
+        bad = df[df["error"].notna()].assign(model=model_column(df))
+        errs = bad.groupby(["method", "model", "error_kind", "error"], sort=False).size()
+        order = {m: i for i, m in enumerate(models(df))}
+        for (m, mo, k, e), c in sorted(errs.items(), key=lambda it: (it[0][0], order[it[0][1]],
+                                                                       it[0][2], it[0][3])):
+            lines.append(f"| {m} | {mo} | {k} | {str(e).replace('|', '/')} | {c} |")
+        lines.append("")
+    elif n_err:
         lines += ["## Errors", "", "| method | kind | error | rows |", "|---|---|---|---|"]
         errs = df[df["error"].notna()].groupby(["method", "error_kind", "error"]).size()
         for (m, k, e), c in errs.items():
@@ -404,7 +504,7 @@ def _danger(rows):
 
 
 def axis_table(df, bins: dict | None = None) -> list[dict[str, Any]]:
-    """Per robustness axis, bin and method: runs, runs with a danger entry and the peak
+    """Per robustness axis, bin, method and model: runs, runs with a danger entry and the peak
     formation error (:data:`PEAK_ERROR_COLUMN`) with its median's 95 % interval.
 
     Parameters
@@ -414,33 +514,36 @@ def axis_table(df, bins: dict | None = None) -> list[dict[str, Any]]:
 
     Returns
     -------
-    list of dict with "axis", "bin" (index), "lo", "hi" (bin edges), "method", "runs",
-    "danger", "error_median", "error_lo", "error_hi" [m] (nan without values), by axis, bin,
-    method (in order of appearance).
+    list of dict with "axis", "bin" (index), "lo", "hi" (bin edges), "method", "model",
+    "runs", "danger", "error_median", "error_lo", "error_hi" [m] (nan without values), by
+    axis, bin, method (in order of appearance), model (:func:`models`).
     """
     bins = axis_bins(df) if bins is None else bins
+    mods = models(df)
     out: list[dict[str, Any]] = []
     for name, ax in bins.items():
         rows, idx, edges = ax["rows"], ax["bin"], ax["edges"]
         danger = _danger(rows)
         meth = rows["method"].to_numpy()
+        mcol = model_column(rows).to_numpy()
         err = (rows[PEAK_ERROR_COLUMN].astype(float).to_numpy() if PEAK_ERROR_COLUMN in rows
                else None)
         for b in range(len(edges) - 1):
-            for m in _methods(rows):
-                sel = (idx == b) & (meth == m)
+            for m, mo in ((me, x) for me in _methods(rows) for x in mods):
+                sel = (idx == b) & (meth == m) & (mcol == mo)
                 n = int(sel.sum())
                 if n == 0:
                     continue
                 med, lo, hi = median_interval(err[sel]) if err is not None else (math.nan,) * 3
                 out.append({"axis": name, "bin": b, "lo": edges[b], "hi": edges[b + 1], "method": m,
-                            "runs": n, "danger": int(danger[sel].sum()), "error_median": med,
+                            "model": mo, "runs": n, "danger": int(danger[sel].sum()), "error_median": med,
                             "error_lo": lo, "error_hi": hi})
     return out
 
 
-def envelope(df, bins: dict | None = None) -> dict[tuple[str, str], dict[str, Any] | None]:
-    """Per (axis, method): the lowest bin whose P(danger entry) point estimate k/n exceeds
+def envelope(df, bins: dict | None = None) -> dict[tuple[str, ...], dict[str, Any] | None]:
+    """Per (axis, method), or (axis, method, model) when the rows hold several models
+    (:func:`several_models`): the lowest bin whose P(danger entry) point estimate k/n exceeds
     :data:`ENVELOPE_P`.
 
     Parameters
@@ -450,14 +553,16 @@ def envelope(df, bins: dict | None = None) -> dict[tuple[str, str], dict[str, An
 
     Returns
     -------
-    dict, (axis, method) -> that :func:`axis_table` row, or None when no bin exceeds it
-    ("not reached"); every method with rows on the axis has an entry.
+    dict, (axis, method) or (axis, method, model) -> that :func:`axis_table` row, or None
+    when no bin exceeds it ("not reached"); every method (and model) with rows on the axis
+    has an entry.
     """
     bins = axis_bins(df) if bins is None else bins
     table = axis_table(df, bins)
-    out: dict[tuple[str, str], dict[str, Any] | None] = {}
+    multi = several_models(df)
+    out: dict[tuple[str, ...], dict[str, Any] | None] = {}
     for r in table:
-        key = (r["axis"], r["method"])
+        key = (r["axis"], r["method"], r["model"]) if multi else (r["axis"], r["method"])
         if key not in out:
             out[key] = None
         if out[key] is None and r["danger"] / r["runs"] > ENVELOPE_P:
@@ -467,8 +572,9 @@ def envelope(df, bins: dict | None = None) -> dict[tuple[str, str], dict[str, An
 
 def comparison(df, bins: dict | None = None,
                methods: tuple[str, str] = COMPARE_METHODS) -> list[dict[str, Any]]:
-    """P(danger entry) of two methods per robustness axis: per bin and over the whole axis,
-    the difference first minus second with its Newcombe 95 % interval.
+    """P(danger entry) of two methods per robustness axis and model: per bin and over the
+    whole axis, the difference first minus second with its Newcombe 95 % interval (the two
+    methods' runs of the same model).
 
     Parameters
     ----------
@@ -478,30 +584,34 @@ def comparison(df, bins: dict | None = None,
 
     Returns
     -------
-    list of dict with "axis", "bin" (index, or None for the whole axis), "lo", "hi", "k1",
-    "n1", "k2", "n2", "diff", "diff_lo", "diff_hi"; rows where both methods have runs, [] when
-    an axis lacks either method.
+    list of dict with "axis", "model", "bin" (index, or None for the whole axis), "lo", "hi",
+    "k1", "n1", "k2", "n2", "diff", "diff_lo", "diff_hi", by axis, model (:func:`models`),
+    bin; rows where both methods have runs, [] when an axis lacks either method.
     """
     bins = axis_bins(df) if bins is None else bins
     a, b = methods
+    mods = models(df)
     out: list[dict[str, Any]] = []
     for name, ax in bins.items():
         rows, idx, edges = ax["rows"], ax["bin"], ax["edges"]
         danger = _danger(rows)
         meth = rows["method"].to_numpy()
-        sel_a, sel_b = meth == a, meth == b
-        if not sel_a.any() or not sel_b.any():
-            continue
-        for k in list(range(len(edges) - 1)) + [None]:
-            in_bin = (idx == k) if k is not None else (idx >= 0)
-            n1, n2 = int((in_bin & sel_a).sum()), int((in_bin & sel_b).sum())
-            if n1 == 0 or n2 == 0:
+        mcol = model_column(rows).to_numpy()
+        for mo in mods:
+            sel_a, sel_b = (meth == a) & (mcol == mo), (meth == b) & (mcol == mo)
+            if not sel_a.any() or not sel_b.any():
                 continue
-            k1, k2 = int(danger[in_bin & sel_a].sum()), int(danger[in_bin & sel_b].sum())
-            d, lo, hi = newcombe_difference(k1, n1, k2, n2)
-            out.append({"axis": name, "bin": k, "lo": edges[0] if k is None else edges[k],
-                        "hi": edges[-1] if k is None else edges[k + 1], "k1": k1, "n1": n1,
-                        "k2": k2, "n2": n2, "diff": d, "diff_lo": lo, "diff_hi": hi})
+            for k in list(range(len(edges) - 1)) + [None]:
+                in_bin = (idx == k) if k is not None else (idx >= 0)
+                n1, n2 = int((in_bin & sel_a).sum()), int((in_bin & sel_b).sum())
+                if n1 == 0 or n2 == 0:
+                    continue
+                k1, k2 = int(danger[in_bin & sel_a].sum()), int(danger[in_bin & sel_b].sum())
+                d, lo, hi = newcombe_difference(k1, n1, k2, n2)
+                out.append({"axis": name, "model": mo, "bin": k,
+                            "lo": edges[0] if k is None else edges[k],
+                            "hi": edges[-1] if k is None else edges[k + 1], "k1": k1, "n1": n1,
+                            "k2": k2, "n2": n2, "diff": d, "diff_lo": lo, "diff_hi": hi})
     return out
 
 
@@ -519,7 +629,7 @@ def _err_text(r: dict) -> str:
 
 def robustness_lines(df, bins: dict | None = None) -> list[str]:
     """The report's robustness sections: the per-axis table, the envelope and the comparison
-    of :data:`COMPARE_METHODS`.
+    of :data:`COMPARE_METHODS` (with a model column when the rows hold several models).
 
     Parameters
     ----------
@@ -533,39 +643,44 @@ def robustness_lines(df, bins: dict | None = None) -> list[str]:
     bins = axis_bins(df) if bins is None else bins
     if not bins:
         return []
+    multi = several_models(df)
+    mh, ms = ("model | ", "---|") if multi else ("", "")
     last = {name: len(ax["edges"]) - 2 for name, ax in bins.items()}
     lines = ["## Robustness: current, delay, loss", "",
              "Rows of each axis: finished runs that drew it and no other disturbance (current, gust, "
              "delay, loss, burst). Bins from 0. P(danger entry) as k/n = p [95 % Wilson]; peak "
              f"formation error (`{PEAK_ERROR_COLUMN}`): median [95 % interval of the median, order "
              "statistics] [m].", "",
-             "| axis | bin | method | runs | P(danger entry) | peak formation error [m] |",
-             "|---|---|---|---|---|---|"]
+             f"| axis | bin | method | {mh}runs | P(danger entry) | peak formation error [m] |",
+             f"|---|---|---|{ms}---|---|---|"]
     for r in axis_table(df, bins):
         where = _bin_text(r["lo"], r["hi"], r["bin"] == last[r["axis"]])
-        lines.append(f"| {bins[r['axis']]['label']} | {where} | {r['method']} | {r['runs']} "
+        mc = f"{r['model']} | " if multi else ""
+        lines.append(f"| {bins[r['axis']]['label']} | {where} | {r['method']} | {mc}{r['runs']} "
                      f"| {_fmt_p(r['danger'], r['runs'])} | {_err_text(r)} |")
     lines.append("")
     env = envelope(df, bins)
-    methods = [m for m in _methods(finished(df)) if any(k[1] == m for k in env)]
+    keys = [(m, mo) for m in _methods(finished(df)) for mo in models(df)
+            if any(k[1] == m and (not multi or k[2] == mo) for k in env)]
     lines += ["## Robustness envelope", "",
               f"Per method, the lowest bin of each axis whose P(danger entry) k/n exceeds {ENVELOPE_P:g}, "
               "with its k/n [95 % Wilson]; 'not reached': no bin up to the largest value flown.", "",
-              "| method | " + " | ".join(bins[a]["label"] for a in bins) + " |",
-              "|---|" + "---|" * len(bins)]
-    for m in methods:
+              f"| method | {mh}" + " | ".join(bins[a]["label"] for a in bins) + " |",
+              f"|---|{ms}" + "---|" * len(bins)]
+    for m, mo in keys:
         cells = []
         for a in bins:
-            if (a, m) not in env:
+            key = (a, m, mo) if multi else (a, m)
+            if key not in env:
                 cells.append("-")
-            elif env[(a, m)] is None:
+            elif env[key] is None:
                 top = float(bins[a]["rows"][bins[a]["column"]].astype(float).max())
                 cells.append(f"not reached (up to {top:.3g})")
             else:
-                hit = env[(a, m)] or {}
+                hit = env[key] or {}
                 where = _bin_text(hit["lo"], hit["hi"], hit["bin"] == last[a])
                 cells.append(f"{where}: {_fmt_p(hit['danger'], hit['runs'])}")
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        lines.append(f"| {m} | " + (f"{mo} | " if multi else "") + " | ".join(cells) + " |")
     lines.append("")
     comp = comparison(df, bins)
     if comp:
@@ -573,11 +688,13 @@ def robustness_lines(df, bins: dict | None = None) -> list[str]:
         lines += [f"## {a} vs {b} under disturbances", "",
                   f"Difference of P(danger entry), {a} minus {b}, with its Newcombe 95 % interval "
                   "(hybrid score, from the two Wilson intervals); negative: fewer entries with "
-                  f"{a}.", "",
-                  f"| axis | bin | {a} | {b} | difference [95 % Newcombe] |", "|---|---|---|---|---|"]
+                  f"{a}" + (" (the two methods' runs of the same model)" if multi else "") + ".", "",
+                  f"| axis | bin | {mh}{a} | {b} | difference [95 % Newcombe] |",
+                  f"|---|---|{ms}---|---|---|"]
         for r in comp:
             where = "all" if r["bin"] is None else _bin_text(r["lo"], r["hi"], r["bin"] == last[r["axis"]])
-            lines.append(f"| {bins[r['axis']]['label']} | {where} | {r['k1']}/{r['n1']} "
+            mc = f"{r['model']} | " if multi else ""
+            lines.append(f"| {bins[r['axis']]['label']} | {where} | {mc}{r['k1']}/{r['n1']} "
                          f"| {r['k2']}/{r['n2']} "
                          f"| {r['diff']:+.3f} [{r['diff_lo']:+.3f}, {r['diff_hi']:+.3f}] |")
         lines.append("")

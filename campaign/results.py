@@ -31,7 +31,8 @@ WALL_CLOCK_COLUMNS: tuple[str, ...] = (
 
 #: Columns in front, in this order; the summary.json fields follow, sorted by name.
 LEADING_COLUMNS: tuple[str, ...] = (
-    ("task", "encounter", "generator", "encounter_class", "method", "seed", "error", "error_kind")
+    ("task", "encounter", "generator", "encounter_class", "method", "model", "seed", "error",
+     "error_kind")
     + PARAM_COLUMNS + DISTURBANCE_COLUMNS
     + ("fleet_collisions", "uo_collisions", "rv_path_m", "route_m", "extra_path_m"))
 

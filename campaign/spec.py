@@ -47,6 +47,10 @@ VEHICLE_DEFAULT_KEYS: dict[str, tuple[bool, float]] = {
     "mass_kg": (False, 1.0e6),                # [kg]
 }
 
+#: The vehicle model of every campaign without ``models:``: point vehicles (the task ids
+#: then have no model part, as before the key existed).
+DEFAULT_MODELS: tuple[str, ...] = ("point",)
+
 _NAME_RE = re.compile(r"[^A-Za-z0-9_-]+")
 _LABEL_RE = re.compile(r"^[A-Za-z0-9_]{1,32}$")
 
@@ -153,6 +157,8 @@ class Campaign:
     methods : avoidance method names (campaign.methods.METHODS); seeds : run seeds.
     vehicle_defaults : vehicle keys (:data:`VEHICLE_DEFAULT_KEYS`) set on every vehicle of
         the generated encounters (standard, random); {} when the file has none.
+    models : vehicle models every (encounter, method, seed) is flown with: "point" and the
+        built-in hulls (formats.hull.BUILTIN_HULLS); :data:`DEFAULT_MODELS` without ``models:``.
     """
 
     name: str
@@ -166,6 +172,12 @@ class Campaign:
     methods: tuple[str, ...]
     seeds: tuple[int, ...]
     vehicle_defaults: dict[str, float] = field(default_factory=dict)
+    models: tuple[str, ...] = DEFAULT_MODELS
+
+    @property
+    def model_in_ids(self) -> bool:
+        """Whether the task ids carry the model (every ``models`` list but ``[point]``)."""
+        return tuple(self.models) != DEFAULT_MODELS
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -213,7 +225,8 @@ def parse_campaign(root: Node, base_dir: Path = Path("."), sha256: str = "") -> 
     from campaign.methods import METHODS
 
     keys = root.mapping(required=("name", "encounters", "methods"),
-                        optional=("base", "seeds", "duration_s", "route_m", "vehicle_defaults"))
+                        optional=("base", "seeds", "duration_s", "route_m", "vehicle_defaults",
+                                  "models"))
     name = keys["name"].string()
     duration = keys["duration_s"].number(positive=True) if "duration_s" in keys else DEFAULT_DURATION_S
     route_m = keys["route_m"].number(lo=20.0, hi=10000.0) if "route_m" in keys else DEFAULT_ROUTE_M
@@ -234,6 +247,8 @@ def parse_campaign(root: Node, base_dir: Path = Path("."), sha256: str = "") -> 
             seeds.append(s)
     else:
         seeds = [0]
+
+    models = _models(keys["models"]) if "models" in keys else DEFAULT_MODELS
 
     from campaign import adapters
 
@@ -256,7 +271,32 @@ def parse_campaign(root: Node, base_dir: Path = Path("."), sha256: str = "") -> 
     _check_unique_ids(keys["encounters"], encounters)
     return Campaign(name=name, source=root.file, sha256=sha256, base=base, base_source=base_source,
                     route_m=route_m, duration_s=duration, encounters=tuple(encounters),
-                    methods=tuple(methods), seeds=tuple(seeds), vehicle_defaults=vehicle_defaults)
+                    methods=tuple(methods), seeds=tuple(seeds), vehicle_defaults=vehicle_defaults,
+                    models=models)
+
+
+def model_names() -> tuple[str, ...]:
+    """The allowed ``models`` entries: "point" and formats.hull.BUILTIN_HULLS.
+
+    Returns
+    -------
+    tuple of str.
+    """
+    from formats.hull import BUILTIN_HULLS
+
+    return ("point",) + tuple(BUILTIN_HULLS)
+
+
+def _models(node: Node) -> tuple[str, ...]:
+    """``models:``: a non-empty list of :func:`model_names`, each once."""
+    allowed = model_names()
+    out: list[str] = []
+    for n in node.seq(min_len=1):
+        m = n.string(choices=list(allowed))
+        if m in out:
+            raise n.fail(f"model {m!r} is listed twice")
+        out.append(m)
+    return tuple(out)
 
 
 def _vehicle_defaults(node: Node) -> dict[str, float]:

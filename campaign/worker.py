@@ -63,12 +63,14 @@ def base_row(task: dict) -> dict:
 
     Returns
     -------
-    dict with "task", "encounter", "generator", "encounter_class", "method", "seed",
-    "error", "error_kind" and the description's ``p_*`` columns.
+    dict with "task", "encounter", "generator", "encounter_class", "method", "model" (the
+    task's vehicle model, "point" when it has none), "seed", "error", "error_kind" and the
+    description's ``p_*`` columns.
     """
     enc = task["encounter"]
     row = {"task": task["task"], "encounter": enc["encounter"], "generator": enc["generator"],
-           "encounter_class": enc["class"], "method": task["method"], "seed": int(task["seed"]),
+           "encounter_class": enc["class"], "method": task["method"],
+           "model": str(task.get("model", "point")), "seed": int(task["seed"]),
            "error": None, "error_kind": None}
     row.update(enc["params"])
     return row
@@ -151,7 +153,8 @@ def run_task(task: dict, bases: dict, keep_runs: bool = False) -> dict:
 
     Parameters
     ----------
-    task : {"task", "method", "seed", "encounter": description} (campaign.encounters.tasks).
+    task : {"task", "method", "model", "seed", "encounter": description}
+        (campaign.encounters.tasks).
     bases : base missions by key (campaign.encounters.expand).
     keep_runs : also return the run's files under the row key ``_files`` ({name: bytes})
         (default False).
@@ -164,7 +167,7 @@ def run_task(task: dict, bases: dict, keep_runs: bool = False) -> dict:
     message line) and ``error_kind`` "task"; the columns filled before the failure stay.
     """
     from campaign import adapters
-    from campaign.encounters import mission_from_description
+    from campaign.encounters import task_mission
     from campaign.methods import apply_method
 
     started = time.time()
@@ -173,7 +176,7 @@ def run_task(task: dict, bases: dict, keep_runs: bool = False) -> dict:
     row.update(worker=f"{socket.gethostname()}:{os.getpid()}", started_at=started,
                plan_cached=None, plan_wall_s=None, run_wall_s=None)
     try:
-        mission = mission_from_description(task["encounter"], bases)
+        mission = task_mission(task, bases)
         mission, kwargs = apply_method(task["method"], mission)
         tp = time.perf_counter()
         schedule, hit = cached_schedule(mission)

@@ -13,7 +13,8 @@ from typing import Any
 from formats.errors import EXIT_FAILED, EXIT_OK
 
 HELP = ("Run a campaign (docs/campaigns.md): one headless production run per (encounter, "
-        "method, seed) on a Dask LocalCluster (default) or an existing cluster (--scheduler). "
+        "method, vehicle model, seed) on a Dask LocalCluster (default) or an existing cluster "
+        "(--scheduler). "
         "Rows stream into DIR/results.jsonl (journal) and DIR/results.parquet; DIR/report.md "
         "and figures are written at the end. Exit 0 when every task has a row (rows may carry "
         "a task's error); 1 when a lost worker left tasks without a run; 2 on bad input; "
