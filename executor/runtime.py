@@ -217,7 +217,31 @@ def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = R
                       float(mission.reference_speed), dtc, duration_s, config.ease_s,
                       max_accel=np.array([v.max_accel for v in mission.vehicles]),
                       max_speed=np.array([v.max_speed for v in mission.vehicles]),
-                      starts=vehicle_starts(mission, ids) if assemble else None)
+                      starts=vehicle_starts(mission, ids) if assemble else None,
+                      turn=fleet_turn_rates(mission))
+
+
+def fleet_turn_rates(mission) -> tuple[np.ndarray, np.ndarray] | None:
+    """The slowest-turning vessel's steady turn rate against speed (the planner's and the
+    nominal motion's turn-rate limit), or None for a fleet of point vehicles.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    (speeds (S,) [m/s], rates (S,) [rad/s]) or None.
+    """
+    vessels = [v for v in mission.vehicles if getattr(v, "hull", None) is not None]
+    if not vessels:
+        return None
+    from executor.vehicles.model import turn_rate_table
+
+    top = min(float(v.max_speed) for v in vessels)
+    tabs = [turn_rate_table(v.hull, float(v.max_speed)) for v in vessels]
+    sp = np.linspace(0.0, top, 33)
+    return sp, np.min([np.interp(sp, s, r) for s, r in tabs], axis=0)
 
 
 def _level2_on(mission, level2: str) -> bool:

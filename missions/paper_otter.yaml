@@ -3,7 +3,7 @@
 # reference speed (4 knots). The hull's limits (top speed 3.09 m/s, 1.56 m/s^2) apply.
 name: paper_otter
 map: ../maps/paper_x2.yaml
-duration_s: 240
+duration_s: 320
 seed: 0
 reference_speed: 2.058          # 4 knots [m/s]
 vehicle_defaults: {model: otter, radius: 1.14, alert_radius: 3.0, danger_radius: 1.6,

@@ -43,6 +43,14 @@ LATERAL_ACCEL_FRAC = 0.6
 #: below this fraction of the smallest max_accel, the rest of the budget
 #: (tests/planner/test_nominal.py).
 TANGENTIAL_ACCEL_FRAC = 1.0 - LATERAL_ACCEL_FRAC
+#: A vessel slot's course may turn at this fraction of the rate the hull holds at the slot's
+#: speed (tests/vehicles/test_vessel_runs.py, the paper mission on Otters).
+TURN_RATE_FRAC = 0.8
+#: Below this fraction of the reference speed a slot counts as pivoting: its course rate is
+#: taken at this speed (same test).
+PIVOT_SPEED_FRAC = 0.2
+#: Fixed-point passes of the turn-rate limit (the rate the hull holds rises as it slows).
+TURN_ITERATIONS = 4
 
 #: The feed-forward acceleration is clipped to this fraction of the smallest max_accel.
 FF_CLIP_FRAC = 0.8
@@ -109,14 +117,19 @@ def reference_profile(length: float, speed: float, ease_s: float, t: np.ndarray
 
 
 def speed_limits(schedule, path, ids: tuple[int, ...], rv: int, speed: float,
-                 a_lat: float, v_budget: float, sg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 a_lat: float, v_budget: float, sg: np.ndarray,
+                 turn: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """How fast the reference point may move at smooth arc lengths ``sg``, for every
     vehicle's slot to stay within budget: with q_i(sigma) the slot's world
     position (:func:`curvilinear_slots` of the blended offsets at sigma), its speed
     v |q_i'| <= ``v_budget`` and, while cruising, its acceleration v^2 |q_i''| <= ``a_lat``
     (derivatives in sigma, central differences on ``sg``). This covers the path's curvature
     and spirals where each slot is, the outside of a turn, and the offsets changing through a
-    transition (the RV itself: |q'| = 1, |q''| = |kappa|).
+    transition (the RV itself: |q'| = 1, |q''| = |kappa|). With ``turn`` (vessels), the
+    course of each slot also turns no faster than :data:`TURN_RATE_FRAC` x the turn rate
+    the vessels hold at the slot's speed: v |q' x q''| / max(|q'|, q_min)^2 <= that rate,
+    with q_min = :data:`PIVOT_SPEED_FRAC` (a slot that pivots on the spot).
 
     Parameters
     ----------
@@ -128,6 +141,8 @@ def speed_limits(schedule, path, ids: tuple[int, ...], rv: int, speed: float,
     a_lat : float [m/s^2], slot acceleration budget while cruising.
     v_budget : float [m/s], slot speed budget.
     sg : (M,) float array [m], smooth arc lengths, evenly spaced.
+    turn : (speeds (S,) [m/s], rates (S,) [rad/s]) of the slowest-turning vessel
+        (executor/vehicles/model.py ``turn_rate_table``), or None (point vehicles).
 
     Returns
     -------
@@ -151,6 +166,17 @@ def speed_limits(schedule, path, ids: tuple[int, ...], rv: int, speed: float,
     kap = np.maximum(kap, np.maximum(np.r_[mid, 0.0], np.r_[0.0, mid]))
     f2 = np.maximum(f2, kap[:, None] * (np.arange(len(ids)) == rv)[None, :])
     v = np.minimum(v_budget / np.maximum(f1, 1e-12), np.sqrt(a_lat / np.maximum(f2, 1e-12)))
+    if turn is not None:
+        # the course rate per unit reference speed of every slot, dtheta/dsigma
+        cross = np.abs(d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
+        th = cross / np.maximum(f1, PIVOT_SPEED_FRAC) ** 2
+        th = np.maximum(th, kap[:, None] * (np.arange(len(ids)) == rv)[None, :])
+        sp, rate = turn
+        w = np.minimum(v, speed)
+        for _ in range(TURN_ITERATIONS):       # the rate grows as the slot slows: from above
+            allow = TURN_RATE_FRAC * np.interp(w * f1, sp, rate)
+            w = np.minimum(w, allow / np.maximum(th, 1e-12))
+        v = w
     return np.minimum(v.min(axis=1), speed), np.maximum(f1.max(axis=1), 1.0)
 
 
@@ -190,7 +216,8 @@ def speed_profile(vlim: np.ndarray, sg: np.ndarray, a_t: np.ndarray, t: np.ndarr
 
 
 def motion_profile(schedule, path, ids: tuple[int, ...], rv: int, speed: float, ease_s: float,
-                   t: np.ndarray, a_lat: float, v_budget: float, a_tan: float
+                   t: np.ndarray, a_lat: float, v_budget: float, a_tan: float,
+                   turn: tuple[np.ndarray, np.ndarray] | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
     """The reference point's (sigma, sigma', sigma'', arrival time) on the time grid ``t``,
     and whether it slows anywhere. The smoothstep profile of :func:`reference_profile` when
@@ -209,6 +236,7 @@ def motion_profile(schedule, path, ids: tuple[int, ...], rv: int, speed: float, 
     a_lat : float [m/s^2], slot acceleration budget while cruising.
     v_budget : float [m/s], slot speed budget.
     a_tan : float [m/s^2], tangential acceleration budget of the slots.
+    turn : the vessels' turn rates (:func:`speed_limits`), or None.
 
     Returns
     -------
@@ -219,7 +247,7 @@ def motion_profile(schedule, path, ids: tuple[int, ...], rv: int, speed: float, 
     L = float(path.length)
     m = max(2, int(math.ceil(L / PROFILE_STEP_M)) + 1)
     sg = np.linspace(0.0, L, m)
-    vlim, qmax = speed_limits(schedule, path, ids, rv, speed, a_lat, v_budget, sg)
+    vlim, qmax = speed_limits(schedule, path, ids, rv, speed, a_lat, v_budget, sg, turn)
     a_ramp = speed / ease_s if ease_s > 0 else speed
     ramps = (sg <= speed * ease_s) | (sg >= L - speed * ease_s)
     if float(vlim.min()) >= speed * (1.0 - 1e-9) and float(qmax[ramps].max()) <= 1.0 + 1e-6:
@@ -284,7 +312,8 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
                duration_s: float, ease_s: float, *, max_accel: float | np.ndarray = 3.0,
                max_speed: float | np.ndarray = 4.0, accel_frac: float = 1.0,
                speed_frac: float = 0.95, offset_sigma_s: float | None = None,
-               starts: Starts | None = None) -> Plan:
+               starts: Starts | None = None,
+               turn: tuple[np.ndarray, np.ndarray] | None = None) -> Plan:
     """Precompute the nominal formation for vehicles ``ids`` (row order) with RV row ``rv``
     on the grid t = k dt, k = 0..K-1, K = floor(duration_s / dt) + 1.
 
@@ -316,6 +345,8 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
     starts : Starts or None (default): vehicles placed off their slot first *assemble* into
         the schedule's first shape while the reference point waits at the route's start
         (:func:`with_assembly`); the whole plan is then shifted by the assembly time.
+    turn : (speeds, rates) of the slowest-turning vessel (:func:`speed_limits`), or None
+        (default: point vehicles).
 
     Returns
     -------
@@ -329,7 +360,7 @@ def build_plan(schedule, ids: tuple[int, ...], rv: int, speed: float, dt: float,
     v_budget = speed_frac * float(np.min(max_speed))
     a_tan = TANGENTIAL_ACCEL_FRAC * float(np.min(max_accel))
     sig, sd, sdd, t_arr, slowed = motion_profile(schedule, path, tuple(ids), rv, speed, ease_s,
-                                                 t, a_lat, v_budget, a_tan)
+                                                 t, a_lat, v_budget, a_tan, turn)
     s = path.route_s(sig)
     h = path.heading(sig)
     kap = path.curvature(sig)
@@ -526,7 +557,8 @@ def _gaussian(x: np.ndarray, sigma_samples: float) -> np.ndarray:
 
 def nominal_positions(schedule, ids: tuple[int, ...], rv: int, speed: float, *,
                       max_accel: float | np.ndarray = 3.0, max_speed: float | np.ndarray = 4.0,
-                      dt: float = CONTROL_DT_S, ease_s: float = EASE_S, step_m: float = 0.1
+                      dt: float = CONTROL_DT_S, ease_s: float = EASE_S, step_m: float = 0.1,
+                      turn: tuple[np.ndarray, np.ndarray] | None = None
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where the executor's nominal formation puts every vehicle, sampled along the route.
 
@@ -545,6 +577,7 @@ def nominal_positions(schedule, ids: tuple[int, ...], rv: int, speed: float, *,
     dt : float [s], control period (default ``CONTROL_DT_S``, 1/60).
     ease_s : float [s], duration of the speed ramps (default ``EASE_S``, 2.0).
     step_m : float [m], largest spacing of the samples in smooth arc length (default 0.1).
+    turn : the vessels' turn rates (:func:`speed_limits`), or None (default).
 
     Returns
     -------
@@ -557,9 +590,9 @@ def nominal_positions(schedule, ids: tuple[int, ...], rv: int, speed: float, *,
     v_budget = 0.95 * float(np.min(max_speed))
     a_tan = TANGENTIAL_ACCEL_FRAC * float(np.min(max_accel))
     t_arr = motion_profile(schedule, path, tuple(ids), rv, speed, ease_s, np.zeros(1), a_lat,
-                           v_budget, a_tan)[3]
+                           v_budget, a_tan, turn)[3]
     plan = build_plan(schedule, tuple(ids), rv, speed, dt, t_arr + dt, ease_s,
-                      max_accel=max_accel, max_speed=max_speed)
+                      max_accel=max_accel, max_speed=max_speed, turn=turn)
     k = max(2, int(math.ceil(L / step_m - 1e-9)) + 1)
     idx = np.unique(np.minimum(np.searchsorted(plan.sigma, np.linspace(0.0, L, k)),
                                len(plan.t) - 1))

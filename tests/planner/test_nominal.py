@@ -132,3 +132,32 @@ def test_single_file_follows_the_route_through_a_turn():
     p, _, _ = path.extended(sg)
     d = np.hypot(*(pos[:, :, None, :] - p[None, None, ::4, :]).transpose(3, 0, 1, 2)).min(axis=2)
     assert d.max() < 0.01                          # on the path (0.002 m sample spacing)
+
+
+def test_vessel_turn_rates_slow_every_slot_through_a_corner():
+    """With the vessels' turn rates (a constant 0.2 rad/s here), every slot's course turns
+    at most TURN_RATE_FRAC x 0.2 rad/s (5 % for the finite differences) through a 6 m
+    corner with a slot 3 m outside and one 3 m inside; without them the plan is the point
+    plan, which turns faster there."""
+    from planner.nominal import PIVOT_SPEED_FRAC, TURN_RATE_FRAC
+
+    A = {1: (0.0, 3.0), 2: (0.0, 0.0), 3: (0.0, -3.0)}
+    sch = _schedule([(0, 0), (40, 0), (40, 40)], [Segment(0.0, 80.0, "reference", A)],
+                    corners=((6.0, 0.0),))
+    turn = (np.array([0.0, 4.0]), np.array([0.2, 0.2]))
+    pts = build_plan(sch, (1, 2, 3), 1, 2.058, 1 / 60, 120.0, 2.0)
+    ves = build_plan(sch, (1, 2, 3), 1, 2.058, 1 / 60, 120.0, 2.0, turn=turn)
+
+    def course_rate(pl):
+        q = pl.ref_p[:, None, :] + pl.slot                      # (K, N, 2)
+        v = np.gradient(q, pl.t, axis=0)
+        sp = np.hypot(v[..., 0], v[..., 1])
+        th = np.unwrap(np.arctan2(v[..., 1], v[..., 0]), axis=0)
+        rate = np.abs(np.gradient(th, pl.t, axis=0))
+        ref = np.hypot(pl.ref_v[:, 0], pl.ref_v[:, 1])[:, None]
+        moving = (ref > 0.2) & (sp > PIVOT_SPEED_FRAC * ref)      # not the ramps, not pivots
+        return np.where(moving, rate, 0.0)
+
+    assert course_rate(ves).max() <= TURN_RATE_FRAC * 0.2 * 1.05
+    assert course_rate(pts).max() > 0.3                          # the point plan turns faster
+    assert ves.corner_slowdown and ves.t_arrive > pts.t_arrive
