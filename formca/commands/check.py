@@ -151,6 +151,11 @@ def run(args: argparse.Namespace) -> int:
         print(describe(gains))
     print(format_table(rows))
     print(footnote(control_hz))
+    vessels = sorted({v.model for v in mission.vehicles if getattr(v, "hull", None) is not None})
+    if vessels:
+        print(f"vessels ({', '.join(vessels)}): these certificates are the formation controller's on "
+              "the point model p'' = u; the vessels' guidance, autopilot and turn-rate limits "
+              "are not in them (docs/design.md, \"Guidance, autopilot and allocation\")")
     bad = [r for r in rows if not r.stable]
     if bad:
         print(f"{len(bad)} of {len(rows)} representations are NOT stable")

@@ -117,6 +117,19 @@ def test_paper_mission_exits_0(capsys):
     assert "-0.096 +- 0.610j" in out and " NO" not in out
 
 
+def test_vessel_mission_says_the_certificates_are_the_outer_loops(capsys):
+    # `formca check missions/paper_otter.yaml`: the point-model certificates, and one line
+    # saying that the vessels' autopilot is not in them; `paper` alone has no such line
+    root = Path(__file__).resolve().parents[2]
+    rc = main(["check", str(root / "missions" / "paper_otter.yaml")])
+    out = capsys.readouterr().out
+    assert rc == 0 and "-0.096 +- 0.610j" in out
+    line = [ln for ln in out.splitlines() if ln.startswith("vessels (otter):")]
+    assert len(line) == 1 and "point model" in line[0] and "autopilot" in line[0]
+    assert main(["check", str(root / "missions" / "paper.yaml")]) == 0
+    assert "vessels (" not in capsys.readouterr().out
+
+
 def test_auto_reference_vehicle_in_certificates(tmp_path):
     # reference_vehicle: auto in a leader-follower tree 1->2, 1->3: the leader is the RV
     from executor.control.stability import certificate_table
