@@ -130,7 +130,8 @@ def models(df) -> list[str]:
 
 
 def several_models(df) -> bool:
-    """Whether the rows hold more than one vehicle model (the report then splits by model).
+    """Whether the report names the vehicle model in its tables: the rows hold more than
+    one model, or one that is not :data:`DEFAULT_MODEL` (an ``[otter]`` campaign says so).
 
     Parameters
     ----------
@@ -140,7 +141,8 @@ def several_models(df) -> bool:
     -------
     bool.
     """
-    return len(models(df)) > 1
+    mods = models(df)
+    return len(mods) > 1 or (len(mods) == 1 and mods[0] != DEFAULT_MODEL)
 
 
 def _by_series(df):

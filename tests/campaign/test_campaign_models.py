@@ -343,3 +343,15 @@ def test_report_with_one_model_is_as_before(tmp_path):
     a = open(write_report(tmp_path / "a"), encoding="utf-8").read()
     b = open(write_report(tmp_path / "b"), encoding="utf-8").read()
     assert a == b and "model" not in a
+
+
+def test_a_vessel_only_report_names_its_model():
+    """Rows of one model other than point: the tables still name the model; point rows
+    alone do not get the column."""
+    import pandas as pd
+
+    from campaign.report import several_models
+
+    assert several_models(pd.DataFrame({"method": ["none"], "model": ["otter"]}))
+    assert not several_models(pd.DataFrame({"method": ["none"], "model": ["point"]}))
+    assert several_models(pd.DataFrame({"method": ["none", "none"], "model": ["point", "otter"]}))
