@@ -10,6 +10,9 @@ Model (documented choices):
   mass :data:`VEHICLE_MASS_KG`; linear/angular damping and friction are zero, so with the
   force F = m u applied at the centre of mass at every physics sub-step, p'' = u holds
   exactly (semi-implicit Euler at the physics rate) as long as nothing touches it;
+* a vessel (``add_bodies(..., box=(L, B))``) is its hull box; a vehicle model integrates its
+  motion (executor/vehicles/), and :meth:`World.step` puts the box at the model's pose
+  before every sub-step (``placed``), so contacts are read at those poses and never move it;
 * obstacles are static (mass 0) bodies extruded over z in [-:data:`OBSTACLE_HALF_HEIGHT_M`,
   +...]: circle -> cylinder, box -> box (rotated by ``yaw_deg``), polygon -> extruded
   triangle mesh (trimesh + mapbox-earcut) used as a static concave mesh;
