@@ -24,6 +24,22 @@ import numpy as np
 MEMBER_ROLES = ("rv", "nrv")
 
 
+class RecordingSimulator:
+    """A simulator that keeps the first ``n`` bodies' states after every control period
+    (full float precision), passing every call through to ``inner``."""
+
+    def __init__(self, inner, n: int) -> None:
+        self.inner, self.n, self.states = inner, n, []
+
+    def __getattr__(self, key):
+        return getattr(self.inner, key)
+
+    def step(self, *args, **kwargs):
+        contacts = self.inner.step(*args, **kwargs)
+        self.states.append(self.inner.read_pv(self.n).copy())
+        return contacts
+
+
 def straight_schedule(mission):
     """The geometry schedule of an obstacle-free map: the straight route start -> goal in
     the reference formation (what Level 1 plans there, without planning)."""

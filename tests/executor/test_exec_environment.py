@@ -27,7 +27,7 @@ from executor.control.linear import controller_state_space, hinf_norm
 from formats.errors import EXIT_BAD_INPUT, InputError
 from formats.yamlio import Node
 from tests.executor.conftest import MISSIONS, ROOT
-from tests.harness import straight_schedule
+from tests.harness import RecordingSimulator, straight_schedule
 
 #: control period of the runtime [s] (RuntimeConfig: 60 Hz control, 4 physics sub-steps)
 DT = 1.0 / 60.0
@@ -343,21 +343,6 @@ DISTURBED = {"current": {"velocity": [0.2, -0.1],
              "wind": {"force_n": [0.4, 0.2], "gust_sigma_n": 0.3, "gust_tau_s": 2.0}}
 
 
-class _Recording:
-    """A simulator that keeps every state it reaches (full float precision)."""
-
-    def __init__(self, inner, n: int) -> None:
-        self.inner, self.n, self.states = inner, n, []
-
-    def __getattr__(self, key):
-        return getattr(self.inner, key)
-
-    def step(self, accel, substeps):
-        contacts = self.inner.step(accel, substeps)
-        self.states.append(self.inner.read_pv(self.n))
-        return contacts
-
-
 @pytest.mark.scenario
 def test_pybullet_and_double_integrator_agree_on_a_disturbed_run(tmp_path):
     # current (uniform + canal jet + Gauss-Markov variation) with drag 0.1 /s, mean wind and
@@ -375,7 +360,7 @@ def test_pybullet_and_double_integrator_agree_on_a_disturbed_run(tmp_path):
         def make(obstacles, physics_hz):
             sim = (DoubleIntegrator(obstacles, physics_hz=physics_hz) if kind == "di"
                    else World(obstacles, physics_hz=physics_hz))
-            rec[kind] = _Recording(sim, 3)
+            rec[kind] = RecordingSimulator(sim, 3)
             return rec[kind]
         return make
 

@@ -18,6 +18,7 @@ from formats.hull import builtin_hull
 from formats.maps import Map
 from formats.mission import Formation, Mission, VehicleSpec, load_mission
 from formats.schedule import Schedule, Segment, Validation
+from tests.harness import RecordingSimulator
 
 ROOT = Path(__file__).resolve().parents[2]
 HULL = builtin_hull("otter")
@@ -43,21 +44,6 @@ def line_mission(n: int = 2, length: float = 80.0, duration: float = 30.0, **kw)
     return m, sch
 
 
-class _Recording:
-    """A simulator that records the vehicles' states after every control step."""
-
-    def __init__(self, sim, n):
-        self.sim, self.n, self.states = sim, n, []
-
-    def __getattr__(self, name):
-        return getattr(self.sim, name)
-
-    def step(self, *a, **kw):
-        out = self.sim.step(*a, **kw)
-        self.states.append(self.sim.read_pv(self.n).copy())
-        return out
-
-
 def test_pybullet_and_numpy_simulators_fly_the_same_vessels(tmp_path):
     """The same two-vessel run (a start offset from the slots: the vessels turn in, then
     follow the line) in PyBullet and in the numpy simulator: both place the bodies at the
@@ -73,7 +59,7 @@ def test_pybullet_and_numpy_simulators_fly_the_same_vessels(tmp_path):
         def make(obstacles, physics_hz):
             sim = (DoubleIntegrator(obstacles, physics_hz=physics_hz) if kind == "di"
                    else World(obstacles, physics_hz=physics_hz))
-            rec[kind] = _Recording(sim, 2)
+            rec[kind] = RecordingSimulator(sim, 2)
             return rec[kind]
         return make
 
