@@ -130,13 +130,13 @@ class VesselModel:
         -------
         Reach.
         """
-        rate, stop = _measured_reach(self.hull, float(self.max_speed), round(float(speed), 6))
+        rate, stop = _measured_reach(self.hull, round(float(speed), 6))
         return Reach(0.0, self.max_speed, self.max_accel, rate,
                      speed / rate if rate > 0 else math.inf, stop, float(speed), False)
 
 
 @lru_cache(maxsize=256)
-def _measured_reach(hull, max_speed: float, speed: float) -> tuple[float, float]:
+def _measured_reach(hull, speed: float) -> tuple[float, float]:
     """(steady turn rate [rad/s], stopping distance [m]) at ``speed``
     (executor/vehicles/vessel.py ``reach_at``, RK4 at 240 Hz)."""
     from executor.vehicles import vessel
@@ -164,7 +164,7 @@ def turn_rate_table(hull, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
     speeds (17,) [m/s], rates (17,) [rad/s] (:meth:`VesselModel.reach`).
     """
     sp = np.array([f * max_speed for f in _TABLE_FRACTIONS])
-    return sp, np.array([_measured_reach(hull, max_speed, round(float(u), 6))[0] for u in sp])
+    return sp, np.array([_measured_reach(hull, round(float(u), 6))[0] for u in sp])
 
 
 def corner_radius_m(models, speed: float, cross_m: float, headroom: float) -> float:
