@@ -24,6 +24,18 @@ import numpy as np
 MEMBER_ROLES = ("rv", "nrv")
 
 
+def key_paths(doc, prefix=()):
+    """Every key path of a YAML document: the root (), its leaves, and the mappings and
+    lists between (the loader fuzz mutates the document at one of them)."""
+    yield prefix
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from key_paths(v, prefix + (k,))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from key_paths(v, prefix + (i,))
+
+
 class RecordingSimulator:
     """A simulator that keeps the first ``n`` bodies' states after every control period
     (full float precision), passing every call through to ``inner``."""

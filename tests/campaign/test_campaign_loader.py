@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from campaign.spec import Campaign, load_campaign
 from formats.errors import InputError
+from tests.harness import key_paths
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -174,20 +175,10 @@ values = st.recursive(scalars, lambda ch: st.one_of(st.lists(ch, max_size=4),
                       max_leaves=6)
 
 
-def _paths(doc, prefix=()):
-    yield prefix
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            yield from _paths(v, prefix + (k,))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            yield from _paths(v, prefix + (i,))
-
-
 def _mutate(doc, data):
     doc = copy.deepcopy(doc)
     for _ in range(data.draw(st.integers(1, 3))):
-        path = data.draw(st.sampled_from(list(_paths(doc))))
+        path = data.draw(st.sampled_from(list(key_paths(doc))))
         action = data.draw(st.sampled_from(["replace", "delete", "add"]))
         if not path:
             if action == "replace":

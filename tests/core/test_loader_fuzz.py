@@ -18,6 +18,7 @@ from formats.hull import HULL_DIR, Hull, load_hull
 from formats.maps import Map, load_map
 from formats.mission import Mission, load_mission
 from formats.schedule import Schedule, load_schedule
+from tests.harness import key_paths
 
 SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -83,20 +84,10 @@ values = st.recursive(scalars, lambda ch: st.one_of(st.lists(ch, max_size=4),
                       max_leaves=8)
 
 
-def _paths(doc, prefix=()):
-    yield prefix
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            yield from _paths(v, prefix + (k,))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            yield from _paths(v, prefix + (i,))
-
-
 def mutate(doc, data):
     doc = copy.deepcopy(doc)
     for _ in range(data.draw(st.integers(1, 3))):
-        paths = list(_paths(doc))
+        paths = list(key_paths(doc))
         path = data.draw(st.sampled_from(paths))
         action = data.draw(st.sampled_from(["replace", "delete", "add"]))
         if not path:

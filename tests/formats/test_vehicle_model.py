@@ -14,6 +14,7 @@ import yaml
 from formats.errors import InputError
 from formats.hull import BUILTIN_HULLS, HULL_DIR, Hull, builtin_hull, load_hull
 from formats.mission import VEHICLE_DEFAULTS, VEHICLE_PHYSICS_DEFAULTS, VehicleSpec, load_mission
+from tests.harness import key_paths
 
 OTTER = builtin_hull("otter")
 OTTER_RAW = yaml.safe_load((HULL_DIR / "otter.yaml").read_text())
@@ -384,19 +385,7 @@ def test_hull_file_unknown_key(tmp_path):
     hull_fails(tmp_path, _raw(crossflow__strip=20), "crossflow.strip", "unknown key")
 
 
-def _paths(doc, prefix=()):
-    """Every key path of a document: its leaves, and the mappings and lists above them."""
-    if prefix:
-        yield prefix
-    if isinstance(doc, dict):
-        for k, v in doc.items():
-            yield from _paths(v, prefix + (k,))
-    elif isinstance(doc, list):
-        for i, v in enumerate(doc):
-            yield from _paths(v, prefix + (i,))
-
-
-PATHS = list(_paths(OTTER_RAW))
+PATHS = [p for p in key_paths(OTTER_RAW) if p]
 MUTATIONS = {"delete": _DELETE, "string": "x", "minus_one": -1, "nan": math.nan,
              "list": [1.0, 2.0]}
 

@@ -81,7 +81,7 @@ def test_pybullet_and_numpy_simulators_fly_the_same_vessels(tmp_path):
 def test_trajectory_records_yaw_and_the_summary_sway_and_yaw_rate(tmp_path):
     """trajectory.csv's yaw is the hull heading: equal to the course on a straight run in
     calm water, different from it in a cross current (the hull crabs); the summary reports
-    the largest sway speed and yaw rate."""
+    the largest sway speed and yaw rate: none in calm water, some in the current."""
     from formats.environment import Current, Environment
 
     m, sch = line_mission(n=1, duration=25.0)
@@ -89,7 +89,8 @@ def test_trajectory_records_yaw_and_the_summary_sway_and_yaw_rate(tmp_path):
     tc = read_trajectory(tmp_path / "calm" / "trajectory.csv")
     late = tc["t"] > 5.0
     assert np.abs(tc["yaw"][late] - tc["heading"][late]).max() < 0.01
-    assert calm.details["max_yaw_rate_rps"] < 0.05
+    # straight in calm water with equal thrust: no sway, no yaw at all
+    assert calm.details["max_yaw_rate_rps"] == 0.0 and calm.details["max_sway_speed_mps"] == 0.0
     assert calm.details["vehicle_models"] == ["otter"]
     wet = replace(m, environment=Environment(current=Current(velocity=(0.0, 0.5))))
     s = runtime.run(wet, sch, out_dir=tmp_path / "wet", plots=False, level2="off")
@@ -98,7 +99,9 @@ def test_trajectory_records_yaw_and_the_summary_sway_and_yaw_rate(tmp_path):
     crab = np.abs(np.angle(np.exp(1j * (tw["heading"][late] - tw["yaw"][late]))))
     # steady crab: the hull points into the current, sin(crab) ~ v_c / speed over ground
     assert 0.08 < float(np.median(crab)) < 0.5
-    assert s.details["max_sway_speed_mps"] >= 0.0
+    # turning into the cross current sways and yaws the hull (measured 0.033 m/s, 0.237 rad/s)
+    assert 0.01 < s.details["max_sway_speed_mps"] < 0.1
+    assert 0.05 < s.details["max_yaw_rate_rps"] < 0.35
 
 
 def test_pybullet_hull_box_is_placed_at_the_model_pose():
