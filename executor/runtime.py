@@ -498,12 +498,11 @@ class _Run:
 
         mass = [float(v.mass_kg) for v in mission.vehicles]
         hulls = [getattr(v, "hull", None) for v in mission.vehicles]
-        if any(h is not None for h in hulls):
+        boxes = [None if h is None else (h.length_m, h.beam_m) for h in hulls]
+        if any(b is not None for b in boxes):
             vb = [b for k in range(fleet.n)
                   for b in sim.add_bodies(p0[k:k + 1], fleet.radius[k:k + 1], kind="vehicle",
-                                          mass_kg=mass[k],
-                                          box=(None if hulls[k] is None else
-                                               (hulls[k].length_m, hulls[k].beam_m)))]
+                                          mass_kg=mass[k], box=boxes[k])]
         elif len(set(mass)) <= 1:
             vb = sim.add_bodies(p0, fleet.radius, kind="vehicle",
                                 mass_kg=(mass[0] if mass and mass[0] != VEHICLE_PHYSICS_DEFAULTS["mass_kg"]
