@@ -210,11 +210,15 @@ def nominal_plan(mission, schedule, duration_s: float, config: RuntimeConfig = R
     -------
     planner.nominal.Plan on the control grid.
     """
+    from executor.vehicles.model import model_of, ramp_s
+
     ids = mission.ids
     substeps = max(1, int(round(config.physics_hz / config.control_hz)))
     dtc = substeps / config.physics_hz
+    ease = ramp_s([model_of(v) for v in mission.vehicles], float(mission.reference_speed),
+                  config.ease_s)
     return build_plan(schedule, ids, ids.index(resolve_reference_vehicle(mission)),
-                      float(mission.reference_speed), dtc, duration_s, config.ease_s,
+                      float(mission.reference_speed), dtc, duration_s, ease,
                       max_accel=np.array([v.max_accel for v in mission.vehicles]),
                       max_speed=np.array([v.max_speed for v in mission.vehicles]),
                       starts=vehicle_starts(mission, ids) if assemble else None,

@@ -205,6 +205,31 @@ def corner_radius_m(models, speed: float, cross_m: float, headroom: float) -> fl
     return best
 
 
+#: A vessel fleet's reference speeds up and slows down at no more than this fraction of
+#: the slowest vessel's max_accel (tests/vehicles/test_vessel_runs.py, the goal settles).
+RAMP_ACCEL_FRAC = 0.2
+
+
+def ramp_s(models, speed: float, ease_s: float) -> float:
+    """The reference speed ramp at start and goal for a fleet: ``ease_s``, or longer for
+    vessels, so that the smoothstep's peak acceleration 1.5 speed / T stays within
+    RAMP_ACCEL_FRAC x the slowest vessel's max_accel.
+
+    Parameters
+    ----------
+    models : the fleet's models (PointModel or VesselModel). speed : the reference speed
+    [m/s]. ease_s : the runtime's ramp [s].
+
+    Returns
+    -------
+    float [s].
+    """
+    acc = [float(m.max_accel) for m in models if isinstance(m, VesselModel)]
+    if not acc:
+        return float(ease_s)
+    return max(float(ease_s), 1.5 * float(speed) / (RAMP_ACCEL_FRAC * min(acc)))
+
+
 def model_of(spec) -> PointModel | VesselModel:
     """The model of a mission's vehicle.
 

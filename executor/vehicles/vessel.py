@@ -98,6 +98,10 @@ HEADING_KI_FRAC = 0.1
 #: Exponent of cos(heading error) that scales the desired speed while turning (0: only the
 #: forward-only cut beyond 90 degrees) (same test).
 TURN_SPEED_EXPONENT = 1.0
+#: A course error beyond this [rad] (150 degrees) keeps the way the vessel is already
+#: turning: a desired course straight astern would otherwise flip the turn's side every
+#: period (tests/vehicles/test_vessel_autopilot.py, the goal astern).
+TURN_HOLD_RAD = 5.0 * math.pi / 6.0
 
 
 def autopilot_gains(hull, max_speed: float) -> np.ndarray:
@@ -278,10 +282,13 @@ def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
     Desired velocity = ground velocity + commanded acceleration x lead, capped at the
     speed limit; course and speed from it. Forward only: a desired course more than 90
     degrees off the heading gives speed 0 (slow down and turn), and the speed is scaled
-    by cos(heading error) otherwise. Heading PID on the course error (the crab angle is
-    compensated above walking speed), surge speed PI with the damping as feed-forward;
-    the integrators ``z`` (2,) [heading, speed] are frozen while their output saturates
-    (anti-windup). The allocation turns (X, N) into propeller commands ``ncmd`` (2,).
+    by cos(heading error) otherwise; a course error beyond ``TURN_HOLD_RAD`` keeps the
+    side the vessel is turning to. At walking speed (below the crab compensation's full
+    speed) a vessel not asked to speed up pivots with no net thrust ahead. Heading PID on
+    the course error (the crab angle is compensated above walking speed), surge speed PI
+    with the damping as feed-forward; the integrators ``z`` (2,) [heading, speed] are
+    frozen while their output saturates (anti-windup). The allocation turns (X, N) into
+    propeller commands ``ncmd`` (2,).
 
     Parameters
     ----------
@@ -308,6 +315,8 @@ def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
         crab = w * _wrap(math.atan2(vgy, vgx) - psi)
     e_head = _wrap(chi_d - psi)
     e = _wrap(chi_d - psi - crab)
+    if abs(e) > TURN_HOLD_RAD and r * e < 0.0:
+        e += 2.0 * math.pi if r > 0.0 else -2.0 * math.pi
     if abs(e_head) > 0.5 * math.pi:
         ud = 0.0
     elif G[_G_TURN] > 0.0:
@@ -323,6 +332,14 @@ def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
     N = G[_G_KR] * (rd - r) + P[_NR] * rd + P[_NRR] * abs(rd) * rd
     eu = ud - ug
     X = P[_XU] * ud + G[_G_UKP] * eu + G[_G_UKI] * z[1]
+    if X <= 0.0 and ug < G[_G_CRAB1]:
+        # at walking speed and not asked to speed up: pivot with no net thrust ahead
+        # (full differential would push the hull forward by T_forward - T_reverse)
+        nmax = (P[_YP] - P[_YS]) * P[_KR] * P[_NMIN] * P[_NMIN]
+        if N > nmax:
+            N, rsat = nmax, True
+        elif N < -nmax:
+            N, rsat = -nmax, True
     flags = allocate(P, X, 0.0, N, alloc)
     zmax = G[_G_ZMAX]
     if not (flags & 2) and not rsat:

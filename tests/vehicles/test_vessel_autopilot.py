@@ -59,3 +59,39 @@ def test_a_desired_velocity_behind_slows_down_and_turns():
     k = int(4.0 / DT)
     assert speed[:k].min() < 0.5 * U                          # slowed while turning
     assert speed[-1] > 0.95 * U
+
+
+def test_the_goal_astern_turns_one_way():
+    """A vessel at rest asked to go straight astern, the command a hair to one side and
+    then the other every period (the goal exactly astern, the formation controller's
+    lateral part following the hull): it turns one way round instead of rocking at the
+    +-180 degree seam."""
+    S = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    Z, poses, vel = np.zeros((1, 2)), np.zeros((SUB, 1, 4)), np.zeros((1, 3))
+    yaw = []
+    for k in range(int(20.0 / DT)):
+        a = S[0, 2] + math.pi + (1e-5 if k % 2 else -1e-5)
+        acc = np.array([[0.85 * math.cos(a), 0.85 * math.sin(a)]])
+        vessel.vessel_step(S, Z, P[None], G[None], MINV[None], acc, np.zeros((1, 2)),
+                           np.zeros((1, 2)), DT, SUB, poses, vel, np.zeros(2))
+        yaw.append(S[0, 2])
+    turned = np.degrees(np.abs(np.unwrap(yaw)))
+    assert turned[int(10.0 / DT)] > 120.0                       # measured 171 degrees
+    assert turned[-1] > 300.0                                   # measured 368 degrees
+
+
+def test_a_vessel_at_rest_pivots_back_to_a_goal_astern():
+    """At walking speed a vessel not asked to speed up pivots with no net thrust ahead:
+    at rest with its goal 1.2 m astern (a PD command toward it), it turns round and closes
+    in instead of circling out on the forward push of full differential thrust (measured:
+    never beyond 1.23 m, 0.16 m off at 30 s; with full differential it circles out to
+    3.8 m and is 3.6 m off at 30 s)."""
+    S = np.zeros((1, 8))
+    Z, poses, vel = np.zeros((1, 2)), np.zeros((SUB, 1, 4)), np.zeros((1, 3))
+    goal, dist = np.array([-1.2, 0.0]), []
+    for _ in range(int(30.0 / DT)):
+        acc = np.clip(0.5 * (goal - S[0, :2]) - 1.0 * vel[0, :2], -0.85, 0.85)[None]
+        vessel.vessel_step(S, Z, P[None], G[None], MINV[None], acc, np.zeros((1, 2)),
+                           np.zeros((1, 2)), DT, SUB, poses, vel, np.zeros(2))
+        dist.append(float(np.hypot(*(S[0, :2] - goal))))
+    assert max(dist) < 1.5 and dist[-1] < 0.3

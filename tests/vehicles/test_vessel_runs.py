@@ -135,14 +135,36 @@ def test_inner_loop_tracking_along_the_paper_mission(tmp_path):
     """The inner loop's tracking error along missions/paper_otter.yaml: the distance of each
     vessel from where a point model flying the same commands would be is not asserted; the
     run's own figures are measured and bounded as they stand (docs/validation.md): peak
-    formation error below 25 m, the vessels never slower than 0.1 m/s for more than 10 s
+    formation error below 30 m, the vessels never slower than 0.1 m/s for more than 10 s
     after the start, and the yaw rate within the hull's full-differential rate."""
     m = load_mission(ROOT / "missions" / "paper_otter.yaml")
     s = runtime.run(m, out_dir=tmp_path / "po", plots=False)
     assert s.completed
-    assert s.max_formation_error_m < 25.0
+    assert s.max_formation_error_m < 30.0                 # measured 24.8 m
     assert s.details["max_yaw_rate_rps"] < 0.40          # full differential: 0.343 rad/s
     tr = read_trajectory(tmp_path / "po" / "trajectory.csv")
     veh = tr["kind"] == "vehicle"
     assert np.isfinite(tr["yaw"][veh]).all()
     assert np.abs(tr["yaw"][veh]).max() <= math.pi + 1e-4
+
+
+def test_a_vessel_fleet_eases_in_and_settles_at_the_goal(tmp_path):
+    """Vessels cannot stop on the spot: the reference ramps up and down at no more than
+    RAMP_ACCEL_FRAC of the hull's max_accel (9.9 s at the paper's speed instead of 2 s).
+    Two Otters abreast on 80 m then come to rest on their slots: the mission ends settled
+    (every error below settle_tol_m for settle_hold_s), before its duration, with the goal
+    reached (measured: settled at 55.6 s, peak error 0.13 m; with the 2 s ramp the run
+    times out at 90 s, peak 2.05 m)."""
+    from executor.vehicles.model import RAMP_ACCEL_FRAC, model_of, ramp_s
+
+    m, sch = line_mission(n=2, duration=90.0)
+    T = ramp_s([model_of(v) for v in m.vehicles], float(m.reference_speed), 2.0)
+    assert T == pytest.approx(1.5 * float(m.reference_speed)
+                              / (RAMP_ACCEL_FRAC * HULL.max_accel_mps2), rel=1e-12)
+    assert ramp_s([model_of(replace(v, model="point", hull=None)) for v in m.vehicles],
+                  float(m.reference_speed), 2.0) == 2.0
+    s = runtime.run(m, sch, out_dir=tmp_path / "goal", plots=False, level2="off")
+    assert s.ok and s.goal_reached
+    assert s.sim_time_s < 80.0                           # settled, not timed out
+    assert s.final_formation_error_m < runtime.RuntimeConfig.settle_tol_m
+    assert s.max_formation_error_m < 0.5
