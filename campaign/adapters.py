@@ -259,9 +259,11 @@ def with_model(mission, model: str):
     ``max_speed`` / ``max_accel`` the smaller of its own and the hull's, the hull's mass and
     no water drag (the hull's damping is its own); its start, ranges and id stay. The
     formation's slots are scaled by :func:`formation_scale` so that any two are at least
-    2 x ``alert_radius`` apart (the topology and reference vehicle stay). Vehicles that are
-    vessels already keep everything; a fleet of vessels only is ``mission`` itself. UOs,
-    faults, map and everything else stay. The new fleet goes through the mission parser
+    2 x ``alert_radius`` apart (the topology and reference vehicle stay). The UOs and faults
+    are delayed by :func:`model_lag_s`, and the duration grows by twice it, so that the
+    slower-ramping vessels meet every object where the points would have. Vehicles that are
+    vessels already keep everything; a fleet of vessels only is ``mission`` itself. The
+    map and everything else stay. The new fleet goes through the mission parser
     (formats.mission.parse_mission on :func:`mission_document`), so the vessel rules apply.
 
     Parameters
@@ -307,8 +309,34 @@ def with_model(mission, model: str):
     parsed = parse_mission(Node(doc, f"<encounter {mission.name}, model {model}>"),
                            map_override=mission.map)
     vehicles = tuple(pv if c else v for v, pv, c in zip(mission.vehicles, parsed.vehicles, convert))
+    lag = model_lag_s(vehicles, float(mission.reference_speed))
     return replace(mission, vehicles=vehicles,
-                   formation=replace(mission.formation, reference=reference))
+                   formation=replace(mission.formation, reference=reference),
+                   uos=tuple(replace(u, t_spawn=float(u.t_spawn) + lag) for u in mission.uos),
+                   faults=tuple(replace(f, t=float(f.t) + lag) for f in mission.faults),
+                   duration_s=float(mission.duration_s) + 2.0 * lag)
+
+
+def model_lag_s(vehicles, reference_speed: float) -> float:
+    """How far [s] a fleet of ``vehicles`` runs behind a point fleet on the same route: half
+    the difference of their start ramps (executor.vehicles.model.ramp_s; a smoothstep ramp
+    of T puts the reference point T / 2 behind t = sigma / v). :func:`with_model` delays the
+    UOs and faults by this and lengthens the run by twice it (the goal ramp), so every
+    object meets the vessels where it would have met the points.
+
+    Parameters
+    ----------
+    vehicles : formats.mission.VehicleSpec sequence. reference_speed : [m/s].
+
+    Returns
+    -------
+    float [s] (0 for a fleet of point vehicles).
+    """
+    from executor.runtime import RuntimeConfig
+    from executor.vehicles.model import model_of, ramp_s
+
+    ease = RuntimeConfig.ease_s
+    return 0.5 * (ramp_s([model_of(v) for v in vehicles], reference_speed, ease) - ease)
 
 
 def with_mission_keys(mission, *, environment: dict | None = None, comms: dict | None = None,

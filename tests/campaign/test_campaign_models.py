@@ -11,6 +11,7 @@ import copy
 import itertools
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -165,10 +166,18 @@ def test_otter_mission_document(two_models, encounter):
     assert {i: tuple(p) for i, p in doc["formation"]["reference"].items()} == dict(ref_o)
     assert otter.formation.edges == point.formation.edges
     assert otter.formation.reference_vehicle == point.formation.reference_vehicle
-    # the encounter is the same: UOs, faults, map, duration, environment
-    assert otter.uos == point.uos and otter.faults == point.faults and otter.map == point.map
-    assert (otter.duration_s, otter.environment, otter.comms) == (point.duration_s, point.environment,
-                                                                 point.comms)
+    # the encounter is the same, shifted by the vessels' longer start ramp: UOs and faults
+    # later by the lag, the run longer by twice it (the goal ramp); map and world the same
+    lag = adapters.model_lag_s(otter.vehicles, float(otter.reference_speed))
+    assert lag == pytest.approx(0.5 * (1.5 * otter.reference_speed / (0.2 * min(
+        v.max_accel for v in otter.vehicles)) - 2.0), rel=1e-12)
+    assert 3.0 < lag < 5.0                                   # 3.95 s at 2.058 m/s
+    assert adapters.model_lag_s(point.vehicles, float(point.reference_speed)) == 0.0
+    assert otter.uos == tuple(replace(u, t_spawn=u.t_spawn + lag) for u in point.uos)
+    assert otter.faults == tuple(replace(f, t=f.t + lag) for f in point.faults)
+    assert otter.duration_s == pytest.approx(point.duration_s + 2.0 * lag, abs=1e-12)
+    assert otter.map == point.map
+    assert (otter.environment, otter.comms) == (point.environment, point.comms)
     # the document keeps the model: parsed again, the fleet is the same vessels
     again = parse_mission(Node(copy.deepcopy(doc), "<doc>"), map_override=otter.map)
     assert again.vehicles == otter.vehicles
@@ -255,7 +264,12 @@ def test_tiny_sweep_over_two_models_and_resume(tmp_path):
     for k, row in rows.items():
         assert row["model"] == k.split(".")[2]
         assert row["error"] is None, row["error"]
-        assert row["sim_time_s"] == 15.0
+        if row["model"] == "point":
+            assert row["sim_time_s"] == 15.0
+        else:                        # the run lengthened by twice the vessels' ramp lag
+            base = adapters.with_model(adapters.default_base(40.0), "otter")
+            lag = adapters.model_lag_s(base.vehicles, float(base.reference_speed))
+            assert abs(row["sim_time_s"] - (15.0 + 2.0 * lag)) < 0.05
     assert sorted(r["model"] for r in rows.values()) == ["otter", "otter", "point", "point"]
     import pyarrow.parquet as pq
 
