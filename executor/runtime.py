@@ -465,7 +465,8 @@ class _Run:
         if full:
             from executor.level2.stage import Level2Stage
 
-            level2 = Level2Stage(mission, fleet.ids, gains, self.dtc, policy=policy)
+            level2 = Level2Stage(mission, fleet.ids, gains, self.dtc, policy=policy,
+                                 vessels=self.vessels)
         self.channel = None
         radio = _radio(mission, 1.0 / self.dtc)
         if radio is not None:

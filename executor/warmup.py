@@ -211,6 +211,24 @@ def _disturbed(mission, schedule):
                    uos=tuple(replace(u, drifting=True) for u in mission.uos)), schedule
 
 
+def _vessel_evasion(hull) -> None:
+    """Compile the vessel evasion's kernels (executor/level2/vessel_evasion.py) on a tiny
+    case: a scene need not set the evasion off."""
+    import numpy as np
+
+    from executor.level2.vessel_evasion import score_paths
+    from executor.vehicles import vessel
+
+    P = vessel.hull_params(hull)
+    G = vessel.autopilot_gains(hull, hull.max_speed_mps)
+    X = np.zeros((1, 2, 2))
+    vessel.fly(np.zeros(8), np.zeros(2), P, G, np.linalg.inv(vessel.mass_matrix(P)),
+               np.ones((1, 2)), np.zeros(2), 1.0, 0.1, 2, X)
+    score_paths(X, 0.1, 1.0, np.zeros(1), np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), 0, 1,
+                0.0, 0.0, 0.0, 0.0, 1.0, np.zeros(0, np.int64), 0, 0, np.zeros((0, 6)), 0.1,
+                10.0, -1)
+
+
 def _vessels(mission, schedule):
     """The scene flown by Otter vessels (executor/vehicles/vessel.py)."""
     from dataclasses import replace
@@ -220,6 +238,7 @@ def _vessels(mission, schedule):
 
     h = builtin_hull("otter")
     turn_rate_table(h, h.max_speed_mps)             # the planner's corner radii
+    _vessel_evasion(h)
     r = h.circumscribed_radius_m
     return replace(mission, vehicles=tuple(
         replace(v, model="otter", hull=h, radius=r, danger_radius=r + 0.5,

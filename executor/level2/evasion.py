@@ -114,7 +114,7 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
                   obj_vehicle: np.ndarray, evading: np.ndarray | None = None,
                   dt: float = 0.0, a_now: np.ndarray | None = None,
                   sensing_range: np.ndarray | None = None, obstacles: tuple | None = None,
-                  info: np.ndarray | None = None) -> np.ndarray:
+                  info: np.ndarray | None = None, vessels=None) -> np.ndarray:
     """(N, 2) evasive acceleration [m/s^2] of each vehicle, NaN where it keeps its controller.
 
     Parameters
@@ -152,6 +152,8 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         play get [blocked (1: the choice keeps the objects' or the map's margin short while
         the map cuts into some candidate's), object row of the closest object or -1, map
         element of the closest approach]; the others are left as they are.
+    vessels : executor.vehicles.model.VesselFleet or None. Its rows evade with the manoeuvres
+        the hull can fly (executor/level2/vessel_evasion.py); the other rows as above.
 
     Returns
     -------
@@ -171,6 +173,22 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         return out
     was = np.zeros(n, bool) if evading is None else np.array(evading, dtype=bool)
     danger = np.ascontiguousarray(danger_radius, dtype=float)
+    if vessels is not None and len(vessels.rows):
+        from executor.level2 import vessel_evasion
+
+        is_vessel = np.zeros(n, bool)
+        is_vessel[vessels.rows] = True
+        vctrl = ctrl & is_vessel
+        if vctrl.any():
+            vessel_evasion.evade(
+                out, info, vessels, p, v, vctrl, danger, k.as_f64(max_speed, (n,)),
+                k.as_f64(p_obj, (m, 2)), k.as_f64(v_obj, (m, 2)), k.as_f64(obj_radius, (m,)),
+                np.ascontiguousarray(obj_vehicle, np.int64),
+                np.full(n, np.inf) if sensing_range is None else k.as_f64(sensing_range, (n,)),
+                was, obstacles)
+        ctrl = ctrl & ~is_vessel
+        if not ctrl.any():
+            return out
     othr = odmin_all = None
     if near is not None:
         assert obstacles is not None
@@ -210,14 +228,16 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
 
 
 def _map_threats(p: np.ndarray, v: np.ndarray, ctrl: np.ndarray, danger: np.ndarray,
-                 was: np.ndarray, near: tuple, field_) -> tuple[np.ndarray, np.ndarray]:
-    """The map's trigger (``obstacle_kernels.obstacle_threats``): (constant-velocity minimum
-    f_e of each near element (K,) [m], (N,) bool threatened controlled vehicles)."""
+                 was: np.ndarray, near: tuple, field_, horizon: float = EVADE_HORIZON_S
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The map's trigger (``obstacle_kernels.obstacle_threats``) over ``horizon`` [s]:
+    (constant-velocity minimum f_e of each near element (K,) [m], (N,) bool threatened
+    controlled vehicles)."""
     from executor.level2 import obstacle_kernels
 
     ostart_all, oelem_all, _ = near
     odmin_all, othr = obstacle_kernels.obstacle_threats(
-        p, v, ostart_all, oelem_all, field_.E, danger, was, float(EVADE_HORIZON_S),
+        p, v, ostart_all, oelem_all, field_.E, danger, was, float(horizon),
         EVADE_MAP_TRIGGER_M, EVADE_MAP_TRIGGER_M + EVADE_HOLD_M)
     return odmin_all, othr & ctrl
 

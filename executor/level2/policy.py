@@ -37,7 +37,8 @@ class PolicyContext:
 
     mission : the mission (formats.mission.Mission); ids : vehicle ids in row order;
     dt : control period [s]; radius, alert_radius, danger_radius, max_accel, max_speed,
-    sensing_range : (N,) per-vehicle figures [m], [m/s^2], [m/s].
+    sensing_range : (N,) per-vehicle figures [m], [m/s^2], [m/s]; vessels : the run's
+    executor.vehicles.model.VesselFleet, or None (point vehicles only).
     """
 
     mission: Any
@@ -49,6 +50,7 @@ class PolicyContext:
     max_accel: np.ndarray
     max_speed: np.ndarray
     sensing_range: np.ndarray
+    vessels: Any = None
 
 
 @dataclass(frozen=True)

@@ -322,7 +322,7 @@ class PredictivePolicy:
                 ("sidestep_margin", SIDESTEP_MARGIN_M), ("ray_step", SIDESTEP_RAY_STEP_M),
                 ("length_cost", SIDESTEP_LENGTH_COST), ("accel_frac", REACT_ACCEL_FRAC),
                 ("t_frac", REACT_T_FRAC), ("t_min", REACT_T_MIN_S),
-                ("evade_horizon", EVADE_HORIZON_S), ("evade_margin", EVADE_MARGIN_M),
+                ("evade_horizon", self._evade_horizon()), ("evade_margin", EVADE_MARGIN_M),
                 ("evade_hold", EVADE_HOLD_M), ("evade_map_trigger", EVADE_MAP_TRIGGER_M),
                 ("squeeze_margin", p.margin), ("squeeze_speed", max(SQUEEZE_SPEEDS_MPS)),
                 ("squeeze_lead", SQUEEZE_LEAD_S), ("squeeze_accel", SQUEEZE_ACCEL),
@@ -334,6 +334,17 @@ class PredictivePolicy:
             c[name] = value
         E = fld.E if fld is not None else np.zeros((0, 6))
         return E, self._evading
+
+    def _evade_horizon(self) -> float:
+        """The compiled step's evasion horizon [s] (its trigger gate and the reach of the
+        pairs and map elements it hands over): the vessels' when the fleet has any
+        (executor/level2/vessel_evasion.py)."""
+        ves = self.ctx.vessels
+        if ves is None or not len(ves.rows):
+            return EVADE_HORIZON_S
+        from executor.level2.vessel_evasion import VESSEL_EVADE_HORIZON_S
+
+        return max(EVADE_HORIZON_S, VESSEL_EVADE_HORIZON_S)
 
     def finish(self, fleet: FleetView, objects: SensedObjects, reactions: Reactions,
                coupled: np.ndarray, accel: np.ndarray, near: tuple | None, evade: bool,
@@ -406,7 +417,7 @@ class PredictivePolicy:
                               evading=self._evading, dt=c.dt, a_now=a_now,
                               sensing_range=c.sensing_range,
                               obstacles=None if near is None else (self.obstacle_field, near),
-                              info=info)
+                              info=info, vessels=c.vessels)
         now = ~np.isnan(evade[:, 0])
         now_any = bool(now.any())
         if not now_any and not self._evading_any:

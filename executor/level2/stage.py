@@ -151,6 +151,8 @@ class Level2Stage:
     rng : generator for the sensing noise; default ``default_rng([seed, LEVEL2_RNG_STREAM])``.
     policy : the avoidance policy (executor/level2/policy.py), or a factory ``ctx -> policy``;
         default the one the mission's ``avoidance`` key names, built with ``policy_options``.
+    vessels : the run's executor.vehicles.model.VesselFleet, or None (the policies'
+        ``PolicyContext.vessels``).
 
     Vehicles sense every body in the world (other vehicles, present UOs) within their
     ``sensing_range``, positions only, with ``sensor_noise_m`` Gaussian noise (one draw per
@@ -162,7 +164,7 @@ class Level2Stage:
     def __init__(self, mission: Any, ids: Sequence[int] | None = None,
                  gains: ControllerGains = PAPER_GAINS, dt: float = 1 / 60, *,
                  rng: np.random.Generator | None = None, policy: Any = None,
-                 **policy_options: Any) -> None:
+                 vessels: Any = None, **policy_options: Any) -> None:
         self.mission = mission
         self.ids = tuple(int(i) for i in (mission.ids if ids is None else ids))
         self.n = len(self.ids)
@@ -173,7 +175,7 @@ class Level2Stage:
             np.array([s.danger_radius for s in specs], float),
             np.array([s.max_accel for s in specs], float),
             np.array([s.max_speed for s in specs], float),
-            np.array([s.sensing_range for s in specs], float))
+            np.array([s.sensing_range for s in specs], float), vessels)
         if policy is None:
             name = str(getattr(mission, "avoidance", "predictive") or "predictive")
             policy = make_policy(name, self.context) if not policy_options else \

@@ -249,7 +249,10 @@ def model_of(spec) -> PointModel | VesselModel:
 
 class VesselFleet:
     """The vessel rows of a run: their states, one compiled call per control step, and the
-    figures the summary reports.
+    figures the summary reports. ``S`` (K, 8), ``Z`` (K, 2), ``P``, ``G``, ``Minv`` are the
+    kernel's records (executor/vehicles/vessel.py), ``water`` (K, 2) the water's velocity
+    of the last period, ``max_accel`` (K,) the command limits: the vessel evasion
+    (executor/level2/vessel_evasion.py) flies its manoeuvres from them.
 
     Parameters
     ----------
@@ -287,6 +290,8 @@ class VesselFleet:
         self.vel[:, 0:2] = np.asarray(vc0, float).reshape(k, 2)
         self.peak = np.zeros(2)                      # largest |sway|, |yaw rate| so far
         self._zero = np.zeros((k, 2))
+        self.water = np.asarray(vc0, float).reshape(k, 2).copy()   # the last period's
+        self.max_accel = np.array([float(m.max_accel) for m in models])
         self.saturated_steps = 0
 
     @property
@@ -319,6 +324,7 @@ class VesselFleet:
         """
         r = self._sel
         w = self._zero if vc is None else vc[r]
+        self.water[...] = w
         f = self._zero if force is None else force[r]
         self.saturated_steps += self._kernel(self.S, self.Z, self.P, self.G, self.Minv, u[r],
                                              w, f, self.dt, self.substeps, self.poses,

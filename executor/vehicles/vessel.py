@@ -415,6 +415,53 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
 
 
 @njit(cache=True)
+def fly(s0, z0, P, G, Minv, vd, vc, amax, dt, steps, out):
+    """Forward-simulate one vessel holding each of C desired velocities: per period the
+    guidance's acceleration (vd - v) / lead, limited to ``amax`` as the runtime's commands
+    are, then the autopilot and one RK4 step of ``dt``.
+
+    Parameters
+    ----------
+    s0 : (8,) state, z0 : (2,) autopilot integrators (both left unchanged). P, G, Minv :
+    the vessel's records. vd : (C, 2) desired ground velocities [m/s]. vc : (2,) the
+    water's velocity [m/s], held. amax : the command limit [m/s^2]. dt : the period [s].
+    steps : periods. out : (C, steps, 2) output, positions relative to s0's [m] after each
+    period.
+
+    Returns
+    -------
+    None.
+    """
+    s = np.empty(8)
+    z = np.empty(2)
+    k1 = np.empty(8)
+    k2 = np.empty(8)
+    k3 = np.empty(8)
+    k4 = np.empty(8)
+    tmp = np.empty(8)
+    ncmd = np.empty(2)
+    alloc = np.empty(5)
+    lead = G[_G_LEAD]
+    for c in range(vd.shape[0]):
+        s[:] = s0
+        z[:] = z0
+        for q in range(steps):
+            cp, sp = math.cos(s[2]), math.sin(s[2])
+            vgx = cp * s[3] - sp * s[4] + vc[0]
+            vgy = sp * s[3] + cp * s[4] + vc[1]
+            ax = (vd[c, 0] - vgx) / lead
+            ay = (vd[c, 1] - vgy) / lead
+            an = math.hypot(ax, ay)
+            if an > amax:
+                ax *= amax / an
+                ay *= amax / an
+            autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc)
+            rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
+            out[c, q, 0] = s[0] - s0[0]
+            out[c, q, 1] = s[1] - s0[1]
+
+
+@njit(cache=True)
 def reach_at(P, Minv, speed, h):
     """The hull's reach at a speed: the steady turn rate while holding the speed, and the
     stopping distance under full astern.

@@ -1,0 +1,228 @@
+"""The last-resort evasion of vessels: manoeuvres the hull can fly, forward-simulated.
+
+A vessel cannot accelerate sideways, turns at a limited rate and brakes worse than it
+accelerates, so the point vehicles' evasion (executor/level2/evasion.py: constant
+accelerations in any direction over 1 s) neither predicts what it will do nor acts early
+enough. For a vessel under its controller:
+
+* **Trigger.** The evasion's trigger (``evasion_threats``, the map's ``obstacle_threats``)
+  over ``VESSEL_EVADE_HORIZON_S``: an object closing in predicted, at constant
+  velocities, within ``danger_radius_i + radius_j + EVADE_MARGIN_M`` (the map within
+  ``danger_radius_i + EVADE_MAP_TRIGGER_M``), with the hold band while it evades.
+* **Manoeuvres.** A stop, and courses ``VESSEL_EVADE_COURSES_DEG`` off the current course
+  over ground (the heading below walking speed) at ``VESSEL_EVADE_SPEEDS`` x the current
+  speed (at least ``VESSEL_EVADE_MIN_SPEED_MPS``, at most the speed limit): each a desired
+  ground velocity held over the horizon.
+* **Forward simulation.** Each manoeuvre is flown from the vessel's state by the model and
+  its autopilot (executor/vehicles/vessel.py ``fly``: the guidance's command (v_d - v) /
+  lead, limited to max_accel, one RK4 step every ``VESSEL_EVADE_STEP_S``), in the water
+  it is in.
+* **Score.** The smallest clearance to every object in reach (constant velocities) and to
+  the map over the path, and over ``VESSEL_EVADE_TAIL_S`` more with the vessel at the
+  path's final velocity, clipped at the margin; the map's shortfall weighted
+  ``EVADE_OBSTACLE_WEIGHT``; ties go to the smallest change of course and speed. The chosen
+  manoeuvre's desired velocity is commanded as (v_d - v) / lead, which the autopilot turns
+  back into v_d; it is chosen again every control step while the threat lasts.
+* **Left alone.** A vessel not yet evading whose course and speed as they are (the
+  straight manoeuvre, flown) keep both margins stays under its controller, as a point
+  vehicle whose current acceleration keeps them does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from executor.level2.obstacle_kernels import elem_dist
+
+#: Look-ahead of a vessel's trigger and manoeuvres [s]: the Otter stops from 2.06 m/s in
+#: 2.0 m and turns 30 degrees in about 3 s (tests/vehicles/test_vessel_evasion.py).
+VESSEL_EVADE_HORIZON_S = 3.0
+#: The forward simulation's period [s] (same test: the flown path within 0.15 m of the
+#: predicted one over the horizon).
+VESSEL_EVADE_STEP_S = 0.1
+#: After the horizon, a manoeuvre is scored this much longer [s] with the vessel at its
+#: final velocity: a stop before an object that keeps coming is not safe (same test).
+VESSEL_EVADE_TAIL_S = 5.0
+#: Course changes [deg] and speeds (fractions of the current speed) of the manoeuvres,
+#: beside a stop (same test).
+VESSEL_EVADE_COURSES_DEG = (0.0, 20.0, -20.0, 45.0, -45.0, 70.0, -70.0, 90.0, -90.0,
+                            135.0, -135.0)
+VESSEL_EVADE_SPEEDS = (1.0, 0.5, 1.5)
+#: A manoeuvre's speed is at least this [m/s] (a vessel at rest turns away at walking pace).
+VESSEL_EVADE_MIN_SPEED_MPS = 0.7
+
+
+def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np.ndarray]:
+    """The desired ground velocities of the manoeuvres and their change penalties.
+
+    Parameters
+    ----------
+    course : the current course [rad]. speed : the current speed [m/s]. vmax : the speed
+    limit [m/s].
+
+    Returns
+    -------
+    vd (C, 2) [m/s], pen (C,): a stop first, then each course x speed;
+    pen = 1e-3 (|course change| / pi + |speed change| / vmax).
+    """
+    vd, pen = [(0.0, 0.0)], [1e-3 * speed / max(vmax, 1e-9)]
+    for f in VESSEL_EVADE_SPEEDS:
+        u = min(max(f * speed, VESSEL_EVADE_MIN_SPEED_MPS), vmax)
+        for dc in VESSEL_EVADE_COURSES_DEG:
+            a = course + math.radians(dc)
+            vd.append((u * math.cos(a), u * math.sin(a)))
+            pen.append(1e-3 * (abs(math.radians(dc)) / math.pi + abs(u - speed) / max(vmax, 1e-9)))
+    return np.array(vd), np.array(pen)
+
+
+@njit(cache=True)
+def score_paths(X: np.ndarray, dt: float, tail: float, pen: np.ndarray, d: np.ndarray,
+                w: np.ndarray, bound: np.ndarray, k0: int, k1: int, vx: float, vy: float,
+                px: float, py: float, danger: float, oelem: np.ndarray, o0: int, o1: int,
+                E: np.ndarray, margin: float, wobs: float, keep: int
+                ) -> tuple[int, int, int, int]:
+    """The best of C forward-simulated paths of one vessel.
+
+    Each path is scored over its T periods and then over ``tail`` seconds more with the
+    vessel at its final velocity (the objects at theirs): a stop in front of an object that
+    keeps coming is not safe because the horizon ends first.
+
+    Parameters
+    ----------
+    X : (C, T, 2) positions relative to the vessel's [m] after each of T periods of ``dt``.
+    tail : [s]. pen : (C,) change penalties. d, w, bound : the pairs' offsets p_j - p_i [m],
+    relative velocities v_j - v_i [m/s] and danger bounds [m]; this vessel's are k0:k1.
+    vx, vy : its velocity [m/s]; px, py : its position [m]; danger : its danger radius [m].
+    oelem : map element rows, this vessel's o0:o1, of ``E``
+    (executor/level2/obstacle_kernels.py). margin : the clearance kept [m]. wobs : the map
+    shortfall's weight. keep : a path that, when it keeps both margins, leaves the vessel
+    to its controller (-1: none).
+
+    Returns
+    -------
+    (best path, or -1 when ``keep`` keeps both margins; blocked: 1 when the best keeps the
+    objects' or the map's margin short while the map cuts into some path's; its closest
+    pair or -1; its closest element or -1).
+    """
+    C, T = X.shape[0], X.shape[1]
+    H = dt * T
+    ntail = max(1, int(math.ceil(tail / (5.0 * dt))))
+    best, bc, bk, be = -np.inf, 0, -1, -1
+    map_cuts = False
+    short = False
+    for c in range(C):
+        ex, ey = X[c, T - 1, 0], X[c, T - 1, 1]
+        fx = (ex - X[c, T - 2, 0]) / dt if T > 1 else ex / dt
+        fy = (ey - X[c, T - 2, 1]) / dt if T > 1 else ey / dt
+        cl, ck = np.inf, -1
+        for k in range(k0, k1):
+            wx, wy = w[k, 0] + vx, w[k, 1] + vy
+            for q in range(T):
+                t = dt * (q + 1)
+                rx = d[k, 0] + wx * t - X[c, q, 0]
+                ry = d[k, 1] + wy * t - X[c, q, 1]
+                e = math.sqrt(rx * rx + ry * ry) - bound[k]
+                if e < cl:
+                    cl, ck = e, k
+            # the tail: closest approach at constant velocities over (H, H + tail]
+            rx = d[k, 0] + wx * H - ex
+            ry = d[k, 1] + wy * H - ey
+            ux, uy = wx - fx, wy - fy
+            uu = ux * ux + uy * uy
+            tau = 0.0 if uu < 1e-12 else min(max(-(rx * ux + ry * uy) / uu, 0.0), tail)
+            e = math.hypot(rx + ux * tau, ry + uy * tau) - bound[k]
+            if e < cl:
+                cl, ck = e, k
+        cm, ce = np.inf, -1
+        for kk in range(o0, o1):
+            el = oelem[kk]
+            for q in range(T):
+                f = elem_dist(E, el, px + X[c, q, 0], py + X[c, q, 1]) - danger
+                if f < cm:
+                    cm, ce = f, el
+            for q in range(ntail):
+                t = tail * (q + 1) / ntail
+                f = elem_dist(E, el, px + ex + fx * t, py + ey + fy * t) - danger
+                if f < cm:
+                    cm, ce = f, el
+        if cm < margin:
+            map_cuts = True
+        if c == keep and cl >= margin and cm >= margin:
+            return -1, 0, -1, -1
+        sc = min(cl, margin) - wobs * (margin - min(cm, margin)) - pen[c]
+        if sc > best:
+            best, bc, bk, be = sc, c, ck, ce
+            short = cl < margin or cm < margin
+    return bc, 1 if (short and map_cuts) else 0, bk, be
+
+
+def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: np.ndarray,
+          vctrl: np.ndarray, danger: np.ndarray, max_speed: np.ndarray, p_obj: np.ndarray,
+          v_obj: np.ndarray, orad: np.ndarray, ov: np.ndarray, cap: np.ndarray,
+          was: np.ndarray, obstacles: tuple | None) -> None:
+    """Fill ``out`` rows of the threatened vessels among ``vctrl`` with their evasive
+    commands [m/s^2] (the others untouched), and their ``info`` rows as
+    executor/level2/evasion.py ``evasion_accel`` does.
+
+    Parameters
+    ----------
+    out : (N, 2) float, output. info : (N, 3) int64 or None. vessels :
+    executor.vehicles.model.VesselFleet. p, v : (N, 2) vehicle positions [m], velocities
+    [m/s]. vctrl : (N,) bool, the controlled vessels. danger, max_speed : (N,). p_obj,
+    v_obj, orad, ov, cap, was : as for ``evasion_accel`` (float64 / int64 arrays). obstacles :
+    (ObstacleField, near) or None.
+    """
+    from executor.level2 import evasion as ev
+    from executor.level2 import kernels as k
+    from executor.vehicles import vessel
+
+    n = len(p)
+    H = VESSEL_EVADE_HORIZON_S
+    near = obstacles[1] if obstacles is not None else None
+    extra = np.zeros(n, bool)
+    odmin_all = None
+    if near is not None:
+        assert obstacles is not None
+        odmin_all, othr = ev._map_threats(p, v, vctrl, danger, was, near, obstacles[0], H)
+        extra = othr
+    amax_rows = np.zeros(n)
+    amax_rows[vessels.rows] = vessels.max_accel
+    consts = (float(H), ev.EVADE_MARGIN_M, ev.EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
+    if not extra.any() and (not len(p_obj) or not k._evasion_any_threat(
+            p, v, vctrl, danger, amax_rows, p_obj, v_obj, orad, ov, cap, was, *consts)):
+        return
+    _, j, veh, starts, d, w, bound, dmin, pidx = k.evasion_threats(
+        p, v, vctrl, danger, amax_rows, p_obj, v_obj, orad, ov, cap, was, extra, *consts)
+    if extra.any():
+        veh, starts = ev._with_map_only(veh, starts, extra)
+    if not len(veh):
+        return
+    ostarts, oelem, _, E = ev._map_elements(veh, near, odmin_all, obstacles)
+    kv_of = {int(r): q for q, r in enumerate(vessels.rows.tolist())}
+    T = int(round(H / VESSEL_EVADE_STEP_S))
+    for q, i in enumerate(veh.tolist()):
+        kv = kv_of[i]
+        sp = math.hypot(v[i, 0], v[i, 1])
+        course = math.atan2(v[i, 1], v[i, 0]) if sp > 0.3 else float(vessels.S[kv, 2])
+        vd, pen = manoeuvres(course, sp, float(max_speed[i]))
+        X = np.empty((len(vd), T, 2))
+        vessel.fly(vessels.S[kv], vessels.Z[kv], vessels.P[kv], vessels.G[kv], vessels.Minv[kv],
+                   vd, vessels.water[kv], float(vessels.max_accel[kv]), VESSEL_EVADE_STEP_S, T, X)
+        c, blocked, kp, el = score_paths(
+            X, VESSEL_EVADE_STEP_S, VESSEL_EVADE_TAIL_S, pen, d, w, bound, int(starts[q]),
+            int(starts[q + 1]), float(v[i, 0]), float(v[i, 1]), float(p[i, 0]), float(p[i, 1]),
+            float(danger[i]), oelem, int(ostarts[q]), int(ostarts[q + 1]), E,
+            ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT), -1 if was[i] else 1)
+        if c < 0:
+            continue                             # its course as it is keeps the margins
+        a = (vd[c] - v[i]) / float(vessels.G[kv, 0])
+        an = math.hypot(a[0], a[1])
+        amax = float(vessels.max_accel[kv])
+        out[i] = a * (amax / an) if an > amax else a
+        if info is not None and ostarts[q + 1] > ostarts[q]:
+            info[i, 0] = blocked
+            info[i, 1] = int(j[pidx[kp]]) if kp >= 0 else -1
+            info[i, 2] = el

@@ -1,0 +1,91 @@
+"""The vessel's last-resort evasion (executor/level2/vessel_evasion.py): its forward
+simulation predicts what the runtime flies, the tail rules out a stop before an object that
+keeps coming, and through the production runtime a vessel fleet evades with manoeuvres it
+can fly (docs/validation.md, "The vessel model"). These justify the module's constants."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from executor import runtime
+from executor.level2 import vessel_evasion as ve
+from executor.vehicles import vessel
+from formats.hull import builtin_hull
+from formats.mission import UOSpec
+from tests.vehicles.test_vessel_runs import line_mission
+
+HULL = builtin_hull("otter")
+P = vessel.hull_params(HULL)
+G = vessel.autopilot_gains(HULL, HULL.max_speed_mps)
+MINV = np.linalg.inv(vessel.mass_matrix(P))
+U = 2.058
+
+
+def test_the_forward_simulation_predicts_what_the_runtime_flies():
+    """Every manoeuvre from a straight run at U, forward-simulated at VESSEL_EVADE_STEP_S
+    (one RK4 step per period) against the runtime's vessel_step (60 Hz, 4 RK4 steps): the
+    paths agree within 0.15 m over the horizon (measured 0.044 m)."""
+    n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
+    s0, z0 = np.array([0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]), np.zeros(2)
+    vd, pen = ve.manoeuvres(0.0, U, HULL.max_speed_mps)
+    assert len(vd) == 1 + len(ve.VESSEL_EVADE_SPEEDS) * len(ve.VESSEL_EVADE_COURSES_DEG)
+    assert pen.argmin() == 1 and vd[1] == pytest.approx([U, 0.0])
+    T = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S))
+    X = np.empty((len(vd), T, 2))
+    amax = HULL.max_accel_mps2
+    vessel.fly(s0, z0, P, G, MINV, vd, np.zeros(2), amax, ve.VESSEL_EVADE_STEP_S, T, X)
+    dt, sub = 1.0 / 60.0, 4
+    every = int(round(ve.VESSEL_EVADE_STEP_S / dt))
+    worst = 0.0
+    for c in range(len(vd)):
+        S, Z = s0[None].copy(), z0[None].copy()
+        poses, vel = np.zeros((sub, 1, 4)), np.array([[U, 0.0, 0.0]])
+        path = []
+        for _ in range(T * every):
+            a = (vd[c] - vel[0, :2]) / G[0]
+            a *= min(1.0, amax / max(float(np.hypot(*a)), 1e-12))
+            vessel.vessel_step(S, Z, P[None], G[None], MINV[None], a[None], np.zeros((1, 2)),
+                               np.zeros((1, 2)), dt, sub, poses, vel, np.zeros(2))
+            path.append(S[0, :2].copy())
+        flown = np.array(path)[every - 1::every]
+        worst = max(worst, float(np.hypot(*(flown - X[c]).T).max()))
+    assert worst < 0.15
+    # the manoeuvres differ: the stop ends within 2.5 m, the straight run near U x horizon
+    assert np.hypot(*X[0, -1]) < 2.5 and abs(X[1, -1, 0] - U * ve.VESSEL_EVADE_HORIZON_S) < 0.5
+
+
+def test_the_tail_rules_out_a_stop_before_an_object_that_keeps_coming():
+    """A vessel at rest, an object 10 m ahead coming at 1.5 m/s. Two paths: stay (the stop)
+    or move 4 m aside. Over the 3 s horizon both keep the margin, so without the tail the
+    cheaper stop wins; with the tail the object's later approach counts and the side move
+    wins."""
+    T, dt = 30, 0.1
+    t = dt * np.arange(1, T + 1)
+    X = np.zeros((2, T, 2))
+    X[1, :, 1] = 4.0 * (t / t[-1]) ** 2
+    d, w, bound = np.array([[10.0, 0.0]]), np.array([[-1.5, 0.0]]), np.array([2.1])
+    pen = np.array([0.0, 1e-3])
+    E, oel = np.zeros((0, 6)), np.zeros(0, np.int64)
+    args = (pen, d, w, bound, 0, 1, 0.0, 0.0, 0.0, 0.0, 1.6, oel, 0, 0, E, 0.1, 10.0)
+    assert ve.score_paths(X, dt, 0.0, *args, -1)[0] == 0
+    assert ve.score_paths(X, dt, ve.VESSEL_EVADE_TAIL_S, *args, -1)[0] == 1
+    # a path that keeps both margins leaves the vessel to its controller
+    assert ve.score_paths(X, dt, ve.VESSEL_EVADE_TAIL_S, *args, 1)[0] == -1
+
+
+def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
+    """Three Otters abreast; a UO crosses the route at 2.5 m/s from the left, aimed between
+    the slots. The vessels evade with forward-simulated manoeuvres: no danger entry and no
+    collision (measured: 1 evasion, closest UO gap 1.64 m; the point vehicles' evasion on
+    the same vessels enters a danger area once)."""
+    m, sch = line_mission(n=3, duration=70.0)
+    uo = UOSpec(id=101, t_spawn=0.0, radius=0.5, position=(45.0, 55.0), velocity=(0.0, -2.5))
+    m = replace(m, uos=(uo,), avoidance="predictive")
+    s = runtime.run(m, sch, out_dir=tmp_path / "cross", plots=False)
+    assert s.collisions == 0 and s.danger_violations == 0
+    assert s.details["evasions"] >= 1
+    assert s.min_vehicle_uo_gap_m > 0.5
