@@ -42,7 +42,7 @@ from executor.level2.obstacle_kernels import elem_dist
 VESSEL_EVADE_HORIZON_S = 3.0
 #: The forward simulation's period [s] (same test: the flown path within 0.15 m of the
 #: predicted one over the horizon).
-VESSEL_EVADE_STEP_S = 0.1
+VESSEL_EVADE_STEP_S = 0.2
 #: After the horizon, a manoeuvre is scored this much longer [s] with the vessel at its
 #: final velocity: a stop before an object that keeps coming is not safe (same test).
 VESSEL_EVADE_TAIL_S = 5.0

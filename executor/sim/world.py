@@ -324,7 +324,7 @@ class World:
         for q in range(substeps):
             if placed is not None:
                 for b, (x, y, sz, cz) in zip(pb, pl[q]):
-                    reset_p(b, (x, y, 0.0), (0.0, 0.0, sz, cz), physicsClientId=cid)
+                    reset_p(b, (x, y, 0.0), (0.0, 0.0, sz, cz), cid)    # (its 4th positional)
             for b, f in pairs:
                 # linkIndex -1 with WORLD_FRAME: the force acts at the base's centre of mass
                 # (physicsClientId passed by position where it is the next positional)

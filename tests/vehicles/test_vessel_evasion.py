@@ -28,7 +28,7 @@ U = 2.058
 def test_the_forward_simulation_predicts_what_the_runtime_flies():
     """Every manoeuvre from a straight run at U, forward-simulated at VESSEL_EVADE_STEP_S
     (one RK4 step per period) against the runtime's vessel_step (60 Hz, 4 RK4 steps): the
-    paths agree within 0.15 m over the horizon (measured 0.044 m)."""
+    paths agree within 0.15 m over the horizon (measured 0.106 m)."""
     n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
     s0, z0 = np.array([0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]), np.zeros(2)
     vd, pen = ve.manoeuvres(0.0, U, HULL.max_speed_mps)
