@@ -218,10 +218,8 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
             ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT), -1 if was[i] else 1)
         if c < 0:
             continue                             # its course as it is keeps the margins
-        a = (vd[c] - v[i]) / float(vessels.G[kv, 0])
-        an = math.hypot(a[0], a[1])
-        amax = float(vessels.max_accel[kv])
-        out[i] = a * (amax / an) if an > amax else a
+        out[i] = vessel.guidance_command(vd[c, 0], vd[c, 1], v[i, 0], v[i, 1],
+                                         float(vessels.G[kv, 0]), float(vessels.max_accel[kv]))
         if info is not None and ostarts[q + 1] > ostarts[q]:
             info[i, 0] = blocked
             info[i, 1] = int(j[pidx[kp]]) if kp >= 0 else -1

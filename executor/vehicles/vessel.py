@@ -270,6 +270,27 @@ def allocate(P, X, Y, N, out):
     return flags
 
 
+@njit(cache=True, inline="always")
+def _ground_velocity(s, vcx, vcy):
+    """The ground velocity (vx, vy) [m/s] of state ``s``: R(psi) nu_r plus the water's."""
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    return c * s[3] - sn * s[4] + vcx, sn * s[3] + c * s[4] + vcy
+
+
+@njit(cache=True)
+def guidance_command(vdx, vdy, vgx, vgy, lead, amax):
+    """The command (ax, ay) [m/s^2] that asks the guidance for the desired ground velocity
+    (vdx, vdy) from (vgx, vgy): (v_d - v) / lead, limited to ``amax`` as the runtime's
+    commands are (the vessel evasion's, executor/level2/vessel_evasion.py)."""
+    ax = (vdx - vgx) / lead
+    ay = (vdy - vgy) / lead
+    an = math.hypot(ax, ay)
+    if an > amax:
+        ax *= amax / an
+        ay *= amax / an
+    return ax, ay
+
+
 @njit(cache=True)
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
@@ -386,9 +407,7 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
     nsat = 0
     for i in range(K):
         s = S[i]
-        c, sn = math.cos(s[2]), math.sin(s[2])
-        vgx = c * s[3] - sn * s[4] + vc[i, 0]
-        vgy = sn * s[3] + c * s[4] + vc[i, 1]
+        vgx, vgy = _ground_velocity(s, vc[i, 0], vc[i, 1])
         if np.isnan(accel[i, 0]) or np.isnan(accel[i, 1]):
             ncmd[0] = 0.0
             ncmd[1] = 0.0
@@ -407,9 +426,7 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
             if abs(s[5]) > peak[1]:
                 peak[1] = abs(s[5])
         s[2] = _wrap(s[2])
-        c, sn = math.cos(s[2]), math.sin(s[2])
-        vel[i, 0] = c * s[3] - sn * s[4] + vc[i, 0]
-        vel[i, 1] = sn * s[3] + c * s[4] + vc[i, 1]
+        vel[i, 0], vel[i, 1] = _ground_velocity(s, vc[i, 0], vc[i, 1])
         vel[i, 2] = s[5]
     return nsat
 
@@ -417,8 +434,7 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
 @njit(cache=True)
 def fly(s0, z0, P, G, Minv, vd, vc, amax, dt, steps, out):
     """Forward-simulate one vessel holding each of C desired velocities: per period the
-    guidance's acceleration (vd - v) / lead, limited to ``amax`` as the runtime's commands
-    are, then the autopilot and one RK4 step of ``dt``.
+    :func:`guidance_command` for it, then the autopilot and one RK4 step of ``dt``.
 
     Parameters
     ----------
@@ -446,15 +462,8 @@ def fly(s0, z0, P, G, Minv, vd, vc, amax, dt, steps, out):
         s[:] = s0
         z[:] = z0
         for q in range(steps):
-            cp, sp = math.cos(s[2]), math.sin(s[2])
-            vgx = cp * s[3] - sp * s[4] + vc[0]
-            vgy = sp * s[3] + cp * s[4] + vc[1]
-            ax = (vd[c, 0] - vgx) / lead
-            ay = (vd[c, 1] - vgy) / lead
-            an = math.hypot(ax, ay)
-            if an > amax:
-                ax *= amax / an
-                ay *= amax / an
+            vgx, vgy = _ground_velocity(s, vc[0], vc[1])
+            ax, ay = guidance_command(vd[c, 0], vd[c, 1], vgx, vgy, lead, amax)
             autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc)
             rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
             out[c, q, 0] = s[0] - s0[0]
