@@ -279,9 +279,19 @@ def _ground_velocity(s, vcx, vcy):
 
 @njit(cache=True)
 def guidance_command(vdx, vdy, vgx, vgy, lead, amax):
-    """The command (ax, ay) [m/s^2] that asks the guidance for the desired ground velocity
-    (vdx, vdy) from (vgx, vgy): (v_d - v) / lead, limited to ``amax`` as the runtime's
-    commands are (the vessel evasion's, executor/level2/vessel_evasion.py)."""
+    """The command that asks the guidance for a desired ground velocity: (v_d - v) / lead,
+    limited to ``amax`` as the runtime's commands are (the vessel evasion's,
+    executor/level2/vessel_evasion.py).
+
+    Parameters
+    ----------
+    vdx, vdy : the desired ground velocity [m/s]. vgx, vgy : the ground velocity [m/s].
+    lead : the guidance's lead time [s]. amax : the command limit [m/s^2].
+
+    Returns
+    -------
+    (ax, ay) [m/s^2].
+    """
     ax = (vdx - vgx) / lead
     ay = (vdy - vgy) / lead
     an = math.hypot(ax, ay)
