@@ -26,6 +26,7 @@ from planner.scheduling import (
     analytic_clearance,
     build_schedule,
 )
+from planner.shapes import SPACING_MARGIN_M
 
 
 @dataclass(frozen=True)
@@ -177,9 +178,10 @@ def plan_report(mp: Map, mission: Mission | None = None, *, planner: str | None 
         if corner_radius_m is None:
             route, corners = _corners(mp, mission, route, clr, world)
         params = ScheduleParams(
-            transition_m=DEFAULT_TRANSITION_M if transition_m is None else float(transition_m),
+            transition_m=(_default_transition_m(mission) if transition_m is None
+                          else float(transition_m)),
             corner_radius_m=DEFAULT_CORNER_RADIUS_M if corner_radius_m is None else float(corner_radius_m),
-            corners=corners)
+            corners=corners, spacing_margin_m=_spacing_margin_m(mission))
         res = build_schedule(mp, mission, route, world.clearance, params,
                              prescreen_fn=analytic_clearance(mp))
     except PlanningError as exc:       # the plot of the failure shows the route it had
@@ -188,6 +190,38 @@ def plan_report(mp: Map, mission: Mission | None = None, *, planner: str | None 
     t2 = time.perf_counter()
     return _report(res, rr, mission, {"route": t1 - t0, "schedule": t2 - t1, "total": t2 - t0},
                    clr, pref)
+
+
+def _spacing_margin_m(mission: Mission) -> float:
+    """The margin beyond the alert radius of the shapes' spacing: SPACING_MARGIN_M, plus the
+    longest hull's length for vessels (their along-track error through shape changes and
+    slow corners; tests/vehicles/test_vessel_runs.py, the paper mission on Otters)."""
+    lengths = [float(v.hull.length_m) for v in mission.vehicles if v.hull is not None]
+    return SPACING_MARGIN_M + (max(lengths) if lengths else 0.0)
+
+
+def _default_transition_m(mission: Mission) -> float:
+    """The transition length: DEFAULT_TRANSITION_M, or for vessels the length they can fly
+    the largest lateral move of any candidate shape in (executor/vehicles/model.py
+    ``transition_length_m``, with the corners' headroom)."""
+    vessels = [v for v in mission.vehicles if getattr(v, "hull", None) is not None]
+    if not vessels:
+        return DEFAULT_TRANSITION_M
+    from executor.vehicles.model import model_of, transition_length_m
+    from planner.corners import RADIUS_HEADROOM
+    from planner.shapes import candidate_shapes, min_spacing_m
+
+    ids = list(mission.ids)
+    rv = resolve_reference_vehicle(mission)
+    ref = {i: (float(mission.formation.reference[i][0]), float(mission.formation.reference[i][1]))
+           for i in ids}
+    shapes = candidate_shapes(ref, rv, min_spacing_m([mission.vehicle(i).alert_radius
+                                                      for i in ids], _spacing_margin_m(mission)))
+    y0 = shapes[0].array(ids)[:, 1]
+    move = max(float(np.max(np.abs(s.array(ids)[:, 1] - y0))) for s in shapes)
+    return max(DEFAULT_TRANSITION_M, round(transition_length_m(
+        [model_of(v) for v in vessels], float(mission.reference_speed), move,
+        RADIUS_HEADROOM), 1))
 
 
 def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, world: Any

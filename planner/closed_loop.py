@@ -1,7 +1,8 @@
 """A numpy model of the executor's closed loop without UOs (assembly, formation controller, limits,
 shape transitions), in calm water or in a mission's mean current and wind (uniform current,
 mean wind force, water drag; no gusts, no variation, no spatial field): the motion Level 1
-validates. It must not import numba, pybullet, ompl or fcl.
+validates. It must not import pybullet, ompl or fcl, nor numba for a fleet of point masses
+(vessel rows fly the executor's compiled vessel step).
 
 It is a model, held to the executor (executor/runtime.py ``run`` with ``level2="off"``) by
 tests/planner/test_closed_loop.py; ``formca plan`` uses it because it starts in milliseconds
@@ -82,7 +83,7 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         p0: np.ndarray | None = None, dt: float | None = None, substeps: int = 4,
         governor: GovernorParams | None = DEFAULT_GOVERNOR,
         steps: int | None = None, current: Any = None, wind_accel: Any = None,
-        drag: Any = None) -> ClosedLoop:
+        drag: Any = None, vessels: Any = None) -> ClosedLoop:
     """Fly the nominal plan with the executor's closed loop (no UOs, no Level 2).
 
     Parameters
@@ -105,6 +106,12 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
         the water acts through ``drag`` (executor/sim/environment.py's model, uniform).
     wind_accel : (2,) or (N, 2) constant wind force per unit mass [m/s^2] (default none).
     drag : float or (N,) water drag [1/s] (default 0).
+    vessels : (rows, models, wind force (2,) [N] or None) of the vessel rows
+        (executor/vehicles/model.py VesselModels), or None (default: every row a point mass).
+        Those rows fly the commands through their autopilot and hull model
+        (executor/vehicles/model.py ``VesselFleet``, the executor's own compiled step; this
+        imports numba), starting at rest in the water on the plan's heading, in ``current``
+        and that wind (``wind_accel`` and ``drag`` apply to the point rows).
 
     Returns
     -------
@@ -172,6 +179,22 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
                                      (n,)), 2)
         AE, VR = np.zeros(m2), np.zeros(m2)
         YW[0, 3] = VC
+    ves = None
+    if vessels is not None and len(vessels[0]):
+        from executor.vehicles.model import VesselFleet
+
+        vrows = np.asarray(vessels[0], np.intp)
+        vc0 = np.zeros((len(vrows), 2)) if current is None else np.broadcast_to(
+            np.asarray(current, float), (len(vrows), 2)).copy()
+        ves = VesselFleet(vrows, vessels[1], start[vrows], np.full(len(vrows),
+                          float(plan.heading[0])), vc0, dt, substeps)
+        YW[0, 3].reshape(2, n)[:, vrows] = vc0.T
+        UN = np.zeros((n, 2))
+        VCN = None if current is None else np.broadcast_to(
+            np.asarray(current, float), (n, 2)).copy()
+        FN = None if len(vessels) < 3 or vessels[2] is None else np.broadcast_to(
+            np.asarray(vessels[2], float), (n, 2)).copy()
+        PV = YW[:, 2:4].reshape(K + 1, 4, n)
     YW[0, 0:2] = (YW[0, 2:4].reshape(4, n) @ MF).reshape(2, m2) - Q[0]
     SAT = np.zeros((K, n), bool)
 
@@ -303,6 +326,14 @@ def fly(plan: Any, ids: Iterable[int], edges: Iterable[tuple[int, int]], rv: int
             sub(u, AE, u)
         else:
             big_dot(x_in, x_out)
+        if ves is not None:
+            # the vessel rows: their own model over the period, then their formation error
+            UN[:] = u.reshape(2, n).T
+            ves.step(UN, VCN, FN)
+            nxt = PV[k + 1]
+            nxt[0:2, vrows] = ves.S[:, 0:2].T
+            nxt[2:4, vrows] = ves.vel[:, 0:2].T
+            e_out[:] = (nxt @ MF).reshape(2, m2)
         sub(e_out, q, e_out)
 
     def cols(a: np.ndarray) -> np.ndarray:          # (..., 2N) rows -> (..., N, 2)
@@ -394,7 +425,16 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
                  "wind_accel": (np.asarray(wind.force_n, float)[None, :] / mass[:, None]
                                 if wind is not None else None),
                  "drag": np.array([v.water_drag_per_s for v in vs], float)}
+    rows = [k for k, v in enumerate(vs) if getattr(v, "hull", None) is not None]
+    vessels = None
+    if rows:
+        from executor.vehicles.model import model_of
+
+        wind = env.wind if env is not None else None
+        vessels = (rows, [model_of(vs[k]) for k in rows],
+                   None if wind is None else np.asarray(wind.force_n, float))
     return fly(plan, ids, mission.formation.edges, ids.index(resolve_reference_vehicle(mission)),
                gains=gains_for(mission), max_accel=np.array([v.max_accel for v in vs], float),
                max_speed=np.array([v.max_speed for v in vs], float), p0=p0,
-               dt=substeps / cfg.physics_hz, substeps=substeps, steps=steps, **water)
+               dt=substeps / cfg.physics_hz, substeps=substeps, steps=steps, vessels=vessels,
+               **water)

@@ -21,7 +21,14 @@ from formats.roles import resolve_reference_vehicle
 from formats.schedule import DEFAULT_TRANSITION_M, Schedule, Segment, Validation
 from planner.clearance import DEFAULT_PROFILE_STEP_M, ClearanceProfile, clearance_profile
 from planner.nominal import CONTROL_DT_S, curvilinear_slots, vehicle_starts, with_assembly
-from planner.shapes import LATERAL_STEP_M, SPACING_MARGIN_M, Shape, candidate_shapes, min_spacing_m
+from planner.shapes import (
+    LANE_TOL_M,
+    LATERAL_STEP_M,
+    SPACING_MARGIN_M,
+    Shape,
+    candidate_shapes,
+    min_spacing_m,
+)
 
 #: Margin added to every side-wise fit and to the danger radius before/after a narrow part,
 #: covering small tracking errors of the executor [m].
@@ -47,6 +54,10 @@ EXACT_BELOW_M = 0.3
 #: A start segment lasts at least this long [m] (a schedule segment has a positive
 #: length); the shortest trailing segment kept is as long (shorter ones join the previous).
 START_MIN_HOLD_M = 0.001
+
+#: Relative tolerance of a vessel shape's turn at a corner: the corners are chosen with the
+#: same radius rule and stored to 0.1 mm (tests/planner/test_vessel_schedule.py).
+TURN_FIT_TOL = 1e-4
 
 #: Clearance function: (K, 2) points [m] -> (K,) distance to the nearest obstacle [m], 0 inside.
 ClearanceFn = Callable[[np.ndarray], np.ndarray]
@@ -440,10 +451,38 @@ class _Ctx:
         self.ext = [s.extents(self.ids, self.rd, self.rv) for s in self.shapes]
         self.widths = [s.width(self.ids, self.rd) for s in self.shapes]
         m = self.params.tracking_margin_m
-        self.fit = np.array([self.prof.fits(e[0], e[1], m) for e in self.ext])  # (S, M)
+        self.wide_fit = np.array([self.prof.fits(e[0], e[1], m) for e in self.ext])  # (S, M)
+        # vessels: a shape whose outer slots cannot turn on a corner's radius does not fit
+        # there (a single file, every slot on the path, always does: the speed profile
+        # slows it to the hull's turn rate)
+        self.turn_need = self._turn_needs()                                      # (S,)
+        self.kappa = np.abs(self.path.curvature(self.path.sigma_at(self.prof.s)))  # (M,)
+        self.turn_fit = self.turn_need[:, None] * self.kappa[None, :] <= 1.0 + TURN_FIT_TOL
+        self.fit = self.wide_fit & self.turn_fit
         self.long_margin = float(self.rd.max()) + m
         self.reach = max(e[2] for e in self.ext) + max(e[3] for e in self.ext) \
             + self.params.transition_m + 2 * self.long_margin
+
+    def _turn_needs(self) -> np.ndarray:
+        """(S,) the smallest corner radius [m] each shape's vessels can turn on at the
+        reference speed (executor/vehicles/model.py ``corner_radius_m`` with the corners'
+        headroom, planner/corners.py); 0 for point fleets and for a shape with every slot
+        on the path."""
+        vessels = [v for v in self.mission.vehicles if getattr(v, "hull", None) is not None]
+        out = np.zeros(len(self.shapes))
+        if not vessels:
+            return out
+        from executor.vehicles.model import corner_radius_m, model_of
+        from planner.corners import RADIUS_HEADROOM
+
+        models = [model_of(v) for v in vessels]
+        speed = float(self.mission.reference_speed)
+        for k, shp in enumerate(self.shapes):
+            y = shp.array(self.ids)[:, 1]
+            c = float(np.max(np.abs(y - y[self.rv_idx])))
+            if c > LANE_TOL_M:
+                out[k] = corner_radius_m(models, speed, c, RADIUS_HEADROOM)
+        return out
 
     # ---------------------------------------------------------------- windows
     def span(self, w: Window, k: int | None = None, prev: int = 0) -> tuple[float, float]:
@@ -601,6 +640,7 @@ class _Ctx:
         n = best[1]
         w = windows[n]
         s_on, s_off = eff[n]
+        s_fail = s_f
         if closed and s_on + T <= s_f <= s_off:
             # a closed-loop failure inside the window: the vehicles still lag the switch or
             # start the restore early, so move the nearer end away rather than narrow a
@@ -632,7 +672,11 @@ class _Ctx:
             if w.shape + 1 >= len(self.shapes):
                 end = (" (the route starts there)" if s_f < s_on + T and s_on <= 1e-9 else
                        " (the route ends there)" if s_f > s_off else "")
-                raise PlanningError(f"no formation shape passes s = {s_f:.1f} m: {what} "
+                if s_fail != s_f:
+                    end = (f" (the switch at s = {s_on:.1f} m cannot move earlier)"
+                           if s_f < s_fail else
+                           f" (the restore at s = {s_off:.1f} m cannot move later)")
+                raise PlanningError(f"no formation shape passes s = {s_fail:.1f} m: {what} "
                                     f"even in {self.shapes[w.shape].name}{end}", where=self.where)
             old = self.shapes[w.shape].name
             w2 = self.choose(replace(w, shape=w.shape + 1), w.shape + 1)
@@ -714,6 +758,13 @@ class _Ctx:
         if not w.from_sweep:
             j = self._worst_sample(w.a, w.b, 0)
             parts.append(self._why(0, j))
+            mask = (self.prof.s >= w.a - 1e-9) & (self.prof.s <= w.b + 1e-9)
+            idx = np.flatnonzero(mask & ~self.turn_fit[0])
+            if not self.wide_fit[0][j] and len(idx):
+                q = int(idx[np.argmax(self.kappa[idx])])
+                parts.append(self._why(0, q) if self.wide_fit[0][q]
+                             else f"a corner of radius {1.0 / float(self.kappa[q]):.1f} m at "
+                                  f"s = {float(self.prof.s[q]):.1f} m")
         else:
             parts.extend(x for x in w.notes if x.startswith("FCL sweep"))
         shp = self.shapes[k]
@@ -721,8 +772,13 @@ class _Ctx:
             lat = [n for n, s in enumerate(self.shapes) if s.kind == "lateral"]
             if lat:
                 n = lat[-1]
-                parts.append(f"narrowest lateral shape {self.shapes[n].name} "
-                             f"(w_F {self.widths[n]:.1f} m) does not fit")
+                mask = (self.prof.s >= w.a - 1e-9) & (self.prof.s <= w.b + 1e-9)
+                if self.wide_fit[n][mask].all() and not self.turn_fit[n][mask].all():
+                    parts.append(f"narrowest lateral shape {self.shapes[n].name} needs a "
+                                 f"corner radius of {self.turn_need[n]:.1f} m")
+                else:
+                    parts.append(f"narrowest lateral shape {self.shapes[n].name} "
+                                 f"(w_F {self.widths[n]:.1f} m) does not fit")
         parts.extend(f"FCL sweep: {x}" for x in w.notes if not x.startswith("FCL sweep"))
         if w.early > 0:
             parts.append(f"FCL sweep: switch {w.early:.1f} m earlier")
@@ -735,6 +791,9 @@ class _Ctx:
         wf = self.widths[k]
         wc = float(pr.w_c[j])
         s = float(pr.s[j])
+        if self.wide_fit[k][j] and not self.turn_fit[k][j]:
+            return (f"corner radius {1.0 / float(self.kappa[j]):.1f} m at s = {s:.1f} m: the "
+                    f"vessels turn {self.shapes[k].name} on {self.turn_need[k]:.1f} m or more")
         if wf >= wc:
             return f"w_F {wf:.1f} m >= w_C {wc:.1f} m at s = {s:.1f} m"
         m = self.params.tracking_margin_m
@@ -750,9 +809,12 @@ class _Ctx:
         if not mask.any():
             return int(np.argmin(np.abs(s - 0.5 * (a + b))))
         # the narrowest sample (smallest w_C) where the shape does not fit; else the tightest
-        idx = np.flatnonzero(mask & ~self.fit[k])
+        idx = np.flatnonzero(mask & ~self.wide_fit[k])
         if len(idx):
             return int(idx[np.argmin(self.prof.w_c[idx])])
+        idx = np.flatnonzero(mask & ~self.turn_fit[k])
+        if len(idx):                                    # a corner the shape cannot turn
+            return int(idx[np.argmax(self.kappa[idx])])
         m = self.params.tracking_margin_m
         marg = np.minimum(self.prof.left_m - self.ext[k][0] - m, self.prof.right_m - self.ext[k][1] - m)
         idx = np.flatnonzero(mask)

@@ -205,6 +205,31 @@ def corner_radius_m(models, speed: float, cross_m: float, headroom: float) -> fl
     return best
 
 
+def transition_length_m(models, speed: float, lateral_m: float, headroom: float) -> float:
+    """The shortest shape transition a vessel can fly a lateral move of ``lateral_m`` in.
+
+    A schedule blends the offsets with a cubic smoothstep over the transition, or over its
+    half when the along and cross moves go one after the other (formats/schedule.py). The
+    slot's path then bends by at most 6 lateral_m / (T / 2)^2; that stays within the
+    curvature 1 / (``headroom`` R) a vessel turns on at ``speed``, R its turning radius
+    (:func:`corner_radius_m` with every slot on the path).
+
+    Parameters
+    ----------
+    models : VesselModels. speed : the reference speed [m/s]. lateral_m : the largest lateral
+    move of a slot [m]. headroom : factor >= 1.
+
+    Returns
+    -------
+    float [m] (0 without vessels or without a lateral move).
+    """
+    d = abs(float(lateral_m))
+    if not models or d <= 0.0:
+        return 0.0
+    turn_r = corner_radius_m(models, speed, 0.0, float(headroom))
+    return 2.0 * math.sqrt(6.0 * d * turn_r)
+
+
 #: A vessel fleet's reference speeds up and slows down at no more than this fraction of
 #: the slowest vessel's max_accel (tests/vehicles/test_vessel_runs.py, the goal settles).
 RAMP_ACCEL_FRAC = 0.2

@@ -131,17 +131,22 @@ def test_pybullet_hull_box_is_placed_at_the_model_pose():
         assert 2.0 * math.atan2(orn[2], orn[3]) == pytest.approx(0.8, abs=1e-9)
 
 
-def test_inner_loop_tracking_along_the_paper_mission(tmp_path):
-    """The inner loop's tracking error along missions/paper_otter.yaml: the distance of each
-    vessel from where a point model flying the same commands would be is not asserted; the
-    run's own figures are measured and bounded as they stand (docs/validation.md): peak
-    formation error below 30 m, the vessels never slower than 0.1 m/s for more than 10 s
-    after the start, and the yaw rate within the hull's full-differential rate."""
+def test_the_paper_mission_on_otters(tmp_path):
+    """missions/paper_otter.yaml (docs/validation.md, "The vessel model"): it completes with the
+    goal reached, every waypoint within 1.5 m, no collision and no danger-area entry, and
+    Figs. 8-10 drawn. The inner loop's tracking error is bounded as measured: peak formation
+    error below 6 m (measured 4.58 m, single file through the three tight corners), the yaw
+    rate within the hull's full-differential rate, headings finite and wrapped."""
     m = load_mission(ROOT / "missions" / "paper_otter.yaml")
-    s = runtime.run(m, out_dir=tmp_path / "po", plots=False)
-    assert s.completed
-    assert s.max_formation_error_m < 30.0                 # measured 24.8 m
+    s = runtime.run(m, out_dir=tmp_path / "po", plots=True)
+    assert s.completed and s.goal_reached
+    assert s.collisions == 0 and s.danger_violations == 0
+    assert s.waypoints_reached == s.waypoints_total == 6
+    assert max(s.details["waypoint_min_distance_m"]) < 1.5
+    assert s.max_formation_error_m < 6.0                  # measured 4.58 m
     assert s.details["max_yaw_rate_rps"] < 0.40          # full differential: 0.343 rad/s
+    for fig in ("fig8_trajectories.png", "fig9_speed_heading.png", "fig10_formation_error.png"):
+        assert (tmp_path / "po" / fig).stat().st_size > 10_000
     tr = read_trajectory(tmp_path / "po" / "trajectory.csv")
     veh = tr["kind"] == "vehicle"
     assert np.isfinite(tr["yaw"][veh]).all()
