@@ -30,7 +30,8 @@ from executor.control.controller import GovernorParams, controller_arrays
 from executor.control.coupling import Coupling
 from executor.control.linear import PAPER_GAINS, ControllerGains
 
-__all__ = ["ClosedLoop", "DEFAULT_GOVERNOR", "fly", "fly_mission"]
+__all__ = ["CascadeBound", "ClosedLoop", "DEFAULT_GOVERNOR", "cascade_bound", "fly",
+           "fly_mission"]
 
 #: The executor's reference governor (FleetController's default).
 DEFAULT_GOVERNOR = GovernorParams()
@@ -378,7 +379,7 @@ def _saturate(u: np.ndarray, v: np.ndarray, sq: np.ndarray, lim: np.ndarray, dt:
 
 
 def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = None,
-                steps: int | None = None) -> ClosedLoop:
+                steps: int | None = None, point_rows: bool = False) -> ClosedLoop:
     """:func:`fly` for ``mission`` as ``formca execute`` flies it with Level 2 off (no UOs,
     faults or sensor noise): the mission's vehicles (rows in ``mission.ids`` order),
     topology, RV, controller, limits and the starts of the vehicles that assemble (the
@@ -394,6 +395,8 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
     config : executor.runtime.RuntimeConfig (default None: the executor's, 240 Hz physics,
         60 Hz control).
     steps : int, control steps to fly (default None: the whole plan).
+    point_rows : bool, fly the vessels as point masses with their limits too (default False:
+        their own model); the reference response :func:`cascade_bound` compares with.
 
     Returns
     -------
@@ -427,7 +430,7 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
                  "drag": np.array([v.water_drag_per_s for v in vs], float)}
     rows = [k for k, v in enumerate(vs) if getattr(v, "hull", None) is not None]
     vessels = None
-    if rows:
+    if rows and not point_rows:
         from executor.vehicles.model import model_of
 
         wind = env.wind if env is not None else None
@@ -438,3 +441,82 @@ def fly_mission(mission: Any, schedule: Any, plan: Any = None, *, config: Any = 
                max_speed=np.array([v.max_speed for v in vs], float), p0=p0,
                dt=substeps / cfg.physics_hz, substeps=substeps, steps=steps, vessels=vessels,
                **water)
+
+
+@dataclass(frozen=True)
+class CascadeBound:
+    """What the vessels' inner loop adds to the certified outer loop along a schedule's
+    closed loop (:func:`cascade_bound`).
+
+    d_max, d_rms : largest and RMS |d| [m/s^2] of the inner loop's deviation from the point
+        model, d = (v_{k+1} - v_k) / dt - u_k (the acceleration the vessel did not give).
+    d_l2 : L2 norm of d over the run, both axes and every vehicle [m/s^1.5].
+    gamma : the outer loop's disturbance gain (executor/control/robustness.py
+        ``disturbance_gain``, the sampled loop of the reference topology) [m per m/s^2].
+    share_l2 : L2 norm of e - e_point [m s^0.5], the formation error minus that of the same
+        plan flown by point masses: the inner loop's share of the error.
+    saturated_fraction : share of vehicle steps whose command was clipped (the bound assumes
+        none: the outer loop is linear then).
+    duration_s : the time flown [s].
+    """
+
+    d_max: float
+    d_rms: float
+    d_l2: float
+    gamma: float
+    share_l2: float
+    saturated_fraction: float
+    duration_s: float
+
+    @property
+    def bound_l2(self) -> float:
+        """gamma x d_l2 [m s^0.5]: the bound on ``share_l2`` while the outer loop is linear."""
+        return self.gamma * self.d_l2
+
+    @property
+    def holds(self) -> bool:
+        """Whether the measured share is within the bound."""
+        return bool(self.share_l2 <= self.bound_l2)
+
+
+def cascade_bound(mission: Any, schedule: Any, *, config: Any = None) -> CascadeBound:
+    """The certificate's honest cascade figure for a mission with vessels: fly the schedule's
+    closed loop (no UOs) with the vessels' model and with point masses, measure how far each
+    vessel's acceleration departs from the command, and bound the error that departure causes
+    by the outer loop's certified disturbance gain: ||e - e_point||_2 <= gamma ||d||_2, exact
+    for the linear outer loop (no saturation, the reference governor idle) up to the
+    vessels' position update within a period.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission with at least one vessel.
+    schedule : formats.schedule.Schedule, the schedule flown.
+    config : executor.runtime.RuntimeConfig (default None: the executor's).
+
+    Returns
+    -------
+    CascadeBound.
+    """
+    from executor.control.controller import gains_for
+    from executor.control.coupling import Coupling
+    from executor.control.robustness import disturbance_gain
+    from executor.runtime import RuntimeConfig, nominal_plan
+    from formats.roles import resolve_reference_vehicle
+
+    cfg = RuntimeConfig() if config is None else config
+    plan = nominal_plan(mission, schedule, float(mission.duration_s), cfg)
+    cl = fly_mission(mission, schedule, plan, config=cfg)
+    ref = fly_mission(mission, schedule, plan, config=cfg, point_rows=True)
+    dt = float(cl.t[1] - cl.t[0])
+    d = (cl.v[1:] - cl.v[:-1]) / dt - cl.u[:-1]
+    dn = np.hypot(d[..., 0], d[..., 1])
+    share = cl.e[:-1] - ref.e[:-1]
+    c = Coupling.from_topology(tuple(mission.ids), mission.formation.edges,
+                               resolve_reference_vehicle(mission))
+    return CascadeBound(d_max=float(dn.max()), d_rms=float(np.sqrt((dn * dn).mean())),
+                        d_l2=float(np.sqrt((dn * dn).sum() * dt)),
+                        gamma=float(disturbance_gain(c, gains_for(mission), dt)),
+                        share_l2=float(np.sqrt((share * share).sum() * dt)),
+                        saturated_fraction=float(max(cl.saturated_fraction,
+                                                     ref.saturated_fraction)),
+                        duration_s=float(cl.t[-1]))

@@ -156,6 +156,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"vessels ({', '.join(vessels)}): these certificates are the formation controller's on "
               "the point model p'' = u; the vessels' guidance, autopilot and turn-rate limits "
               "are not in them (docs/design.md, \"Guidance, autopilot and allocation\")")
+        if schedule is not None:
+            from planner.closed_loop import cascade_bound
+
+            cb = cascade_bound(mission, schedule)
+            lin = ("the outer loop stayed linear" if cb.saturated_fraction == 0.0 else
+                   f"commands saturated in {100 * cb.saturated_fraction:.1f} % of the steps, "
+                   "so the bound is indicative only")
+            print(f"inner loop along the schedule's closed loop ({cb.duration_s:.0f} s, no UOs): "
+                  f"the vessels' acceleration departs from the command by up to "
+                  f"{cb.d_max:.2f} m/s^2 (RMS {cb.d_rms:.2f}); its share of the formation "
+                  f"error, ||e - e_point||_2 = {cb.share_l2:.2f} m s^0.5, is "
+                  f"{'within' if cb.holds else 'ABOVE'} gamma ||d||_2 = {cb.gamma:.3f} x "
+                  f"{cb.d_l2:.2f} = {cb.bound_l2:.2f} m s^0.5 ({lin})")
     bad = [r for r in rows if not r.stable]
     if bad:
         print(f"{len(bad)} of {len(rows)} representations are NOT stable")

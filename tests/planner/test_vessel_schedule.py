@@ -116,3 +116,23 @@ def test_vessel_closed_loop_flies_the_executors_vessel_step(otter_report, otter_
     assert val.closed_loop_min_clearance_m < val.min_clearance_m - 0.5
     assert val.closed_loop_min_clearance_m >= 0.0
     assert not math.isnan(val.closed_loop_min_clearance_m)
+
+
+def test_the_cascade_bound_along_the_paper_mission(otter_report, otter_mission):
+    """The certificates are the outer loop's (p'' = u). Along the paper mission's closed loop
+    the Otters' acceleration departs from the command by d, and the error that departure
+    causes is bounded by the outer loop's certified disturbance gain:
+    ||e - e_point||_2 <= gamma ||d||_2 (measured: |d| up to 1.61 m/s^2, RMS 0.61; share
+    13.25 against 1.013 x 18.79 = 19.04; no command saturated). For point masses d is 0 to
+    rounding, and so is the share."""
+    from planner.closed_loop import cascade_bound
+
+    cb = cascade_bound(otter_mission, otter_report.schedule)
+    assert cb.gamma == pytest.approx(1.0132, rel=1e-3)
+    assert cb.saturated_fraction == 0.0
+    assert 1.0 < cb.d_max < 2.0 and 0.3 < cb.d_rms < 0.8
+    assert cb.holds and cb.share_l2 < 0.8 * cb.bound_l2
+    assert cb.share_l2 > 0.5 * cb.bound_l2          # the bound is not vacuous (0.70)
+    pts = point_fleet(otter_mission)
+    cp = cascade_bound(pts, otter_report.schedule)
+    assert cp.d_max < 1e-9 and cp.share_l2 < 1e-9
