@@ -136,3 +136,24 @@ def test_the_cascade_bound_along_the_paper_mission(otter_report, otter_mission):
     pts = point_fleet(otter_mission)
     cp = cascade_bound(pts, otter_report.schedule)
     assert cp.d_max < 1e-9 and cp.share_l2 < 1e-9
+
+
+def test_level1_refuses_a_vessel_schedule_whose_closed_loop_enters_a_danger_area(otter_mission):
+    """The same mission with two vessels moored off their slots (assembly first, so the
+    vessels reach the canal at other times): the vessels' closed loop comes within the
+    danger radius plus the closed-loop margin in the canal, already in single file, and
+    Level 1 says so and where, instead of passing a schedule the vessels would not keep."""
+    from formats.errors import PlanningError
+    from planner.api import plan_report
+
+    vs = list(otter_mission.vehicles)
+    vs[0] = replace(vs[0], start=(4.0, 20.0))
+    vs[2] = replace(vs[2], start=(20.0, 4.0))
+    m = replace(otter_mission, vehicles=tuple(vs), duration_s=360.0)
+    with pytest.raises(PlanningError) as exc:
+        plan_report(m.map, m)
+    msg = str(exc.value)
+    assert "(closed loop, t = " in msg and "even in single-file" in msg
+    assert "the restore at s = 413.7 m cannot move later" in msg
+    s_fail = float(msg.split("passes s = ")[1].split(" m")[0])
+    assert 350.0 < s_fail < 385.0                   # the canal: s = 354-371 m for the RV
