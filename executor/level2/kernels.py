@@ -23,6 +23,7 @@ fastmath, so the same inputs give the same bytes on every run.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,9 @@ from executor.level2.obstacle_kernels import sidesteps as _sidesteps
 #: objects on two uniform grids above; both cost the same near 6000 pairs
 #: (bench/avoidance_bench.py, pair-search table)
 BRUTE_MAX_PAIRS = 6000
+#: Integration step [s] of a vessel's predicted way to a squeeze velocity
+#: (tests/level2/test_vessel_predictions.py: within 1 mm of a 1 ms reference).
+VESSEL_REACH_STEP_S = 0.05
 
 _F64 = np.dtype(np.float64)
 
@@ -1558,17 +1562,60 @@ def _squeeze_velocities(a: int, base: np.ndarray, v: np.ndarray, cand: np.ndarra
 
 
 @njit(cache=True)
+def vessel_reach_path(vx: float, vy: float, ux: float, uy: float, accel: float,
+                      rate: float, tg: np.ndarray, out: np.ndarray) -> None:
+    """A vessel's own extra displacement [m] at the times ``tg`` (ascending) on its way
+    from velocity (vx, vy) to (ux, uy) [m/s]: its speed moves to |u| at ``accel`` [m/s^2]
+    and its course turns the shorter way to u's at ``rate`` [rad/s], never sideways and
+    never astern; ``out`` (T, 2) gets the displacement relative to holding (vx, vy).
+    Integrated with the midpoint rule in steps of at most VESSEL_REACH_STEP_S."""
+    s0 = math.hypot(vx, vy)
+    s1 = math.hypot(ux, uy)
+    c1 = math.atan2(uy, ux) if s1 > 1e-9 else math.atan2(vy, vx)
+    c0 = math.atan2(vy, vx) if s0 > 1e-9 else c1
+    dc = (c1 - c0 + math.pi) % (2.0 * math.pi) - math.pi
+    t_turn = abs(dc) / rate if rate > 0.0 else 0.0
+    t_speed = abs(s1 - s0) / accel if accel > 0.0 else 0.0
+    x = 0.0
+    y = 0.0
+    t = 0.0
+    for q in range(tg.shape[0]):
+        tq = tg[q]
+        n = max(1, int(math.ceil((tq - t) / VESSEL_REACH_STEP_S - 1e-9)))
+        h = (tq - t) / n
+        for _ in range(n):
+            tm = t + 0.5 * h
+            sp = s1 if tm >= t_speed else s0 + (s1 - s0) * tm / t_speed
+            co = c1 if tm >= t_turn else c0 + dc * tm / t_turn
+            x += (sp * math.cos(co) - vx) * h
+            y += (sp * math.sin(co) - vy) * h
+            t += h
+        out[q, 0] = x
+        out[q, 1] = y
+
+
+@njit(cache=True)
 def _squeeze_costs(a: int, ks: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.ndarray,
                    po: np.ndarray, vo: np.ndarray, U: np.ndarray, dv: np.ndarray,
                    base: np.ndarray, tg: np.ndarray, gap: float, accel: float,
-                   speed_cost: float):
+                   speed_cost: float, turn_rate: float, vmax: float):
     """Per candidate of vehicle a: its own extra displacement at the sample times ``tg``
-    (reaching dv at ``accel``), its cost (speed cost + 10 x the squared gap deficits) and
-    the gap deficit of each reaction ``ks``."""
+    (a point reaching dv at ``accel``; a vessel, ``turn_rate`` > 0, by
+    :func:`vessel_reach_path`, a candidate faster than ``vmax`` out of its reach), its cost
+    (speed cost + 10 x the squared gap deficits) and the gap deficit of each reaction
+    ``ks``."""
     nu, nt = U.shape[0], tg.shape[0]
     own = np.empty((nu, nt, 2))
     cost = np.empty(nu)
     for c in range(nu):
+        ox, oy = U[c, 0] - base[a, 0], U[c, 1] - base[a, 1]
+        cost[c] = speed_cost * (ox * ox + oy * oy)
+        if turn_rate > 0.0:
+            vessel_reach_path(v[a, 0], v[a, 1], U[c, 0], U[c, 1], accel, turn_rate, tg,
+                              own[c])
+            if math.hypot(U[c, 0], U[c, 1]) > vmax * (1.0 + 1e-9):
+                cost[c] = np.inf
+            continue
         tau = np.hypot(dv[c, 0], dv[c, 1]) / accel
         for s in range(nt):
             tt = tg[s]
@@ -1578,8 +1625,6 @@ def _squeeze_costs(a: int, ks: np.ndarray, j: np.ndarray, p: np.ndarray, v: np.n
                 fr = 0.5 * tt * tt / max(tau, 1e-9)
             own[c, s, 0] = dv[c, 0] * fr
             own[c, s, 1] = dv[c, 1] * fr
-        ox, oy = U[c, 0] - base[a, 0], U[c, 1] - base[a, 1]
-        cost[c] = speed_cost * (ox * ox + oy * oy)
     deficits = np.empty((ks.shape[0], nu))
     for r in range(ks.shape[0]):
         jj = j[ks[r]]
@@ -1742,7 +1787,8 @@ def squeeze_points(i: np.ndarray, j: np.ndarray, target: np.ndarray, disp: np.nd
             continue
         U, dv = _squeeze_velocities(a, base, v, cand, hu, hq)
         own, cost, deficits = _squeeze_costs(a, ks, j, p, v, po, vo, U, dv, base, tg,
-                                             alert[a] * (1.0 + margin), accel, speed_cost)
+                                             alert[a] * (1.0 + margin), accel, speed_cost,
+                                             veh.turn_rate[a], veh.vmax[a])
         odef = np.zeros(0)
         near_el = -1
         if map_near and ost[a + 1] > ost[a]:

@@ -122,7 +122,8 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
                      v_obj: np.ndarray, predictive: np.ndarray, alert_radius: np.ndarray,
                      params: PredictiveParams, held: dict[int, np.ndarray] | None = None,
                      v_ref: np.ndarray | None = None, obstacles: tuple | None = None,
-                     blocked: list | None = None) -> Reactions:
+                     blocked: list | None = None, turn_rate: np.ndarray | None = None,
+                     vmax: np.ndarray | None = None) -> Reactions:
     """One common desired point for a vehicle whose predictive side-steps conflict.
 
     A weighted mean of two side-steps pointing apart (two intruders passing on opposite
@@ -161,6 +162,10 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
     blocked : list or None; a squeezed vehicle whose chosen candidate cuts into the map
         margin, or keeps a gap deficit while the map costs some candidate, appends (i, k, e):
         the reaction k with the largest deficit and the nearest element e.
+    turn_rate, vmax : (N,) float [rad/s], [m/s] or None (default: point vehicles). A vessel
+        (turn_rate > 0) reaches a candidate with its course turning at turn_rate and its
+        speed changing at ``SQUEEZE_ACCEL``, forward only (``kernels.vessel_reach_path``);
+        a candidate faster than its vmax is out of reach.
 
     Returns
     -------
@@ -197,6 +202,9 @@ def resolve_squeezes(r: Reactions, p: np.ndarray, v: np.ndarray, p_obj: np.ndarr
         c[name] = value
     alert = f64(alert_radius, (n,))
     veh = vehicle_records(alert, danger, np.zeros(n), np.zeros(n))
+    if turn_rate is not None:
+        veh["turn_rate"] = f64(turn_rate, (n,))
+        veh["vmax"] = f64(vmax if vmax is not None else np.inf, (n,))
     disp, target_v, changed, hr, hu, blk = k.squeeze_points(
         np.ascontiguousarray(r.i, np.int64), np.ascontiguousarray(r.j, np.int64),
         f64(r.target, (K, 2)), f64(r.disp, (K, 2)), f64(r.w, (K,)), f64(r.target_v, (K, 2)),
@@ -307,6 +315,16 @@ class PredictivePolicy:
         """
         p, hp, fld = self.params, self._params_hold, self.obstacle_field
         veh["hold_gap"] = self.ctx.alert_radius * (1.0 + hp.margin)
+        ves = self.ctx.vessels
+        if ves is not None:
+            # a vessel's squeeze candidates are reached the way it can: its course turns at
+            # the hull's rate at the reference speed, forward only, up to its speed limit
+            speed = float(self.ctx.mission.reference_speed)
+            for row, m in zip(np.asarray(ves.rows).tolist(), ves.models):
+                r = m.reach(speed)
+                if not r.holonomic:
+                    veh["turn_rate"][row] = r.turn_rate
+                    veh["vmax"][row] = self.ctx.max_speed[row]
         for name, value in (
                 ("evasion", self.evasion), ("paper_rule", self.cooperative_rule == "paper"),
                 ("resolve_squeezes", self.resolve_squeezes),

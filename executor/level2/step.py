@@ -42,10 +42,12 @@ __all__ = ["VEHICLE", "CONFIG", "OBJECT", "REACTION", "STATUS", "MODE_NONE", "MO
 #: ``CONFIG.mode``: which policy the step runs
 MODE_NONE, MODE_PAPER, MODE_PREDICTIVE, MODE_EXTERNAL = 0, 1, 2, 3
 
-#: Per vehicle (N,): alert, danger radius [m], max acceleration [m/s^2], sensing range [m]
-#: and the predictive hold gap r_V (1 + margin + hold margin) [m].
+#: Per vehicle (N,): alert, danger radius [m], max acceleration [m/s^2], sensing range [m],
+#: the predictive hold gap r_V (1 + margin + hold margin) [m], and for a vessel the turn
+#: rate [rad/s] and speed limit [m/s] its predictions use (turn_rate 0: a point vehicle).
 VEHICLE = np.dtype([("alert", "f8"), ("danger", "f8"), ("max_accel", "f8"),
-                    ("sensing", "f8"), ("hold_gap", "f8")])
+                    ("sensing", "f8"), ("hold_gap", "f8"), ("turn_rate", "f8"),
+                    ("vmax", "f8")])
 
 #: The run's constants (one record). The predictive extension's tuning is documented in
 #: executor/level2/predictive.py, the certificate cache's in executor/level2/stage.py.

@@ -399,7 +399,8 @@ def resolve_squeezes(r: Any, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
                      v_obj: np.ndarray, predictive: np.ndarray, alert_radius: np.ndarray,
                      params: Any, held: dict[int, np.ndarray] | None = None,
                      v_ref: np.ndarray | None = None, obstacles: tuple | None = None,
-                     blocked: list | None = None) -> Any:
+                     blocked: list | None = None, turn_rate: np.ndarray | None = None,
+                     vmax: np.ndarray | None = None) -> Any:
     """``predictive.resolve_squeezes`` in numpy (the rule is documented there)."""
     ii = r.i[predictive]
     uniq, cnt = np.unique(ii, return_counts=True)
@@ -429,8 +430,11 @@ def resolve_squeezes(r: Any, p: np.ndarray, v: np.ndarray, p_obj: np.ndarray,
             U = np.vstack([U, np.asarray(keep, float)[None, :]])
         dv = U - v[i]                                  # change still needed [m/s]
         gap = float(alert_radius[i]) * (1.0 + params.margin)
+        vessel = None
+        if turn_rate is not None and turn_rate[i] > 0:
+            vessel = (float(turn_rate[i]), float(vmax[i]) if vmax is not None else np.inf)
         cost, deficits, odef, near_el = _squeeze_costs(r, ks, i, p, v, p_obj, v_obj, U, dv,
-                                                       base[i], gap, tg, obstacles)
+                                                       base[i], gap, tg, obstacles, vessel)
         c = int(np.argmin(cost[:nc]))
         if keep is not None and cost[-1] <= SQUEEZE_SWITCH * cost[c] + SQUEEZE_SWITCH_ABS:
             c = nc
@@ -464,17 +468,22 @@ def _is_squeeze(r: Any, ks: np.ndarray, p_i: np.ndarray) -> bool:
 
 def _squeeze_costs(r: Any, ks: np.ndarray, i: int, p: np.ndarray, v: np.ndarray,
                    p_obj: np.ndarray, v_obj: np.ndarray, U: np.ndarray, dv: np.ndarray,
-                   base_i: np.ndarray, gap: float, tg: np.ndarray, obstacles):
+                   base_i: np.ndarray, gap: float, tg: np.ndarray, obstacles, vessel=None):
     """The cost of every candidate velocity U (C, 2) of vehicle i (see resolve_squeezes),
     the gap deficit of each of its reactions ``ks`` per candidate, the map deficit per
-    candidate (None without map elements near i) and the nearest map element (or -1)."""
-    tau = np.hypot(dv[:, 0], dv[:, 1]) / SQUEEZE_ACCEL
-    tt = tg[None, :]
-    frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
-                    0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
-    own = dv[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
+    candidate (None without map elements near i) and the nearest map element (or -1).
+    ``vessel``: (turn rate, vmax) of a vessel, or None."""
     off = U - base_i
     cost = SQUEEZE_SPEED_COST * (off[:, 0] ** 2 + off[:, 1] ** 2)
+    if vessel is None:
+        tau = np.hypot(dv[:, 0], dv[:, 1]) / SQUEEZE_ACCEL
+        tt = tg[None, :]
+        frac = np.where(tt >= tau[:, None], tt - 0.5 * tau[:, None],
+                        0.5 * tt * tt / np.maximum(tau[:, None], 1e-9))
+        own = dv[:, None, :] * frac[:, :, None]        # (C, T, 2) own extra displacement
+    else:
+        own = np.stack([vessel_reach_path(v[i], u, SQUEEZE_ACCEL, vessel[0], tg) for u in U])
+        cost = np.where(np.hypot(U[:, 0], U[:, 1]) > vessel[1] * (1.0 + 1e-9), np.inf, cost)
     deficits = []
     for k in ks.tolist():
         j = int(r.j[k])
@@ -494,3 +503,22 @@ def _squeeze_costs(r: Any, ks: np.ndarray, i: int, p: np.ndarray, v: np.ndarray,
         cost = cost + SQUEEZE_OBSTACLE_COST * odef ** 2
         near_el = int(els[int(np.argmin(odist[ost[i]:ost[i + 1]]))])
     return cost, deficits, odef, near_el
+
+
+def vessel_reach_path(v0: np.ndarray, u: np.ndarray, accel: float, rate: float,
+                      tg: np.ndarray, step: float = 1e-3) -> np.ndarray:
+    """``kernels.vessel_reach_path`` in numpy, by fine sampling: the speed ramps to |u| at
+    ``accel``, the course turns the shorter way at ``rate``; (T, 2) displacement relative to
+    holding v0 at the times ``tg``."""
+    s0, s1 = float(np.hypot(*v0)), float(np.hypot(*u))
+    c1 = float(np.arctan2(u[1], u[0])) if s1 > 1e-9 else float(np.arctan2(v0[1], v0[0]))
+    c0 = float(np.arctan2(v0[1], v0[0])) if s0 > 1e-9 else c1
+    dc = (c1 - c0 + np.pi) % (2.0 * np.pi) - np.pi
+    t_turn, t_speed = abs(dc) / rate, abs(s1 - s0) / accel
+    t = (np.arange(int(np.ceil(tg[-1] / step))) + 0.5) * step
+    sp = np.where(t >= t_speed, s1, s0 + (s1 - s0) * t / max(t_speed, 1e-300))
+    co = np.where(t >= t_turn, c1, c0 + dc * t / max(t_turn, 1e-300))
+    vel = np.stack([sp * np.cos(co) - v0[0], sp * np.sin(co) - v0[1]], -1) * step
+    cum = np.vstack([np.zeros((1, 2)), np.cumsum(vel, axis=0)])
+    idx = np.minimum(np.rint(np.asarray(tg) / step).astype(int), len(cum) - 1)
+    return cum[idx]
