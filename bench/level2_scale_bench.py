@@ -2,7 +2,8 @@
 through the production runtime; prints sim time, wall time, real-time factor, danger
 entries (runtime and recounted from trajectory.csv), collisions and separations.
 
-Usage: python bench/level2_scale_bench.py [--rows 10 --cols 10 --uos 50 --seed 0 --out DIR]
+Usage: python bench/level2_scale_bench.py [--rows 10 --cols 10 --uos 50 --seed 0 --out DIR
+                                          --model point|otter]
 The mission is built in code (straight 160 m open route, no planning): a rows x cols grid
 at ``--spacing`` (8 m), RV at the front row, leader-follower star (every vehicle reacts to the RV,
 as missions/scenarios/scale_20v_10uo.yaml), default predictive avoidance. Each UO moves at
@@ -162,6 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None,
                     help="mission duration [s]; default: the UO traffic's end + SETTLE_S")
     ap.add_argument("--out", type=Path, default=None, help="keep the run's files here")
+    ap.add_argument("--model", default="point",
+                    help="vehicle model: point (default) or a built-in hull such as otter, "
+                         "applied as a campaign's models: entry (campaign.adapters.with_model; "
+                         "the schedule is then planned)")
     a = ap.parse_args(argv)
 
     from executor.runtime import run
@@ -170,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
 
     mission, sch, uos = build(a.rows, a.cols, a.uos, a.seed, a.every, a.duration,
                               a.spacing)
+    if a.model != "point":
+        from campaign.adapters import with_model
+
+        mission, sch = with_model(mission, a.model), None
     with tempfile.TemporaryDirectory() as tmp:
         out = a.out if a.out is not None else Path(tmp)
         t0 = time.perf_counter()
