@@ -1564,11 +1564,23 @@ def _squeeze_velocities(a: int, base: np.ndarray, v: np.ndarray, cand: np.ndarra
 @njit(cache=True)
 def vessel_reach_path(vx: float, vy: float, ux: float, uy: float, accel: float,
                       rate: float, tg: np.ndarray, out: np.ndarray) -> None:
-    """A vessel's own extra displacement [m] at the times ``tg`` (ascending) on its way
-    from velocity (vx, vy) to (ux, uy) [m/s]: its speed moves to |u| at ``accel`` [m/s^2]
-    and its course turns the shorter way to u's at ``rate`` [rad/s], never sideways and
-    never astern; ``out`` (T, 2) gets the displacement relative to holding (vx, vy).
-    Integrated with the midpoint rule in steps of at most VESSEL_REACH_STEP_S."""
+    """A vessel's own extra displacement on its way from one velocity to another: its speed
+    moves to |u| at ``accel`` and its course turns the shorter way to u's at ``rate``, never
+    sideways and never astern. Integrated with the midpoint rule in steps of at most
+    VESSEL_REACH_STEP_S.
+
+    Parameters
+    ----------
+    vx, vy : the current velocity [m/s]. ux, uy : the velocity to reach [m/s].
+    accel : the speed change's rate [m/s^2]. rate : the course's turn rate [rad/s].
+    tg : (T,) float array, ascending sample times [s] from now.
+    out : (T, 2) float array, written: the displacement at each time relative to holding
+        (vx, vy) [m].
+
+    Returns
+    -------
+    None.
+    """
     s0 = math.hypot(vx, vy)
     s1 = math.hypot(ux, uy)
     c1 = math.atan2(uy, ux) if s1 > 1e-9 else math.atan2(vy, vx)
