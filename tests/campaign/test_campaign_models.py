@@ -369,3 +369,20 @@ def test_a_vessel_only_report_names_its_model():
     assert several_models(pd.DataFrame({"method": ["none"], "model": ["otter"]}))
     assert not several_models(pd.DataFrame({"method": ["none"], "model": ["point"]}))
     assert several_models(pd.DataFrame({"method": ["none", "none"], "model": ["point", "otter"]}))
+
+
+def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
+    """campaigns/standard_models.yaml is campaigns/standard.yaml with `models: [point,
+    otter]`: the same encounter generators, methods, seeds, route and duration, so its
+    point rows are the standard campaign's encounters (10,220 tasks)."""
+    from campaign.spec import load_campaign
+
+    std = load_campaign(ROOT / "campaigns" / "standard.yaml")
+    both = load_campaign(ROOT / "campaigns" / "standard_models.yaml")
+    assert both.models == ("point", "otter") and std.models == ("point",)
+    assert both.encounters == std.encounters
+    assert (both.methods, both.seeds, both.route_m, both.duration_s) == (
+        std.methods, std.seeds, std.route_m, std.duration_s)
+    assert both.base == std.base and both.model_in_ids
+    n_enc = sum(getattr(e, "count", 0) for e in both.encounters) + 22
+    assert n_enc * len(both.methods) * len(both.models) * len(both.seeds) == 10_220
