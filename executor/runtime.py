@@ -237,10 +237,11 @@ def fleet_turn_rates(mission) -> tuple[np.ndarray, np.ndarray] | None:
     -------
     (speeds (S,) [m/s], rates (S,) [rad/s]) or None.
     """
-    vessels = [v for v in mission.vehicles if getattr(v, "hull", None) is not None]
+    from executor.vehicles.model import turn_rate_table, vessel_models
+
+    vessels = vessel_models(mission)
     if not vessels:
         return None
-    from executor.vehicles.model import turn_rate_table
 
     top = min(float(v.max_speed) for v in vessels)
     tabs = [turn_rate_table(v.hull, float(v.max_speed)) for v in vessels]

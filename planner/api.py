@@ -204,11 +204,12 @@ def _default_transition_m(mission: Mission) -> float:
     """The transition length: DEFAULT_TRANSITION_M, or for vessels the length they can fly
     the largest lateral move of any candidate shape in (executor/vehicles/model.py
     ``transition_length_m``, with the corners' headroom)."""
-    vessels = [v for v in mission.vehicles if getattr(v, "hull", None) is not None]
+    from executor.vehicles.model import transition_length_m, vessel_models
+    from planner.corners import RADIUS_HEADROOM
+
+    vessels = vessel_models(mission)
     if not vessels:
         return DEFAULT_TRANSITION_M
-    from executor.vehicles.model import model_of, transition_length_m
-    from planner.corners import RADIUS_HEADROOM
     from planner.shapes import candidate_shapes, min_spacing_m
 
     ids = list(mission.ids)
@@ -220,8 +221,7 @@ def _default_transition_m(mission: Mission) -> float:
     y0 = shapes[0].array(ids)[:, 1]
     move = max(float(np.max(np.abs(s.array(ids)[:, 1] - y0))) for s in shapes)
     return max(DEFAULT_TRANSITION_M, round(transition_length_m(
-        [model_of(v) for v in vessels], float(mission.reference_speed), move,
-        RADIUS_HEADROOM), 1))
+        vessels, float(mission.reference_speed), move, RADIUS_HEADROOM), 1))
 
 
 def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, world: Any
@@ -238,13 +238,12 @@ def _corners(mp: Map, mission: Mission, route: np.ndarray, clearance_m: float, w
     radius = formation_radius_m(cross, float(mission.reference_speed),
                                 min(v.max_speed for v in mission.vehicles),
                                 min(v.max_accel for v in mission.vehicles))
-    vessels = [v for v in mission.vehicles if getattr(v, "hull", None) is not None]
-    if vessels:
-        from executor.vehicles.model import corner_radius_m, model_of
-        from planner.corners import RADIUS_HEADROOM
+    from executor.vehicles.model import corner_radius_m, vessel_models
+    from planner.corners import RADIUS_HEADROOM
 
-        radius = max(radius, corner_radius_m([model_of(v) for v in vessels],
-                                             float(mission.reference_speed), cross,
+    vessels = vessel_models(mission)
+    if vessels:
+        radius = max(radius, corner_radius_m(vessels, float(mission.reference_speed), cross,
                                              RADIUS_HEADROOM))
     waypoints = {tuple(np.round(np.asarray(p, float), 4)) for p in mp.waypoints}
     fixed = [tuple(p) in waypoints for p in route]

@@ -468,14 +468,13 @@ class _Ctx:
         reference speed (executor/vehicles/model.py ``corner_radius_m`` with the corners'
         headroom, planner/corners.py); 0 for point fleets and for a shape with every slot
         on the path."""
-        vessels = [v for v in self.mission.vehicles if getattr(v, "hull", None) is not None]
-        out = np.zeros(len(self.shapes))
-        if not vessels:
-            return out
-        from executor.vehicles.model import corner_radius_m, model_of
+        from executor.vehicles.model import corner_radius_m, vessel_models
         from planner.corners import RADIUS_HEADROOM
 
-        models = [model_of(v) for v in vessels]
+        models = vessel_models(self.mission)
+        out = np.zeros(len(self.shapes))
+        if not models:
+            return out
         speed = float(self.mission.reference_speed)
         for k, shp in enumerate(self.shapes):
             y = shp.array(self.ids)[:, 1]
@@ -755,10 +754,10 @@ class _Ctx:
     def reason(self, w: Window) -> str:
         k = w.shape
         parts: list[str] = []
+        mask = (self.prof.s >= w.a - 1e-9) & (self.prof.s <= w.b + 1e-9)
         if not w.from_sweep:
             j = self._worst_sample(w.a, w.b, 0)
             parts.append(self._why(0, j))
-            mask = (self.prof.s >= w.a - 1e-9) & (self.prof.s <= w.b + 1e-9)
             idx = np.flatnonzero(mask & ~self.turn_fit[0])
             if not self.wide_fit[0][j] and len(idx):
                 q = int(idx[np.argmax(self.kappa[idx])])
@@ -772,7 +771,6 @@ class _Ctx:
             lat = [n for n, s in enumerate(self.shapes) if s.kind == "lateral"]
             if lat:
                 n = lat[-1]
-                mask = (self.prof.s >= w.a - 1e-9) & (self.prof.s <= w.b + 1e-9)
                 if self.wide_fit[n][mask].all() and not self.turn_fit[n][mask].all():
                     parts.append(f"narrowest lateral shape {self.shapes[n].name} needs a "
                                  f"corner radius of {self.turn_need[n]:.1f} m")

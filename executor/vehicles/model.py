@@ -272,6 +272,21 @@ def model_of(spec) -> PointModel | VesselModel:
     return VesselModel(hull, float(spec.max_speed), float(spec.max_accel))
 
 
+def vessel_models(mission) -> list[VesselModel]:
+    """The models of a mission's vessels, in vehicle order.
+
+    Parameters
+    ----------
+    mission : formats.mission.Mission.
+
+    Returns
+    -------
+    list of VesselModel (empty for a fleet of point vehicles).
+    """
+    return [VesselModel(v.hull, float(v.max_speed), float(v.max_accel))
+            for v in mission.vehicles if getattr(v, "hull", None) is not None]
+
+
 class VesselFleet:
     """The vessel rows of a run: their states, one compiled call per control step, and the
     figures the summary reports. ``S`` (K, 8), ``Z`` (K, 2), ``P``, ``G``, ``Minv`` are the
