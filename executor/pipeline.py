@@ -430,6 +430,7 @@ class Progress:
     settle_since: float | None = None
     completed: bool = False
     goal: bool = False
+    arrived: bool = False
     next_progress: float = 0.0
     next_summary: float = 0.0
     plane_fixes: int = 0
@@ -494,11 +495,19 @@ class RecordStage:
                            max_error_m=emax)
             sched.reach_from = None
         if t >= self.plan.t_arrive:
+            if not p.arrived and s.rv >= 0 and not math.isnan(s.yaw[s.rv]):
+                # a vessel RV holds no station (forward-only autopilot): its goal counts
+                # on arrival within goal_tol_m, docs/design.md "Arrival of a vessel"
+                d = math.hypot(s.A[s.rv, 0] - self.goal[0], s.A[s.rv, 1] - self.goal[1])
+                if d <= self.cfg.goal_tol_m:
+                    p.arrived = True
+                    self.rec.event(t, "goal_arrived", vehicle=int(self.ids[s.rv]),
+                                   distance_m=d)
             if emax < self.cfg.settle_tol_m:
                 p.settle_since = t if p.settle_since is None else p.settle_since
                 if t - p.settle_since >= self.cfg.settle_hold_s - 1e-9:
                     d = math.hypot(s.A[s.rv, 0] - self.goal[0], s.A[s.rv, 1] - self.goal[1])
-                    p.goal = bool(d <= self.cfg.goal_tol_m)
+                    p.goal = bool(d <= self.cfg.goal_tol_m) or p.arrived
                     p.completed = s.done = True
             else:
                 p.settle_since = None

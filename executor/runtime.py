@@ -34,7 +34,8 @@ Documented choices (the paper is silent):
   distance to the reference point. Metrics are sampled at the log rate;
 * the mission ends when the reference point has arrived and every formation error stayed
   below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
-  the RV is then within ``goal_tol_m`` of the map's goal;
+  the RV is then within ``goal_tol_m`` of the map's goal, or (a vessel RV, which holds no
+  station) was within it at some log step after the plan's arrival time;
 * Level 2 (executor/level2/stage.py) runs when the mission has UOs or faults (``level2="auto"``);
   UOs are PyBullet bodies placed kinematically on their specified motion every control
   step; after an RV handover the new RV is the formation's origin on the reference point.
@@ -625,7 +626,8 @@ class _Run:
             # ran to duration_s without settling (a steady disturbance can keep the error
             # above settle_tol_m): the goal counts when the RV is within goal_tol_m of it
             g = self.record.goal
-            goal = bool(np.hypot(s.A[s.rv, 0] - g[0], s.A[s.rv, 1] - g[1]) <= self.cfg.goal_tol_m)
+            goal = (bool(np.hypot(s.A[s.rv, 0] - g[0], s.A[s.rv, 1] - g[1]) <= self.cfg.goal_tol_m)
+                    or done.arrived)
         if sig is not None:
             self.rec.event(s.t, "interrupted", signal=int(sig))
         extra = {"loop_wall_time_s": self.loop_wall, "control_steps": self.steps,

@@ -386,3 +386,38 @@ def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
     assert both.base == std.base and both.model_in_ids
     n_enc = sum(getattr(e, "count", 0) for e in both.encounters) + 22
     assert n_enc * len(both.methods) * len(both.models) * len(both.seeds) == 10_220
+
+
+def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path):
+    """A vessel cannot hold a point (the autopilot is forward-only): after arriving it
+    loiters about the goal. Its goal counts when it came within goal_tol_m of the goal
+    after the plan's arrival time (a ``goal_arrived`` event), as a point's counts when it
+    settles there. Imazu-07 under `paper` on Otters: the RV passes 0.05 m from the goal at
+    69.5 s and ends the run 1.31 m off it (measured)."""
+    import numpy as np
+
+    from campaign.worker import run_task
+    from executor.runtime import RuntimeConfig
+
+    doc = {"name": "arrival", "route_m": 120, "duration_s": 90, "models": ["otter"],
+           "methods": ["paper"], "seeds": [0],
+           "encounters": [{"standard": {"set": "imazu", "t_ca": 30, "spawn_lead_s": 20}}]}
+    c, ts, bases = _expanded(_campaign(tmp_path, doc))
+    task = next(t for t in ts if t["encounter"]["encounter"] == "imazu-07")
+    row = run_task(task, bases, keep_runs=True)
+    assert row["error"] is None and row["goal_reached"] is True
+    files = row["_files"]
+    events = [json.loads(line) for line in files["events.jsonl"].decode().splitlines()]
+    arrived = [e for e in events if e["type"] == "goal_arrived"]
+    assert len(arrived) == 1
+    tol = RuntimeConfig.goal_tol_m
+    assert arrived[0]["vehicle"] == row["reference_vehicle"] and arrived[0]["distance_m"] <= tol
+    lines = files["trajectory.csv"].decode().splitlines()
+    head = lines[0].split(",")
+    last = [r.split(",") for r in lines[1:]]
+    t_end = max(float(r[0]) for r in last)
+    rv = [r for r in last if float(r[0]) == t_end and r[1] == str(row["reference_vehicle"])][0]
+    x, y = float(rv[head.index("x")]), float(rv[head.index("y")])
+    goal = np.array([120.0, 0.0])
+    assert math.hypot(x - goal[0], y - goal[1]) > tol          # loitering off it at the end
+    assert math.hypot(x - goal[0], y - goal[1]) == pytest.approx(1.31, abs=0.05)
