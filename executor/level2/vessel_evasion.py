@@ -22,9 +22,7 @@ enough. For a vessel under its controller:
   path's final velocity, clipped at the margin; the map's shortfall weighted
   ``EVADE_OBSTACLE_WEIGHT``; ties go to the smallest change of course and speed. The chosen
   manoeuvre's desired velocity is commanded as (v_d - v) / lead, which the autopilot turns
-  back into v_d, every control step; while the threat lasts it is chosen again every
-  ``VESSEL_EVADE_REPLAN_STEPS`` control steps and held in between (the vessel's hull
-  and autopilot respond over seconds, not over one control period).
+  back into v_d; it is chosen again every control step while the threat lasts.
 * **Left alone.** A vessel not yet evading whose course and speed as they are (the
   straight manoeuvre, flown) keep both margins stays under its controller, as a point
   vehicle whose current acceleration keeps them does.
@@ -55,10 +53,6 @@ VESSEL_EVADE_COURSES_DEG = (0.0, 20.0, -20.0, 45.0, -45.0, 70.0, -70.0, 90.0, -9
 VESSEL_EVADE_SPEEDS = (1.0, 0.5, 1.5)
 #: A manoeuvre's speed is at least this [m/s] (a vessel at rest turns away at walking pace).
 VESSEL_EVADE_MIN_SPEED_MPS = 0.7
-#: An evading vessel re-plans its manoeuvre every this many control steps and holds the
-#: chosen desired velocity in between (bench/level2_bench.py --model otter; safety:
-#: tests/vehicles/test_vessel_evasion.py, tests/vehicles/test_vessel_suite.py).
-VESSEL_EVADE_REPLAN_STEPS = 3
 
 
 def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np.ndarray]:
@@ -199,32 +193,18 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
     consts = (float(H), ev.EVADE_MARGIN_M, ev.EVADE_HOLD_M, k.BRUTE_MAX_PAIRS)
     if not extra.any() and (not len(p_obj) or not k._evasion_any_threat(
             p, v, vctrl, danger, amax_rows, p_obj, v_obj, orad, ov, cap, was, *consts)):
-        vessels.held_vd[:] = np.nan
         return
     _, j, veh, starts, d, w, bound, dmin, pidx = k.evasion_threats(
         p, v, vctrl, danger, amax_rows, p_obj, v_obj, orad, ov, cap, was, extra, *consts)
     if extra.any():
         veh, starts = ev._with_map_only(veh, starts, extra)
     if not len(veh):
-        vessels.held_vd[:] = np.nan
         return
     ostarts, oelem, _, E = ev._map_elements(veh, near, odmin_all, obstacles)
     kv_of = {int(r): q for q, r in enumerate(vessels.rows.tolist())}
     T = int(round(H / VESSEL_EVADE_STEP_S))
-    held, age, hinfo = vessels.held_vd, vessels.held_age, vessels.held_info
-    threatened = np.zeros(len(held), bool)
     for q, i in enumerate(veh.tolist()):
         kv = kv_of[i]
-        threatened[kv] = True
-        if was[i] and not math.isnan(held[kv, 0]) and age[kv] < VESSEL_EVADE_REPLAN_STEPS:
-            age[kv] += 1
-            out[i] = vessel.guidance_command(held[kv, 0], held[kv, 1], v[i, 0], v[i, 1],
-                                             float(vessels.G[kv, 0]),
-                                             float(vessels.max_accel[kv]))
-            if info is not None and ostarts[q + 1] > ostarts[q]:
-                info[i] = hinfo[kv]
-            continue
-        held[kv] = np.nan
         sp = math.hypot(v[i, 0], v[i, 1])
         course = math.atan2(v[i, 1], v[i, 0]) if sp > 0.3 else float(vessels.S[kv, 2])
         vd, pen = manoeuvres(course, sp, float(max_speed[i]))
@@ -240,13 +220,7 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
             continue                             # its course as it is keeps the margins
         out[i] = vessel.guidance_command(vd[c, 0], vd[c, 1], v[i, 0], v[i, 1],
                                          float(vessels.G[kv, 0]), float(vessels.max_accel[kv]))
-        held[kv] = vd[c]
-        age[kv] = 1
         if info is not None and ostarts[q + 1] > ostarts[q]:
             info[i, 0] = blocked
             info[i, 1] = int(j[pidx[kp]]) if kp >= 0 else -1
             info[i, 2] = el
-            hinfo[kv] = info[i]
-        else:
-            hinfo[kv] = -1
-    held[~threatened] = np.nan

@@ -333,11 +333,6 @@ class VesselFleet:
         self.water = np.asarray(vc0, float).reshape(k, 2).copy()   # the last period's
         self.max_accel = np.array([float(m.max_accel) for m in models])
         self.saturated_steps = 0
-        # the vessel evasion's chosen manoeuvre, held between its re-plans: desired ground
-        # velocity (NaN: none), control steps since it was chosen, its info row
-        self.held_vd = np.full((k, 2), np.nan)
-        self.held_age = np.zeros(k, np.int64)
-        self.held_info = np.full((k, 3), -1, np.int64)
 
     @property
     def yaw(self) -> np.ndarray:

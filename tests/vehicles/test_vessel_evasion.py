@@ -80,7 +80,7 @@ def test_the_tail_rules_out_a_stop_before_an_object_that_keeps_coming():
 def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
     """Three Otters abreast; a UO crosses the route at 2.5 m/s from the left, aimed between
     the slots. The vessels evade with forward-simulated manoeuvres: no danger entry and no
-    collision (measured: 1 evasion, closest UO gap 1.63 m; the point vehicles' evasion on
+    collision (measured: 1 evasion, closest UO gap 1.64 m; the point vehicles' evasion on
     the same vessels enters a danger area once)."""
     m, sch = line_mission(n=3, duration=70.0)
     uo = UOSpec(id=101, t_spawn=0.0, radius=0.5, position=(45.0, 55.0), velocity=(0.0, -2.5))
@@ -89,26 +89,3 @@ def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
     assert s.collisions == 0 and s.danger_violations == 0
     assert s.details["evasions"] >= 1
     assert s.min_vehicle_uo_gap_m > 0.5
-
-
-def test_an_evading_vessel_replans_every_few_steps_and_holds_its_choice(tmp_path, monkeypatch):
-    """The crossing above: while the vessel evades, its manoeuvres are flown forward once
-    every VESSEL_EVADE_REPLAN_STEPS control steps, and the choice is held in between
-    (measured: 21 forward simulations over 63 evading steps, the closest UO gap 1.63 m)."""
-    import json
-
-    calls = []
-    fly = vessel.fly
-    monkeypatch.setattr(vessel, "fly", lambda *a: (calls.append(1), fly(*a))[1])
-    m, sch = line_mission(n=3, duration=70.0)
-    uo = UOSpec(id=101, t_spawn=0.0, radius=0.5, position=(45.0, 55.0), velocity=(0.0, -2.5))
-    m = replace(m, uos=(uo,), avoidance="predictive")
-    s = runtime.run(m, sch, out_dir=tmp_path / "cross", plots=False)
-    assert s.collisions == 0 and s.danger_violations == 0
-    events = [json.loads(x) for x in (tmp_path / "cross" / "events.jsonl").read_text().splitlines()]
-    start = {e["vehicle"]: e["t"] for e in events if e["type"] == "evasion_start"}
-    steps = sum(round((e["t"] - start[e["vehicle"]]) * runtime.RuntimeConfig.control_hz)
-                for e in events if e["type"] == "evasion_end")
-    assert steps > 3 * ve.VESSEL_EVADE_REPLAN_STEPS
-    assert steps / ve.VESSEL_EVADE_REPLAN_STEPS - 1 <= len(calls)
-    assert len(calls) <= math.ceil(steps / ve.VESSEL_EVADE_REPLAN_STEPS) + 2
