@@ -494,15 +494,16 @@ class RecordStage:
             self.rec.event(t, "formation_reached", formation=sched.names[sched.prev],
                            max_error_m=emax)
             sched.reach_from = None
+        if not p.arrived and s.rv >= 0 and not math.isnan(s.yaw[s.rv]):
+            # a vessel RV holds no station (forward-only autopilot): its goal counts on
+            # arrival within goal_tol_m once the nominal reference point is within it too
+            # (docs/design.md, "Arrival of a vessel")
+            tol, g, rp = self.cfg.goal_tol_m, self.goal, self.plan.ref_p[s.k]
+            d = math.hypot(s.A[s.rv, 0] - g[0], s.A[s.rv, 1] - g[1])
+            if d <= tol and math.hypot(rp[0] - g[0], rp[1] - g[1]) <= tol:
+                p.arrived = True
+                self.rec.event(t, "goal_arrived", vehicle=int(self.ids[s.rv]), distance_m=d)
         if t >= self.plan.t_arrive:
-            if not p.arrived and s.rv >= 0 and not math.isnan(s.yaw[s.rv]):
-                # a vessel RV holds no station (forward-only autopilot): its goal counts
-                # on arrival within goal_tol_m, docs/design.md "Arrival of a vessel"
-                d = math.hypot(s.A[s.rv, 0] - self.goal[0], s.A[s.rv, 1] - self.goal[1])
-                if d <= self.cfg.goal_tol_m:
-                    p.arrived = True
-                    self.rec.event(t, "goal_arrived", vehicle=int(self.ids[s.rv]),
-                                   distance_m=d)
             if emax < self.cfg.settle_tol_m:
                 p.settle_since = t if p.settle_since is None else p.settle_since
                 if t - p.settle_since >= self.cfg.settle_hold_s - 1e-9:

@@ -35,7 +35,7 @@ Documented choices (the paper is silent):
 * the mission ends when the reference point has arrived and every formation error stayed
   below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
   the RV is then within ``goal_tol_m`` of the map's goal, or (a vessel RV, which holds no
-  station) was within it at some log step after the plan's arrival time;
+  station) was within it at some log step once the nominal reference point was within it;
 * Level 2 (executor/level2/stage.py) runs when the mission has UOs or faults (``level2="auto"``);
   UOs are PyBullet bodies placed kinematically on their specified motion every control
   step; after an RV handover the new RV is the formation's origin on the reference point.

@@ -388,22 +388,28 @@ def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
     assert n_enc * len(both.methods) * len(both.models) * len(both.seeds) == 10_220
 
 
-def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path):
+@pytest.mark.parametrize("encounter, method, final_m", [("imazu-07", "paper", 1.31),
+                                                     ("imazu-04", "predictive", 1.72)])
+def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path, encounter, method, final_m):
     """A vessel cannot hold a point (the autopilot is forward-only): after arriving it
     loiters about the goal. Its goal counts when it came within goal_tol_m of the goal
-    after the plan's arrival time (a ``goal_arrived`` event), as a point's counts when it
-    settles there. Imazu-07 under `paper` on Otters: the RV passes 0.05 m from the goal at
-    69.5 s and ends the run 1.31 m off it (measured)."""
+    while the nominal reference point was within it too (a ``goal_arrived`` event), as a
+    point's counts when it settles there. On Otters (measured): under `paper` in Imazu-07
+    the RV passes 0.05 m from the goal at 69.5 s and ends the run 1.31 m off it; under
+    `predictive` in Imazu-04 it passes 0.28 m from it at 65.5 s, ahead of its reference and
+    before the plan's arrival time (68.2 s), and ends 1.72 m off it."""
     import numpy as np
 
-    from campaign.worker import run_task
+    from campaign.encounters import task_mission
+    from campaign.methods import apply_method
+    from campaign.worker import cached_schedule, run_task
     from executor.runtime import RuntimeConfig
 
     doc = {"name": "arrival", "route_m": 120, "duration_s": 90, "models": ["otter"],
-           "methods": ["paper"], "seeds": [0],
+           "methods": [method], "seeds": [0],
            "encounters": [{"standard": {"set": "imazu", "t_ca": 30, "spawn_lead_s": 20}}]}
     c, ts, bases = _expanded(_campaign(tmp_path, doc))
-    task = next(t for t in ts if t["encounter"]["encounter"] == "imazu-07")
+    task = next(t for t in ts if t["encounter"]["encounter"] == encounter)
     row = run_task(task, bases, keep_runs=True)
     assert row["error"] is None and row["goal_reached"] is True
     files = row["_files"]
@@ -412,12 +418,17 @@ def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path):
     assert len(arrived) == 1
     tol = RuntimeConfig.goal_tol_m
     assert arrived[0]["vehicle"] == row["reference_vehicle"] and arrived[0]["distance_m"] <= tol
+    mission, _ = apply_method(method, task_mission(task, bases))
+    plan, _ = adapters.nominal_plan(mission, cached_schedule(mission)[0])
+    k = int(np.searchsorted(plan.t, arrived[0]["t"] - 1e-9))
+    assert math.hypot(*(plan.ref_p[k] - np.array([120.0, 0.0]))) <= tol
     lines = files["trajectory.csv"].decode().splitlines()
     head = lines[0].split(",")
     last = [r.split(",") for r in lines[1:]]
     t_end = max(float(r[0]) for r in last)
     rv = [r for r in last if float(r[0]) == t_end and r[1] == str(row["reference_vehicle"])][0]
     x, y = float(rv[head.index("x")]), float(rv[head.index("y")])
-    goal = np.array([120.0, 0.0])
-    assert math.hypot(x - goal[0], y - goal[1]) > tol          # loitering off it at the end
-    assert math.hypot(x - goal[0], y - goal[1]) == pytest.approx(1.31, abs=0.05)
+    assert math.hypot(x - 120.0, y) > tol                       # loitering off it at the end
+    assert math.hypot(x - 120.0, y) == pytest.approx(final_m, abs=0.05)
+    if method == "predictive":
+        assert arrived[0]["t"] < plan.t_arrive
