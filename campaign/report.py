@@ -1,11 +1,12 @@
 """`formca report DIR`: tables and figures of a sweep from DIR/results.parquet.
 
 Reads the table with pandas; writes DIR/report.md and three figures (matplotlib, Agg):
-``p_danger_vs_speed.png``, ``min_gap_hist.png``, ``imazu_grid.png``, and, when the rows
-carry disturbance axes (current, delay, loss), ``robustness.png`` with the robustness
-tables. Every number is defined in docs/campaigns.md (section "The report"). When the rows
-hold more than one vehicle model (the campaign's ``models:``), every table has a ``model``
-column next to ``method`` (the models of one method side by side) and the figures' series are
+``p_danger_vs_speed.png``, ``min_gap_hist.png``, ``imazu_grid.png``; when the rows carry
+disturbance axes (current, delay, loss), ``robustness.png`` with the robustness tables; with
+several vehicle models, ``models.png`` (the models side by side per method). Every number is
+defined in docs/campaigns.md (section "The report"). When the rows hold more than one vehicle
+model (the campaign's ``models:``), every table has a ``model`` column next to ``method``
+(the models of one method side by side) and the figures' series are
 "method (model)"; with one model the report has no model column.
 """
 
@@ -24,6 +25,7 @@ FIG_SPEED = "p_danger_vs_speed.png"
 FIG_GAP = "min_gap_hist.png"
 FIG_IMAZU = "imazu_grid.png"
 FIG_ROBUST = "robustness.png"
+FIG_MODELS = "models.png"
 
 #: Gap columns shown when present (the first is always in summary.json).
 GAP_COLUMNS = ("min_separation_m", "min_vehicle_uo_gap_m", "min_vehicle_obstacle_gap_m")
@@ -348,6 +350,9 @@ def write_report(out_dir: str | Path) -> str:
             _fig_imazu(fdf, out / FIG_IMAZU)]
     titles = ["P(danger entry) against UO speed", "Minimum surface gap per method",
               "Imazu situations x methods"]
+    if multi:
+        figs.append(_fig_models(df, out / FIG_MODELS))
+        titles.append("P(danger entry), P(fleet collision) and goal reached per method and model")
     bins = axis_bins(df)
     if bins:
         figs.append(_fig_robust(fdf, axis_bins(fdf) if multi else bins, out / FIG_ROBUST))
@@ -830,6 +835,73 @@ def imazu_grid(df) -> dict[tuple[int, str], tuple[int, int, int]]:
         fin = finished(grp)
         out[(int(sit), str(m))] = (int(passed(fin).sum()) if len(fin) else 0, len(fin), len(grp) - len(fin))
     return out
+
+
+def model_comparison(df) -> list[dict[str, Any]]:
+    """Per method and vehicle model, over every finished run (all generators): the runs,
+    those with a danger-area entry, with a fleet collision and with the goal reached.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame, result rows.
+
+    Returns
+    -------
+    list of {"method", "model", "runs", "danger", "collision", "goal"} (ints beside the two
+    names), methods in order of appearance, each method's models in :func:`models` order;
+    a pair without finished runs is left out.
+    """
+    fin = finished(df)
+    mcol = model_column(fin)
+    danger = fin["danger_violations"].fillna(0).astype(float) > 0
+    coll = fin["fleet_collisions"].fillna(0).astype(float) > 0
+    goal = fin["goal_reached"].fillna(False).astype(bool)
+    out = []
+    for m in _methods(df):
+        for mo in models(df):
+            sel = (fin["method"] == m) & (mcol == mo)
+            n = int(sel.sum())
+            if n:
+                out.append({"method": m, "model": mo, "runs": n, "danger": int(danger[sel].sum()),
+                            "collision": int(coll[sel].sum()), "goal": int(goal[sel].sum())})
+    return out
+
+
+def _fig_models(df, path: Path) -> str:
+    """:func:`model_comparison` as grouped bars: P(danger entry), P(fleet collision) and
+    the fraction of runs that reached the goal, per method, one bar per model, with 95 %
+    Wilson bars."""
+    import numpy as np
+
+    plt = _plt()
+    rows = model_comparison(df)
+    methods = [m for m in _methods(df) if any(r["method"] == m for r in rows)]
+    mods = [mo for mo in models(df) if any(r["model"] == mo for r in rows)]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
+    width = 0.8 / max(1, len(mods))
+    for ax, key, title in zip(axes, ("danger", "collision", "goal"),
+                              ("P(danger entry)", "P(fleet collision)", "goal reached")):
+        for j, mo in enumerate(mods):
+            xs, ps, el, eh = [], [], [], []
+            for i, m in enumerate(methods):
+                r = next((r for r in rows if r["method"] == m and r["model"] == mo), None)
+                if r is None:
+                    continue
+                lo, hi = wilson_interval(r[key], r["runs"])
+                p = r[key] / r["runs"]
+                xs.append(i + (j - (len(mods) - 1) / 2) * width)
+                ps.append(p)
+                el.append(p - lo)
+                eh.append(hi - p)
+            ax.bar(xs, ps, width, yerr=[el, eh], capsize=3, label=mo)
+        ax.set_xticks(np.arange(len(methods)), methods, rotation=30)
+        ax.set_title(title)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("fraction of runs, 95 % Wilson")
+    axes[0].legend(title="model")
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def _fig_imazu(df, path: Path) -> str:

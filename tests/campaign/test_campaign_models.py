@@ -20,7 +20,7 @@ import yaml
 
 from campaign import adapters
 from campaign.encounters import expand, mission_from_description, task_mission, tasks
-from campaign.report import envelope, load_results, models, write_report
+from campaign.report import envelope, load_results, model_comparison, models, write_report
 from campaign.results import read_table, write_table
 from campaign.spec import DEFAULT_MODELS, load_campaign
 from campaign.worker import base_row
@@ -342,6 +342,13 @@ def test_report_splits_every_table_by_model(tmp_path):
     assert _table(md, "Errors")[1] == ["none", "otter", "task", "PlanningError: too narrow", "1"]
     df = load_results(tmp_path)
     assert models(df) == ["point", "otter"]
+    assert "![P(danger entry), P(fleet collision) and goal reached per method and model](models.png)" in md
+    assert (tmp_path / "models.png").stat().st_size > 10_000
+    comp = {(r["method"], r["model"]): r for r in model_comparison(df)}
+    assert list(comp) == [("none", "point"), ("none", "otter"), ("orca", "point"), ("orca", "otter")]
+    assert comp[("none", "otter")] == {"method": "none", "model": "otter", "runs": 8, "danger": 6,
+                                       "collision": 0, "goal": 8}
+    assert comp[("none", "point")]["danger"] == 0 and comp[("orca", "otter")]["runs"] == 4
     e = envelope(df)
     assert e[("current", "none", "otter")] is not None and e[("current", "none", "point")] is None
 
@@ -357,6 +364,7 @@ def test_report_with_one_model_is_as_before(tmp_path):
     a = open(write_report(tmp_path / "a"), encoding="utf-8").read()
     b = open(write_report(tmp_path / "b"), encoding="utf-8").read()
     assert a == b and "model" not in a
+    assert not (tmp_path / "a" / "models.png").exists()
 
 
 def test_a_vessel_only_report_names_its_model():
