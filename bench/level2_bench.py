@@ -145,22 +145,58 @@ def vessels(mission):
         for v in mission.vehicles))
 
 
+class _Timed:
+    """Wall time spent in a few callables while active: the vessel evasion
+    (``vessel_evasion.evade``) and the physics step (``World.step``), in seconds."""
+
+    def __enter__(self):
+        from executor.level2 import vessel_evasion
+        from executor.sim.world import World
+
+        self.spent = {"evade": 0.0, "world": 0.0}
+        self._undo = []
+        for owner, name, key in ((vessel_evasion, "evade", "evade"), (World, "step", "world")):
+            f = getattr(owner, name)
+
+            def timed(*a, _f=f, _k=key, **kw):
+                t0 = time.perf_counter()
+                try:
+                    return _f(*a, **kw)
+                finally:
+                    self.spent[_k] += time.perf_counter() - t0
+
+            setattr(owner, name, timed)
+            self._undo.append((owner, name, f))
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, f in self._undo:
+            setattr(owner, name, f)
+
+
 def measure_model(size: str, duration: float, repeat: int) -> dict:
     """Size ``size`` with Level 2 on: point vehicles vs :func:`vessels`, alternated run by
-    run, the fastest of each."""
+    run, the fastest of each, with that run's time in the vessel evasion and in the physics
+    step per control step [us]."""
     from executor.runtime import run
 
     rows, cols, n_uo, every = SIZES[size]
     mission, sch, _ = build(rows, cols, n_uo, 0, every, duration, spacing=8.0)
     ves = vessels(mission)
-    pt, ot = [], []
+    runs: dict[str, list[tuple[float, float, float, int]]] = {"point": [], "otter": []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeat):
-            for name, m, acc in (("point", mission, pt), ("otter", ves, ot)):
-                s = run(m, sch, out_dir=Path(tmp) / f"{name}{r}", plots=False, level2="on")
-                acc.append(float(s.details["loop_us_per_control_step"]))
+            for name, m in (("point", mission), ("otter", ves)):
+                with _Timed() as tm:
+                    s = run(m, sch, out_dir=Path(tmp) / f"{name}{r}", plots=False, level2="on")
+                k = max(1, int(s.details["control_steps"]))
+                runs[name].append((float(s.details["loop_us_per_control_step"]),
+                                   1e6 * tm.spent["evade"] / k, 1e6 * tm.spent["world"] / k,
+                                   int(s.details["evasions"])))
+    pt, ot = min(runs["point"]), min(runs["otter"])
     return {"size": size, "n": len(mission.vehicles), "m": len(mission.uos),
-            "point": min(pt), "otter": min(ot)}
+            "point": pt[0], "otter": ot[0], "world_point": pt[2], "world_otter": ot[2],
+            "evade_otter": ot[1], "evasions_point": pt[3], "evasions_otter": ot[3]}
 
 
 def measure(size: str, duration: float, repeat: int) -> dict:
@@ -210,6 +246,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| ({r['size']}) | {r['n']} + {r['m']} | {r['point']:.0f} | "
                   f"{r['otter']:.0f} | {r['otter'] / r['point']:.2f}x |")
         print("\ntarget: otter / point <= 1.3x")
+        print("\nWhere the fastest runs spend it [us per control step]; evasions: the runs' "
+              "last-resort evasions:\n")
+        print("| size | physics step, point | physics step, otter | vessel evasion | rest, "
+              "point | rest, otter | evasions, point | evasions, otter |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in rows:
+            rest_p = r["point"] - r["world_point"]
+            rest_o = r["otter"] - r["world_otter"] - r["evade_otter"]
+            print(f"| ({r['size']}) | {r['world_point']:.0f} | {r['world_otter']:.0f} | "
+                  f"{r['evade_otter']:.0f} | {rest_p:.0f} | {rest_o:.0f} | "
+                  f"{r['evasions_point']} | {r['evasions_otter']} |")
         return 0
     rows = [measure(s, a.duration, a.repeat if s in "ab" else 1) for s in sizes]
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
