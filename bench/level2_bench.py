@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     if not sizes or any(s not in SIZES for s in sizes):
         ap.error(f"--sizes: {a.sizes!r} is not a comma-separated list of a, b, c, d")
     if a.model == "otter":
-        rows = [measure_model(s, a.duration, max(a.repeat, 3) if s in "ab" else 1)
+        rows = [measure_model(s, a.duration, max(a.repeat, 3))
                 for s in sizes]
         load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
         print(f"\nVessel bench: {a.duration:g} s simulated per run, Level 2 on, fastest of "

@@ -216,17 +216,18 @@ def _vessel_evasion(hull) -> None:
     case: a scene need not set the evasion off."""
     import numpy as np
 
-    from executor.level2.vessel_evasion import score_paths
+    from executor.level2.vessel_evasion import choose_manoeuvre
     from executor.vehicles import vessel
 
     P = vessel.hull_params(hull)
     G = vessel.autopilot_gains(hull, hull.max_speed_mps)
+    Minv = np.linalg.inv(vessel.mass_matrix(P))
     X = np.zeros((1, 2, 2))
-    vessel.fly(np.zeros(8), np.zeros(2), P, G, np.linalg.inv(vessel.mass_matrix(P)),
-               np.ones((1, 2)), np.zeros(2), 1.0, 0.1, 2, X)
-    score_paths(X, 0.1, 1.0, np.zeros(1), np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), 0, 1,
-                0.0, 0.0, 0.0, 0.0, 1.0, np.zeros(0, np.int64), 0, 0, np.zeros((0, 6)), 0.1,
-                10.0, -1)
+    vessel.fly(np.zeros(8), np.zeros(2), P, G, Minv, np.ones((1, 2)), np.zeros(2), 1.0, 0.1, 2, X)
+    choose_manoeuvre(X, False, np.zeros(8), np.zeros(2), P, G, Minv, np.ones((1, 2)),
+                     np.zeros(2), 1.0, np.zeros(1, np.int64), 0.1, 1.0, np.zeros(1),
+                     np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), 0, 1, 0.0, 0.0, 0.0, 0.0,
+                     1.0, np.zeros(0, np.int64), 0, 0, np.zeros((0, 6)), 0.1, 10.0, -1)
 
 
 def _vessels(mission, schedule):

@@ -14,15 +14,18 @@ enough. For a vessel under its controller:
   speed (at least ``VESSEL_EVADE_MIN_SPEED_MPS``, at most the speed limit): each a desired
   ground velocity held over the horizon.
 * **Forward simulation.** Each manoeuvre is flown from the vessel's state by the model and
-  its autopilot (executor/vehicles/vessel.py ``fly``: the guidance's command (v_d - v) /
-  lead, limited to max_accel, one RK4 step every ``VESSEL_EVADE_STEP_S``), in the water
-  it is in.
-* **Score.** The smallest clearance to every object in reach (constant velocities) and to
-  the map over the path, and over ``VESSEL_EVADE_TAIL_S`` more with the vessel at the
-  path's final velocity, clipped at the margin; the map's shortfall weighted
-  ``EVADE_OBSTACLE_WEIGHT``; ties go to the smallest change of course and speed. The chosen
-  manoeuvre's desired velocity is commanded as (v_d - v) / lead, which the autopilot turns
-  back into v_d; it is chosen again every control step while the threat lasts.
+  its autopilot (executor/vehicles/vessel.py ``fly_path``: the guidance's command
+  (v_d - v) / lead, limited to max_accel, one RK4 step every ``VESSEL_EVADE_STEP_S``), in
+  the water it is in.
+* **Choice** (:func:`choose_manoeuvre`). A path's clearance is the smallest to every
+  object in reach (constant velocities) and to the map over the path, and over
+  ``VESSEL_EVADE_TAIL_S`` more with the vessel at the path's final velocity. The
+  manoeuvres are taken from the smallest change of course and speed up, and the first
+  whose path keeps both margins is chosen (the others are not flown). When none does, the
+  best clearance is, clipped at the margin, the map's shortfall weighted
+  ``EVADE_OBSTACLE_WEIGHT``, ties to the smallest change. The chosen manoeuvre's desired
+  velocity is commanded as (v_d - v) / lead, which the autopilot turns back into v_d; it
+  is chosen again every control step while the threat lasts.
 * **Left alone.** A vessel not yet evading whose course and speed as they are (the
   straight manoeuvre, flown) keep both margins stays under its controller, as a point
   vehicle whose current acceleration keeps them does.
@@ -36,6 +39,7 @@ import numpy as np
 from numba import njit
 
 from executor.level2.obstacle_kernels import elem_dist
+from executor.vehicles.vessel import fly_path
 
 #: Look-ahead of a vessel's trigger and manoeuvres [s]: the Otter stops from 2.06 m/s in
 #: 2.0 m and turns 30 degrees in about 3 s (tests/vehicles/test_vessel_evasion.py).
@@ -79,84 +83,114 @@ def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np
 
 
 @njit(cache=True)
-def score_paths(X: np.ndarray, dt: float, tail: float, pen: np.ndarray, d: np.ndarray,
-                w: np.ndarray, bound: np.ndarray, k0: int, k1: int, vx: float, vy: float,
-                px: float, py: float, danger: float, oelem: np.ndarray, o0: int, o1: int,
-                E: np.ndarray, margin: float, wobs: float, keep: int
-                ) -> tuple[int, int, int, int]:
-    """The best of C forward-simulated paths of one vessel.
+def _path_clearance(X, c, dt, tail, d, w, bound, k0, k1, vx, vy, px, py, danger, oelem, o0, o1,
+                    E):
+    """Path ``c`` of ``X``: its smallest clearance to the objects k0:k1 and its closest pair,
+    and to the map elements o0:o1 and the closest element [m] (-1: none), over its T
+    periods and ``tail`` seconds more at its final velocity (:func:`choose_manoeuvre`)."""
+    T = X.shape[1]
+    H = dt * T
+    ntail = max(1, int(math.ceil(tail / (5.0 * dt))))
+    ex, ey = X[c, T - 1, 0], X[c, T - 1, 1]
+    fx = (ex - X[c, T - 2, 0]) / dt if T > 1 else ex / dt
+    fy = (ey - X[c, T - 2, 1]) / dt if T > 1 else ey / dt
+    cl, ck = np.inf, -1
+    for k in range(k0, k1):
+        wx, wy = w[k, 0] + vx, w[k, 1] + vy
+        for q in range(T):
+            t = dt * (q + 1)
+            rx = d[k, 0] + wx * t - X[c, q, 0]
+            ry = d[k, 1] + wy * t - X[c, q, 1]
+            e = math.sqrt(rx * rx + ry * ry) - bound[k]
+            if e < cl:
+                cl, ck = e, k
+        # the tail: closest approach at constant velocities over (H, H + tail]
+        rx = d[k, 0] + wx * H - ex
+        ry = d[k, 1] + wy * H - ey
+        ux, uy = wx - fx, wy - fy
+        uu = ux * ux + uy * uy
+        tau = 0.0 if uu < 1e-12 else min(max(-(rx * ux + ry * uy) / uu, 0.0), tail)
+        e = math.hypot(rx + ux * tau, ry + uy * tau) - bound[k]
+        if e < cl:
+            cl, ck = e, k
+    cm, ce = np.inf, -1
+    for kk in range(o0, o1):
+        el = oelem[kk]
+        for q in range(T):
+            f = elem_dist(E, el, px + X[c, q, 0], py + X[c, q, 1]) - danger
+            if f < cm:
+                cm, ce = f, el
+        for q in range(ntail):
+            t = tail * (q + 1) / ntail
+            f = elem_dist(E, el, px + ex + fx * t, py + ey + fy * t) - danger
+            if f < cm:
+                cm, ce = f, el
+    return cl, ck, cm, ce
 
-    Each path is scored over its T periods and then over ``tail`` seconds more with the
-    vessel at its final velocity (the objects at theirs): a stop in front of an object that
-    keeps coming is not safe because the horizon ends first.
+
+@njit(cache=True)
+def choose_manoeuvre(X: np.ndarray, flown: bool, s0: np.ndarray, z0: np.ndarray, P: np.ndarray,
+                     G: np.ndarray, Minv: np.ndarray, vd: np.ndarray, vc: np.ndarray,
+                     amax: float, order: np.ndarray, dt: float, tail: float, pen: np.ndarray,
+                     d: np.ndarray, w: np.ndarray, bound: np.ndarray, k0: int, k1: int,
+                     vx: float, vy: float, px: float, py: float, danger: float,
+                     oelem: np.ndarray, o0: int, o1: int, E: np.ndarray, margin: float,
+                     wobs: float, keep: int) -> tuple[int, int, int, int]:
+    """The manoeuvre of one vessel: the smallest change of course and speed whose path keeps
+    both margins, or else the path with the best clearance.
+
+    The candidates are taken in ``order`` (by change penalty, smallest first), each flown
+    forward (executor/vehicles/vessel.py ``fly_path``) when it is reached, and scored over
+    its T periods and then over ``tail`` seconds more with the vessel at its final velocity
+    (the objects at theirs): a stop in front of an object that keeps coming is not safe
+    because the horizon ends first. The first that keeps both the objects' and the map's
+    margin is chosen, and the rest are not flown. When none does, the best score
+    min(clearance, margin) - wobs x (the map's shortfall) - penalty is chosen.
 
     Parameters
     ----------
-    X : (C, T, 2) positions relative to the vessel's [m] after each of T periods of ``dt``.
-    tail : [s]. pen : (C,) change penalties. d, w, bound : the pairs' offsets p_j - p_i [m],
-    relative velocities v_j - v_i [m/s] and danger bounds [m]; this vessel's are k0:k1.
-    vx, vy : its velocity [m/s]; px, py : its position [m]; danger : its danger radius [m].
-    oelem : map element rows, this vessel's o0:o1, of ``E``
-    (executor/level2/obstacle_kernels.py). margin : the clearance kept [m]. wobs : the map
-    shortfall's weight. keep : a path that, when it keeps both margins, leaves the vessel
-    to its controller (-1: none).
+    X : (C, T, 2) positions relative to the vessel's [m] after each of T periods of ``dt``:
+    output, or the paths themselves when ``flown``. s0, z0, P, G, Minv, vc, amax : the
+    vessel's state, integrators, records, water and command limit (``fly_path``; unused
+    when ``flown``). vd : (C, 2) the candidates' desired ground velocities [m/s]. order :
+    (C,) int64, the order to take them in. tail : [s]. pen : (C,) change penalties. d, w,
+    bound : the pairs' offsets p_j - p_i [m], relative velocities v_j - v_i [m/s] and
+    danger bounds [m]; this vessel's are k0:k1. vx, vy : its velocity [m/s]; px, py : its
+    position [m]; danger : its danger radius [m]. oelem : map element rows, this vessel's
+    o0:o1, of ``E`` (executor/level2/obstacle_kernels.py). margin : the clearance kept [m].
+    wobs : the map shortfall's weight. keep : a candidate that, when it keeps both margins,
+    leaves the vessel to its controller (-1: none); it is taken first.
 
     Returns
     -------
-    (best path, or -1 when ``keep`` keeps both margins; blocked: 1 when the best keeps the
-    objects' or the map's margin short while the map cuts into some path's; its closest
-    pair or -1; its closest element or -1).
+    (chosen candidate, or -1 when ``keep`` keeps both margins; blocked: 1 when no candidate
+    keeps both margins and the map cuts into some path's; the chosen path's closest pair or
+    -1; its closest element or -1).
     """
     C, T = X.shape[0], X.shape[1]
-    H = dt * T
-    ntail = max(1, int(math.ceil(tail / (5.0 * dt))))
+    W = np.empty((8, 8))
+    done = np.zeros(C, np.bool_)
     best, bc, bk, be = -np.inf, 0, -1, -1
     map_cuts = False
-    short = False
-    for c in range(C):
-        ex, ey = X[c, T - 1, 0], X[c, T - 1, 1]
-        fx = (ex - X[c, T - 2, 0]) / dt if T > 1 else ex / dt
-        fy = (ey - X[c, T - 2, 1]) / dt if T > 1 else ey / dt
-        cl, ck = np.inf, -1
-        for k in range(k0, k1):
-            wx, wy = w[k, 0] + vx, w[k, 1] + vy
-            for q in range(T):
-                t = dt * (q + 1)
-                rx = d[k, 0] + wx * t - X[c, q, 0]
-                ry = d[k, 1] + wy * t - X[c, q, 1]
-                e = math.sqrt(rx * rx + ry * ry) - bound[k]
-                if e < cl:
-                    cl, ck = e, k
-            # the tail: closest approach at constant velocities over (H, H + tail]
-            rx = d[k, 0] + wx * H - ex
-            ry = d[k, 1] + wy * H - ey
-            ux, uy = wx - fx, wy - fy
-            uu = ux * ux + uy * uy
-            tau = 0.0 if uu < 1e-12 else min(max(-(rx * ux + ry * uy) / uu, 0.0), tail)
-            e = math.hypot(rx + ux * tau, ry + uy * tau) - bound[k]
-            if e < cl:
-                cl, ck = e, k
-        cm, ce = np.inf, -1
-        for kk in range(o0, o1):
-            el = oelem[kk]
-            for q in range(T):
-                f = elem_dist(E, el, px + X[c, q, 0], py + X[c, q, 1]) - danger
-                if f < cm:
-                    cm, ce = f, el
-            for q in range(ntail):
-                t = tail * (q + 1) / ntail
-                f = elem_dist(E, el, px + ex + fx * t, py + ey + fy * t) - danger
-                if f < cm:
-                    cm, ce = f, el
+    for q in range(C + (1 if keep >= 0 else 0)):
+        c = keep if (keep >= 0 and q == 0) else order[q - 1 if keep >= 0 else q]
+        if done[c]:
+            continue
+        done[c] = True
+        if not flown:
+            fly_path(s0, z0, P, G, Minv, vd[c, 0], vd[c, 1], vc, amax, dt, T, X[c], W)
+        cl, ck, cm, ce = _path_clearance(X, c, dt, tail, d, w, bound, k0, k1, vx, vy, px, py,
+                                         danger, oelem, o0, o1, E)
+        if cl >= margin and cm >= margin:
+            if c == keep:
+                return -1, 0, -1, -1
+            return c, 0, ck, ce
         if cm < margin:
             map_cuts = True
-        if c == keep and cl >= margin and cm >= margin:
-            return -1, 0, -1, -1
         sc = min(cl, margin) - wobs * (margin - min(cm, margin)) - pen[c]
         if sc > best:
             best, bc, bk, be = sc, c, ck, ce
-            short = cl < margin or cm < margin
-    return bc, 1 if (short and map_cuts) else 0, bk, be
+    return bc, 1 if map_cuts else 0, bk, be
 
 
 def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: np.ndarray,
@@ -209,13 +243,14 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
         course = math.atan2(v[i, 1], v[i, 0]) if sp > 0.3 else float(vessels.S[kv, 2])
         vd, pen = manoeuvres(course, sp, float(max_speed[i]))
         X = np.empty((len(vd), T, 2))
-        vessel.fly(vessels.S[kv], vessels.Z[kv], vessels.P[kv], vessels.G[kv], vessels.Minv[kv],
-                   vd, vessels.water[kv], float(vessels.max_accel[kv]), VESSEL_EVADE_STEP_S, T, X)
-        c, blocked, kp, el = score_paths(
-            X, VESSEL_EVADE_STEP_S, VESSEL_EVADE_TAIL_S, pen, d, w, bound, int(starts[q]),
-            int(starts[q + 1]), float(v[i, 0]), float(v[i, 1]), float(p[i, 0]), float(p[i, 1]),
-            float(danger[i]), oelem, int(ostarts[q]), int(ostarts[q + 1]), E,
-            ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT), -1 if was[i] else 1)
+        c, blocked, kp, el = choose_manoeuvre(
+            X, False, vessels.S[kv], vessels.Z[kv], vessels.P[kv], vessels.G[kv],
+            vessels.Minv[kv], vd, vessels.water[kv], float(vessels.max_accel[kv]),
+            np.argsort(pen, kind="stable"), VESSEL_EVADE_STEP_S, VESSEL_EVADE_TAIL_S, pen, d, w,
+            bound, int(starts[q]), int(starts[q + 1]), float(v[i, 0]), float(v[i, 1]),
+            float(p[i, 0]), float(p[i, 1]), float(danger[i]), oelem, int(ostarts[q]),
+            int(ostarts[q + 1]), E, ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT),
+            -1 if was[i] else 1)
         if c < 0:
             continue                             # its course as it is keeps the margins
         out[i] = vessel.guidance_command(vd[c, 0], vd[c, 1], v[i, 0], v[i, 1],

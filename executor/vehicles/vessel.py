@@ -458,26 +458,37 @@ def fly(s0, z0, P, G, Minv, vd, vc, amax, dt, steps, out):
     -------
     None.
     """
-    s = np.empty(8)
-    z = np.empty(2)
-    k1 = np.empty(8)
-    k2 = np.empty(8)
-    k3 = np.empty(8)
-    k4 = np.empty(8)
-    tmp = np.empty(8)
-    ncmd = np.empty(2)
-    alloc = np.empty(5)
-    lead = G[_G_LEAD]
+    W = np.empty((8, 8))
     for c in range(vd.shape[0]):
-        s[:] = s0
-        z[:] = z0
-        for q in range(steps):
-            vgx, vgy = _ground_velocity(s, vc[0], vc[1])
-            ax, ay = guidance_command(vd[c, 0], vd[c, 1], vgx, vgy, lead, amax)
-            autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc)
-            rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
-            out[c, q, 0] = s[0] - s0[0]
-            out[c, q, 1] = s[1] - s0[1]
+        fly_path(s0, z0, P, G, Minv, vd[c, 0], vd[c, 1], vc, amax, dt, steps, out[c], W)
+
+
+@njit(cache=True)
+def fly_path(s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, steps, out, W):
+    """One path of :func:`fly`: the vessel holding the desired ground velocity (vdx, vdy).
+
+    Parameters
+    ----------
+    s0, z0, P, G, Minv, vc, amax, dt, steps : as :func:`fly`. vdx, vdy : [m/s].
+    out : (steps, 2) output, positions relative to s0's [m]. W : (8, 8) scratch.
+
+    Returns
+    -------
+    None.
+    """
+    s, z, k1, k2, k3, k4, tmp = W[0], W[1, 0:2], W[2], W[3], W[4], W[5], W[6]
+    ncmd = W[1, 2:4]
+    alloc = W[7, 0:5]
+    s[:] = s0
+    z[:] = z0
+    lead = G[_G_LEAD]
+    for q in range(steps):
+        vgx, vgy = _ground_velocity(s, vc[0], vc[1])
+        ax, ay = guidance_command(vdx, vdy, vgx, vgy, lead, amax)
+        autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc)
+        rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
+        out[q, 0] = s[0] - s0[0]
+        out[q, 1] = s[1] - s0[1]
 
 
 @njit(cache=True)

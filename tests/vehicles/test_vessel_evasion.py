@@ -70,11 +70,53 @@ def test_the_tail_rules_out_a_stop_before_an_object_that_keeps_coming():
     d, w, bound = np.array([[10.0, 0.0]]), np.array([[-1.5, 0.0]]), np.array([2.1])
     pen = np.array([0.0, 1e-3])
     E, oel = np.zeros((0, 6)), np.zeros(0, np.int64)
+    z = np.zeros(8)
+    head = (X, True, z, z[:2], P, G, MINV, np.zeros((2, 2)), z[:2], 1.0, np.arange(2))
     args = (pen, d, w, bound, 0, 1, 0.0, 0.0, 0.0, 0.0, 1.6, oel, 0, 0, E, 0.1, 10.0)
-    assert ve.score_paths(X, dt, 0.0, *args, -1)[0] == 0
-    assert ve.score_paths(X, dt, ve.VESSEL_EVADE_TAIL_S, *args, -1)[0] == 1
+    assert ve.choose_manoeuvre(*head, dt, 0.0, *args, -1)[0] == 0
+    assert ve.choose_manoeuvre(*head, dt, ve.VESSEL_EVADE_TAIL_S, *args, -1)[0] == 1
     # a path that keeps both margins leaves the vessel to its controller
-    assert ve.score_paths(X, dt, ve.VESSEL_EVADE_TAIL_S, *args, 1)[0] == -1
+    assert ve.choose_manoeuvre(*head, dt, ve.VESSEL_EVADE_TAIL_S, *args, 1)[0] == -1
+
+
+def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
+    """Manoeuvres from a straight run at U with an object ahead coming at it: the chosen one
+    is the first in penalty order whose flown path keeps both margins; flown lazily or all
+    at once, the choice is the same; with no manoeuvre keeping them, the best clearance."""
+    n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
+    s0, z0 = np.array([0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]), np.zeros(2)
+    vd, pen = ve.manoeuvres(0.0, U, HULL.max_speed_mps)
+    order = np.argsort(pen, kind="stable")
+    T = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S))
+    Xall = np.empty((len(vd), T, 2))
+    vessel.fly(s0, z0, P, G, MINV, vd, np.zeros(2), HULL.max_accel_mps2, ve.VESSEL_EVADE_STEP_S,
+               T, Xall)
+    E, oel = np.zeros((0, 6)), np.zeros(0, np.int64)
+    for ahead, radius in ((14.0, 0.5), (9.0, 0.5), (6.0, 3.0)):    # [m]
+        d, w, bound = np.array([[ahead, 0.0]]), np.array([[-1.5 - U, 0.0]]), np.array([1.6 + radius])
+        rest = (ve.VESSEL_EVADE_STEP_S, ve.VESSEL_EVADE_TAIL_S, pen, d, w, bound, 0, 1, U, 0.0,
+                0.0, 0.0, 1.6, oel, 0, 0, E, 0.1, 10.0, -1)
+        X = np.full_like(Xall, np.nan)
+        lazy = ve.choose_manoeuvre(X, False, s0, z0, P, G, MINV, vd, np.zeros(2),
+                                   HULL.max_accel_mps2, order, *rest)
+        full = ve.choose_manoeuvre(Xall.copy(), True, s0, z0, P, G, MINV, vd, np.zeros(2),
+                                   HULL.max_accel_mps2, order, *rest)
+        assert lazy == full
+        flown = ~np.isnan(X[:, 0, 0])
+        assert np.array_equal(X[flown], Xall[flown])           # the same paths, flown lazily
+        # every path's clearance
+        keeps = []
+        for c in range(len(vd)):
+            cl = ve._path_clearance(Xall, c, *rest[:2], d, w, bound, 0, 1, U, 0.0, 0.0, 0.0,
+                                    1.6, oel, 0, 0, E)[0]
+            keeps.append(cl >= 0.1)
+        first = next((int(c) for c in order if keeps[c]), None)
+        assert (first is not None) == (ahead == 14.0)        # measured: 4 flown; none; none
+        if first is not None:
+            assert lazy[0] == first and lazy[1] == 0
+            assert flown.sum() == list(order).index(first) + 1   # the rest not flown
+        else:
+            assert flown.all()
 
 
 def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
