@@ -223,7 +223,6 @@ def _vessel_evasion(hull) -> None:
     G = vessel.autopilot_gains(hull, hull.max_speed_mps)
     Minv = np.linalg.inv(vessel.mass_matrix(P))
     X = np.zeros((1, 2, 2))
-    vessel.fly(np.zeros(8), np.zeros(2), P, G, Minv, np.ones((1, 2)), np.zeros(2), 1.0, 0.1, 2, X)
     choose_manoeuvre(X, False, np.zeros(8), np.zeros(2), P, G, Minv, np.ones((1, 2)),
                      np.zeros(2), 1.0, np.zeros(1, np.int64), 0.1, 1.0, np.zeros(1),
                      np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), 0, 1, 0.0, 0.0, 0.0, 0.0,
