@@ -442,35 +442,17 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
 
 
 @njit(cache=True)
-def fly(s0, z0, P, G, Minv, vd, vc, amax, dt, steps, out):
-    """Forward-simulate one vessel holding each of C desired velocities: per period the
-    :func:`guidance_command` for it, then the autopilot and one RK4 step of ``dt``.
+def fly_path(s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, steps, out, W):
+    """Forward-simulate one vessel holding the desired ground velocity (vdx, vdy): per
+    period the :func:`guidance_command` for it, then the autopilot and one RK4 step of
+    ``dt``.
 
     Parameters
     ----------
     s0 : (8,) state, z0 : (2,) autopilot integrators (both left unchanged). P, G, Minv :
-    the vessel's records. vd : (C, 2) desired ground velocities [m/s]. vc : (2,) the
-    water's velocity [m/s], held. amax : the command limit [m/s^2]. dt : the period [s].
-    steps : periods. out : (C, steps, 2) output, positions relative to s0's [m] after each
-    period.
-
-    Returns
-    -------
-    None.
-    """
-    W = np.empty((8, 8))
-    for c in range(vd.shape[0]):
-        fly_path(s0, z0, P, G, Minv, vd[c, 0], vd[c, 1], vc, amax, dt, steps, out[c], W)
-
-
-@njit(cache=True)
-def fly_path(s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, steps, out, W):
-    """One path of :func:`fly`: the vessel holding the desired ground velocity (vdx, vdy).
-
-    Parameters
-    ----------
-    s0, z0, P, G, Minv, vc, amax, dt, steps : as :func:`fly`. vdx, vdy : [m/s].
-    out : (steps, 2) output, positions relative to s0's [m]. W : (8, 8) scratch.
+    the vessel's records. vdx, vdy : [m/s]. vc : (2,) the water's velocity [m/s], held.
+    amax : the command limit [m/s^2]. dt : the period [s]. steps : periods. out :
+    (steps, 2) output, positions relative to s0's [m] after each period. W : (8, 8) scratch.
 
     Returns
     -------

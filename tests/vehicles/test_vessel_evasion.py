@@ -25,6 +25,14 @@ MINV = np.linalg.inv(vessel.mass_matrix(P))
 U = 2.058
 
 
+def fly_all(s0, z0, vd, amax, T, X):
+    """Every candidate of ``vd`` flown by ``vessel.fly_path`` into X (C, T, 2)."""
+    W = np.empty((8, 8))
+    for c in range(len(vd)):
+        vessel.fly_path(s0, z0, P, G, MINV, vd[c, 0], vd[c, 1], np.zeros(2), amax,
+                        ve.VESSEL_EVADE_STEP_S, T, X[c], W)
+
+
 def test_the_forward_simulation_predicts_what_the_runtime_flies():
     """Every manoeuvre from a straight run at U, forward-simulated at VESSEL_EVADE_STEP_S
     (one RK4 step per period) against the runtime's vessel_step (60 Hz, 4 RK4 steps): the
@@ -37,7 +45,7 @@ def test_the_forward_simulation_predicts_what_the_runtime_flies():
     T = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S))
     X = np.empty((len(vd), T, 2))
     amax = HULL.max_accel_mps2
-    vessel.fly(s0, z0, P, G, MINV, vd, np.zeros(2), amax, ve.VESSEL_EVADE_STEP_S, T, X)
+    fly_all(s0, z0, vd, amax, T, X)
     dt, sub = 1.0 / 60.0, 4
     every = int(round(ve.VESSEL_EVADE_STEP_S / dt))
     worst = 0.0
@@ -89,8 +97,7 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
     order = np.argsort(pen, kind="stable")
     T = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S))
     Xall = np.empty((len(vd), T, 2))
-    vessel.fly(s0, z0, P, G, MINV, vd, np.zeros(2), HULL.max_accel_mps2, ve.VESSEL_EVADE_STEP_S,
-               T, Xall)
+    fly_all(s0, z0, vd, HULL.max_accel_mps2, T, Xall)
     E, oel = np.zeros((0, 6)), np.zeros(0, np.int64)
     for ahead, radius in ((14.0, 0.5), (9.0, 0.5), (6.0, 3.0)):    # [m]
         d, w, bound = np.array([[ahead, 0.0]]), np.array([[-1.5 - U, 0.0]]), np.array([1.6 + radius])
