@@ -216,17 +216,20 @@ def _vessel_evasion(hull) -> None:
     case: a scene need not set the evasion off."""
     import numpy as np
 
-    from executor.level2.vessel_evasion import choose_manoeuvre
+    from executor.level2.vessel_evasion import evade_vessels
     from executor.vehicles import vessel
 
-    P = vessel.hull_params(hull)
-    G = vessel.autopilot_gains(hull, hull.max_speed_mps)
-    Minv = np.linalg.inv(vessel.mass_matrix(P))
-    X = np.zeros((1, 2, 2))
-    choose_manoeuvre(X, False, np.zeros(8), np.zeros(2), P, G, Minv, np.ones((1, 2)),
-                     np.zeros(2), 1.0, np.zeros(1, np.int64), 0.1, 1.0, np.zeros(1),
-                     np.ones((1, 2)), np.zeros((1, 2)), np.ones(1), 0, 1, 0.0, 0.0, 0.0, 0.0,
-                     1.0, np.zeros(0, np.int64), 0, 0, np.zeros((0, 6)), 0.1, 10.0, -1)
+    P = vessel.hull_params(hull)[None]
+    G = vessel.autopilot_gains(hull, hull.max_speed_mps)[None]
+    Minv = np.linalg.inv(vessel.mass_matrix(P[0]))[None]
+    one, zero = np.ones(1), np.zeros(1)
+    i0, i1, i2, i3 = (np.zeros(1, np.int64) for _ in range(4))
+    evade_vessels(np.zeros(1, np.int64), np.zeros(1, np.int64), zero, one, np.zeros((1, 2)),
+                  np.ones((1, 2)), np.zeros((1, 8)), np.zeros((1, 2)), P, G, Minv,
+                  np.zeros((1, 2)), one, one, one, np.zeros(1, bool), np.ones((1, 2)),
+                  np.zeros((1, 2)), one, np.array([0, 1]), np.zeros(0, np.int64),
+                  np.array([0, 0]), np.zeros((0, 6)), 2, 0.1, 1.0, 0.1, 10.0, i0, i1, i2, i3,
+                  np.zeros((1, 2)))
 
 
 def _vessels(mission, schedule):

@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 
 from executor.level2.obstacle_kernels import elem_dist
-from executor.vehicles.vessel import fly_path
+from executor.vehicles.vessel import fly_path, guidance_command
 
 #: Look-ahead of a vessel's trigger and manoeuvres [s]: the Otter stops from 2.06 m/s in
 #: 2.0 m and turns 30 degrees in about 3 s (tests/vehicles/test_vessel_evasion.py).
@@ -59,6 +59,10 @@ VESSEL_EVADE_SPEEDS = (1.0, 0.5, 1.5)
 VESSEL_EVADE_MIN_SPEED_MPS = 0.7
 
 
+_COURSES_RAD = tuple(math.radians(c) for c in VESSEL_EVADE_COURSES_DEG)
+
+
+@njit(cache=True)
 def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np.ndarray]:
     """The desired ground velocities of the manoeuvres and their change penalties.
 
@@ -72,14 +76,19 @@ def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np
     vd (C, 2) [m/s], pen (C,): a stop first, then each course x speed;
     pen = 1e-3 (|course change| / pi + |speed change| / vmax).
     """
-    vd, pen = [(0.0, 0.0)], [1e-3 * speed / max(vmax, 1e-9)]
+    C = 1 + len(VESSEL_EVADE_SPEEDS) * len(_COURSES_RAD)
+    vd, pen = np.zeros((C, 2)), np.empty(C)
+    pen[0] = 1e-3 * speed / max(vmax, 1e-9)
+    c = 1
     for f in VESSEL_EVADE_SPEEDS:
         u = min(max(f * speed, VESSEL_EVADE_MIN_SPEED_MPS), vmax)
-        for dc in VESSEL_EVADE_COURSES_DEG:
-            a = course + math.radians(dc)
-            vd.append((u * math.cos(a), u * math.sin(a)))
-            pen.append(1e-3 * (abs(math.radians(dc)) / math.pi + abs(u - speed) / max(vmax, 1e-9)))
-    return np.array(vd), np.array(pen)
+        for dc in _COURSES_RAD:
+            a = course + dc
+            vd[c, 0] = u * math.cos(a)
+            vd[c, 1] = u * math.sin(a)
+            pen[c] = 1e-3 * (abs(dc) / math.pi + abs(u - speed) / max(vmax, 1e-9))
+            c += 1
+    return vd, pen
 
 
 @njit(cache=True)
@@ -193,6 +202,55 @@ def choose_manoeuvre(X: np.ndarray, flown: bool, s0: np.ndarray, z0: np.ndarray,
     return bc, 1 if map_cuts else 0, bk, be
 
 
+@njit(cache=True)
+def evade_vessels(veh: np.ndarray, kv: np.ndarray, course: np.ndarray, speed: np.ndarray,
+                  p: np.ndarray, v: np.ndarray, S: np.ndarray, Z: np.ndarray, P: np.ndarray,
+                  G: np.ndarray, Minv: np.ndarray, water: np.ndarray, amax: np.ndarray,
+                  max_speed: np.ndarray, danger: np.ndarray, was: np.ndarray, d: np.ndarray,
+                  w: np.ndarray, bound: np.ndarray, starts: np.ndarray, oelem: np.ndarray,
+                  ostarts: np.ndarray, E: np.ndarray, T: int, dt: float, tail: float,
+                  margin: float, wobs: float, chosen: np.ndarray, blocked: np.ndarray,
+                  pair: np.ndarray, elem: np.ndarray, cmd: np.ndarray) -> None:
+    """The manoeuvres of all threatened vessels in one call: per vessel its
+    :func:`manoeuvres`, taken in penalty order by :func:`choose_manoeuvre`, and the chosen
+    one's command.
+
+    Parameters
+    ----------
+    veh : (Q,) int64, the threatened vehicles' rows; kv : (Q,) int64, their rows of the
+    vessel records S, Z (states, integrators), P, G, Minv, water, amax (the fleet's).
+    course, speed : (Q,) the current course [rad] and speed [m/s] the manoeuvres start from.
+    p, v : (N, 2) vehicle positions [m], velocities [m/s]. max_speed, danger : (N,) [m/s],
+    [m]. was : (N,) evading at the last step. d, w, bound, starts : the threatened pairs
+    (vessel q's are starts[q]:starts[q + 1]). oelem, ostarts, E : the map elements (vessel
+    q's rows ostarts[q]:ostarts[q + 1] of oelem). T : periods of ``dt`` [s] over the
+    horizon; tail [s]; margin [m]; wobs : as for :func:`choose_manoeuvre`.
+    chosen, blocked, pair, elem : (Q,) int64 outputs, :func:`choose_manoeuvre`'s four
+    results per vessel (chosen -1: its course as it is keeps the margins). cmd : (Q, 2)
+    output, the chosen manoeuvre's command [m/s^2] (:func:`guidance_command`; rows with
+    chosen -1 untouched).
+
+    Returns
+    -------
+    None.
+    """
+    for q in range(len(veh)):
+        i, k = veh[q], kv[q]
+        vd, pen = manoeuvres(course[q], speed[q], max_speed[i])
+        order = np.argsort(pen, kind="mergesort")            # stable: ties by index
+        X = np.empty((len(vd), T, 2))
+        keep = -1 if was[i] else 1          # the straight run, taken first when not evading
+        c, b, kp, el = choose_manoeuvre(
+            X, False, S[k], Z[k], P[k], G[k], Minv[k], vd, water[k], amax[k], order, dt,
+            tail, pen, d, w, bound, starts[q], starts[q + 1], v[i, 0], v[i, 1], p[i, 0],
+            p[i, 1], danger[i], oelem, ostarts[q], ostarts[q + 1], E, margin, wobs, keep)
+        chosen[q], blocked[q], pair[q], elem[q] = c, b, kp, el
+        if c >= 0:
+            ax, ay = guidance_command(vd[c, 0], vd[c, 1], v[i, 0], v[i, 1], G[k, 0], amax[k])
+            cmd[q, 0] = ax
+            cmd[q, 1] = ay
+
+
 def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: np.ndarray,
           vctrl: np.ndarray, danger: np.ndarray, max_speed: np.ndarray, p_obj: np.ndarray,
           v_obj: np.ndarray, orad: np.ndarray, ov: np.ndarray, cap: np.ndarray,
@@ -211,7 +269,6 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
     """
     from executor.level2 import evasion as ev
     from executor.level2 import kernels as k
-    from executor.vehicles import vessel
 
     n = len(p)
     H = VESSEL_EVADE_HORIZON_S
@@ -236,26 +293,28 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
         return
     ostarts, oelem, _, E = ev._map_elements(veh, near, odmin_all, obstacles)
     kv_of = {int(r): q for q, r in enumerate(vessels.rows.tolist())}
-    T = int(round(H / VESSEL_EVADE_STEP_S))
-    for q, i in enumerate(veh.tolist()):
-        kv = kv_of[i]
+    rows = veh.tolist()
+    kv = np.array([kv_of[i] for i in rows], np.int64)
+    course, speed = np.empty(len(rows)), np.empty(len(rows))
+    for q, i in enumerate(rows):
         sp = math.hypot(v[i, 0], v[i, 1])
-        course = math.atan2(v[i, 1], v[i, 0]) if sp > 0.3 else float(vessels.S[kv, 2])
-        vd, pen = manoeuvres(course, sp, float(max_speed[i]))
-        X = np.empty((len(vd), T, 2))
-        c, blocked, kp, el = choose_manoeuvre(
-            X, False, vessels.S[kv], vessels.Z[kv], vessels.P[kv], vessels.G[kv],
-            vessels.Minv[kv], vd, vessels.water[kv], float(vessels.max_accel[kv]),
-            np.argsort(pen, kind="stable"), VESSEL_EVADE_STEP_S, VESSEL_EVADE_TAIL_S, pen, d, w,
-            bound, int(starts[q]), int(starts[q + 1]), float(v[i, 0]), float(v[i, 1]),
-            float(p[i, 0]), float(p[i, 1]), float(danger[i]), oelem, int(ostarts[q]),
-            int(ostarts[q + 1]), E, ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT),
-            -1 if was[i] else 1)
-        if c < 0:
+        speed[q] = sp
+        course[q] = math.atan2(v[i, 1], v[i, 0]) if sp > 0.3 else float(vessels.S[kv[q], 2])
+    Q = len(rows)
+    chosen, blocked, pair, elem = (np.empty(Q, np.int64) for _ in range(4))
+    cmd = np.empty((Q, 2))
+    evade_vessels(np.asarray(veh, np.int64), kv, course, speed, p, v, vessels.S, vessels.Z,
+                  vessels.P, vessels.G, vessels.Minv, vessels.water, vessels.max_accel,
+                  max_speed, danger, was, d, w, bound, starts, oelem, ostarts, E,
+                  int(round(H / VESSEL_EVADE_STEP_S)), VESSEL_EVADE_STEP_S, VESSEL_EVADE_TAIL_S,
+                  ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT), chosen, blocked, pair,
+                  elem, cmd)
+    for q, i in enumerate(rows):
+        if chosen[q] < 0:
             continue                             # its course as it is keeps the margins
-        out[i] = vessel.guidance_command(vd[c, 0], vd[c, 1], v[i, 0], v[i, 1],
-                                         float(vessels.G[kv, 0]), float(vessels.max_accel[kv]))
+        out[i] = cmd[q]
         if info is not None and ostarts[q + 1] > ostarts[q]:
-            info[i, 0] = blocked
+            info[i, 0] = blocked[q]
+            kp = int(pair[q])
             info[i, 1] = int(j[pidx[kp]]) if kp >= 0 else -1
-            info[i, 2] = el
+            info[i, 2] = elem[q]

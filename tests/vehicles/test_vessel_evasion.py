@@ -126,6 +126,58 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
             assert flown.all()
 
 
+def test_all_threatened_vessels_in_one_call_choose_as_each_alone():
+    """evade_vessels over three vessels (one evading already, one near an island edge)
+    returns per vessel what choose_manoeuvre and guidance_command return for it alone,
+    bit for bit (measured: vessel 0 turns 45 degrees at its speed, 1 and 2 stop, 2 blocked
+    by the island edge)."""
+    n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
+    S = np.array([[0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0],
+                  [0.0, 8.0, 0.3, 1.2, 0.1, 0.02, n0, n0],
+                  [7.0, -4.0, 0.2, 1.5, 0.0, 0.0, n0, n0]])
+    Z = np.array([[0.0, 0.0], [0.1, -0.2], [0.0, 0.0]])
+    p, yaw = S[:, :2].copy(), S[:, 2]
+    v = np.stack([S[:, 3] * np.cos(yaw) - S[:, 4] * np.sin(yaw),
+                  S[:, 3] * np.sin(yaw) + S[:, 4] * np.cos(yaw)], axis=1)
+    Pn, Gn, Mn = (np.repeat(a[None], 3, axis=0) for a in (P, G, MINV))
+    water = np.array([[0.0, 0.0], [0.2, 0.1], [0.0, 0.0]])
+    amax, vmax = np.full(3, HULL.max_accel_mps2), np.full(3, HULL.max_speed_mps)
+    danger, was = np.full(3, 1.6), np.array([False, True, False])
+    # vessel 0: an object ahead coming at it; 1: one abeam; 2: none, heading for the island
+    d = np.array([[9.0, 0.5], [0.0, -4.0]])
+    w = np.array([[-1.5 - U, 0.0], [0.3, 1.0]])
+    bound, starts = np.array([2.1, 2.1]), np.array([0, 1, 2, 2])
+    E = np.array([[1.0, 10.0, -6.0, 0.0, 12.0, 144.0]])      # an island edge at x = 10
+    oelem, ostarts = np.array([0], np.int64), np.array([0, 0, 0, 1])
+    T, dt, tail = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S)), \
+        ve.VESSEL_EVADE_STEP_S, ve.VESSEL_EVADE_TAIL_S
+    out = [np.full(3, -9, np.int64) for _ in range(4)]
+    cmd = np.full((3, 2), np.nan)
+    veh = np.arange(3, dtype=np.int64)
+    course = np.array([math.atan2(v[i, 1], v[i, 0]) if math.hypot(*v[i]) > 0.3 else yaw[i]
+                       for i in range(3)])
+    speed = np.array([math.hypot(*v[i]) for i in range(3)])
+    ve.evade_vessels(veh, veh, course, speed, p, v, S, Z, Pn, Gn, Mn, water, amax, vmax, danger,
+                     was, d, w, bound, starts, oelem, ostarts, E, T, dt, tail, 0.1, 10.0, *out,
+                     cmd)
+    for i in range(3):
+        vd, pen = ve.manoeuvres(course[i], speed[i], vmax[i])
+        alone = ve.choose_manoeuvre(
+            np.empty((len(vd), T, 2)), False, S[i], Z[i], P, G, MINV, vd, water[i], amax[i],
+            np.argsort(pen, kind="stable"), dt, tail, pen, d, w, bound, starts[i],
+            starts[i + 1], v[i, 0], v[i, 1], p[i, 0], p[i, 1], 1.6, oelem, ostarts[i],
+            ostarts[i + 1], E, 0.1, 10.0, -1 if was[i] else 1)
+        assert tuple(int(o[i]) for o in out) == alone
+        c = alone[0]
+        if c >= 0:
+            assert tuple(cmd[i]) == vessel.guidance_command(vd[c, 0], vd[c, 1], v[i, 0],
+                                                            v[i, 1], G[0], amax[i])
+        else:
+            assert np.isnan(cmd[i]).all()
+    assert out[0][0] >= 0 and out[2][0] == 0                 # vessel 0 turns from the object
+    assert out[0][2] >= 0 and out[3][2] == 0                 # vessel 2 from the island edge
+
+
 def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
     """Three Otters abreast; a UO crosses the route at 2.5 m/s from the left, aimed between
     the slots. The vessels evade with forward-simulated manoeuvres: no danger entry and no
