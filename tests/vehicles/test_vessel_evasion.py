@@ -129,8 +129,7 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
 def test_all_threatened_vessels_in_one_call_choose_as_each_alone():
     """evade_vessels over three vessels (one evading already, one near an island edge)
     returns per vessel what choose_manoeuvre and guidance_command return for it alone,
-    bit for bit (measured: vessel 0 turns 45 degrees at its speed, 1 and 2 stop, 2 blocked
-    by the island edge)."""
+    bit for bit, with the choices measured below."""
     n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
     S = np.array([[0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0],
                   [0.0, 8.0, 0.3, 1.2, 0.1, 0.02, n0, n0],
@@ -174,8 +173,9 @@ def test_all_threatened_vessels_in_one_call_choose_as_each_alone():
                                                             v[i, 1], G[0], amax[i])
         else:
             assert np.isnan(cmd[i]).all()
-    assert out[0][0] >= 0 and out[2][0] == 0                 # vessel 0 turns from the object
-    assert out[0][2] >= 0 and out[3][2] == 0                 # vessel 2 from the island edge
+    # the measured choices: vessel 0 takes -45 degrees at its speed (candidate 5) against
+    # pair 0; 1 stops against pair 1; 2 stops short of the edge, blocked by element 0
+    assert [list(o) for o in out] == [[5, 0, 0], [0, 0, 1], [0, 1, -1], [-1, -1, 0]]
 
 
 def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
