@@ -14,7 +14,7 @@ enough. For a vessel under its controller:
   speed (at least ``VESSEL_EVADE_MIN_SPEED_MPS``, at most the speed limit): each a desired
   ground velocity held over the horizon.
 * **Forward simulation.** Each manoeuvre is flown from the vessel's state by the model and
-  its autopilot (executor/vehicles/vessel.py ``fly_path``: the guidance's command
+  its autopilot (executor/vehicles/vessel.py ``fly_step``: the guidance's command
   (v_d - v) / lead, limited to max_accel, one RK4 step every ``VESSEL_EVADE_STEP_S``), in
   the water it is in.
 * **Choice** (:func:`choose_manoeuvre`). A path's clearance is the smallest to every
@@ -23,7 +23,9 @@ enough. For a vessel under its controller:
   manoeuvres are taken from the smallest change of course and speed up, and the first
   whose path keeps both margins is chosen (the others are not flown). When none does, the
   best clearance is, clipped at the margin, the map's shortfall weighted
-  ``EVADE_OBSTACLE_WEIGHT``, ties to the smallest change. The chosen manoeuvre's desired
+  ``EVADE_OBSTACLE_WEIGHT``, ties to the smallest change; a path that can no longer beat
+  the best so far is given up part-way (:func:`_score_path`), which leaves the choice as
+  flying every path to its end would. The chosen manoeuvre's desired
   velocity is commanded as (v_d - v) / lead, which the autopilot turns back into v_d; it
   is chosen again every control step while the threat lasts.
 * **Left alone.** A vessel not yet evading whose course and speed as they are (the
@@ -39,7 +41,7 @@ import numpy as np
 from numba import njit
 
 from executor.level2.obstacle_kernels import elem_dist
-from executor.vehicles.vessel import fly_path, guidance_command
+from executor.vehicles.vessel import fly_start, fly_step, guidance_command
 
 #: Look-ahead of a vessel's trigger and manoeuvres [s]: the Otter stops from 2.06 m/s in
 #: 2.0 m and turns 30 degrees in about 3 s (tests/vehicles/test_vessel_evasion.py).
@@ -92,49 +94,94 @@ def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np
 
 
 @njit(cache=True)
-def _path_clearance(X, c, dt, tail, d, w, bound, k0, k1, vx, vy, px, py, danger, oelem, o0, o1,
-                    E):
-    """Path ``c`` of ``X``: its smallest clearance to the objects k0:k1 and its closest pair,
-    and to the map elements o0:o1 and the closest element [m] (-1: none), over its T
-    periods and ``tail`` seconds more at its final velocity (:func:`choose_manoeuvre`)."""
+def _score_path(X, c, flown, s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, tail, d, w, bound,
+                k0, k1, vx, vy, px, py, danger, oelem, o0, o1, E, margin, wobs, pen, best,
+                map_known, W, omin, emin):
+    """Path ``c`` of ``X``, flown period by period (executor/vehicles/vessel.py
+    ``fly_step``; unless ``flown``) and scored as it goes: its smallest clearance to the
+    objects k0:k1 and to the map elements o0:o1 over its T periods and ``tail`` seconds
+    more at its final velocity (:func:`choose_manoeuvre`).
+
+    The path is given up (``pruned``) as soon as it can neither keep both margins nor
+    score above ``best``: its clearances only fall as it goes on, so its score is at most
+    min(cl, margin) - wobs (margin - min(cm, margin)) - pen with the clearances so far.
+    Over the map it is given up only when the map already cuts into its margin or
+    ``map_known`` (no elements, or some path's margin already cut), so that whether the
+    map cuts into any path's margin is known as when every path is flown to its end.
+    ``omin``, ``emin`` are scratch of at least k1 - k0 and o1 - o0.
+
+    Returns
+    -------
+    (pruned, cl, ck, cm, ce): the clearance to the objects [m] and the closest pair (-1:
+    none), to the map [m] and the closest element (-1: none); when pruned, cl and cm are
+    those so far and ck, ce are -1.
+    """
     T = X.shape[1]
+    no, ne = k1 - k0, o1 - o0
+    for j in range(no):
+        omin[j] = np.inf
+    for j in range(ne):
+        emin[j] = np.inf
+    cl, cm = np.inf, np.inf
+    if not flown:
+        fly_start(s0, z0, W)
+    for q in range(T):
+        if not flown:
+            fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W)
+            X[c, q, 0] = W[0, 0] - s0[0]
+            X[c, q, 1] = W[0, 1] - s0[1]
+        t = dt * (q + 1)
+        for k in range(k0, k1):
+            wx, wy = w[k, 0] + vx, w[k, 1] + vy
+            rx = d[k, 0] + wx * t - X[c, q, 0]
+            ry = d[k, 1] + wy * t - X[c, q, 1]
+            e = math.sqrt(rx * rx + ry * ry) - bound[k]
+            if e < omin[k - k0]:
+                omin[k - k0] = e
+            if e < cl:
+                cl = e
+        for kk in range(o0, o1):
+            f = elem_dist(E, oelem[kk], px + X[c, q, 0], py + X[c, q, 1]) - danger
+            if f < emin[kk - o0]:
+                emin[kk - o0] = f
+            if f < cm:
+                cm = f
+        if cm < margin or (map_known and cl < margin):
+            if min(cl, margin) - wobs * (margin - min(cm, margin)) - pen <= best:
+                return True, cl, -1, cm, -1
+    # the tail: closest approach at constant velocities over (H, H + tail]
     H = dt * T
     ntail = max(1, int(math.ceil(tail / (5.0 * dt))))
     ex, ey = X[c, T - 1, 0], X[c, T - 1, 1]
     fx = (ex - X[c, T - 2, 0]) / dt if T > 1 else ex / dt
     fy = (ey - X[c, T - 2, 1]) / dt if T > 1 else ey / dt
-    cl, ck = np.inf, -1
     for k in range(k0, k1):
         wx, wy = w[k, 0] + vx, w[k, 1] + vy
-        for q in range(T):
-            t = dt * (q + 1)
-            rx = d[k, 0] + wx * t - X[c, q, 0]
-            ry = d[k, 1] + wy * t - X[c, q, 1]
-            e = math.sqrt(rx * rx + ry * ry) - bound[k]
-            if e < cl:
-                cl, ck = e, k
-        # the tail: closest approach at constant velocities over (H, H + tail]
         rx = d[k, 0] + wx * H - ex
         ry = d[k, 1] + wy * H - ey
         ux, uy = wx - fx, wy - fy
         uu = ux * ux + uy * uy
         tau = 0.0 if uu < 1e-12 else min(max(-(rx * ux + ry * uy) / uu, 0.0), tail)
         e = math.hypot(rx + ux * tau, ry + uy * tau) - bound[k]
-        if e < cl:
-            cl, ck = e, k
-    cm, ce = np.inf, -1
+        if e < omin[k - k0]:
+            omin[k - k0] = e
     for kk in range(o0, o1):
         el = oelem[kk]
-        for q in range(T):
-            f = elem_dist(E, el, px + X[c, q, 0], py + X[c, q, 1]) - danger
-            if f < cm:
-                cm, ce = f, el
         for q in range(ntail):
             t = tail * (q + 1) / ntail
             f = elem_dist(E, el, px + ex + fx * t, py + ey + fy * t) - danger
-            if f < cm:
-                cm, ce = f, el
-    return cl, ck, cm, ce
+            if f < emin[kk - o0]:
+                emin[kk - o0] = f
+    # the closest: the first object (element) in order with the smallest clearance
+    cl, ck = np.inf, -1
+    for j in range(no):
+        if omin[j] < cl:
+            cl, ck = omin[j], k0 + j
+    cm, ce = np.inf, -1
+    for j in range(ne):
+        if emin[j] < cm:
+            cm, ce = emin[j], oelem[o0 + j]
+    return False, cl, ck, cm, ce
 
 
 @njit(cache=True)
@@ -149,26 +196,29 @@ def choose_manoeuvre(X: np.ndarray, flown: bool, s0: np.ndarray, z0: np.ndarray,
     both margins, or else the path with the best clearance.
 
     The candidates are taken in ``order`` (by change penalty, smallest first), each flown
-    forward (executor/vehicles/vessel.py ``fly_path``) when it is reached, and scored over
+    forward (executor/vehicles/vessel.py ``fly_step``) when it is reached, and scored over
     its T periods and then over ``tail`` seconds more with the vessel at its final velocity
     (the objects at theirs): a stop in front of an object that keeps coming is not safe
     because the horizon ends first. The first that keeps both the objects' and the map's
     margin is chosen, and the rest are not flown. When none does, the best score
-    min(clearance, margin) - wobs x (the map's shortfall) - penalty is chosen.
+    min(clearance, margin) - wobs x (the map's shortfall) - penalty is chosen; a path is
+    given up part-way once it can no longer beat the best so far (:func:`_score_path`),
+    which leaves the choice as it is when every path is flown to its end.
 
     Parameters
     ----------
     X : (C, T, 2) positions relative to the vessel's [m] after each of T periods of ``dt``:
-    output, or the paths themselves when ``flown``. s0, z0, P, G, Minv, vc, amax : the
-    vessel's state, integrators, records, water and command limit (``fly_path``; unused
-    when ``flown``). vd : (C, 2) the candidates' desired ground velocities [m/s]. order :
-    (C,) int64, the order to take them in. tail : [s]. pen : (C,) change penalties. d, w,
-    bound : the pairs' offsets p_j - p_i [m], relative velocities v_j - v_i [m/s] and
-    danger bounds [m]; this vessel's are k0:k1. vx, vy : its velocity [m/s]; px, py : its
-    position [m]; danger : its danger radius [m]. oelem : map element rows, this vessel's
-    o0:o1, of ``E`` (executor/level2/obstacle_kernels.py). margin : the clearance kept [m].
-    wobs : the map shortfall's weight. keep : a candidate that, when it keeps both margins,
-    leaves the vessel to its controller (-1: none); it is taken first.
+    output (a path given up part-way is filled up to there), or the paths themselves when
+    ``flown``. s0, z0, P, G, Minv, vc, amax : the vessel's state, integrators, records,
+    water and command limit (``fly_step``; unused when ``flown``). vd : (C, 2) the
+    candidates' desired ground velocities [m/s]. order : (C,) int64, the order to take them
+    in. tail : [s]. pen : (C,) change penalties. d, w, bound : the pairs' offsets p_j - p_i
+    [m], relative velocities v_j - v_i [m/s] and danger bounds [m]; this vessel's are
+    k0:k1. vx, vy : its velocity [m/s]; px, py : its position [m]; danger : its danger
+    radius [m]. oelem : map element rows, this vessel's o0:o1, of ``E``
+    (executor/level2/obstacle_kernels.py). margin : the clearance kept [m]. wobs : the map
+    shortfall's weight. keep : a candidate that, when it keeps both margins, leaves the
+    vessel to its controller (-1: none); it is taken first.
 
     Returns
     -------
@@ -176,8 +226,9 @@ def choose_manoeuvre(X: np.ndarray, flown: bool, s0: np.ndarray, z0: np.ndarray,
     keeps both margins and the map cuts into some path's; the chosen path's closest pair or
     -1; its closest element or -1).
     """
-    C, T = X.shape[0], X.shape[1]
+    C = X.shape[0]
     W = np.empty((8, 8))
+    omin, emin = np.empty(max(k1 - k0, 1)), np.empty(max(o1 - o0, 1))
     done = np.zeros(C, np.bool_)
     best, bc, bk, be = -np.inf, 0, -1, -1
     map_cuts = False
@@ -186,16 +237,19 @@ def choose_manoeuvre(X: np.ndarray, flown: bool, s0: np.ndarray, z0: np.ndarray,
         if done[c]:
             continue
         done[c] = True
-        if not flown:
-            fly_path(s0, z0, P, G, Minv, vd[c, 0], vd[c, 1], vc, amax, dt, T, X[c], W)
-        cl, ck, cm, ce = _path_clearance(X, c, dt, tail, d, w, bound, k0, k1, vx, vy, px, py,
-                                         danger, oelem, o0, o1, E)
+        known = map_cuts or o1 == o0
+        pruned, cl, ck, cm, ce = _score_path(
+            X, c, flown, s0, z0, P, G, Minv, vd[c, 0], vd[c, 1], vc, amax, dt, tail, d, w,
+            bound, k0, k1, vx, vy, px, py, danger, oelem, o0, o1, E, margin, wobs, pen[c],
+            best, known, W, omin, emin)
+        if cm < margin:
+            map_cuts = True
+        if pruned:
+            continue
         if cl >= margin and cm >= margin:
             if c == keep:
                 return -1, 0, -1, -1
             return c, 0, ck, ce
-        if cm < margin:
-            map_cuts = True
         sc = min(cl, margin) - wobs * (margin - min(cm, margin)) - pen[c]
         if sc > best:
             best, bc, bk, be = sc, c, ck, ce

@@ -442,10 +442,52 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
 
 
 @njit(cache=True)
+def fly_start(s0, z0, W):
+    """Start a forward simulation (:func:`fly_step`).
+
+    Parameters
+    ----------
+    s0 : (8,) state, z0 : (2,) autopilot integrators (both left unchanged). W : (8, 8)
+    scratch, written: the simulation's state is ``W[0]``.
+
+    Returns
+    -------
+    None.
+    """
+    W[0, :] = s0
+    W[1, 0:2] = z0
+
+
+@njit(cache=True)
+def fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W):
+    """One period of a forward simulation started by :func:`fly_start`: the
+    :func:`guidance_command` for a desired ground velocity, then the autopilot and one RK4
+    step.
+
+    Parameters
+    ----------
+    P, G, Minv : the vessel's records. vdx, vdy : the desired ground velocity [m/s]. vc :
+    (2,) the water's velocity [m/s]. amax : the command limit [m/s^2]. dt : the period [s].
+    W : (8, 8) the simulation's scratch; its state ``W[0]`` is advanced (position
+    ``W[0, 0:2]`` [m]).
+
+    Returns
+    -------
+    None.
+    """
+    s, z, k1, k2, k3, k4, tmp = W[0], W[1, 0:2], W[2], W[3], W[4], W[5], W[6]
+    ncmd = W[1, 2:4]
+    alloc = W[7, 0:5]
+    vgx, vgy = _ground_velocity(s, vc[0], vc[1])
+    ax, ay = guidance_command(vdx, vdy, vgx, vgy, G[_G_LEAD], amax)
+    autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc)
+    rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
+
+
+@njit(cache=True)
 def fly_path(s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, steps, out, W):
-    """Forward-simulate one vessel holding the desired ground velocity (vdx, vdy): per
-    period the :func:`guidance_command` for it, then the autopilot and one RK4 step of
-    ``dt``.
+    """Forward-simulate one vessel holding the desired ground velocity (vdx, vdy):
+    ``steps`` periods of :func:`fly_step`.
 
     Parameters
     ----------
@@ -458,19 +500,11 @@ def fly_path(s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, steps, out, W):
     -------
     None.
     """
-    s, z, k1, k2, k3, k4, tmp = W[0], W[1, 0:2], W[2], W[3], W[4], W[5], W[6]
-    ncmd = W[1, 2:4]
-    alloc = W[7, 0:5]
-    s[:] = s0
-    z[:] = z0
-    lead = G[_G_LEAD]
+    fly_start(s0, z0, W)
     for q in range(steps):
-        vgx, vgy = _ground_velocity(s, vc[0], vc[1])
-        ax, ay = guidance_command(vdx, vdy, vgx, vgy, lead, amax)
-        autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc)
-        rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
-        out[q, 0] = s[0] - s0[0]
-        out[q, 1] = s[1] - s0[1]
+        fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W)
+        out[q, 0] = W[0, 0] - s0[0]
+        out[q, 1] = W[0, 1] - s0[1]
 
 
 @njit(cache=True)

@@ -13,6 +13,8 @@ import pytest
 
 from executor import runtime
 from executor.level2 import vessel_evasion as ve
+from executor.level2.evasion import EVADE_MARGIN_M, EVADE_OBSTACLE_WEIGHT
+from executor.level2.obstacle_kernels import elem_dist
 from executor.vehicles import vessel
 from formats.hull import builtin_hull
 from formats.mission import UOSpec
@@ -23,6 +25,69 @@ P = vessel.hull_params(HULL)
 G = vessel.autopilot_gains(HULL, HULL.max_speed_mps)
 MINV = np.linalg.inv(vessel.mass_matrix(P))
 U = 2.058
+
+
+def path_clearance(X, c, dt, tail, d, w, bound, k0, k1, vx, vy, px, py, danger, oelem, o0,
+                   o1, E):
+    """Reference of the choice's clearances: path ``c`` of the flown paths X, objects
+    k0:k1 then elements o0:o1, each over the T periods and then the tail, the first
+    strictly smaller value kept: (cl, ck, cm, ce) as executor/level2/vessel_evasion.py
+    ``_score_path`` returns them for a path flown to its end."""
+    T = X.shape[1]
+    H = dt * T
+    ntail = max(1, int(math.ceil(tail / (5.0 * dt))))
+    ex, ey = X[c, T - 1, 0], X[c, T - 1, 1]
+    fx = (ex - X[c, T - 2, 0]) / dt if T > 1 else ex / dt
+    fy = (ey - X[c, T - 2, 1]) / dt if T > 1 else ey / dt
+    cl, ck = math.inf, -1
+    for k in range(k0, k1):
+        wx, wy = w[k, 0] + vx, w[k, 1] + vy
+        for q in range(T):
+            t = dt * (q + 1)
+            rx = d[k, 0] + wx * t - X[c, q, 0]
+            ry = d[k, 1] + wy * t - X[c, q, 1]
+            e = math.sqrt(rx * rx + ry * ry) - bound[k]
+            if e < cl:
+                cl, ck = e, k
+        rx = d[k, 0] + wx * H - ex
+        ry = d[k, 1] + wy * H - ey
+        ux, uy = wx - fx, wy - fy
+        uu = ux * ux + uy * uy
+        tau = 0.0 if uu < 1e-12 else min(max(-(rx * ux + ry * uy) / uu, 0.0), tail)
+        e = math.hypot(rx + ux * tau, ry + uy * tau) - bound[k]
+        if e < cl:
+            cl, ck = e, k
+    cm, ce = math.inf, -1
+    for kk in range(o0, o1):
+        el = int(oelem[kk])
+        pts = [(px + X[c, q, 0], py + X[c, q, 1]) for q in range(T)]
+        pts += [(px + ex + fx * (tail * (q + 1) / ntail), py + ey + fy * (tail * (q + 1) / ntail))
+                for q in range(ntail)]
+        for x, y in pts:
+            f = elem_dist(E, el, x, y) - danger
+            if f < cm:
+                cm, ce = f, el
+    return cl, ck, cm, ce
+
+
+def choose_reference(order, keep, pen, margin, wobs, clear):
+    """Reference of choose_manoeuvre on paths flown to their end: ``clear[c]`` is path c's
+    (cl, ck, cm, ce) (:func:`path_clearance`)."""
+    best, bc, bk, be, cuts = -math.inf, 0, -1, -1, False
+    seq = ([keep] if keep >= 0 else []) + [int(c) for c in order]
+    seen = set()
+    for c in seq:
+        if c in seen:
+            continue
+        seen.add(c)
+        cl, ck, cm, ce = clear[c]
+        if cl >= margin and cm >= margin:
+            return (-1, 0, -1, -1) if c == keep else (c, 0, ck, ce)
+        cuts = cuts or cm < margin
+        sc = min(cl, margin) - wobs * (margin - min(cm, margin)) - pen[c]
+        if sc > best:
+            best, bc, bk, be = sc, c, ck, ce
+    return bc, 1 if cuts else 0, bk, be
 
 
 def fly_all(s0, z0, vd, amax, T, X):
@@ -110,12 +175,13 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
                                    HULL.max_accel_mps2, order, *rest)
         assert lazy == full
         flown = ~np.isnan(X[:, 0, 0])
-        assert np.array_equal(X[flown], Xall[flown])           # the same paths, flown lazily
+        part = ~np.isnan(X)
+        assert np.array_equal(X[part], Xall[part])      # the same paths, flown lazily
         # every path's clearance
         keeps = []
         for c in range(len(vd)):
-            cl = ve._path_clearance(Xall, c, *rest[:2], d, w, bound, 0, 1, U, 0.0, 0.0, 0.0,
-                                    1.6, oel, 0, 0, E)[0]
+            cl = path_clearance(Xall, c, *rest[:2], d, w, bound, 0, 1, U, 0.0, 0.0, 0.0,
+                                1.6, oel, 0, 0, E)[0]
             keeps.append(cl >= 0.1)
         first = next((int(c) for c in order if keeps[c]), None)
         assert (first is not None) == (ahead == 14.0)        # measured: 4 flown; none; none
@@ -124,6 +190,58 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
             assert flown.sum() == list(order).index(first) + 1   # the rest not flown
         else:
             assert flown.all()
+
+
+def test_giving_up_paths_part_way_leaves_every_choice_as_flying_them_all():
+    """2,000 random situations (1-3 objects coming from anywhere, 0-2 map elements near,
+    the vessel evading or not): choose_manoeuvre, which gives up a path once it cannot
+    beat the best so far, returns the same four results, bit for bit, as the reference
+    that flies every path to its end (measured: in 628 of them no path keeps both margins,
+    the case where paths are given up part-way)."""
+    rng = np.random.default_rng(7)
+    T, dt, tail = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S)), \
+        ve.VESSEL_EVADE_STEP_S, ve.VESSEL_EVADE_TAIL_S
+    margin, wobs, danger = EVADE_MARGIN_M, float(EVADE_OBSTACLE_WEIGHT), 1.6
+    amax = HULL.max_accel_mps2
+    blocked_all = 0
+    for _ in range(2000):
+        sp = float(rng.uniform(0.0, 2.5))
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        n0 = math.sqrt(HULL.damp_surge * sp / 2.0 / HULL.k_forward)
+        s0 = np.array([0.0, 0.0, yaw, sp, rng.normal(0, 0.1), rng.normal(0, 0.05), n0, n0])
+        z0 = rng.normal(0.0, 0.1, 2)
+        vx, vy = sp * math.cos(yaw), sp * math.sin(yaw)
+        vd, pen = ve.manoeuvres(yaw, sp, HULL.max_speed_mps)
+        order = np.argsort(pen, kind="stable")
+        K = int(rng.integers(1, 4))
+        d = rng.uniform(-12.0, 12.0, (K, 2))
+        w = rng.uniform(-3.0, 3.0, (K, 2)) - np.array([vx, vy])
+        bound = rng.uniform(1.8, 3.5, K)
+        px, py = rng.uniform(-5.0, 5.0, 2)
+        ne = int(rng.integers(0, 3))
+        E = np.zeros((max(ne, 1), 6))
+        for e in range(ne):
+            if rng.random() < 0.5:                       # a circle
+                E[e] = [0.0, px + rng.uniform(-8, 8), py + rng.uniform(-8, 8),
+                        rng.uniform(0.5, 3.0), 0.0, 0.0]
+            else:                                        # an edge
+                a = np.array([px, py]) + rng.uniform(-8, 8, 2)
+                ev = rng.uniform(-8, 8, 2)
+                E[e] = [1.0, a[0], a[1], ev[0], ev[1], float(ev @ ev)]
+        oelem = np.arange(ne, dtype=np.int64)
+        keep = int(rng.choice([-1, 1]))
+        X = np.empty((len(vd), T, 2))
+        got = ve.choose_manoeuvre(X, False, s0, z0, P, G, MINV, vd, np.zeros(2), amax, order,
+                                  dt, tail, pen, d, w, bound, 0, K, vx, vy, px, py, danger,
+                                  oelem, 0, ne, E, margin, wobs, keep)
+        Xall = np.empty((len(vd), T, 2))
+        fly_all(s0, z0, vd, amax, T, Xall)
+        clear = [path_clearance(Xall, c, dt, tail, d, w, bound, 0, K, vx, vy, px, py, danger,
+                                oelem, 0, ne, E) for c in range(len(vd))]
+        ref = choose_reference(order, keep, pen, margin, wobs, clear)
+        assert tuple(int(g) for g in got) == ref
+        blocked_all += all(min(cl[0::2]) < margin for cl in clear)
+    assert blocked_all > 500                    # the case that gives paths up is common here
 
 
 def test_all_threatened_vessels_in_one_call_choose_as_each_alone():
