@@ -93,6 +93,7 @@ class World:
         self._zero = (0.0, 0.0, 0.0)
         self._mass_list: list[float] = []    # masses [kg] as Python floats, bodies order
         self._placed_key = None               # step(placed=...): the index array last seen
+        self._pv_placed: dict[int, list] = {}  # index -> [x, y, 0, vx, vy, 0] as last placed
         self._bind()
 
     def _bind(self) -> None:
@@ -206,7 +207,8 @@ class World:
 
     def read_pv(self, n: int | None = None) -> np.ndarray:
         """Positions and velocities of the first ``n`` moving bodies in one array (2 getters
-        per body); :meth:`keep_planar` checks the last one read.
+        per body; a body :meth:`step` placed last is read from what it was placed at,
+        which is what its getters return); :meth:`keep_planar` checks the last one read.
 
         Parameters
         ----------
@@ -218,9 +220,19 @@ class World:
         """
         cid, getp, getv = self.cid, self._getp, self._getv
         flat: list = []
-        for b in (self.bodies if n is None else self.bodies[:n]):
-            flat += getp(b, cid)[0]           # physicsClientId passed by position
-            flat += getv(b, cid)[0]
+        placed = self._pv_placed
+        if placed:
+            for k, b in enumerate(self.bodies if n is None else self.bodies[:n]):
+                row = placed.get(k)
+                if row is None:
+                    flat += getp(b, cid)[0]
+                    flat += getv(b, cid)[0]
+                else:
+                    flat += row
+        else:
+            for b in (self.bodies if n is None else self.bodies[:n]):
+                flat += getp(b, cid)[0]           # physicsClientId passed by position
+                flat += getv(b, cid)[0]
         A = np.array(flat, float)
         A.shape = (-1, 6)
         self._last = A
@@ -246,6 +258,7 @@ class World:
         p, cid = self._p, self.cid
         bad = np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M))
         for k in bad:
+            self._pv_placed.pop(int(k), None)
             b = self.bodies[k]
             p.resetBasePositionAndOrientation(b, (P[k, 0], P[k, 1], 0.0), (0, 0, 0, 1), physicsClientId=cid)
             p.resetBaseVelocity(b, (V[k, 0], V[k, 1], 0.0), (0, 0, 0), physicsClientId=cid)
@@ -263,6 +276,7 @@ class World:
         pb, cid = self._p, self.cid
         for k, (x, y), (vx, vy) in zip(np.asarray(index).tolist(), np.asarray(p, float).tolist(),
                                        np.asarray(v, float).tolist()):
+            self._pv_placed.pop(k, None)
             b = self.bodies[k]
             pb.resetBasePositionAndOrientation(b, (x, y, 0.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
             pb.resetBaseVelocity(b, (vx, vy, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
@@ -275,6 +289,7 @@ class World:
         index : int, the body's place in :attr:`bodies`.
         velocity : (2,) float array [m/s].
         """
+        self._pv_placed.pop(int(index), None)
         self._p.resetBaseVelocity(self.bodies[index], (float(velocity[0]), float(velocity[1]), 0.0),
                                   (0.0, 0.0, 0.0), physicsClientId=self.cid)
 
@@ -310,7 +325,8 @@ class World:
             idx, poses, vel = placed
             if self._placed_key is not idx:          # the placed bodies' ids, once
                 self._placed_key = idx
-                self._placed_bodies = [self.bodies[k] for k in np.asarray(idx).tolist()]
+                self._placed_rows = np.asarray(idx).tolist()
+                self._placed_bodies = [self.bodies[k] for k in self._placed_rows]
                 skip = set(self._placed_bodies)
                 self._placed_free = [k for k, (b, _) in enumerate(self._body_mass)
                                      if b not in skip]
@@ -338,9 +354,12 @@ class World:
                         if d >= seen.get(key, -1.0):
                             seen[key] = d
         if placed is not None:
-            for b, (x, y, sz, cz), (vx, vy, r) in zip(pb, pl[-1], np.asarray(vel, float).tolist()):
+            pv = self._pv_placed
+            for k, b, (x, y, sz, cz), (vx, vy, r) in zip(self._placed_rows, pb, pl[-1],
+                                                          np.asarray(vel, float).tolist()):
                 reset_p(b, (x, y, 0.0), (0.0, 0.0, sz, cz), physicsClientId=cid)
                 reset_v(b, (vx, vy, 0.0), (0.0, 0.0, r), physicsClientId=cid)
+                pv[k] = [x, y, 0.0, vx, vy, 0.0]
         return [Contact(a, b, d) for (a, b), d in seen.items()] if seen else []
 
     def close(self) -> None:

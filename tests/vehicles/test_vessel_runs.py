@@ -106,9 +106,10 @@ def test_trajectory_records_yaw_and_the_summary_sway_and_yaw_rate(tmp_path):
 
 def test_pybullet_hull_box_is_placed_at_the_model_pose():
     """World.step's ``placed`` bodies end the step at the given pose (position and the yaw
-    quaternion) with the given velocity; the hull is its L x B box, not its circumscribed disc: a
-    sphere ahead of the bow touches it, one abeam within the disc but clear of the box
-    does not."""
+    quaternion) with the given velocity, and read_pv, which reads them from what they were
+    placed at, returns bit for bit what PyBullet's getters return for them; the hull is its
+    L x B box, not its circumscribed disc: a sphere ahead of the bow touches it, one abeam
+    within the disc but clear of the box does not."""
     from executor.sim.world import World
 
     with World(()) as w:
@@ -122,6 +123,15 @@ def test_pybullet_hull_box_is_placed_at_the_model_pose():
         A = w.read_pv()
         assert A[0, 0:2] == pytest.approx([0.4, 0.0], abs=1e-9)
         assert A[0, 3:5] == pytest.approx([1.0, 0.5], abs=1e-9)
+        rng = np.random.default_rng(3)
+        for _ in range(200):                   # the getters give back the placed doubles
+            x, y, yaw = rng.uniform(-500.0, 500.0, 3)
+            vel = rng.normal(0.0, 2.0, (1, 3))
+            poses = np.tile([x, y, math.sin(yaw / 2), math.cos(yaw / 2)], (4, 1, 1))
+            w.step(np.zeros((3, 2)), 4, placed=(np.array([0]), poses, vel))
+            got = (w._p.getBasePositionAndOrientation(vb[0], physicsClientId=w.cid)[0]
+                   + w._p.getBaseVelocity(vb[0], physicsClientId=w.cid)[0])
+            assert w.read_pv(1)[0].tobytes() == np.array(got).tobytes()
         touched = {c.b if c.a == vb[0] else c.a for c in contacts if vb[0] in (c.a, c.b)}
         assert ahead in touched and abeam not in touched     # bow at 1.4 > 1.3; 0.84 < 1.2
         poses = np.array([[[0.4, 0.0, math.sin(0.1 * q), math.cos(0.1 * q)]]
