@@ -10,6 +10,9 @@ A benchmark script: prints a markdown table; it must not be imported by the libr
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import time
 from pathlib import Path

@@ -8,6 +8,9 @@ of 0.5 m (outside the governor's linear range of ~4 cm: governor and norm clips 
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import timeit
 

@@ -11,6 +11,9 @@ executor/sim/world.py would cost with no formca logic at all.
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import os
 import statistics

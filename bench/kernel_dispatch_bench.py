@@ -11,6 +11,9 @@ throw-away kernels, no cache).
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import statistics
 import time
 from typing import NamedTuple

@@ -25,6 +25,9 @@ vehicle, stepSimulation and getContactPoints. Measured on ``loop_us_per_control_
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import os
 import statistics

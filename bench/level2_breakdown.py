@@ -14,6 +14,9 @@ second is measured.
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import collections
 import dataclasses

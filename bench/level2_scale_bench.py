@@ -17,6 +17,9 @@ must not be used as a test (it takes minutes).
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import math
 import sys

@@ -13,6 +13,9 @@ Run: ``.venv/bin/python bench/plan_bench.py [--map maps/maze.yaml] [--seeds 5] [
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import statistics
 import sys

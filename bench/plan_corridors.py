@@ -11,6 +11,9 @@ Run: ``.venv/bin/python bench/plan_corridors.py [--seeds 200] [--first 0] [--wor
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import statistics
 import sys

@@ -18,6 +18,9 @@ Exit 1 when the overhead exceeds 5 %.
 
 from __future__ import annotations
 
+# isort: off
+import formca  # noqa: F401  (before numpy: it pins numpy's SIMD kernels)
+# isort: on
 import argparse
 import os
 import statistics

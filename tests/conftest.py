@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+import formca  # noqa: F401  (before numpy loads: it pins numpy's SIMD kernels)
+
 
 @pytest.fixture(autouse=True)
 def _plans_keep_their_route_clearance(monkeypatch):
