@@ -150,15 +150,18 @@ def vessels(mission):
 
 class _Timed:
     """Wall time spent in a few callables while active: the vessel evasion
-    (``vessel_evasion.evade``) and the physics step (``World.step``), in seconds."""
+    (``vessel_evasion.evade``), the physics step (``World.step``) and the vessels' own
+    kernel (``VesselFleet.step``), in seconds."""
 
     def __enter__(self):
         from executor.level2 import vessel_evasion
         from executor.sim.world import World
+        from executor.vehicles.model import VesselFleet
 
-        self.spent = {"evade": 0.0, "world": 0.0}
+        self.spent = {"evade": 0.0, "world": 0.0, "vessels": 0.0}
         self._undo = []
-        for owner, name, key in ((vessel_evasion, "evade", "evade"), (World, "step", "world")):
+        for owner, name, key in ((vessel_evasion, "evade", "evade"), (World, "step", "world"),
+                                 (VesselFleet, "step", "vessels")):
             f = getattr(owner, name)
 
             def timed(*a, _f=f, _k=key, **kw):
@@ -179,14 +182,14 @@ class _Timed:
 
 def measure_model(size: str, duration: float, repeat: int) -> dict:
     """Size ``size`` with Level 2 on: point vehicles vs :func:`vessels`, alternated run by
-    run, the fastest of each, with that run's time in the vessel evasion and in the physics
-    step per control step [us]."""
+    run, the fastest of each, with that run's time in the vessel evasion, the physics step
+    and the vessels' kernel per control step [us]."""
     from executor.runtime import run
 
     rows, cols, n_uo, every = SIZES[size]
     mission, sch, _ = build(rows, cols, n_uo, 0, every, duration, spacing=8.0)
     ves = vessels(mission)
-    runs: dict[str, list[tuple[float, float, float, int]]] = {"point": [], "otter": []}
+    runs: dict[str, list[tuple[float, float, float, int, float]]] = {"point": [], "otter": []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeat):
             for name, m in (("point", mission), ("otter", ves)):
@@ -195,11 +198,12 @@ def measure_model(size: str, duration: float, repeat: int) -> dict:
                 k = max(1, int(s.details["control_steps"]))
                 runs[name].append((float(s.details["loop_us_per_control_step"]),
                                    1e6 * tm.spent["evade"] / k, 1e6 * tm.spent["world"] / k,
-                                   int(s.details["evasions"])))
+                                   int(s.details["evasions"]), 1e6 * tm.spent["vessels"] / k))
     pt, ot = min(runs["point"]), min(runs["otter"])
     return {"size": size, "n": len(mission.vehicles), "m": len(mission.uos),
             "point": pt[0], "otter": ot[0], "world_point": pt[2], "world_otter": ot[2],
-            "evade_otter": ot[1], "evasions_point": pt[3], "evasions_otter": ot[3]}
+            "evade_otter": ot[1], "evasions_point": pt[3], "evasions_otter": ot[3],
+            "vessels_otter": ot[4]}
 
 
 def measure(size: str, duration: float, repeat: int) -> dict:
@@ -251,15 +255,15 @@ def main(argv: list[str] | None = None) -> int:
         print("\ntarget: otter / point <= 1.3x")
         print("\nWhere the fastest runs spend it [us per control step]; evasions: the runs' "
               "last-resort evasions:\n")
-        print("| size | physics step, point | physics step, otter | vessel evasion | rest, "
-              "point | rest, otter | evasions, point | evasions, otter |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|")
+        print("| size | physics step, point | physics step, otter | vessel kernel | vessel "
+              "evasion | rest, point | rest, otter | evasions, point | evasions, otter |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in rows:
             rest_p = r["point"] - r["world_point"]
-            rest_o = r["otter"] - r["world_otter"] - r["evade_otter"]
+            rest_o = r["otter"] - r["world_otter"] - r["evade_otter"] - r["vessels_otter"]
             print(f"| ({r['size']}) | {r['world_point']:.0f} | {r['world_otter']:.0f} | "
-                  f"{r['evade_otter']:.0f} | {rest_p:.0f} | {rest_o:.0f} | "
-                  f"{r['evasions_point']} | {r['evasions_otter']} |")
+                  f"{r['vessels_otter']:.0f} | {r['evade_otter']:.0f} | {rest_p:.0f} | "
+                  f"{rest_o:.0f} | {r['evasions_point']} | {r['evasions_otter']} |")
         return 0
     rows = [measure(s, a.duration, a.repeat if s in "ab" else 1) for s in sizes]
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
