@@ -431,6 +431,8 @@ class Progress:
     completed: bool = False
     goal: bool = False
     arrived: bool = False
+    slot_arrived: np.ndarray | None = None
+    fleet_arrived: float | None = None
     next_progress: float = 0.0
     next_summary: float = 0.0
     plane_fixes: int = 0
@@ -444,8 +446,9 @@ class RecordStage:
     def __init__(self, *, kernel: Callable, packed: tuple, rec: Any, sim: Simulator,
                  schedule_stage: ScheduleStage, plan: Any, config: Any, ids: tuple,
                  uo_ids: tuple, hold_speed: float, goal: np.ndarray, z_tol: float,
-                 progress: Callable[[float], None] | None, summary: Callable[[], dict]) -> None:
-        self.kernel = kernel
+                 progress: Callable[[float], None] | None, summary: Callable[[], dict],
+                 vessels: bool = False) -> None:
+        self.kernel, self.vessels = kernel, vessels
         self.fb, self.lay = packed[0], packed[3]
         self.rec, self.sim, self.sched, self.plan, self.cfg = rec, sim, schedule_stage, plan, config
         self.ids, self.uo_ids = ids, uo_ids
@@ -466,6 +469,38 @@ class RecordStage:
             self._key = key
         return self._uokey
 
+    def _fleet_arrival(self, s: FleetState) -> None:
+        """A fleet with vessels holds no station, so it ends on arrival: once the nominal
+        reference point is within ``goal_tol_m`` of the goal, each member counts as arrived
+        the first time it comes within ``goal_tol_m`` of its slot at the reference's end
+        point (the RV's is the goal); when every member
+        has, ``fleet_arrived`` is logged and the run ends ``settle_hold_s`` later
+        (docs/design.md, "Arrival of a vessel").
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.t``, ``s.A``, ``s.rvs``, ``s.members``.
+
+        Returns
+        -------
+        None; updates ``self.p.slot_arrived`` and ``self.p.fleet_arrived``.
+        """
+        p, tol, g, k = self.p, self.cfg.goal_tol_m, self.goal, s.k
+        rp = self.plan.ref_p[k]
+        if math.hypot(rp[0] - g[0], rp[1] - g[1]) > tol:
+            return
+        end = self.plan.ref_p[-1]
+        slot = self.plan.slot[k]
+        off = slot - slot[s.rvs] if s.rvs >= 0 else slot
+        n = len(self.ids)
+        d = np.hypot(s.A[:n, 0] - (end[0] + off[:, 0]), s.A[:n, 1] - (end[1] + off[:, 1]))
+        if p.slot_arrived is None:
+            p.slot_arrived = np.zeros(n, bool)
+        p.slot_arrived |= d <= tol
+        if (p.slot_arrived | ~s.members).all() and s.members.any():
+            p.fleet_arrived = s.t
+            self.rec.event(s.t, "fleet_arrived", members=int(s.members.sum()))
+
     def step(self, s: FleetState) -> None:
         """Log one step (every ``log_every``-th control step; nothing on the others).
 
@@ -477,7 +512,9 @@ class RecordStage:
         Returns
         -------
         None; writes ``s.done`` = True once the largest member formation error has stayed
-        below ``settle_tol_m`` [m] for ``settle_hold_s`` [s] after the plan's arrival time.
+        below ``settle_tol_m`` [m] for ``settle_hold_s`` [s] after the plan's arrival time,
+        or, in a fleet with vessels, ``settle_hold_s`` after every member has arrived
+        (:meth:`_fleet_arrival`).
         """
         if s.k % self.log_every:
             return
@@ -503,7 +540,13 @@ class RecordStage:
             if d <= tol and math.hypot(rp[0] - g[0], rp[1] - g[1]) <= tol:
                 p.arrived = True
                 self.rec.event(t, "goal_arrived", vehicle=int(self.ids[s.rv]), distance_m=d)
-        if t >= self.plan.t_arrive:
+        if p.fleet_arrived is None and self.vessels and s.rv >= 0:
+            self._fleet_arrival(s)
+        if p.fleet_arrived is not None and t - p.fleet_arrived >= self.cfg.settle_hold_s - 1e-9:
+            d = math.hypot(s.A[s.rv, 0] - self.goal[0], s.A[s.rv, 1] - self.goal[1])
+            p.goal = bool(d <= self.cfg.goal_tol_m) or p.arrived
+            p.completed = s.done = True
+        elif t >= self.plan.t_arrive:
             if emax < self.cfg.settle_tol_m:
                 p.settle_since = t if p.settle_since is None else p.settle_since
                 if t - p.settle_since >= self.cfg.settle_hold_s - 1e-9:

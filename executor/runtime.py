@@ -33,7 +33,9 @@ Documented choices (the paper is silent):
   (initially the path heading) while slower than that speed. For the RV the error is the
   distance to the reference point. Metrics are sampled at the log rate;
 * the mission ends when the reference point has arrived and every formation error stayed
-  below ``settle_tol_m`` for ``settle_hold_s``, or at ``duration_s``. The goal is reached if
+  below ``settle_tol_m`` for ``settle_hold_s``; a fleet with vessels, which hold no station,
+  ends ``settle_hold_s`` after every member has come within ``goal_tol_m`` of its end slot
+  (``fleet_arrived``); otherwise at ``duration_s``. The goal is reached if
   the RV is then within ``goal_tol_m`` of the map's goal, or (a vessel RV, which holds no
   station) was within it at some log step once the nominal reference point was within it;
 * Level 2 (executor/level2/stage.py) runs when the mission has UOs or faults (``level2="auto"``);
@@ -604,7 +606,7 @@ class _Run:
                               schedule_stage=self.sched, plan=plan, config=config,
                               ids=self.fleet.ids, uo_ids=self.fleet.uo_ids,
                               hold_speed=hold_speed, goal=goal, z_tol=z_tol,
-                              progress=progress,
+                              progress=progress, vessels=self.vessels is not None,
                               summary=lambda: self.summary(False, False, False, self.state.t,
                                                            {}).as_dict())
 

@@ -231,7 +231,7 @@ def transition_length_m(models, speed: float, lateral_m: float, headroom: float)
 
 
 #: A vessel fleet's reference speeds up and slows down at no more than this fraction of
-#: the slowest vessel's max_accel (tests/vehicles/test_vessel_runs.py, the goal settles).
+#: the slowest vessel's max_accel (tests/vehicles/test_vessel_runs.py, the arrival's peak error).
 RAMP_ACCEL_FRAC = 0.2
 
 

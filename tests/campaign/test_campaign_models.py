@@ -396,16 +396,19 @@ def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
     assert n_enc * len(both.methods) * len(both.models) * len(both.seeds) == 10_220
 
 
-@pytest.mark.parametrize("encounter, method, final_m", [("imazu-07", "paper", 1.31),
-                                                     ("imazu-04", "predictive", 1.72)])
-def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path, encounter, method, final_m):
+@pytest.mark.parametrize("encounter, method, t_fleet, final_m", [
+    ("imazu-07", "paper", 67.7, 0.23), ("imazu-04", "predictive", 64.6, 0.32)])
+def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, final_m):
     """A vessel cannot hold a point (the autopilot is forward-only): after arriving it
-    loiters about the goal. Its goal counts when it came within goal_tol_m of the goal
-    while the nominal reference point was within it too (a ``goal_arrived`` event), as a
-    point's counts when it settles there. On Otters (measured): under `paper` in Imazu-07
-    the RV passes 0.05 m from the goal at 69.5 s and ends the run 1.31 m off it; under
-    `predictive` in Imazu-04 it passes 0.28 m from it at 65.5 s, ahead of its reference and
-    before the plan's arrival time (68.2 s), and ends 1.72 m off it."""
+    loiters about the goal, and a vessel formation never settles to settle_tol_m. The RV's
+    goal counts when it came within goal_tol_m of the goal while the nominal reference
+    point was within it too (a ``goal_arrived`` event); the run ends settle_hold_s after
+    every member has come within goal_tol_m of its end slot (``fleet_arrived``), as a point
+    run ends when its formation has settled. Measured on Otters: under `paper` in Imazu-07
+    the fleet has arrived at 67.7 s and the run ends with the RV 0.23 m off the goal; under
+    `predictive` in Imazu-04 the RV passes the goal ahead of its reference, before the
+    plan's arrival time (68.2 s), the fleet has arrived at 64.6 s and the RV ends 0.32 m
+    off the goal."""
     import numpy as np
 
     from campaign.encounters import task_mission
@@ -419,13 +422,16 @@ def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path, encounter, method, fi
     c, ts, bases = _expanded(_campaign(tmp_path, doc))
     task = next(t for t in ts if t["encounter"]["encounter"] == encounter)
     row = run_task(task, bases, keep_runs=True)
-    assert row["error"] is None and row["goal_reached"] is True
+    assert row["error"] is None and row["goal_reached"] is True and row["completed"] is True
     files = row["_files"]
     events = [json.loads(line) for line in files["events.jsonl"].decode().splitlines()]
     arrived = [e for e in events if e["type"] == "goal_arrived"]
-    assert len(arrived) == 1
-    tol = RuntimeConfig.goal_tol_m
+    fleet = [e for e in events if e["type"] == "fleet_arrived"]
+    assert len(arrived) == 1 and len(fleet) == 1
+    tol, hold = RuntimeConfig.goal_tol_m, RuntimeConfig.settle_hold_s
     assert arrived[0]["vehicle"] == row["reference_vehicle"] and arrived[0]["distance_m"] <= tol
+    assert fleet[0]["members"] == 3 and fleet[0]["t"] >= arrived[0]["t"]
+    assert fleet[0]["t"] == pytest.approx(t_fleet, abs=0.01)
     mission, _ = apply_method(method, task_mission(task, bases))
     plan, _ = adapters.nominal_plan(mission, cached_schedule(mission)[0])
     k = int(np.searchsorted(plan.t, arrived[0]["t"] - 1e-9))
@@ -434,9 +440,32 @@ def test_a_vessel_rv_reaches_the_goal_on_arrival(tmp_path, encounter, method, fi
     head = lines[0].split(",")
     last = [r.split(",") for r in lines[1:]]
     t_end = max(float(r[0]) for r in last)
+    # the run ends settle_hold_s after the fleet's arrival (to the log step), long before
+    # duration_s
+    assert t_end == pytest.approx(fleet[0]["t"] + hold, abs=0.06)
+    assert row["sim_time_s"] < mission.duration_s - 10.0
     rv = [r for r in last if float(r[0]) == t_end and r[1] == str(row["reference_vehicle"])][0]
     x, y = float(rv[head.index("x")]), float(rv[head.index("y")])
-    assert math.hypot(x - 120.0, y) > tol                       # loitering off it at the end
     assert math.hypot(x - 120.0, y) == pytest.approx(final_m, abs=0.05)
     if method == "predictive":
         assert arrived[0]["t"] < plan.t_arrive
+
+
+def test_a_point_fleet_still_ends_when_settled(tmp_path):
+    """The arrival end is the vessels' alone: point vehicles hold station, so a point run
+    ends once every formation error has stayed below settle_tol_m for settle_hold_s, and
+    logs no ``fleet_arrived`` (Imazu-07 under `paper`, as the Otters above)."""
+    from campaign.worker import run_task
+    from executor.runtime import RuntimeConfig
+
+    doc = {"name": "arrival", "route_m": 120, "duration_s": 90, "models": ["point"],
+           "methods": ["paper"], "seeds": [0],
+           "encounters": [{"standard": {"set": "imazu", "t_ca": 30, "spawn_lead_s": 20}}]}
+    c, ts, bases = _expanded(_campaign(tmp_path, doc))
+    task = next(t for t in ts if t["encounter"]["encounter"] == "imazu-07")
+    row = run_task(task, bases, keep_runs=True)
+    assert row["error"] is None and row["goal_reached"] is True and row["completed"] is True
+    types = [json.loads(line)["type"] for line in row["_files"]["events.jsonl"].decode().splitlines()]
+    assert "fleet_arrived" not in types and "goal_arrived" not in types
+    assert row["final_formation_error_m"] < RuntimeConfig.settle_tol_m
+    assert row["sim_time_s"] < 90.0

@@ -163,13 +163,13 @@ def test_the_paper_mission_on_otters(tmp_path):
     assert np.abs(tr["yaw"][veh]).max() <= math.pi + 1e-4
 
 
-def test_a_vessel_fleet_eases_in_and_settles_at_the_goal(tmp_path):
+def test_a_vessel_fleet_eases_in_and_arrives_at_the_goal(tmp_path):
     """Vessels cannot stop on the spot: the reference ramps up and down at no more than
     RAMP_ACCEL_FRAC of the hull's max_accel (9.9 s at the paper's speed instead of 2 s).
-    Two Otters abreast on 80 m then come to rest on their slots: the mission ends settled
-    (every error below settle_tol_m for settle_hold_s), before its duration, with the goal
-    reached (measured: settled at 55.6 s, peak error 0.13 m; with the 2 s ramp the run
-    times out at 90 s, peak 2.05 m)."""
+    Two Otters abreast on 80 m then arrive on their slots: the mission ends settle_hold_s
+    after every member has come within goal_tol_m of its end slot, long before its
+    duration, with the goal reached (measured: ends at 46.05 s, peak error 0.12 m, final
+    0.09 m; with the 2 s ramp the peak error is 1.81 m)."""
     from executor.vehicles.model import RAMP_ACCEL_FRAC, model_of, ramp_s
 
     m, sch = line_mission(n=2, duration=90.0)
@@ -180,6 +180,6 @@ def test_a_vessel_fleet_eases_in_and_settles_at_the_goal(tmp_path):
                   float(m.reference_speed), 2.0) == 2.0
     s = runtime.run(m, sch, out_dir=tmp_path / "goal", plots=False, level2="off")
     assert s.ok and s.goal_reached
-    assert s.sim_time_s < 80.0                           # settled, not timed out
-    assert s.final_formation_error_m < runtime.RuntimeConfig.settle_tol_m
+    assert s.sim_time_s == pytest.approx(46.05, abs=0.5)            # arrived, not timed out
+    assert s.final_formation_error_m < 0.15
     assert s.max_formation_error_m < 0.5
