@@ -3,7 +3,7 @@
 # `models: [point, otter]` (task ids `<encounter>.<method>.<model>.s0`). 10,220 tasks of 90 s
 # (97.9 s for the vessels: twice their ramp lag, docs/campaigns.md "Vessel models"). It gives
 # the point-against-Otter table of docs/validation.md ("The vessel model").
-#   formca sweep campaigns/standard_models.yaml --out runs/standard_models --workers 2   # about 4 h
+#   formca sweep campaigns/standard_models.yaml --out runs/standard_models --workers 2   # about 1.5 h
 #   formca report runs/standard_models
 name: standard-models
 route_m: 120
