@@ -473,9 +473,8 @@ class RecordStage:
         """A fleet with vessels holds no station, so it ends on arrival: once the nominal
         reference point is within ``goal_tol_m`` of the goal, each member counts as arrived
         the first time it comes within ``goal_tol_m`` of its slot at the reference's end
-        point (the RV's is the goal); when every member
-        has, ``fleet_arrived`` is logged and the run ends ``settle_hold_s`` later
-        (docs/design.md, "Arrival of a vessel").
+        point (the RV's is the goal); when every member has, ``fleet_arrived`` is logged
+        and the run ends ``settle_hold_s`` later (docs/design.md, "Arrival of a vessel").
 
         Parameters
         ----------
