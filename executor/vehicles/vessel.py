@@ -485,29 +485,6 @@ def fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W):
 
 
 @njit(cache=True)
-def fly_path(s0, z0, P, G, Minv, vdx, vdy, vc, amax, dt, steps, out, W):
-    """Forward-simulate one vessel holding the desired ground velocity (vdx, vdy):
-    ``steps`` periods of :func:`fly_step`.
-
-    Parameters
-    ----------
-    s0 : (8,) state, z0 : (2,) autopilot integrators (both left unchanged). P, G, Minv :
-    the vessel's records. vdx, vdy : [m/s]. vc : (2,) the water's velocity [m/s], held.
-    amax : the command limit [m/s^2]. dt : the period [s]. steps : periods. out :
-    (steps, 2) output, positions relative to s0's [m] after each period. W : (8, 8) scratch.
-
-    Returns
-    -------
-    None.
-    """
-    fly_start(s0, z0, W)
-    for q in range(steps):
-        fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W)
-        out[q, 0] = W[0, 0] - s0[0]
-        out[q, 1] = W[0, 1] - s0[1]
-
-
-@njit(cache=True)
 def reach_at(P, Minv, speed, h):
     """The hull's reach at a speed: the steady turn rate while holding the speed, and the
     stopping distance under full astern.

@@ -91,11 +91,14 @@ def choose_reference(order, keep, pen, margin, wobs, clear):
 
 
 def fly_all(s0, z0, vd, amax, T, X):
-    """Every candidate of ``vd`` flown by ``vessel.fly_path`` into X (C, T, 2)."""
-    W = np.empty((8, 8))
+    """Every candidate of ``vd`` flown to its end, T periods of ``vessel.fly_step``, into
+    X (C, T, 2): the positions relative to the start."""
+    W, vc = np.empty((8, 8)), np.zeros(2)
     for c in range(len(vd)):
-        vessel.fly_path(s0, z0, P, G, MINV, vd[c, 0], vd[c, 1], np.zeros(2), amax,
-                        ve.VESSEL_EVADE_STEP_S, T, X[c], W)
+        vessel.fly_start(s0, z0, W)
+        for q in range(T):
+            vessel.fly_step(P, G, MINV, vd[c, 0], vd[c, 1], vc, amax, ve.VESSEL_EVADE_STEP_S, W)
+            X[c, q] = W[0, 0:2] - s0[0:2]
 
 
 def test_the_forward_simulation_predicts_what_the_runtime_flies():
