@@ -541,19 +541,18 @@ class RecordStage:
                 self.rec.event(t, "goal_arrived", vehicle=int(self.ids[s.rv]), distance_m=d)
         if p.fleet_arrived is None and self.vessels and s.rv >= 0:
             self._fleet_arrival(s)
-        if p.fleet_arrived is not None and t - p.fleet_arrived >= self.cfg.settle_hold_s - 1e-9:
+        # the end: settle_hold_s after the fleet's arrival (vessels), or after every error
+        # has come below settle_tol_m past the plan's arrival time
+        since = p.fleet_arrived
+        if since is None and t >= self.plan.t_arrive:
+            if emax < self.cfg.settle_tol_m:
+                p.settle_since = since = t if p.settle_since is None else p.settle_since
+            else:
+                p.settle_since = None
+        if since is not None and t - since >= self.cfg.settle_hold_s - 1e-9:
             d = math.hypot(s.A[s.rv, 0] - self.goal[0], s.A[s.rv, 1] - self.goal[1])
             p.goal = bool(d <= self.cfg.goal_tol_m) or p.arrived
             p.completed = s.done = True
-        elif t >= self.plan.t_arrive:
-            if emax < self.cfg.settle_tol_m:
-                p.settle_since = t if p.settle_since is None else p.settle_since
-                if t - p.settle_since >= self.cfg.settle_hold_s - 1e-9:
-                    d = math.hypot(s.A[s.rv, 0] - self.goal[0], s.A[s.rv, 1] - self.goal[1])
-                    p.goal = bool(d <= self.cfg.goal_tol_m) or p.arrived
-                    p.completed = s.done = True
-            else:
-                p.settle_since = None
         if self.progress_cb is not None and t >= p.next_progress:
             self.progress_cb(t)
             p.next_progress += 1.0
