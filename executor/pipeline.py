@@ -3,11 +3,11 @@
 Every control step runs, in order: kinematic UOs -> sense -> the water and the wind (when
 the mission has an environment) -> the radio (when it has an imperfect channel) -> schedule
 events -> Level 2 (topology and faults, the avoidance policy) -> control (formation error
-+ controller + command overrides + safety, one compiled call) -> record -> actuate. A stage
-reads and
-writes :class:`FleetState`; the runtime (executor/runtime.py) builds the stages a mission
-needs and loops over them (:func:`run_steps`). Stages do array work or one compiled call
-per step; Python runs per event, not per vehicle.
++ controller + command overrides + safety, one compiled call) -> the vessels' terminal
+approach (a fleet with vessels) -> the policy's filter (when it has one) -> record ->
+actuate. A stage reads and writes :class:`FleetState`; the runtime (executor/runtime.py)
+builds the stages a mission needs and loops over them (:func:`run_steps`). Stages do array
+work or one compiled call per step; Python runs per event, not per vehicle.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from executor.sim.simulator import Simulator
 
 __all__ = ["FleetState", "Stage", "run_steps", "UOStage", "SenseStage", "EnvironmentStage",
            "CommsStage", "ScheduleStage",
-           "AvoidanceStage", "ControlStage", "FilterStage", "RecordStage", "ActuateStage"]
+           "AvoidanceStage", "ControlStage", "FilterStage", "RecordStage", "DockStage",
+           "ActuateStage", "end_slots"]
 
 
 @dataclass(eq=False)
@@ -484,15 +485,12 @@ class RecordStage:
         -------
         None; updates ``self.p.slot_arrived`` and ``self.p.fleet_arrived``.
         """
-        p, tol, g, k = self.p, self.cfg.goal_tol_m, self.goal, s.k
-        rp = self.plan.ref_p[k]
-        if math.hypot(rp[0] - g[0], rp[1] - g[1]) > tol:
+        p, tol = self.p, self.cfg.goal_tol_m
+        q = end_slots(self.plan, self.goal, tol, s)
+        if q is None:
             return
-        end = self.plan.ref_p[-1]
-        slot = self.plan.slot[k]
-        off = slot - slot[s.rvs] if s.rvs >= 0 else slot
         n = len(self.ids)
-        d = np.hypot(s.A[:n, 0] - (end[0] + off[:, 0]), s.A[:n, 1] - (end[1] + off[:, 1]))
+        d = np.hypot(s.A[:n, 0] - q[:, 0], s.A[:n, 1] - q[:, 1])
         if p.slot_arrived is None:
             p.slot_arrived = np.zeros(n, bool)
         p.slot_arrived |= d <= tol
@@ -559,6 +557,123 @@ class RecordStage:
         if t >= p.next_summary:
             self.rec.summary(self.summary())
             p.next_summary += self.cfg.summary_every_s
+
+
+def end_slots(plan: Any, goal: np.ndarray, tol: float, s: FleetState) -> np.ndarray | None:
+    """Where each vehicle ends: its slot at the reference's end point (the RV's is the goal),
+    once the nominal reference point is within ``tol`` of the goal; before that, None.
+
+    Parameters
+    ----------
+    plan : the runtime's plan (``ref_p`` (K, 2), ``slot`` (K, N, 2)). goal : (2,) [m].
+    tol : float, ``goal_tol_m`` [m]. s : FleetState, read: ``s.k``, ``s.rvs``.
+
+    Returns
+    -------
+    (N, 2) float array [m], or None while the reference is still on its way.
+    """
+    rp = plan.ref_p[s.k]
+    if math.hypot(rp[0] - goal[0], rp[1] - goal[1]) > tol:
+        return None
+    slot = plan.slot[s.k]
+    off = slot - slot[s.rvs] if s.rvs >= 0 else slot
+    return plan.ref_p[-1] + off
+
+
+#: Terminal approach of a vessel within DOCK_RANGE_LENGTHS hull lengths of its end slot
+#: (farther out the formation controller brings it in): desired speed DOCK_GAIN [1/s] x the
+#: distance, at most DOCK_SPEED_FRAC x the reference speed, scaled by cos^2 of the bearing
+#: off the bow and never below DOCK_MIN_MPS [m/s] (the direction the autopilot pivots to
+#: when the slot is abaft the beam). Under way faster than DOCK_TURN_MPS [m/s] with the slot
+#: more than acos(DOCK_TURN_COS) off the bow, it brakes on its heading before it turns.
+#: (tests/campaign/test_campaign_models.py ``test_a_late_vessel_rv_docks``.)
+DOCK_RANGE_LENGTHS = 10.0
+DOCK_GAIN = 0.4
+DOCK_SPEED_FRAC = 1.0
+DOCK_MIN_MPS = 0.02
+DOCK_TURN_MPS = 0.5
+DOCK_TURN_COS = math.cos(math.radians(30.0))
+
+
+class DockStage:
+    """The terminal approach of a fleet with vessels. Once the nominal reference point is
+    at the goal, a vessel member that has not arrived at its end slot yet (``RecordStage``'s
+    arrival latch) and that Level 2 leaves alone (controlled, no override, no reaction term)
+    is steered straight to that slot: a forward-only hull cannot hold the stopped point that
+    the formation controller asks for, and orbits it (docs/design.md, "Arrival of a
+    vessel"). It runs after the control stage and before the policy's filter, which acts on
+    the docking commands as on the controller's.
+
+    Parameters
+    ----------
+    plan : the runtime's plan. goal : (2,) the map's goal [m]. config : the run's
+    configuration (``goal_tol_m``). progress : the record stage's :class:`Progress` (its
+    arrival latch). rows : (K,) the vessels' rows. max_accel : (K,) their command limits
+    [m/s^2]. length_m : (K,) their hull lengths [m]. speed : the reference speed [m/s].
+    lead_s : the autopilot's guidance lead [s] (a command asks for velocity + command x lead).
+    """
+
+    def __init__(self, plan: Any, goal: np.ndarray, config: Any, progress: Progress,
+                 rows: np.ndarray, max_accel: np.ndarray, length_m: Any, speed: float,
+                 lead_s: float) -> None:
+        self.plan, self.goal, self.tol, self.p = plan, goal, float(config.goal_tol_m), progress
+        self.rows = np.asarray(rows, np.intp)
+        self.reach = DOCK_RANGE_LENGTHS * np.asarray(length_m, float)
+        self.amax = np.asarray(max_accel, float)
+        self.vmax = DOCK_SPEED_FRAC * float(speed)
+        self.lead = float(lead_s)
+        self.docked = 0                      # vessel control steps under the terminal approach
+
+    def step(self, s: FleetState) -> None:
+        """Replace the commands of the vessels on their terminal approach.
+
+        Parameters
+        ----------
+        s : FleetState, read: ``s.k``, ``s.rvs``, ``s.As``, ``s.yaw``, ``s.members``,
+            ``s.active``, ``s.override``, ``s.ex_i``, ``s.u`` (N, 2) [m/s^2].
+
+        Returns
+        -------
+        None; writes the docking vessels' rows of ``s.u`` [m/s^2].
+        """
+        if self.p.fleet_arrived is not None:
+            return
+        q = end_slots(self.plan, self.goal, self.tol, s)
+        if q is None:
+            return
+        r = self.rows
+        go = s.members[r].copy()
+        if self.p.slot_arrived is not None:
+            go &= ~self.p.slot_arrived[r]
+        if len(s.active):
+            go &= s.active[r] & np.isnan(s.override[r, 0])
+        if len(s.ex_i):
+            go &= ~np.isin(r, s.ex_i)
+        if not go.any():
+            return
+        d = q[r] - s.As[r, 0:2]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        go &= dist < self.reach
+        if not go.any():
+            return
+        r, amax, d, dist = r[go], self.amax[go], d[go], dist[go]
+        yaw = s.yaw[r]
+        bearing = np.arctan2(d[:, 1], d[:, 0])
+        ahead = np.cos(bearing - yaw)
+        speed = np.maximum(np.minimum(DOCK_GAIN * dist, self.vmax)
+                           * np.maximum(ahead, 0.0) ** 2, DOCK_MIN_MPS)
+        # under way with the slot off the bow: brake on the present heading first (a hard
+        # turn needs both propellers' full differential, which drives the hull ahead)
+        v = s.As[r, 3:5]
+        brake = (ahead < DOCK_TURN_COS) & (np.hypot(v[:, 0], v[:, 1]) > DOCK_TURN_MPS)
+        course = np.where(brake, yaw, bearing)
+        a = (np.stack((np.cos(course), np.sin(course)), axis=1) * speed[:, None] - v) / self.lead
+        an = np.hypot(a[:, 0], a[:, 1])
+        a *= np.minimum(1.0, amax / np.maximum(an, 1e-12))[:, None]
+        u = s.u if s.u.flags.writeable else s.u.copy()
+        u[r] = a
+        s.u = u
+        self.docked += len(r)
 
 
 # ---------------------------------------------------------------------- actuate

@@ -486,6 +486,14 @@ class _Run:
         if level2 is not None:
             stages.append(pl.AvoidanceStage(level2, plan, ctrl, rec, rv))
         stages.append(self.control)
+        if self.vessels is not None:
+            from executor.vehicles.vessel import GUIDANCE_LEAD_S
+
+            self.dock = pl.DockStage(plan, self.record.goal, config, self.record.p,
+                                     self.vessels.rows, self.vessels.max_accel,
+                                     [v.hull.length_m for v in self.vessels.models],
+                                     float(mission.reference_speed), GUIDANCE_LEAD_S)
+            stages.append(self.dock)
         if level2 is not None and getattr(level2.policy, "filters", True):
             stages.append(pl.FilterStage(level2))
         stages += [self.record, self.actuate]
