@@ -587,9 +587,9 @@ def end_slots(plan: Any, goal: np.ndarray, tol: float, s: FleetState) -> np.ndar
 #: when the slot is abaft the beam). Under way faster than DOCK_TURN_MPS [m/s] with the slot
 #: more than acos(DOCK_TURN_COS) off the bow, it brakes on its heading before it turns.
 #: (tests/campaign/test_campaign_models.py ``test_a_late_vessel_rv_docks``.)
-DOCK_RANGE_LENGTHS = 10.0
+DOCK_RANGE_LENGTHS = 5.0
 DOCK_GAIN = 0.4
-DOCK_SPEED_FRAC = 1.0
+DOCK_SPEED_FRAC = 0.5
 DOCK_MIN_MPS = 0.02
 DOCK_TURN_MPS = 0.5
 DOCK_TURN_COS = math.cos(math.radians(30.0))

@@ -44,21 +44,22 @@ def _state(k, p, v, yaw, u0=0.25):
 
 def test_it_steers_to_the_end_slot_at_a_speed_that_falls_with_the_distance():
     st, k = _stage()
-    # the RV 2 m short of the goal, heading for it; the neighbour 3 m short of its slot
-    s = _state(k, [[118.0, 0.0], [112.76, 4.24]], [[0.5, 0.0], [0.5, 0.0]], [0.0, 0.0])
+    # the RV 2 m short of the goal, heading for it; the neighbour 2.25 m short of its slot
+    s = _state(k, [[118.0, 0.0], [113.51, 4.24]], [[0.5, 0.0], [0.5, 0.0]], [0.0, 0.0])
     st.step(s)
-    want = np.array([[pl.DOCK_GAIN * 2.0, 0.0], [pl.DOCK_GAIN * 3.0, 0.0]])
+    want = np.array([[pl.DOCK_GAIN * 2.0, 0.0], [pl.DOCK_GAIN * 2.25, 0.0]])
     assert s.u == pytest.approx((want - 0.5 * np.array([1.0, 0.0])) / LEAD, abs=1e-12)
     assert st.docked == 2
 
 
 def test_the_speed_is_capped_and_shaped_by_the_bearing_off_the_bow():
     st, k = _stage()
-    # 10 m out, the slot 45 degrees off the bow: cap (the reference speed) x cos^2
-    p = np.array([[120.0 - 10.0 / math.sqrt(2), -10.0 / math.sqrt(2)], [200.0, 0.0]])
+    # 8 m out, the slot 45 degrees off the bow: the cap x cos^2
+    p = np.array([[120.0 - 8.0 / math.sqrt(2), -8.0 / math.sqrt(2)], [200.0, 0.0]])
     s = _state(k, p, [[0.0, 0.0], [0.0, 0.0]], [0.0, 0.0])
     st.step(s)
-    speed = min(pl.DOCK_GAIN * 10.0, pl.DOCK_SPEED_FRAC * 2.0) * 0.5
+    speed = min(pl.DOCK_GAIN * 8.0, pl.DOCK_SPEED_FRAC * 2.0) * 0.5
+    assert pl.DOCK_GAIN * 8.0 > pl.DOCK_SPEED_FRAC * 2.0            # the cap binds
     assert s.u[0] == pytest.approx(speed * np.array([1.0, 1.0]) / math.sqrt(2), abs=1e-9)
     # the neighbour is 80 m off its slot, beyond DOCK_RANGE_LENGTHS hull lengths: untouched
     assert s.u[1] == pytest.approx([0.25, 0.25])
@@ -83,7 +84,7 @@ def test_under_way_with_the_slot_abeam_it_brakes_before_it_turns():
 def test_it_leaves_the_controller_alone(case):
     st, k = _stage(ref_end=110.0 if case == "on the way" else 120.0,
                    arrived=[True, False] if case == "arrived" else None)
-    s = _state(k, [[118.0, 0.0], [112.76, 4.24]], [[0.5, 0.0], [0.5, 0.0]], [0.0, 0.0])
+    s = _state(k, [[118.0, 0.0], [113.51, 4.24]], [[0.5, 0.0], [0.5, 0.0]], [0.0, 0.0])
     if case == "override":
         s.override[0] = [1.0, 0.0]
     elif case == "reaction":
@@ -97,11 +98,11 @@ def test_it_leaves_the_controller_alone(case):
         assert (s.u == 0.25).all() and st.docked == 0
     else:
         assert (s.u[0] == 0.25).all()                      # row 0 keeps its command
-        assert s.u[1] == pytest.approx([pl.DOCK_GAIN * 3.0 - 0.5, 0.0], abs=1e-12)
+        assert s.u[1] == pytest.approx([pl.DOCK_GAIN * 2.25 - 0.5, 0.0], abs=1e-12)
 
 
 def test_the_command_keeps_the_vessels_limit():
     st, k = _stage()
-    s = _state(k, [[118.0, 0.0], [112.76, 4.24]], [[-3.0, 0.0], [0.5, 0.0]], [0.0, 0.0])
+    s = _state(k, [[118.0, 0.0], [113.51, 4.24]], [[-3.0, 0.0], [0.5, 0.0]], [0.0, 0.0])
     st.step(s)
     assert math.hypot(*s.u[0]) == pytest.approx(1.5, abs=1e-12)
