@@ -611,12 +611,15 @@ class DockStage:
     arrival latch). rows : (K,) the vessels' rows. max_accel : (K,) their command limits
     [m/s^2]. length_m : (K,) their hull lengths [m]. speed : the reference speed [m/s].
     lead_s : the autopilot's guidance lead [s] (a command asks for velocity + command x lead).
+    rec : the run's recorder, or None (no events). ids : the vehicles' ids, in row order.
     """
 
     def __init__(self, plan: Any, goal: np.ndarray, config: Any, progress: Progress,
                  rows: np.ndarray, max_accel: np.ndarray, length_m: Any, speed: float,
-                 lead_s: float) -> None:
+                 lead_s: float, rec: Any = None, ids: tuple = ()) -> None:
         self.plan, self.goal, self.tol, self.p = plan, goal, float(config.goal_tol_m), progress
+        self.rec, self.ids = rec, ids
+        self.started = np.zeros(len(rows), bool)      # has docked (one event each)
         self.rows = np.asarray(rows, np.intp)
         self.reach = DOCK_RANGE_LENGTHS * np.asarray(length_m, float)
         self.amax = np.asarray(max_accel, float)
@@ -634,7 +637,8 @@ class DockStage:
 
         Returns
         -------
-        None; writes the docking vessels' rows of ``s.u`` [m/s^2].
+        None; writes the docking vessels' rows of ``s.u`` [m/s^2], and a
+        ``terminal_approach`` event the first time each vessel docks.
         """
         if self.p.fleet_arrived is not None:
             return
@@ -656,6 +660,13 @@ class DockStage:
         go &= dist < self.reach
         if not go.any():
             return
+        new = go & ~self.started
+        if new.any():
+            self.started |= new
+            if self.rec is not None:
+                for j in np.flatnonzero(new):
+                    self.rec.event(s.t, "terminal_approach", vehicle=int(self.ids[r[j]]),
+                                   distance_m=float(dist[j]))
         r, amax, d, dist = r[go], self.amax[go], d[go], dist[go]
         yaw = s.yaw[r]
         bearing = np.arctan2(d[:, 1], d[:, 0])

@@ -492,7 +492,8 @@ class _Run:
             self.dock = pl.DockStage(plan, self.record.goal, config, self.record.p,
                                      self.vessels.rows, self.vessels.max_accel,
                                      [v.hull.length_m for v in self.vessels.models],
-                                     float(mission.reference_speed), GUIDANCE_LEAD_S)
+                                     float(mission.reference_speed), GUIDANCE_LEAD_S,
+                                     rec, tuple(fleet.ids))
             stages.append(self.dock)
         if level2 is not None and getattr(level2.policy, "filters", True):
             stages.append(pl.FilterStage(level2))

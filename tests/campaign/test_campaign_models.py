@@ -457,7 +457,8 @@ def test_a_late_vessel_rv_docks(tmp_path):
     Under the formation controller alone it orbits the goal 1.3-1.8 m out at 0.2-0.3 m/s
     until duration_s (97.9 s): turning hard needs full differential thrust, which drives the
     hull ahead. The terminal approach (executor/pipeline.py ``DockStage``) brakes, turns
-    and steers it in: the RV arrives at 70.6 s, the fleet at 71.3 s, and the run ends at
+    and steers it in from 2.58 m (a ``terminal_approach`` event per vessel at 64.3 s, when
+    the reference reaches the goal): the RV arrives at 70.6 s, the fleet at 71.3 s, and the run ends at
     72.3 s with the goal reached and no danger entry."""
     from campaign.worker import run_task
 
@@ -477,6 +478,12 @@ def test_a_late_vessel_rv_docks(tmp_path):
     assert t["goal_arrived"] == pytest.approx(70.6, abs=0.1)
     assert t["fleet_arrived"] == pytest.approx(71.3, abs=0.1)
     assert row["sim_time_s"] == pytest.approx(72.3, abs=0.1)
+    # every vessel starts its approach once, when the reference reaches the goal (64.3 s)
+    docks = {e["vehicle"]: e for e in events if e["type"] == "terminal_approach"}
+    assert sorted(docks) == [1, 2, 3] and len(docks) == sum(
+        e["type"] == "terminal_approach" for e in events)
+    assert all(e["t"] == pytest.approx(64.3, abs=0.05) for e in docks.values())
+    assert docks[2]["distance_m"] == pytest.approx(2.58, abs=0.01)
 
 
 def test_a_point_fleet_still_ends_when_settled(tmp_path):
