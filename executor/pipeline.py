@@ -580,29 +580,15 @@ def end_slots(plan: Any, goal: np.ndarray, tol: float, s: FleetState) -> np.ndar
     return plan.ref_p[-1] + off
 
 
-#: Terminal approach of a vessel within DOCK_RANGE_LENGTHS hull lengths of its end slot
-#: (farther out the formation controller brings it in): desired speed DOCK_GAIN [1/s] x the
-#: distance, at most DOCK_SPEED_FRAC x the reference speed, scaled by cos^2 of the bearing
-#: off the bow and never below DOCK_MIN_MPS [m/s] (the direction the autopilot pivots to
-#: when the slot is abaft the beam). Under way faster than DOCK_TURN_MPS [m/s] with the slot
-#: more than acos(DOCK_TURN_COS) off the bow, it brakes on its heading before it turns.
-#: (tests/campaign/test_campaign_models.py ``test_a_late_vessel_rv_docks``.)
-DOCK_RANGE_LENGTHS = 5.0
-DOCK_GAIN = 0.4
-DOCK_SPEED_FRAC = 0.5
-DOCK_MIN_MPS = 0.02
-DOCK_TURN_MPS = 0.5
-DOCK_TURN_COS = math.cos(math.radians(30.0))
-
-
 class DockStage:
     """The terminal approach of a fleet with vessels. Once the nominal reference point is
     at the goal, a vessel member that has not arrived at its end slot yet (``RecordStage``'s
     arrival latch) and that Level 2 leaves alone (controlled, no override, no reaction term)
     is steered straight to that slot: a forward-only hull cannot hold the stopped point that
     the formation controller asks for, and orbits it (docs/design.md, "Arrival of a
-    vessel"). It runs after the control stage and before the policy's filter, which acts on
-    the docking commands as on the controller's.
+    vessel"; the rule and its constants: executor/vehicles/vessel.py ``terminal_approach``).
+    It runs after the control stage and before the policy's filter, which acts on the
+    docking commands as on the controller's.
 
     Parameters
     ----------
@@ -617,18 +603,25 @@ class DockStage:
     def __init__(self, plan: Any, goal: np.ndarray, config: Any, progress: Progress,
                  rows: np.ndarray, max_accel: np.ndarray, length_m: Any, speed: float,
                  lead_s: float, rec: Any = None, ids: tuple = ()) -> None:
+        from executor.vehicles import vessel
+
+        self._kernel = vessel.terminal_approach
         self.plan, self.goal, self.tol, self.p = plan, goal, float(config.goal_tol_m), progress
         self.rec, self.ids = rec, ids
-        self.started = np.zeros(len(rows), bool)      # has docked (one event each)
-        self.rows = np.asarray(rows, np.intp)
-        self.reach = DOCK_RANGE_LENGTHS * np.asarray(length_m, float)
-        self.amax = np.asarray(max_accel, float)
-        self.vmax = DOCK_SPEED_FRAC * float(speed)
+        self.rows = np.ascontiguousarray(rows, np.int64)
+        k = len(self.rows)
+        self.reach = vessel.DOCK_RANGE_LENGTHS * np.asarray(length_m, float).reshape(k)
+        self.amax = np.ascontiguousarray(max_accel, float).reshape(k)
+        self.vmax = vessel.DOCK_SPEED_FRAC * float(speed)
         self.lead = float(lead_s)
+        self.started = np.zeros(k, bool)             # has docked (one event each)
+        self.dist0 = np.zeros(k)                     # the distance when it first did [m]
+        self._none: np.ndarray | None = None         # nobody arrived yet (N,)
         self.docked = 0                      # vessel control steps under the terminal approach
 
     def step(self, s: FleetState) -> None:
-        """Replace the commands of the vessels on their terminal approach.
+        """Replace the commands of the vessels on their terminal approach (one compiled
+        call, executor/vehicles/vessel.py ``terminal_approach``).
 
         Parameters
         ----------
@@ -640,51 +633,28 @@ class DockStage:
         None; writes the docking vessels' rows of ``s.u`` [m/s^2], and a
         ``terminal_approach`` event the first time each vessel docks.
         """
-        if self.p.fleet_arrived is not None:
+        p = self.p
+        if p.fleet_arrived is not None:
             return
         q = end_slots(self.plan, self.goal, self.tol, s)
         if q is None:
             return
-        r = self.rows
-        go = s.members[r].copy()
-        if self.p.slot_arrived is not None:
-            go &= ~self.p.slot_arrived[r]
-        if len(s.active):
-            go &= s.active[r] & np.isnan(s.override[r, 0])
-        if len(s.ex_i):
-            go &= ~np.isin(r, s.ex_i)
-        if not go.any():
-            return
-        d = q[r] - s.As[r, 0:2]
-        dist = np.hypot(d[:, 0], d[:, 1])
-        go &= dist < self.reach
-        if not go.any():
-            return
-        new = go & ~self.started
-        if new.any():
-            self.started |= new
-            if self.rec is not None:
-                for j in np.flatnonzero(new):
-                    self.rec.event(s.t, "terminal_approach", vehicle=int(self.ids[r[j]]),
-                                   distance_m=float(dist[j]))
-        r, amax, d, dist = r[go], self.amax[go], d[go], dist[go]
-        yaw = s.yaw[r]
-        bearing = np.arctan2(d[:, 1], d[:, 0])
-        ahead = np.cos(bearing - yaw)
-        speed = np.maximum(np.minimum(DOCK_GAIN * dist, self.vmax)
-                           * np.maximum(ahead, 0.0) ** 2, DOCK_MIN_MPS)
-        # under way with the slot off the bow: brake on the present heading first (a hard
-        # turn needs both propellers' full differential, which drives the hull ahead)
-        v = s.As[r, 3:5]
-        brake = (ahead < DOCK_TURN_COS) & (np.hypot(v[:, 0], v[:, 1]) > DOCK_TURN_MPS)
-        course = np.where(brake, yaw, bearing)
-        a = (np.stack((np.cos(course), np.sin(course)), axis=1) * speed[:, None] - v) / self.lead
-        an = np.hypot(a[:, 0], a[:, 1])
-        a *= np.minimum(1.0, amax / np.maximum(an, 1e-12))[:, None]
-        u = s.u if s.u.flags.writeable else s.u.copy()
-        u[r] = a
-        s.u = u
-        self.docked += len(r)
+        arrived = p.slot_arrived
+        if arrived is None:
+            if self._none is None:
+                self._none = np.zeros(s.n, bool)
+            arrived = self._none
+        if not s.u.flags.writeable:
+            s.u = s.u.copy()
+        before = self.started.copy()
+        count, new = self._kernel(self.rows, np.ascontiguousarray(q), s.As, s.yaw, s.members,
+                                  s.active, s.override, s.ex_i, arrived, self.reach, self.amax,
+                                  self.vmax, self.lead, s.u, self.started, self.dist0)
+        self.docked += count
+        if new and self.rec is not None:
+            for j in np.flatnonzero(self.started & ~before):
+                self.rec.event(s.t, "terminal_approach", vehicle=int(self.ids[self.rows[j]]),
+                               distance_m=float(self.dist0[j]))
 
 
 # ---------------------------------------------------------------------- actuate

@@ -232,6 +232,21 @@ def _vessel_evasion(hull) -> None:
                   np.zeros((1, 2)))
 
 
+def _terminal_approach() -> None:
+    """Compile the vessels' terminal approach (executor/vehicles/vessel.py
+    ``terminal_approach``) on a tiny case: a short scene does not reach its goal."""
+    import numpy as np
+
+    from executor.vehicles import vessel
+
+    n = 2
+    vessel.terminal_approach(np.arange(n, dtype=np.int64), np.ones((n, 2)), np.zeros((n, 6)),
+                             np.zeros(n), np.ones(n, bool), np.ones(n, bool),
+                             np.full((n, 2), np.nan), np.zeros(0, np.int64), np.zeros(n, bool),
+                             np.full(n, 10.0), np.ones(n), 1.0, 1.0, np.zeros((n, 2)),
+                             np.zeros(n, bool), np.zeros(n))
+
+
 def _vessels(mission, schedule):
     """The scene flown by Otter vessels (executor/vehicles/vessel.py)."""
     from dataclasses import replace
@@ -242,6 +257,7 @@ def _vessels(mission, schedule):
     h = builtin_hull("otter")
     turn_rate_table(h, h.max_speed_mps)             # the planner's corner radii
     _vessel_evasion(h)
+    _terminal_approach()
     r = h.circumscribed_radius_m
     return replace(mission, vehicles=tuple(
         replace(v, model="otter", hull=h, radius=r, danger_radius=r + 0.5,

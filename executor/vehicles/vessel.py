@@ -32,7 +32,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["STATE", "hull_params", "autopilot_gains", "dynamics", "rk4", "allocate",
-           "autopilot", "vessel_step", "kinetic_energy", "mass_matrix", "reach_at"]
+           "autopilot", "vessel_step", "kinetic_energy", "mass_matrix", "reach_at",
+           "terminal_approach"]
 
 #: The state's columns.
 STATE = ("x", "y", "psi", "u_r", "v_r", "r", "n_port", "n_stbd")
@@ -439,6 +440,86 @@ def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, pe
         vel[i, 0], vel[i, 1] = _ground_velocity(s, vc[i, 0], vc[i, 1])
         vel[i, 2] = s[5]
     return nsat
+
+
+#: Terminal approach of a vessel within DOCK_RANGE_LENGTHS hull lengths of its end slot
+#: (farther out the formation controller brings it in): desired speed DOCK_GAIN [1/s] x the
+#: distance, at most DOCK_SPEED_FRAC x the reference speed, scaled by cos^2 of the bearing
+#: off the bow and never below DOCK_MIN_MPS [m/s] (the direction the autopilot pivots to
+#: when the slot is abaft the beam). Under way faster than DOCK_TURN_MPS [m/s] with the slot
+#: more than acos(DOCK_TURN_COS) off the bow, it brakes on its heading before it turns.
+#: (tests/campaign/test_campaign_models.py ``test_a_late_vessel_rv_docks``.)
+DOCK_RANGE_LENGTHS = 5.0
+DOCK_GAIN = 0.4
+DOCK_SPEED_FRAC = 0.5
+DOCK_MIN_MPS = 0.02
+DOCK_TURN_MPS = 0.5
+DOCK_TURN_COS = math.cos(math.radians(30.0))
+
+
+@njit(cache=True)
+def terminal_approach(rows, q, As, yaw, members, active, override, ex_i, arrived, reach, amax,
+                      vmax, lead, u, started, dist0):
+    """The terminal approach's commands (executor/pipeline.py ``DockStage``): each vessel
+    row that is a member, has not arrived, is controlled with no override and no reaction
+    term, and is within its reach of its end slot is asked for the velocity towards the
+    slot (the module's ``DOCK_*`` rule).
+
+    Parameters
+    ----------
+    rows : (K,) int64, the vessels' rows. q : (N, 2) the end slots [m]. As : (>= N, 6) the
+    sensed states. yaw : (N,) the hull headings [rad]. members, arrived : (N,) bool.
+    active : (N,) bool and override : (N, 2) (NaN rows: the controller's command), or
+    empty (every row controlled). ex_i : (X,) int64, the rows with a reaction term.
+    reach : (K,) [m]. amax : (K,) the command limits [m/s^2]. vmax : the speed cap [m/s].
+    lead : the guidance lead [s]. u : (N, 2) the commands [m/s^2], the docking rows
+    replaced. started : (K,) bool, set for the vessels that dock. dist0 : (K,) [m], their
+    distance when they first do.
+
+    Returns
+    -------
+    count : int, how many vessels dock this step. new : int, how many of them for the
+    first time.
+    """
+    count = 0
+    new = 0
+    for j in range(rows.shape[0]):
+        i = rows[j]
+        if not members[i] or arrived[i]:
+            continue
+        if active.shape[0] > 0 and (not active[i] or not math.isnan(override[i, 0])):
+            continue
+        reacting = False
+        for e in ex_i:
+            if e == i:
+                reacting = True
+                break
+        if reacting:
+            continue
+        dx = q[i, 0] - As[i, 0]
+        dy = q[i, 1] - As[i, 1]
+        dist = math.hypot(dx, dy)
+        if not dist < reach[j]:
+            continue
+        bearing = math.atan2(dy, dx)
+        ahead = math.cos(bearing - yaw[i])
+        fwd = max(ahead, 0.0)
+        speed = max(min(DOCK_GAIN * dist, vmax) * (fwd * fwd), DOCK_MIN_MPS)
+        vx, vy = As[i, 3], As[i, 4]
+        course = bearing
+        if ahead < DOCK_TURN_COS and math.hypot(vx, vy) > DOCK_TURN_MPS:
+            course = yaw[i]
+        ax = (math.cos(course) * speed - vx) / lead
+        ay = (math.sin(course) * speed - vy) / lead
+        k = min(1.0, amax[j] / max(math.hypot(ax, ay), 1e-12))
+        u[i, 0] = ax * k
+        u[i, 1] = ay * k
+        if not started[j]:
+            started[j] = True
+            dist0[j] = dist
+            new += 1
+        count += 1
+    return count, new
 
 
 @njit(cache=True)
