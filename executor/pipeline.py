@@ -614,7 +614,8 @@ class DockStage:
         self.amax = np.ascontiguousarray(max_accel, float).reshape(k)
         self.vmax = vessel.DOCK_SPEED_FRAC * float(speed)
         self.lead = float(lead_s)
-        self.started = np.zeros(k, bool)             # has docked (one event each)
+        self.started = np.zeros(k, bool)             # has docked
+        self._logged = np.zeros(k, bool)             # its event written
         self.dist0 = np.zeros(k)                     # the distance when it first did [m]
         self._none: np.ndarray | None = None         # nobody arrived yet (N,)
         self.docked = 0                      # vessel control steps under the terminal approach
@@ -646,15 +647,17 @@ class DockStage:
             arrived = self._none
         if not s.u.flags.writeable:
             s.u = s.u.copy()
-        before = self.started.copy()
         count, new = self._kernel(self.rows, np.ascontiguousarray(q), s.As, s.yaw, s.members,
                                   s.active, s.override, s.ex_i, arrived, self.reach, self.amax,
                                   self.vmax, self.lead, s.u, self.started, self.dist0)
         self.docked += count
-        if new and self.rec is not None:
-            for j in np.flatnonzero(self.started & ~before):
-                self.rec.event(s.t, "terminal_approach", vehicle=int(self.ids[self.rows[j]]),
-                               distance_m=float(self.dist0[j]))
+        if new:
+            for j in np.flatnonzero(self.started & ~self._logged):
+                if self.rec is not None:
+                    self.rec.event(s.t, "terminal_approach",
+                                   vehicle=int(self.ids[self.rows[j]]),
+                                   distance_m=float(self.dist0[j]))
+            self._logged[:] = self.started
 
 
 # ---------------------------------------------------------------------- actuate
