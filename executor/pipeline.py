@@ -647,7 +647,7 @@ class DockStage:
             arrived = self._none
         if not s.u.flags.writeable:
             s.u = s.u.copy()
-        count, new = self._kernel(self.rows, np.ascontiguousarray(q), s.As, s.yaw, s.members,
+        count, new = self._kernel(self.rows, q, s.As, s.yaw, s.members,
                                   s.active, s.override, s.ex_i, arrived, self.reach, self.amax,
                                   self.vmax, self.lead, s.u, self.started, self.dist0)
         self.docked += count

@@ -509,11 +509,8 @@ def terminal_approach(rows, q, As, yaw, members, active, override, ex_i, arrived
         course = bearing
         if ahead < DOCK_TURN_COS and math.hypot(vx, vy) > DOCK_TURN_MPS:
             course = yaw[i]
-        ax = (math.cos(course) * speed - vx) / lead
-        ay = (math.sin(course) * speed - vy) / lead
-        k = min(1.0, amax[j] / max(math.hypot(ax, ay), 1e-12))
-        u[i, 0] = ax * k
-        u[i, 1] = ay * k
+        u[i, 0], u[i, 1] = guidance_command(math.cos(course) * speed, math.sin(course) * speed,
+                                            vx, vy, lead, amax[j])
         if not started[j]:
             started[j] = True
             dist0[j] = dist
