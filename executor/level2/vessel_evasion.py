@@ -11,8 +11,10 @@ enough. For a vessel under its controller:
   ``danger_radius_i + EVADE_MAP_TRIGGER_M``), with the hold band while it evades.
 * **Manoeuvres.** A stop, and courses ``VESSEL_EVADE_COURSES_DEG`` off the current course
   over ground (the heading below walking speed) at ``VESSEL_EVADE_SPEEDS`` x the current
-  speed (at least ``VESSEL_EVADE_MIN_SPEED_MPS``, at most the speed limit): each a desired
-  ground velocity held over the horizon.
+  speed (at least ``VESSEL_EVADE_MIN_SPEED_MPS``, at most the speed limit) and at the speed
+  limit: each a desired ground velocity held over the horizon. The speeds span the
+  forward-speed band whatever the current speed, so a vessel slowed down by its formation
+  can still sprint clear.
 * **Forward simulation.** Each manoeuvre is flown from the vessel's state by the model and
   its autopilot (executor/vehicles/vessel.py ``fly_step``: the guidance's command
   (v_d - v) / lead, limited to max_accel, one RK4 step every ``VESSEL_EVADE_STEP_S``), in
@@ -53,10 +55,11 @@ VESSEL_EVADE_STEP_S = 0.2
 #: final velocity: a stop before an object that keeps coming is not safe (same test).
 VESSEL_EVADE_TAIL_S = 5.0
 #: Course changes [deg] and speeds (fractions of the current speed) of the manoeuvres,
-#: beside a stop (same test).
+#: beside a stop; each course is also flown at the speed limit (same test, and "a slow
+#: vessel sprints clear").
 VESSEL_EVADE_COURSES_DEG = (0.0, 20.0, -20.0, 45.0, -45.0, 70.0, -70.0, 90.0, -90.0,
                             135.0, -135.0)
-VESSEL_EVADE_SPEEDS = (1.0, 0.5, 1.5)
+VESSEL_EVADE_SPEEDS = (1.0, 0.5)
 #: A manoeuvre's speed is at least this [m/s] (a vessel at rest turns away at walking pace).
 VESSEL_EVADE_MIN_SPEED_MPS = 0.7
 
@@ -75,15 +78,16 @@ def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np
 
     Returns
     -------
-    vd (C, 2) [m/s], pen (C,): a stop first, then each course x speed;
+    vd (C, 2) [m/s], pen (C,): a stop first, then each course x speed (the
+    ``VESSEL_EVADE_SPEEDS`` fractions, then ``vmax``);
     pen = 1e-3 (|course change| / pi + |speed change| / vmax).
     """
-    C = 1 + len(VESSEL_EVADE_SPEEDS) * len(_COURSES_RAD)
+    C = 1 + (len(VESSEL_EVADE_SPEEDS) + 1) * len(_COURSES_RAD)
     vd, pen = np.zeros((C, 2)), np.empty(C)
     pen[0] = 1e-3 * speed / max(vmax, 1e-9)
     c = 1
-    for f in VESSEL_EVADE_SPEEDS:
-        u = min(max(f * speed, VESSEL_EVADE_MIN_SPEED_MPS), vmax)
+    for f in VESSEL_EVADE_SPEEDS + (-1.0,):
+        u = vmax if f < 0.0 else min(max(f * speed, VESSEL_EVADE_MIN_SPEED_MPS), vmax)
         for dc in _COURSES_RAD:
             a = course + dc
             vd[c, 0] = u * math.cos(a)

@@ -108,7 +108,7 @@ def test_the_forward_simulation_predicts_what_the_runtime_flies():
     n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
     s0, z0 = np.array([0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]), np.zeros(2)
     vd, pen = ve.manoeuvres(0.0, U, HULL.max_speed_mps)
-    assert len(vd) == 1 + len(ve.VESSEL_EVADE_SPEEDS) * len(ve.VESSEL_EVADE_COURSES_DEG)
+    assert len(vd) == 1 + (len(ve.VESSEL_EVADE_SPEEDS) + 1) * len(ve.VESSEL_EVADE_COURSES_DEG)
     assert pen.argmin() == 1 and vd[1] == pytest.approx([U, 0.0])
     T = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S))
     X = np.empty((len(vd), T, 2))
@@ -193,6 +193,42 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
             assert flown.sum() == list(order).index(first) + 1   # the rest not flown
         else:
             assert flown.all()
+
+
+def test_a_slow_vessel_sprints_clear():
+    """A vessel slowed to 0.7 m/s, an object 8 m abeam to starboard and 2 m ahead crossing
+    its track northwards at 2.0 m/s. No course at up to 1.5 x its speed keeps the margin
+    (the best clearance -0.37 m); at the speed limit straight ahead it does (1.14 m), and
+    that is the choice: the manoeuvres span the forward-speed band whatever the current
+    speed."""
+    us = 0.7
+    n0 = math.sqrt(HULL.damp_surge * us / 2.0 / HULL.k_forward)
+    s0, z0 = np.array([0.0, 0.0, 0.0, us, 0.0, 0.0, n0, n0]), np.zeros(2)
+    vmax, amax = HULL.max_speed_mps, HULL.max_accel_mps2
+    vd, pen = ve.manoeuvres(0.0, us, vmax)
+    T, dt, tail = int(round(ve.VESSEL_EVADE_HORIZON_S / ve.VESSEL_EVADE_STEP_S)), \
+        ve.VESSEL_EVADE_STEP_S, ve.VESSEL_EVADE_TAIL_S
+    d, w, bound = np.array([[2.0, -8.0]]), np.array([[-us, 2.0]]), np.array([1.6 + 0.5])
+    E, oel = np.zeros((0, 6)), np.zeros(0, np.int64)
+    geo = (dt, tail, d, w, bound, 0, 1, us, 0.0, 0.0, 0.0, 1.6, oel, 0, 0, E)
+    # every course at the walking-pace floor (0.5 and 1.0 x) and at 1.5 x its speed
+    slow = np.array([[u * math.cos(a), u * math.sin(a)]
+                     for u in (max(us, ve.VESSEL_EVADE_MIN_SPEED_MPS), 1.5 * us)
+                     for a in np.radians(ve.VESSEL_EVADE_COURSES_DEG)])
+    Xs = np.empty((len(slow), T, 2))
+    fly_all(s0, z0, slow, amax, T, Xs)
+    best_slow = max(path_clearance(Xs, c, *geo)[0] for c in range(len(slow)))
+    assert best_slow == pytest.approx(-0.37, abs=0.02)
+    got = ve.choose_manoeuvre(np.empty((len(vd), T, 2)), False, s0, z0, P, G, MINV, vd,
+                              np.zeros(2), amax, np.argsort(pen, kind="stable"), dt, tail,
+                              pen, d, w, bound, 0, 1, us, 0.0, 0.0, 0.0, 1.6, oel, 0, 0, E,
+                              EVADE_MARGIN_M, 10.0, 1)
+    first_full = 1 + len(ve.VESSEL_EVADE_SPEEDS) * len(ve.VESSEL_EVADE_COURSES_DEG)
+    assert got == (first_full, 0, 0, -1)
+    assert np.hypot(*vd[first_full]) == pytest.approx(vmax) and vd[first_full, 1] == 0.0
+    X = np.empty((len(vd), T, 2))
+    fly_all(s0, z0, vd, amax, T, X)
+    assert path_clearance(X, first_full, *geo)[0] == pytest.approx(1.14, abs=0.02)
 
 
 def test_giving_up_paths_part_way_leaves_every_choice_as_flying_them_all():
@@ -295,8 +331,9 @@ def test_all_threatened_vessels_in_one_call_choose_as_each_alone():
         else:
             assert np.isnan(cmd[i]).all()
     # the measured choices: vessel 0 takes -45 degrees at its speed (candidate 5) against
-    # pair 0; 1 stops against pair 1; 2 stops short of the edge, blocked by element 0
-    assert [list(o) for o in out] == [[5, 0, 0], [0, 0, 1], [0, 1, -1], [-1, -1, 0]]
+    # pair 0; 1 sprints ahead at the speed limit (candidate 23) clear of pair 1; 2 stops
+    # short of the edge, blocked by element 0
+    assert [list(o) for o in out] == [[5, 23, 0], [0, 0, 1], [0, 1, -1], [-1, -1, 0]]
 
 
 def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
