@@ -298,9 +298,11 @@ class World:
         """Advance ``substeps`` physics steps applying F = m u to the first K bodies at every
         sub-step (the others, kinematic, keep their set velocity). Bodies in ``placed``
         (vessels, whose motion a vehicle model integrates) get no force: before every
-        sub-step each is put at its pose with zero velocity, so the contacts are read at
-        the model's poses and a contact never moves a vessel; after the last sub-step it is
-        put at its last pose with the model's velocity (what :meth:`read_pv` reads).
+        sub-step each is put at its pose, and the engine detects contacts before it moves
+        anything, so the contacts are read at the model's poses and a contact never moves
+        a vessel. After the last sub-step each is put at its last pose with the model's
+        velocity (what :meth:`read_pv` reads; the engine's contact response with the other
+        bodies uses that velocity).
 
         Parameters
         ----------
@@ -320,8 +322,9 @@ class World:
         cid, apply, stepsim, getc = self.cid, self._apply, self._stepsim, self._getc
         # F = m u as Python floats (the same IEEE products as numpy's), one tuple per body
         ul = accel.tolist() if type(accel) is np.ndarray else np.asarray(accel, float).tolist()
-        pairs = [(b, (m * ax, m * ay, 0.0)) for (b, m), (ax, ay) in zip(self._body_mass, ul)]
-        if placed is not None:
+        if placed is None:
+            pairs = [(b, (m * ax, m * ay, 0.0)) for (b, m), (ax, ay) in zip(self._body_mass, ul)]
+        else:
             idx, poses, vel = placed
             if self._placed_key is not idx:          # the placed bodies' ids, once
                 self._placed_key = idx
@@ -331,7 +334,9 @@ class World:
                 self._placed_free = [k for k, (b, _) in enumerate(self._body_mass)
                                      if b not in skip]
             pb = self._placed_bodies
-            pairs = [pairs[k] for k in self._placed_free if k < len(pairs)]
+            bm, nu = self._body_mass, len(ul)
+            pairs = [(bm[k][0], (bm[k][1] * ul[k][0], bm[k][1] * ul[k][1], 0.0))
+                     for k in self._placed_free if k < nu]
             reset_p, reset_v = self._p.resetBasePositionAndOrientation, self._p.resetBaseVelocity
             pl = poses.tolist()
         frame = self._frame
