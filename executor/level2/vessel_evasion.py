@@ -46,8 +46,10 @@ from executor.level2.obstacle_kernels import elem_dist
 from executor.vehicles.vessel import fly_start, fly_step, guidance_command
 
 #: Look-ahead of a vessel's trigger and manoeuvres [s]: the Otter stops from 2.06 m/s in
-#: 2.0 m and turns 30 degrees in about 3 s (tests/vehicles/test_vessel_evasion.py).
-VESSEL_EVADE_HORIZON_S = 3.0
+#: 2.0 m and turns 30 degrees in about 3 s, and a vessel slowed by its formation needs the
+#: fourth second to get out of a head-on object's way (tests/vehicles/test_vessel_evasion.py,
+#: "the look-ahead leaves a slow vessel a way out").
+VESSEL_EVADE_HORIZON_S = 4.0
 #: The forward simulation's period [s] (same test: the flown path within 0.15 m of the
 #: predicted one over the horizon).
 VESSEL_EVADE_STEP_S = 0.2

@@ -397,7 +397,7 @@ def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
 
 
 @pytest.mark.parametrize("encounter, method, t_fleet, final_m", [
-    ("imazu-07", "paper", 67.3, 0.21), ("imazu-04", "predictive", 64.6, 0.29)])
+    ("imazu-07", "paper", 67.3, 0.21), ("imazu-04", "predictive", 65.3, 0.69)])
 def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, final_m):
     """A vessel cannot hold a point (the autopilot is forward-only): after arriving it
     loiters about the goal, and a vessel formation never settles to settle_tol_m. The RV's
@@ -407,7 +407,7 @@ def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, fi
     run ends when its formation has settled. Measured on Otters: under `paper` in Imazu-07
     the fleet has arrived at 67.3 s and the run ends with the RV 0.21 m off the goal; under
     `predictive` in Imazu-04 the RV passes the goal ahead of its reference, before the
-    plan's arrival time (68.2 s), the fleet has arrived at 64.6 s and the RV ends 0.29 m
+    plan's arrival time (68.2 s), the fleet has arrived at 65.3 s and the RV ends 0.69 m
     off the goal."""
     import numpy as np
 
@@ -452,38 +452,38 @@ def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, fi
 
 
 def test_a_late_vessel_rv_docks(tmp_path):
-    """Random encounter 10 of the standard campaign under `predictive` on Otters: the RV
-    side-steps the UO and comes in 1.7 m off the track when the reference stops at the goal.
-    Under the formation controller alone it orbits the goal 1.3-1.8 m out at 0.2-0.3 m/s
-    until duration_s (97.9 s): turning hard needs full differential thrust, which drives the
-    hull ahead. The terminal approach (executor/pipeline.py ``DockStage``) brakes, turns
-    and steers it in from 2.58 m (a ``terminal_approach`` event per vessel at 64.3 s, when
-    the reference reaches the goal): the RV arrives at 70.6 s, the fleet at 71.3 s, and the run ends at
-    72.3 s with the goal reached and no danger entry."""
+    """Random encounter 45 of the standard campaign under `predictive` on Otters: the RV is
+    still 4.5 m off the goal when the reference stops there. Under the formation controller
+    alone it orbits the goal 1.15-1.93 m out at 0.1-0.4 m/s until duration_s (97.9 s):
+    turning hard needs full differential thrust, which drives the hull ahead. The terminal
+    approach (executor/pipeline.py ``DockStage``) brakes, turns and steers it in from
+    4.49 m (a ``terminal_approach`` event per vessel at 64.3 s, when the reference reaches
+    the goal): the RV arrives at 67.7 s, the fleet at 68.7 s, and the run ends at 69.7 s
+    with the goal reached and no danger entry."""
     from campaign.worker import run_task
 
     doc = {"name": "late", "route_m": 120, "duration_s": 90, "models": ["otter"],
            "methods": ["predictive"], "seeds": [0],
-           "encounters": [{"random": {"count": 11, "seed": 1, "uos": [1, 4], "speed": [0.3, 2.0],
+           "encounters": [{"random": {"count": 46, "seed": 1, "uos": [1, 4], "speed": [0.3, 2.0],
                                       "radius": [0.3, 0.7], "t_ca": [15, 45], "spawn_lead_s": 20,
                                       "noise": [0.0, 0.05], "faults": 0.2, "islands": 0.3,
                                       "island_radius": [2, 6]}}]}
     c, ts, bases = _expanded(_campaign(tmp_path, doc))
-    task = next(t for t in ts if t["task"] == "random-s1-00010.predictive.otter.s0")
+    task = next(t for t in ts if t["task"] == "random-s1-00045.predictive.otter.s0")
     row = run_task(task, bases, keep_runs=True)
     assert row["error"] is None and row["goal_reached"] is True
     assert row["danger_violations"] == 0 and row["fleet_collisions"] == 0
     events = [json.loads(line) for line in row["_files"]["events.jsonl"].decode().splitlines()]
     t = {e["type"]: e["t"] for e in events if e["type"] in ("goal_arrived", "fleet_arrived")}
-    assert t["goal_arrived"] == pytest.approx(70.6, abs=0.1)
-    assert t["fleet_arrived"] == pytest.approx(71.3, abs=0.1)
-    assert row["sim_time_s"] == pytest.approx(72.3, abs=0.1)
+    assert t["goal_arrived"] == pytest.approx(67.7, abs=0.1)
+    assert t["fleet_arrived"] == pytest.approx(68.7, abs=0.1)
+    assert row["sim_time_s"] == pytest.approx(69.7, abs=0.1)
     # every vessel starts its approach once, when the reference reaches the goal (64.3 s)
     docks = {e["vehicle"]: e for e in events if e["type"] == "terminal_approach"}
     assert sorted(docks) == [1, 2, 3] and len(docks) == sum(
         e["type"] == "terminal_approach" for e in events)
     assert all(e["t"] == pytest.approx(64.3, abs=0.05) for e in docks.values())
-    assert docks[2]["distance_m"] == pytest.approx(2.58, abs=0.01)
+    assert docks[2]["distance_m"] == pytest.approx(4.49, abs=0.01)
 
 
 def test_a_point_fleet_still_ends_when_settled(tmp_path):

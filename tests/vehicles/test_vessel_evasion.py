@@ -104,7 +104,7 @@ def fly_all(s0, z0, vd, amax, T, X):
 def test_the_forward_simulation_predicts_what_the_runtime_flies():
     """Every manoeuvre from a straight run at U, forward-simulated at VESSEL_EVADE_STEP_S
     (one RK4 step per period) against the runtime's vessel_step (60 Hz, 4 RK4 steps): the
-    paths agree within 0.15 m over the horizon (measured 0.106 m)."""
+    paths agree within 0.15 m over the horizon (measured 0.135 m over 4 s)."""
     n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
     s0, z0 = np.array([0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]), np.zeros(2)
     vd, pen = ve.manoeuvres(0.0, U, HULL.max_speed_mps)
@@ -198,7 +198,7 @@ def test_the_choice_is_the_smallest_change_that_keeps_both_margins():
 def test_a_slow_vessel_sprints_clear():
     """A vessel slowed to 0.7 m/s, an object 8 m abeam to starboard and 2 m ahead crossing
     its track northwards at 2.0 m/s. No course at up to 1.5 x its speed keeps the margin
-    (the best clearance -0.37 m); at the speed limit straight ahead it does (1.14 m), and
+    (the best clearance -0.33 m); at the speed limit straight ahead it does (1.14 m), and
     that is the choice: the manoeuvres span the forward-speed band whatever the current
     speed."""
     us = 0.7
@@ -218,7 +218,7 @@ def test_a_slow_vessel_sprints_clear():
     Xs = np.empty((len(slow), T, 2))
     fly_all(s0, z0, slow, amax, T, Xs)
     best_slow = max(path_clearance(Xs, c, *geo)[0] for c in range(len(slow)))
-    assert best_slow == pytest.approx(-0.37, abs=0.02)
+    assert best_slow == pytest.approx(-0.33, abs=0.02)
     got = ve.choose_manoeuvre(np.empty((len(vd), T, 2)), False, s0, z0, P, G, MINV, vd,
                               np.zeros(2), amax, np.argsort(pen, kind="stable"), dt, tail,
                               pen, d, w, bound, 0, 1, us, 0.0, 0.0, 0.0, 1.6, oel, 0, 0, E,
@@ -229,6 +229,47 @@ def test_a_slow_vessel_sprints_clear():
     X = np.empty((len(vd), T, 2))
     fly_all(s0, z0, vd, amax, T, X)
     assert path_clearance(X, first_full, *geo)[0] == pytest.approx(1.14, abs=0.02)
+
+
+def test_the_look_ahead_leaves_a_slow_vessel_a_way_out():
+    """A vessel slowed to 0.76 m/s, an object coming head-on at 1.9 m/s that would pass
+    1.0 m abeam (danger bound 2.19 m). The trigger fires when the constant-velocity miss
+    within the look-ahead comes inside the bound plus the margin. Looking 3 s ahead, it
+    fires 10.0 m out and no manoeuvre keeps the margin (best clearance -0.15 m); looking
+    VESSEL_EVADE_HORIZON_S = 4 s ahead, it fires 12.7 m out, a course at the speed limit
+    clears it by 0.82 m, and the smallest change that keeps the margin is chosen."""
+    us, lat, bound = 0.76, 1.0, 2.19
+    n0 = math.sqrt(HULL.damp_surge * us / 2.0 / HULL.k_forward)
+    s0, z0 = np.array([0.0, 0.0, 0.0, us, 0.0, 0.0, n0, n0]), np.zeros(2)
+    vmax, amax = HULL.max_speed_mps, HULL.max_accel_mps2
+    vd, pen = ve.manoeuvres(0.0, us, vmax)
+    dt, tail = ve.VESSEL_EVADE_STEP_S, ve.VESSEL_EVADE_TAIL_S
+    E, oel = np.zeros((0, 6)), np.zeros(0, np.int64)
+    w, b = np.array([[-1.9 - us, 0.0]]), np.array([bound])
+    fire = math.sqrt((bound + EVADE_MARGIN_M) ** 2 - lat * lat)   # the miss at the trigger
+    best = {}
+    for H in (3.0, ve.VESSEL_EVADE_HORIZON_S):
+        T = int(round(H / dt))
+        d = np.array([[fire - w[0, 0] * H, lat]])
+        X = np.empty((len(vd), T, 2))
+        fly_all(s0, z0, vd, amax, T, X)
+        cl = [path_clearance(X, c, dt, tail, d, w, b, 0, 1, us, 0.0, 0.0, 0.0, 1.6, oel, 0, 0,
+                             E)[0] for c in range(len(vd))]
+        best[H] = (float(d[0, 0]), max(cl))
+        if H == ve.VESSEL_EVADE_HORIZON_S:
+            got = ve.choose_manoeuvre(np.empty((len(vd), T, 2)), False, s0, z0, P, G, MINV, vd,
+                                      np.zeros(2), amax, np.argsort(pen, kind="stable"), dt,
+                                      tail, pen, d, w, b, 0, 1, us, 0.0, 0.0, 0.0, 1.6, oel, 0,
+                                      0, E, EVADE_MARGIN_M, 10.0, 1)
+            c = got[0]
+            assert c >= 0 and cl[c] >= EVADE_MARGIN_M        # the smallest change that does
+            assert cl.index(max(cl)) >= 1 + len(ve.VESSEL_EVADE_SPEEDS) * len(
+                ve.VESSEL_EVADE_COURSES_DEG)                 # the best is at the limit
+    assert ve.VESSEL_EVADE_HORIZON_S == 4.0
+    assert best[3.0][0] == pytest.approx(10.04, abs=0.01) and best[3.0][1] < EVADE_MARGIN_M
+    assert best[3.0][1] == pytest.approx(-0.15, abs=0.02)
+    assert best[4.0][0] == pytest.approx(12.70, abs=0.01)
+    assert best[4.0][1] == pytest.approx(0.82, abs=0.02)
 
 
 def test_giving_up_paths_part_way_leaves_every_choice_as_flying_them_all():
