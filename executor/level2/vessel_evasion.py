@@ -88,8 +88,12 @@ def manoeuvres(course: float, speed: float, vmax: float) -> tuple[np.ndarray, np
     vd, pen = np.zeros((C, 2)), np.empty(C)
     pen[0] = 1e-3 * speed / max(vmax, 1e-9)
     c = 1
-    for f in VESSEL_EVADE_SPEEDS + (-1.0,):
-        u = vmax if f < 0.0 else min(max(f * speed, VESSEL_EVADE_MIN_SPEED_MPS), vmax)
+    levels = len(VESSEL_EVADE_SPEEDS)
+    for lv in range(levels + 1):
+        if lv < levels:
+            u = min(max(VESSEL_EVADE_SPEEDS[lv] * speed, VESSEL_EVADE_MIN_SPEED_MPS), vmax)
+        else:
+            u = vmax
         for dc in _COURSES_RAD:
             a = course + dc
             vd[c, 0] = u * math.cos(a)
