@@ -228,8 +228,8 @@ def _vessel_evasion(hull) -> None:
                   np.ones((1, 2)), np.zeros((1, 8)), np.zeros((1, 2)), P, G, Minv,
                   np.zeros((1, 2)), one, one, one, np.zeros(1, bool), np.ones((1, 2)),
                   np.zeros((1, 2)), one, np.array([0, 1]), np.zeros(0, np.int64),
-                  np.array([0, 0]), np.zeros((0, 6)), 2, 0.1, 1.0, 0.1, 10.0, i0, i1, i2, i3,
-                  np.zeros((1, 2)))
+                  np.array([0, 0]), np.zeros((0, 6)), 2, 0.1, 1.0, 0.1, 10.0, np.ones(1, bool),
+                  np.zeros((1, 2)), i0, i1, i2, i3, np.zeros((1, 2)))
 
 
 def _terminal_approach() -> None:

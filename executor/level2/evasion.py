@@ -114,7 +114,8 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
                   obj_vehicle: np.ndarray, evading: np.ndarray | None = None,
                   dt: float = 0.0, a_now: np.ndarray | None = None,
                   sensing_range: np.ndarray | None = None, obstacles: tuple | None = None,
-                  info: np.ndarray | None = None, vessels=None) -> np.ndarray:
+                  info: np.ndarray | None = None, vessels=None, hold=None, t: float = 0.0,
+                  obj_ids: np.ndarray | None = None) -> np.ndarray:
     """(N, 2) evasive acceleration [m/s^2] of each vehicle, NaN where it keeps its controller.
 
     Parameters
@@ -154,6 +155,9 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
         element of the closest approach]; the others are left as they are.
     vessels : executor.vehicles.model.VesselFleet or None. Its rows evade with the manoeuvres
         the hull can fly (executor/level2/vessel_evasion.py); the other rows as above.
+    hold, t, obj_ids : the vessels' last choices (executor/level2/vessel_evasion.py
+        ``ManoeuvreHold``, read and updated; None: every threatened vessel chooses now), the
+        time [s] and the objects' ids (M,) (default: their rows).
 
     Returns
     -------
@@ -185,7 +189,7 @@ def evasion_accel(p: np.ndarray, v: np.ndarray, controlled: np.ndarray,
                 k.as_f64(p_obj, (m, 2)), k.as_f64(v_obj, (m, 2)), k.as_f64(obj_radius, (m,)),
                 np.ascontiguousarray(obj_vehicle, np.int64),
                 np.full(n, np.inf) if sensing_range is None else k.as_f64(sensing_range, (n,)),
-                was, obstacles)
+                was, obstacles, hold, t, obj_ids)
         ctrl = ctrl & ~is_vessel
         if not ctrl.any():
             return out

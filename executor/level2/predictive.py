@@ -291,6 +291,10 @@ class PredictivePolicy:
         self._params_hold = replace(params, margin=params.margin + HOLD_MARGIN)
         self._evading = np.zeros(n, bool)           # read by the compiled step, kept in place
         self._evading_any = False                    # self._evading.any()
+        self._vessel_hold = None                     # the vessels' last manoeuvres
+        if ctx.vessels is not None and len(ctx.vessels.rows):
+            from executor.level2.vessel_evasion import ManoeuvreHold
+            self._vessel_hold = ManoeuvreHold(n)
         self._v_prev: np.ndarray | None = None     # velocities at the previous step
         self._t_prev = 0.0
         # the map as static objects for the side-step, the squeezes and the evasion
@@ -435,7 +439,8 @@ class PredictivePolicy:
                               evading=self._evading, dt=c.dt, a_now=a_now,
                               sensing_range=c.sensing_range,
                               obstacles=None if near is None else (self.obstacle_field, near),
-                              info=info, vessels=c.vessels)
+                              info=info, vessels=c.vessels, hold=self._vessel_hold, t=t,
+                              obj_ids=objects.ids)
         now = ~np.isnan(evade[:, 0])
         now_any = bool(now.any())
         if not now_any and not self._evading_any:

@@ -28,8 +28,10 @@ enough. For a vessel under its controller:
   ``EVADE_OBSTACLE_WEIGHT``, ties to the smallest change; a path that can no longer beat
   the best so far is given up part-way (:func:`_score_path`), which leaves the choice as
   flying every path to its end would. The chosen manoeuvre's desired
-  velocity is commanded as (v_d - v) / lead, which the autopilot turns back into v_d; it
-  is chosen again every control step while the threat lasts.
+  velocity is commanded as (v_d - v) / lead, which the autopilot turns back into v_d.
+* **Hold** (:class:`ManoeuvreHold`). A vessel keeps its chosen desired velocity for
+  ``VESSEL_EVADE_DECIDE_S`` and then chooses again from where it is, as long as the threat
+  lasts; it chooses at once when an object threatens it that did not when it chose.
 * **Left alone.** A vessel not yet evading whose course and speed as they are (the
   straight manoeuvre, flown) keep both margins stays under its controller, as a point
   vehicle whose current acceleration keeps them does.
@@ -64,6 +66,11 @@ VESSEL_EVADE_COURSES_DEG = (0.0, 20.0, -20.0, 45.0, -45.0, 70.0, -70.0, 90.0, -9
 VESSEL_EVADE_SPEEDS = (1.0, 0.5)
 #: A manoeuvre's speed is at least this [m/s] (a vessel at rest turns away at walking pace).
 VESSEL_EVADE_MIN_SPEED_MPS = 0.7
+#: A vessel under way in its manoeuvre chooses again after this long [s], and at once when
+#: a new object threatens it: the period of the forward simulation, so that between two
+#: choices it flies the path the first scored (bench/level2_bench.py --model otter, the
+#: vessel evasion's cost; tests/vehicles/test_vessel_evasion.py, "a held manoeuvre").
+VESSEL_EVADE_DECIDE_S = 0.2
 
 
 _COURSES_RAD = tuple(math.radians(c) for c in VESSEL_EVADE_COURSES_DEG)
@@ -273,8 +280,9 @@ def evade_vessels(veh: np.ndarray, kv: np.ndarray, course: np.ndarray, speed: np
                   max_speed: np.ndarray, danger: np.ndarray, was: np.ndarray, d: np.ndarray,
                   w: np.ndarray, bound: np.ndarray, starts: np.ndarray, oelem: np.ndarray,
                   ostarts: np.ndarray, E: np.ndarray, T: int, dt: float, tail: float,
-                  margin: float, wobs: float, chosen: np.ndarray, blocked: np.ndarray,
-                  pair: np.ndarray, elem: np.ndarray, cmd: np.ndarray) -> None:
+                  margin: float, wobs: float, decide: np.ndarray, vdq: np.ndarray,
+                  chosen: np.ndarray, blocked: np.ndarray, pair: np.ndarray,
+                  elem: np.ndarray, cmd: np.ndarray) -> None:
     """The manoeuvres of all threatened vessels in one call: per vessel its
     :func:`manoeuvres`, taken in penalty order by :func:`choose_manoeuvre`, and the chosen
     one's command.
@@ -289,10 +297,15 @@ def evade_vessels(veh: np.ndarray, kv: np.ndarray, course: np.ndarray, speed: np
     (vessel q's are starts[q]:starts[q + 1]). oelem, ostarts, E : the map elements (vessel
     q's rows ostarts[q]:ostarts[q + 1] of oelem). T : periods of ``dt`` [s] over the
     horizon; tail [s]; margin [m]; wobs : as for :func:`choose_manoeuvre`.
+    decide : (Q,) bool, the vessels that choose now; the others keep the desired velocity
+    of their last choice. vdq : (Q, 2) the desired ground velocity [m/s]: read for the
+    vessels that keep theirs, written for those that choose (rows with chosen -1
+    untouched).
     chosen, blocked, pair, elem : (Q,) int64 outputs, :func:`choose_manoeuvre`'s four
-    results per vessel (chosen -1: its course as it is keeps the margins). cmd : (Q, 2)
-    output, the chosen manoeuvre's command [m/s^2] (:func:`guidance_command`; rows with
-    chosen -1 untouched).
+    results per vessel that chooses (chosen -1: its course as it is keeps the margins);
+    -2, 0, -1, -1 for one that keeps its desired velocity. cmd : (Q, 2) output, the
+    command [m/s^2] of the desired velocity (:func:`guidance_command`; rows with chosen -1
+    untouched).
 
     Returns
     -------
@@ -300,6 +313,12 @@ def evade_vessels(veh: np.ndarray, kv: np.ndarray, course: np.ndarray, speed: np
     """
     for q in range(len(veh)):
         i, k = veh[q], kv[q]
+        if not decide[q]:
+            chosen[q], blocked[q], pair[q], elem[q] = -2, 0, -1, -1
+            ax, ay = guidance_command(vdq[q, 0], vdq[q, 1], v[i, 0], v[i, 1], G[k, 0], amax[k])
+            cmd[q, 0] = ax
+            cmd[q, 1] = ay
+            continue
         vd, pen = manoeuvres(course[q], speed[q], max_speed[i])
         order = np.argsort(pen, kind="mergesort")            # stable: ties by index
         X = np.empty((len(vd), T, 2))
@@ -310,18 +329,50 @@ def evade_vessels(veh: np.ndarray, kv: np.ndarray, course: np.ndarray, speed: np
             p[i, 1], danger[i], oelem, ostarts[q], ostarts[q + 1], E, margin, wobs, keep)
         chosen[q], blocked[q], pair[q], elem[q] = c, b, kp, el
         if c >= 0:
+            vdq[q, 0] = vd[c, 0]
+            vdq[q, 1] = vd[c, 1]
             ax, ay = guidance_command(vd[c, 0], vd[c, 1], v[i, 0], v[i, 1], G[k, 0], amax[k])
             cmd[q, 0] = ax
             cmd[q, 1] = ay
 
 
+class ManoeuvreHold:
+    """What each vessel chose at its last decision: the desired ground velocity it keeps
+    until the next one (:func:`evade`).
+
+    Parameters
+    ----------
+    n : int, the fleet's rows.
+
+    Attributes
+    ----------
+    vd : (n, 2) the desired ground velocity [m/s]. due : (n,) the time of the next
+    decision [s]. threats : the ids of the objects that threatened each vessel when it
+    chose. decisions : int, the choices made (each vessel each time it chooses).
+    """
+
+    def __init__(self, n: int) -> None:
+        self.vd = np.zeros((n, 2))
+        self.due = np.full(n, -np.inf)
+        self.threats: list[frozenset] = [frozenset()] * n
+        self.decisions = 0
+
+
 def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: np.ndarray,
           vctrl: np.ndarray, danger: np.ndarray, max_speed: np.ndarray, p_obj: np.ndarray,
           v_obj: np.ndarray, orad: np.ndarray, ov: np.ndarray, cap: np.ndarray,
-          was: np.ndarray, obstacles: tuple | None) -> None:
+          was: np.ndarray, obstacles: tuple | None, hold: ManoeuvreHold | None = None,
+          t: float = 0.0, obj_ids: np.ndarray | None = None) -> None:
     """Fill ``out`` rows of the threatened vessels among ``vctrl`` with their evasive
     commands [m/s^2] (the others untouched), and their ``info`` rows as
     executor/level2/evasion.py ``evasion_accel`` does.
+
+    A vessel chooses its manoeuvre when its threat starts, every
+    ``VESSEL_EVADE_DECIDE_S`` while it lasts, and at once when an object threatens it that
+    did not when it last chose; in between it keeps the desired ground velocity it chose
+    (``hold``), so that it flies the path its choice scored. Without ``hold`` every
+    threatened vessel chooses at every call. ``info`` rows are written when a vessel
+    chooses.
 
     Parameters
     ----------
@@ -329,7 +380,8 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
     executor.vehicles.model.VesselFleet. p, v : (N, 2) vehicle positions [m], velocities
     [m/s]. vctrl : (N,) bool, the controlled vessels. danger, max_speed : (N,). p_obj,
     v_obj, orad, ov, cap, was : as for ``evasion_accel`` (float64 / int64 arrays). obstacles :
-    (ObstacleField, near) or None.
+    (ObstacleField, near) or None. hold : ManoeuvreHold or None (read and updated).
+    t : the time [s]. obj_ids : (M,) the objects' ids (default: their rows).
     """
     from executor.level2 import evasion as ev
     from executor.level2 import kernels as k
@@ -365,18 +417,36 @@ def evade(out: np.ndarray, info: np.ndarray | None, vessels, p: np.ndarray, v: n
         speed[q] = sp
         course[q] = math.atan2(v[i, 1], v[i, 0]) if sp > 0.3 else float(vessels.S[kv[q], 2])
     Q = len(rows)
+    decide = np.ones(Q, bool)
+    vdq = np.zeros((Q, 2))
+    threats: list[frozenset] = [frozenset()] * Q
+    if hold is not None:
+        ids = j if obj_ids is None else np.asarray(obj_ids)[j]
+        st = starts.tolist()
+        for q, i in enumerate(rows):
+            threats[q] = frozenset(ids[pidx[st[q]:st[q + 1]]].tolist())
+            if was[i] and t < hold.due[i] - 1e-9 and threats[q] <= hold.threats[i]:
+                decide[q] = False
+                vdq[q] = hold.vd[i]
     chosen, blocked, pair, elem = (np.empty(Q, np.int64) for _ in range(4))
     cmd = np.empty((Q, 2))
     evade_vessels(np.asarray(veh, np.int64), kv, course, speed, p, v, vessels.S, vessels.Z,
                   vessels.P, vessels.G, vessels.Minv, vessels.water, vessels.max_accel,
                   max_speed, danger, was, d, w, bound, starts, oelem, ostarts, E,
                   int(round(H / VESSEL_EVADE_STEP_S)), VESSEL_EVADE_STEP_S, VESSEL_EVADE_TAIL_S,
-                  ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT), chosen, blocked, pair,
-                  elem, cmd)
+                  ev.EVADE_MARGIN_M, float(ev.EVADE_OBSTACLE_WEIGHT), decide, vdq, chosen,
+                  blocked, pair, elem, cmd)
     for q, i in enumerate(rows):
-        if chosen[q] < 0:
+        if chosen[q] == -1:
             continue                             # its course as it is keeps the margins
         out[i] = cmd[q]
+        if chosen[q] == -2:
+            continue                             # it keeps its last choice
+        if hold is not None:
+            hold.decisions += 1
+            hold.vd[i] = vdq[q]
+            hold.due[i] = t + VESSEL_EVADE_DECIDE_S
+            hold.threats[i] = threats[q]
         if info is not None and ostarts[q + 1] > ostarts[q]:
             info[i, 0] = blocked[q]
             kp = int(pair[q])

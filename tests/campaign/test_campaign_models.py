@@ -397,7 +397,7 @@ def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
 
 
 @pytest.mark.parametrize("encounter, method, t_fleet, final_m", [
-    ("imazu-07", "paper", 67.3, 0.21), ("imazu-04", "predictive", 65.3, 0.69)])
+    ("imazu-07", "paper", 67.3, 0.21), ("imazu-04", "predictive", 65.5, 0.72)])
 def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, final_m):
     """A vessel cannot hold a point (the autopilot is forward-only): after arriving it
     loiters about the goal, and a vessel formation never settles to settle_tol_m. The RV's
@@ -407,7 +407,7 @@ def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, fi
     run ends when its formation has settled. Measured on Otters: under `paper` in Imazu-07
     the fleet has arrived at 67.3 s and the run ends with the RV 0.21 m off the goal; under
     `predictive` in Imazu-04 the RV passes the goal ahead of its reference, before the
-    plan's arrival time (68.2 s), the fleet has arrived at 65.3 s and the RV ends 0.69 m
+    plan's arrival time (68.2 s), the fleet has arrived at 65.5 s and the RV ends 0.72 m
     off the goal."""
     import numpy as np
 
@@ -454,11 +454,11 @@ def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, fi
 def test_a_late_vessel_rv_docks(tmp_path):
     """Random encounter 45 of the standard campaign under `predictive` on Otters: the RV is
     still 4.5 m off the goal when the reference stops there. Under the formation controller
-    alone it orbits the goal 1.15-1.93 m out at 0.1-0.4 m/s until duration_s (97.9 s):
+    alone it orbits the goal, from 70 s on 1.18-1.94 m out, until duration_s (97.9 s):
     turning hard needs full differential thrust, which drives the hull ahead. The terminal
     approach (executor/pipeline.py ``DockStage``) brakes, turns and steers it in from
-    4.49 m (a ``terminal_approach`` event per vessel at 64.3 s, when the reference reaches
-    the goal): the RV arrives at 67.7 s, the fleet at 68.7 s, and the run ends at 69.7 s
+    4.56 m (a ``terminal_approach`` event per vessel at 64.3 s, when the reference reaches
+    the goal): the RV arrives at 67.8 s, the fleet at 68.8 s, and the run ends at 69.8 s
     with the goal reached and no danger entry."""
     from campaign.worker import run_task
 
@@ -475,15 +475,15 @@ def test_a_late_vessel_rv_docks(tmp_path):
     assert row["danger_violations"] == 0 and row["fleet_collisions"] == 0
     events = [json.loads(line) for line in row["_files"]["events.jsonl"].decode().splitlines()]
     t = {e["type"]: e["t"] for e in events if e["type"] in ("goal_arrived", "fleet_arrived")}
-    assert t["goal_arrived"] == pytest.approx(67.7, abs=0.1)
-    assert t["fleet_arrived"] == pytest.approx(68.7, abs=0.1)
-    assert row["sim_time_s"] == pytest.approx(69.7, abs=0.1)
+    assert t["goal_arrived"] == pytest.approx(67.8, abs=0.1)
+    assert t["fleet_arrived"] == pytest.approx(68.8, abs=0.1)
+    assert row["sim_time_s"] == pytest.approx(69.8, abs=0.1)
     # every vessel starts its approach once, when the reference reaches the goal (64.3 s)
     docks = {e["vehicle"]: e for e in events if e["type"] == "terminal_approach"}
     assert sorted(docks) == [1, 2, 3] and len(docks) == sum(
         e["type"] == "terminal_approach" for e in events)
     assert all(e["t"] == pytest.approx(64.3, abs=0.05) for e in docks.values())
-    assert docks[2]["distance_m"] == pytest.approx(4.49, abs=0.01)
+    assert docks[2]["distance_m"] == pytest.approx(4.56, abs=0.01)
 
 
 def test_a_point_fleet_still_ends_when_settled(tmp_path):

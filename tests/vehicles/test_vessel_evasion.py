@@ -355,8 +355,8 @@ def test_all_threatened_vessels_in_one_call_choose_as_each_alone():
                        for i in range(3)])
     speed = np.array([math.hypot(*v[i]) for i in range(3)])
     ve.evade_vessels(veh, veh, course, speed, p, v, S, Z, Pn, Gn, Mn, water, amax, vmax, danger,
-                     was, d, w, bound, starts, oelem, ostarts, E, T, dt, tail, 0.1, 10.0, *out,
-                     cmd)
+                     was, d, w, bound, starts, oelem, ostarts, E, T, dt, tail, 0.1, 10.0,
+                     np.ones(3, bool), np.zeros((3, 2)), *out, cmd)
     for i in range(3):
         vd, pen = ve.manoeuvres(course[i], speed[i], vmax[i])
         alone = ve.choose_manoeuvre(
@@ -389,3 +389,56 @@ def test_a_vessel_fleet_evades_with_manoeuvres_it_can_fly(tmp_path):
     assert s.collisions == 0 and s.danger_violations == 0
     assert s.details["evasions"] >= 1
     assert s.min_vehicle_uo_gap_m > 0.5
+
+
+def test_a_held_manoeuvre_is_flown_until_the_next_choice():
+    """One Otter at U heading east, an object 14 m ahead coming at 1.5 m/s, 0.5 m off its
+    line. Under a ManoeuvreHold the vessel chooses when its threat starts, keeps the chosen
+    desired ground velocity (the command asks for it) until VESSEL_EVADE_DECIDE_S later,
+    chooses again then, and chooses at once when a second object threatens it."""
+    from executor.vehicles.model import VesselFleet, VesselModel
+
+    n0 = math.sqrt(HULL.damp_surge * U / 2.0 / HULL.k_forward)
+    fleet = VesselFleet([0], [VesselModel(HULL, HULL.max_speed_mps, HULL.max_accel_mps2)],
+                        np.zeros((1, 2)), np.zeros(1), np.zeros((1, 2)), 1.0 / 60.0, 4)
+    fleet.S[0] = [0.0, 0.0, 0.0, U, 0.0, 0.0, n0, n0]
+    p, v = np.zeros((1, 2)), np.array([[U, 0.0]])
+    danger, vmax = np.full(1, 1.6), np.full(1, HULL.max_speed_mps)
+    ctrl, cap = np.ones(1, bool), np.full(1, np.inf)
+    one = (np.array([[14.0, 0.5]]), np.array([[-1.5, 0.0]]), np.full(1, 0.5),
+           np.full(1, -1, np.int64))
+    two = (np.array([[14.0, 0.5], [4.0, -9.0]]), np.array([[-1.5, 0.0], [0.0, 2.0]]),
+           np.full(2, 0.5), np.full(2, -1, np.int64))
+    hold = ve.ManoeuvreHold(1)
+
+    def call(t, was, objs, ids):
+        out = np.full((1, 2), np.nan)
+        ve.evade(out, None, fleet, p, v, ctrl, danger, vmax, *objs, cap, np.array([was]),
+                 None, hold, t, np.array(ids))
+        return out[0]
+
+    a0 = call(0.0, False, one, [7])
+    assert hold.decisions == 1 and not np.isnan(a0).any()
+    vd = hold.vd[0].copy()
+    assert np.hypot(*(vd - [U, 0.0])) > 0.1                    # it changes course or speed
+    assert hold.due[0] == pytest.approx(ve.VESSEL_EVADE_DECIDE_S)
+    # held: the command of the same desired velocity, from the vessel's velocity now
+    v[0] = [U - 0.1, 0.05]
+    a1 = call(0.1, True, one, [7])
+    assert hold.decisions == 1
+    assert tuple(a1) == vessel.guidance_command(vd[0], vd[1], v[0, 0], v[0, 1], G[0],
+                                                HULL.max_accel_mps2)
+    # a second object threatens it: it chooses at once
+    call(0.15, True, two, [7, 8])
+    assert hold.decisions == 2 and hold.threats[0] == frozenset({7, 8})
+    assert hold.due[0] == pytest.approx(0.15 + ve.VESSEL_EVADE_DECIDE_S)
+    # the first object alone again: a subset of the threats it chose against, held
+    call(0.2, True, one, [7])
+    assert hold.decisions == 2
+    # the period is up: it chooses again
+    call(0.35, True, one, [7])
+    assert hold.decisions == 3
+    # without a hold every call chooses
+    out = np.full((1, 2), np.nan)
+    ve.evade(out, None, fleet, p, v, ctrl, danger, vmax, *one, cap, np.array([True]), None)
+    assert hold.decisions == 3 and not np.isnan(out).any()
