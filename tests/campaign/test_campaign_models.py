@@ -396,6 +396,24 @@ def test_the_standard_campaign_on_both_models_is_the_standard_campaign():
     assert n_enc * len(both.methods) * len(both.models) * len(both.seeds) == 10_220
 
 
+def test_the_cost_campaign_is_the_standard_campaigns_first_random_encounters():
+    """campaigns/models_cost.yaml (docs/performance.md, "Campaign throughput") flies random
+    encounters 0-39 of the standard campaign, the same generator and base, under three
+    methods on both models: 240 tasks, each id one of standard_models.yaml's."""
+    from campaign.encounters import expand, tasks
+    from campaign.spec import load_campaign
+
+    std = load_campaign(ROOT / "campaigns" / "standard_models.yaml")
+    cost = load_campaign(ROOT / "campaigns" / "models_cost.yaml")
+    rnd = [e for e in std.encounters if hasattr(e, "count")][0]
+    assert cost.encounters == (replace(rnd, count=40, where="encounters[0].random"),)
+    assert (cost.base, cost.route_m, cost.duration_s, cost.models) == (
+        std.base, std.route_m, std.duration_s, ("point", "otter"))
+    assert cost.methods == ("predictive", "orca", "cbf")
+    ids = [t["task"] for t in tasks(cost, expand(cost)[0])]
+    assert len(ids) == 240 and set(ids) <= {t["task"] for t in tasks(std, expand(std)[0])}
+
+
 @pytest.mark.parametrize("encounter, method, t_fleet, final_m", [
     ("imazu-07", "paper", 67.3, 0.21), ("imazu-04", "predictive", 65.5, 0.72)])
 def test_a_vessel_fleet_ends_on_arrival(tmp_path, encounter, method, t_fleet, final_m):
