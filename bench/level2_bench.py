@@ -8,7 +8,7 @@ Usage: python bench/level2_bench.py [--repeat R] [--duration S] [--sizes a,b,c,d
 With ``--model otter`` it times the sizes flown by Otter vessels (executor/vehicles/: the
 autopilot, RK4 at 240 Hz and the hull boxes placed in PyBullet every physics step) against
 the same missions with point vehicles, Level 2 on, alternated run by run (target: at most
-1.3x per control step).
+1.3x per control step), and counts the vessel evasion's choices and held steps.
 
 With size (a) it also times the disturbed world: the 3 + 3 mission in a current with water
 drag, wind with gusts and a delayed, lossy, bursty radio, against the same mission calm
@@ -151,15 +151,31 @@ def vessels(mission):
 class _Timed:
     """Wall time spent in a few callables while active: the vessel evasion
     (``vessel_evasion.evade``), the physics step (``World.step``) and the vessels' own
-    kernel (``VesselFleet.step``), in seconds."""
+    kernel (``VesselFleet.step``), in seconds; and the vessel evasion's choices and held
+    steps (``evade_vessels``' ``decide`` rows, true and false)."""
 
     def __enter__(self):
+        import inspect
+
         from executor.level2 import vessel_evasion
         from executor.sim.world import World
         from executor.vehicles.model import VesselFleet
 
         self.spent = {"evade": 0.0, "world": 0.0, "vessels": 0.0}
+        self.choices = self.held = 0
         self._undo = []
+        kernel = vessel_evasion.evade_vessels
+        at = list(inspect.signature(kernel.py_func).parameters).index("decide")
+
+        def counted(*a, **kw):
+            decide = a[at] if len(a) > at else kw["decide"]
+            n = int(np.count_nonzero(decide))
+            self.choices += n
+            self.held += len(decide) - n
+            return kernel(*a, **kw)
+
+        vessel_evasion.evade_vessels = counted
+        self._undo.append((vessel_evasion, "evade_vessels", kernel))
         for owner, name, key in ((vessel_evasion, "evade", "evade"), (World, "step", "world"),
                                  (VesselFleet, "step", "vessels")):
             f = getattr(owner, name)
@@ -189,7 +205,8 @@ def measure_model(size: str, duration: float, repeat: int) -> dict:
     rows, cols, n_uo, every = SIZES[size]
     mission, sch, _ = build(rows, cols, n_uo, 0, every, duration, spacing=8.0)
     ves = vessels(mission)
-    runs: dict[str, list[tuple[float, float, float, int, float]]] = {"point": [], "otter": []}
+    runs: dict[str, list[tuple[float, float, float, int, float, int, int]]] = {
+        "point": [], "otter": []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeat):
             for name, m in (("point", mission), ("otter", ves)):
@@ -198,12 +215,13 @@ def measure_model(size: str, duration: float, repeat: int) -> dict:
                 k = max(1, int(s.details["control_steps"]))
                 runs[name].append((float(s.details["loop_us_per_control_step"]),
                                    1e6 * tm.spent["evade"] / k, 1e6 * tm.spent["world"] / k,
-                                   int(s.details["evasions"]), 1e6 * tm.spent["vessels"] / k))
+                                   int(s.details["evasions"]), 1e6 * tm.spent["vessels"] / k,
+                                   tm.choices, tm.held))
     pt, ot = min(runs["point"]), min(runs["otter"])
     return {"size": size, "n": len(mission.vehicles), "m": len(mission.uos),
             "point": pt[0], "otter": ot[0], "world_point": pt[2], "world_otter": ot[2],
             "evade_otter": ot[1], "evasions_point": pt[3], "evasions_otter": ot[3],
-            "vessels_otter": ot[4]}
+            "vessels_otter": ot[4], "choices_otter": ot[5], "held_otter": ot[6]}
 
 
 def measure(size: str, duration: float, repeat: int) -> dict:
@@ -254,16 +272,19 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['otter']:.0f} | {r['otter'] / r['point']:.2f}x |")
         print("\ntarget: otter / point <= 1.3x")
         print("\nWhere the fastest runs spend it [us per control step]; evasions: the runs' "
-              "last-resort evasions:\n")
+              "last-resort evasions; choices, held: the vessels' manoeuvre choices and the "
+              "steps a threatened vessel kept its last one:\n")
         print("| size | physics step, point | physics step, otter | vessel kernel | vessel "
-              "evasion | rest, point | rest, otter | evasions, point | evasions, otter |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "evasion | rest, point | rest, otter | evasions, point | evasions, otter | "
+              "choices | held |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in rows:
             rest_p = r["point"] - r["world_point"]
             rest_o = r["otter"] - r["world_otter"] - r["evade_otter"] - r["vessels_otter"]
             print(f"| ({r['size']}) | {r['world_point']:.0f} | {r['world_otter']:.0f} | "
                   f"{r['vessels_otter']:.0f} | {r['evade_otter']:.0f} | {rest_p:.0f} | "
-                  f"{rest_o:.0f} | {r['evasions_point']} | {r['evasions_otter']} |")
+                  f"{rest_o:.0f} | {r['evasions_point']} | {r['evasions_otter']} | "
+                  f"{r['choices_otter']} | {r['held_otter']} |")
         return 0
     rows = [measure(s, a.duration, a.repeat if s in "ab" else 1) for s in sizes]
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
