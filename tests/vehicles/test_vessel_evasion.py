@@ -438,7 +438,11 @@ def test_a_held_manoeuvre_is_flown_until_the_next_choice():
     # the period is up: it chooses again
     call(0.35, True, one, [7])
     assert hold.decisions == 3
-    # without a hold every call chooses
+    # without a hold every call chooses: as a vessel with nothing held yet does
     out = np.full((1, 2), np.nan)
     ve.evade(out, None, fleet, p, v, ctrl, danger, vmax, *one, cap, np.array([True]), None)
-    assert hold.decisions == 3 and not np.isnan(out).any()
+    fresh = ve.ManoeuvreHold(1)
+    ref = np.full((1, 2), np.nan)
+    ve.evade(ref, None, fleet, p, v, ctrl, danger, vmax, *one, cap, np.array([True]), None,
+             fresh, 0.4, np.array([7]))
+    assert fresh.decisions == 1 and not np.isnan(out).any() and tuple(out[0]) == tuple(ref[0])
