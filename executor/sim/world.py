@@ -10,9 +10,11 @@ Model (documented choices):
   mass :data:`VEHICLE_MASS_KG`; linear/angular damping and friction are zero, so with the
   force F = m u applied at the centre of mass at every physics sub-step, p'' = u holds
   exactly (semi-implicit Euler at the physics rate) as long as nothing touches it;
-* a vessel (``add_bodies(..., box=(L, B))``) is its hull box; a vehicle model integrates its
-  motion (executor/vehicles/), and :meth:`World.step` puts the box at the model's pose
-  before every sub-step (``placed``), so contacts are read at those poses and never move it;
+* a vessel (``add_bodies(..., box=(L, B))``) is its hull box, a fixed (mass 0) body in a
+  collision group that meets every other body, fixed ones included; a vehicle model
+  integrates its motion (executor/vehicles/), and :meth:`World.step` puts the box at the
+  model's pose before every sub-step (``placed``), so contacts are read at those poses, the
+  engine never moves it, and the others meet it as a wall at its pose;
 * obstacles are static (mass 0) bodies extruded over z in [-:data:`OBSTACLE_HALF_HEIGHT_M`,
   +...]: circle -> cylinder, box -> box (rotated by ``yaw_deg``), polygon -> extruded
   triangle mesh (trimesh + mapbox-earcut) used as a static concave mesh;
@@ -50,6 +52,9 @@ OBSTACLE_HALF_HEIGHT_M = 1.0
 HULL_HALF_HEIGHT_M = 0.3
 #: Out-of-plane drift that triggers a correction [m].
 Z_TOLERANCE_M = 1e-6
+#: Collision group and mask of a hull box: the default group, meeting all groups (the fixed
+#: obstacles' default mask leaves out only their own group).
+HULL_FILTER_GROUP, HULL_FILTER_MASK = 1, -1
 
 
 class World:
@@ -94,6 +99,7 @@ class World:
         self._mass_list: list[float] = []    # masses [kg] as Python floats, bodies order
         self._placed_key = None               # step(placed=...): the index array last seen
         self._pv_placed: dict[int, list] = {}  # index -> [x, y, 0, vx, vy, 0] as last placed
+        self._hulls: set[int] = set()          # indices of the fixed hull boxes
         self._bind()
 
     def _bind(self) -> None:
@@ -148,7 +154,9 @@ class World:
         """Add dynamic spheres at z = 0, at rest, without damping or friction; they are
         appended to the array order used by :meth:`read_states` and :meth:`step`. With
         ``box``, each body is instead a hull box L x B (x along the hull, half height
-        :data:`HULL_HALF_HEIGHT_M`), placed by :meth:`step`'s ``placed`` argument.
+        :data:`HULL_HALF_HEIGHT_M`), fixed for the engine and placed by :meth:`step`'s
+        ``placed`` argument (its ``mass_kg`` is recorded in :attr:`masses`, not given to
+        the engine).
 
         Parameters
         ----------
@@ -179,12 +187,17 @@ class World:
                 shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
                 vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=colour,
                                           physicsClientId=cid) if self.gui else -1
-            body = p.createMultiBody(baseMass=mass, baseCollisionShapeIndex=shape,
+            body = p.createMultiBody(baseMass=mass if box is None else 0.0,
+                                     baseCollisionShapeIndex=shape,
                                      baseVisualShapeIndex=vis, basePosition=(float(x), float(y), 0.0),
                                      physicsClientId=cid)
             p.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=0.0,
                              spinningFriction=0.0, rollingFriction=0.0, restitution=0.0,
                              physicsClientId=cid)
+            if box is not None:
+                p.setCollisionFilterGroupMask(body, -1, HULL_FILTER_GROUP, HULL_FILTER_MASK,
+                                              physicsClientId=cid)
+                self._hulls.add(len(self.bodies))
             ids.append(body)
             self.bodies.append(body)
             self.kinds.append(kind)
@@ -257,12 +270,21 @@ class World:
         """Put drifting bodies back into the plane z = 0 (keeps x, y and the planar velocity)."""
         p, cid = self._p, self.cid
         bad = np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M))
-        for k in bad:
-            self._pv_placed.pop(int(k), None)
-            b = self.bodies[k]
-            p.resetBasePositionAndOrientation(b, (P[k, 0], P[k, 1], 0.0), (0, 0, 0, 1), physicsClientId=cid)
-            p.resetBaseVelocity(b, (V[k, 0], V[k, 1], 0.0), (0, 0, 0), physicsClientId=cid)
+        for k in bad.tolist():
+            self._place(k, float(P[k, 0]), float(P[k, 1]), float(V[k, 0]), float(V[k, 1]))
         return len(bad)
+
+    def _place(self, k: int, x: float, y: float, vx: float, vy: float) -> None:
+        """Put body ``k`` at (x, y, 0), yaw 0, moving at (vx, vy): a hull box (fixed for the
+        engine) keeps the velocity where :meth:`read_pv` reads it."""
+        pb, cid = self._p, self.cid
+        b = self.bodies[k]
+        pb.resetBasePositionAndOrientation(b, (x, y, 0.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
+        if k in self._hulls:
+            self._pv_placed[k] = [x, y, 0.0, vx, vy, 0.0]
+        else:
+            self._pv_placed.pop(k, None)
+            pb.resetBaseVelocity(b, (vx, vy, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
 
     def set_states(self, index: np.ndarray, p: np.ndarray, v: np.ndarray) -> None:
         """Place moving bodies at z = 0 with zero angular velocity (kinematic objects: UOs).
@@ -273,13 +295,9 @@ class World:
         p : (K, 2) float array [m], positions.
         v : (K, 2) float array [m/s], planar velocities.
         """
-        pb, cid = self._p, self.cid
         for k, (x, y), (vx, vy) in zip(np.asarray(index).tolist(), np.asarray(p, float).tolist(),
                                        np.asarray(v, float).tolist()):
-            self._pv_placed.pop(k, None)
-            b = self.bodies[k]
-            pb.resetBasePositionAndOrientation(b, (x, y, 0.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
-            pb.resetBaseVelocity(b, (vx, vy, 0.0), (0.0, 0.0, 0.0), physicsClientId=cid)
+            self._place(k, x, y, vx, vy)
 
     def set_velocity(self, index: int, velocity: np.ndarray) -> None:
         """Set the planar velocity of one moving body (for UOs / faults).
@@ -289,20 +307,24 @@ class World:
         index : int, the body's place in :attr:`bodies`.
         velocity : (2,) float array [m/s].
         """
-        self._pv_placed.pop(int(index), None)
-        self._p.resetBaseVelocity(self.bodies[index], (float(velocity[0]), float(velocity[1]), 0.0),
+        k = int(index)
+        if k in self._hulls:
+            row = self._pv_placed.get(k)
+            x, y = (row[0], row[1]) if row is not None else self._getp(self.bodies[k], self.cid)[0][:2]
+            self._pv_placed[k] = [x, y, 0.0, float(velocity[0]), float(velocity[1]), 0.0]
+            return
+        self._pv_placed.pop(k, None)
+        self._p.resetBaseVelocity(self.bodies[k], (float(velocity[0]), float(velocity[1]), 0.0),
                                   (0.0, 0.0, 0.0), physicsClientId=self.cid)
 
     def step(self, accel: np.ndarray, substeps: int, contacts: bool = True,
              placed: tuple | None = None) -> list[Contact]:
         """Advance ``substeps`` physics steps applying F = m u to the first K bodies at every
         sub-step (the others, kinematic, keep their set velocity). Bodies in ``placed``
-        (vessels, whose motion a vehicle model integrates) get no force: before every
-        sub-step each is put at its pose, and the engine detects contacts before it moves
-        anything, so the contacts are read at the model's poses and a contact never moves
-        a vessel. After the last sub-step each is put at its last pose with the model's
-        velocity (what :meth:`read_pv` reads; the engine's contact response with the other
-        bodies uses that velocity).
+        (the hull boxes of vessels, whose motion a vehicle model integrates) get no force:
+        before every sub-step each is put at its pose, where the contacts are read. The
+        engine never moves them, so after the last sub-step each is at its last pose; the
+        model's velocity is kept where :meth:`read_pv` reads it.
 
         Parameters
         ----------
@@ -329,6 +351,8 @@ class World:
             if self._placed_key is not idx:          # the placed bodies' ids, once
                 self._placed_key = idx
                 self._placed_rows = np.asarray(idx).tolist()
+                if not self._hulls.issuperset(self._placed_rows):
+                    raise ValueError("placed bodies must be hull boxes (add_bodies(box=...))")
                 self._placed_bodies = [self.bodies[k] for k in self._placed_rows]
                 skip = set(self._placed_bodies)
                 self._placed_free = [k for k, (b, _) in enumerate(self._body_mass)
@@ -337,7 +361,7 @@ class World:
             bm, nu = self._body_mass, len(ul)
             pairs = [(bm[k][0], (bm[k][1] * ul[k][0], bm[k][1] * ul[k][1], 0.0))
                      for k in self._placed_free if k < nu]
-            reset_p, reset_v = self._p.resetBasePositionAndOrientation, self._p.resetBaseVelocity
+            reset_p = self._p.resetBasePositionAndOrientation
             pl = poses.tolist()
         frame = self._frame
         pos0 = self._zero
@@ -360,10 +384,8 @@ class World:
                             seen[key] = d
         if placed is not None:
             pv = self._pv_placed
-            for k, b, (x, y, sz, cz), (vx, vy, r) in zip(self._placed_rows, pb, pl[-1],
-                                                          np.asarray(vel, float).tolist()):
-                reset_p(b, (x, y, 0.0), (0.0, 0.0, sz, cz), physicsClientId=cid)
-                reset_v(b, (vx, vy, 0.0), (0.0, 0.0, r), physicsClientId=cid)
+            for k, (x, y, _, _), (vx, vy, _) in zip(self._placed_rows, pl[-1],
+                                                    np.asarray(vel, float).tolist()):
                 pv[k] = [x, y, 0.0, vx, vy, 0.0]
         return [Contact(a, b, d) for (a, b), d in seen.items()] if seen else []
 

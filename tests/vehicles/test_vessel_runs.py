@@ -106,10 +106,10 @@ def test_trajectory_records_yaw_and_the_summary_sway_and_yaw_rate(tmp_path):
 
 def test_pybullet_hull_box_is_placed_at_the_model_pose():
     """World.step's ``placed`` bodies end the step at the given pose (position and the yaw
-    quaternion) with the given velocity, and read_pv, which reads them from what they were
-    placed at, returns bit for bit what PyBullet's getters return for them; the hull is its
-    L x B box, not its circumscribed disc: a sphere ahead of the bow touches it, one abeam
-    within the disc but clear of the box does not."""
+    quaternion): read_pv returns bit for bit the position PyBullet's getter returns and
+    the given velocity (the engine holds the hull fixed: its own velocity is zero); the
+    hull is its L x B box, not its circumscribed disc: a sphere ahead of the bow touches
+    it, one abeam within the disc but clear of the box does not."""
     from executor.sim.world import World
 
     with World(()) as w:
@@ -130,8 +130,9 @@ def test_pybullet_hull_box_is_placed_at_the_model_pose():
             poses = np.tile([x, y, math.sin(yaw / 2), math.cos(yaw / 2)], (4, 1, 1))
             w.step(np.zeros((3, 2)), 4, placed=(np.array([0]), poses, vel))
             got = (w._p.getBasePositionAndOrientation(vb[0], physicsClientId=w.cid)[0]
-                   + w._p.getBaseVelocity(vb[0], physicsClientId=w.cid)[0])
+                   + (vel[0, 0], vel[0, 1], 0.0))
             assert w.read_pv(1)[0].tobytes() == np.array(got).tobytes()
+            assert w._p.getBaseVelocity(vb[0], physicsClientId=w.cid) == ((0.0,) * 3,) * 2
         touched = {c.b if c.a == vb[0] else c.a for c in contacts if vb[0] in (c.a, c.b)}
         assert ahead in touched and abeam not in touched     # bow at 1.4 > 1.3; 0.84 < 1.2
         poses = np.array([[[0.4, 0.0, math.sin(0.1 * q), math.cos(0.1 * q)]]
@@ -139,6 +140,41 @@ def test_pybullet_hull_box_is_placed_at_the_model_pose():
         w.step(np.zeros((3, 2)), 4, placed=(np.array([0]), poses, np.zeros((1, 3))))
         orn = w._p.getBasePositionAndOrientation(vb[0], physicsClientId=w.cid)[1]
         assert 2.0 * math.atan2(orn[2], orn[3]) == pytest.approx(0.8, abs=1e-9)
+
+
+def test_fixed_hull_boxes_meet_every_body_and_are_never_moved():
+    """The hull boxes are fixed bodies for the engine in a group that meets every body:
+    two overlapping hulls, a hull on an obstacle and a hull on a sphere are each reported
+    with the boxes' penetration; a sphere driven into a hull does not move it, and the
+    sphere's velocity (set by the runtime, here 1 m/s) is what the contact changes; a body
+    that is not a hull cannot be placed."""
+    from formats.maps import Circle
+    from executor.sim.world import World
+
+    with World((Circle(center=(20.0, 0.0), radius=1.0),)) as w:
+        h = w.add_bodies(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([1.14, 1.14]),
+                         box=(2.0, 1.08), mass_kg=80.0)
+        ball = w.add_bodies(np.array([[0.0, 10.0]]), np.array([0.5]))[0]
+        rows = np.array([0, 1])
+        still = np.zeros((2, 3))
+
+        def place(a, b):
+            poses = np.tile(np.array([[a[0], a[1], 0.0, 1.0], [b[0], b[1], 0.0, 1.0]]), (4, 1, 1))
+            return {(c.a, c.b): c.depth for c in w.step(np.zeros((3, 2)), 4,
+                                                         placed=(rows, poses, still))}
+
+        hulls = tuple(sorted(h))
+        assert place((0.0, 0.0), (1.5, 0.0))[hulls] == pytest.approx(0.5, abs=1e-3)
+        got = place((18.6, 0.0), (10.0, 0.0))
+        assert got[tuple(sorted((h[0], w.obstacle_bodies[0])))] == pytest.approx(0.6, abs=1e-3)
+        w.set_states(np.array([2]), np.array([[0.0, 0.8]]), np.array([[0.0, -1.0]]))
+        got = place((0.0, 0.0), (10.0, 0.0))
+        assert got[tuple(sorted((h[0], ball)))] == pytest.approx(0.24, abs=1e-3)
+        assert w.read_pv()[0, 0:2].tolist() == [0.0, 0.0]
+        assert w._p.getBasePositionAndOrientation(h[0], physicsClientId=w.cid)[0] == (0.0, 0.0, 0.0)
+        assert w.read_pv()[2, 4] > -1.0                 # the contact slowed the sphere
+        with pytest.raises(ValueError, match="hull boxes"):
+            w.step(np.zeros((3, 2)), 4, placed=(np.array([2]), np.zeros((4, 1, 4)), np.zeros((1, 3))))
 
 
 def test_the_paper_mission_on_otters(tmp_path):
