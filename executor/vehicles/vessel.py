@@ -22,6 +22,10 @@ enters only through the kinematics.
 
 One compiled call per control step advances every vessel by ``substeps`` RK4 steps of the
 physics period, with the propeller commands of the autopilot held over the control period.
+The per-vessel pieces (the dynamics, RK4, the autopilot and the allocation) are inlined
+into their callers, and every kernel uses numpy's error model: no division checks, which
+the hull file's checks make moot (every divisor is a positive parameter or a guarded
+norm). Both leave the floating-point operations and their order as written.
 """
 
 from __future__ import annotations
@@ -44,6 +48,11 @@ _M, _XG, _IZ, _A11, _A22, _A66, _XU, _YV, _NR, _NRR, _TD, _CD, _NS, _RHO, _YP, _
 # gain record (autopilot_gains): indices
 _G_LEAD, _G_KPSI, _G_KR, _G_KI, _G_UKP, _G_UKI, _G_UMAX, _G_CRAB0, _G_CRAB1, _G_ZMAX, \
     _G_TURN, _G_RMAX = range(12)
+
+#: The kernels' compile options: numpy's error model, and the per-vessel pieces inlined
+#: into their callers (bench/level2_bench.py --model otter, column "vessel kernel").
+_kernel = njit(cache=True, error_model="numpy")
+_piece = njit(cache=True, error_model="numpy", inline="always")
 
 
 def hull_params(hull) -> np.ndarray:
@@ -133,7 +142,7 @@ def autopilot_gains(hull, max_speed: float) -> np.ndarray:
                      CRAB_SPEEDS[0], CRAB_SPEEDS[1], 1.0, TURN_SPEED_EXPONENT, rmax], float)
 
 
-@njit(cache=True)
+@_piece
 def _crossflow(P, v, r):
     """Cross-flow drag (Y [N], N [N m]): -1/2 rho T C_d integral over the length of
     |v + x r| (v + x r) (times x for the moment), midpoint strips."""
@@ -152,12 +161,12 @@ def _crossflow(P, v, r):
     return c * Y, c * N
 
 
-@njit(cache=True)
+@_piece
 def _thrust(P, n):
     return P[_KF] * n * abs(n) if n > 0.0 else P[_KR] * n * abs(n)
 
 
-@njit(cache=True)
+@_piece
 def dynamics(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, out):
     """The state derivative of one vessel (module docstring) into ``out`` (8,).
 
@@ -201,7 +210,7 @@ def dynamics(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, out):
     out[7] = (ncmd[1] - s[7]) / tn
 
 
-@njit(cache=True)
+@_piece
 def rk4(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, h, k1, k2, k3, k4, tmp):
     """One classical RK4 step of :func:`dynamics` on one vessel, inputs held.
 
@@ -224,7 +233,7 @@ def rk4(P, Minv, s, ncmd, vcx, vcy, fx, fy, damping, h, k1, k2, k3, k4, tmp):
         s[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@njit(cache=True)
+@_piece
 def allocate(P, X, Y, N, out):
     """Thrust allocation of the two fixed propellers with saturation, yaw first.
 
@@ -271,14 +280,14 @@ def allocate(P, X, Y, N, out):
     return flags
 
 
-@njit(cache=True, inline="always")
+@_piece
 def _ground_velocity(s, vcx, vcy):
     """The ground velocity (vx, vy) [m/s] of state ``s``: R(psi) nu_r plus the water's."""
     c, sn = math.cos(s[2]), math.sin(s[2])
     return c * s[3] - sn * s[4] + vcx, sn * s[3] + c * s[4] + vcy
 
 
-@njit(cache=True)
+@_piece
 def guidance_command(vdx, vdy, vgx, vgy, lead, amax):
     """The command that asks the guidance for a desired ground velocity: (v_d - v) / lead,
     limited to ``amax`` as the runtime's commands are (the vessel evasion's,
@@ -302,12 +311,12 @@ def guidance_command(vdx, vdy, vgx, vgy, lead, amax):
     return ax, ay
 
 
-@njit(cache=True)
+@_piece
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@_piece
 def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
     """Guidance and autopilot of one vessel for one control period.
 
@@ -384,7 +393,7 @@ def autopilot(P, G, s, vgx, vgy, ax, ay, z, dt, ncmd, alloc):
     return flags
 
 
-@njit(cache=True)
+@_kernel
 def vessel_step(S, Z, P, G, Minv, accel, vc, force, dt, substeps, poses, vel, peak):
     """One control period for K vessels: autopilot, then ``substeps`` RK4 steps each.
 
@@ -457,7 +466,7 @@ DOCK_TURN_MPS = 0.5
 DOCK_TURN_COS = math.cos(math.radians(30.0))
 
 
-@njit(cache=True)
+@_kernel
 def terminal_approach(rows, q, As, yaw, members, active, override, ex_i, arrived, reach, amax,
                       vmax, lead, u, started, dist0):
     """The terminal approach's commands (executor/pipeline.py ``DockStage``): each vessel
@@ -519,7 +528,7 @@ def terminal_approach(rows, q, As, yaw, members, active, override, ex_i, arrived
     return count, new
 
 
-@njit(cache=True)
+@_kernel
 def fly_start(s0, z0, W):
     """Start a forward simulation (:func:`fly_step`).
 
@@ -536,7 +545,7 @@ def fly_start(s0, z0, W):
     W[1, 0:2] = z0
 
 
-@njit(cache=True)
+@_kernel
 def fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W):
     """One period of a forward simulation started by :func:`fly_start`: the
     :func:`guidance_command` for a desired ground velocity, then the autopilot and one RK4
@@ -562,7 +571,7 @@ def fly_step(P, G, Minv, vdx, vdy, vc, amax, dt, W):
     rk4(P, Minv, s, ncmd, vc[0], vc[1], 0.0, 0.0, True, dt, k1, k2, k3, k4, tmp)
 
 
-@njit(cache=True)
+@_kernel
 def reach_at(P, Minv, speed, h):
     """The hull's reach at a speed: the steady turn rate while holding the speed, and the
     stopping distance under full astern.
