@@ -268,7 +268,6 @@ class World:
 
     def _flatten(self, P: np.ndarray, V: np.ndarray) -> int:
         """Put drifting bodies back into the plane z = 0 (keeps x, y and the planar velocity)."""
-        p, cid = self._p, self.cid
         bad = np.flatnonzero((np.abs(P[:, 2]) > Z_TOLERANCE_M) | (np.abs(V[:, 2]) > Z_TOLERANCE_M))
         for k in bad.tolist():
             self._place(k, float(P[k, 0]), float(P[k, 1]), float(V[k, 0]), float(V[k, 1]))

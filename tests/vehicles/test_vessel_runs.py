@@ -148,8 +148,8 @@ def test_fixed_hull_boxes_meet_every_body_and_are_never_moved():
     with the boxes' penetration; a sphere driven into a hull does not move it, and the
     sphere's velocity (set by the runtime, here 1 m/s) is what the contact changes; a body
     that is not a hull cannot be placed."""
-    from formats.maps import Circle
     from executor.sim.world import World
+    from formats.maps import Circle
 
     with World((Circle(center=(20.0, 0.0), radius=1.0),)) as w:
         h = w.add_bodies(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([1.14, 1.14]),
