@@ -8,7 +8,9 @@ Usage: python bench/level2_bench.py [--repeat R] [--duration S] [--sizes a,b,c,d
 With ``--model otter`` it times the sizes flown by Otter vessels (executor/vehicles/: the
 autopilot, RK4 at 240 Hz and the hull boxes placed in PyBullet every physics step) against
 the same missions with point vehicles, Level 2 on, alternated run by run (target: at most
-1.3x per control step), and counts the vessel evasion's choices and held steps.
+1.3x per control step), prints the vessel model's own share (its kernel and its extra in
+the physics step, on top of the point step), and counts the vessel evasion's choices and
+held steps.
 
 With size (a) it also times the disturbed world: the 3 + 3 mission in a current with water
 drag, wind with gusts and a delayed, lossy, bursty radio, against the same mission calm
@@ -265,12 +267,16 @@ def main(argv: list[str] | None = None) -> int:
         load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
         print(f"\nVessel bench: {a.duration:g} s simulated per run, Level 2 on, fastest of "
               f"alternated runs; machine load at the end {load}\n")
-        print("| size | vehicles + UOs | point [us/step] | otter [us/step] | otter / point |")
-        print("|---|---|---:|---:|---:|")
+        print("| size | vehicles + UOs | point [us/step] | otter [us/step] | otter / point | "
+              "model alone / point |")
+        print("|---|---|---:|---:|---:|---:|")
         for r in rows:
+            alone = r["point"] + r["world_otter"] - r["world_point"] + r["vessels_otter"]
             print(f"| ({r['size']}) | {r['n']} + {r['m']} | {r['point']:.0f} | "
-                  f"{r['otter']:.0f} | {r['otter'] / r['point']:.2f}x |")
-        print("\ntarget: otter / point <= 1.3x")
+                  f"{r['otter']:.0f} | {r['otter'] / r['point']:.2f}x | "
+                  f"{alone / r['point']:.2f}x |")
+        print("\ntarget: otter / point <= 1.3x. Model alone: the point step plus what the "
+              "vessels add to the physics step, plus their kernel (Level 2 as for the points)")
         print("\nWhere the fastest runs spend it [us per control step]; evasions: the runs' "
               "last-resort evasions; choices, held: the vessels' manoeuvre choices and the "
               "steps a threatened vessel kept its last one:\n")
