@@ -164,6 +164,9 @@ def test_fixed_hull_boxes_meet_every_body_and_are_never_moved():
                                                          placed=(rows, poses, still))}
 
         hulls = tuple(sorted(h))
+        # depths from the geometry: 2 m hulls 1.5 m apart overlap 0.5 m; a bow at 19.6 m
+        # reaches 0.6 m into the obstacle's edge at 19 m; a 0.5 m sphere 0.8 m abeam reaches
+        # 0.54 + 0.5 - 0.8 = 0.24 m into the 1.08 m beam
         assert place((0.0, 0.0), (1.5, 0.0))[hulls] == pytest.approx(0.5, abs=1e-3)
         got = place((18.6, 0.0), (10.0, 0.0))
         assert got[tuple(sorted((h[0], w.obstacle_bodies[0])))] == pytest.approx(0.6, abs=1e-3)
